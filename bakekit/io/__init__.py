@@ -1,0 +1,1 @@
+"""File I/O: images (OpenImageIO), meshes (trimesh), atomic writes. The only modules that touch files."""

@@ -1,0 +1,285 @@
+"""Reading and writing images through OpenImageIO, checked at every call.
+
+In memory an image is ``(H, W, C) float32``, row 0 the file's first row (CONVENTIONS.md §1). Integer
+files read as ``value / max`` in [0, 1], so 8- and 16-bit precision is kept exactly; half and float files
+read as stored. Writing quantises by rounding (:mod:`bakekit.encode`), never lets OpenImageIO pick a
+different format or depth, stamps no time (so the same inputs give the same bytes) and goes through
+:func:`bakekit.io.paths.atomic_path`.
+
+Data maps (normal maps, light vectors, heights) are written as data: a PNG of them carries no sRGB, gAMA
+or cHRM chunk (CONVENTIONS.md §2). Colour images may ask for ``colorspace="srgb"``.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..encode import DEPTHS, check_depth, quantise
+from ..errors import ImageIOError, OptionError
+from .paths import atomic_path, check_readable_file
+
+DEFAULT_MAX_PIXELS = 16384 * 16384
+"""Refuse images larger than this many pixels (``--max-pixels``) before allocating them."""
+
+# format name -> (extensions, depths it can store, default depth)
+WRITE_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...], str]] = {
+    "png": ((".png",), ("8", "16"), "8"),
+    "exr": ((".exr",), ("half", "float"), "half"),
+    "tiff": ((".tif", ".tiff"), ("8", "16", "float"), "16"),
+    "hdr": ((".hdr",), ("float",), "float"),
+}
+EXR_COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
+PNG_COMPRESSIONS = tuple(str(level) for level in range(10))
+DEFAULT_PNG_LEVEL = "6"
+COLORSPACES = ("data", "srgb", "linear")
+
+_OIIO_TYPE = {"8": "uint8", "16": "uint16", "half": "half", "float": "float"}
+_LUMA_REC709 = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+
+
+@dataclass
+class Image:
+    """An image read from a file.
+
+    ``pixels``: ``(H, W, C) float32``; integer formats scaled to [0, 1]. ``depth``: the stored depth, one of
+    ``"8"``, ``"16"``, ``"half"``, ``"float"`` (or ``"32"`` for 32-bit integers, another number of bits
+    for odd integer files). ``channel_names``: as the file names them.
+    """
+
+    pixels: np.ndarray
+    depth: str
+    channel_names: tuple[str, ...]
+    path: Path
+    attributes: dict = field(default_factory=dict)
+
+    @property
+    def is_integer(self) -> bool:
+        return self.depth not in ("half", "float")
+
+    @property
+    def height(self) -> int:
+        return self.pixels.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.pixels.shape[1]
+
+
+def _oiio():
+    import OpenImageIO as oiio
+
+    return oiio
+
+
+def _error_text(obj=None) -> str:
+    oiio = _oiio()
+    parts = []
+    if obj is not None:
+        try:
+            parts.append(obj.geterror())
+        except Exception:  # noqa: BLE001 - a failed geterror must not hide the original failure
+            pass
+    parts.append(oiio.geterror())
+    text = " ".join(p.strip().replace("\n", " ") for p in parts if p and p.strip())
+    return text or "unknown error"
+
+
+def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Image:
+    """Read ``path`` (anything OpenImageIO reads: PNG, TIFF, EXR, HDR, TGA, JPEG, ...).
+
+    Raises :class:`ImageIOError` naming the file for a missing, empty, truncated or unreadable file, and
+    for one whose header declares more than ``max_pixels`` pixels (checked before any allocation).
+    """
+    path = check_readable_file(path, "image")
+    if path.stat().st_size == 0:
+        raise ImageIOError(f"{path}: empty file (0 bytes)")
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise ImageIOError(f"{path}: cannot read image: {_error_text()}")
+    try:
+        spec = inp.spec()
+        w, h, c = spec.width, spec.height, spec.nchannels
+        if w <= 0 or h <= 0 or c <= 0:
+            raise ImageIOError(f"{path}: image has no pixels ({w}x{h}, {c} channels)")
+        if w * h > max_pixels:
+            raise ImageIOError(
+                f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)"
+            )
+        depth = _depth_of(spec)
+        pixels = inp.read_image(0, 0, 0, c, "float")
+        if pixels is None:
+            raise ImageIOError(f"{path}: cannot read pixels: {_error_text(inp)}")
+        err = inp.geterror()
+        if err:
+            raise ImageIOError(f"{path}: cannot read pixels: {err.strip()}")
+        pixels = np.asarray(pixels, dtype=np.float32).reshape(h, w, c)
+        names = tuple(spec.channelnames)
+        attributes = {a.name: a.value for a in spec.extra_attribs}
+    finally:
+        inp.close()
+    return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+
+
+def _depth_of(spec) -> str:
+    oiio = _oiio()
+    fmt = spec.format
+    if fmt == oiio.TypeDesc("half"):
+        return "half"
+    if fmt == oiio.TypeDesc("float") or fmt == oiio.TypeDesc("double"):
+        return "float"
+    bits = spec.get_int_attribute("oiio:BitsPerSample", 0)
+    if fmt == oiio.TypeDesc("uint8"):
+        return str(bits) if 0 < bits < 8 else "8"
+    if fmt == oiio.TypeDesc("uint16"):
+        return str(bits) if 8 < bits < 16 else "16"
+    return str(bits or fmt.size() * 8)
+
+
+CHANNELS = ("luma", "r", "g", "b", "a")
+
+
+def select_channel(image: Image, channel: str = "luma") -> np.ndarray:
+    """One channel of ``image`` as ``(H, W) float32``.
+
+    ``luma``: Rec. 709 luma of R, G, B (a one- or two-channel image gives its first channel); ``r``, ``g``,
+    ``b``, ``a`` pick by name (R/G/B/A, case-insensitive) or by position. A channel the image lacks is an
+    :class:`OptionError` naming the channels it has.
+    """
+    if channel not in CHANNELS:
+        raise OptionError(f"unknown channel {channel!r}; valid: {', '.join(CHANNELS)}", "--channel")
+    px = image.pixels
+    c = px.shape[2]
+    names = [n.upper().split(".")[-1] for n in image.channel_names]
+    if channel == "luma":
+        if c >= 3:
+            return np.ascontiguousarray(np.tensordot(px[..., :3], _LUMA_REC709, axes=([2], [0])).astype(np.float32))
+        return np.ascontiguousarray(px[..., 0])
+    want = channel.upper()
+    if want in names:
+        return np.ascontiguousarray(px[..., names.index(want)])
+    position = "RGBA".index(want)
+    if want != "A" and position < c and c >= 3:
+        return np.ascontiguousarray(px[..., position])
+    raise OptionError(
+        f"{image.path}: has no {channel!r} channel (it has {', '.join(image.channel_names) or c})", "--channel"
+    )
+
+
+def format_of(path: str | os.PathLike) -> str:
+    """The write format of ``path``'s extension (``png``, ``exr``, ``tiff``, ``hdr``), else :class:`OptionError`."""
+    ext = Path(path).suffix.lower()
+    for name, (exts, _, _) in WRITE_FORMATS.items():
+        if ext in exts:
+            return name
+    valid = ", ".join(e for exts, _, _ in WRITE_FORMATS.values() for e in exts)
+    raise OptionError(f"{path}: cannot write {ext or 'files without an extension'}; valid extensions: {valid}")
+
+
+def resolve_output_format(
+    path: str | os.PathLike, depth: str | None = None, compression: str | None = None, option: str = "--depth"
+) -> tuple[str, str, str | None]:
+    """Check that ``path``'s format can store ``depth`` with ``compression``; fill in the defaults.
+
+    Returns ``(format, depth, compression)``. A pair the writer cannot do (8-bit EXR, half PNG) is an
+    :class:`OptionError`, never a silent substitution.
+    """
+    fmt = format_of(path)
+    _, depths, default_depth = WRITE_FORMATS[fmt]
+    depth = default_depth if depth is None else check_depth(depth)
+    if depth not in depths:
+        raise OptionError(
+            f"{Path(path).name}: {fmt.upper()} cannot store depth {depth}; it stores {', '.join(depths)}", option
+        )
+    if fmt == "exr":
+        compression = "zip" if compression is None else compression
+        if compression not in EXR_COMPRESSIONS:
+            raise OptionError(
+                f"unknown EXR compression {compression!r}; valid: {', '.join(EXR_COMPRESSIONS)}", "--compression"
+            )
+    elif fmt == "png":
+        compression = DEFAULT_PNG_LEVEL if compression is None else compression
+        if compression not in PNG_COMPRESSIONS:
+            raise OptionError(f"PNG compression is a zlib level 0-9, not {compression!r}", "--compression")
+    elif compression is not None:
+        raise OptionError(f"{fmt.upper()} output takes no --compression", "--compression")
+    return fmt, depth, compression
+
+
+def default_channel_names(nchannels: int) -> tuple[str, ...]:
+    return {1: ("Y",), 2: ("R", "G"), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}.get(
+        nchannels, tuple(f"channel{i}" for i in range(nchannels))
+    )
+
+
+def write_image(
+    path: str | os.PathLike,
+    pixels: np.ndarray,
+    depth: str | None = None,
+    compression: str | None = None,
+    colorspace: str = "data",
+    channel_names: tuple[str, ...] | None = None,
+    attributes: dict | None = None,
+) -> dict:
+    """Write ``pixels`` to ``path`` atomically; return ``{"path", "width", "height", "channels", "depth", "bytes"}``.
+
+    ``pixels``: ``(H, W)`` or ``(H, W, C)``, values in [0, 1] for integer depths (quantised by rounding,
+    CONVENTIONS.md §2) or as they should be stored for half and float. ``colorspace``: ``"data"`` (no
+    colour chunks, the default, for normal maps), ``"srgb"`` (values already sRGB-encoded; PNG gets the sRGB
+    chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
+    """
+    fmt, depth, compression = resolve_output_format(path, depth, compression)
+    if colorspace not in COLORSPACES:
+        raise OptionError(f"unknown colour space {colorspace!r}; valid: {', '.join(COLORSPACES)}")
+    px = np.asarray(pixels)
+    if px.ndim == 2:
+        px = px[:, :, None]  # OpenImageIO scrambles a 2-D array for a one-channel image (§1)
+    if px.ndim != 3 or px.shape[0] == 0 or px.shape[1] == 0:
+        raise ImageIOError(f"{path}: cannot write an image of shape {px.shape}")
+    h, w, c = px.shape
+    if fmt == "hdr" and c != 3:
+        raise OptionError(f"{Path(path).name}: Radiance HDR stores exactly 3 channels, not {c}")
+    stored = np.ascontiguousarray(quantise(px, depth))
+    oiio = _oiio()
+    spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
+    spec.channelnames = channel_names or default_channel_names(c)
+    spec.attribute("DateTime", "")  # no time stamp: same inputs, same bytes (§1)
+    spec.attribute("oiio:ColorSpace", {"data": "raw", "srgb": "srgb_rec709_scene", "linear": "lin_rec709_scene"}[colorspace])
+    if fmt == "exr":
+        spec.attribute("compression", compression)
+    elif fmt == "png":
+        spec.attribute("png:compressionLevel", int(compression))
+    for name, value in (attributes or {}).items():
+        spec.attribute(name, value)
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None:
+            raise ImageIOError(f"{path}: cannot create a {fmt.upper()} writer: {_error_text()}")
+        try:
+            if not out.open(str(tmp), spec):
+                raise ImageIOError(f"{path}: cannot open for writing: {_error_text(out)}")
+            if not out.write_image(stored):
+                raise ImageIOError(f"{path}: cannot write pixels: {_error_text(out)}")
+        finally:
+            closed = out.close()
+        if not closed:
+            raise ImageIOError(f"{path}: cannot finish writing: {_error_text(out)}")
+        size = tmp.stat().st_size
+    return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
+
+
+__all__ = [
+    "CHANNELS",
+    "COLORSPACES",
+    "DEFAULT_MAX_PIXELS",
+    "DEPTHS",
+    "Image",
+    "format_of",
+    "read_image",
+    "resolve_output_format",
+    "select_channel",
+    "write_image",
+]

@@ -1,0 +1,114 @@
+"""Paths: atomic writes, output-versus-input checks, depfiles. The only place bakekit renames files.
+
+An output is written to a temporary file in its own folder (``.NAME.XXXX.EXT``, so a writer that picks
+its format from the extension sees the real one) and renamed over the target only when complete. A
+failed or interrupted write removes the temporary file and leaves any previous output untouched.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+from ..errors import BakeError, OptionError
+
+
+def check_readable_file(path: str | os.PathLike, what: str = "input") -> Path:
+    """Return ``path`` as a Path if it is an existing regular file, else raise :class:`BakeError`."""
+    p = Path(path)
+    if p.is_dir():
+        raise BakeError(f"{p}: is a directory, expected a {what} file")
+    if not p.exists():
+        raise BakeError(f"{p}: no such file")
+    if not os.access(p, os.R_OK):
+        raise BakeError(f"{p}: permission denied")
+    return p
+
+
+def check_outputs(outputs: Iterable[str | os.PathLike | None], inputs: Iterable[str | os.PathLike | None]) -> None:
+    """Refuse to write onto an input, or twice onto one path (:class:`OptionError`).
+
+    Also refuses an output whose folder does not exist or is not writable, or that names a directory,
+    before any work is done.
+    """
+    seen: dict[str, str] = {}
+    input_keys = {_key(p): str(p) for p in inputs if p is not None}
+    for out in outputs:
+        if out is None:
+            continue
+        k = _key(out)
+        if k in input_keys:
+            raise OptionError(f"{out}: output would overwrite the input {input_keys[k]}")
+        if k in seen:
+            raise OptionError(f"{out}: named as an output twice")
+        seen[k] = str(out)
+        p = Path(out)
+        if p.is_dir():
+            raise BakeError(f"{p}: is a directory, expected an output file")
+        folder = p.parent if str(p.parent) else Path(".")
+        if not folder.is_dir():
+            raise BakeError(f"{p}: folder {folder} does not exist")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise BakeError(f"{p}: folder {folder} is not writable")
+
+
+def _key(path: str | os.PathLike) -> str:
+    p = Path(path)
+    try:
+        st = p.stat()
+        return f"inode:{st.st_dev}:{st.st_ino}"
+    except OSError:
+        return "path:" + os.path.realpath(p)
+
+
+@contextlib.contextmanager
+def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``target``; on success rename it onto ``target``.
+
+    On any exception (including KeyboardInterrupt) the temporary file is removed and the exception
+    propagates; ``target`` is untouched. The temporary name keeps ``target``'s extension.
+    """
+    target = Path(target)
+    folder = target.parent if str(target.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix="".join(target.suffixes[-1:]), dir=folder)
+    except OSError as exc:
+        raise BakeError(f"{target}: cannot create a file in {folder}: {exc.strerror}") from None
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.chmod(tmp_path, 0o644 & ~_umask())
+        os.replace(tmp_path, target)
+    except OSError as exc:
+        raise BakeError(f"{target}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        if tmp_path.exists():
+            with contextlib.suppress(OSError):
+                tmp_path.unlink()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``target`` atomically (see :func:`atomic_path`)."""
+    with atomic_path(target) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+
+
+def write_depfile(depfile: str | os.PathLike, outputs: Iterable[str | os.PathLike], inputs: Iterable[str | os.PathLike]) -> None:
+    """Write a Make rule ``output...: input...`` naming every file read, spaces escaped as Make wants."""
+    outs = " ".join(_make_escape(str(o)) for o in outputs)
+    ins = " ".join(_make_escape(str(i)) for i in dict.fromkeys(str(i) for i in inputs))
+    write_bytes_atomic(depfile, f"{outs}: {ins}\n".encode())
+
+
+def _make_escape(path: str) -> str:
+    return path.replace("\\", "\\\\").replace(" ", "\\ ").replace("#", "\\#").replace("$", "$$")

@@ -1,0 +1,125 @@
+"""The ``bakekit`` command group: lazy subcommands, one-line errors, documented exit codes.
+
+Exit codes (the README's table):
+    0  success
+    1  the bake failed: unreadable or invalid input, a failed write, an interrupted bake (130 for SIGINT)
+    2  usage: a bad option value, an unknown name, a missing argument
+
+Every error is one line on stderr, ``bakekit CMD: error: MESSAGE``; no traceback reaches the user
+(``BAKEKIT_DEBUG=1`` shows one for an internal error).
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import sys
+
+import click
+
+from bakekit import __version__
+from bakekit.errors import BakeError, OptionError
+
+# name -> (module in this package, one-line help). Modules load only when their command runs.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "normal": ("normal", "Bake a tangent-space normal map from a height map."),
+    "bump": ("bump", "Bake exact normals of an analytic bump function on a parametric surface."),
+    "mesh": ("mesh", "Bake a high-poly mesh onto a low-poly mesh's UVs in MikkTSpace."),
+    "lightvec": ("lightvec", "Bake RGB-encoded tangent-space light vectors for DOT3 bump mapping."),
+    "preview": ("preview", "Render what an OpenGL consumer shows (DOT3, environment maps) to PNG."),
+    "cubemap": ("cubemap", "Build six-face cube maps from panoramas, crosses, strips, faces or a scene."),
+    "compare": ("compare", "Compare two normal maps, images or cube maps, for CI regression checks."),
+    "run": ("run", "Run several bakes from a TOML recipe, in parallel."),
+    "bench": ("bench", "Measure every method's speed and accuracy; write a table and a chart."),
+}
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _available(name: str) -> bool:
+    module = COMMANDS[name][0]
+    return importlib.util.find_spec(f"{__package__}.{module}") is not None
+
+
+class BakekitGroup(click.Group):
+    """A group whose subcommands import on demand and whose errors are single lines."""
+
+    def list_commands(self, ctx):
+        return [name for name in COMMANDS if _available(name)]
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS or not _available(name):
+            return None
+        module = importlib.import_module(f"{__package__}.{COMMANDS[name][0]}")
+        return module.command
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+    def resolve_command(self, ctx, args):
+        name, cmd, rest = super().resolve_command(ctx, args)
+        self._invoked = name
+        return name, cmd, rest
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        self._invoked = None
+        prefix = "bakekit"
+        try:
+            rv = super().main(args=args, prog_name=prog_name or "bakekit", complete_var=complete_var,
+                              standalone_mode=False, **extra)
+        except click.exceptions.Exit as exc:
+            sys.exit(exc.exit_code)
+        except click.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else prefix
+            _fail(where, exc.format_message() + f" (see '{where} --help')", EXIT_USAGE)
+        except click.Abort:
+            _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
+        except click.ClickException as exc:
+            _fail(self._where(prefix), exc.format_message(), exc.exit_code)
+        except OptionError as exc:
+            _fail(self._where(prefix), str(exc), EXIT_USAGE)
+        except BakeError as exc:
+            _fail(self._where(prefix), str(exc), EXIT_FAILED)
+        except KeyboardInterrupt:
+            _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
+        except MemoryError:
+            _fail(self._where(prefix), "out of memory", EXIT_FAILED)
+        except OSError as exc:
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            _fail(self._where(prefix), f"{where}{exc.strerror or exc}", EXIT_FAILED)
+        except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, never a traceback
+            if os.environ.get("BAKEKIT_DEBUG"):
+                raise
+            _fail(self._where(prefix), f"internal error: {type(exc).__name__}: {exc} (BAKEKIT_DEBUG=1 shows more)",
+                  EXIT_FAILED)
+        sys.exit(rv if isinstance(rv, int) else EXIT_OK)
+
+    def _where(self, prefix: str) -> str:
+        return f"{prefix} {self._invoked}" if getattr(self, "_invoked", None) else prefix
+
+
+def _fail(where: str, message: str, code: int) -> None:
+    message = " ".join(str(message).split())  # one line, whatever the message held
+    click.echo(f"{where}: error: {message}", err=True)
+    sys.exit(code)
+
+
+@click.group(cls=BakekitGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="bakekit", message="%(prog)s %(version)s")
+def cli():
+    """bakekit: bake normal maps, DOT3 light vectors and cube maps for OpenGL.
+
+    Exit codes: 0 success, 1 the bake failed, 2 usage error, 130 interrupted.
+
+    \b
+    Examples:
+      bakekit normal height.png -o normal.png --strength 4
+      bakekit normal --help
+    """
+
+
+def main() -> None:  # the console script
+    cli.main()
