@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..encode import DEPTHS, check_depth, quantise
+from ..encode import DEPTHS, INTEGER_DTYPE, check_depth, quantise
 from ..errors import ImageIOError, OptionError
 from .paths import atomic_path, check_readable_file
 
@@ -227,7 +227,8 @@ def write_image(
     """Write ``pixels`` to ``path`` atomically; return ``{"path", "width", "height", "channels", "depth", "bytes"}``.
 
     ``pixels``: ``(H, W)`` or ``(H, W, C)``, values in [0, 1] for integer depths (quantised by rounding,
-    CONVENTIONS.md §2) or as they should be stored for half and float. ``colorspace``: ``"data"`` (no
+    CONVENTIONS.md §2) or as they should be stored for half and float; ``uint8``/``uint16`` arrays are
+    taken as already quantised for depth 8/16. ``colorspace``: ``"data"`` (no
     colour chunks, the default, for normal maps), ``"srgb"`` (values already sRGB-encoded; PNG gets the sRGB
     chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
     """
@@ -242,7 +243,13 @@ def write_image(
     h, w, c = px.shape
     if fmt == "hdr" and c != 3:
         raise OptionError(f"{Path(path).name}: Radiance HDR stores exactly 3 channels, not {c}")
-    stored = np.ascontiguousarray(quantise(px, depth))
+    if px.dtype.kind in "ui":
+        # already quantised by the caller (e.g. a fused bake): it must be the stored type exactly
+        if INTEGER_DTYPE.get(depth) != px.dtype:
+            raise ImageIOError(f"{path}: {px.dtype} pixels cannot be stored at depth {depth}")
+        stored = np.ascontiguousarray(px)
+    else:
+        stored = np.ascontiguousarray(quantise(px, depth))
     oiio = _oiio()
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
     spec.channelnames = channel_names or default_channel_names(c)

@@ -1,0 +1,432 @@
+"""Height maps to tangent-space normal maps (CONVENTIONS.md §2).
+
+For a height map ``h`` (``(H, W)``, h in [0, 1] for integer images, as stored for floats) and slope
+multiplier ``S``, per texel::
+
+    n = normalize(-S * dh/dx, -S * dh/dy, 1)
+
+with x = +u (to the right, increasing column) and y = +v (towards row 0). Derivatives are per texel,
+so a unit ramp (h grows by 1 per texel) reads slope 1 for every method ("gain-normalised").
+
+Derivative methods (:data:`DERIVATIVE_METHODS`), each ``(h, edges) -> (dh_dx, dh_dy)``:
+
+=========  =====================================================  ==========================================
+name       stencil                                                error on a sinusoid of k cycles per texel
+=========  =====================================================  ==========================================
+central    ``(h[+1] - h[-1]) / 2``                                 second order: slope x sin(w)/w, w = 2 pi k
+central4   ``(-h[+2] + 8 h[+1] - 8 h[-1] + h[-2]) / 12``          fourth order
+sobel      central along one axis, ``[1, 2, 1] / 4`` across        second order plus cross-axis smoothing
+scharr     central along one axis, ``[3, 10, 3] / 16`` across     as Sobel, better rotational symmetry
+spectral   ``ifft(i k fft(h))`` (Nyquist term dropped)             exact for tileable maps below Nyquist
+=========  =====================================================  ==========================================
+
+Edges (``--edges``): ``clamp`` repeats the border texel (OpenGL CLAMP_TO_EDGE; border texels then see
+a one-sided difference at half weight), ``wrap`` tiles (the output tiles seamlessly), ``mirror`` reflects
+with the border texel repeated (OpenGL MIRRORED_REPEAT; the slope across the border is zero). ``spectral``
+is periodic by nature: it implies ``wrap`` and refuses the others.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from . import encode
+from .errors import InputError, OptionError
+from .progress import ProgressFn, report
+
+EDGE_MODES = ("clamp", "wrap", "mirror")
+_NP_PAD_MODE = {"clamp": "edge", "wrap": "wrap", "mirror": "symmetric"}
+NAN_POLICIES = ("error", "fill")
+
+# (derivative weights along the axis, offsets), (smoothing weights across the axis)
+_STENCILS: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "central": (np.array([-0.5, 0.0, 0.5]), np.array([1.0])),
+    "central4": (np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0, np.array([1.0])),
+    "sobel": (np.array([-0.5, 0.0, 0.5]), np.array([1.0, 2.0, 1.0]) / 4.0),
+    "scharr": (np.array([-0.5, 0.0, 0.5]), np.array([3.0, 10.0, 3.0]) / 16.0),
+}
+
+DerivativeFn = Callable[[np.ndarray, str], tuple[np.ndarray, np.ndarray]]
+
+
+def _stencil_method(name: str) -> DerivativeFn:
+    deriv, smooth = _STENCILS[name]
+
+    def derivative(h: np.ndarray, edges: str) -> tuple[np.ndarray, np.ndarray]:
+        return _stencil_gradient(h, edges, deriv, smooth)
+
+    derivative.__name__ = f"derivative_{name}"
+    derivative.__doc__ = f"Per-texel (dh/dx, dh/dy) by the {name} stencil; see the module table."
+    return derivative
+
+
+def _stencil_gradient(h, edges, deriv, smooth, threads: int | None = None):
+    """Apply a separable gradient stencil with edge handling; ``(H, W) float32`` in, two ``(H, W) float32`` out."""
+    r = max(len(deriv), len(smooth)) // 2
+    padded = np.pad(h, r, mode=_NP_PAD_MODE[edges])
+    rows, cols = h.shape
+    dx = np.empty_like(h)
+    dy = np.empty_like(h)
+
+    def block(r0: int, r1: int) -> None:
+        _stencil_block(padded, r, r0, r1, cols, deriv, smooth, dx, dy)
+
+    _run_row_blocks(rows, block, threads)
+    return dx, dy
+
+
+def _stencil_block(padded, r, r0, r1, cols, deriv, smooth, dx, dy):
+    """Rows ``r0:r1`` of both derivatives. ``padded`` has ``r`` texels of margin on each side."""
+    kd, ks = len(deriv) // 2, len(smooth) // 2
+    # d/dcolumn, smoothed across rows
+    acc = None
+    for i, wd in enumerate(deriv):
+        if wd == 0.0:
+            continue
+        c0 = r + i - kd
+        term = _smoothed_rows(padded, r, r0, r1, c0, cols, smooth, ks)
+        if acc is None:
+            acc = term * np.float32(wd)
+        else:
+            acc += term * np.float32(wd)
+    dx[r0:r1] = acc
+    # d/drow, smoothed across columns; y = +v points towards row 0, so dh/dy = -dh/drow
+    acc = None
+    for i, wd in enumerate(deriv):
+        if wd == 0.0:
+            continue
+        rr = r0 + r + i - kd
+        term = _smoothed_cols(padded, r, rr, rr + (r1 - r0), cols, smooth, ks)
+        if acc is None:
+            acc = term * np.float32(-wd)
+        else:
+            acc += term * np.float32(-wd)
+    dy[r0:r1] = acc
+
+
+def _smoothed_rows(padded, r, r0, r1, c0, cols, smooth, ks):
+    out = None
+    for j, ws in enumerate(smooth):
+        rr = r0 + r + j - ks
+        sl = padded[rr:rr + (r1 - r0), c0:c0 + cols]
+        if out is None:
+            out = sl * np.float32(ws) if ws != 1.0 else sl.copy()
+        else:
+            out += sl * np.float32(ws)
+    return out
+
+
+def _smoothed_cols(padded, r, rr0, rr1, cols, smooth, ks):
+    out = None
+    for j, ws in enumerate(smooth):
+        c0 = r + j - ks
+        sl = padded[rr0:rr1, c0:c0 + cols]
+        if out is None:
+            out = sl * np.float32(ws) if ws != 1.0 else sl.copy()
+        else:
+            out += sl * np.float32(ws)
+    return out
+
+
+def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray, np.ndarray]:
+    """Per-texel (dh/dx, dh/dy) by the FFT: exact for a tileable band-limited map.
+
+    The map is taken as one period. For even sizes the Nyquist term's derivative is set to zero (its
+    sign is ambiguous). ``edges`` must be ``wrap``.
+    """
+    if edges != "wrap":
+        raise OptionError(f"the spectral method is periodic and needs --edges wrap, not {edges}", "--edges")
+    rows, cols = h.shape
+    spectrum = np.fft.rfft2(h.astype(np.float64))
+    kx = 2j * np.pi * np.fft.rfftfreq(cols)
+    ky = 2j * np.pi * np.fft.fftfreq(rows)
+    if cols % 2 == 0:
+        kx[-1] = 0.0
+    if rows % 2 == 0:
+        ky[rows // 2] = 0.0
+    dx = np.fft.irfft2(spectrum * kx[None, :], s=(rows, cols))
+    dy = -np.fft.irfft2(spectrum * ky[:, None], s=(rows, cols))  # y towards row 0
+    return dx.astype(np.float32), dy.astype(np.float32)
+
+
+DERIVATIVE_METHODS: dict[str, DerivativeFn] = {
+    "central": _stencil_method("central"),
+    "central4": _stencil_method("central4"),
+    "sobel": _stencil_method("sobel"),
+    "scharr": _stencil_method("scharr"),
+    "spectral": derivative_spectral,
+}
+
+
+def get_method(name: str) -> DerivativeFn:
+    """The derivative function called ``name``; :class:`OptionError` lists the valid names."""
+    try:
+        return DERIVATIVE_METHODS[name]
+    except KeyError:
+        raise OptionError(
+            f"unknown method {name!r}; valid: {', '.join(DERIVATIVE_METHODS)}", "--method"
+        ) from None
+
+
+def resolve_edges(method: str, edges: str | None) -> str:
+    """The edge mode to use: ``edges``, or the method's natural one (``wrap`` for spectral, else ``clamp``)."""
+    get_method(method)
+    if edges is None:
+        return "wrap" if method == "spectral" else "clamp"
+    if edges not in EDGE_MODES:
+        raise OptionError(f"unknown edge mode {edges!r}; valid: {', '.join(EDGE_MODES)}", "--edges")
+    if method == "spectral" and edges != "wrap":
+        raise OptionError(f"the spectral method is periodic and needs --edges wrap, not {edges}", "--edges")
+    return edges
+
+
+def slope_multiplier(
+    strength: float | None = None, height_range: float | None = None, map_size: float | None = None, width: int = 1
+) -> float:
+    """The per-texel slope multiplier S.
+
+    Either ``strength`` (S itself), or physical units: ``height_range`` D world units spanned by h from
+    0 to 1 and ``map_size`` world units spanned by the image ``width``, giving ``S = D * width / map_size``
+    (texels are square). Neither: S = 1.
+    """
+    if height_range is not None or map_size is not None:
+        if strength is not None:
+            raise OptionError("give --strength or --height-range with --map-size, not both", "--strength")
+        if height_range is None or map_size is None:
+            raise OptionError("--height-range and --map-size go together", "--height-range")
+        if not map_size > 0:
+            raise OptionError(f"must be greater than 0, not {map_size}", "--map-size")
+        return float(height_range) * width / float(map_size)
+    return 1.0 if strength is None else float(strength)
+
+
+def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "height map") -> np.ndarray:
+    """Refuse or fill non-finite heights.
+
+    ``nan="error"``: :class:`InputError` with the count and the first (row, column). ``nan="fill"``: each
+    non-finite texel takes the value of the nearest finite texel (an all-non-finite map becomes 0).
+    """
+    if nan not in NAN_POLICIES:
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+    bad = ~np.isfinite(h)
+    count = int(np.count_nonzero(bad))
+    if count == 0:
+        return h
+    if nan == "error":
+        r, c = np.argwhere(bad)[0]
+        raise InputError(
+            f"{source}: {count} non-finite height texel{'s' if count > 1 else ''}, the first at row {r}, "
+            f"column {c} (--nan fill replaces them with the nearest finite height)"
+        )
+    if count == h.size:
+        return np.zeros_like(h)
+    from scipy import ndimage
+
+    _, (ri, ci) = ndimage.distance_transform_edt(bad, return_indices=True)
+    return h[ri, ci].astype(h.dtype)
+
+
+def dequantise_heights(h: np.ndarray, levels: int = 255, edges: str = "clamp", iterations: int = 48) -> np.ndarray:
+    """Undo the terracing of an integer height map by smoothing within its quantisation cells.
+
+    ``h``: ``(H, W) float32`` in [0, 1] holding integer levels ``q / levels``. The result is the smooth
+    field found by alternating a Gaussian smoothing with the projection back onto the cell
+    ``[q - 0.5, q + 0.5] / levels`` every texel's true height lies in (projection onto convex sets), at
+    coarse-to-fine scales so wide plateaus fill in. Every output texel re-quantises to its input level.
+    """
+    from scipy import ndimage
+
+    mode = {"clamp": "nearest", "wrap": "wrap", "mirror": "reflect"}[edges]
+    half = np.float32(0.5 / levels)
+    lo = h - half
+    hi = h + half
+    out = h.astype(np.float32, copy=True)
+    for sigma in (8.0, 4.0, 2.0, 1.0):
+        for _ in range(max(1, iterations // 4)):
+            out = ndimage.gaussian_filter(out, sigma, mode=mode, truncate=3.0)
+            np.clip(out, lo, hi, out=out)
+    return out
+
+
+def height_to_normals(
+    height: np.ndarray,
+    method: str = "central",
+    strength: float = 1.0,
+    edges: str | None = None,
+    y_down: bool = False,
+) -> np.ndarray:
+    """Unit tangent-space normals of a height map (CONVENTIONS.md §2).
+
+    ``height``: ``(H, W)`` finite floats. ``strength``: the slope multiplier S (negative inverts, as for
+    depth maps). Returns ``(H, W, 3) float32`` unit vectors, OpenGL Y+ (``y_down`` negates y).
+    """
+    h = np.ascontiguousarray(height, dtype=np.float32)
+    if h.ndim != 2 or h.size == 0:
+        raise InputError(f"a height map is a non-empty (H, W) array, not shape {h.shape}")
+    edges = resolve_edges(method, edges)
+    dx, dy = get_method(method)(h, edges)
+    out = np.empty(h.shape + (3,), dtype=np.float32)
+    _normals_into(dx, dy, np.float32(strength), y_down, out, None, signed=True)
+    return out
+
+
+def _normals_into(dx, dy, strength, y_down, out, depth, signed, channels=3, progress=None):
+    """Normals from derivatives, written (encoded and quantised if ``depth``) into ``out`` by row blocks."""
+    rows = dx.shape[0]
+    y_sign = np.float32(1.0 if y_down else -1.0)
+    done = [0]
+
+    def block(r0: int, r1: int) -> None:
+        nx = dx[r0:r1] * (-strength)
+        ny = dy[r0:r1] * (y_sign * strength)
+        inv = nx * nx
+        inv += ny * ny
+        inv += np.float32(1.0)
+        np.sqrt(inv, out=inv)
+        np.divide(np.float32(1.0), inv, out=inv)
+        nx *= inv
+        ny *= inv
+        comps = (nx, ny, inv)[:channels]
+        if depth is None or depth in ("half", "float"):
+            for k, comp in enumerate(comps):
+                value = comp if signed else comp * np.float32(0.5) + np.float32(0.5)
+                out[r0:r1, :, k] = value
+        else:
+            m = np.float32(encode.INTEGER_MAX[depth])
+            for k, comp in enumerate(comps):
+                # q = floor(max * (0.5 n + 0.5) + 0.5), clamped (CONVENTIONS.md §2)
+                comp *= np.float32(0.5) * m
+                comp += np.float32(0.5) * m + np.float32(0.5)
+                np.floor(comp, out=comp)
+                np.clip(comp, 0, m, out=comp)
+                out[r0:r1, :, k] = comp
+        done[0] += r1 - r0
+        report(progress, done[0] / rows)
+
+    _run_row_blocks(rows, block)
+
+
+def _run_row_blocks(rows: int, fn, threads: int | None = None, block_rows: int = 128) -> None:
+    """Call ``fn(r0, r1)`` over row blocks, on a thread per core (numpy releases the GIL)."""
+    blocks = [(r0, min(rows, r0 + block_rows)) for r0 in range(0, rows, block_rows)]
+    threads = threads or min(len(blocks), os.cpu_count() or 1, 4)
+    if threads <= 1 or len(blocks) == 1:
+        for r0, r1 in blocks:
+            fn(r0, r1)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        for result in pool.map(lambda b: fn(*b), blocks):
+            del result
+
+
+def encode_normal_map(
+    height: np.ndarray,
+    method: str = "central",
+    strength: float = 1.0,
+    edges: str | None = None,
+    y_down: bool = False,
+    depth: str = "8",
+    signed: bool = False,
+    channels: str = "rgb",
+    progress: ProgressFn | None = None,
+) -> np.ndarray:
+    """Height map to the stored pixels of a normal map in one pass (the fast path of ``bakekit normal``).
+
+    Returns ``(H, W, C)``: ``uint8``/``uint16`` for integer depths (rounded, CONVENTIONS.md §2), ``float32``
+    for half and float (the writer converts to half), C = 3 for ``rgb`` or 2 for ``rg``.
+    """
+    h = np.ascontiguousarray(height, dtype=np.float32)
+    edges = resolve_edges(method, edges)
+    depth = encode.check_depth(depth)
+    dx, dy = get_method(method)(h, edges)
+    report(progress, 0.3)
+    nch = 3 if channels == "rgb" else 2
+    dtype = encode.INTEGER_DTYPE.get(depth, np.float32)
+    out = np.empty(h.shape + (nch,), dtype=dtype)
+
+    def scaled(fraction: float) -> None:
+        report(progress, 0.3 + 0.7 * fraction)
+
+    _normals_into(dx, dy, np.float32(strength), y_down, out, depth, signed, channels=nch,
+                  progress=scaled if progress else None)
+    return out
+
+
+def bake_normal(
+    height_path,
+    output,
+    method: str = "central",
+    strength: float | None = None,
+    height_range: float | None = None,
+    map_size: float | None = None,
+    edges: str | None = None,
+    channel: str = "luma",
+    y_down: bool = False,
+    invert: bool = False,
+    signed: bool = False,
+    channels: str = "rgb",
+    depth: str | None = None,
+    compression: str | None = None,
+    dequantize: bool = False,
+    nan: str = "error",
+    max_pixels: int | None = None,
+    progress: ProgressFn | None = None,
+):
+    """Read a height image, bake its normal map, write it: ``bakekit normal`` as a function.
+
+    Returns a :class:`bakekit.summary.BakeSummary`. Options as in :func:`height_to_normals` and the
+    README; ``signed`` needs a float (EXR) output; ``dequantize`` smooths 8-bit terraces
+    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone.
+    """
+    from .io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, select_channel, write_image
+    from .io.paths import check_outputs
+    from .summary import BakeSummary
+
+    summary = BakeSummary("normal")
+    get_method(method)
+    edges_used = resolve_edges(method, edges)
+    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    if signed and depth not in ("half", "float"):
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+    if channels not in ("rgb", "rg"):
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+    if nan not in NAN_POLICIES:
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+    check_outputs([output], [height_path])
+
+    with summary.timer("read"):
+        image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
+        h = select_channel(image, channel)
+    summary.add_input(height_path)
+    s = slope_multiplier(strength, height_range, map_size, width=h.shape[1])
+    if invert:
+        s = -s
+    summary.choices.update(method=method, edges=edges_used, strength=s, depth=depth, channels=channels,
+                           convention="y-down (DirectX)" if y_down else "y-up (OpenGL)",
+                           encoding="signed" if signed else "0.5 n + 0.5")
+    if method == "spectral" and edges is None:
+        summary.choices["note"] = "spectral implies --edges wrap"
+
+    with summary.timer("compute"):
+        h = check_finite_heights(h, nan, source=str(height_path))
+        if image.depth == "8" or (image.is_integer and image.depth.isdigit() and int(image.depth) < 8):
+            if dequantize:
+                h = dequantise_heights(h, levels=(1 << int(image.depth)) - 1, edges=edges_used)
+                summary.choices["dequantize"] = True
+            else:
+                summary.warn(
+                    f"{height_path}: {image.depth}-bit heights terrace (about 4 deg mean error on smooth fields); "
+                    "use --dequantize or a 16-bit source"
+                )
+        elif dequantize:
+            summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
+        stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
+                                   signed=signed, channels=channels, progress=progress)
+    with summary.timer("write"):
+        info = write_image(output, stored, depth=depth, compression=compression)
+    summary.outputs.append(info)
+    summary.stats.update(width=h.shape[1], height=h.shape[0], input_depth=image.depth)
+    return summary
