@@ -207,3 +207,21 @@ def test_reads_glb_written_by_trimesh(tmp_path):
     m = read_mesh(tmp_path / "s.glb")
     assert m.n_faces == len(sphere.faces)
     np.testing.assert_allclose(np.linalg.norm(m.positions - [1, 2, 3], axis=1), 2.0, atol=1e-5)
+
+
+def test_ascii_and_quad_ply_go_through_trimesh(tmp_path):
+    (tmp_path / "q.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+        "property float s\nproperty float t\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0 0 0\n1 0 0 1 0\n1 1 0 1 1\n0 1 0 0 1\n4 0 1 2 3\n")
+    m = read_mesh(tmp_path / "q.ply")
+    assert m.n_faces == 2
+    np.testing.assert_allclose(m.uvs, m.positions[:, :2])
+
+
+def test_truncated_binary_ply(tmp_path):
+    write_mesh(tmp_path / "m.ply", quad_with_seam())
+    data = (tmp_path / "m.ply").read_bytes()
+    (tmp_path / "cut.ply").write_bytes(data[:-10])
+    with pytest.raises(MeshError, match="cut.ply"):
+        read_mesh(tmp_path / "cut.ply")
