@@ -240,7 +240,7 @@ def dequantise_heights(h: np.ndarray, levels: int = 255, edges: str = "clamp", i
     from scipy import ndimage
 
     mode = {"clamp": "nearest", "wrap": "wrap", "mirror": "reflect"}[edges]
-    half = np.float32(0.5 / levels)
+    half = np.float32(0.499 / levels)  # just inside the cell, so every texel re-quantises to its level
     lo = h - half
     hi = h + half
     out = h.astype(np.float32, copy=True)

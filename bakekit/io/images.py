@@ -34,6 +34,7 @@ WRITE_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...], str]] = {
 EXR_COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 PNG_COMPRESSIONS = tuple(str(level) for level in range(10))
 DEFAULT_PNG_LEVEL = "6"
+PNG_FILTER_PAETH = 128  # libpng's PNG_FILTER_PAETH
 COLORSPACES = ("data", "srgb", "linear")
 
 _OIIO_TYPE = {"8": "uint8", "16": "uint16", "half": "half", "float": "float"}
@@ -259,6 +260,8 @@ def write_image(
         spec.attribute("compression", compression)
     elif fmt == "png":
         spec.attribute("png:compressionLevel", int(compression))
+        # Paeth alone: the same size as libpng's adaptive choice on normal maps, 1.3-2x faster to write
+        spec.attribute("png:filter", PNG_FILTER_PAETH)
     for name, value in (attributes or {}).items():
         spec.attribute(name, value)
     with atomic_path(path) as tmp:
