@@ -168,3 +168,13 @@ def test_check_outputs_refuses_inputs_and_missing_folders(tmp_path):
 def test_depfile_escapes_spaces(tmp_path):
     write_depfile(tmp_path / "d.d", ["out dir/n.png"], ["in put.png", "in put.png", "b$.png"])
     assert (tmp_path / "d.d").read_text() == "out\\ dir/n.png: in\\ put.png b$$.png\n"
+
+
+@pytest.mark.parametrize("channels", [2, 4])
+def test_two_and_four_channel_pngs_keep_their_values(tmp_path, rng, channels):
+    """A PNG's last channel is alpha to OpenImageIO; data maps must not be (un)premultiplied by it."""
+    px = rng.random((5, 6, channels)).astype(np.float32)
+    px[0, 0, -1] = 0.0  # zero "alpha" must not wipe the other channels
+    write_image(tmp_path / "d.png", px, depth="8")
+    back = read_image(tmp_path / "d.png").pixels
+    assert np.abs(back - px).max() <= 0.5 / 255 + 1e-7

@@ -91,14 +91,17 @@ def _error_text(obj=None) -> str:
 def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Image:
     """Read ``path`` (anything OpenImageIO reads: PNG, TIFF, EXR, HDR, TGA, JPEG, ...).
 
-    Raises :class:`ImageIOError` naming the file for a missing, empty, truncated or unreadable file, and
+    Values are read as stored: a PNG's second or fourth channel is never treated as alpha to
+    premultiply by (data maps use them for data). Raises :class:`ImageIOError` naming the file for a missing, empty, truncated or unreadable file, and
     for one whose header declares more than ``max_pixels`` pixels (checked before any allocation).
     """
     path = check_readable_file(path, "image")
     if path.stat().st_size == 0:
         raise ImageIOError(f"{path}: empty file (0 bytes)")
     oiio = _oiio()
-    inp = oiio.ImageInput.open(str(path))
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
+    inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
         raise ImageIOError(f"{path}: cannot read image: {_error_text()}")
     try:
@@ -255,6 +258,8 @@ def write_image(
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
     spec.channelnames = channel_names or default_channel_names(c)
     spec.attribute("DateTime", "")  # no time stamp: same inputs, same bytes (§1)
+    if c in (2, 4):
+        spec.attribute("oiio:UnassociatedAlpha", 1)  # store values as given, never (un)premultiplied
     spec.attribute("oiio:ColorSpace", {"data": "raw", "srgb": "srgb_rec709_scene", "linear": "lin_rec709_scene"}[colorspace])
     if fmt == "exr":
         spec.attribute("compression", compression)
