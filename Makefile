@@ -31,7 +31,6 @@ gl-deps:
 	fi
 
 demo: $(STAMP)
-	$(PY) samples/make_samples.py
 	$(MAKE) --no-print-directory -C samples BAKEKIT=$(abspath $(BAKEKIT)) OUT=$(abspath out) demo
 
 test: $(TEST_STAMP) gl-deps
