@@ -1,0 +1,559 @@
+"""A CPU renderer of what an OpenGL consumer shows: DOT3 bump mapping and reflection mapping.
+
+Visibility is ray casting through Embree (``embreex``), one ray through the centre of every pixel; the
+barycentric coordinates of the hit are recomputed in float64 from the ray and the triangle, which is
+exactly GL's perspective-correct interpolation at the pixel centre. No Python loop runs per pixel.
+
+Camera (GL's ``gluLookAt`` and ``gluPerspective``): ``eye``, ``target``, ``up``, vertical field of view
+``fov`` in degrees, ``width x height`` pixels. Pixel (column i, row j) of the output, row 0 the top row as
+an image viewer shows it, is the ray through normalised device coordinates
+``x = (i + 0.5) / W * 2 - 1``, ``y = 1 - (j + 0.5) / H * 2``. GL's framebuffer has row 0 at the bottom;
+the GL consumer in ``samples/`` flips on read-back.
+
+Textures follow CONVENTIONS.md §1: UVs have v up; GL uploads the file's bottom row first, so t = v and
+texel (row r, column c) has its centre at ``u = (c + .5)/W``, ``v = 1 - (r + .5)/H``. Filters
+(:data:`FILTERS`): ``nearest`` (texel ``floor(u W), floor(v H)``) and ``linear`` (bilinear between the four
+nearest texel centres), both with ``GL_REPEAT`` wrapping and no mipmaps, as the consumer is set up.
+
+Shading (:data:`SHADINGS`): ``dot3`` (the seed's texture stages or its Cg program, :mod:`bakekit.lightvec`),
+``envmap`` (a mirror: ``r = u - 2 (n.u) n``, CONVENTIONS.md §5, looked up in a cube map) and ``normals``
+(the interpolated normal encoded ``0.5 n + 0.5``, for checking geometry).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import lightvec
+from .encode import normalise_vectors
+from .errors import InputError, MeshError, OptionError
+
+FILTERS = ("nearest", "linear")
+SHADINGS = ("dot3", "envmap", "normals")
+LIGHT_VECTOR_MODES = ("vertex", "pixel")
+ENVMAP_SPACES = ("world", "eye")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Camera
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera as ``gluLookAt(eye, target, up)`` with ``gluPerspective(fov, W/H, near, far)``."""
+
+    eye: tuple[float, float, float] = (0.0, 0.0, 5.0)
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 45.0
+    width: int = 512
+    height: int = 512
+
+    def __post_init__(self):
+        if not (0.0 < self.fov < 180.0):
+            raise OptionError(f"field of view must be between 0 and 180 degrees, not {self.fov}", "--fov")
+        if self.width < 1 or self.height < 1:
+            raise OptionError(f"image size must be positive, not {self.width}x{self.height}", "--size")
+        forward = np.subtract(self.target, self.eye, dtype=np.float64)
+        if not np.linalg.norm(forward) > 0:
+            raise OptionError("eye and target are the same point", "--target")
+        if np.linalg.norm(np.cross(forward, np.asarray(self.up, dtype=np.float64))) <= 1e-12 * np.linalg.norm(forward):
+            raise OptionError("the up vector is parallel to the viewing direction", "--up")
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eye-space axes in world coordinates: ``right (x), up (y), back (z)`` (GL's eye looks down -z)."""
+        forward = normalise_vectors(np.subtract(self.target, self.eye, dtype=np.float64))
+        right = normalise_vectors(np.cross(forward, np.asarray(self.up, dtype=np.float64)))
+        up = np.cross(right, forward)
+        return right, up, -forward
+
+    def view_matrix(self) -> np.ndarray:
+        """``gluLookAt`` as a ``(4, 4) float64`` matrix (world to eye; column vectors)."""
+        right, up, back = self.basis()
+        rot = np.stack([right, up, back])
+        m = np.eye(4)
+        m[:3, :3] = rot
+        m[:3, 3] = -rot @ np.asarray(self.eye, dtype=np.float64)
+        return m
+
+    def projection_matrix(self, near: float, far: float) -> np.ndarray:
+        """``gluPerspective(fov, W/H, near, far)`` as a ``(4, 4) float64`` matrix."""
+        f = 1.0 / np.tan(np.radians(self.fov) / 2.0)
+        aspect = self.width / self.height
+        m = np.zeros((4, 4))
+        m[0, 0] = f / aspect
+        m[1, 1] = f
+        m[2, 2] = (far + near) / (near - far)
+        m[2, 3] = 2.0 * far * near / (near - far)
+        m[3, 2] = -1.0
+        return m
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unit ray directions through every pixel centre, ``(H * W, 3) float64``, row 0 (top) first.
+
+        Returns ``(origin (3,), directions)``; every ray starts at the eye.
+        """
+        right, up, back = self.basis()
+        tan_half = np.tan(np.radians(self.fov) / 2.0)
+        aspect = self.width / self.height
+        x = ((np.arange(self.width) + 0.5) / self.width * 2.0 - 1.0) * tan_half * aspect
+        y = (1.0 - (np.arange(self.height) + 0.5) / self.height * 2.0) * tan_half
+        d = (x[None, :, None] * right + y[:, None, None] * up - back).reshape(-1, 3)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return np.asarray(self.eye, dtype=np.float64), d
+
+
+# ---------------------------------------------------------------------------------------------------
+# Ray casting
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Hits:
+    """First hits of a batch of rays: ``face (N,) int64`` (-1 for a miss), ``bary (N, 3) float64``
+    (weights of the face's corners 0, 1, 2), ``distance (N,) float64`` (inf for a miss)."""
+
+    face: np.ndarray
+    bary: np.ndarray
+    distance: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.face >= 0
+
+
+class RayCaster:
+    """Embree's first-hit queries over a triangle mesh ``positions (V, 3)``, ``faces (F, 3)``.
+
+    Geometry is shifted to its bounding-box centre before it goes to Embree in float32, which keeps
+    precision for meshes far from the origin; hits are refined in float64 (Moller-Trumbore), so the
+    barycentric coordinates are those of the exact ray-triangle intersection.
+    """
+
+    def __init__(self, positions: np.ndarray, faces: np.ndarray):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self.positions = np.asarray(positions, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        if len(self.faces) == 0:
+            raise MeshError("mesh has no faces")
+        self.centre = 0.5 * (self.positions.min(axis=0) + self.positions.max(axis=0))
+        self.scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(
+            self.scene,
+            np.ascontiguousarray(self.positions - self.centre, dtype=np.float32),
+            np.ascontiguousarray(self.faces, dtype=np.int32),
+        )
+
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray, chunk: int = 1 << 18) -> Hits:
+        """First hit of every ray ``origins (N, 3)`` (or one ``(3,)``) along ``directions (N, 3)``."""
+        directions = np.asarray(directions, dtype=np.float64)
+        origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
+        n = len(directions)
+        face = np.full(n, -1, dtype=np.int64)
+        for start in range(0, n, chunk):
+            stop = min(n, start + chunk)
+            o = np.ascontiguousarray(origins[start:stop] - self.centre, dtype=np.float32)
+            d = np.ascontiguousarray(directions[start:stop], dtype=np.float32)
+            face[start:stop] = self.scene.run(o, d)
+        bary = np.zeros((n, 3))
+        distance = np.full(n, np.inf)
+        hit = np.nonzero(face >= 0)[0]
+        if len(hit):
+            b, t = _refine(self.positions, self.faces[face[hit]], origins[hit], directions[hit])
+            bary[hit] = b
+            distance[hit] = t
+        return Hits(face, bary, distance)
+
+
+def _refine(positions, tri, origins, directions):
+    """Moller-Trumbore in float64 for known hits: barycentrics ``(K, 3)`` and distances ``(K,)``.
+
+    A degenerate (zero-area) triangle Embree reported gets weights (1/3, 1/3, 1/3); weights are clipped to
+    the triangle so a hit on an edge never extrapolates.
+    """
+    a = positions[tri[:, 0]]
+    e1 = positions[tri[:, 1]] - a
+    e2 = positions[tri[:, 2]] - a
+    pvec = np.cross(directions, e2)
+    det = np.sum(e1 * pvec, axis=1)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = origins - a
+    u = np.sum(tvec * pvec, axis=1) * inv
+    qvec = np.cross(tvec, e1)
+    v = np.sum(directions * qvec, axis=1) * inv
+    t = np.sum(e2 * qvec, axis=1) * inv
+    u = np.where(ok, u, 1.0 / 3.0)
+    v = np.where(ok, v, 1.0 / 3.0)
+    b = np.stack([1.0 - u - v, u, v], axis=1)
+    np.clip(b, 0.0, 1.0, out=b)
+    b /= b.sum(axis=1, keepdims=True)
+    return b, t
+
+
+def interpolate(attribute: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation of a per-vertex ``attribute (V, K)`` at hits ``face (N,)``, ``bary (N, 3)``."""
+    corners = faces[face]  # (N, 3)
+    attr = np.asarray(attribute)
+    return (
+        attr[corners[:, 0]] * bary[:, 0:1] + attr[corners[:, 1]] * bary[:, 1:2] + attr[corners[:, 2]] * bary[:, 2:3]
+    )
+
+
+# ---------------------------------------------------------------------------------------------------
+# Textures as GL samples them
+# ---------------------------------------------------------------------------------------------------
+
+
+def is_unorm8(image: np.ndarray) -> bool:
+    """Whether every value of ``image`` is ``k / 255`` (an 8-bit texture as read from a PNG)."""
+    img = np.asarray(image, dtype=np.float32)
+    scaled = img * np.float32(255.0)
+    return bool(np.all(np.abs(scaled - np.round(scaled)) < 1e-3))
+
+
+def sample_texture(image: np.ndarray, uv: np.ndarray, filter: str = "linear", unorm8: bool | None = None) -> np.ndarray:
+    """Sample ``image (H, W, C)`` (row 0 the file's top row) at ``uv (N, 2)`` as GL does, ``(N, C) float32``.
+
+    The file is uploaded bottom row first (CONVENTIONS.md §1), wrap ``GL_REPEAT``, no mipmaps.
+    ``nearest``: texel ``(floor(u W), floor(v H))``; ``linear``: weights from ``u W - 0.5``, ``v H - 0.5``.
+
+    ``unorm8`` (default: detected, see :func:`is_unorm8`): filter an 8-bit texture the way GPUs and Mesa's
+    llvmpipe do, with weights rounded to 8 bits (``w = round(256 f)``) and each lerp done in integers,
+    ``v0 + (((v1 - v0) w + 128) >> 8)``, so the result is again ``k / 255``. Measured against llvmpipe this is
+    bit-exact; plain float bilinear differs by 1/255 on about half the pixels. Non-finite UVs sample
+    texel (0, 0) of the upload.
+    """
+    if filter not in FILTERS:
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    h, w = img.shape[:2]
+    uploaded = img[::-1]  # row k of `uploaded` is t-row k: the file's bottom row is t = 0
+    uv = np.nan_to_num(np.asarray(uv, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    x = uv[:, 0] * w
+    y = uv[:, 1] * h
+    if filter == "nearest":
+        i = np.mod(np.floor(x).astype(np.int64), w)
+        j = np.mod(np.floor(y).astype(np.int64), h)
+        return uploaded[j, i]
+    x -= 0.5
+    y -= 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    i0 = np.mod(x0.astype(np.int64), w)
+    j0 = np.mod(y0.astype(np.int64), h)
+    i1 = np.mod(i0 + 1, w)
+    j1 = np.mod(j0 + 1, h)
+    if unorm8 is None:
+        unorm8 = is_unorm8(img)
+    if unorm8:
+        q = np.round(uploaded * 255.0).astype(np.int32)
+        a = np.round((x - x0) * 256.0).astype(np.int32)[:, None]
+        b = np.round((y - y0) * 256.0).astype(np.int32)[:, None]
+
+        def lerp(v0, v1, weight):
+            return v0 + (((v1 - v0) * weight + 128) >> 8)
+
+        top = lerp(q[j0, i0], q[j0, i1], a)
+        bottom = lerp(q[j1, i0], q[j1, i1], a)
+        return (lerp(top, bottom, b).astype(np.float32) / np.float32(255.0))
+    a = (x - x0).astype(np.float32)[:, None]
+    b = (y - y0).astype(np.float32)[:, None]
+    top = uploaded[j0, i0] * (1 - a) + uploaded[j0, i1] * a
+    bottom = uploaded[j1, i0] * (1 - a) + uploaded[j1, i1] * a
+    return top * (1 - b) + bottom * b
+
+
+# ---------------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Render:
+    """A rendered picture: ``image (H, W, 3) float32`` in [0, 1] (row 0 top), ``coverage (H, W) bool``
+    (pixels a surface covers), ``stats`` (counts of the singular places met)."""
+
+    image: np.ndarray
+    coverage: np.ndarray
+    stats: dict
+
+
+def _get(mesh, name):
+    if isinstance(mesh, dict):
+        return mesh.get(name)
+    return getattr(mesh, name, None)
+
+
+def render(
+    mesh,
+    camera: Camera,
+    *,
+    shading: str = "dot3",
+    normal_map: np.ndarray | None = None,
+    color_map: np.ndarray | None = None,
+    light=None,
+    directional: bool = False,
+    light_vectors: str = "vertex",
+    texenv: str = "modulate",
+    program: str = "fixed",
+    ambient=(0.0, 0.0, 0.0),
+    filter: str = "linear",
+    background=(0.0, 0.0, 0.0),
+    envmap=None,
+    envmap_space: str = "world",
+    envmap_filter: str = "bilinear",
+    raycaster: RayCaster | None = None,
+) -> Render:
+    """Render ``mesh`` (a dict or object with ``positions (V,3)``, ``faces (F,3)`` and optionally ``normals``,
+    ``uvs (V,2)`` v-up, ``tangents (V,4)``, ``colors (V,3|4)``) as the GL consumer shows it.
+
+    ``dot3``: the normal-map texel (or the flat normal (0.5, 0.5, 1) without one) and the light colour go
+    through the seed's stages (``program="fixed"``: clamped DOT3 then ``texenv``, then ``+ ambient``) or its
+    Cg program (``program="cg"``). The light colour is, per vertex, ``0.5 L_ts + 0.5`` computed from
+    ``light`` or, without ``light``, the mesh's vertex colours (a baked file), interpolated linearly and not
+    renormalised, as fixed-function GL does; ``light_vectors="pixel"`` computes the exact unit L_ts at each
+    pixel instead. ``color_map`` defaults to white. ``envmap``: six cube faces ``(6, N, N, C)`` for
+    ``shading="envmap"``; the reflected direction is taken in world space, or in eye space as
+    ``GL_REFLECTION_MAP`` does with an identity texture matrix (``envmap_space="eye"``).
+    """
+    if shading not in SHADINGS:
+        raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "--shading")
+    if light_vectors not in LIGHT_VECTOR_MODES:
+        raise OptionError(f"unknown light-vector mode {light_vectors!r}; valid: {', '.join(LIGHT_VECTOR_MODES)}",
+                          "--light-vectors")
+    if program not in lightvec.PROGRAMS:
+        raise OptionError(f"unknown program {program!r}; valid: {', '.join(lightvec.PROGRAMS)}", "--program")
+    if texenv not in lightvec.TEXENV_MODES:
+        raise OptionError(f"unknown texture environment {texenv!r}; valid: {', '.join(lightvec.TEXENV_MODES)}",
+                          "--texenv")
+    if envmap_space not in ENVMAP_SPACES:
+        raise OptionError(f"unknown environment space {envmap_space!r}; valid: {', '.join(ENVMAP_SPACES)}",
+                          "--envmap-space")
+    if filter not in FILTERS:
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+
+    positions = np.asarray(_get(mesh, "positions"), dtype=np.float64)
+    faces = np.asarray(_get(mesh, "faces"), dtype=np.int64)
+    normals = _get(mesh, "normals")
+    uvs = _get(mesh, "uvs")
+    tangents = _get(mesh, "tangents")
+    colors = _get(mesh, "colors")
+    if normals is None:
+        normals = lightvec.vertex_normals_from_faces(positions, faces)
+    normals = np.asarray(normals, dtype=np.float64)
+    stats: dict = {}
+
+    needs_uv = shading == "dot3" and (normal_map is not None or color_map is not None)
+    if needs_uv and uvs is None:
+        raise MeshError("mesh has no UVs, so --normal-map and --color cannot be applied")
+
+    caster = raycaster or RayCaster(positions, faces)
+    eye, directions = camera.rays()
+    hits = caster.first_hits(eye, directions)
+    hit = np.nonzero(hits.hit)[0]
+    face, bary = hits.face[hit], hits.bary[hit]
+    stats["covered_pixels"] = int(len(hit))
+
+    out = np.empty((camera.height * camera.width, 3), dtype=np.float32)
+    out[:] = np.asarray(background, dtype=np.float32)
+    if len(hit):
+        if shading == "dot3":
+            out[hit] = _shade_dot3(
+                positions, faces, normals, uvs, tangents, colors, face, bary, stats,
+                normal_map=normal_map, color_map=color_map, light=light, directional=directional,
+                light_vectors=light_vectors, texenv_mode=texenv, program=program, ambient=ambient, filter=filter,
+            )
+        elif shading == "normals":
+            n = normalise_vectors(interpolate(normals, faces, face, bary))
+            out[hit] = (0.5 * n + 0.5).astype(np.float32)
+        else:
+            if envmap is None:
+                raise OptionError("shading envmap needs a cube map", "--envmap")
+            n = normalise_vectors(interpolate(normals, faces, face, bary), fallback=(0.0, 0.0, 1.0))
+            u = directions[hit]  # unit, from the eye towards the point
+            from .conventions import reflect
+
+            r = reflect(u, n)
+            if envmap_space == "eye":
+                right, up, back = camera.basis()
+                r = r @ np.stack([right, up, back]).T
+            out[hit] = _sample_envmap(envmap, r, envmap_filter)[:, :3]
+    image = out.reshape(camera.height, camera.width, 3)
+    coverage = hits.hit.reshape(camera.height, camera.width)
+    return Render(image, coverage, stats)
+
+
+def _sample_envmap(envmap, directions, envmap_filter):
+    from .cubemap import sample_cube
+
+    values = np.asarray(sample_cube(envmap, directions, filter=envmap_filter), dtype=np.float32)
+    if values.ndim == 1:
+        values = values[:, None]
+    if values.shape[1] < 3:
+        values = np.repeat(values[:, :1], 3, axis=1)
+    return np.clip(values, 0.0, 1.0)
+
+
+def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, stats, *, normal_map, color_map,
+                light, directional, light_vectors, texenv_mode, program, ambient, filter):
+    k = len(face)
+    uv = interpolate(np.asarray(uvs, dtype=np.float64), faces, face, bary) if uvs is not None else None
+    if normal_map is not None:
+        n_texel = sample_texture(normal_map, uv, filter)[:, :3]
+    else:
+        n_texel = np.broadcast_to(np.array([0.5, 0.5, 1.0], dtype=np.float32), (k, 3))
+    if color_map is not None:
+        colour = sample_texture(color_map, uv, filter)
+        if colour.shape[1] == 1:
+            colour = np.repeat(colour, 3, axis=1)
+        colour = colour[:, :3]
+    else:
+        colour = np.ones((k, 3), dtype=np.float32)
+
+    if light_vectors == "pixel":
+        if light is None:
+            raise OptionError("per-pixel light vectors need --light", "--light-vectors")
+        p = interpolate(positions, faces, face, bary)
+        n = interpolate(normals, faces, face, bary)
+        t = interpolate(np.asarray(tangents, dtype=np.float64), faces, face, bary) if tangents is not None else None
+        if t is not None:
+            # w is per vertex; interpolation between mirrored corners is meaningless, so take its sign
+            t[:, 3] = np.where(t[:, 3] < 0, -1.0, 1.0)
+        L_ts, lstats = lightvec.tangent_light_vectors(p, n, t, light, directional)
+        light_colour = lightvec.encode_light_vectors(L_ts)
+    else:
+        if light is not None:
+            L_ts, lstats = lightvec.tangent_light_vectors(positions, normals, tangents, light, directional, faces)
+            vertex_colour = lightvec.encode_light_vectors(L_ts)
+        elif colors is not None:
+            vertex_colour = np.asarray(colors, dtype=np.float32)[:, :3]
+            lstats = {}
+        else:
+            raise OptionError("give --light, or a mesh whose vertex colours carry baked light vectors", "--light")
+        light_colour = interpolate(vertex_colour.astype(np.float64), faces, face, bary).astype(np.float32)
+    stats.update({f"light_{key}": value for key, value in lstats.items() if key != "vertices"})
+
+    if program == "cg":
+        return lightvec.cg_program(n_texel, light_colour, colour, ambient)
+    return lightvec.fixed_function_dot3(n_texel, light_colour, colour, texenv_mode, ambient)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The file-to-file preview
+# ---------------------------------------------------------------------------------------------------
+
+
+def framing_camera(positions: np.ndarray, fov: float, width: int, height: int, eye=None, target=None, up=None) -> Camera:
+    """A camera that shows the whole mesh: ``target`` its bounding-box centre, ``eye`` up, right and in front
+    (+z) of it at a distance where the bounding sphere fits the field of view. Given values are kept."""
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-9)
+    if target is None:
+        target = tuple(centre)
+    if eye is None:
+        half = np.radians(fov) / 2.0 * min(1.0, width / height)
+        direction = np.array([0.35, 0.45, 1.0]) / np.linalg.norm([0.35, 0.45, 1.0])
+        eye = tuple(np.asarray(target) + direction * 0.8 * radius / np.sin(half))
+    return Camera(eye=tuple(map(float, eye)), target=tuple(map(float, target)),
+                  up=tuple(map(float, up or (0.0, 1.0, 0.0))), fov=float(fov), width=int(width), height=int(height))
+
+
+def bake_preview(
+    source,
+    output,
+    *,
+    eye=None,
+    target=None,
+    up=None,
+    fov: float = 40.0,
+    size: tuple[int, int] = (512, 512),
+    shading: str | None = None,
+    normal_map=None,
+    color=None,
+    light=None,
+    directional: bool = False,
+    light_vectors: str = "vertex",
+    texenv: str = "modulate",
+    program: str = "fixed",
+    ambient=(0.0, 0.0, 0.0),
+    filter: str = "linear",
+    background=(0.0, 0.0, 0.0),
+    envmap=None,
+    envmap_space: str = "world",
+    envmap_filter: str = "bilinear",
+    segments: tuple[int, int] | None = None,
+    alpha: bool = False,
+    max_pixels: int | None = None,
+    progress=None,
+):
+    """``bakekit preview``: render ``source`` (a mesh file or a built-in surface) to the PNG ``output``.
+
+    ``shading`` defaults to ``envmap`` when ``envmap`` (a cube map file, read by
+    :func:`bakekit.cubemap.read_cube`) is given and ``dot3`` otherwise. Images are read with
+    :func:`bakekit.io.images.read_image`. ``alpha`` adds a fourth channel, 1 where a surface covers the
+    pixel and 0 elsewhere. See :func:`render` for the rest. Returns a ``BakeSummary``.
+    """
+    from pathlib import Path
+
+    from .io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, write_image
+    from .io.paths import check_outputs
+    from .progress import report
+    from .summary import BakeSummary
+
+    summary = BakeSummary("preview")
+    max_pixels = max_pixels or DEFAULT_MAX_PIXELS
+    if shading is None:
+        shading = "envmap" if envmap is not None else "dot3"
+    if shading == "envmap" and envmap is None:
+        raise OptionError("shading envmap needs a cube map", "--envmap")
+    source_is_file = str(source) != lightvec.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
+    inputs = [p for p in (source if source_is_file else None, normal_map, color, envmap) if p is not None]
+    check_outputs([output], inputs)
+    _, depth, compression = resolve_output_format(output, None, None)
+    summary.choices.update({"shading": shading, "filter": filter})
+
+    with summary.timer("read"):
+        mesh = lightvec.load_source(source, segments)
+        normal_pixels = read_image(normal_map, max_pixels=max_pixels).pixels if normal_map is not None else None
+        color_pixels = read_image(color, max_pixels=max_pixels).pixels if color is not None else None
+        envmap_faces = None
+        if envmap is not None:
+            from .cubemap import read_cube
+
+            envmap_faces = read_cube(envmap)
+    for p in inputs:
+        summary.add_input(p)
+    if shading == "dot3":
+        summary.choices.update({"program": program, "texenv": texenv, "light_vectors": light_vectors,
+                                "light": "from the mesh's vertex colours" if light is None else tuple(light)})
+        if light is not None and (mesh.tangents is None or mesh.normals is None):
+            with summary.timer("compute"):
+                mesh = lightvec.with_tangent_frame(mesh, summary)
+    report(progress, 0.2)
+    width, height = size
+    camera = framing_camera(mesh.positions, fov, width, height, eye, target, up)
+    summary.choices["camera"] = {"eye": camera.eye, "target": camera.target, "up": camera.up, "fov": camera.fov}
+    with summary.timer("compute"):
+        result = render(
+            mesh, camera, shading=shading, normal_map=normal_pixels, color_map=color_pixels, light=light,
+            directional=directional, light_vectors=light_vectors, texenv=texenv, program=program, ambient=ambient,
+            filter=filter, background=background, envmap=envmap_faces, envmap_space=envmap_space,
+            envmap_filter=envmap_filter,
+        )
+    summary.stats.update(result.stats)
+    report(progress, 0.8)
+    pixels = result.image
+    if alpha:
+        pixels = np.concatenate([pixels, result.coverage[..., None].astype(np.float32)], axis=2)
+    with summary.timer("write"):
+        summary.outputs.append(write_image(output, pixels, depth=depth, compression=compression, colorspace="srgb"))
+    report(progress, 1.0)
+    return summary

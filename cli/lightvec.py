@@ -1,0 +1,39 @@
+"""``bakekit lightvec SOURCE --light X,Y,Z -o OUT``: a thin front on :func:`bakekit.lightvec.bake_lightvec`."""
+from __future__ import annotations
+
+import click
+
+from .options import SIZE, VEC3, BakeCommand, depth_options, output_option, report_options
+
+
+@click.command(
+    cls=BakeCommand,
+    epilog="""Examples:
+  bakekit lightvec teapot --light 4,6,5 -o teapot_lv.glb
+  bakekit lightvec quad.glb --light 0,0,1 -o q.ply --texture q.png --size 256""",
+)
+@click.argument("source")
+@click.option("--light", type=VEC3, required=True,
+              help="The light's position in the mesh's object space (with --directional: the direction towards it).")
+@click.option("--directional", is_flag=True, help="A light at infinity: --light is the direction towards it.")
+@output_option
+@click.option("--texture", type=click.Path(dir_okay=False), default=None,
+              help="Also bake the light vectors per texel, in UV space, to this image (PNG, EXR, TIFF).")
+@click.option("--size", type=SIZE, default="256", show_default=True, help="Size N or WxH of the --texture image.")
+@click.option("--segments", type=SIZE, default=None,
+              help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
+@depth_options
+@report_options
+def command(source, light, directional, output, texture, size, segments, depth, compression, report):
+    """Bake tangent-space light vectors 0.5 L + 0.5 per vertex into the vertex colours of a GLB or PLY.
+
+    SOURCE is a mesh file (GLB, glTF, PLY, OBJ, ...) or a built-in surface (teapot, and the surfaces of
+    'bakekit bump'). The output carries the tangents the vectors were computed in (the file's own, else
+    MikkTSpace). Per-vertex vectors interpolated across a large triangle near a point light shorten and
+    turn; --texture bakes exact per-texel vectors for a per-pixel consumer.
+    """
+    from bakekit.lightvec import bake_lightvec
+
+    summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
+                            depth=depth, compression=compression, segments=segments, progress=report.progress)
+    report.finish(summary)

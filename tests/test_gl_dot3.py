@@ -1,0 +1,155 @@
+"""Real OpenGL as the consumer: bakekit's files drawn by samples/gl_dot3_consumer.py on Mesa llvmpipe.
+
+Each scene is baked with the real commands (``bakekit normal`` for the bricks, ``bakekit lightvec`` for the
+light vectors), drawn by the GLSL consumer from the files alone, and rendered by ``bakekit preview`` from
+the same files. Over the pixels both cover, the two agree to 1/255 on at least 99.9 % of the pixels (the
+rest are texel-boundary and depth ties). Negative controls make the three classic mistakes in the upload
+(a flipped green channel, a transposed map, the file's top row uploaded first) and assert each is seen.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "samples"))
+
+import gl_dot3_consumer as consumer  # noqa: E402
+
+pytestmark = pytest.mark.gl
+
+SIZE = 160
+QUAD_VIEW = dict(eye=(0.9, -1.4, 2.2), target=(0.0, 0.0, 0.0), fov=50.0)
+TEAPOT_VIEW = dict(eye=(3.5, 3.0, 7.0), target=(0.2, 0.0, 0.0), fov=42.0)
+
+
+def _cli(*args):
+    from bakekit_cli.main import cli
+
+    result = CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, (args, result.stdout, result.stderr)
+    return result
+
+
+def _quad_mesh():
+    """A tilted 2 x 2 grid quad in the z = 0 plane, UVs repeating twice (tests GL_REPEAT), analytic tangents."""
+    from bakekit.io.meshes import MeshData
+
+    g = np.linspace(-1.0, 1.0, 3)
+    x, y = np.meshgrid(g, g, indexing="xy")
+    positions = np.column_stack([x.ravel(), y.ravel(), np.zeros(9)])
+    uvs = np.column_stack([(x.ravel() + 1.0), (y.ravel() + 1.0)])  # 0..2: two repeats
+    faces = []
+    for r in range(2):
+        for c in range(2):
+            a = r * 3 + c
+            faces += [[a, a + 1, a + 4], [a, a + 4, a + 3]]
+    normals = np.tile([0.0, 0.0, 1.0], (9, 1))
+    tangents = np.tile([1.0, 0.0, 0.0, 1.0], (9, 1))
+    return MeshData(positions=positions, faces=np.array(faces), normals=normals, uvs=uvs, tangents=tangents)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Bricks (height, colour, normal map from `bakekit normal`) and light-vector meshes from `bakekit lightvec`."""
+    from bakekit.io.meshes import write_mesh
+
+    import make_bricks
+
+    d = tmp_path_factory.mktemp("gl_dot3")
+    assert make_bricks.main([str(d), "--size", "64"]) == 0
+    _cli("normal", d / "bricks_height.png", "-o", d / "bricks_normal.png", "--strength", "4", "--edges", "wrap")
+    write_mesh(d / "quad.glb", _quad_mesh())
+    _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.glb")
+    _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.ply")
+    _cli("lightvec", "teapot", "--segments", "6", "--light", "4,6,5", "-o", d / "teapot_lv.glb")
+    return d
+
+
+def _preview(d, mesh, view, *extra):
+    out = d / f"preview_{abs(hash((str(mesh), extra)))}.png"
+    _cli("preview", mesh, "-o", out, "--size", SIZE, "--alpha", "--eye", ",".join(map(str, view["eye"])),
+         "--target", ",".join(map(str, view["target"])), "--fov", view["fov"], *extra)
+    from PIL import Image
+
+    with Image.open(out) as im:
+        rgba = np.asarray(im.convert("RGBA"))
+    return rgba[..., :3], rgba[..., 3] > 127
+
+
+def _gl(ctx, d, mesh, view, normal_map="bricks_normal.png", color="bricks_color.png", **options):
+    nm = consumer.read_png(d / normal_map) if isinstance(normal_map, str) else normal_map
+    cm = consumer.read_png(d / color) if isinstance(color, str) else color
+    return consumer.render(ctx, consumer.read_mesh(d / mesh), nm, cm, size=(SIZE, SIZE), **view, **options)
+
+
+def _agreement(a, a_cov, b, b_cov):
+    """Fraction of the commonly covered pixels within 1/255 in every channel, and how many there are."""
+    both = a_cov & b_cov
+    diff = np.abs(a.astype(np.int32) - b.astype(np.int32)).max(axis=2)[both]
+    return float(np.mean(diff <= 1)), int(both.sum())
+
+
+CASES = [
+    # (mesh, view, preview options, consumer options)
+    ("quad_lv.glb", QUAD_VIEW, ("--filter", "nearest"), dict(filter="nearest")),
+    ("quad_lv.glb", QUAD_VIEW, ("--filter", "linear"), dict(filter="linear")),
+    ("quad_lv.ply", QUAD_VIEW, ("--filter", "linear"), dict(filter="linear")),
+    ("quad_lv.glb", QUAD_VIEW, ("--texenv", "decal"), dict(filter="linear", texenv="decal")),
+    ("quad_lv.glb", QUAD_VIEW, ("--program", "cg", "--ambient", "0.1,0.05,0.0"),
+     dict(filter="linear", program="cg", ambient=(0.1, 0.05, 0.0))),
+    ("quad_lv.glb", QUAD_VIEW, ("--light", "0.4,0.3,0.7", "--light-vectors", "pixel"),
+     dict(filter="linear", per_pixel_light=True, light=(0.4, 0.3, 0.7))),
+    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "nearest"), dict(filter="nearest")),
+    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "linear", "--program", "cg"), dict(filter="linear", program="cg")),
+]
+
+
+@pytest.mark.parametrize("mesh, view, preview_options, gl_options", CASES,
+                         ids=["quad-nearest", "quad-linear", "quad-ply", "quad-decal", "quad-cg", "quad-per-pixel",
+                              "teapot-nearest", "teapot-cg"])
+def test_preview_matches_opengl(gl_context, files, mesh, view, preview_options, gl_options):
+    cpu, cpu_cov = _preview(files, files / mesh, view, "--normal-map", files / "bricks_normal.png",
+                            "--color", files / "bricks_color.png", *preview_options)
+    gl, gl_cov = _gl(gl_context, files, mesh, view, **gl_options)
+    fraction, count = _agreement(cpu, cpu_cov, gl, gl_cov)
+    assert count > 0.15 * SIZE * SIZE  # the scene fills a good part of the frame
+    # coverage agrees except along silhouettes (GL's edge rules against the float64 ray)
+    assert np.mean(cpu_cov != gl_cov) < 0.01
+    assert fraction >= 0.999, fraction
+
+
+@pytest.fixture(scope="module")
+def reference(files):
+    """The preview of the quad with bricks, linear filtering: what a correct upload must show."""
+    return _preview(files, files / "quad_lv.glb", QUAD_VIEW, "--normal-map", files / "bricks_normal.png",
+                    "--color", files / "bricks_color.png", "--filter", "linear")
+
+
+def _assert_caught(reference, gl_result):
+    fraction, _ = _agreement(*reference, *gl_result)
+    assert fraction < 0.6, fraction  # a correct upload gives >= 0.999
+
+
+def test_control_flipped_green_is_caught(gl_context, files, reference):
+    nm = consumer.read_png(files / "bricks_normal.png").copy()
+    nm[..., 1] = 255 - nm[..., 1]  # DirectX's Y- normal map fed to an OpenGL consumer
+    _assert_caught(reference, _gl(gl_context, files, "quad_lv.glb", QUAD_VIEW, normal_map=nm, filter="linear"))
+
+
+def test_control_transposed_map_is_caught(gl_context, files, reference):
+    nm = np.ascontiguousarray(consumer.read_png(files / "bricks_normal.png").transpose(1, 0, 2))
+    _assert_caught(reference, _gl(gl_context, files, "quad_lv.glb", QUAD_VIEW, normal_map=nm, filter="linear"))
+
+
+def test_control_v_flip_in_upload_is_caught(gl_context, files, reference):
+    _assert_caught(reference, _gl(gl_context, files, "quad_lv.glb", QUAD_VIEW, filter="linear", flip_upload=False))
+
+
+def test_control_correct_upload_passes_the_same_check(gl_context, files, reference):
+    fraction, _ = _agreement(*reference, *_gl(gl_context, files, "quad_lv.glb", QUAD_VIEW, filter="linear"))
+    assert fraction >= 0.999
