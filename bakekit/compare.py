@@ -1,0 +1,875 @@
+"""Compare two normal maps, two images or two cube-map folders: the figures a CI regression check needs.
+
+Normal maps (CONVENTIONS.md §2) are decoded per their encoding: integer files (8/16-bit) and half/float
+files hold ``0.5 n + 0.5``; ``signed`` float files hold n as it is; two-channel (``rg``) maps get z rebuilt
+as ``sqrt(max(0, 1 - x^2 - y^2))``; a ``y_down`` (DirectX) map has y negated back. The per-texel figure
+is the angle between the two decoded vectors, ``atan2(|a x b|, a . b)`` in degrees: it needs no
+normalisation (it is the angle a consumer sees after ``normalize``) and it is accurate for tiny angles.
+Where one vector is zero or not finite the angle is defined as 180° (and counted), where both are, 0°:
+never NaN.
+
+Images (colour or HDR) give the largest absolute difference, the RMSE over every channel, the PSNR
+``20 log10(peak / RMSE)`` (peak 1 for integer files, whose values read as [0, 1], and ``max |A|`` for
+float files) and the relative error ``sqrt(sum (a - b)^2 / sum a^2)``, A being the reference.
+
+Cube maps are two folders of six faces (``posx negx posy negy posz negz`` plus an extension, or the files
+named in a ``cubemap.json`` manifest), compared face by face in the order of CONVENTIONS.md §4.
+
+The library never prints: :func:`compare_paths` returns a :class:`~bakekit.summary.BakeSummary` whose
+``stats`` hold the figures and, when thresholds were given, ``verdict`` (``"pass"``/``"fail"``) and
+``failures`` (one sentence each). The command line turns a failed verdict into exit status 1.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .conventions import CUBE_FACE_NAMES, CUBE_FACES
+from .errors import ImageIOError, InputError, OptionError
+from .io.images import DEFAULT_MAX_PIXELS, write_image
+from .io.paths import check_outputs, check_readable_file
+from .progress import report
+from .summary import BakeSummary
+
+KINDS = ("auto", "normal", "image", "cube")
+SIDES = ("both", "a", "b")
+CHANNEL_MODES = ("auto", "rgb", "rg")
+ZERO_LENGTH = 1e-6
+"""A decoded vector shorter than this is "no vector" (a zero texel of a signed map, say)."""
+
+UNIT_TOLERANCE = 0.1
+UNIT_FRACTION = 0.9
+"""``kind="auto"`` calls a file a normal map when at least 90 % of its texels decode to vectors whose
+length is within 0.1 of 1 (8-bit quantisation moves the length by < 0.01)."""
+
+COVERAGE_FULL = 1.0 - 1.0 / 510.0
+"""``coverage`` keeps texels whose coverage is 1 at 8 or 16 bits (>= 1 - half an 8-bit step)."""
+MASK_THRESHOLD = 0.5
+"""``mask`` keeps texels whose mask value (first channel) is at least 0.5."""
+
+THRESHOLDS = {
+    # key: (stat it tests, the option, what it measures, unit)
+    "max_mean_deg": ("mean_deg", "--max-mean-deg", "mean angular error", "°"),
+    "max_p95_deg": ("p95_deg", "--max-p95-deg", "95th-percentile angular error", "°"),
+    "max_deg": ("max_deg", "--max-deg", "largest angular error", "°"),
+    "max_rmse": ("rmse", "--max-rmse", "RMSE", ""),
+    "max_abs": ("max_abs", "--max-abs", "largest absolute difference", ""),
+    "max_rel": ("rel_error", "--max-rel", "relative error", ""),
+    "min_psnr": ("psnr_db", "--min-psnr", "PSNR", " dB"),
+}
+NORMAL_THRESHOLDS = ("max_mean_deg", "max_p95_deg", "max_deg")
+IMAGE_THRESHOLDS = ("max_rmse", "max_abs", "max_rel", "min_psnr")
+
+# A perceptually ordered ramp (close to matplotlib's "inferno"): black-purple-red-orange-pale yellow.
+# Excluded texels (outside the mask) are drawn mid-grey, a colour the ramp never takes.
+HEATMAP_RAMP = np.array(
+    [[0.0015, 0.0005, 0.0139], [0.2582, 0.0386, 0.4065], [0.5783, 0.1480, 0.4044],
+     [0.8651, 0.3165, 0.2261], [0.9876, 0.6453, 0.0399], [0.9884, 0.9984, 0.6449]],
+    dtype=np.float32,
+)
+HEATMAP_EXCLUDED = np.array([0.5, 0.5, 0.5], dtype=np.float32)
+
+_BLOCK_ROWS = 8
+
+
+# ---------------------------------------------------------------------------------------------------
+# Reading: native sample types, so two 4096^2 8-bit maps take 100 MB, not 400 MB of float32
+# ---------------------------------------------------------------------------------------------------
+@dataclass
+class Raster:
+    """Pixels as stored: ``(H, W, C)`` ``uint8``/``uint16`` (``scale`` = 1/max) or ``float32`` (scale 1)."""
+
+    pixels: np.ndarray
+    depth: str
+    channel_names: tuple[str, ...]
+    path: Path
+
+    @property
+    def scale(self) -> float:
+        return {np.dtype(np.uint8): 1 / 255, np.dtype(np.uint16): 1 / 65535}.get(self.pixels.dtype, 1.0)
+
+    @property
+    def is_integer(self) -> bool:
+        return self.pixels.dtype != np.float32
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.pixels.shape
+
+    def block(self, r0: int, r1: int, channels: slice | list = slice(None)) -> np.ndarray:
+        """Rows ``r0:r1`` as ``(rows, W, C') float32`` in [0, 1] (integer files) or as stored."""
+        px = self.pixels[r0:r1][..., channels]
+        out = px.astype(np.float32)
+        if self.is_integer:
+            out *= np.float32(self.scale)
+        return out
+
+
+def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Raster:
+    """Read ``path`` keeping 8- and 16-bit samples as integers (everything else as float32).
+
+    The same checks as :func:`bakekit.io.images.read_image` (missing, empty, truncated, unreadable, or
+    a header over ``max_pixels`` refused before allocating), in the type the file stores: comparing two
+    4096^2 PNGs this way reads each twice as fast and in a quarter of the memory.
+    """
+    import OpenImageIO as oiio
+
+    path = check_readable_file(path, "image")
+    if path.stat().st_size == 0:
+        raise ImageIOError(f"{path}: empty file (0 bytes)")
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # values as stored: a 2-channel (rg) PNG reads as grey +
+    inp = oiio.ImageInput.open(str(path), config)  # alpha, which OpenImageIO would otherwise premultiply
+    if inp is None:
+        raise ImageIOError(f"{path}: cannot read image: {_oiio_error()}")
+    try:
+        spec = inp.spec()
+        w, h, c = spec.width, spec.height, spec.nchannels
+        if w <= 0 or h <= 0 or c <= 0:
+            raise ImageIOError(f"{path}: image has no pixels ({w}x{h}, {c} channels)")
+        if w * h > max_pixels:
+            raise ImageIOError(
+                f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)"
+            )
+        if spec.format == oiio.TypeDesc("uint8"):
+            fmt, depth = "uint8", "8"
+        elif spec.format == oiio.TypeDesc("uint16"):
+            fmt, depth = "uint16", "16"
+        else:
+            fmt = "float"
+            depth = "half" if spec.format == oiio.TypeDesc("half") else (
+                "float" if spec.format in (oiio.TypeDesc("float"), oiio.TypeDesc("double")) else str(spec.format))
+        bits = spec.get_int_attribute("oiio:BitsPerSample", 0)
+        if fmt != "float" and bits and bits not in (8, 16):
+            fmt, depth = "float", str(bits)  # odd bit depths: let OpenImageIO scale them to [0, 1]
+        pixels = inp.read_image(0, 0, 0, c, fmt)
+        err = inp.geterror()
+        if pixels is None or err:
+            raise ImageIOError(f"{path}: cannot read pixels: {(err or _oiio_error()).strip()}")
+        names = tuple(spec.channelnames)
+    finally:
+        inp.close()
+    pixels = np.ascontiguousarray(pixels).reshape(h, w, c)
+    if pixels.dtype not in (np.uint8, np.uint16):
+        pixels = pixels.astype(np.float32, copy=False)
+    return Raster(pixels, depth, names, path)
+
+
+def _oiio_error() -> str:
+    import OpenImageIO as oiio
+
+    return " ".join(oiio.geterror().split()) or "unknown error"
+
+
+def _row_blocks(height: int, rows: int = _BLOCK_ROWS) -> list[tuple[int, int]]:
+    return [(r0, min(height, r0 + rows)) for r0 in range(0, height, rows)]
+
+
+def _parallel(fn, blocks, progress=None) -> None:
+    """Run ``fn(r0, r1)`` over row blocks on every core (numpy releases the GIL)."""
+    workers = max(1, min(len(blocks), os.cpu_count() or 1))
+    if workers == 1:
+        for i, (r0, r1) in enumerate(blocks):
+            fn(r0, r1)
+            report(progress, (i + 1) / len(blocks))
+        return
+    with ThreadPoolExecutor(workers) as pool:
+        for i, _ in enumerate(pool.map(lambda b: fn(*b), blocks)):
+            if i % 16 == 15:
+                report(progress, (i + 1) / len(blocks))
+    report(progress, 1.0)
+
+
+def _read_pair(path_a, path_b, max_pixels) -> tuple[Raster, Raster]:
+    with ThreadPoolExecutor(2) as pool:  # PNG and EXR decoding release the GIL: read both at once
+        fa = pool.submit(read_raster, path_a, max_pixels)
+        fb = pool.submit(read_raster, path_b, max_pixels)
+        return fa.result(), fb.result()
+
+
+# ---------------------------------------------------------------------------------------------------
+# Normal maps: decoding and the angle between two vector fields
+# ---------------------------------------------------------------------------------------------------
+def decode_normals(pixels: np.ndarray, signed: bool = False, y_down: bool = False) -> np.ndarray:
+    """Pixel values ``(..., 2 or 3)`` in [0, 1] (or raw if ``signed``) to vectors ``(..., 3) float32`` (§2).
+
+    ``2 p - 1`` (or p); two channels get ``z = sqrt(max(0, 1 - x^2 - y^2))``; ``y_down`` negates y so
+    the result is in the Y+ (OpenGL) frame. The vectors are not normalised (angles do not need it).
+    """
+    p = np.asarray(pixels, dtype=np.float32)
+    if signed:
+        v = np.array(p, dtype=np.float32, copy=True)
+    else:
+        v = p * np.float32(2.0)
+        v -= np.float32(1.0)
+    if v.shape[-1] == 2:
+        z = np.float32(1.0) - v[..., 0] * v[..., 0] - v[..., 1] * v[..., 1]
+        np.maximum(z, 0, out=z)
+        np.sqrt(z, out=z)
+        v = np.concatenate([v, z[..., None]], axis=-1)
+    if y_down:
+        v[..., 1] *= np.float32(-1.0)
+    return v
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Angle in degrees between vectors ``a`` and ``b`` ``(..., 3)``, any length: ``(...) float32``.
+
+    ``atan2(|a x b|, a . b)``, exact for tiny angles. Where exactly one of the two is shorter than
+    :data:`ZERO_LENGTH` or not finite the angle is 180°; where both are, 0°. Never NaN.
+    """
+    a = np.asarray(a, dtype=np.float32)
+    b = np.asarray(b, dtype=np.float32)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    with np.errstate(invalid="ignore", over="ignore"):
+        cx = ay * bz
+        cx -= az * by
+        cy = az * bx
+        cy -= ax * bz
+        cz = ax * by
+        cz -= ay * bx
+        cx *= cx
+        cy *= cy
+        cz *= cz
+        cx += cy
+        cx += cz
+        np.sqrt(cx, out=cx)
+        dot = ax * bx
+        dot += ay * by
+        dot += az * bz
+        if out is None:
+            out = np.empty(dot.shape, dtype=np.float32)
+        np.arctan2(cx, dot, out=out)
+        out *= np.float32(180.0 / math.pi)
+        la = ax * ax
+        la += ay * ay
+        la += az * az
+        lb = bx * bx
+        lb += by * by
+        lb += bz * bz
+        z2 = ZERO_LENGTH**2
+        if out.size == 0:
+            return out
+        # fast check (NaN propagates through min, max and sum): is every texel an ordinary pair?
+        if (z2 <= float(la.min()) and float(la.max()) < math.inf and z2 <= float(lb.min())
+                and float(lb.max()) < math.inf and math.isfinite(float(out.sum()))):
+            return out
+        a_none = ~((la >= z2) & (la < np.inf))
+        b_none = ~((lb >= z2) & (lb < np.inf))
+        special = a_none | b_none | ~np.isfinite(out)
+        out[special] = np.where(a_none[special] & b_none[special], 0.0, 180.0)
+    return out
+
+
+def _decode_integer_block(r: Raster, r0: int, r1: int, idx: list[int], y_down: bool) -> np.ndarray:
+    """:func:`decode_normals` of an integer raster's rows ``r0:r1`` in three passes: ``q * 2/max - 1``."""
+    px = r.pixels[r0:r1]
+    px = px[..., : len(idx)] if px.shape[2] != len(idx) or idx != list(range(px.shape[2])) else px
+    v = px.astype(np.float32)
+    v *= np.float32(2.0 * r.scale)
+    v -= np.float32(1.0)
+    if len(idx) == 2:
+        return decode_normals(v, signed=True, y_down=y_down)
+    if y_down:
+        v[..., 1] *= np.float32(-1.0)
+    return v
+
+
+def _channels_for(r: Raster, mode: str, who: str) -> tuple[int, list[int]]:
+    c = r.shape[2]
+    if mode not in CHANNEL_MODES:
+        raise OptionError(f"unknown channel mode {mode!r}; valid: {', '.join(CHANNEL_MODES)}", "--channels")
+    if c < 2:
+        raise InputError(f"{r.path}: has {c} channel; a normal map has 3 (rgb) or 2 (rg) channels")
+    if mode == "rg" or (mode == "auto" and c == 2):
+        return 2, [0, 1]
+    if c < 3:
+        raise InputError(f"{r.path}: has {c} channels; --channels rgb needs 3 ({who})")
+    return 3, [0, 1, 2]
+
+
+def _check_signed(r: Raster, signed: bool, who: str) -> None:
+    if signed and r.is_integer:
+        raise InputError(
+            f"{r.path}: is a {r.depth}-bit integer file, which cannot hold signed vectors; "
+            f"--signed is for half/float EXR ({who})"
+        )
+
+
+def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(False, False),
+                     channels: str = "auto", progress=None) -> tuple[np.ndarray, dict]:
+    """Per-texel angular error ``(H, W) float32`` in degrees between two decoded normal maps, and notes.
+
+    ``signed`` and ``y_down`` are per file ``(a, b)``. Raises :class:`InputError` for sizes that differ,
+    too few channels, ``signed`` on an integer file, or a [0, 1]-encoded float file holding negative
+    values (which only a signed map can hold).
+    """
+    _check_same_size(a, b)
+    _check_signed(a, signed[0], "A")
+    _check_signed(b, signed[1], "B")
+    ca, ia = _channels_for(a, channels, "A")
+    cb, ib = _channels_for(b, channels, "B")
+    h, w, _ = a.shape
+    err = np.empty((h, w), dtype=np.float32)
+    negative = [False, False]
+
+    def block(r0, r1):
+        vectors = []
+        for k, (r, idx) in enumerate(((a, ia), (b, ib))):
+            if r.is_integer and not signed[k]:
+                v = _decode_integer_block(r, r0, r1, idx, y_down[k])
+            else:
+                p = r.block(r0, r1, idx)
+                if not signed[k] and not negative[k] and float(p.min()) < -1e-3:
+                    negative[k] = True
+                v = decode_normals(p, signed[k], y_down[k])
+            vectors.append(v)
+        angle_between_deg(vectors[0], vectors[1], out=err[r0:r1])
+
+    _parallel(block, _row_blocks(h), progress)
+    for k, r in enumerate((a, b)):
+        if negative[k]:
+            raise InputError(
+                f"{r.path}: holds negative values, so it is not 0.5 n + 0.5 encoded; "
+                f"pass --signed {'a' if k == 0 else 'b'} (or --signed) if it stores raw vectors"
+            )
+    notes = {"channels_a": "rg" if ca == 2 else "rgb", "channels_b": "rg" if cb == 2 else "rgb"}
+    return err, notes
+
+
+def percentile_linear(values: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile of ``values`` (1-D), numpy's default linear interpolation, by partition."""
+    n = values.size
+    if n == 0:
+        return 0.0
+    h = (q / 100.0) * (n - 1)
+    lo = int(math.floor(h))
+    hi = min(lo + 1, n - 1)
+    part = np.partition(values, lo)
+    v_lo = float(part[lo])
+    v_hi = float(part[lo + 1:].min()) if hi != lo else v_lo
+    return v_lo + (h - lo) * (v_hi - v_lo)
+
+
+def angle_stats(err: np.ndarray, keep: np.ndarray | None = None) -> dict:
+    """``mean_deg``, ``p95_deg``, ``max_deg``, ``rms_deg`` and ``texels`` of an angle map over ``keep``."""
+    values = err.reshape(-1) if keep is None else err[keep]
+    n = int(values.size)
+    if n == 0:
+        return {"texels": 0, "mean_deg": 0.0, "p95_deg": 0.0, "max_deg": 0.0, "rms_deg": 0.0}
+    mean = float(values.mean(dtype=np.float64))
+    rms = math.sqrt(float(np.einsum("i,i->", values, values, dtype=np.float64)) / n)
+    return {
+        "texels": n,
+        "mean_deg": round(mean, 6),
+        "p95_deg": round(percentile_linear(values, 95.0), 6),
+        "max_deg": round(float(values.max()), 6),
+        "rms_deg": round(rms, 6),
+        "degenerate_texels": int(np.count_nonzero(values >= 180.0)),
+    }
+
+
+# ---------------------------------------------------------------------------------------------------
+# Images
+# ---------------------------------------------------------------------------------------------------
+def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, dict]:
+    """Per-texel largest absolute channel difference ``(H, W) float32`` and the sums the figures need.
+
+    Values compare as read: [0, 1] for integer files, as stored for float files. A texel where either
+    file holds a non-finite sample gets the difference 1e30 (counted in ``nonfinite``), so a threshold
+    catches it and nothing is NaN; the sums skip such samples.
+    """
+    _check_same_size(a, b)
+    if a.shape[2] != b.shape[2]:
+        raise InputError(
+            f"{a.path} has {a.shape[2]} channels ({','.join(a.channel_names)}), {b.path} has {b.shape[2]} "
+            f"({','.join(b.channel_names)}): channels differ"
+        )
+    h, w, c = a.shape
+    diff = np.empty((h, w), dtype=np.float32)
+    blocks = _row_blocks(h)
+    sums = np.zeros((len(blocks), 4), dtype=np.float64)  # sum d^2, sum a^2, max |a|, nonfinite
+    index = {blk: i for i, blk in enumerate(blocks)}
+
+    def block(r0, r1):
+        pa = a.block(r0, r1)
+        pb = b.block(r0, r1)
+        d = pa - pb
+        np.abs(d, out=d)
+        bad = ~np.isfinite(d)
+        nbad = int(np.count_nonzero(bad))
+        if nbad:
+            d[bad] = np.float32(1e30)
+        i = index[(r0, r1)]
+        ok_d = np.where(bad, 0, d) if nbad else d
+        sums[i, 0] = np.einsum("ijk,ijk->", ok_d, ok_d, dtype=np.float64)
+        fa = np.where(np.isfinite(pa), pa, 0) if nbad else pa
+        sums[i, 1] = np.einsum("ijk,ijk->", fa, fa, dtype=np.float64)
+        sums[i, 2] = float(np.abs(fa).max())
+        sums[i, 3] = nbad
+        np.max(d, axis=2, out=diff[r0:r1])
+
+    _parallel(block, blocks, progress)
+    return diff, {"sum_d2": sums[:, 0], "sum_a2": sums[:, 1], "max_a": float(sums[:, 2].max()),
+                  "nonfinite": int(sums[:, 3].sum()), "channels": c}
+
+
+def image_stats(a: Raster, b: Raster, diff: np.ndarray, sums: dict, keep: np.ndarray | None = None) -> dict:
+    """``max_abs``, ``rmse``, ``psnr_db`` (None when identical), ``rel_error``, ``peak`` over ``keep``."""
+    c = sums["channels"]
+    if keep is None:
+        n = diff.size
+        sum_d2 = float(sums["sum_d2"].sum())
+        sum_a2 = float(sums["sum_a2"].sum())
+        max_abs = float(diff.max()) if diff.size else 0.0
+    else:
+        # restricted: recompute the sums on the kept texels only (a mask is the unusual case)
+        ka = a.pixels[keep].astype(np.float32) * np.float32(a.scale)
+        kb = b.pixels[keep].astype(np.float32) * np.float32(b.scale)
+        d = np.nan_to_num(ka - kb, nan=0.0, posinf=0.0, neginf=0.0)
+        n = int(np.count_nonzero(keep))
+        sum_d2 = float(np.einsum("ij,ij->", d, d, dtype=np.float64))
+        fa = np.nan_to_num(ka, nan=0.0, posinf=0.0, neginf=0.0)
+        sum_a2 = float(np.einsum("ij,ij->", fa, fa, dtype=np.float64))
+        max_abs = float(diff[keep].max()) if n else 0.0
+    samples = n * c
+    rmse = math.sqrt(sum_d2 / samples) if samples else 0.0
+    peak = 1.0 if (a.is_integer and b.is_integer) else max(sums["max_a"], 1e-30)
+    psnr = None if rmse == 0.0 else 20.0 * math.log10(peak / rmse)
+    rel = 0.0 if sum_d2 == 0.0 else (math.sqrt(sum_d2 / sum_a2) if sum_a2 > 0 else None)
+    return {
+        "texels": int(n),
+        "max_abs": round(max_abs, 9),
+        "rmse": round(rmse, 9),
+        "psnr_db": None if psnr is None else round(psnr, 4),
+        "rel_error": None if rel is None else round(rel, 9),
+        "peak": peak,
+        "nonfinite_samples": sums["nonfinite"],
+    }
+
+
+# ---------------------------------------------------------------------------------------------------
+# Masks, guesses, sizes
+# ---------------------------------------------------------------------------------------------------
+def _check_same_size(a: Raster, b: Raster) -> None:
+    (ha, wa, _), (hb, wb, _) = a.shape, b.shape
+    if (ha, wa) != (hb, wb):
+        raise InputError(f"{a.path} is {wa}x{ha}, {b.path} is {wb}x{hb}: sizes differ")
+
+
+def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_PIXELS) -> tuple[np.ndarray | None, list[str]]:
+    """The texels to count ``(H, W) bool`` (None: all) from a ``mask`` and/or a ``coverage`` image.
+
+    ``mask``: first channel >= 0.5. ``coverage``: first channel = 1 (fully covered, not padding nor a
+    partly covered edge texel). Both: their intersection. Each must be ``shape``'s size.
+    """
+    keep = None
+    inputs = []
+    for path, option, threshold in ((mask, "--mask", MASK_THRESHOLD), (coverage, "--coverage", COVERAGE_FULL)):
+        if path is None:
+            continue
+        r = read_raster(path, max_pixels)
+        h, w, _ = r.shape
+        if (h, w) != tuple(shape[:2]):
+            raise InputError(f"{r.path} ({option}) is {w}x{h}, the images are {shape[1]}x{shape[0]}: sizes differ")
+        first = r.pixels[..., 0]
+        limit = threshold if not r.is_integer else math.ceil(threshold * (1 / r.scale) - 1e-9)
+        k = first >= limit
+        keep = k if keep is None else keep & k
+        inputs.append(str(path))
+    if keep is not None and not keep.any():
+        raise InputError(f"{', '.join(inputs)}: the mask keeps no texels")
+    return keep, inputs
+
+
+def looks_like_normal_map(r: Raster, signed: bool = False) -> bool:
+    """The :data:`UNIT_FRACTION` guess: do most texels decode (``2 p - 1``, or raw) to unit vectors?
+
+    Looks at up to 65536 texels spread over the image; one-channel images are never normal maps,
+    two-channel images always are (an ``rg`` map). A float file with negative values is read signed.
+    """
+    c = r.shape[2]
+    if c < 2:
+        return False
+    if c == 2:
+        return True
+    h, w, _ = r.shape
+    step = max(1, int(math.sqrt(h * w / 65536)))
+    sample = r.pixels[::step, ::step, :3].astype(np.float32) * np.float32(r.scale)
+    if not r.is_integer and (sample < -1e-3).any():
+        signed = True
+    v = sample if signed else sample * 2 - 1
+    length = np.sqrt(np.einsum("...i,...i->...", v, v))
+    return bool(np.mean(np.abs(length - 1) <= UNIT_TOLERANCE) >= UNIT_FRACTION)
+
+
+def _sides(value, option: str) -> tuple[bool, bool]:
+    """``None``/``False`` -> neither, ``True``/``"both"`` -> both, ``"a"``/``"b"`` -> that file only."""
+    if value in (None, False, "none"):
+        return False, False
+    if value in (True, "both"):
+        return True, True
+    if value == "a":
+        return True, False
+    if value == "b":
+        return False, True
+    raise OptionError(f"{value!r} is not one of both, a, b", option)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Heat maps
+# ---------------------------------------------------------------------------------------------------
+def heatmap_colours(values: np.ndarray, scale: float, keep: np.ndarray | None = None) -> np.ndarray:
+    """Values ``(H, W)`` -> colours ``(H, W, 3) float32`` on :data:`HEATMAP_RAMP`, 0 -> black, ``scale`` and
+    above -> pale yellow; texels outside ``keep`` are mid-grey."""
+    t = np.asarray(values, dtype=np.float32) / np.float32(scale if scale > 0 else 1.0)
+    np.clip(t, 0, 1, out=t)
+    t *= np.float32(len(HEATMAP_RAMP) - 1)
+    i0 = np.minimum(t.astype(np.int32), len(HEATMAP_RAMP) - 2)
+    f = (t - i0)[..., None]
+    out = HEATMAP_RAMP[i0] * (1 - f) + HEATMAP_RAMP[i0 + 1] * f
+    if keep is not None:
+        out[~keep] = HEATMAP_EXCLUDED
+    return out.astype(np.float32, copy=False)
+
+
+def _heatmap_scale(stats: dict, measure: str, thresholds: dict, scale: float | None) -> float:
+    if scale is not None:
+        return float(scale)
+    if measure == "deg":
+        for key in ("max_deg", "max_p95_deg", "max_mean_deg"):
+            if thresholds.get(key) is not None:
+                return float(thresholds[key])
+        return max(float(stats.get("max_deg", 0.0)), 1e-6)
+    if thresholds.get("max_abs") is not None:
+        return float(thresholds["max_abs"])
+    return max(float(stats.get("max_abs", 0.0)), 1e-9)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Thresholds and the verdict
+# ---------------------------------------------------------------------------------------------------
+def check_thresholds(stats: dict, thresholds: dict, kind: str) -> list[str]:
+    """One sentence per exceeded threshold (empty: pass). A threshold for the other kind is an OptionError."""
+    failures = []
+    for key, limit in thresholds.items():
+        if limit is None:
+            continue
+        stat, option, what, unit = THRESHOLDS[key]
+        if kind == "normal" and key not in NORMAL_THRESHOLDS or kind == "image" and key not in IMAGE_THRESHOLDS:
+            raise OptionError(f"applies to {'normal maps' if key in NORMAL_THRESHOLDS else 'images'}, "
+                              f"and these are compared as {'normal maps' if kind == 'normal' else 'images'}"
+                              f" (--kind)", option)
+        value = stats.get(stat)
+        if key == "min_psnr":
+            if value is not None and value < limit:  # None: identical, infinite PSNR
+                failures.append(f"{what} {value:g}{unit} < {option} {limit:g}")
+        elif key == "max_rel" and value is None:
+            failures.append(f"{what} is infinite (the reference is all zeros) > {option} {limit:g}")
+        elif value > limit:
+            failures.append(f"{what} {value:g}{unit} > {option} {limit:g}")
+    return failures
+
+
+# ---------------------------------------------------------------------------------------------------
+# Cube-map folders
+# ---------------------------------------------------------------------------------------------------
+_TARGET_TO_FACE = {f.target: f.name for f in CUBE_FACES}
+_TARGET_TO_FACE.update({f.target.replace("GL_TEXTURE_CUBE_MAP_", ""): f.name for f in CUBE_FACES})
+_TARGET_TO_FACE.update({hex(f.gl_enum): f.name for f in CUBE_FACES})
+_TARGET_TO_FACE.update({f.name: f.name for f in CUBE_FACES})
+_TARGET_TO_FACE.update({n: f for n, f in zip(("+x", "-x", "+y", "-y", "+z", "-z"), CUBE_FACE_NAMES)})
+
+
+def cube_face_files(folder: str | os.PathLike) -> list[Path]:
+    """The six face files of a cube-map folder in the order +X, -X, +Y, -Y, +Z, -Z (§4).
+
+    From ``cubemap.json`` when the folder has one (any object that pairs a face - ``posx`` or a GL
+    target name such as ``GL_TEXTURE_CUBE_MAP_POSITIVE_X`` - with a file name), else the files
+    ``posx.*`` ... ``negz.*`` (exactly one of each).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder; a cube map is a folder of six faces")
+    manifest = folder / "cubemap.json"
+    if manifest.exists():
+        try:
+            data = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"{manifest}: not a readable JSON manifest: {exc}") from None
+        found: dict[str, str] = {}
+        _walk_manifest(data, found)
+        missing = [n for n in CUBE_FACE_NAMES if n not in found]
+        if missing:
+            raise InputError(f"{manifest}: names no file for {', '.join(missing)}")
+        files = [folder / found[n] for n in CUBE_FACE_NAMES]
+    else:
+        files = []
+        for name in CUBE_FACE_NAMES:
+            matches = sorted(p for p in folder.glob(f"{name}.*") if p.is_file() and not p.name.startswith("."))
+            if len(matches) != 1:
+                what = "no file" if not matches else f"{len(matches)} files ({', '.join(m.name for m in matches)})"
+                raise InputError(f"{folder}: {what} for face {name}; expected {name}.EXT or a cubemap.json")
+            files.append(matches[0])
+    for f in files:
+        check_readable_file(f, "cube face")
+    return files
+
+
+def _walk_manifest(node, found: dict) -> None:
+    if isinstance(node, dict):
+        file_value = next((node[k] for k in ("file", "path", "filename", "image") if isinstance(node.get(k), str)), None)
+        face_value = next((node[k] for k in ("face", "target", "name", "gl_target") if isinstance(node.get(k), str)), None)
+        if file_value and face_value and _face_key(face_value):
+            found.setdefault(_face_key(face_value), file_value)
+        for key, value in node.items():
+            if isinstance(value, str) and _face_key(key) and _looks_like_file(value):
+                found.setdefault(_face_key(key), value)
+            else:
+                _walk_manifest(value, found)
+    elif isinstance(node, list):
+        for item in node:
+            _walk_manifest(item, found)
+
+
+def _face_key(text: str) -> str | None:
+    t = text.strip()
+    return _TARGET_TO_FACE.get(t) or _TARGET_TO_FACE.get(t.lower()) or _TARGET_TO_FACE.get(t.upper())
+
+
+def _looks_like_file(value: str) -> bool:
+    return "." in Path(value).name
+
+
+# ---------------------------------------------------------------------------------------------------
+# The file-to-file entry point
+# ---------------------------------------------------------------------------------------------------
+def compare_paths(
+    path_a: str | os.PathLike,
+    path_b: str | os.PathLike,
+    *,
+    kind: str = "auto",
+    signed=None,
+    y_down=None,
+    channels: str = "auto",
+    mask: str | os.PathLike | None = None,
+    coverage: str | os.PathLike | None = None,
+    heatmap: str | os.PathLike | None = None,
+    heatmap_scale: float | None = None,
+    thresholds: dict | None = None,
+    max_pixels: int = DEFAULT_MAX_PIXELS,
+    progress=None,
+) -> BakeSummary:
+    """Compare ``path_a`` (the reference) with ``path_b``; return a summary with the figures in ``stats``.
+
+    ``kind``: ``normal``, ``image``, ``cube`` (two folders) or ``auto``: folders are cube maps; files
+    are normal maps when :func:`looks_like_normal_map` says so for both, else images. ``signed`` and
+    ``y_down``: ``None``, ``"both"``, ``"a"`` or ``"b"``. ``thresholds``: keys of :data:`THRESHOLDS`.
+    ``heatmap``: write where the files differ (angle or largest absolute difference on
+    :data:`HEATMAP_RAMP`, 0 to ``heatmap_scale``, default the tightest threshold given or the maximum),
+    as an 8-bit sRGB PNG; for cube maps a strip of the six faces +X -X +Y -Y +Z -Z.
+    """
+    if kind not in KINDS:
+        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "--kind")
+    thresholds = {k: v for k, v in (thresholds or {}).items() if v is not None}
+    for key in thresholds:
+        if key not in THRESHOLDS:
+            raise OptionError(f"unknown threshold {key!r}; valid: {', '.join(THRESHOLDS)}")
+    signed_ab = _sides(signed, "--signed")
+    y_down_ab = _sides(y_down, "--y-down")
+    if heatmap_scale is not None and not heatmap_scale > 0:
+        raise OptionError("must be greater than 0", "--heatmap-scale")
+    summary = BakeSummary("compare")
+    a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
+    if kind == "cube" or (kind == "auto" and a_dir and b_dir):
+        if not (a_dir and b_dir):
+            which = path_a if not a_dir else path_b
+            raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
+        return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
+                              thresholds, max_pixels, progress)
+    if heatmap is not None:
+        check_outputs([heatmap], [path_a, path_b, mask, coverage])
+        from .io.images import resolve_output_format
+
+        resolve_output_format(heatmap, "8")
+    with summary.timer("read"):
+        a, b = _read_pair(path_a, path_b, max_pixels)
+    summary.add_input(path_a)
+    summary.add_input(path_b)
+    with summary.timer("read"):
+        keep, mask_inputs = load_keep_mask(mask, coverage, a.shape, max_pixels)
+    for p in mask_inputs:
+        summary.add_input(p)
+    kind = _resolve_kind(kind, a, b, signed_ab, thresholds, summary)
+    with summary.timer("compute"):
+        values, stats = _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress)
+    summary.stats.update(stats)
+    _describe(summary, kind, a, b, signed_ab, y_down_ab, mask, coverage)
+    if heatmap is not None:
+        _write_heatmap(summary, heatmap, [values], None if keep is None else [keep], kind, thresholds, heatmap_scale)
+    _verdict(summary, kind, thresholds)
+    return summary
+
+
+def _resolve_kind(kind, a, b, signed_ab, thresholds, summary) -> str:
+    if kind != "auto":
+        return kind
+    if any(k in NORMAL_THRESHOLDS for k in thresholds) and not any(k in IMAGE_THRESHOLDS for k in thresholds):
+        guess, why = "normal", "an angular threshold was given"
+    elif any(k in IMAGE_THRESHOLDS for k in thresholds) and not any(k in NORMAL_THRESHOLDS for k in thresholds):
+        guess, why = "image", "an image threshold was given"
+    elif looks_like_normal_map(a, signed_ab[0]) and looks_like_normal_map(b, signed_ab[1]):
+        guess, why = "normal", "both decode to unit vectors"
+    else:
+        guess, why = "image", "not both decode to unit vectors"
+    summary.choices["kind_guess"] = f"{guess} ({why})"
+    return guess
+
+
+def _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress) -> tuple[np.ndarray, dict]:
+    if kind == "normal":
+        err, notes = normal_angle_map(a, b, signed=signed_ab, y_down=y_down_ab, channels=channels,
+                                      progress=progress)
+        stats = angle_stats(err, keep)
+        stats.update(notes)
+        return err, stats
+    diff, sums = image_difference(a, b, progress)
+    return diff, image_stats(a, b, diff, sums, keep)
+
+
+def _describe(summary, kind, a, b, signed_ab, y_down_ab, mask, coverage) -> None:
+    h, w, _ = a.shape
+    summary.choices.update({
+        "kind": kind,
+        "size": f"{w}x{h}",
+        "depth_a": a.depth,
+        "depth_b": b.depth,
+        "channels_a_count": a.shape[2],
+        "channels_b_count": b.shape[2],
+    })
+    if kind == "normal":
+        summary.choices["signed"] = _side_text(signed_ab)
+        summary.choices["y_down"] = _side_text(y_down_ab)
+    if mask is not None:
+        summary.choices["mask"] = f"{mask} (first channel >= {MASK_THRESHOLD})"
+    if coverage is not None:
+        summary.choices["coverage"] = f"{coverage} (first channel = 1)"
+
+
+def _side_text(ab) -> str:
+    return {(False, False): "none", (True, True): "both", (True, False): "a", (False, True): "b"}[tuple(ab)]
+
+
+def _write_heatmap(summary, path, value_maps, keeps, kind, thresholds, scale) -> None:
+    measure = "deg" if kind == "normal" else "abs"
+    scale = _heatmap_scale(summary.stats, measure, thresholds, scale)
+    keeps = keeps or [None] * len(value_maps)
+    with summary.timer("heatmap"):
+        colours = np.concatenate([heatmap_colours(v, scale, k) for v, k in zip(value_maps, keeps)], axis=1)
+        out = write_image(path, colours, depth="8", colorspace="srgb")
+    summary.outputs.append(out)
+    unit = "angular error, degrees" if measure == "deg" else "largest absolute channel difference"
+    summary.stats["heatmap_scale"] = {"min": 0.0, "max": scale, "unit": unit,
+                                      "ramp": "black-purple-red-orange-pale yellow; grey: not counted"}
+
+
+def _verdict(summary, kind, thresholds) -> None:
+    if not thresholds:
+        return
+    failures = check_thresholds(summary.stats, thresholds, kind)
+    summary.stats["verdict"] = "fail" if failures else "pass"
+    summary.stats["failures"] = failures
+
+
+def _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
+                   thresholds, max_pixels, progress) -> BakeSummary:
+    files_a = cube_face_files(path_a)
+    files_b = cube_face_files(path_b)
+    if heatmap is not None:
+        check_outputs([heatmap], files_a + files_b)
+        from .io.images import resolve_output_format
+
+        resolve_output_format(heatmap, "8")
+    faces = {}
+    value_maps = []
+    face_kind = None
+    stats_all: list[tuple[Raster, Raster, np.ndarray, dict]] = []
+    for i, (fa, fb) in enumerate(zip(files_a, files_b)):
+        with summary.timer("read"):
+            a, b = _read_pair(fa, fb, max_pixels)
+        summary.add_input(fa)
+        summary.add_input(fb)
+        if face_kind is None:
+            face_kind = _resolve_kind("auto", a, b, signed_ab, thresholds, summary)
+            summary.choices["face_kind"] = face_kind
+        elif (a.shape[:2] != stats_all[0][0].shape[:2]) or (b.shape[:2] != stats_all[0][1].shape[:2]):
+            raise InputError(f"{fa} or {fb}: face size differs from the +X face")
+        sub = (lambda f: report(progress, (i + f) / 6)) if progress else None
+        with summary.timer("compute"):
+            try:
+                values, stats = _compare_rasters(face_kind, a, b, None, signed_ab, y_down_ab, channels, sub)
+            except InputError as exc:
+                raise InputError(f"face {CUBE_FACE_NAMES[i]}: {exc}") from None
+        faces[CUBE_FACE_NAMES[i]] = stats
+        value_maps.append(values)
+        stats_all.append((a, b, values, stats))
+    # whole-cube figures from the per-face maps
+    allv = np.concatenate([v.reshape(-1) for v in value_maps])
+    if face_kind == "normal":
+        whole = angle_stats(allv)
+    else:
+        n = sum(s["texels"] for *_, s in stats_all)
+        c = stats_all[0][0].shape[2]
+        sum_d2 = sum(s["rmse"] ** 2 * s["texels"] * c for *_, s in stats_all)
+        rmse = math.sqrt(sum_d2 / (n * c))
+        peak = max(s["peak"] for *_, s in stats_all)
+        rels = [s["rel_error"] for *_, s in stats_all]
+        sum_a2 = sum((s["rmse"] ** 2 * s["texels"] * c) / (s["rel_error"] ** 2)
+                     for *_, s in stats_all if s["rel_error"])
+        whole = {
+            "texels": n,
+            "max_abs": max(s["max_abs"] for *_, s in stats_all),
+            "rmse": round(rmse, 9),
+            "psnr_db": None if rmse == 0 else round(20 * math.log10(peak / rmse), 4),
+            "rel_error": (0.0 if sum_d2 == 0 else (None if any(r is None for r in rels) or sum_a2 == 0
+                                                    else round(math.sqrt(sum_d2 / sum_a2), 9))),
+            "peak": peak,
+            "nonfinite_samples": sum(s["nonfinite_samples"] for *_, s in stats_all),
+        }
+    summary.stats.update(whole)
+    summary.stats["faces"] = faces
+    a0, b0 = stats_all[0][0], stats_all[0][1]
+    _describe(summary, face_kind, a0, b0, signed_ab, y_down_ab, None, None)
+    summary.choices["kind"] = "cube"
+    summary.choices["face_order"] = " ".join(CUBE_FACE_NAMES)
+    if heatmap is not None:
+        _write_heatmap(summary, heatmap, value_maps, None, face_kind, thresholds, heatmap_scale)
+    _verdict(summary, face_kind, thresholds)
+    return summary
+
+
+__all__ = [
+    "KINDS",
+    "THRESHOLDS",
+    "Raster",
+    "angle_between_deg",
+    "angle_stats",
+    "check_thresholds",
+    "compare_paths",
+    "cube_face_files",
+    "decode_normals",
+    "heatmap_colours",
+    "image_difference",
+    "image_stats",
+    "looks_like_normal_map",
+    "normal_angle_map",
+    "percentile_linear",
+    "read_raster",
+]
