@@ -1,0 +1,380 @@
+"""``bakekit run RECIPE.toml [--jobs N]``: several bakes from one file, validated first, run in parallel.
+
+Each ``[[bake]]`` entry names a ``command`` and gives its options as keys; the keys are read off the
+command's own click parameters, so every command (including ones added later) works without changes
+here. Entries run in worker processes that import bakekit once (a forkserver preloads it), so twenty
+small bakes do not pay twenty start-ups.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import sys
+import time
+from contextlib import redirect_stderr, redirect_stdout
+
+import click
+
+from .options import BakeCommand, report_options
+
+EPILOG = """Examples:
+  bakekit run assets.toml --jobs 2
+  bakekit run ci/regression.toml --json > results.json
+"""
+
+NOT_IN_RECIPES = ("run", "bench")
+RESERVED = ("as_json",)  # run collects each entry's --json summary itself
+OUTPUT_NAMES = ("output", "outputs", "depfile", "heatmap")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Reading a click command as a recipe schema
+# ---------------------------------------------------------------------------------------------------
+def command_spec(name: str):
+    """A :class:`bakekit.recipe.CommandSpec` for the ``bakekit NAME`` command, or None if there is none."""
+    from bakekit.recipe import CommandSpec, ParamSpec
+
+    from .main import COMMANDS, cli
+
+    if name not in COMMANDS or name in NOT_IN_RECIPES:
+        return None
+    cmd = cli.get_command(None, name)
+    if cmd is None:
+        return None
+    declared = getattr(cmd, "recipe_roles", None) or {}
+    params, aliases = {}, {}
+    positional = [p for p in cmd.params if isinstance(p, click.Argument)]
+    order = 0
+    for p in cmd.params:
+        if p.name is None or getattr(p, "hidden", False) and not isinstance(p, click.Argument):
+            continue
+        is_arg = isinstance(p, click.Argument)
+        params[p.name] = ParamSpec(
+            name=p.name, convert=_converter(p), role=declared.get(p.name) or _role(p),
+            positional=is_arg, required=bool(p.required), order=order,
+        )
+        order += 1
+        if not is_arg:
+            for opt in p.opts + p.secondary_opts:
+                if opt.startswith("--"):
+                    aliases.setdefault(opt[2:], p.name)
+                    aliases.setdefault(opt[2:].replace("-", "_"), p.name)
+    if len(positional) == 1 and "input" not in params:
+        aliases["input"] = positional[0].name
+        if positional[0].nargs == -1:
+            aliases["inputs"] = positional[0].name
+    return CommandSpec(name, params, aliases, reserved=tuple(r for r in RESERVED if r in params) + ("json",))
+
+
+def _role(p: click.Parameter) -> str:
+    """``output`` for the files a command writes, ``input`` for the other path parameters, else ``value``.
+
+    Writes: ``--output``, ``--depfile``, ``--heatmap``, a name ending in ``_out``/``_output``, a path
+    whose help starts with "Write" (``--miss-mask PATH: Write where ...``), or ``click.Path(writable=True)``.
+    A command can say it outright with a ``recipe_roles = {"param": "output"}`` attribute.
+    """
+    if not isinstance(p.type, (click.Path, click.File)):
+        return "value"
+    help_text = (getattr(p, "help", None) or "").lstrip().lower()
+    if (p.name in OUTPUT_NAMES or p.name.endswith(("_out", "_output"))
+            or help_text.startswith(("write", "also write", "the file to write", "the folder to write"))
+            or getattr(p.type, "writable", False) and not getattr(p.type, "readable", True)):
+        return "output"
+    return "input"
+
+
+def _scalar_words(p: click.Parameter, value) -> str:
+    """One TOML scalar (or a list of numbers, for ``X,Y,Z`` and ``WxH`` types) as a command-line word,
+    checked by the parameter's own click type. Raises ``ValueError`` naming what was expected."""
+    t = p.type
+    if isinstance(value, dict) or hasattr(value, "isoformat"):
+        raise ValueError(f"expected {_expects(t)}, got a {'table' if isinstance(value, dict) else 'date'}")
+    if isinstance(value, bool):
+        if isinstance(t, click.types.BoolParamType):
+            return "true" if value else "false"
+        raise ValueError(f"expected {_expects(t)}, got {str(value).lower()}")
+    if isinstance(t, (click.Path, click.File)):
+        if not isinstance(value, str):
+            raise ValueError(f"expected a path (a string), got {value!r}")
+        if not value:
+            raise ValueError("expected a path, got an empty string")
+        return value
+    if isinstance(t, click.types.IntParamType) and not isinstance(value, int):
+        raise ValueError(f"expected an integer, got {value!r}")
+    if isinstance(t, click.types.FloatParamType) and not isinstance(value, (int, float)):
+        raise ValueError(f"expected a number, got {value!r}")
+    if isinstance(value, list):
+        if not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise ValueError(f"expected {_expects(t)}, got a list")
+        candidates = [",".join(repr(v) for v in value), "x".join(repr(v) for v in value)]
+    else:
+        candidates = [value if isinstance(value, str) else repr(value)]
+    last = None
+    for word in candidates:
+        try:
+            t.convert(word, p, None)
+            return word
+        except click.BadParameter as exc:
+            last = exc
+    raise ValueError(last.format_message() if last else f"invalid value {value!r}")
+
+
+def _expects(t) -> str:
+    if isinstance(t, (click.Path, click.File)):
+        return "a path (a string)"
+    if isinstance(t, click.Choice):
+        return "one of " + ", ".join(map(str, t.choices))
+    if isinstance(t, click.types.IntParamType):
+        return "an integer"
+    if isinstance(t, click.types.FloatParamType):
+        return "a number"
+    if isinstance(t, click.types.BoolParamType):
+        return "true or false"
+    if isinstance(t, click.types.StringParamType):
+        return "a string"
+    return f"a value of the form {t.name}" if getattr(t, "name", None) else "a value"
+
+
+def _converter(p: click.Parameter):
+    """``value -> argument words`` for one click parameter (an option's words include its flag)."""
+    is_arg = isinstance(p, click.Argument)
+    flag = None if is_arg else max((o for o in p.opts if o.startswith("--")), key=len, default=p.opts[0])
+    off = None if is_arg else next((o for o in p.secondary_opts if o.startswith("--")), None)
+
+    def convert(value):
+        if not is_arg and p.is_flag and not getattr(p, "_flag_needs_value", False):
+            if getattr(p, "count", False):
+                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                    raise ValueError(f"expected a count (an integer >= 0), got {value!r}")
+                return [flag] * value
+            if not isinstance(value, bool):
+                raise ValueError(f"expected true or false, got {value!r}")
+            if value:
+                return [flag]
+            return [off] if off else []
+        if not is_arg and getattr(p, "_flag_needs_value", False) and isinstance(value, bool):
+            return [flag] if value else []  # an option whose value is optional: true = the bare flag
+        many = p.nargs == -1 or p.nargs > 1 or getattr(p, "multiple", False)
+        if many:
+            values = value if isinstance(value, list) else [value]
+            if p.nargs > 1 and not getattr(p, "multiple", False):
+                if len(values) != p.nargs:
+                    raise ValueError(f"expected a list of {p.nargs} values, got {len(values)}")
+                words = [_scalar_words(p, v) for v in values]
+                return words if is_arg else [flag, *words]
+            words = [_scalar_words(p, v) for v in values]
+            if is_arg:
+                return words
+            return [w for word in words for w in (flag, word)]
+        word = _scalar_words(p, value)
+        return [word] if is_arg else [flag, word]
+
+    return convert
+
+
+# ---------------------------------------------------------------------------------------------------
+# Running one entry (in a worker process, or here with --jobs 1)
+# ---------------------------------------------------------------------------------------------------
+_STATE = {"active": False, "interrupted": False}
+
+
+def _on_sigint(signum, frame):
+    """In a worker: interrupt the running entry once; ignore SIGINT between entries and during cleanup."""
+    if _STATE["active"] and not _STATE["interrupted"]:
+        _STATE["interrupted"] = True
+        raise KeyboardInterrupt
+
+
+def _worker_init(commands: list[str]) -> None:
+    signal.signal(signal.SIGINT, _on_sigint)
+    from .main import cli
+
+    for name in commands:  # import each command's module once per worker, not once per entry
+        try:
+            cli.get_command(None, name)
+        except Exception:  # noqa: BLE001 - the entry itself will report a broken command
+            pass
+
+
+def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, str]:
+    """Run ``bakekit COMMAND ARGV`` (with ``--json``) in ``cwd``; return ``(exit code, stdout, stderr)``."""
+    from .main import cli
+
+    cmd = cli.get_command(None, command)
+    if cmd is not None and any(p.name == "as_json" for p in cmd.params):
+        argv = [*argv, "--json"]  # the summary run collects (outputs, inputs, figures)
+    out, err = io.StringIO(), io.StringIO()
+    previous = os.getcwd()
+    code = 0
+    _STATE["active"], _STATE["interrupted"] = True, False
+    try:
+        os.chdir(cwd)
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                cli.main(args=[command, *argv], prog_name="bakekit")
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        _STATE["active"] = False
+        os.chdir(previous)
+    return code, out.getvalue(), err.getvalue()
+
+
+def _pool_factory(commands: list[str]):
+    def make(workers: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # forkserver: workers fork from a clean process that imported bakekit, numpy and OpenImageIO
+        # once (forking this process could copy a held lock of one of its threads).
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["bakekit_cli.main", "bakekit_cli.run", "bakekit.io.images", "numpy",
+                                    "OpenImageIO"])
+        return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(commands,))
+
+    return make
+
+
+# ---------------------------------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------------------------------
+@click.command(cls=BakeCommand, epilog=EPILOG, short_help="Run several bakes from a TOML recipe, in parallel.")
+@click.argument("recipe", type=click.Path(dir_okay=False))
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+              help="Entries run at the same time, each in its own worker process [default: the CPU count].")
+@report_options
+def command(recipe, jobs, report):
+    """Run the [[bake]] entries of RECIPE: each names a command and gives its options as keys.
+
+    \b
+      [[bake]]
+      name = "rock"                # optional
+      command = "normal"
+      input = "rock-height.png"    # the positional argument (its name or "input")
+      output = "out/rock-normal.png"
+      strength = 4
+      y-down = true
+
+    Paths are relative to the recipe's folder. Everything is checked before anything runs (unknown
+    command or key, wrong type, missing key, two entries writing one file); an entry that reads
+    another's output runs after it (a cycle is refused). The outputs are the same bytes whatever --jobs.
+    One failing entry does not stop the others (those reading its outputs are skipped); run then exits 1
+    naming it.
+    """
+    from bakekit.recipe import load_recipe, plan_entries, run_entries
+    from .main import COMMANDS
+
+    commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
+    tables = load_recipe(recipe)
+    entries = plan_entries(recipe, tables, command_spec, commands)
+    jobs = jobs or os.cpu_count() or 1
+    base = os.path.dirname(os.path.abspath(recipe))
+    summary = RunSummary("run")
+    summary.add_input(recipe)
+    summary.choices.update({"jobs": jobs, "entries": len(entries), "order": [e.index for e in entries]})
+    done = [0]
+
+    def on_result(entry, res):
+        done[0] += 1
+        report.progress(done[0] / len(entries))
+        for line in res.stderr.splitlines():
+            if line.strip() and (res.exit_code == 0 or report.verbose):
+                report.warn(f"{entry.label}: {line}") if ": warning: " in line else report.info(f"{entry.label}: {line}")
+        if res.exit_code == 0:
+            report.info(f"{entry.label}: done in {res.seconds:.2f} s")
+
+    t0 = time.perf_counter()
+    try:
+        results = run_entries(entries, base, execute_entry, jobs=jobs,
+                              pool_factory=_pool_factory(sorted({e.command for e in entries})), on_result=on_result)
+    except KeyboardInterrupt as exc:
+        results = getattr(exc, "results", [])
+        ok = [r.index for r in results if r.exit_code == 0]
+        report.end_progress()
+        click.echo(f"{report.command_path}: error: interrupted; {len(ok)} of {len(entries)} entries had finished "
+                   f"(their outputs are complete), the others wrote nothing", err=True)
+        click.get_current_context().exit(130)
+    summary.timings["total"] = round(time.perf_counter() - t0, 6)
+    by_index = {e.index: e for e in entries}
+    details = []
+    for res in results:
+        e = by_index[res.index]
+        entry_summary = _parse_json(res.stdout)
+        detail = {"index": e.index, "name": e.name, "command": e.command, "argv": e.argv,
+                  "exit_code": res.exit_code, "seconds": res.seconds}
+        if res.skipped_because is not None:
+            detail["skipped_because"] = by_index[res.skipped_because].label
+        if entry_summary is not None:
+            detail["summary"] = entry_summary
+            for out in entry_summary.get("outputs", []):
+                summary.outputs.append({**out, "path": _rel(base, out["path"])})
+            for path in entry_summary.get("inputs", []):
+                if os.path.realpath(os.path.join(base, path)) not in {
+                        os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}:
+                    summary.add_input(_rel(base, path))
+        elif res.exit_code == 0:
+            for out in e.outputs:
+                summary.outputs.append({"path": _rel(base, out)})
+        if res.exit_code not in (0, -1):
+            detail["error"] = _last_error(res.stderr)
+        details.append(detail)
+    summary.entries = details
+    failed = [r for r in results if r.exit_code not in (0, -1)]
+    skipped = [r for r in results if r.exit_code == -1]
+    summary.stats["failed"] = len(failed)
+    summary.stats["skipped"] = len(skipped)
+    report.finish(summary)
+    if failed:
+        first = by_index[failed[0].index]
+        names = ", ".join(by_index[r.index].label for r in failed)
+        tail = f"; {len(skipped)} entr{'ies' if len(skipped) != 1 else 'y'} reading its outputs skipped" if skipped else ""
+        finished = len(results) - len(failed) - len(skipped)
+        click.echo(f"{report.command_path}: error: {names} failed: {_last_error(failed[0].stderr) or 'exit ' + str(failed[0].exit_code)}"
+                   f"{tail}; {finished} of {len(entries)} entries finished", err=True)
+        click.get_current_context().exit(1)
+
+
+def RunSummary(command: str):  # noqa: N802 - a class made on first use, so --help stays light
+    """A :class:`BakeSummary` that also carries each entry's result (``entries``, in ``--json`` only)."""
+    from bakekit.summary import BakeSummary
+
+    class _RunSummary(BakeSummary):
+        entries: list
+
+        def to_dict(self) -> dict:
+            d = super().to_dict()
+            d["entries"] = getattr(self, "entries", [])
+            return d
+
+    return _RunSummary(command)
+
+
+def _parse_json(text: str):
+    text = text.strip()
+    if not text.startswith("{"):
+        return None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return None
+
+
+def _last_error(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    for ln in reversed(lines):
+        if ": error: " in ln or ": FAIL: " in ln:
+            return ln.split(": error: ", 1)[-1] if ": error: " in ln else ln.split(": ", 1)[-1]
+    return lines[-1] if lines else ""
+
+
+def _rel(base: str, path: str) -> str:
+    full = os.path.normpath(os.path.join(base, path))
+    try:
+        rel = os.path.relpath(full)
+    except ValueError:
+        return full
+    return rel if not rel.startswith("..") else full
