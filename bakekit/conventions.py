@@ -138,15 +138,17 @@ def face_directions(face: int, size: int, normalise: bool = True) -> np.ndarray:
 def direction_to_cube_face(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Face index and ``(s, t)`` in [0, 1] for each direction (§4), as GL selects them.
 
-    ``directions``: ``(..., 3)``, any non-zero length. Ties of the major axis go to x, then y (the order
-    Mesa's samplers test in), so a direction on an edge or corner gets one defined face. The zero vector
-    maps to +X, s = t = 0.5. Returns ``(face (...) int8, s (...) float64, t (...) float64)``.
+    ``directions``: ``(..., 3)``, any non-zero length. Ties of the major axis (directions exactly on an edge
+    or corner) go to z, then y, then x: what Mesa's llvmpipe does (measured in real GL on all 98 edge and
+    corner directions with components in {-1, -1/2, 0, 1/2, 1}; the GL spec leaves ties to the
+    implementation). The zero vector maps to +Z, s = t = 0.5. Returns
+    ``(face (...) int8, s (...) float64, t (...) float64)``.
     """
     d = np.asarray(directions, dtype=np.float64)
     ax, ay, az = np.abs(d[..., 0]), np.abs(d[..., 1]), np.abs(d[..., 2])
-    is_x = (ax >= ay) & (ax >= az)
-    is_y = ~is_x & (ay >= az)
-    major = np.where(is_x, 0, np.where(is_y, 1, 2))
+    is_z = (az >= ax) & (az >= ay)
+    is_y = ~is_z & (ay >= ax)
+    major = np.where(is_z, 2, np.where(is_y, 1, 0))
     positive = np.take_along_axis(d, major[..., None], axis=-1)[..., 0] >= 0
     face = (2 * major + np.where(positive, 0, 1)).astype(np.int8)
     s = np.empty(d.shape[:-1])
@@ -199,9 +201,23 @@ def sphere_map_st(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #   convention   centre of image   a quarter right of centre   up (top row)   used by
 #   openexr      +Z                -X                          +Y             OpenEXR ImfEnvmap (default)
 #   mirrored     +Z                +X                          +Y             cmft, py360convert
-#   x-centre     +X                +Z                          +Y             glTF, three.js
-#   z-up         -X (Blender's)    -Y (Blender's)              +Z (Blender's) Blender; world (x, y, z)_blender
-#                                                                             = (x, -z, y) in bakekit's y-up
+#   x-centre     +X                +Z                          +Y             three.js equirectUv, glTF viewers
+#   z-up         +X (Blender's)    -Y (Blender's)              +Z (Blender's) Blender/Cycles environment
+#
+# Checked against the sources (read through the search tool, 2026-12):
+#   OpenEXR ImfEnvmap.cpp  LatLongMap::direction: lon = -2 pi (x/W' - 0.5), lat = -pi (y/H' - 0.5),
+#                          dir = (sin lon cos lat, sin lat, cos lon cos lat), W' = W - 1 (edge-inclusive).
+#   py360convert           u = ((x + 0.5)/w - 0.5) 2 pi, v = -((y + 0.5)/h - 0.5) pi,
+#                          dir = (cos v sin u, sin v, cos v cos u): +X right of centre (mirrored).
+#   cmft latLongFromVec    u = (pi + atan2(x, z)) / 2 pi, v = acos(y) / pi: the same mirrored map (sampled
+#                          at i/(N-1), a half-texel shift, and clamped at the meridian).
+#   three.js equirectUv    u = atan2(z, x) / 2 pi + 0.5, v = asin(y) / pi + 0.5 (v up, flipY): +X centre.
+#   Cycles projection.h    u = 0.5 - atan2(y_b, x_b) / 2 pi, v_up = 1 - acos(z_b) / pi in Blender's z-up
+#                          world: +X_b at the centre, -Y_b a quarter right, +Z_b on the top row. (Earlier
+#                          notes said "-X at the centre"; the Cycles source says +X.)
+# Blender's world maps to bakekit's y-up world as Blender's glTF exporter maps it:
+# (x, y, z)_blender -> (x, z, -y). Through that map "z-up" is the same panorama as "x-centre" (a test
+# checks it); the name exists so a user holding a Blender HDRI can say what they have.
 
 PANORAMA_CONVENTIONS = ("openexr", "mirrored", "x-centre", "z-up")
 DEFAULT_PANORAMA_CONVENTION = "openexr"
@@ -235,30 +251,30 @@ def latlong_to_direction(x_frac: np.ndarray, y_frac: np.ndarray, convention: str
     elif convention == "x-centre":
         phi = 2.0 * np.pi * (x_frac - 0.5)
         d[..., 0], d[..., 1], d[..., 2] = np.cos(phi) * cl, sl, np.sin(phi) * cl
-    else:  # z-up: Blender's equirectangular, u = 0.5 - atan2(y, -x) / 2pi, v-up = 0.5 + asin(z) / pi
-        a = 2.0 * np.pi * (0.5 - x_frac)
-        bx, by, bz = -np.cos(a) * cl, np.sin(a) * cl, sl
-        d[..., 0], d[..., 1], d[..., 2] = bx, bz, -by
+    else:  # z-up: Cycles' equirectangular_to_direction, phi = pi - 2 pi u, theta = pi (1 - v_up)
+        phi = np.pi - 2.0 * np.pi * x_frac
+        bx, by, bz = np.cos(phi) * cl, np.sin(phi) * cl, sl  # Blender's z-up world
+        d[..., 0], d[..., 1], d[..., 2] = bx, bz, -by  # (x, y, z)_blender -> (x, z, -y)
     return d
 
 
 def direction_to_latlong(directions: np.ndarray, convention: str = "openexr") -> tuple[np.ndarray, np.ndarray]:
     """Panorama coordinates ``(x/W, y/H)``, each ``(...) float64`` in [0, 1], of directions ``(..., 3)`` (§6).
 
-    The inverse of :func:`latlong_to_direction`; x/W wraps into [0, 1). The poles (x = z = 0) take
-    longitude 0, the centre column, so they stay finite.
+    The inverse of :func:`latlong_to_direction`; x/W wraps into [0, 1). ``directions`` need not be unit
+    length. The poles (no horizontal component) take longitude 0 (atan2(0, 0) = 0), so they stay finite;
+    the zero vector maps to the centre (0.5, 0.5).
     """
     _check_convention(convention)
     d = np.asarray(directions, dtype=np.float64)
-    norm = np.linalg.norm(d, axis=-1)
-    norm = np.where(norm > 0, norm, 1.0)
-    dx, dy, dz = d[..., 0] / norm, d[..., 1] / norm, d[..., 2] / norm
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    # latitude as atan2(up, horizontal length): needs no normalisation and stays accurate at the poles
     if convention == "z-up":
-        bx, by, bz = dx, -dz, dy
-        lat = np.arcsin(np.clip(bz, -1.0, 1.0))
-        x_frac = 0.5 - np.arctan2(by, -bx) / (2.0 * np.pi)
+        bx, by, bz = dx, -dz, dy  # bakekit's (x, y, z) -> Blender's (x, -z, y)
+        lat = np.arctan2(bz, np.hypot(bx, by))
+        x_frac = 0.5 - np.arctan2(by, bx) / (2.0 * np.pi)
     else:
-        lat = np.arcsin(np.clip(dy, -1.0, 1.0))
+        lat = np.arctan2(dy, np.hypot(dx, dz))
         if convention == "openexr":
             x_frac = 0.5 - np.arctan2(dx, dz) / (2.0 * np.pi)
         elif convention == "mirrored":

@@ -1,0 +1,1146 @@
+"""Cube maps for ``GL_TEXTURE_CUBE_MAP``: face tables, layouts, resampling, files (CONVENTIONS.md §4-§6).
+
+In memory a cube map is ``faces``: ``(6, N, N, C) float32`` in the order +X, -X, +Y, -Y, +Z, -Z, each face
+laid out exactly as OpenGL's Table 8.19 wants it uploaded: ``faces[f, j, i]`` is column i, row j, at
+``s = (i + 0.5)/N``, ``t = (j + 0.5)/N``; row 0 is t = 0 and is uploaded first (no flip, §4). Every reader
+turns its layout into that array and every writer turns that array into its layout, so the orientation of
+a cross, a strip, an OpenEXR cube or a panorama is decided in one table each, below.
+
+Environments are radiance: linear light. Integer (8/16-bit) colour images are sRGB-encoded, so they are
+decoded on read and encoded on write unless ``linear=True`` (``--linear``) says the values are data.
+
+Value policy (HDR): NaN becomes 0, +inf and values above 65504 become 65504 (the largest half, so a half
+EXR stays finite), negative values and -inf become 0 (negative radiance is not light); the summary counts
+each kind. Bicubic results are clamped to the range of their 16 taps, so resampling creates no new
+extremes (no ringing below 0 next to a bright sun).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import conventions as conv
+from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction, direction_to_cube_face
+from .errors import BakeError, InputError, OptionError
+from .progress import report
+from .summary import BakeSummary
+
+HALF_MAX = 65504.0
+FILTERS = ("nearest", "bilinear", "bicubic", "area")
+SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
+TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
+FACE_FORMATS = ("exr", "png", "hdr")
+FACE_EXTENSIONS = {"exr": ".exr", "png": ".png", "hdr": ".hdr"}
+READ_EXTENSIONS = (".exr", ".png", ".hdr", ".tif", ".tiff", ".tga", ".jpg", ".jpeg")
+MANIFEST = "cubemap.json"
+
+# File stems of the six faces, in the GL order +X, -X, +Y, -Y, +Z, -Z (``--names``).
+NAME_SCHEMES: dict[str, tuple[str, ...]] = {
+    "posx": CUBE_FACE_NAMES,  # posx negx posy negy posz negz (bakekit's default)
+    "px": ("px", "nx", "py", "ny", "pz", "nz"),  # three.js examples
+    "right": ("right", "left", "top", "bottom", "front", "back"),  # skybox tutorials: front = +Z
+}
+
+# ---------------------------------------------------------------------------------------------------
+# Layouts: crosses and strips, as data. Each cell is (face, column, row, turn) on a grid of N x N cells;
+# turn 2 means the face is stored rotated by 180 degrees. Faces are stored in their GL orientation
+# (row 0 = t = 0 at the top of the cell), so every shared edge of the cross is continuous:
+#
+#   hcross (4 x 3)              vcross (3 x 4)         hstrip (6 x 1)              vstrip (1 x 6)
+#   .    +Y   .    .            .    +Y   .            +X -X +Y -Y +Z -Z           +X
+#   -X   +Z   +X   -Z           -X   +Z   +X                                       -X
+#   .    -Y   .    .            .    -Y   .                                        +Y
+#                               .    -Z*  .            * -Z turned 180 degrees     -Y
+#                                                        so -Y/-Z share an edge    +Z
+#                                                                                  -Z
+# (the cmft / CubeMapGen crosses; empty cells are written as 0).
+# ---------------------------------------------------------------------------------------------------
+PX, NX, PY, NY, PZ, NZ = range(6)
+
+
+@dataclass(frozen=True)
+class Layout:
+    columns: int
+    rows: int
+    cells: tuple[tuple[int, int, int, int], ...]  # (face, column, row, turn)
+
+
+LAYOUTS: dict[str, Layout] = {
+    "hcross": Layout(4, 3, ((PY, 1, 0, 0), (NX, 0, 1, 0), (PZ, 1, 1, 0), (PX, 2, 1, 0), (NZ, 3, 1, 0), (NY, 1, 2, 0))),
+    "vcross": Layout(3, 4, ((PY, 1, 0, 0), (NX, 0, 1, 0), (PZ, 1, 1, 0), (PX, 2, 1, 0), (NY, 1, 2, 0), (NZ, 1, 3, 2))),
+    "hstrip": Layout(6, 1, tuple((f, f, 0, 0) for f in range(6))),
+    "vstrip": Layout(1, 6, tuple((f, 0, f, 0) for f in range(6))),
+}
+
+# OpenEXR's single-file cube (``envmap = cube``): six N x N faces stacked vertically, +X first, each in
+# OpenEXR's own orientation (ImfEnvmap.cpp, CubeMap::pixelPosition and CubeMap::direction). Worked out
+# from that source: a texel at (row r, column c) of OpenEXR's +X face looks along (1, -T_r, S_c), where
+# S_c = 2(c + .5)/N - 1 and T_r = 2(r + .5)/N - 1, while GL's +X texel (i, j) looks along (1, -T_j, -S_i).
+# So the four side faces are GL's faces mirrored left-right and the two caps are GL's mirrored top-bottom:
+#
+#   face   OpenEXR texel (r, c) looks along   as GL's face
+#   +X     (1, -T_r,  S_c)                    columns reversed
+#   -X     (-1, -T_r, -S_c)                   columns reversed
+#   +Y     (S_c, 1, -T_r)                     rows reversed
+#   -Y     (S_c, -1, T_r)                     rows reversed
+#   +Z     (-S_c, -T_r, 1)                    columns reversed
+#   -Z     (S_c, -T_r, -1)                    columns reversed
+EXR_CUBE_FLIP = ("columns", "columns", "rows", "rows", "columns", "columns")
+
+
+def _exr_face_from_gl(face: np.ndarray, index: int) -> np.ndarray:
+    return face[:, ::-1] if EXR_CUBE_FLIP[index] == "columns" else face[::-1, :]
+
+
+_exr_face_to_gl = _exr_face_from_gl  # each flip is its own inverse
+
+
+def exr_cube_face_direction(face: int, size: int) -> np.ndarray:
+    """OpenEXR's direction through texel centres of its cube face ``face``: ``(N, N, 3) float64``, unnormalised.
+
+    From ImfEnvmap.cpp (``CubeMap::direction`` with ``pixelPosition``'s placement), with texel centres at
+    (i + 0.5)/N rather than OpenEXR's edge-inclusive i/(N-1). Used by tests to check :data:`EXR_CUBE_FLIP`.
+    """
+    st = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    S = np.broadcast_to(st[None, :], (size, size))
+    T = np.broadcast_to(st[:, None], (size, size))
+    one = np.ones((size, size))
+    table = {
+        PX: (one, -T, S), NX: (-one, -T, -S), PY: (S, one, -T),
+        NY: (S, -one, T), PZ: (-S, -T, one), NZ: (S, -T, -one),
+    }
+    return np.stack(table[face], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Colour: the sRGB transfer for 8/16-bit colour files
+# ---------------------------------------------------------------------------------------------------
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """The sRGB decoding (IEC 61966-2-1), ``float32`` in, ``float32`` out; values outside [0, 1] clamp."""
+    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """The sRGB encoding, ``float32`` in [0, 1] out (values above 1 clip, as an 8-bit file must)."""
+    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
+    return np.where(x <= 0.0031308, x * 12.92, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(np.float32)
+
+
+def _colour_channels(nchannels: int) -> slice:
+    """Which channels carry colour (the rest, an alpha, stay linear): RGB of RGB(A), Y of Y(A)."""
+    return slice(0, 1) if nchannels <= 2 else slice(0, 3)
+
+
+def _apply_transfer(pixels: np.ndarray, fn) -> np.ndarray:
+    out = np.array(pixels, dtype=np.float32, copy=True)
+    sl = _colour_channels(out.shape[-1])
+    out[..., sl] = fn(out[..., sl])
+    return out
+
+
+def sanitise_radiance(pixels: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Apply the module's value policy; return ``(pixels float32, counts)``.
+
+    NaN -> 0, +inf and values > 65504 -> 65504, negatives and -inf -> 0. ``counts`` has the number of
+    values changed per kind (``nan``, ``inf``, ``over_half``, ``negative``); all zero for clean input.
+    """
+    px = np.asarray(pixels, dtype=np.float32)
+    counts = {"nan": 0, "inf": 0, "over_half": 0, "negative": 0}
+    lo, hi = (px.min(), px.max()) if px.size else (0.0, 0.0)
+    if lo >= 0.0 and hi <= HALF_MAX:  # NaN fails both comparisons: clean input costs two passes
+        return np.ascontiguousarray(px), counts
+    nan = np.isnan(px)
+    posinf = np.isposinf(px)
+    counts = {"nan": int(nan.sum()), "inf": int(posinf.sum() + np.isneginf(px).sum()),
+              "over_half": int(((px > HALF_MAX) & ~posinf).sum()), "negative": int((px < 0).sum())}
+    px = np.nan_to_num(px, nan=0.0, posinf=HALF_MAX, neginf=0.0)
+    np.clip(px, 0.0, HALF_MAX, out=px)
+    return np.ascontiguousarray(px), counts
+
+
+# ---------------------------------------------------------------------------------------------------
+# Sampling a cube map (Table 8.19), as GL does
+# ---------------------------------------------------------------------------------------------------
+
+
+def _check_faces(faces: np.ndarray) -> np.ndarray:
+    faces = np.asarray(faces, dtype=np.float32)
+    if faces.ndim == 3:
+        faces = faces[..., None]
+    if faces.ndim != 4 or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2] or faces.shape[1] < 1:
+        raise InputError(f"a cube map is (6, N, N, C) square faces, not {faces.shape}")
+    return faces
+
+
+def _extended_texel(face: np.ndarray, i: np.ndarray, j: np.ndarray, n: int) -> tuple:
+    """Texel (face, i, j) with i or j up to a few texels outside the face, moved onto the face that holds it.
+
+    The centre of the extended texel, on the plane of ``face``, is projected back onto the cube (§4): this is
+    how seamless filtering reaches across an edge. At a corner (both outside) the tap lands on whichever of
+    the two other faces the projected direction selects.
+    """
+    outside = (i < 0) | (i >= n) | (j < 0) | (j >= n)
+    if not np.any(outside):
+        return face, i, j
+    face = face.copy()
+    i = i.copy()
+    j = j.copy()
+    fo, io, jo = face[outside], i[outside], j[outside]
+    sc = (io + 0.5) / n * 2.0 - 1.0
+    tc = (jo + 0.5) / n * 2.0 - 1.0
+    d = np.empty(sc.shape + (3,))
+    for k, f in enumerate(CUBE_FACES):
+        m = fo == k
+        if np.any(m):
+            d[m] = cube_face_direction(k, sc[m], tc[m])
+    # a tap on the extended plane beyond the edge projects just inside the neighbour face
+    f2, s2, t2 = direction_to_cube_face(d)
+    face[outside] = f2
+    i[outside] = np.clip(np.floor(s2 * n), 0, n - 1).astype(i.dtype)
+    j[outside] = np.clip(np.floor(t2 * n), 0, n - 1).astype(j.dtype)
+    return face, i, j
+
+
+def _fetch_cube(flat: np.ndarray, n: int, face, i, j, seamless: bool) -> np.ndarray:
+    """Texels ``(M, C)`` at (face, column i, row j); off the face: clamped to its edge, or (``seamless``)
+    taken from the neighbour face, and at a corner the mean of the three texels that meet there."""
+    if not seamless:
+        i = np.clip(i, 0, n - 1)
+        j = np.clip(j, 0, n - 1)
+        return np.take(flat, (face.astype(np.int64) * n + j) * n + i, axis=0)
+    ic = np.clip(i, 0, n - 1)
+    jc = np.clip(j, 0, n - 1)
+    corner = (i != ic) & (j != jc)
+    f1, i1, j1 = _extended_texel(face, np.where(corner, ic, i), j, n)  # off in j only (or on the face)
+    out = np.take(flat, (f1.astype(np.int64) * n + j1) * n + i1, axis=0)
+    if np.any(corner):
+        m = np.flatnonzero(corner)
+        f2, i2, j2 = _extended_texel(face[m], i[m], jc[m], n)  # off in i only
+        own = np.take(flat, (face[m].astype(np.int64) * n + jc[m]) * n + ic[m], axis=0)
+        other = np.take(flat, (f2.astype(np.int64) * n + j2) * n + i2, axis=0)
+        out[m] = (out[m] + own + other) * np.float32(1.0 / 3.0)
+    return out
+
+
+def _keys_weights(f: np.ndarray) -> np.ndarray:
+    """Keys' cubic convolution (a = -1/2, Catmull-Rom) weights of the taps at -1, 0, 1, 2; ``(..., 4)``."""
+    f2, f3 = f * f, f * f * f
+    return np.stack([(-f3 + 2 * f2 - f) * 0.5, (3 * f3 - 5 * f2 + 2) * 0.5,
+                     (-3 * f3 + 4 * f2 + f) * 0.5, (f3 - f2) * 0.5], axis=-1)
+
+
+def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "bilinear", seamless: bool = False) -> np.ndarray:
+    """Look up a cube map along ``directions`` as OpenGL does (§4, Table 8.19).
+
+    ``faces``: ``(6, N, N, C)``; ``directions``: ``(..., 3)``, any non-zero length. Returns ``(..., C) float32``.
+    ``filter``: ``nearest`` (the texel containing (s, t)), ``bilinear`` (GL_LINEAR: the four texels around
+    ``(s N - 0.5, t N - 0.5)``) or ``bicubic`` (Keys, clamped to its taps). Without ``seamless`` taps beyond
+    a face's edge clamp to that edge (GL_CLAMP_TO_EDGE, GL's default); with ``seamless=True`` they come from
+    the adjacent face, corners averaging their three texels (as GL_TEXTURE_CUBE_MAP_SEAMLESS does in Mesa).
+    Ties on edges and corners pick z, then y, then x, as Mesa does (§4).
+    """
+    faces = _check_faces(faces)
+    filter = {"linear": "bilinear"}.get(filter, filter)  # GL's name for it
+    if filter not in ("nearest", "bilinear", "bicubic"):
+        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "--filter")
+    n, c = faces.shape[1], faces.shape[3]
+    d = np.asarray(directions, dtype=np.float64)
+    shape = d.shape[:-1]
+    d = d.reshape(-1, 3)
+    flat = faces.reshape(-1, c)
+    face, s, t = direction_to_cube_face(d)
+    face = face.astype(np.int64)
+    if filter == "nearest":
+        i = np.clip(np.floor(s * n), 0, n - 1).astype(np.int64)
+        j = np.clip(np.floor(t * n), 0, n - 1).astype(np.int64)
+        out = np.take(flat, (face * n + j) * n + i, axis=0)
+        return out.reshape(shape + (c,))
+    u = s * n - 0.5
+    v = t * n - 0.5
+    i0 = np.floor(u).astype(np.int64)
+    j0 = np.floor(v).astype(np.int64)
+    fu = (u - i0).astype(np.float32)[:, None]
+    fv = (v - j0).astype(np.float32)[:, None]
+    if filter == "bilinear":
+        p00 = _fetch_cube(flat, n, face, i0, j0, seamless)
+        p10 = _fetch_cube(flat, n, face, i0 + 1, j0, seamless)
+        p01 = _fetch_cube(flat, n, face, i0, j0 + 1, seamless)
+        p11 = _fetch_cube(flat, n, face, i0 + 1, j0 + 1, seamless)
+        top = p00 + (p10 - p00) * fu
+        bottom = p01 + (p11 - p01) * fu
+        out = top + (bottom - top) * fv
+        return out.reshape(shape + (c,))
+    wu = _keys_weights(fu[:, 0])
+    wv = _keys_weights(fv[:, 0])
+    out = np.zeros((d.shape[0], c), dtype=np.float32)
+    lo = np.full((d.shape[0], c), np.inf, dtype=np.float32)
+    hi = np.full((d.shape[0], c), -np.inf, dtype=np.float32)
+    for b in range(4):
+        for a in range(4):
+            p = _fetch_cube(flat, n, face, i0 + a - 1, j0 + b - 1, seamless)
+            out += p * (wu[:, a] * wv[:, b])[:, None]
+            np.minimum(lo, p, out=lo)
+            np.maximum(hi, p, out=hi)
+    return np.clip(out, lo, hi).reshape(shape + (c,))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Sampling a lat-long panorama (§6): wraps across the meridian, crosses the poles
+# ---------------------------------------------------------------------------------------------------
+
+
+def _row_taps(rows: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row index and half-turn flag of taps above row 0 or below row H-1: across a pole, row -1 is row 0
+    seen from the opposite longitude (x + W/2), row -2 is row 1, and so on."""
+    above = rows < 0
+    below = rows >= h
+    r = np.where(above, -1 - rows, np.where(below, 2 * h - 1 - rows, rows))
+    return np.clip(r, 0, h - 1), above | below
+
+
+def sample_latlong_frac(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray, filter: str = "bilinear") -> np.ndarray:
+    """Sample a panorama ``(H, W, C)`` at continuous ``(x/W, y/H)`` (pixel centres at (i + 0.5)/W).
+
+    Columns wrap (x/W and x/W + 1 are one place); rows beyond the first or last row centre continue over
+    the pole at the opposite longitude, so the poles are filtered like any other point. Returns
+    ``(..., C) float32``.
+    """
+    pano = np.asarray(pano, dtype=np.float32)
+    h, w, c = pano.shape
+    shape = np.broadcast(x_frac, y_frac).shape
+    x = np.broadcast_to(np.asarray(x_frac, dtype=np.float64), shape).reshape(-1) * w
+    y = np.broadcast_to(np.asarray(y_frac, dtype=np.float64), shape).reshape(-1) * h
+    flat = pano.reshape(-1, c)
+    if filter == "nearest":
+        col = np.mod(np.floor(x), w).astype(np.int64)
+        row = np.clip(np.floor(y), 0, h - 1).astype(np.int64)
+        return np.take(flat, row * w + col, axis=0).reshape(shape + (c,))
+    x -= 0.5
+    y -= 0.5
+    y0 = np.floor(y).astype(np.int64)
+    fy = (y - y0).astype(np.float32)
+    ntaps = 2 if filter == "bilinear" else 4
+    first = 0 if ntaps == 2 else -1
+    wy = np.stack([1 - fy, fy], axis=-1) if ntaps == 2 else _keys_weights(fy)
+    out = np.zeros((x.shape[0], c), dtype=np.float32)
+    lo = hi = None
+    if ntaps == 4:
+        lo = np.full((x.shape[0], c), np.inf, dtype=np.float32)
+        hi = np.full((x.shape[0], c), -np.inf, dtype=np.float32)
+    for b in range(ntaps):
+        row, turned = _row_taps(y0 + first + b, h)
+        xr = np.where(turned, x + 0.5 * w, x) if np.any(turned) else x
+        x0 = np.floor(xr).astype(np.int64)
+        fx = (xr - x0).astype(np.float32)
+        wx = np.stack([1 - fx, fx], axis=-1) if ntaps == 2 else _keys_weights(fx)
+        base = row * w
+        acc = np.zeros((x.shape[0], c), dtype=np.float32)
+        for a in range(ntaps):
+            p = np.take(flat, base + np.mod(x0 + first + a, w), axis=0)
+            acc += p * wx[:, a, None]
+            if lo is not None:
+                np.minimum(lo, p, out=lo)
+                np.maximum(hi, p, out=hi)
+        out += acc * wy[:, b, None]
+    if lo is not None:
+        np.clip(out, lo, hi, out=out)
+    return out.reshape(shape + (c,))
+
+
+def pad_panorama(pano: np.ndarray, pad: int) -> np.ndarray:
+    """The panorama ``(H, W, C)`` with ``pad`` texels added on every side: ``(H + 2p, W + 2p, C) float32``.
+
+    Columns wrap round the meridian; a row beyond a pole is the row as far on the other side of the pole,
+    half a turn round (row -1 is row 0 at x + W/2). ``W`` must be even, so half a turn is whole columns.
+    With this border every filter tap is an ordinary array index.
+    """
+    h, w = pano.shape[:2]
+    half = w // 2
+    top = np.roll(pano[:pad][::-1], half, axis=1)
+    bottom = np.roll(pano[h - pad:][::-1], half, axis=1)
+    tall = np.concatenate([top, pano, bottom], axis=0)
+    return np.ascontiguousarray(np.concatenate([tall[:, w - pad:], tall, tall[:, :pad]], axis=1), dtype=np.float32)
+
+
+def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.ndarray, filter: str) -> np.ndarray:
+    """Bilinear or bicubic lookup ``(M, C) float32`` in a :func:`pad_panorama` border, at ``(M,)`` fractions."""
+    hp, wp, c = padded.shape
+    h, w = hp - 2 * pad, wp - 2 * pad
+    flat = padded.reshape(-1, c)
+    x = np.mod(x_frac, 1.0) * w + (pad - 0.5)  # >= pad - 0.5 > 0: truncation is floor
+    y = np.clip(y_frac, 0.0, 1.0) * h + (pad - 0.5)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx = (x - x0).astype(np.float32)[:, None]
+    fy = (y - y0).astype(np.float32)[:, None]
+    base = y0 * wp + x0
+    if filter == "bilinear":
+        top = np.take(flat, base, axis=0)
+        right = np.take(flat, base + 1, axis=0)
+        right -= top
+        right *= fx
+        top += right
+        bottom = np.take(flat, base + wp, axis=0)
+        corner = np.take(flat, base + wp + 1, axis=0)
+        corner -= bottom
+        corner *= fx
+        bottom += corner
+        bottom -= top
+        bottom *= fy
+        top += bottom
+        return top
+    wx = _keys_weights(fx[:, 0])
+    wy = _keys_weights(fy[:, 0])
+    out = np.zeros((x.shape[0], c), dtype=np.float32)
+    lo = np.full((x.shape[0], c), np.inf, dtype=np.float32)
+    hi = np.full((x.shape[0], c), -np.inf, dtype=np.float32)
+    for b in range(4):
+        row = np.zeros((x.shape[0], c), dtype=np.float32)
+        for a in range(4):
+            p = np.take(flat, base + ((b - 1) * wp + a - 1), axis=0)
+            row += p * wx[:, a, None]
+            np.minimum(lo, p, out=lo)
+            np.maximum(hi, p, out=hi)
+        out += row * wy[:, b, None]
+    np.clip(out, lo, hi, out=out)
+    return out
+
+
+def yaw_matrix(yaw_deg: float) -> np.ndarray:
+    """Rotation by ``yaw_deg`` about +Y (right-handed: +Z turns towards +X), ``(3, 3) float64``."""
+    a = math.radians(yaw_deg)
+    ca, sa = math.cos(a), math.sin(a)
+    return np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
+
+
+def sample_latlong(pano: np.ndarray, directions: np.ndarray, filter: str = "bilinear", convention: str = "openexr") -> np.ndarray:
+    """Sample a panorama ``(H, W, C)`` along ``directions`` ``(..., 3)`` by its ``convention`` (§6)."""
+    x_frac, y_frac = conv.direction_to_latlong(directions, convention)
+    return sample_latlong_frac(pano, x_frac, y_frac, filter)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Environments: a source that can be sampled along directions
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Environment:
+    """A source environment: a panorama (``kind="latlong"``) or a cube (``faces``), plus a yaw."""
+
+    kind: str  # "latlong" or "cube"
+    pixels: np.ndarray  # (H, W, C) panorama or (6, N, N, C) faces, linear float32
+    convention: str = "openexr"
+    yaw_deg: float = 0.0
+
+    @property
+    def channels(self) -> int:
+        return self.pixels.shape[-1]
+
+    @property
+    def texel_angle(self) -> float:
+        """Angle one source texel subtends where it is largest (equator / face centre), radians."""
+        if self.kind == "latlong":
+            return 2.0 * math.pi / self.pixels.shape[1]
+        return 2.0 / self.pixels.shape[1]
+
+    def default_face_size(self) -> int:
+        """The face size the source supports: a quarter of a panorama's width (at most half its height),
+        or the source's own face size."""
+        if self.kind == "latlong":
+            h, w = self.pixels.shape[:2]
+            return max(1, int(round(min(w / 4.0, h / 2.0))))
+        return self.pixels.shape[1]
+
+    def padded(self) -> np.ndarray | None:
+        """The panorama with a 2-texel wrap-and-pole border (:func:`pad_panorama`), made once; None for
+        odd widths, which take the general path."""
+        if self.kind != "latlong" or self.pixels.shape[1] % 2 or self.pixels.shape[0] < 2:
+            return None
+        if getattr(self, "_padded", None) is None:
+            self._padded = pad_panorama(self.pixels, 2)
+        return self._padded
+
+    def sample(self, directions: np.ndarray, filter: str) -> np.ndarray:
+        """Radiance ``(..., C) float32`` along world ``directions`` ``(..., 3)``; ``area`` samples bilinearly
+        (the caller supersamples)."""
+        d = np.asarray(directions, dtype=np.float64)
+        if self.yaw_deg:
+            d = d @ yaw_matrix(self.yaw_deg)  # out(d) = src(R^-1 d): R^-1 d = R^T d, as rows d @ R
+        f = "bilinear" if filter == "area" else filter
+        if self.kind == "latlong":
+            padded = self.padded() if f != "nearest" else None
+            if padded is None:
+                return sample_latlong(self.pixels, d, f, self.convention)
+            x_frac, y_frac = conv.direction_to_latlong(d, self.convention)
+            shape = x_frac.shape
+            out = _sample_padded(padded, 2, x_frac.reshape(-1), y_frac.reshape(-1), f)
+            return out.reshape(shape + (self.channels,))
+        return sample_cube(self.pixels, d, f, seamless=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Output grids: where each output texel looks, and its solid-angle weight
+# ---------------------------------------------------------------------------------------------------
+
+
+def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Directions ``(R, N, K, 3)`` and weights ``(R, N, K)`` of sub-samples of face texels in ``rows``."""
+    j = np.arange(n)[rows].astype(np.float64)
+    i = np.arange(n, dtype=np.float64)
+    ox, oy = offsets[:, 0], offsets[:, 1]
+    sc = (i[None, :, None] + ox[None, None, :]) / n * 2.0 - 1.0
+    tc = (j[:, None, None] + oy[None, None, :]) / n * 2.0 - 1.0
+    sc, tc = np.broadcast_arrays(sc, tc)
+    d = cube_face_direction(face, sc, tc)
+    if offsets.shape[0] == 1:
+        return d, None
+    r2 = 1.0 + sc * sc + tc * tc
+    weight = 1.0 / (r2 * np.sqrt(r2))  # d(solid angle) / d(sc) d(tc)
+    return d, weight
+
+
+def _latlong_grid(height: int, width: int, rows: slice, offsets: np.ndarray, convention: str):
+    j = np.arange(height)[rows].astype(np.float64)
+    i = np.arange(width, dtype=np.float64)
+    xf = (i[None, :, None] + offsets[None, None, :, 0]) / width
+    yf = (j[:, None, None] + offsets[None, None, :, 1]) / height
+    xf, yf = np.broadcast_arrays(xf, yf)
+    d = conv.latlong_to_direction(xf, yf, convention)
+    if offsets.shape[0] == 1:
+        return d, None
+    return d, np.cos(np.pi * (yf - 0.5))
+
+
+def sphere_map_direction(s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The eye-space reflection vector a ``GL_SPHERE_MAP`` texel (s, t) stands for, ``(..., 3) float64``.
+
+    The inverse of :func:`bakekit.conventions.sphere_map_st` (§5): with ``x = 2s - 1``, ``y = 2t - 1`` and
+    ``n = (x, y, sqrt(1 - x^2 - y^2))`` the mirror-sphere normal, ``r = (2 n_z x, 2 n_z y, 2 n_z^2 - 1)``.
+    Outside the unit disc the texel takes the rim's direction (0, 0, -1), so filtering at the rim is right.
+    """
+    x = 2.0 * np.asarray(s, dtype=np.float64) - 1.0
+    y = 2.0 * np.asarray(t, dtype=np.float64) - 1.0
+    rho2 = x * x + y * y
+    nz = np.sqrt(np.clip(1.0 - rho2, 0.0, 1.0))
+    d = np.stack([2 * nz * x, 2 * nz * y, 2 * nz * nz - 1.0], axis=-1)
+    return np.where((rho2 <= 1.0)[..., None], d, np.array([0.0, 0.0, -1.0]))
+
+
+def _sphere_grid(size: int, rows: slice, offsets: np.ndarray):
+    # A sphere map is a 2D texture: row 0 of the file is the top, t = 1 (CONVENTIONS.md §1, v up).
+    j = np.arange(size)[rows].astype(np.float64)
+    i = np.arange(size, dtype=np.float64)
+    s = (i[None, :, None] + offsets[None, None, :, 0]) / size
+    t = 1.0 - (j[:, None, None] + offsets[None, None, :, 1]) / size
+    s, t = np.broadcast_arrays(s, t)
+    return sphere_map_direction(s, t), (None if offsets.shape[0] == 1 else np.ones(s.shape))
+
+
+def _subsample_offsets(k: int) -> np.ndarray:
+    a = (np.arange(k) + 0.5) / k
+    ox, oy = np.meshgrid(a, a)
+    return np.stack([ox.ravel(), oy.ravel()], axis=-1)
+
+
+def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
+              progress_range=(0.0, 1.0)) -> np.ndarray:
+    """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows.
+
+    ``area`` supersamples each output texel k x k times, k = ceil(output texel angle / source texel angle)
+    (at most 16), weighting by solid angle; the other filters take one sample at the texel centre.
+    """
+    if filter == "area":
+        k = int(min(16, max(1, math.ceil(out_angle / env.texel_angle - 1e-9))))
+    else:
+        k = 1
+    offsets = _subsample_offsets(k)
+    # rows per block: about 1M samples at a time
+    width_guess = max(1, height)
+    block = max(1, int(1_000_000 // max(1, width_guess * k * k)))
+    out = None
+    for start in range(0, height, block):
+        stop = min(height, start + block)
+        d, wgt = grid(slice(start, stop), offsets)
+        vals = env.sample(d, filter)  # (R, W, K, C)
+        if k == 1:
+            block_out = vals[:, :, 0, :]
+        else:
+            wgt = wgt.astype(np.float32)
+            block_out = np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
+        if out is None:
+            out = np.empty((height,) + block_out.shape[1:], dtype=np.float32)
+        out[start:stop] = block_out
+        lo, hi = progress_range
+        report(progress, lo + (hi - lo) * stop / height)
+    return out
+
+
+def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", progress=None, threads: int = 2) -> np.ndarray:
+    """Six ``size x size`` faces ``(6, N, N, C) float32`` of ``env`` (§4), the faces in parallel threads."""
+    _check_filter(filter)
+    angle = 2.0 / size
+
+    def one(face):
+        return _resample(env, lambda rows, off: _face_grid(face, size, rows, off), size, angle, filter)
+
+    done = [0]
+
+    def tracked(face):
+        result = one(face)
+        done[0] += 1
+        report(progress, done[0] / 6.0)
+        return result
+
+    if threads > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            faces = list(pool.map(tracked, range(6)))
+    else:
+        faces = [tracked(f) for f in range(6)]
+    return np.stack(faces).astype(np.float32, copy=False)
+
+
+def environment_to_latlong(env: Environment, width: int, height: int, filter: str = "bilinear",
+                           convention: str = "openexr", progress=None) -> np.ndarray:
+    """A ``height x width`` panorama ``(H, W, C) float32`` of ``env`` in ``convention`` (§6)."""
+    _check_filter(filter)
+    return _resample(env, lambda rows, off: _latlong_grid(height, width, rows, off, convention), height,
+                     2.0 * math.pi / width, filter, progress)
+
+
+def environment_to_sphere(env: Environment, size: int, filter: str = "bilinear", progress=None) -> np.ndarray:
+    """A ``size x size`` ``GL_SPHERE_MAP`` image ``(S, S, C) float32``; the eye looks along -Z (§5).
+
+    Row 0 of the result is the top of the picture (t = 1); a consumer uploads it bottom row first, as any
+    2D texture with v up (§1).
+    """
+    _check_filter(filter)
+    return _resample(env, lambda rows, off: _sphere_grid(size, rows, off), size, 2.0 * math.pi / size, filter,
+                     progress)
+
+
+def _check_filter(filter: str) -> None:
+    if filter not in FILTERS:
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Layouts <-> faces
+# ---------------------------------------------------------------------------------------------------
+
+
+def faces_to_layout(faces: np.ndarray, layout: str) -> np.ndarray:
+    """Arrange ``faces (6, N, N, C)`` in a cross or strip (:data:`LAYOUTS`); empty cells are 0."""
+    faces = _check_faces(faces)
+    lay = LAYOUTS[layout]
+    n, c = faces.shape[1], faces.shape[3]
+    out = np.zeros((lay.rows * n, lay.columns * n, c), dtype=np.float32)
+    for face, col, row, turn in lay.cells:
+        img = faces[face][::-1, ::-1] if turn == 2 else faces[face]
+        out[row * n:(row + 1) * n, col * n:(col + 1) * n] = img
+    return out
+
+
+def layout_to_faces(image: np.ndarray, layout: str, name: str = "image") -> np.ndarray:
+    """Cut ``image (H, W, C)`` in layout ``layout`` into ``faces (6, N, N, C)``; its size must fit exactly."""
+    lay = LAYOUTS[layout]
+    h, w = image.shape[:2]
+    if w % lay.columns or h % lay.rows or w // lay.columns != h // lay.rows:
+        raise InputError(
+            f"{name}: {w}x{h} is not a {layout} of square faces ({lay.columns}x{lay.rows} cells of N x N)"
+        )
+    n = w // lay.columns
+    faces = np.empty((6, n, n, image.shape[2]), dtype=np.float32)
+    for face, col, row, turn in lay.cells:
+        cell = image[row * n:(row + 1) * n, col * n:(col + 1) * n]
+        faces[face] = cell[::-1, ::-1] if turn == 2 else cell
+    return faces
+
+
+def faces_to_exr_cube(faces: np.ndarray) -> np.ndarray:
+    """OpenEXR's single-file cube ``(6N, N, C)``: faces stacked +X first, each in OpenEXR's orientation."""
+    faces = _check_faces(faces)
+    return np.concatenate([_exr_face_from_gl(faces[k], k) for k in range(6)], axis=0)
+
+
+def exr_cube_to_faces(image: np.ndarray, name: str = "image") -> np.ndarray:
+    h, w = image.shape[:2]
+    if h != 6 * w:
+        raise InputError(f"{name}: an OpenEXR cube map is N wide and 6N tall, not {w}x{h}")
+    return np.stack([_exr_face_to_gl(image[k * w:(k + 1) * w], k) for k in range(6)]).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Reading sources
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Source:
+    """What a reader found: the environment (linear), where it came from, and what was guessed."""
+
+    env: Environment
+    kind: str  # one of SOURCE_KINDS
+    guessed: bool
+    inputs: list[str]
+    is_integer: bool  # all inputs 8/16-bit (then faces default to PNG)
+    depth: str
+    counts: dict
+
+
+def guess_kind(width: int, height: int, attributes: dict | None = None) -> str | None:
+    """The layout of a ``width x height`` image from its envmap attribute or aspect ratio, else None."""
+    tf = str((attributes or {}).get("textureformat", ""))
+    if tf.startswith("CubeFace"):
+        return "exr-cube"
+    if tf.startswith("LatLong"):
+        return "latlong"
+    ratios = {(2, 1): "latlong", (4, 3): "hcross", (3, 4): "vcross", (6, 1): "hstrip", (1, 6): "vstrip"}
+    for (a, b), kind in ratios.items():
+        if width * b == height * a:
+            return kind
+    return None
+
+
+def _face_paths_in(folder: Path, names: str | None) -> tuple[list[Path], str]:
+    manifest = folder / MANIFEST
+    if manifest.is_file():
+        try:
+            data = json.loads(manifest.read_text())
+            files = [folder / f["file"] for f in data["faces"]]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{manifest}: not a bakekit cube-map manifest ({exc})") from None
+        if len(files) != 6:
+            raise InputError(f"{manifest}: lists {len(files)} faces, not 6")
+        return files, "manifest"
+    schemes = [names] if names else list(NAME_SCHEMES)
+    for scheme in schemes:
+        for ext in READ_EXTENSIONS:
+            paths = [folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]]
+            if all(p.is_file() for p in paths):
+                return paths, scheme
+        for ext in READ_EXTENSIONS:
+            present = [p for p in (folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]) if p.is_file()]
+            if present:
+                missing = [p.name for p in (folder / f"{s}{ext}" for s in NAME_SCHEMES[scheme]) if not p.is_file()]
+                raise InputError(f"{folder}: face files missing: {', '.join(missing)}")
+    valid = "; ".join(" ".join(v) for v in NAME_SCHEMES.values())
+    raise InputError(f"{folder}: no {MANIFEST} and no six face files named {valid}")
+
+
+def load_source(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = False,
+                convention: str = "openexr", yaw_deg: float = 0.0, max_pixels: int | None = None) -> Source:
+    """Read a panorama, a cross or strip, an OpenEXR cube or a folder of six faces into a linear :class:`Source`.
+
+    ``kind`` (``--from``) is guessed when None: a folder is ``faces``; a file by its envmap attribute, then
+    its aspect ratio (2:1 latlong, 4:3 hcross, 3:4 vcross, 6:1 hstrip, 1:6 vstrip).
+    """
+    from .io.images import DEFAULT_MAX_PIXELS, read_image
+
+    max_pixels = max_pixels or DEFAULT_MAX_PIXELS
+    if kind is not None and kind not in SOURCE_KINDS:
+        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "--from")
+    if names is not None and names not in NAME_SCHEMES:
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+    conv._check_convention(convention)
+    p = Path(path)
+    guessed = False
+    if p.is_dir() or kind == "faces":
+        if kind not in (None, "faces"):
+            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "--from")
+        if not p.is_dir():
+            raise InputError(f"{p}: --from faces takes a folder of six face files")
+        guessed = kind is None
+        kind = "faces"
+        paths, _ = _face_paths_in(p, names)
+        images = [read_image(q, max_pixels=max_pixels) for q in paths]
+        first = images[0]
+        for q, im in zip(paths, images):
+            if im.width != im.height:
+                raise InputError(f"{q}: a cube face must be square, not {im.width}x{im.height}")
+            if (im.width, im.pixels.shape[2]) != (first.width, first.pixels.shape[2]):
+                raise InputError(
+                    f"{q}: is {im.width}x{im.height} with {im.pixels.shape[2]} channels, but {paths[0].name} is "
+                    f"{first.width}x{first.height} with {first.pixels.shape[2]}: faces must match"
+                )
+        pixels = np.stack([im.pixels for im in images])
+        is_integer = all(im.is_integer for im in images)
+        depth = first.depth
+        inputs = [str(q) for q in paths]
+    else:
+        image = read_image(p, max_pixels=max_pixels)
+        if kind is None:
+            kind = guess_kind(image.width, image.height, image.attributes)
+            if kind is None:
+                raise OptionError(
+                    f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
+                    f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
+                )
+            guessed = True
+        px = image.pixels
+        if kind == "latlong":
+            pixels = px
+        elif kind == "exr-cube":
+            pixels = exr_cube_to_faces(px, str(p))
+        else:
+            pixels = layout_to_faces(px, kind, str(p))
+        is_integer = image.is_integer
+        depth = image.depth
+        inputs = [str(p)]
+    if is_integer and not linear:
+        pixels = _apply_transfer(pixels, srgb_to_linear)
+    pixels, counts = sanitise_radiance(pixels)
+    env = Environment("latlong" if kind == "latlong" else "cube", pixels, convention, yaw_deg)
+    return Source(env, kind, guessed, inputs, is_integer, depth, counts)
+
+
+def read_cube(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = True,
+              max_pixels: int | None = None) -> np.ndarray:
+    """A cube map from files, as ``(6, N, N, C) float32`` faces in GL order and orientation (§4).
+
+    ``path``: a folder of faces (with or without ``cubemap.json``), a cross, a strip or an OpenEXR cube.
+    Values are as stored (``linear=True``: no sRGB decoding; integers scaled to [0, 1]); pass
+    ``linear=False`` to decode 8/16-bit colour files to linear light. A panorama is not a cube:
+    :class:`InputError`.
+    """
+    src = load_source(path, kind=kind, names=names, linear=linear, max_pixels=max_pixels)
+    if src.env.kind != "cube":
+        raise InputError(f"{path}: is a lat-long panorama, not a cube map (convert it with bakekit cubemap)")
+    return src.env.pixels
+
+
+# ---------------------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------------------
+
+
+def _encode_for(pixels: np.ndarray, fmt: str, depth: str, linear: bool) -> tuple[np.ndarray, str]:
+    """Pixels ready for ``write_image`` and their colour space: sRGB-encoded for integer files unless linear."""
+    if depth in ("8", "16"):
+        if linear:
+            return np.clip(pixels, 0.0, 1.0), "linear"
+        return _apply_transfer(pixels, linear_to_srgb), "srgb"
+    if depth == "half":
+        return np.clip(pixels, 0.0, HALF_MAX), "linear"
+    return pixels, "linear"
+
+
+def write_exr_envmap(path: str | os.PathLike, pixels: np.ndarray, envmap: str, depth: str = "half",
+                     compression: str = "zip") -> dict:
+    """Write an OpenEXR environment map (``envmap`` = ``latlong`` or ``cube``) through the OpenEXR module.
+
+    OpenImageIO writes no file at all when asked for ``textureformat`` on a scanline EXR (seen here), so
+    this writer sets OpenEXR's own ``envmap`` attribute. Atomic, no time stamp.
+    """
+    import OpenEXR
+
+    from .io.paths import atomic_path
+
+    px = np.asarray(pixels, dtype=np.float32)
+    h, w, c = px.shape
+    dtype = np.float16 if depth == "half" else np.float32
+    comp = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION", "zip": "ZIP_COMPRESSION",
+            "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION", "b44": "B44_COMPRESSION",
+            "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION", "dwab": "DWAB_COMPRESSION"}[compression]
+    header = {"compression": getattr(OpenEXR, comp), "type": OpenEXR.scanlineimage,
+              "envmap": OpenEXR.ENVMAP_CUBE if envmap == "cube" else OpenEXR.ENVMAP_LATLONG}
+    names = {1: "Y", 2: "YA", 3: "RGB", 4: "RGBA"}.get(c)
+    if names is None:
+        raise BakeError(f"{path}: cannot write {c} channels as an OpenEXR environment map")
+    data = np.ascontiguousarray(px.astype(dtype))
+    channels = {"RGB" if c == 3 else "RGBA": data} if c in (3, 4) else {n: np.ascontiguousarray(data[..., k])
+                                                                        for k, n in enumerate(names)}
+    with atomic_path(path) as tmp:
+        try:
+            with OpenEXR.File(header, channels) as f:
+                f.write(str(tmp))
+        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
+            raise BakeError(f"{path}: cannot write OpenEXR: {exc}") from None
+        size = tmp.stat().st_size
+    return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size,
+            "envmap": envmap}
+
+
+def manifest_dict(files: list[str], size: int, depth: str, choices: dict) -> dict:
+    """The ``cubemap.json`` manifest: each face's file and GL target, and the conventions used (§4)."""
+    faces = []
+    for f, file in zip(CUBE_FACES, files):
+        axis = "xyz"
+        faces.append({
+            "file": file,
+            "target": f.target,
+            "gl_enum": f.gl_enum,
+            "major_axis": f"{'+' if f.major_sign > 0 else '-'}r{axis[f.major_axis]}",
+            "sc": f"{'+' if f.sc_sign > 0 else '-'}r{axis[f.sc_axis]}",
+            "tc": f"{'+' if f.tc_sign > 0 else '-'}r{axis[f.tc_axis]}",
+        })
+    return {
+        "format": "bakekit-cubemap",
+        "version": 1,
+        "size": size,
+        "depth": depth,
+        "faces": faces,
+        "conventions": {
+            "table": "OpenGL 4.6 core, section 8.13, Table 8.19; face order +X -X +Y -Y +Z -Z",
+            "texel_centres": "s = (i + 0.5)/N, t = (j + 0.5)/N",
+            "rows": "row 0 of each file is t = 0: upload it first, no flip",
+            "world": "y up, right-handed",
+            **choices,
+        },
+    }
+
+
+def _clamp_half_warning(pixels: np.ndarray) -> bool:
+    return bool(np.any(pixels > HALF_MAX))
+
+
+@dataclass
+class _Plan:
+    to: str
+    fmt: str
+    depth: str
+    compression: str | None
+
+
+def bake_cubemap(
+    source: str | os.PathLike | None,
+    output: str | os.PathLike,
+    *,
+    source_kind: str | None = None,
+    to: str = "faces",
+    size: int | tuple[int, int] | None = None,
+    filter: str = "bilinear",
+    face_format: str | None = None,
+    depth: str | None = None,
+    compression: str | None = None,
+    names: str = "posx",
+    pano_convention: str = "openexr",
+    yaw_deg: float = 0.0,
+    linear: bool = False,
+    scene: str | os.PathLike | None = None,
+    at: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    samples: int = 1,
+    max_pixels: int | None = None,
+    threads: int = 2,
+    progress=None,
+) -> BakeSummary:
+    """Read ``source`` (or capture ``scene`` from ``at``), build the cube map, write ``output``.
+
+    ``to``: ``faces`` (a folder ``output`` of six files plus ``cubemap.json``), ``hcross`` ``vcross`` ``hstrip``
+    ``vstrip`` (one image), ``latlong`` (a panorama; EXR carries ``envmap = latlong``), ``sphere`` (a
+    GL_SPHERE_MAP image) or ``exr-cube`` (OpenEXR's cube, ``envmap = cube``). ``size``: face size N (for
+    ``latlong`` the width, or ``(W, H)``; for ``sphere`` the side); default from the source. Returns a
+    :class:`BakeSummary`; raises :class:`OptionError` for bad options before any work is done.
+    """
+    from .io.images import read_image, resolve_output_format, write_image  # noqa: F401 - read_image for scenes
+    from .io.paths import check_outputs
+
+    summary = BakeSummary("cubemap")
+    if to not in TARGET_KINDS:
+        raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "--to")
+    _check_filter(filter)
+    conv._check_convention(pano_convention)
+    if names not in NAME_SCHEMES:
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+    if face_format is not None and face_format not in FACE_FORMATS:
+        raise OptionError(f"unknown face format {face_format!r}; valid: {', '.join(FACE_FORMATS)}", "--format")
+    if face_format is not None and to != "faces":
+        raise OptionError("--format chooses the face files of --to faces; other outputs take the format of "
+                          "their file's extension", "--format")
+    if (source is None) == (scene is None):
+        raise OptionError("give either a SOURCE image or --scene, not both" if source is not None
+                          else "give a SOURCE image or folder, or --scene FILE", "--scene")
+    if not (math.isfinite(yaw_deg)):
+        raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
+    if samples < 1:
+        raise OptionError(f"{samples} must be at least 1", "--samples")
+    out = Path(output)
+
+    # Fail fast on the output side: format, depth and compression, before reading anything.
+    if to == "faces":
+        if out.exists() and not out.is_dir():
+            raise OptionError(f"{out}: exists and is not a folder; --to faces writes a folder of six faces", "-o")
+        if out.suffix.lower() in READ_EXTENSIONS:
+            raise OptionError(f"{out}: --to faces writes a folder; name a folder, or say --to hcross/latlong/...",
+                              "--to")
+    else:
+        fmt, _, _ = resolve_output_format(out, depth, compression)
+        if to == "exr-cube" and fmt != "exr":
+            raise OptionError(f"{out.name}: --to exr-cube writes an OpenEXR file (.exr)", "-o")
+
+    # --- the source ---------------------------------------------------------------------------------
+    with summary.timer("read"):
+        if scene is not None:
+            from .scene import load_scene
+
+            sc = load_scene(scene, max_pixels=max_pixels)
+            for q in sc.inputs:
+                summary.add_input(q)
+            src = None
+            is_integer, src_depth, counts = False, "float", {}
+            kind_label = "scene"
+        else:
+            src = load_source(source, kind=source_kind, names=None, linear=linear, convention=pano_convention,
+                              yaw_deg=yaw_deg, max_pixels=max_pixels)
+            for q in src.inputs:
+                summary.add_input(q)
+            is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
+            kind_label = src.kind
+            if src.guessed:
+                summary.warn(f"{source}: read as {src.kind} (guessed from its "
+                             f"{'folder' if src.kind == 'faces' else 'shape or envmap attribute'}; say --from to choose)")
+    for what, count in counts.items():
+        if count:
+            label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
+                     "over_half": "values above 65504 (the largest half) set to 65504",
+                     "negative": "negative values set to 0"}[what]
+            summary.warn(f"{source}: {count} {label}")
+    summary.stats["source_fixes"] = counts
+
+    # --- sizes --------------------------------------------------------------------------------------
+    if scene is not None:
+        default_n = 256
+    else:
+        default_n = src.env.default_face_size()
+    if to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
+        n = _single_size(size, default_n, "face size")
+        if scene is None and n > default_n:
+            summary.warn(f"faces of {n} upsample a source that supports about {default_n} (--size)")
+        out_w = out_h = n
+    elif to == "latlong":
+        if size is None:
+            out_w, out_h = 4 * default_n, 2 * default_n
+        elif isinstance(size, tuple):
+            out_w, out_h = int(size[0]), int(size[1])
+        else:
+            out_w, out_h = int(size), max(1, int(size) // 2)
+        if scene is None and out_w > 4 * default_n:
+            summary.warn(f"a {out_w}-wide panorama upsamples a source that supports about {4 * default_n} (--size)")
+        n = out_w
+    else:  # sphere
+        n = _single_size(size, 2 * default_n, "sphere-map size")
+        out_w = out_h = n
+    summary.choices.update({"from": kind_label, "to": to, "filter": filter, "pano_convention": pano_convention,
+                            "yaw_deg": yaw_deg})
+
+    # --- output format ------------------------------------------------------------------------------
+    if to == "faces":
+        ff = face_format or ("png" if is_integer else "exr")
+        if ff == "png":
+            d = depth or (src_depth if src_depth in ("8", "16") else "8")
+        elif ff == "exr":
+            d = depth or "half"
+        else:
+            d = depth or "float"
+        ext = FACE_EXTENSIONS[ff]
+        files = [f"{stem}{ext}" for stem in NAME_SCHEMES[names]]
+        paths = [out / f for f in files]
+        _, d, comp = resolve_output_format(paths[0], d, compression)
+        if ff == "hdr" and scene is None and src.env.channels != 3:
+            raise OptionError(f"Radiance HDR faces store 3 channels; the source has {src.env.channels}", "--format")
+        outputs = paths + [out / MANIFEST]
+    else:
+        ff, d, comp = resolve_output_format(out, depth if depth is not None else (
+            (src_depth if src_depth in ("8", "16") else "8") if out.suffix.lower() == ".png" and is_integer else None),
+            compression)
+        outputs = [out]
+    summary.choices["depth"] = d
+    summary.choices["transfer"] = "srgb" if d in ("8", "16") and not linear else "linear"
+    check_outputs([o for o in outputs] if to != "faces" else [], summary.inputs)
+    if to == "faces":
+        if not out.exists():
+            parent = out.parent if str(out.parent) else Path(".")
+            if not parent.is_dir():
+                raise BakeError(f"{out}: folder {parent} does not exist")
+        input_keys = {os.path.realpath(i) for i in summary.inputs}
+        for o in outputs:
+            if os.path.realpath(o) in input_keys:
+                raise OptionError(f"{o}: output would overwrite the input {o}")
+
+    # --- compute ------------------------------------------------------------------------------------
+    with summary.timer("compute"):
+        if scene is not None:
+            from .scene import capture_faces
+
+            faces = capture_faces(sc, at, n if to not in ("latlong", "sphere") else max(1, out_h // 2 if to == "latlong" else n // 2),
+                                  samples=samples, yaw_deg=yaw_deg, progress=progress)
+            env = Environment("cube", faces, pano_convention, 0.0)
+            summary.stats.update(sc.stats)
+        else:
+            env = src.env
+        exact_copy = (scene is None and env.kind == "cube" and env.yaw_deg == 0.0
+                      and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube")
+                      and n == env.pixels.shape[1])
+        if scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
+            result = env.pixels
+        elif exact_copy:
+            result = env.pixels
+            summary.choices["filter"] = "none (same size: faces copied exactly)"
+        elif to == "latlong":
+            result = environment_to_latlong(env, out_w, out_h, filter, pano_convention, progress)
+        elif to == "sphere":
+            result = environment_to_sphere(env, n, filter, progress)
+        else:
+            result = environment_to_faces(env, n, filter, progress, threads=threads)
+    summary.stats["size"] = n if to != "latlong" else [out_w, out_h]
+    summary.stats["channels"] = int(result.shape[-1])
+    if d == "half" and _clamp_half_warning(result):
+        summary.warn("values above 65504 clamped to the largest half")
+
+    # --- write --------------------------------------------------------------------------------------
+    with summary.timer("write"):
+        if to == "faces":
+            out.mkdir(exist_ok=True)
+            encoded = [_encode_for(result[k], ff, d, linear) for k in range(6)]
+
+            def write_one(k):
+                px, cs = encoded[k]
+                return write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
+
+            with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+                written = list(pool.map(write_one, range(6)))
+            summary.outputs.extend(written)
+            choices = {"source": kind_label, "filter": summary.choices["filter"], "pano_convention": pano_convention,
+                       "yaw_deg": yaw_deg, "transfer": summary.choices["transfer"], "names": names}
+            from .io.paths import write_bytes_atomic
+
+            manifest = manifest_dict(files, n, d, choices)
+            write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
+            summary.outputs.append({"path": str(out / MANIFEST)})
+        elif to == "exr-cube":
+            px, _ = _encode_for(faces_to_exr_cube(result), "exr", d, linear)
+            summary.outputs.append(write_exr_envmap(out, px, "cube", d, comp))
+        else:
+            if to == "latlong" or to == "sphere":
+                img = result
+            else:
+                img = faces_to_layout(result, to)
+            if to == "latlong" and ff == "exr":
+                px, _ = _encode_for(img, ff, d, linear)
+                summary.outputs.append(write_exr_envmap(out, px, "latlong", d, comp))
+            else:
+                px, cs = _encode_for(img, ff, d, linear)
+                summary.outputs.append(write_image(out, px, depth=d, compression=comp, colorspace=cs))
+    return summary
+
+
+def _single_size(size, default: int, what: str) -> int:
+    if size is None:
+        return default
+    if isinstance(size, tuple):
+        if size[0] != size[1]:
+            raise OptionError(f"a {what} is one number N (square), not {size[0]}x{size[1]}", "--size")
+        return int(size[0])
+    n = int(size)
+    if n < 1:
+        raise OptionError(f"a {what} must be at least 1, not {n}", "--size")
+    return n
