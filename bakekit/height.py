@@ -38,7 +38,6 @@ from .errors import InputError, OptionError
 from .progress import ProgressFn, report
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
-_NP_PAD_MODE = {"clamp": "edge", "wrap": "wrap", "mirror": "symmetric"}
 NAN_POLICIES = ("error", "fill")
 
 # (derivative weights along the axis, offsets), (smoothing weights across the axis)
@@ -53,82 +52,76 @@ DerivativeFn = Callable[[np.ndarray, str], tuple[np.ndarray, np.ndarray]]
 
 
 def _stencil_method(name: str) -> DerivativeFn:
-    deriv, smooth = _STENCILS[name]
-
     def derivative(h: np.ndarray, edges: str) -> tuple[np.ndarray, np.ndarray]:
-        return _stencil_gradient(h, edges, deriv, smooth)
+        h = np.ascontiguousarray(h, dtype=np.float32)
+        dx = np.empty_like(h)
+        dy = np.empty_like(h)
+
+        def block(r0: int, r1: int) -> None:
+            dx[r0:r1], dy[r0:r1] = _stencil_block(h, r0, r1, name, edges)
+
+        _run_row_blocks(h.shape[0], block)
+        return dx, dy
 
     derivative.__name__ = f"derivative_{name}"
     derivative.__doc__ = f"Per-texel (dh/dx, dh/dy) by the {name} stencil; see the module table."
+    derivative.stencil = name
     return derivative
 
 
-def _stencil_gradient(h, edges, deriv, smooth, threads: int | None = None):
-    """Apply a separable gradient stencil with edge handling; ``(H, W) float32`` in, two ``(H, W) float32`` out."""
-    r = max(len(deriv), len(smooth)) // 2
-    padded = np.pad(h, r, mode=_NP_PAD_MODE[edges])
+def edge_index(index: np.ndarray, n: int, edges: str) -> np.ndarray:
+    """Map texel indices outside ``[0, n)`` back inside, per edge mode (clamp, wrap, symmetric mirror)."""
+    if edges == "clamp":
+        return np.clip(index, 0, n - 1)
+    if edges == "wrap":
+        return np.mod(index, n)
+    j = np.mod(index, 2 * n)  # mirror: ... 1 0 | 0 1 ... n-1 | n-1 ...
+    return np.where(j < n, j, 2 * n - 1 - j)
+
+
+def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str) -> np.ndarray:
+    """Rows ``r0 - margin : r1 + margin`` of ``h`` with ``margin`` columns either side, edges applied."""
     rows, cols = h.shape
-    dx = np.empty_like(h)
-    dy = np.empty_like(h)
+    out = np.empty((r1 - r0 + 2 * margin, cols + 2 * margin), dtype=h.dtype)
+    lo, hi = r0 - margin, r1 + margin
+    if lo >= 0 and hi <= rows:
+        out[:, margin:margin + cols] = h[lo:hi]
+    else:
+        out[:, margin:margin + cols] = h[edge_index(np.arange(lo, hi), rows, edges)]
+    if margin:
+        left = edge_index(np.arange(-margin, 0), cols, edges)
+        right = edge_index(np.arange(cols, cols + margin), cols, edges)
+        out[:, :margin] = out[:, margin + left]
+        out[:, margin + cols:] = out[:, margin + right]
+    return out
 
-    def block(r0: int, r1: int) -> None:
-        _stencil_block(padded, r, r0, r1, cols, deriv, smooth, dx, dy)
 
-    _run_row_blocks(rows, block, threads)
-    return dx, dy
-
-
-def _stencil_block(padded, r, r0, r1, cols, deriv, smooth, dx, dy):
-    """Rows ``r0:r1`` of both derivatives. ``padded`` has ``r`` texels of margin on each side."""
+def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tuple[np.ndarray, np.ndarray]:
+    """(dh/dx, dh/dy) for rows ``r0:r1`` by the named separable stencil, ``(r1 - r0, W) float32`` each."""
+    deriv, smooth = _STENCILS[name]
+    margin = max(len(deriv), len(smooth)) // 2
+    p = _padded_rows(h, r0, r1, margin, edges)
+    n_rows, cols = r1 - r0, h.shape[1]
     kd, ks = len(deriv) // 2, len(smooth) // 2
-    # d/dcolumn, smoothed across rows
-    acc = None
-    for i, wd in enumerate(deriv):
-        if wd == 0.0:
-            continue
-        c0 = r + i - kd
-        term = _smoothed_rows(padded, r, r0, r1, c0, cols, smooth, ks)
-        if acc is None:
-            acc = term * np.float32(wd)
-        else:
-            acc += term * np.float32(wd)
-    dx[r0:r1] = acc
-    # d/drow, smoothed across columns; y = +v points towards row 0, so dh/dy = -dh/drow
-    acc = None
-    for i, wd in enumerate(deriv):
-        if wd == 0.0:
-            continue
-        rr = r0 + r + i - kd
-        term = _smoothed_cols(padded, r, rr, rr + (r1 - r0), cols, smooth, ks)
-        if acc is None:
-            acc = term * np.float32(-wd)
-        else:
-            acc += term * np.float32(-wd)
-    dy[r0:r1] = acc
 
+    def window(dr: int, dc: int) -> np.ndarray:
+        return p[margin + dr:margin + dr + n_rows, margin + dc:margin + dc + cols]
 
-def _smoothed_rows(padded, r, r0, r1, c0, cols, smooth, ks):
-    out = None
-    for j, ws in enumerate(smooth):
-        rr = r0 + r + j - ks
-        sl = padded[rr:rr + (r1 - r0), c0:c0 + cols]
-        if out is None:
-            out = sl * np.float32(ws) if ws != 1.0 else sl.copy()
-        else:
-            out += sl * np.float32(ws)
-    return out
+    def combine(terms) -> np.ndarray:
+        out = None
+        for weight, arr in terms:
+            if weight == 0.0:
+                continue
+            if out is None:
+                out = arr * np.float32(weight)
+            else:
+                out += arr * np.float32(weight)
+        return out
 
-
-def _smoothed_cols(padded, r, rr0, rr1, cols, smooth, ks):
-    out = None
-    for j, ws in enumerate(smooth):
-        c0 = r + j - ks
-        sl = padded[rr0:rr1, c0:c0 + cols]
-        if out is None:
-            out = sl * np.float32(ws) if ws != 1.0 else sl.copy()
-        else:
-            out += sl * np.float32(ws)
-    return out
+    # d/dcolumn, smoothed across rows; d/drow smoothed across columns. y = +v points to row 0: dh/dy = -dh/drow.
+    dx = combine((wd * ws, window(j - ks, i - kd)) for i, wd in enumerate(deriv) for j, ws in enumerate(smooth))
+    dy = combine((-wd * ws, window(i - kd, j - ks)) for i, wd in enumerate(deriv) for j, ws in enumerate(smooth))
+    return dx, dy
 
 
 def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray, np.ndarray]:
@@ -139,17 +132,21 @@ def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray,
     """
     if edges != "wrap":
         raise OptionError(f"the spectral method is periodic and needs --edges wrap, not {edges}", "--edges")
+    from scipy import fft
+
     rows, cols = h.shape
-    spectrum = np.fft.rfft2(h.astype(np.float64))
+    workers = os.cpu_count() or 1
+    spectrum = fft.rfft2(np.asarray(h, dtype=np.float64), workers=workers)
     kx = 2j * np.pi * np.fft.rfftfreq(cols)
     ky = 2j * np.pi * np.fft.fftfreq(rows)
     if cols % 2 == 0:
         kx[-1] = 0.0
     if rows % 2 == 0:
         ky[rows // 2] = 0.0
-    dx = np.fft.irfft2(spectrum * kx[None, :], s=(rows, cols))
-    dy = -np.fft.irfft2(spectrum * ky[:, None], s=(rows, cols))  # y towards row 0
-    return dx.astype(np.float32), dy.astype(np.float32)
+    dx = fft.irfft2(spectrum * kx[None, :], s=(rows, cols), workers=workers).astype(np.float32)
+    spectrum *= -ky[:, None]  # y = +v points towards row 0
+    dy = fft.irfft2(spectrum, s=(rows, cols), workers=workers).astype(np.float32)
+    return dx, dy
 
 
 DERIVATIVE_METHODS: dict[str, DerivativeFn] = {
@@ -267,21 +264,25 @@ def height_to_normals(
     if h.ndim != 2 or h.size == 0:
         raise InputError(f"a height map is a non-empty (H, W) array, not shape {h.shape}")
     edges = resolve_edges(method, edges)
-    dx, dy = get_method(method)(h, edges)
     out = np.empty(h.shape + (3,), dtype=np.float32)
-    _normals_into(dx, dy, np.float32(strength), y_down, out, None, signed=True)
+    _normals_into(_gradient_source(h, method, edges), np.float32(strength), y_down, out, None, signed=True)
     return out
 
 
-def _normals_into(dx, dy, strength, y_down, out, depth, signed, channels=3, progress=None):
-    """Normals from derivatives, written (encoded and quantised if ``depth``) into ``out`` by row blocks."""
-    rows = dx.shape[0]
+def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, progress=None):
+    """Normals written (encoded and quantised if ``depth``) into ``out``, one row block at a time.
+
+    ``gradient(r0, r1) -> (dh_dx, dh_dy)`` for rows ``r0:r1``: derivatives, encoding and quantisation
+    happen block by block on a thread per core, so no full-size temporaries are made.
+    """
+    rows = out.shape[0]
     y_sign = np.float32(1.0 if y_down else -1.0)
     done = [0]
 
     def block(r0: int, r1: int) -> None:
-        nx = dx[r0:r1] * (-strength)
-        ny = dy[r0:r1] * (y_sign * strength)
+        dx, dy = gradient(r0, r1)
+        nx = dx * (-strength)
+        ny = dy * (y_sign * strength)
         inv = nx * nx
         inv += ny * ny
         inv += np.float32(1.0)
@@ -292,8 +293,10 @@ def _normals_into(dx, dy, strength, y_down, out, depth, signed, channels=3, prog
         comps = (nx, ny, inv)[:channels]
         if depth is None or depth in ("half", "float"):
             for k, comp in enumerate(comps):
-                value = comp if signed else comp * np.float32(0.5) + np.float32(0.5)
-                out[r0:r1, :, k] = value
+                if not signed:
+                    comp *= np.float32(0.5)
+                    comp += np.float32(0.5)
+                out[r0:r1, :, k] = comp
         else:
             m = np.float32(encode.INTEGER_MAX[depth])
             for k, comp in enumerate(comps):
@@ -307,6 +310,16 @@ def _normals_into(dx, dy, strength, y_down, out, depth, signed, channels=3, prog
         report(progress, done[0] / rows)
 
     _run_row_blocks(rows, block)
+
+
+def _gradient_source(h: np.ndarray, method: str, edges: str):
+    """A ``gradient(r0, r1)`` function for :func:`_normals_into`: stencils per block, spectral precomputed."""
+    fn = get_method(method)
+    stencil = getattr(fn, "stencil", None)
+    if stencil is not None:
+        return lambda r0, r1: _stencil_block(h, r0, r1, stencil, edges)
+    dx, dy = fn(h, edges)
+    return lambda r0, r1: (dx[r0:r1], dy[r0:r1])
 
 
 def _run_row_blocks(rows: int, fn, threads: int | None = None, block_rows: int = 128) -> None:
@@ -341,17 +354,11 @@ def encode_normal_map(
     h = np.ascontiguousarray(height, dtype=np.float32)
     edges = resolve_edges(method, edges)
     depth = encode.check_depth(depth)
-    dx, dy = get_method(method)(h, edges)
-    report(progress, 0.3)
+    gradient = _gradient_source(h, method, edges)
     nch = 3 if channels == "rgb" else 2
     dtype = encode.INTEGER_DTYPE.get(depth, np.float32)
     out = np.empty(h.shape + (nch,), dtype=dtype)
-
-    def scaled(fraction: float) -> None:
-        report(progress, 0.3 + 0.7 * fraction)
-
-    _normals_into(dx, dy, np.float32(strength), y_down, out, depth, signed, channels=nch,
-                  progress=scaled if progress else None)
+    _normals_into(gradient, np.float32(strength), y_down, out, depth, signed, channels=nch, progress=progress)
     return out
 
 
