@@ -108,7 +108,8 @@ def tangent_frames(normals: np.ndarray, tangents: np.ndarray | None) -> tuple[np
         w = np.ones(v)
     else:
         tan = np.asarray(tangents, dtype=np.float64).reshape(v, -1)
-        t_raw = np.nan_to_num(tan[:, :3], nan=0.0, posinf=0.0, neginf=0.0)
+        finite = np.all(np.isfinite(tan[:, :3]), axis=1)
+        t_raw = np.where(finite[:, None], tan[:, :3], 0.0)  # a tangent with any non-finite part is unusable
         w = np.where(tan[:, 3] < 0, -1.0, 1.0) if tan.shape[1] > 3 else np.ones(v)
     t_perp = t_raw - np.sum(t_raw * n, axis=1, keepdims=True) * n
     length = np.linalg.norm(t_perp, axis=1)
@@ -197,7 +198,8 @@ def texenv(previous: np.ndarray, texture: np.ndarray, mode: str = "modulate") ->
     if mode == "modulate":
         return np.asarray(previous, dtype=np.float32) * np.asarray(texture, dtype=np.float32)
     if mode == "decal":
-        return np.broadcast_to(np.asarray(texture, dtype=np.float32), np.broadcast(previous, texture).shape).copy()
+        texture = np.asarray(texture, dtype=np.float32)
+        return np.broadcast_to(texture, np.broadcast_shapes(np.shape(previous), texture.shape)).copy()
     raise OptionError(f"unknown texture environment {mode!r}; valid: {', '.join(TEXENV_MODES)}", "--texenv")
 
 
@@ -206,7 +208,7 @@ def fixed_function_dot3(
 ) -> np.ndarray:
     """The seed's two stages plus an optional ``GL_ADD`` of ``ambient``: ``(..., 3) float32`` in [0, 1] (§3)."""
     stage1 = dot3_rgb(normal_texel, light_colour)[..., None]
-    stage2 = texenv(np.broadcast_to(stage1, np.shape(colour)), colour, mode)
+    stage2 = texenv(stage1, colour, mode)
     ambient = np.asarray(ambient, dtype=np.float32)
     if np.any(ambient != 0):
         stage2 = np.clip(stage2 + ambient, 0.0, 1.0)

@@ -10,8 +10,9 @@ Orientation: the data is z-up; bakekit's teapot is y-up (x right, y up, spout to
 y in [-1.575, 1.575], x in [-3, 3.525]).
 
 UVs (OpenGL convention, v up, CONVENTIONS.md §1): each group of four patches owns a horizontal band of the
-unit square (:data:`UV_BANDS`); patch k of a group covers ``u in [k/4, (k+1)/4]`` and the band's v grows
-upwards on the body. Tangents are analytic: ``T = normalize(dp/du)`` projected off N, and
+unit square (:data:`UV_BANDS`); patch k of a group covers ``u in [1 - (k+1)/4, 1 - k/4]`` and the band's v
+grows upwards on the body. The layout preserves orientation (seen from outside, u to the right and v up), so
+every tangent has w = +1. Tangents are analytic: ``T = normalize(dp/du)`` projected off N, and
 ``w = sign((N x T) . dp/dv)`` so that ``B = w (N x T)`` points along increasing v (CONVENTIONS.md §7).
 
 Degenerate places: the knob of the lid and the centre of the bottom are points where a whole row of control
@@ -222,14 +223,15 @@ def teapot(segments: int = 8) -> dict:
         p_t[pi, ki] = pt_in
     normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
 
-    # UVs: u = (k + s) / 4 within the group, v = v1 - t (v1 - v0) within the group's band.
+    # UVs: u = 1 - (k + s) / 4 within the group (the data's columns run clockwise seen from above, so u runs
+    # anticlockwise), v = v1 - t (v1 - v0) within the group's band: orientation-preserving, w = +1.
     uv = np.empty(p.shape[:2] + (2,))
-    du_ds = np.full(32, 0.25)
+    du_ds = np.full(32, -0.25)
     dv_dt = np.empty(32)
     for name, patches in PATCH_GROUPS:
         v0, v1 = UV_BANDS[name]
         for k, patch in enumerate(patches):
-            uv[patch, :, 0] = (k + s) / 4.0
+            uv[patch, :, 0] = 1.0 - (k + s) / 4.0
             uv[patch, :, 1] = v1 - t * (v1 - v0)
             dv_dt[patch] = -(v1 - v0)
     p_u = p_s / du_ds[:, None, None]

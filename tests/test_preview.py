@@ -1,0 +1,271 @@
+"""The CPU renderer: camera, ray casting, GL texture sampling, the teapot, and `bakekit preview` end to end."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bakekit import preview
+from bakekit.errors import MeshError, OptionError
+from bakekit.preview import Camera, RayCaster, interpolate, render, sample_texture
+from conftest import assert_one_line_error
+
+
+def _quad(z=0.0, extent=1.0):
+    positions = np.array([[-extent, -extent, z], [extent, -extent, z], [extent, extent, z], [-extent, extent, z]])
+    return {
+        "positions": positions,
+        "faces": np.array([[0, 1, 2], [0, 2, 3]]),
+        "normals": np.tile([0.0, 0.0, 1.0], (4, 1)),
+        "uvs": (positions[:, :2] + extent) / (2 * extent),
+        "tangents": np.tile([1.0, 0.0, 0.0, 1.0], (4, 1)),
+    }
+
+
+# --- camera --------------------------------------------------------------------------------------------
+
+def test_camera_rays_hit_pixel_centres_under_gl_projection():
+    cam = Camera(eye=(1.0, 2.0, 5.0), target=(0.2, -0.1, 0.0), up=(0.0, 1.0, 0.0), fov=50.0, width=8, height=6)
+    eye, d = cam.rays()
+    points = eye + 3.0 * d  # any point along each ray
+    clip = (cam.projection_matrix(0.1, 100.0) @ cam.view_matrix() @ np.column_stack([points, np.ones(len(d))]).T).T
+    ndc = clip[:, :2] / clip[:, 3:4]
+    col = (ndc[:, 0] + 1) / 2 * cam.width - 0.5
+    row_from_bottom = (ndc[:, 1] + 1) / 2 * cam.height - 0.5
+    rows, cols = np.divmod(np.arange(len(d)), cam.width)
+    np.testing.assert_allclose(col, cols, atol=1e-9)
+    np.testing.assert_allclose(row_from_bottom, cam.height - 1 - rows, atol=1e-9)  # row 0 is the top
+
+
+def test_camera_centre_ray_looks_at_the_target():
+    cam = Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), width=3, height=3)
+    _, d = cam.rays()
+    np.testing.assert_allclose(d[4], [0.0, 0.0, -1.0], atol=1e-15)
+
+
+@pytest.mark.parametrize("kwargs, option", [
+    ({"fov": 0.0}, "--fov"), ({"fov": 180.0}, "--fov"), ({"target": (0.0, 0.0, 5.0)}, "--target"),
+    ({"up": (0.0, 0.0, 1.0)}, "--up"), ({"width": 0}, "--size"),
+])
+def test_camera_rejects_impossible_views(kwargs, option):
+    with pytest.raises(OptionError, match=option):
+        Camera(eye=(0.0, 0.0, 5.0), **kwargs)
+
+
+# --- ray casting ------------------------------------------------------------------------------------------
+
+def test_raycaster_barycentrics_are_exact():
+    q = _quad()
+    caster = RayCaster(q["positions"], q["faces"])
+    origins = np.array([[0.5, -0.25, 3.0], [-0.3, 0.6, 3.0], [5.0, 5.0, 3.0]])
+    hits = caster.first_hits(origins, np.tile([0.0, 0.0, -1.0], (3, 1)))
+    assert list(hits.hit) == [True, True, False]
+    p = interpolate(q["positions"], q["faces"], hits.face[:2], hits.bary[:2])
+    np.testing.assert_allclose(p, [[0.5, -0.25, 0.0], [-0.3, 0.6, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(hits.distance[:2], 3.0, atol=1e-12)
+    assert np.isinf(hits.distance[2]) and hits.face[2] == -1
+
+
+def test_raycaster_keeps_precision_far_from_the_origin():
+    q = _quad()
+    offset = np.array([1e5, -2e5, 3e5])
+    caster = RayCaster(q["positions"] + offset, q["faces"])
+    hits = caster.first_hits(offset + [0.123, 0.456, 2.0], np.array([[0.0, 0.0, -1.0]]))
+    p = interpolate(q["positions"] + offset, q["faces"], hits.face, hits.bary)
+    np.testing.assert_allclose(p[0] - offset, [0.123, 0.456, 0.0], atol=1e-9)
+
+
+def test_raycaster_refuses_an_empty_mesh():
+    with pytest.raises(MeshError):
+        RayCaster(np.zeros((3, 3)), np.zeros((0, 3), dtype=int))
+
+
+# --- textures as GL samples them --------------------------------------------------------------------------
+
+def test_nearest_and_linear_at_texel_centres_return_the_texel(rng):
+    img = rng.random((5, 7, 3)).astype(np.float32)
+    r, c = np.meshgrid(np.arange(5), np.arange(7), indexing="ij")
+    uv = np.column_stack([((c + 0.5) / 7).ravel(), (1 - (r + 0.5) / 5).ravel()])  # §1 texel centres
+    for filt in ("nearest", "linear"):
+        np.testing.assert_allclose(sample_texture(img, uv, filt), img.reshape(-1, 3), atol=1e-6)
+
+
+def test_v_up_means_the_top_row_is_near_v_equal_one():
+    img = np.zeros((4, 4, 1), dtype=np.float32)
+    img[0] = 1.0  # the file's top row
+    assert sample_texture(img, np.array([[0.5, 0.99]]), "nearest")[0, 0] == 1.0
+    assert sample_texture(img, np.array([[0.5, 0.01]]), "nearest")[0, 0] == 0.0
+
+
+def test_linear_halfway_and_repeat():
+    img = np.array([[[0.0], [1.0]]], dtype=np.float32)  # 1 x 2
+    np.testing.assert_allclose(sample_texture(img, np.array([[0.5, 0.5]]), "linear", unorm8=False), [[0.5]])
+    # u = 0 lies halfway between texel 1 (wrapped) and texel 0
+    np.testing.assert_allclose(sample_texture(img, np.array([[0.0, 0.5]]), "linear", unorm8=False), [[0.5]])
+    np.testing.assert_allclose(sample_texture(img, np.array([[1.25, 0.5], [-0.75, 0.5]]), "nearest"), [[0.0], [0.0]])
+
+
+def test_unorm8_linear_filtering_stays_on_the_8bit_grid(rng):
+    img = (rng.integers(0, 256, (8, 8, 3)) / 255.0).astype(np.float32)
+    assert preview.is_unorm8(img)
+    out = sample_texture(img, rng.random((500, 2)), "linear")
+    np.testing.assert_allclose(out * 255, np.round(out * 255), atol=1e-4)
+    ref = sample_texture(img, rng.random((500, 2)), "linear", unorm8=False)
+    assert np.all(np.isfinite(ref))
+
+
+def test_non_finite_uvs_do_not_crash():
+    img = np.ones((2, 2, 3), dtype=np.float32)
+    out = sample_texture(img, np.array([[np.nan, np.inf]]), "linear")
+    assert np.all(np.isfinite(out))
+
+
+# --- the teapot ---------------------------------------------------------------------------------------------
+
+def test_teapot_is_the_bezier_surface_with_unit_outward_normals():
+    from bakekit.teapot import control_points, teapot
+
+    m = teapot(4)
+    assert m["positions"].shape == (32 * 25, 3) and m["faces"].shape == (32 * 32, 3)
+    for key in ("positions", "normals", "uvs", "tangents"):
+        assert np.all(np.isfinite(m[key])), key
+    np.testing.assert_allclose(np.linalg.norm(m["normals"], axis=1), 1.0, atol=1e-12)
+    # a Bezier patch interpolates its four corner control points
+    cp = control_points()
+    corners = m["positions"].reshape(32, 5, 5, 3)[:, [0, 0, -1, -1], [0, -1, 0, -1]]
+    np.testing.assert_allclose(corners, cp[:, [0, 0, 3, 3], [0, 3, 0, 3]], atol=1e-12)
+    # the body (patches 4 to 11) faces away from the axis
+    body = slice(4 * 25, 12 * 25)
+    radial = m["positions"][body] * [1.0, 0.0, 1.0]
+    assert np.all(np.sum(m["normals"][body] * radial, axis=1) > 0)
+    # triangles wind counter-clockwise about the normals
+    p, f = m["positions"], m["faces"]
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    area = np.linalg.norm(fn, axis=1)
+    agree = np.sum(fn * m["normals"][f].sum(axis=1), axis=1)
+    assert np.all(agree[area > 1e-9] > 0)
+
+
+def test_teapot_poles_have_finite_limit_normals():
+    from bakekit.teapot import teapot
+
+    m = teapot(6)
+    top = m["positions"][:, 1].argmax()
+    bottom_centre = np.nonzero(np.all(np.abs(m["positions"] - [0.0, -1.575, 0.0]) < 1e-12, axis=1))[0]
+    assert len(bottom_centre) > 0
+    np.testing.assert_allclose(m["normals"][top], [0.0, 1.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(m["normals"][bottom_centre], np.tile([0.0, -1.0, 0.0], (len(bottom_centre), 1)), atol=1e-3)
+
+
+def test_teapot_tangents_follow_increasing_u_and_v():
+    from bakekit.teapot import teapot
+
+    m = teapot(6)
+    t, w, n = m["tangents"][:, :3], m["tangents"][:, 3], m["normals"]
+    np.testing.assert_allclose(np.sum(t * n, axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(t, axis=1), 1.0, atol=1e-12)
+    # per triangle: the UV gradient's u direction agrees with T and its v direction with B = w N x T
+    p, uv, f = m["positions"], m["uvs"], m["faces"]
+    e1, e2 = p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]
+    d1, d2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    ok = (np.abs(det) > 1e-12) & (np.linalg.norm(np.cross(e1, e2), axis=1) > 1e-12)  # not collapsed at a pole
+    assert np.all(det > 0) and np.all(w == 1.0)  # orientation-preserving UVs
+    dp_du = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2])[ok] / det[ok, None]
+    dp_dv = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1])[ok] / det[ok, None]
+    t_face = t[f[ok, 0]]
+    b_face = w[f[ok, 0], None] * np.cross(n[f[ok, 0]], t_face)
+    assert np.all(np.sum(dp_du * t_face, axis=1) > 0)
+    assert np.all(np.sum(dp_dv * b_face, axis=1) > 0)
+
+
+# --- rendering -------------------------------------------------------------------------------------------------
+
+def test_flat_quad_under_a_directional_light_is_lambert():
+    cam = Camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0), fov=30.0, width=32, height=32)
+    for angle in (0.0, 60.0):
+        a = np.radians(angle)
+        r = render(_quad(), cam, light=(np.sin(a), 0.0, np.cos(a)), directional=True)
+        assert r.coverage.all()
+        np.testing.assert_allclose(r.image, np.cos(a), atol=1e-6)
+
+
+def test_background_where_nothing_is_hit_and_coverage():
+    cam = Camera(eye=(0.0, 0.0, 10.0), target=(0.0, 0.0, 0.0), fov=30.0, width=32, height=32)
+    r = render(_quad(), cam, light=(0.0, 0.0, 1.0), directional=True, background=(0.2, 0.4, 0.6))
+    assert 0 < r.coverage.sum() < 32 * 32
+    np.testing.assert_allclose(r.image[~r.coverage], np.tile([0.2, 0.4, 0.6], ((~r.coverage).sum(), 1)), atol=1e-7)
+
+
+def test_per_pixel_light_is_exact_and_per_vertex_is_not_near_a_point_light():
+    cam = Camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0), fov=30.0, width=33, height=33)
+    light = (0.0, 0.0, 0.3)
+    exact = render(_quad(), cam, light=light, light_vectors="pixel")
+    vertex = render(_quad(), cam, light=light, light_vectors="vertex")
+    # the centre pixel is straight under the light: exact N.L = 1; interpolated corners give less
+    assert exact.image[16, 16, 0] == pytest.approx(1.0, abs=1e-3)
+    assert vertex.image[16, 16, 0] < 0.5
+
+
+def test_mesh_without_uvs_renders_without_maps_and_refuses_them():
+    q = _quad()
+    q.pop("uvs")
+    q.pop("tangents")
+    cam = Camera(eye=(0.0, 0.0, 3.0), width=16, height=16)
+    r = render(q, cam, light=(0.0, 0.0, 1.0), directional=True)
+    np.testing.assert_allclose(r.image[r.coverage], 1.0, atol=1e-6)  # L.N needs no tangent frame
+    with pytest.raises(MeshError, match="no UVs"):
+        render(q, cam, light=(0.0, 0.0, 1.0), normal_map=np.ones((2, 2, 3), dtype=np.float32))
+
+
+def test_no_light_and_no_vertex_colours_is_an_option_error():
+    with pytest.raises(OptionError, match="--light"):
+        render(_quad(), Camera(width=8, height=8))
+
+
+def test_normals_shading_encodes_the_normal():
+    cam = Camera(eye=(0.0, 0.0, 3.0), width=8, height=8)
+    r = render(_quad(), cam, shading="normals")
+    np.testing.assert_allclose(r.image[r.coverage], np.tile([0.5, 0.5, 1.0], (r.coverage.sum(), 1)), atol=1e-6)
+
+
+# --- the command -----------------------------------------------------------------------------------------------
+
+def test_preview_command_renders_the_teapot(invoke, tmp_path):
+    from bakekit.io.images import read_image
+
+    out = tmp_path / "teapot.png"
+    r = invoke("preview", "teapot", "--light", "4,6,5", "--size", "64x48", "--alpha", "-o", out, "--json")
+    assert r.exit_code == 0, r.stderr
+    img = read_image(out)
+    assert img.pixels.shape == (48, 64, 4)
+    covered = img.pixels[..., 3] > 0.5
+    assert 0.1 < covered.mean() < 0.9
+    assert img.pixels[..., :3][covered].max() > 0.5
+
+
+def test_preview_error_paths(invoke, tmp_path):
+    out = tmp_path / "p.png"
+    r = invoke("preview", "teapot", "-o", out)
+    assert_one_line_error(r, 2, "--light")
+    r = invoke("preview", "no-such-surface", "--light", "1,2,3", "-o", out)
+    assert_one_line_error(r, 2, "no-such-surface")
+    r = invoke("preview", "teapot", "--light", "1,2,3", "--normal-map", tmp_path / "missing.png", "-o", out)
+    assert_one_line_error(r, 1, "missing.png")
+    r = invoke("preview", "teapot", "--light", "1,2,3", "--fov", "200", "-o", out)
+    assert_one_line_error(r, 2, "--fov")
+    r = invoke("preview", "teapot", "--light", "1,2,3", "-o", tmp_path / "p.exr")
+    assert r.exit_code == 0 or r.exit_code == 2
+    assert not out.exists()
+
+
+def test_preview_of_a_mesh_without_uvs_with_a_normal_map_fails_cleanly(invoke, tmp_path):
+    from bakekit.io.images import write_image
+    from bakekit.io.meshes import MeshData, write_mesh
+
+    q = _quad()
+    write_mesh(tmp_path / "q.ply", MeshData(positions=q["positions"], faces=q["faces"], normals=q["normals"]))
+    write_image(tmp_path / "n.png", np.full((4, 4, 3), 0.5, dtype=np.float32))
+    r = invoke("preview", tmp_path / "q.ply", "--light", "0,0,1", "--normal-map", tmp_path / "n.png",
+               "-o", tmp_path / "p.png")
+    assert_one_line_error(r, 1, "no UVs")
+    assert not (tmp_path / "p.png").exists()
