@@ -259,7 +259,7 @@ def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = No
         from .teapot import teapot
 
         data = teapot(segments[0] if segments else 8)
-        return MeshData(**data)
+        return MeshData(**data, path=Path("teapot"))
     path = Path(text)
     if path.exists() or path.suffix:
         return read_mesh(path)
@@ -276,7 +276,7 @@ def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = No
     nu, nv = segments or (64, 32)
     data = surface.tessellate(nu, nv)
     return MeshData(positions=data["positions"], faces=data["faces"], normals=data.get("normals"),
-                    uvs=data.get("uvs"), tangents=data.get("tangents"))
+                    uvs=data.get("uvs"), tangents=data.get("tangents"), path=Path(text))
 
 
 def with_tangent_frame(mesh, summary: BakeSummary | None = None):
@@ -292,7 +292,8 @@ def with_tangent_frame(mesh, summary: BakeSummary | None = None):
             summary.choices["normals"] = "computed (area-weighted, welded by position)"
     if mesh.tangents is not None:
         if summary is not None:
-            summary.choices.setdefault("tangents", "from the file")
+            builtin = mesh.path is None or not Path(mesh.path).exists()
+            summary.choices.setdefault("tangents", "analytic (built-in surface)" if builtin else "from the file")
         return mesh
     if mesh.uvs is None:
         if summary is not None:

@@ -488,7 +488,6 @@ def bake_preview(
     background=(0.0, 0.0, 0.0),
     envmap=None,
     envmap_space: str = "world",
-    envmap_filter: str = "bilinear",
     segments: tuple[int, int] | None = None,
     alpha: bool = False,
     max_pixels: int | None = None,
@@ -496,8 +495,9 @@ def bake_preview(
 ):
     """``bakekit preview``: render ``source`` (a mesh file or a built-in surface) to the PNG ``output``.
 
-    ``shading`` defaults to ``envmap`` when ``envmap`` (a cube map file, read by
-    :func:`bakekit.cubemap.read_cube`) is given and ``dot3`` otherwise. Images are read with
+    ``shading`` defaults to ``envmap`` when ``envmap`` (a cube map: a folder of faces, a cross, a strip or an
+    OpenEXR cube, read by :func:`bakekit.cubemap.read_cube`) is given and ``dot3`` otherwise; ``filter``
+    applies to the cube map too (``linear`` is GL_LINEAR within a face, GL_CLAMP_TO_EDGE, not seamless). Images are read with
     :func:`bakekit.io.images.read_image`. ``alpha`` adds a fourth channel, 1 where a surface covers the
     pixel and 0 elsewhere. See :func:`render` for the rest. Returns a ``BakeSummary``.
     """
@@ -546,7 +546,7 @@ def bake_preview(
             mesh, camera, shading=shading, normal_map=normal_pixels, color_map=color_pixels, light=light,
             directional=directional, light_vectors=light_vectors, texenv=texenv, program=program, ambient=ambient,
             filter=filter, background=background, envmap=envmap_faces, envmap_space=envmap_space,
-            envmap_filter=envmap_filter,
+            envmap_filter="nearest" if filter == "nearest" else "bilinear",
         )
     summary.stats.update(result.stats)
     report(progress, 0.8)

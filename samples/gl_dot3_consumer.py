@@ -103,6 +103,25 @@ void main() {
 """.replace("light_color_or_pixel()", "light_vector_color()")
 
 
+ENVMAP_PROGRAM = """
+#version 330
+uniform samplerCube environment;   // the six faces, row 0 of each file uploaded first (t = 0, no flip)
+uniform vec3 eye;                  // the camera, in object (= world) space
+uniform mat3 to_lookup;            // identity: world-space lookup; the view rotation: eye space (seed's texgen)
+in vec3 position;
+in vec3 normal;
+out vec4 frag;
+void main() {
+    vec3 u = normalize(position - eye);
+    vec3 n = normalize(normal);
+    vec3 r = u - 2.0 * dot(n, u) * n;                 // GL_REFLECTION_MAP (CONVENTIONS.md section 5)
+    frag = vec4(texture(environment, to_lookup * r).rgb, 1.0);
+}
+"""
+
+FACE_FILES = ("posx", "negx", "posy", "negy", "posz", "negz")  # the GL target order
+
+
 # ---------------------------------------------------------------------------------------------------
 # Loading files
 # ---------------------------------------------------------------------------------------------------
@@ -209,6 +228,13 @@ def read_ply(path) -> dict:
     }
 
 
+def read_cube_faces(folder) -> np.ndarray:
+    """Six 8-bit PNG faces ``posx.png ... negz.png`` of ``folder`` as ``(6, N, N, 3) uint8``, rows as in the files."""
+    import os
+
+    return np.stack([read_png(os.path.join(folder, f"{name}.png")) for name in FACE_FILES])
+
+
 def read_mesh(path) -> dict:
     """GLB or PLY, by the file's extension."""
     return read_ply(path) if str(path).lower().endswith(".ply") else read_glb(path)
@@ -254,15 +280,29 @@ def upload_texture(ctx, pixels: np.ndarray, filter: str = "nearest", flip: bool 
     return texture
 
 
+def upload_cube(ctx, faces: np.ndarray, filter: str = "linear"):
+    """A ``GL_TEXTURE_CUBE_MAP`` from ``(6, N, N, 3) uint8`` faces: each face's row 0 first (§4), CLAMP_TO_EDGE."""
+    import moderngl
+
+    n = faces.shape[1]
+    texture = ctx.texture_cube((n, n), 3, np.ascontiguousarray(faces).tobytes(), alignment=1)
+    gl_filter = moderngl.NEAREST if filter == "nearest" else moderngl.LINEAR
+    texture.filter = (gl_filter, gl_filter)
+    texture.repeat_x = texture.repeat_y = False
+    return texture
+
+
 def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0),
            fov=45.0, size=(256, 256), texenv="modulate", program="fixed", ambient=(0, 0, 0), filter="nearest",
-           light=None, directional=False, per_pixel_light=False, flip_upload=True):
+           light=None, directional=False, per_pixel_light=False, flip_upload=True, envmap=None, envmap_space="world"):
     """Draw ``mesh`` (as :func:`read_glb` returns) and read it back.
 
     Returns ``(image (H, W, 3) uint8, coverage (H, W) bool)``, row 0 the top row (GL's framebuffer is read
     bottom row first and flipped). ``normal_map`` and ``color_map`` are ``(H, W, 3) uint8`` arrays (flat
     normal and white when absent). ``flip_upload=False`` is the classic mistake of uploading the file's
-    top row first (kept for the tests' negative control).
+    top row first (kept for the tests' negative control). ``envmap``: ``(6, N, N, 3) uint8`` cube faces; the
+    mesh is then drawn as a mirror reflecting them (``envmap_space="eye"``: the lookup in eye coordinates, as
+    the seed's GL_REFLECTION_MAP texgen with an identity texture matrix).
     """
     width, height = size
     positions = np.asarray(mesh["positions"], dtype=np.float64)
@@ -274,7 +314,7 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
         "in_tangent": mesh.get("tangents") if mesh.get("tangents") is not None else np.tile([1.0, 0, 0, 1], (n, 1)),
         "in_color": mesh.get("colors") if mesh.get("colors") is not None else np.full((n, 3), 0.5),
     }
-    shader = CG_PROGRAM if program == "cg" else FIXED_FUNCTION
+    shader = ENVMAP_PROGRAM if envmap is not None else CG_PROGRAM if program == "cg" else FIXED_FUNCTION
     prog = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=shader)
     names = [name for name in columns if name in prog]
     interleaved = np.concatenate([np.asarray(columns[k], dtype=np.float32) for k in names], axis=1)
@@ -291,6 +331,9 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     ]
     textures[0].use(location=0)
     textures[1].use(location=1)
+    if envmap is not None:
+        textures.append(upload_cube(ctx, envmap, filter))
+        textures[2].use(location=2)
 
     centre = 0.5 * (positions.min(axis=0) + positions.max(axis=0))
     radius = 0.5 * np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))
@@ -299,7 +342,10 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     far = distance + 1.01 * radius
     mvp = perspective(fov, width / height, near, far) @ look_at(eye, target, up)
 
+    view = look_at(eye, target, up)
+    to_lookup = view[:3, :3] if envmap_space == "eye" else np.eye(3)
     uniforms = {"mvp": tuple(mvp.T.ravel()), "normal_map": 0, "color_texture": 1, "ambient": tuple(ambient),
+                "environment": 2, "eye": tuple(float(x) for x in eye), "to_lookup": tuple(to_lookup.T.ravel()),
                 "decal": texenv == "decal", "per_pixel_light": bool(per_pixel_light),
                 "light": tuple(light) if light is not None else (0.0, 0.0, 1.0), "directional": bool(directional)}
     for name, value in uniforms.items():

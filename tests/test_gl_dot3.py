@@ -131,8 +131,12 @@ def reference(files):
 
 
 def _assert_caught(reference, gl_result):
+    """A mistake is caught: far more than 0.1 % of the pixels are off, and by far more than 1/255."""
     fraction, _ = _agreement(*reference, *gl_result)
-    assert fraction < 0.6, fraction  # a correct upload gives >= 0.999
+    assert fraction < 0.9, fraction  # a correct upload gives >= 0.999
+    both = reference[1] & gl_result[1]
+    worst = np.abs(reference[0].astype(np.int32) - gl_result[0].astype(np.int32)).max(axis=2)[both].max()
+    assert worst >= 40, worst
 
 
 def test_control_flipped_green_is_caught(gl_context, files, reference):
@@ -153,3 +157,47 @@ def test_control_v_flip_in_upload_is_caught(gl_context, files, reference):
 def test_control_correct_upload_passes_the_same_check(gl_context, files, reference):
     fraction, _ = _agreement(*reference, *_gl(gl_context, files, "quad_lv.glb", QUAD_VIEW, filter="linear"))
     assert fraction >= 0.999
+
+
+# --- environment mapping: a mirror teapot reflecting `bakekit cubemap` faces ----------------------------------
+
+@pytest.fixture(scope="module")
+def cube(files):
+    """Six 8-bit faces from `bakekit cubemap` of a panorama whose colours differ along every axis."""
+    from bakekit.conventions import latlong_to_direction
+    from bakekit.io.images import write_image
+
+    w, h = 256, 128
+    d = latlong_to_direction(((np.arange(w) + 0.5) / w)[None, :], ((np.arange(h) + 0.5) / h)[:, None])
+    pano = np.clip(0.5 + 0.45 * d, 0.0, 1.0)
+    pano[..., 1] *= 0.6 + 0.4 * (np.sin(12.0 * d[..., 0]) > 0)  # stripes, so rotations and flips show
+    write_image(files / "pano.png", pano.astype(np.float32), colorspace="srgb")
+    _cli("cubemap", files / "pano.png", "--from", "latlong", "-o", files / "cube", "--size", 48)
+    return files / "cube"
+
+
+@pytest.mark.parametrize("filter_, space", [("nearest", "world"), ("linear", "world"), ("linear", "eye")])
+def test_mirror_teapot_matches_opengl(gl_context, files, cube, filter_, space):
+    cpu, cpu_cov = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", filter_,
+                            "--envmap-space", space)
+    gl, gl_cov = consumer.render(gl_context, consumer.read_mesh(files / "teapot_lv.glb"), size=(SIZE, SIZE),
+                                 envmap=consumer.read_cube_faces(cube), filter=filter_, envmap_space=space,
+                                 **TEAPOT_VIEW)
+    fraction, count = _agreement(cpu, cpu_cov, gl, gl_cov)
+    assert count > 0.15 * SIZE * SIZE
+    assert fraction >= 0.999, fraction
+
+
+@pytest.mark.parametrize("mistake", ["rows-flipped", "x-faces-swapped", "faces-transposed"])
+def test_mirror_controls_are_caught(gl_context, files, cube, mistake):
+    cpu = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", "linear")
+    faces = consumer.read_cube_faces(cube)
+    if mistake == "rows-flipped":
+        faces = faces[:, ::-1]
+    elif mistake == "x-faces-swapped":
+        faces = faces[[1, 0, 2, 3, 4, 5]]
+    else:
+        faces = faces.transpose(0, 2, 1, 3)
+    gl = consumer.render(gl_context, consumer.read_mesh(files / "teapot_lv.glb"), size=(SIZE, SIZE),
+                         envmap=np.ascontiguousarray(faces), filter="linear", **TEAPOT_VIEW)
+    _assert_caught(cpu, gl)

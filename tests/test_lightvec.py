@@ -309,3 +309,16 @@ def test_bench_quick_rows():
         for key in ("suite", "method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"):
             assert key in row
         assert row["suite"] == "lightvec" and np.isfinite(row["error"])
+
+
+def test_mesh_without_tangents_gets_mikktspace(invoke, tmp_path):
+    from dataclasses import replace
+
+    from bakekit.io.meshes import read_mesh, write_mesh
+
+    write_mesh(tmp_path / "plane.glb", replace(_plane(4), tangents=None))
+    r = invoke("lightvec", tmp_path / "plane.glb", "--light", "0.2,0.1,0.9", "-o", tmp_path / "lv.glb", "--json")
+    assert r.exit_code == 0, r.stderr
+    assert '"MikkTSpace"' in r.stdout
+    back = read_mesh(tmp_path / "lv.glb")
+    np.testing.assert_allclose(back.tangents, np.tile([1.0, 0.0, 0.0, 1.0], (back.n_vertices, 1)), atol=1e-6)

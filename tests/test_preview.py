@@ -269,3 +269,73 @@ def test_preview_of_a_mesh_without_uvs_with_a_normal_map_fails_cleanly(invoke, t
                "-o", tmp_path / "p.png")
     assert_one_line_error(r, 1, "no UVs")
     assert not (tmp_path / "p.png").exists()
+
+
+# --- environment mapping ---------------------------------------------------------------------------------------
+
+def _constant_faces(n=4):
+    colours = np.array([[1, 0, 0], [0, 1, 1], [0, 1, 0], [1, 0, 1], [0, 0, 1], [1, 1, 0]], dtype=np.float32)
+    return np.broadcast_to(colours[:, None, None, :], (6, n, n, 3)).copy()
+
+
+def test_a_flat_mirror_reflects_the_face_behind_the_camera():
+    # looking down -z at a mirror in z = 0: r = u - 2 (n.u) n has r.z > 0 everywhere, the +Z face
+    cam = Camera(eye=(0.0, 0.0, 3.0), fov=30.0, width=16, height=16)
+    r = render(_quad(), cam, shading="envmap", envmap=_constant_faces(), envmap_filter="nearest")
+    assert r.coverage.all()
+    np.testing.assert_array_equal(r.image.reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (256, 1)))
+
+
+def test_a_tilted_mirror_follows_the_reflection_law():
+    # a mirror tilted 45 degrees about x reflects the view ray (0, 0, -1) to (0, -1, 0): the -Y face
+    c = np.sqrt(0.5)
+    q = _quad()
+    rot = np.array([[1, 0, 0], [0, c, -c], [0, c, c]])
+    q["positions"] = q["positions"] @ rot.T * 0.2
+    q["normals"] = q["normals"] @ rot.T
+    cam = Camera(eye=(0.0, 0.0, 5.0), fov=5.0, width=9, height=9)
+    r = render(q, cam, shading="envmap", envmap=_constant_faces(), envmap_filter="nearest")
+    centre = r.image[4, 4]
+    np.testing.assert_array_equal(centre, [1.0, 0.0, 1.0])  # -Y face colour
+
+
+def test_eye_space_lookup_turns_with_the_camera():
+    # from +X looking at the origin, eye space's +z (towards the viewer) is world +X
+    q = _quad()
+    q["positions"] = q["positions"][:, [2, 1, 0]] * [1, 1, -1]  # the quad in x = 0, facing +x
+    q["normals"] = np.tile([1.0, 0.0, 0.0], (4, 1))
+    cam = Camera(eye=(3.0, 0.0, 0.0), fov=20.0, width=8, height=8)
+    world = render(q, cam, shading="envmap", envmap=_constant_faces(), envmap_filter="nearest")
+    eye = render(q, cam, shading="envmap", envmap=_constant_faces(), envmap_filter="nearest", envmap_space="eye")
+    np.testing.assert_array_equal(world.image[4, 4], [1.0, 0.0, 0.0])  # +X face
+    np.testing.assert_array_equal(eye.image[4, 4], [0.0, 0.0, 1.0])  # eye +z: the +Z face
+
+
+def test_preview_envmap_command(invoke, tmp_path):
+    from bakekit.io.images import read_image, write_image
+
+    folder = tmp_path / "cube"
+    folder.mkdir()
+    for name, face in zip(("posx", "negx", "posy", "negy", "posz", "negz"), _constant_faces(8)):
+        write_image(folder / f"{name}.png", face)
+    out = tmp_path / "mirror.png"
+    r = invoke("preview", "teapot", "--envmap", folder, "--size", "48", "-o", out)
+    assert r.exit_code == 0, r.stderr
+    img = read_image(out).pixels
+    colours = {tuple(np.round(p).astype(int)) for p in img.reshape(-1, 3)}
+    assert len(colours) >= 4  # the mirror shows several faces
+    r = invoke("preview", "teapot", "--shading", "envmap", "-o", tmp_path / "x.png")
+    assert_one_line_error(r, 2, "--envmap")
+
+
+# --- built-in surfaces from bakekit.surfaces ---------------------------------------------------------------------
+
+def test_preview_and_lightvec_of_the_torus(invoke, tmp_path):
+    from bakekit.io.meshes import read_mesh
+
+    r = invoke("lightvec", "torus", "--segments", "24x12", "--light", "2,3,4", "-o", tmp_path / "torus.glb")
+    assert r.exit_code == 0, r.stderr
+    m = read_mesh(tmp_path / "torus.glb")
+    assert m.n_faces == 2 * 24 * 12 and m.tangents is not None and m.colors is not None
+    r = invoke("preview", tmp_path / "torus.glb", "--size", "32", "-o", tmp_path / "torus.png")
+    assert r.exit_code == 0, r.stderr
