@@ -31,7 +31,8 @@ class BakeCommand(click.Command):
         if self.epilog:
             formatter.write_paragraph()
             for line in self.epilog.splitlines():
-                formatter.write_text(line) if line.strip() else formatter.write_paragraph()
+                # example command lines are written as they are: never re-wrapped mid-command
+                formatter.write(" " * formatter.current_indent + line.rstrip() + "\n")
 
 
 class Vec3(click.ParamType):
