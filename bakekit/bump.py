@@ -160,8 +160,13 @@ def perturbed_components(coefficients, d, d_u, d_v, model: str = "exact"):
     Returns ``(x, y, z, area_ratio, Bv)`` with ``x = -d_u Bv``, ``y = -A d_v``, ``z = A Bv``,
     ``area_ratio = A Bv / (a b)`` (1 where ``a b = 0``, at a pole) and ``Bv = b + d beta``.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _components(coefficients, d, d_u, d_v, _check_model(model))
+
+
+def _components(coefficients, d, d_u, d_v, model):
     a, b, alpha, beta = coefficients.a, coefficients.b, coefficients.alpha, coefficients.beta
-    if _check_model(model) == "exact":
+    if model == "exact":
         big_a = a + d * alpha
         big_b = b + d * beta
     else:
@@ -178,9 +183,22 @@ def perturbed_components(coefficients, d, d_u, d_v, model: str = "exact"):
 
 def _normalise_components(x, y, z, d_v, big_b):
     """Unit ``(..., 3)`` from components; the pole fallback ``normalize(0, -d_v, Bv)``, then ``(0, 0, 1)``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _normalised(x, y, z, d_v, big_b)
+
+
+def _normalised(x, y, z, d_v, big_b):
     x, y, z = np.broadcast_arrays(x, y, z)
     out = np.empty(x.shape + (3,), dtype=np.result_type(x, np.float64))
-    length = np.sqrt(x * x + y * y + z * z)
+    with np.errstate(over="ignore", invalid="ignore"):
+        length = np.sqrt(x * x + y * y + z * z)
+    overflow = ~np.isfinite(length)
+    if overflow.any():
+        # components beyond 1e154 overflow the squares: rescale those texels by their largest component
+        m = np.maximum(np.maximum(np.abs(x), np.abs(y)), np.abs(z))
+        m = np.where(overflow & np.isfinite(m) & (m > 0), m, 1.0)
+        x, y, z = x / m, y / m, z / m
+        length = np.sqrt(x * x + y * y + z * z)
     ok = length > 0
     safe = np.where(ok, length, 1.0)
     out[..., 0] = x / safe
@@ -289,15 +307,26 @@ def _angle_deg(n1, n2):
     return np.degrees(np.arctan2(np.sqrt(np.sum(cross * cross, -1)), np.sum(n1 * n2, -1)))
 
 
+def _check_finite(normals, u, v):
+    """Refuse normals that overflowed (a bump beyond ~1e150 world units), naming the first (u, v)."""
+    ok = np.isfinite(normals).all(axis=-1)
+    if not ok.all():
+        r, c = np.argwhere(~ok)[0]
+        raise OptionError(f"the bump is too large to bake (its normal overflows) at (u, v) = "
+                          f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "--bump")
+
+
 def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str = "exact",
                      tolerance: float = DEFAULT_TOLERANCE_DEG, space: str = "tangent", on_fold: str = "clamp",
                      y_down: bool = False, keep_heights: bool = False, threads: int | None = None,
-                     progress: ProgressFn | None = None) -> BumpBake:
+                     blinn_error: bool = True, progress: ProgressFn | None = None) -> BumpBake:
     """Bake the perturbed-normal map of ``bump`` on ``surface`` at the texel centres of a ``width x height`` map.
 
     Texel (r, c) is at ``u = (c + 0.5)/W``, ``v = 1 - (r + 0.5)/H`` (CONVENTIONS.md §1). ``model``:
     ``exact``, ``blinn`` or ``auto`` (blinn when its largest angle from exact is at most ``tolerance``
-    degrees over the whole map, else exact). Row blocks run on a thread per core.
+    degrees over the whole map, else exact). With ``model="blinn"`` the exact normals are computed too,
+    for the ``blinn_max_error_deg`` statistic, unless ``blinn_error=False``. Row blocks run on a thread per
+    core.
     """
     if model not in MODELS:
         raise OptionError(f"unknown model {model!r}; valid: {', '.join(MODELS)}", "--model")
@@ -337,16 +366,20 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
                 result["folded"] = count
                 result["first_fold"] = (float(u_all[0, cc]), float(v[rr, 0]), r0 + int(rr), int(cc))
             result["min_z"] = float(n_exact[..., 2].min())
+            _check_finite(n_exact, u_all, v)
         if want_blinn:
             x, y, z, _, big_b = perturbed_components(co, d, d_u, d_v, "blinn")
             n_blinn = _normalise_components(x, y, z, d_v, big_b)
             if want_exact:
                 result["blinn_err"] = float(_angle_deg(n_blinn, n_exact).max())
+            elif not blinn_error:
+                result["min_z"] = float(n_blinn[..., 2].min())
             else:
                 # blinn alone: its error against exact is still reported
                 x, y, z, ratio, big_b = perturbed_components(co, d, d_u, d_v, "exact")
                 result["blinn_err"] = float(_angle_deg(n_blinn, _normalise_components(x, y, z, d_v, big_b)).max())
                 result["min_z"] = float(n_blinn[..., 2].min())
+            _check_finite(n_blinn, u_all, v)
             blinn[r0:r1] = n_blinn
         if want_exact:
             if count and on_fold in ("clamp", "mirror"):
@@ -371,7 +404,7 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
     else:
         chosen = model
     stats: dict = {"texels": width * height}
-    if want_blinn:
+    if want_blinn and (want_exact or blinn_error):
         stats["blinn_max_error_deg"] = blinn_err
     if chosen == "exact":
         stats["folded_texels"] = folded_total
@@ -531,6 +564,9 @@ def bake_bump(
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
+        if h_fmt == "hdr":
+            raise OptionError(f"{height_out}: Radiance HDR stores exactly 3 channels; write .exr, .tif or .png",
+                              "--height-out")
     if mesh is not None:
         from .io.meshes import WRITE_EXTENSIONS
 

@@ -1,0 +1,174 @@
+"""Benchmark of ``bakekit bump``: exact against blinn against "sample d into a height map, then differentiate".
+
+Reference: an independent high-precision evaluation at a subsample of the texel centres -- the surface,
+the seed's 3-vector cross product (:func:`bakekit.bump.perturbed_normals_vector`) and the bump in long
+double (x87 80-bit, 64-bit mantissa), with d_u, d_v by the complex step in ``clongdouble`` (no symbolic
+differentiation, no subtraction). Errors are angles in degrees against it.
+
+Methods (torus R = 1, r = 0.25, the three-term expression :data:`THREE_TERMS`):
+
+* ``exact``: :func:`bakekit.bump.bake_bump_arrays`, every term of p'_u x p'_v.
+* ``blinn``: the same without d n_u, d n_v (its own error against exact is the model's error).
+* ``height map + exact frame``: d sampled on the map grid, d_u and d_v by wrap-around central differences
+  over one texel, then the exact formula: what a height-map pipeline with a correct frame achieves.
+* ``height map + bakekit normal``: d sampled on the grid, then :func:`bakekit.height.height_to_normals`
+  (central differences, one scalar strength ``S = W / (2 pi R)``): the flat height-field formula ignores the
+  surface's metric and curvature, as a generic pipeline does.
+
+Also: the amplitude at which Blinn's approximation first exceeds 0.1 deg (max over a 256^2 map) on the
+torus and the sphere, for ``A sin(16 pi u) sin(8 pi v)``, by bisection (the error grows as A^2).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+
+import numpy as np
+
+from .. import expr as E
+from ..bump import bake_bump_arrays, perturbed_components, perturbed_normals_vector, _normalise_components
+from ..encode import angular_error_deg
+from ..surfaces import make_surface
+
+THREE_TERMS = "0.02*sin(16*pi*u)*sin(8*pi*v) + 0.01*cos(12*pi*u)*cos(6*pi*v) + 0.005*sin(40*pi*(u+v))"
+SUBSAMPLE = 96  # reference texels per side (the long-double evaluation is slow)
+
+
+def _time(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _sample_index(size: int, count: int = SUBSAMPLE) -> np.ndarray:
+    return np.unique(np.linspace(0, size - 1, min(size, count)).round().astype(np.int64))
+
+
+def reference_normals(surface, expression: E.BumpExpression, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Long-double, complex-step tangent-frame normals at (u, v) (broadcastable), as float64."""
+    ul, vl = u.astype(np.longdouble), v.astype(np.longdouble)
+    d = np.asarray(expression.value(ul, vl))
+    c_u, c_v = E.complex_step_derivatives(expression, ul, vl)
+    _, tangent = perturbed_normals_vector(surface, d, c_u, c_v, ul, vl)
+    return tangent.astype(np.float64)
+
+
+def _errors(normals: np.ndarray, reference: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    return angular_error_deg(normals[np.ix_(rows, cols)].astype(np.float64), reference)
+
+
+def _height_map_exact_frame(surface, expression, size):
+    u = ((np.arange(size) + 0.5) / size)[None, :]
+    v = (1.0 - (np.arange(size) + 0.5) / size)[:, None]
+    d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)))
+    d_u = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (0.5 * size)
+    d_v = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (0.5 * size)  # v grows towards row 0
+    x, y, z, _, big_b = perturbed_components(surface.coefficients(u, v), d, d_u, d_v, "exact")
+    return _normalise_components(x, y, z, d_v, big_b).astype(np.float32)
+
+
+def _height_map_flat(expression, size, major_radius):
+    from ..height import height_to_normals
+
+    u = ((np.arange(size) + 0.5) / size)[None, :]
+    v = (1.0 - (np.arange(size) + 0.5) / size)[:, None]
+    d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)), dtype=np.float32)
+    return height_to_normals(d, method="central", strength=size / (2 * np.pi * major_radius), edges="wrap")
+
+
+def blinn_threshold(surface_name: str, size: int = 256, target_deg: float = 0.1, **params) -> tuple[float, float]:
+    """The amplitude A at which blinn's max error for ``A sin(16 pi u) sin(8 pi v)`` reaches ``target_deg``.
+
+    Returns ``(A, error at A)``. Starts from the A^2 law, then bisects in log A.
+    """
+    surface = make_surface(surface_name, **params)
+
+    def err(a):
+        return bake_bump_arrays(surface, f"{float(a)!r}*sin(16*pi*u)*sin(8*pi*v)", size, size, model="blinn").stats[
+            "blinn_max_error_deg"]
+
+    a0 = 1e-3
+    guess = a0 * np.sqrt(target_deg / err(a0))
+    lo, hi = guess / 2, guess * 2
+    while err(lo) > target_deg:
+        lo /= 2
+    while err(hi) < target_deg:
+        hi *= 2
+    for _ in range(30):
+        mid = np.sqrt(lo * hi)
+        if err(mid) < target_deg:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1 + 1e-4:
+            break
+    return float(hi), float(err(hi))
+
+
+def run(quick: bool = False) -> list[dict]:
+    """Rows: each method at each size (torus, three-term expression), blinn thresholds, a whole-process run."""
+    from ..io.images import write_image
+
+    surface = make_surface("torus", major_radius=1.0, minor_radius=0.25)
+    expression = E.parse(THREE_TERMS)
+    sizes = (128,) if quick else (512, 1024, 2048)
+    repeat = 1 if quick else 3
+    rows: list[dict] = []
+    threads = min(os.cpu_count() or 1, 4)
+    for size in sizes:
+        idx = _sample_index(size)
+        u_ref = ((idx + 0.5) / size)[None, :]
+        v_ref = (1.0 - (idx + 0.5) / size)[:, None]
+        reference = reference_normals(surface, expression, u_ref, v_ref)
+        methods = {
+            "exact": lambda: bake_bump_arrays(surface, expression, size, size, model="exact").normals,
+            "blinn": lambda: bake_bump_arrays(surface, expression, size, size, model="blinn",
+                                              blinn_error=False).normals,
+            "height map + exact frame": lambda: _height_map_exact_frame(surface, expression, size),
+            "height map + bakekit normal": lambda: _height_map_flat(expression, size, 1.0),
+        }
+        for method, fn in methods.items():
+            compute = _time(fn, repeat)
+            normals = fn()
+            err = _errors(normals, reference, idx, idx)
+            # float32 storage of the map rounds to ~1e-5 deg; the float64 arrays are the method's own error
+            err64 = None
+            if method == "exact":
+                from ..bump import perturbed_normals
+
+                n64 = perturbed_normals(surface, expression, u_ref, v_ref)
+                err64 = angular_error_deg(n64, reference)
+            with tempfile.TemporaryDirectory() as tmp:
+                png = os.path.join(tmp, "n.png")
+                pixels = (0.5 * normals + 0.5).astype(np.float32)
+                encode_s = _time(lambda: write_image(png, pixels, depth="8"), 1)
+            row = dict(suite="bump", method=method, size=size, compute_s=compute, encode_s=encode_s,
+                       mpix=size * size / 1e6, error=float(err.mean()), error_max=float(err.max()),
+                       error_unit="mean angular error, deg", surface="torus R=1 r=0.25", threads=threads,
+                       note="vs long-double + complex-step reference on a subsample; error of the float32 map")
+            if err64 is not None:
+                row.update(error_float64_max=float(err64.max()), error_float64_mean=float(err64.mean()))
+            rows.append(row)
+    # blinn thresholds
+    for name, params in (("torus", {"major_radius": 1.0, "minor_radius": 0.25}), ("sphere", {"radius": 1.0})):
+        t0 = time.perf_counter()
+        amplitude, at = blinn_threshold(name, size=64 if quick else 256, **params)
+        rows.append(dict(suite="bump", method=f"blinn 0.1 deg threshold ({name})", size=64 if quick else 256,
+                         compute_s=time.perf_counter() - t0, encode_s=None, mpix=None, error=amplitude,
+                         error_at_threshold_deg=at, error_unit="amplitude A (world units)",
+                         relative_amplitude=amplitude / (params.get("minor_radius") or params["radius"]),
+                         note=f"A sin(16 pi u) sin(8 pi v) on the {name}; blinn's max error over the map = 0.1 deg"))
+    if not quick:
+        from . import whole_process
+
+        with tempfile.TemporaryDirectory() as tmp:
+            wall, rss = whole_process(["bump", "--surface", "torus", "--bump", THREE_TERMS, "--size", "2048",
+                                       "-o", os.path.join(tmp, "n.png"), "--quiet"])
+        rows.append(dict(suite="bump", method="exact (bakekit bump, whole process, 8-bit PNG)", size=2048,
+                         compute_s=wall, encode_s=None, mpix=2048 * 2048 / 1e6, error=None, error_unit=None,
+                         peak_rss_mb=rss / 2**20, note="wall time of the command including imports and writing"))
+    return rows
