@@ -1071,8 +1071,8 @@ def bake_cubemap(
         if scene is not None:
             from .scene import capture_faces
 
-            faces = capture_faces(sc, at, n if to not in ("latlong", "sphere") else max(1, out_h // 2 if to == "latlong" else n // 2),
-                                  samples=samples, yaw_deg=yaw_deg, progress=progress)
+            capture_n = {"latlong": max(1, out_w // 4), "sphere": max(1, n // 2)}.get(to, n)
+            faces = capture_faces(sc, at, capture_n, samples=samples, yaw_deg=yaw_deg, progress=progress)
             env = Environment("cube", faces, pano_convention, 0.0)
             summary.stats.update(sc.stats)
         else:
