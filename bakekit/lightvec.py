@@ -246,12 +246,27 @@ def builtin_names() -> tuple[str, ...]:
     return tuple(names)
 
 
-def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = None):
+def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = None, uv_scale=None):
     """A :class:`bakekit.io.meshes.MeshData` from a mesh file or a built-in surface name.
 
     ``segments``: tessellation ``(nu, nv)`` of a built-in surface (the teapot uses ``nu`` per patch side;
     default 8 for the teapot, 64 x 32 for surfaces). Files are read by :func:`bakekit.io.meshes.read_mesh`.
+    ``uv_scale``: ``(su, sv)``, both positive: UVs are multiplied by them (a texture repeats su x sv times;
+    tangents keep their directions).
     """
+    mesh = _load_source(source, segments)
+    if uv_scale is not None:
+        su, sv = (float(x) for x in uv_scale)
+        if not (su > 0 and sv > 0 and np.isfinite(su) and np.isfinite(sv)):
+            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "--uv-scale")
+        if mesh.uvs is not None:
+            from dataclasses import replace
+
+            mesh = replace(mesh, uvs=mesh.uvs * [su, sv])
+    return mesh
+
+
+def _load_source(source, segments):
     from .io.meshes import MeshData, read_mesh
 
     text = str(source)
@@ -383,13 +398,15 @@ def bake_lightvec(
     depth: str | None = None,
     compression: str | None = None,
     segments: tuple[int, int] | None = None,
+    uv_scale=None,
     progress: ProgressFn | None = None,
 ) -> BakeSummary:
     """``bakekit lightvec``: per-vertex RGB light vectors as vertex colours (GLB ``COLOR_0`` or PLY), written
     with the tangents they were computed in; optionally the same per texel into ``texture``.
 
     ``light``: the light's position in object space, or with ``directional`` the direction towards it.
-    ``size``: ``(width, height)`` of the texture. Returns a :class:`BakeSummary`.
+    ``size``: ``(width, height)`` of the texture; ``uv_scale`` as :func:`load_source` (the written UVs are
+    scaled). Returns a :class:`BakeSummary`.
     """
     from dataclasses import replace
 
@@ -410,7 +427,7 @@ def bake_lightvec(
     summary.choices.update({"light": tuple(float(x) for x in light), "directional": bool(directional)})
 
     with summary.timer("read"):
-        mesh = load_source(source, segments)
+        mesh = load_source(source, segments, uv_scale)
     if source_is_file:
         summary.add_input(source)
     report(progress, 0.1)

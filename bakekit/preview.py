@@ -489,6 +489,7 @@ def bake_preview(
     envmap=None,
     envmap_space: str = "world",
     segments: tuple[int, int] | None = None,
+    uv_scale=None,
     alpha: bool = False,
     max_pixels: int | None = None,
     progress=None,
@@ -521,7 +522,7 @@ def bake_preview(
     summary.choices.update({"shading": shading, "filter": filter})
 
     with summary.timer("read"):
-        mesh = lightvec.load_source(source, segments)
+        mesh = lightvec.load_source(source, segments, uv_scale)
         normal_pixels = read_image(normal_map, max_pixels=max_pixels).pixels if normal_map is not None else None
         color_pixels = read_image(color, max_pixels=max_pixels).pixels if color is not None else None
         envmap_faces = None

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, depth_options, output_option, report_options
+from .options import SIZE, VEC3, BakeCommand, FiniteFloat, depth_options, output_option, report_options
 
 
 @click.command(
@@ -20,11 +20,13 @@ from .options import SIZE, VEC3, BakeCommand, depth_options, output_option, repo
 @click.option("--texture", type=click.Path(dir_okay=False), default=None,
               help="Also bake the light vectors per texel, in UV space, to this image (PNG, EXR, TIFF).")
 @click.option("--size", type=SIZE, default="256", show_default=True, help="Size N or WxH of the --texture image.")
+@click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
+              help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
 @click.option("--segments", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @depth_options
 @report_options
-def command(source, light, directional, output, texture, size, segments, depth, compression, report):
+def command(source, light, directional, output, texture, size, uv_scale, segments, depth, compression, report):
     """Bake tangent-space light vectors 0.5 L + 0.5 per vertex into the vertex colours of a GLB or PLY.
 
     SOURCE is a mesh file (GLB, glTF, PLY, OBJ, ...) or a built-in surface (teapot, and the surfaces of
@@ -35,5 +37,5 @@ def command(source, light, directional, output, texture, size, segments, depth, 
     from bakekit.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
-                            depth=depth, compression=compression, segments=segments, progress=report.progress)
+                            depth=depth, compression=compression, segments=segments, uv_scale=uv_scale or None, progress=report.progress)
     report.finish(summary)
