@@ -454,3 +454,78 @@ def test_bench_quick_rows():
     assert by_method["exact"]["error_max"] < 1e-4          # float32 storage of the map
     assert by_method["blinn"]["error"] > by_method["exact"]["error"]
     assert 0.1 * 0.99 < by_method["blinn 0.1 deg threshold (torus)"]["error_at_threshold_deg"] < 0.1 * 1.01
+
+
+# --------------------------------------------------------------------------------------------------
+# A real OpenGL consumer decodes the map with the --mesh frame and gets the exact normals back
+# --------------------------------------------------------------------------------------------------
+_VS = """
+#version 330
+in vec2 uv; in vec3 normal; in vec4 tangent;
+out vec2 v_uv; out vec3 v_n; out vec4 v_t;
+void main() { v_uv = uv; v_n = normal; v_t = tangent; gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0); }
+"""
+_FS = """
+#version 330
+uniform sampler2D normal_map; uniform float w_sign;
+in vec2 v_uv; in vec3 v_n; in vec4 v_t;
+out vec4 colour;
+void main() {
+    vec3 n_ts = texture(normal_map, v_uv).xyz;
+    vec3 b = w_sign * v_t.w * cross(v_n, v_t.xyz);          // B = w cross(N, T), unnormalised (section 7)
+    colour = vec4(normalize(n_ts.x * v_t.xyz + n_ts.y * b + n_ts.z * v_n), 1.0);
+}
+"""
+
+
+@pytest.mark.gl
+def test_opengl_consumer_reproduces_the_exact_normals(gl_context):
+    """Rasterise the tessellated torus in UV space; each fragment decodes the baked tangent-space map with
+    the interpolated vertex frame, as a shader does. Against the exact object-space normals the error is
+    the frame's interpolation error across a quad (~ angle step^2 / 8), and a wrong tangent sign is caught."""
+    ctx = gl_context
+    surface = make_surface("torus", major_radius=1.0, minor_radius=0.25)
+    w, h, nu, nv = 256, 128, 64, 32
+    bump = "0.01*sin(16*pi*u)*sin(8*pi*v) + 0.005*cos(6*pi*u)"
+    baked = B.bake_bump_arrays(surface, bump, w, h).normals          # (H, W, 3), row 0 = top (v = 1)
+    u, v = grid(w, h)
+    truth = B.perturbed_normals(surface, bump, u, v, space="object")
+    mesh = surface.tessellate(nu, nv)
+    data = np.concatenate([mesh["uvs"], mesh["normals"], mesh["tangents"]], axis=1).astype("f4")
+    tex = ctx.texture((w, h), 3, np.ascontiguousarray(baked[::-1]).astype("f4").tobytes(), dtype="f4")
+    tex.filter = (ctx.NEAREST, ctx.NEAREST)  # fragment centres are texel centres
+    prog = ctx.program(vertex_shader=_VS, fragment_shader=_FS)
+    vbo = ctx.buffer(data.tobytes())
+    ibo = ctx.buffer(mesh["faces"].astype("i4").tobytes())
+    vao = ctx.vertex_array(prog, [(vbo, "2f 3f 4f", "uv", "normal", "tangent")], index_buffer=ibo)
+    fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4, dtype="f4")])
+    errors = {}
+    try:
+        for sign in (1.0, -1.0):
+            fbo.use()
+            fbo.clear()
+            tex.use(0)
+            prog["normal_map"].value = 0
+            prog["w_sign"].value = sign
+            vao.render()
+            img = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(h, w, 4)[::-1, :, :3]
+            errors[sign] = angular_error_deg(img.astype(np.float64), truth)
+    finally:
+        for obj in (vao, ibo, vbo, prog, tex, fbo):
+            obj.release()
+    step = max(2 * np.pi / nu, 2 * np.pi / nv)
+    bound = np.degrees(step ** 2 / 8) * 1.5  # linear interpolation of a unit frame across one quad
+    assert errors[1.0].max() < bound, (errors[1.0].max(), bound)
+    assert np.median(errors[1.0]) < bound / 3
+    assert errors[-1.0].max() > 5 * bound  # a consumer with the wrong bitangent sign is visibly wrong
+
+
+def test_cli_output_is_deterministic(invoke, tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        out = tmp_path / f"{name}.exr"
+        r = invoke("bump", "--surface", "sphere", "--bump", THREE_TERMS, "--size", "300x150", "-o", out,
+                   "--mesh", tmp_path / f"{name}.glb", "--quiet")
+        assert r.exit_code == 0 and r.stderr == "", r.stderr
+        outs.append((out.read_bytes(), (tmp_path / f"{name}.glb").read_bytes()))
+    assert outs[0] == outs[1]
