@@ -309,6 +309,7 @@ def render(
     envmap=None,
     envmap_space: str = "world",
     envmap_filter: str = "bilinear",
+    light_texture: np.ndarray | None = None,
     raycaster: RayCaster | None = None,
 ) -> Render:
     """Render ``mesh`` (a dict or object with ``positions (V,3)``, ``faces (F,3)`` and optionally ``normals``,
@@ -319,7 +320,8 @@ def render(
     Cg program (``program="cg"``). The light colour is, per vertex, ``0.5 L_ts + 0.5`` computed from
     ``light`` or, without ``light``, the mesh's vertex colours (a baked file), interpolated linearly and not
     renormalised, as fixed-function GL does; ``light_vectors="pixel"`` computes the exact unit L_ts at each
-    pixel instead. ``color_map`` defaults to white. ``envmap``: six cube faces ``(6, N, N, C)`` for
+    pixel instead, and ``light_texture`` (``(H, W, 3)``, as ``bakekit lightvec --texture`` bakes it) samples
+    per-texel vectors at the UVs with the same filter as the other textures. ``color_map`` defaults to white. ``envmap``: six cube faces ``(6, N, N, C)`` for
     ``shading="envmap"``; the reflected direction is taken in world space, or in eye space as
     ``GL_REFLECTION_MAP`` does with an identity texture matrix (``envmap_space="eye"``).
     """
@@ -350,9 +352,9 @@ def render(
     normals = np.asarray(normals, dtype=np.float64)
     stats: dict = {}
 
-    needs_uv = shading == "dot3" and (normal_map is not None or color_map is not None)
+    needs_uv = shading == "dot3" and (normal_map is not None or color_map is not None or light_texture is not None)
     if needs_uv and uvs is None:
-        raise MeshError("mesh has no UVs, so --normal-map and --color cannot be applied")
+        raise MeshError("mesh has no UVs, so --normal-map, --color and --light-texture cannot be applied")
 
     caster = raycaster or RayCaster(positions, faces)
     eye, directions = camera.rays()
@@ -369,6 +371,7 @@ def render(
                 positions, faces, normals, uvs, tangents, colors, face, bary, stats,
                 normal_map=normal_map, color_map=color_map, light=light, directional=directional,
                 light_vectors=light_vectors, texenv_mode=texenv, program=program, ambient=ambient, filter=filter,
+                light_texture=light_texture,
             )
         elif shading == "normals":
             n = normalise_vectors(interpolate(normals, faces, face, bary))
@@ -402,7 +405,7 @@ def _sample_envmap(envmap, directions, envmap_filter):
 
 
 def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, stats, *, normal_map, color_map,
-                light, directional, light_vectors, texenv_mode, program, ambient, filter):
+                light, directional, light_vectors, texenv_mode, program, ambient, filter, light_texture=None):
     k = len(face)
     uv = interpolate(np.asarray(uvs, dtype=np.float64), faces, face, bary) if uvs is not None else None
     if normal_map is not None:
@@ -417,7 +420,10 @@ def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, st
     else:
         colour = np.ones((k, 3), dtype=np.float32)
 
-    if light_vectors == "pixel":
+    if light_texture is not None:
+        light_colour = sample_texture(light_texture, uv, filter)[:, :3]
+        lstats = {}
+    elif light_vectors == "pixel":
         if light is None:
             raise OptionError("per-pixel light vectors need --light", "--light-vectors")
         p = interpolate(positions, faces, face, bary)
@@ -490,6 +496,7 @@ def bake_preview(
     envmap_space: str = "world",
     segments: tuple[int, int] | None = None,
     uv_scale=None,
+    light_texture=None,
     alpha: bool = False,
     max_pixels: int | None = None,
     progress=None,
@@ -516,7 +523,7 @@ def bake_preview(
     if shading == "envmap" and envmap is None:
         raise OptionError("shading envmap needs a cube map", "--envmap")
     source_is_file = str(source) != lightvec.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
-    inputs = [p for p in (source if source_is_file else None, normal_map, color, envmap) if p is not None]
+    inputs = [p for p in (source if source_is_file else None, normal_map, color, envmap, light_texture) if p is not None]
     check_outputs([output], inputs)
     _, depth, compression = resolve_output_format(output, None, None)
     summary.choices.update({"shading": shading, "filter": filter})
@@ -525,6 +532,7 @@ def bake_preview(
         mesh = lightvec.load_source(source, segments, uv_scale)
         normal_pixels = read_image(normal_map, max_pixels=max_pixels).pixels if normal_map is not None else None
         color_pixels = read_image(color, max_pixels=max_pixels).pixels if color is not None else None
+        light_pixels = read_image(light_texture, max_pixels=max_pixels).pixels if light_texture is not None else None
         envmap_faces = None
         if envmap is not None:
             from .cubemap import read_cube
@@ -534,7 +542,8 @@ def bake_preview(
         summary.add_input(p)
     if shading == "dot3":
         summary.choices.update({"program": program, "texenv": texenv, "light_vectors": light_vectors,
-                                "light": "from the mesh's vertex colours" if light is None else tuple(light)})
+                                "light": ("from the light-vector texture" if light_texture is not None else
+                                          "from the mesh's vertex colours" if light is None else tuple(light))})
         if light is not None and (mesh.tangents is None or mesh.normals is None):
             with summary.timer("compute"):
                 mesh = lightvec.with_tangent_frame(mesh, summary)
@@ -547,7 +556,7 @@ def bake_preview(
             mesh, camera, shading=shading, normal_map=normal_pixels, color_map=color_pixels, light=light,
             directional=directional, light_vectors=light_vectors, texenv=texenv, program=program, ambient=ambient,
             filter=filter, background=background, envmap=envmap_faces, envmap_space=envmap_space,
-            envmap_filter="nearest" if filter == "nearest" else "bilinear",
+            envmap_filter="nearest" if filter == "nearest" else "bilinear", light_texture=light_pixels,
         )
     summary.stats.update(result.stats)
     report(progress, 0.8)

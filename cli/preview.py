@@ -31,6 +31,8 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report
 @click.option("--directional", is_flag=True, help="--light is the direction towards a light at infinity.")
 @click.option("--light-vectors", type=click.Choice(["vertex", "pixel"]), default="vertex", show_default=True,
               help="vertex: per-vertex colours interpolated, not renormalised (the seed); pixel: exact per pixel.")
+@click.option("--light-texture", type=click.Path(dir_okay=False), default=None,
+              help="Per-texel light vectors (from 'bakekit lightvec --texture') instead of the vertex colours.")
 @click.option("--texenv", type=click.Choice(["modulate", "decal"]), default="modulate", show_default=True,
               help="Stage 2: GL_MODULATE (N.L times texture) or GL_DECAL (the texture alone).")
 @click.option("--program", type=click.Choice(["fixed", "cg"]), default="fixed", show_default=True,
@@ -50,7 +52,8 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report
 @click.option("--alpha", is_flag=True, help="Write RGBA: alpha 1 where a surface covers the pixel, 0 elsewhere.")
 @report_options
 def command(source, output, eye, target, up, fov, size, shading, normal_map, color, light, directional, light_vectors,
-            texenv, program, ambient, filter_, background, envmap, envmap_space, uv_scale, segments, alpha, report):
+            light_texture, texenv, program, ambient, filter_, background, envmap, envmap_space, uv_scale, segments,
+            alpha, report):
     """Render on the CPU what an OpenGL consumer shows: the seed's DOT3 bump mapping or a mirror.
 
     SOURCE is a mesh file (a GLB or PLY from 'bakekit lightvec' carries its light vectors as vertex
@@ -63,6 +66,6 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
         source, output, eye=eye, target=target, up=up, fov=fov, size=size, shading=shading, normal_map=normal_map,
         color=color, light=light, directional=directional, light_vectors=light_vectors, texenv=texenv,
         program=program, ambient=ambient, filter=filter_, background=background, envmap=envmap,
-        envmap_space=envmap_space, segments=segments, uv_scale=uv_scale or None, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
+        envmap_space=envmap_space, segments=segments, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
     )
     report.finish(summary)

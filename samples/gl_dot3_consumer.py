@@ -57,6 +57,8 @@ uniform sampler2D color_texture; // texture unit 1
 uniform vec3 ambient;
 uniform bool decal;
 uniform bool per_pixel_light;
+uniform bool light_from_texture;
+uniform sampler2D light_texture; // texture unit 3: per-texel 0.5 L + 0.5 from `bakekit lightvec --texture`
 uniform vec3 light;              // object space: a position, or the direction towards a light at infinity
 uniform bool directional;
 in vec3 position;
@@ -67,6 +69,7 @@ in vec3 light_color;
 out vec4 frag;
 
 vec3 light_vector_color() {
+    if (light_from_texture) return texture(light_texture, uv).rgb;
     if (!per_pixel_light) return light_color;
     vec3 n = normalize(normal);
     vec3 t = tangent.xyz - dot(tangent.xyz, n) * n;
@@ -294,7 +297,8 @@ def upload_cube(ctx, faces: np.ndarray, filter: str = "linear"):
 
 def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0),
            fov=45.0, size=(256, 256), texenv="modulate", program="fixed", ambient=(0, 0, 0), filter="nearest",
-           light=None, directional=False, per_pixel_light=False, flip_upload=True, envmap=None, envmap_space="world"):
+           light=None, directional=False, per_pixel_light=False, flip_upload=True, envmap=None, envmap_space="world",
+           light_texture=None):
     """Draw ``mesh`` (as :func:`read_glb` returns) and read it back.
 
     Returns ``(image (H, W, 3) uint8, coverage (H, W) bool)``, row 0 the top row (GL's framebuffer is read
@@ -302,7 +306,8 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     normal and white when absent). ``flip_upload=False`` is the classic mistake of uploading the file's
     top row first (kept for the tests' negative control). ``envmap``: ``(6, N, N, 3) uint8`` cube faces; the
     mesh is then drawn as a mirror reflecting them (``envmap_space="eye"``: the lookup in eye coordinates, as
-    the seed's GL_REFLECTION_MAP texgen with an identity texture matrix).
+    the seed's GL_REFLECTION_MAP texgen with an identity texture matrix). ``light_texture``: an
+    ``(H, W, 3) uint8`` per-texel light-vector map used instead of the vertex colours.
     """
     width, height = size
     positions = np.asarray(mesh["positions"], dtype=np.float64)
@@ -332,8 +337,13 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     textures[0].use(location=0)
     textures[1].use(location=1)
     if envmap is not None:
-        textures.append(upload_cube(ctx, envmap, filter))
-        textures[2].use(location=2)
+        cube = upload_cube(ctx, envmap, filter)
+        cube.use(location=2)
+        textures.append(cube)
+    if light_texture is not None:
+        lights = upload_texture(ctx, light_texture, filter, flip_upload)
+        lights.use(location=3)
+        textures.append(lights)
 
     centre = 0.5 * (positions.min(axis=0) + positions.max(axis=0))
     radius = 0.5 * np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))
@@ -345,7 +355,7 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     view = look_at(eye, target, up)
     to_lookup = view[:3, :3] if envmap_space == "eye" else np.eye(3)
     uniforms = {"mvp": tuple(mvp.T.ravel()), "normal_map": 0, "color_texture": 1, "ambient": tuple(ambient),
-                "environment": 2, "eye": tuple(float(x) for x in eye), "to_lookup": tuple(to_lookup.T.ravel()),
+                "environment": 2, "light_texture": 3, "light_from_texture": light_texture is not None, "eye": tuple(float(x) for x in eye), "to_lookup": tuple(to_lookup.T.ravel()),
                 "decal": texenv == "decal", "per_pixel_light": bool(per_pixel_light),
                 "light": tuple(light) if light is not None else (0.0, 0.0, 1.0), "directional": bool(directional)}
     for name, value in uniforms.items():

@@ -66,7 +66,8 @@ def files(tmp_path_factory):
     write_mesh(d / "quad.glb", _quad_mesh())
     _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.glb")
     _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.ply")
-    _cli("lightvec", "teapot", "--segments", "6", "--light", "4,6,5", "-o", d / "teapot_lv.glb")
+    _cli("lightvec", "teapot", "--segments", "6", "--light", "4,6,5", "-o", d / "teapot_lv.glb",
+         "--texture", d / "teapot_light.png", "--size", "128")
     return d
 
 
@@ -106,13 +107,18 @@ CASES = [
      dict(filter="linear", per_pixel_light=True, light=(0.4, 0.3, 0.7))),
     ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "nearest"), dict(filter="nearest")),
     ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "linear", "--program", "cg"), dict(filter="linear", program="cg")),
+    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "linear", "--light-texture", "LIGHT_TEXTURE"),
+     dict(filter="linear", light_texture="teapot_light.png")),
 ]
 
 
 @pytest.mark.parametrize("mesh, view, preview_options, gl_options", CASES,
                          ids=["quad-nearest", "quad-linear", "quad-ply", "quad-decal", "quad-cg", "quad-per-pixel",
-                              "teapot-nearest", "teapot-cg"])
+                              "teapot-nearest", "teapot-cg", "teapot-light-texture"])
 def test_preview_matches_opengl(gl_context, files, mesh, view, preview_options, gl_options):
+    preview_options = [files / "teapot_light.png" if o == "LIGHT_TEXTURE" else o for o in preview_options]
+    if "light_texture" in gl_options:
+        gl_options = {**gl_options, "light_texture": consumer.read_png(files / gl_options["light_texture"])}
     cpu, cpu_cov = _preview(files, files / mesh, view, "--normal-map", files / "bricks_normal.png",
                             "--color", files / "bricks_color.png", *preview_options)
     gl, gl_cov = _gl(gl_context, files, mesh, view, **gl_options)
