@@ -33,6 +33,7 @@ FILTERS = ("nearest", "linear")
 SHADINGS = ("dot3", "envmap", "normals")
 LIGHT_VECTOR_MODES = ("vertex", "pixel")
 ENVMAP_SPACES = ("world", "eye")
+REFLECT_MODES = ("pixel", "vertex")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -309,6 +310,7 @@ def render(
     envmap=None,
     envmap_space: str = "world",
     envmap_filter: str = "bilinear",
+    reflect: str = "pixel",
     light_texture: np.ndarray | None = None,
     raycaster: RayCaster | None = None,
 ) -> Render:
@@ -321,9 +323,14 @@ def render(
     ``light`` or, without ``light``, the mesh's vertex colours (a baked file), interpolated linearly and not
     renormalised, as fixed-function GL does; ``light_vectors="pixel"`` computes the exact unit L_ts at each
     pixel instead, and ``light_texture`` (``(H, W, 3)``, as ``bakekit lightvec --texture`` bakes it) samples
-    per-texel vectors at the UVs with the same filter as the other textures. ``color_map`` defaults to white. ``envmap``: six cube faces ``(6, N, N, C)`` for
-    ``shading="envmap"``; the reflected direction is taken in world space, or in eye space as
-    ``GL_REFLECTION_MAP`` does with an identity texture matrix (``envmap_space="eye"``).
+    per-texel vectors at the UVs with the same filter as the other textures. ``color_map`` defaults to white.
+
+    ``envmap``: six cube faces ``(6, N, N, C)`` for ``shading="envmap"``; the reflected direction is taken in
+    world space, or in eye space as ``GL_REFLECTION_MAP`` does with an identity texture matrix
+    (``envmap_space="eye"``). ``reflect="pixel"`` reflects the view ray about the interpolated, renormalised
+    normal at each pixel (a GLSL consumer); ``"vertex"`` computes r at the vertices and interpolates it
+    unnormalised, as the seed's fixed-function texgen does (the zero vector, possible only in a pathological
+    triangle, looks up +X).
     """
     if shading not in SHADINGS:
         raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "--shading")
@@ -340,6 +347,8 @@ def render(
                           "--envmap-space")
     if filter not in FILTERS:
         raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+    if reflect not in REFLECT_MODES:
+        raise OptionError(f"unknown reflection mode {reflect!r}; valid: {', '.join(REFLECT_MODES)}", "--reflect")
 
     positions = np.asarray(_get(mesh, "positions"), dtype=np.float64)
     faces = np.asarray(_get(mesh, "faces"), dtype=np.int64)
@@ -379,11 +388,15 @@ def render(
         else:
             if envmap is None:
                 raise OptionError("shading envmap needs a cube map", "--envmap")
-            n = normalise_vectors(interpolate(normals, faces, face, bary), fallback=(0.0, 0.0, 1.0))
-            u = directions[hit]  # unit, from the eye towards the point
-            from .conventions import reflect
+            from .conventions import reflect as reflect_about
 
-            r = reflect(u, n)
+            if reflect == "pixel":
+                n = normalise_vectors(interpolate(normals, faces, face, bary), fallback=(0.0, 0.0, 1.0))
+                r = reflect_about(directions[hit], n)  # directions: unit, from the eye towards the point
+            else:
+                u_vertex = normalise_vectors(positions - np.asarray(camera.eye, dtype=np.float64), fallback=(0.0, 0.0, -1.0))
+                n_vertex = normalise_vectors(normals, fallback=(0.0, 0.0, 1.0))
+                r = interpolate(reflect_about(u_vertex, n_vertex), faces, face, bary)
             if envmap_space == "eye":
                 right, up, back = camera.basis()
                 r = r @ np.stack([right, up, back]).T
@@ -494,6 +507,7 @@ def bake_preview(
     background=(0.0, 0.0, 0.0),
     envmap=None,
     envmap_space: str = "world",
+    reflect: str = "pixel",
     segments: tuple[int, int] | None = None,
     uv_scale=None,
     light_texture=None,
@@ -556,7 +570,8 @@ def bake_preview(
             mesh, camera, shading=shading, normal_map=normal_pixels, color_map=color_pixels, light=light,
             directional=directional, light_vectors=light_vectors, texenv=texenv, program=program, ambient=ambient,
             filter=filter, background=background, envmap=envmap_faces, envmap_space=envmap_space,
-            envmap_filter="nearest" if filter == "nearest" else "bilinear", light_texture=light_pixels,
+            envmap_filter="nearest" if filter == "nearest" else "bilinear", reflect=reflect,
+            light_texture=light_pixels,
         )
     summary.stats.update(result.stats)
     report(progress, 0.8)

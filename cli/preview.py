@@ -45,6 +45,8 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report
               help="A cube map (as 'bakekit cubemap' writes it) reflected by a mirror-like surface.")
 @click.option("--envmap-space", type=click.Choice(["world", "eye"]), default="world", show_default=True,
               help="Reflection vector in world space, or eye space as GL_REFLECTION_MAP with an identity texture matrix.")
+@click.option("--reflect", type=click.Choice(["pixel", "vertex"]), default="pixel", show_default=True,
+              help="pixel: reflect about the renormalised normal per pixel; vertex: the seed's per-vertex texgen, interpolated.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
 @click.option("--segments", type=SIZE, default=None,
@@ -52,8 +54,8 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report
 @click.option("--alpha", is_flag=True, help="Write RGBA: alpha 1 where a surface covers the pixel, 0 elsewhere.")
 @report_options
 def command(source, output, eye, target, up, fov, size, shading, normal_map, color, light, directional, light_vectors,
-            light_texture, texenv, program, ambient, filter_, background, envmap, envmap_space, uv_scale, segments,
-            alpha, report):
+            light_texture, texenv, program, ambient, filter_, background, envmap, envmap_space, reflect, uv_scale,
+            segments, alpha, report):
     """Render on the CPU what an OpenGL consumer shows: the seed's DOT3 bump mapping or a mirror.
 
     SOURCE is a mesh file (a GLB or PLY from 'bakekit lightvec' carries its light vectors as vertex
@@ -66,6 +68,6 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
         source, output, eye=eye, target=target, up=up, fov=fov, size=size, shading=shading, normal_map=normal_map,
         color=color, light=light, directional=directional, light_vectors=light_vectors, texenv=texenv,
         program=program, ambient=ambient, filter=filter_, background=background, envmap=envmap,
-        envmap_space=envmap_space, segments=segments, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
+        envmap_space=envmap_space, reflect=reflect, segments=segments, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
     )
     report.finish(summary)

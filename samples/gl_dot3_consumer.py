@@ -30,6 +30,7 @@ import numpy as np
 VERTEX_SHADER = """
 #version 330
 uniform mat4 mvp;
+uniform vec3 eye;
 in vec3 in_position;
 in vec3 in_normal;
 in vec2 in_uv;
@@ -40,7 +41,11 @@ out vec3 normal;
 out vec2 uv;
 out vec4 tangent;
 out vec3 light_color;   // glColor3f(L.x, L.y, L.z): 0.5 L + 0.5, interpolated, never renormalised
+out vec3 vertex_reflection;  // GL_REFLECTION_MAP texgen per vertex, interpolated unnormalised
 void main() {
+    vec3 u = normalize(in_position - eye);
+    vec3 n = normalize(in_normal);
+    vertex_reflection = u - 2.0 * dot(n, u) * n;
     position = in_position;
     normal = in_normal;
     uv = in_uv;
@@ -111,13 +116,16 @@ ENVMAP_PROGRAM = """
 uniform samplerCube environment;   // the six faces, row 0 of each file uploaded first (t = 0, no flip)
 uniform vec3 eye;                  // the camera, in object (= world) space
 uniform mat3 to_lookup;            // identity: world-space lookup; the view rotation: eye space (seed's texgen)
+uniform bool per_vertex_reflection;
 in vec3 position;
 in vec3 normal;
+in vec3 vertex_reflection;
 out vec4 frag;
 void main() {
     vec3 u = normalize(position - eye);
     vec3 n = normalize(normal);
     vec3 r = u - 2.0 * dot(n, u) * n;                 // GL_REFLECTION_MAP (CONVENTIONS.md section 5)
+    if (per_vertex_reflection) r = vertex_reflection;
     frag = vec4(texture(environment, to_lookup * r).rgb, 1.0);
 }
 """
@@ -298,7 +306,7 @@ def upload_cube(ctx, faces: np.ndarray, filter: str = "linear"):
 def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0),
            fov=45.0, size=(256, 256), texenv="modulate", program="fixed", ambient=(0, 0, 0), filter="nearest",
            light=None, directional=False, per_pixel_light=False, flip_upload=True, envmap=None, envmap_space="world",
-           light_texture=None):
+           light_texture=None, reflect="pixel"):
     """Draw ``mesh`` (as :func:`read_glb` returns) and read it back.
 
     Returns ``(image (H, W, 3) uint8, coverage (H, W) bool)``, row 0 the top row (GL's framebuffer is read
@@ -355,7 +363,8 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     view = look_at(eye, target, up)
     to_lookup = view[:3, :3] if envmap_space == "eye" else np.eye(3)
     uniforms = {"mvp": tuple(mvp.T.ravel()), "normal_map": 0, "color_texture": 1, "ambient": tuple(ambient),
-                "environment": 2, "light_texture": 3, "light_from_texture": light_texture is not None, "eye": tuple(float(x) for x in eye), "to_lookup": tuple(to_lookup.T.ravel()),
+                "environment": 2, "light_texture": 3, "light_from_texture": light_texture is not None,
+                "per_vertex_reflection": reflect == "vertex", "eye": tuple(float(x) for x in eye), "to_lookup": tuple(to_lookup.T.ravel()),
                 "decal": texenv == "decal", "per_pixel_light": bool(per_pixel_light),
                 "light": tuple(light) if light is not None else (0.0, 0.0, 1.0), "directional": bool(directional)}
     for name, value in uniforms.items():

@@ -182,13 +182,14 @@ def cube(files):
     return files / "cube"
 
 
-@pytest.mark.parametrize("filter_, space", [("nearest", "world"), ("linear", "world"), ("linear", "eye")])
-def test_mirror_teapot_matches_opengl(gl_context, files, cube, filter_, space):
+@pytest.mark.parametrize("filter_, space, reflect", [("nearest", "world", "pixel"), ("linear", "world", "pixel"),
+                                                     ("linear", "eye", "pixel"), ("linear", "eye", "vertex")])
+def test_mirror_teapot_matches_opengl(gl_context, files, cube, filter_, space, reflect):
     cpu, cpu_cov = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", filter_,
-                            "--envmap-space", space)
+                            "--envmap-space", space, "--reflect", reflect)
     gl, gl_cov = consumer.render(gl_context, consumer.read_mesh(files / "teapot_lv.glb"), size=(SIZE, SIZE),
                                  envmap=consumer.read_cube_faces(cube), filter=filter_, envmap_space=space,
-                                 **TEAPOT_VIEW)
+                                 reflect=reflect, **TEAPOT_VIEW)
     fraction, count = _agreement(cpu, cpu_cov, gl, gl_cov)
     assert count > 0.15 * SIZE * SIZE
     assert fraction >= 0.999, fraction
