@@ -29,7 +29,8 @@ that are piecewise constant (``floor``, ``step``, ``sign``, ...) have derivative
 for ``abs``, the first argument for ``min``/``max``).
 
 Limits, so that no input can hang or exhaust the parser: at most :data:`MAX_LENGTH` characters,
-:data:`MAX_DEPTH` levels of nesting, a tree at most :data:`MAX_TREE_DEPTH` deep, :data:`MAX_NODES` nodes, and constant exponents with
+:data:`MAX_DEPTH` levels of nesting, a tree at most :data:`MAX_TREE_DEPTH` deep,
+:data:`MAX_NODES` nodes, and constant exponents with
 ``|c| <= MAX_EXPONENT``. Constant sub-expressions are folded at parse time; one that is not finite
 (``1/0``, ``exp(1000)``, ``log(-1)``) is an error at its column.
 
