@@ -32,6 +32,7 @@ from .progress import report
 from .summary import BakeSummary
 
 HALF_MAX = 65504.0
+_BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
 FILTERS = ("nearest", "bilinear", "bicubic", "area")
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -363,12 +364,16 @@ def pad_panorama(pano: np.ndarray, pad: int) -> np.ndarray:
     half a turn round (row -1 is row 0 at x + W/2). ``W`` must be even, so half a turn is whole columns.
     With this border every filter tap is an ordinary array index.
     """
-    h, w = pano.shape[:2]
+    h, w, c = pano.shape
     half = w // 2
-    top = np.roll(pano[:pad][::-1], half, axis=1)
-    bottom = np.roll(pano[h - pad:][::-1], half, axis=1)
-    tall = np.concatenate([top, pano, bottom], axis=0)
-    return np.ascontiguousarray(np.concatenate([tall[:, w - pad:], tall, tall[:, :pad]], axis=1), dtype=np.float32)
+    out = np.empty((h + 2 * pad, w + 2 * pad, c), dtype=np.float32)
+    core = out[:, pad:pad + w]
+    core[pad:pad + h] = pano
+    core[:pad] = np.roll(pano[:pad][::-1], half, axis=1)  # over the north pole
+    core[pad + h:] = np.roll(pano[h - pad:][::-1], half, axis=1)  # over the south pole
+    out[:, :pad] = out[:, w:w + pad]  # round the meridian
+    out[:, pad + w:] = out[:, pad:2 * pad]
+    return out
 
 
 def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.ndarray, filter: str) -> np.ndarray:
@@ -566,7 +571,7 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
     offsets = _subsample_offsets(k)
     # rows per block: about 1M samples at a time
     width_guess = max(1, height)
-    block = max(1, int(1_000_000 // max(1, width_guess * k * k)))
+    block = max(1, int(_BLOCK // max(1, width_guess * k * k)))
     out = None
     for start in range(0, height, block):
         stop = min(height, start + block)

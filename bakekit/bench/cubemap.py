@@ -46,6 +46,18 @@ def _truth(n):
     return np.stack([_env(face_directions(k, n)) for k in range(6)])
 
 
+def _texel_means(n, k=8):
+    """The solid-angle mean of the environment over each face texel (k x k weighted samples)."""
+    from ..cubemap import _face_grid, _subsample_offsets
+
+    off = _subsample_offsets(k)
+    means = []
+    for face in range(6):
+        d, wgt = _face_grid(face, n, slice(0, n), off)
+        means.append(np.einsum("rwkc,rwk->rwc", _env(d), wgt) / wgt.sum(-1)[..., None])
+    return np.stack(means).astype(np.float32)
+
+
 def _row(method, size, compute_s, encode_s, mpix, error, unit="max abs error (radiance ~1)", **extra):
     return {"suite": SUITE, "method": method, "size": int(size), "compute_s": compute_s, "encode_s": encode_s,
             "mpix": mpix, "error": float(error), "error_unit": unit, **extra}
@@ -58,13 +70,15 @@ def _filter_rows(h, w, n):
     env = Environment("latlong", pano)
     env.padded()
     truth = _truth(n)
+    mean = _texel_means(n)
     rows = []
     for f in ("nearest", "bilinear", "bicubic", "area"):
         t = time.perf_counter()
         faces = environment_to_faces(env, n, f)
         dt = time.perf_counter() - t
-        rows.append(_row(f"filter:{f}", n, round(dt, 4), None, 6 * n * n / 1e6, np.abs(faces - truth).max(),
-                         source=f"{w}x{h}"))
+        rows.append(_row(f"filter:{f}", n, round(dt, 4), None, 6 * n * n / 1e6,
+                         np.abs(faces - (mean if f == "area" else truth)).max(), source=f"{w}x{h}",
+                         truth="texel solid-angle mean" if f == "area" else "texel-centre value"))
     # the grids other tools sample on, resampled bilinearly, against the texel-centre truth
     from ..conventions import cube_face_direction
 
