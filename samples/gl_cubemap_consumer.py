@@ -184,6 +184,8 @@ def render_reflective_torus(ctx, cube_tex, size: int = 256, tilt_deg: float = 30
     vector in eye coordinates is the world lookup direction, as the seed's fixed-function pipeline does
     with an identity modelview for the texture).
     """
+    import moderngl
+
     pos, nrm, tris = torus_mesh()
     c, s = np.cos(np.radians(tilt_deg)), np.sin(np.radians(tilt_deg))
     rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
@@ -205,11 +207,11 @@ def render_reflective_torus(ctx, cube_tex, size: int = 256, tilt_deg: float = 30
     fbo.use()
     fbo.viewport = (0, 0, size, size)
     fbo.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
-    ctx.enable(0x0B71)  # DEPTH_TEST
+    ctx.enable(moderngl.DEPTH_TEST)
     cube_tex.use(0)
     prog["cube"].value = 0
     vao.render()
-    ctx.disable(0x0B71)
+    ctx.disable(moderngl.DEPTH_TEST)
     img = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).reshape(size, size, 4)
     for obj in (vao, vbo, ibo, prog, fbo, target, depth):
         obj.release()
@@ -232,7 +234,15 @@ def main(argv=None) -> int:
     if faces.shape[-1] == 1:
         faces = np.repeat(faces, 3, axis=-1)
     img = render_reflective_torus(ctx, upload_cube(ctx, faces[..., :3]), args.size)
-    srgb = np.where(img <= 0.0031308, 12.92 * img, 1.055 * np.clip(img, 0, 1) ** (1 / 2.4) - 0.055)
+    depth = "half"
+    manifest = os.path.join(args.faces, "cubemap.json")
+    if os.path.exists(manifest):
+        with open(manifest) as fh:
+            depth = json.load(fh).get("depth", "half")
+    if depth in ("8", "16"):  # PNG faces hold sRGB-encoded colours already, as an 8-bit framebuffer wants
+        srgb = np.clip(img, 0, 1)
+    else:  # linear radiance from EXR faces: encode for display
+        srgb = np.where(img <= 0.0031308, 12.92 * img, 1.055 * np.clip(img, 0, 1) ** (1 / 2.4) - 0.055)
     out = oiio.ImageOutput.create(args.output)
     spec = oiio.ImageSpec(args.size, args.size, 3, "uint8")
     out.open(args.output, spec)
