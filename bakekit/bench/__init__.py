@@ -22,25 +22,38 @@ def available_suites() -> list[str]:
     return [s for s in SUITES if importlib.util.find_spec(f"{__name__}.{s}") is not None]
 
 
-def whole_process(args: list[str]) -> tuple[float, int]:
-    """Run ``bakekit ARGS`` in a fresh process; return (wall seconds, peak RSS bytes of that process).
+# The child records the high-water mark of its own address space (VmHWM) at exit. getrusage's ru_maxrss
+# would not do: Linux carries the parent's high-water mark across fork/vfork and exec into the child.
+_CHILD = """
+import atexit, os
+def _record_peak():
+    with open('/proc/self/status') as status:
+        kb = next(line.split()[1] for line in status if line.startswith('VmHWM'))
+    with open(os.environ['BAKEKIT_BENCH_PEAK'], 'w') as out:
+        out.write(kb)
+atexit.register(_record_peak)
+from bakekit_cli.main import main
+main()
+"""
 
-    The child is started with ``posix_spawn`` (no fork), so its peak RSS is its own and not a copy of
-    this (possibly large) benchmark process.
-    """
+
+def whole_process(args: list[str]) -> tuple[float, int]:
+    """Run ``bakekit ARGS`` in a fresh process; return (wall seconds, peak RSS bytes of that process)."""
+    import subprocess
     import tempfile
 
-    cmd = [sys.executable, "-c", "from bakekit_cli.main import main; main()", *map(str, args)]
-    with tempfile.TemporaryFile() as err:
-        actions = [(os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0), (os.POSIX_SPAWN_DUP2, err.fileno(), 2)]
+    with tempfile.TemporaryDirectory() as tmp:
+        peak_file = os.path.join(tmp, "peak")
+        env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
         t0 = time.perf_counter()
-        pid = os.posix_spawn(sys.executable, cmd, dict(os.environ), file_actions=actions)
-        _, status, usage = os.wait4(pid, 0)
+        proc = subprocess.run([sys.executable, "-c", _CHILD, *map(str, args)], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         elapsed = time.perf_counter() - t0
-        if os.waitstatus_to_exitcode(status) != 0:
-            err.seek(0)
-            raise RuntimeError(f"bakekit {' '.join(map(str, args))} failed: {err.read().decode(errors='replace').strip()}")
-    return elapsed, usage.ru_maxrss * 1024
+        if proc.returncode != 0:
+            raise RuntimeError(f"bakekit {' '.join(map(str, args))} failed: {proc.stderr.decode(errors='replace').strip()}")
+        with open(peak_file) as fh:
+            peak = int(fh.read()) * 1024
+    return elapsed, peak
 
 
 def machine_description() -> dict:
