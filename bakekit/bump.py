@@ -618,7 +618,7 @@ def bake_bump(
                      f"({100 * result.stats['folded_fraction']:.3g}%), the first at (u, v) = "
                      f"({first['u']:.6g}, {first['v']:.6g}); --on-fold {on_fold} applied")
     if model == "auto":
-        summary.warn(f"--model auto chose {result.model}: blinn's largest error against exact is "
+        summary.note(f"--model auto chose {result.model}: blinn's largest error against exact is "
                      f"{result.stats['blinn_max_error_deg']:.3g} deg (tolerance {tolerance:g} deg)")
 
     with summary.timer("encode"):

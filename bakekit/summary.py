@@ -20,6 +20,7 @@ class BakeSummary:
     stats: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @contextlib.contextmanager
     def timer(self, name: str):
@@ -31,7 +32,12 @@ class BakeSummary:
             self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - start, 6)
 
     def warn(self, message: str) -> None:
+        """Something the user should fix or know is off (shown unless ``--quiet``)."""
         self.warnings.append(message)
+
+    def note(self, message: str) -> None:
+        """A choice the user asked bakekit to make and report (``--model auto``): shown unless ``--quiet``."""
+        self.notes.append(message)
 
     def add_input(self, path) -> None:
         if str(path) not in self.inputs:
@@ -46,4 +52,5 @@ class BakeSummary:
             "stats": dict(self.stats),
             "timings": dict(self.timings),
             "warnings": list(self.warnings),
+            "notes": list(self.notes),
         }

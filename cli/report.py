@@ -32,6 +32,10 @@ class Reporter:
         if not self.quiet:
             click.echo(f"{self.command_path}: warning: {message}", err=True)
 
+    def note(self, message: str) -> None:
+        if not self.quiet:
+            click.echo(f"{self.command_path}: note: {message}", err=True)
+
     def info(self, message: str) -> None:
         if self.verbose:
             click.echo(f"{self.command_path}: {message}", err=True)
@@ -65,6 +69,8 @@ class Reporter:
         self.end_progress()
         for w in summary.warnings:
             self.warn(w)
+        for n in getattr(summary, "notes", ()):
+            self.note(n)
         if self.depfile:
             write_depfile(self.depfile, [o["path"] for o in summary.outputs], summary.inputs)
         if self.as_json:
