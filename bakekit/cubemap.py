@@ -381,13 +381,16 @@ def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.
     hp, wp, c = padded.shape
     h, w = hp - 2 * pad, wp - 2 * pad
     flat = padded.reshape(-1, c)
-    x = np.mod(x_frac, 1.0) * w + (pad - 0.5)  # >= pad - 0.5 > 0: truncation is floor
-    y = np.clip(y_frac, 0.0, 1.0) * h + (pad - 0.5)
+    x = x_frac * w
+    x += pad - 0.5  # >= pad - 0.5 > 0: truncation is floor; x_frac in [0, 1) keeps x0 + 1 inside the border
+    y = np.clip(y_frac, 0.0, 1.0) * h
+    y += pad - 0.5
     x0 = x.astype(np.intp)
     y0 = y.astype(np.intp)
     fx = (x - x0).astype(np.float32)[:, None]
     fy = (y - y0).astype(np.float32)[:, None]
-    base = y0 * wp + x0
+    base = y0 * wp
+    base += x0
     if filter == "bilinear":
         top = np.take(flat, base, axis=0)
         right = np.take(flat, base + 1, axis=0)
@@ -486,7 +489,8 @@ class Environment:
             padded = self.padded() if f != "nearest" else None
             if padded is None:
                 return sample_latlong(self.pixels, d, f, self.convention)
-            x_frac, y_frac = conv.direction_to_latlong(d, self.convention)
+            # texture coordinates in float32, as GL computes them: the hot path of every resampling
+            x_frac, y_frac = conv.direction_to_latlong(d, self.convention, dtype=np.float32)
             shape = x_frac.shape
             out = _sample_padded(padded, 2, x_frac.reshape(-1), y_frac.reshape(-1), f)
             return out.reshape(shape + (self.channels,))
@@ -1000,7 +1004,7 @@ def bake_cubemap(
                 summary.add_input(q)
             is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
             kind_label = src.kind
-            if src.guessed:
+            if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
                 summary.warn(f"{source}: read as {src.kind} (guessed from its "
                              f"{'folder' if src.kind == 'faces' else 'shape or envmap attribute'}; say --from to choose)")
     for what, count in counts.items():
@@ -1119,8 +1123,9 @@ def bake_cubemap(
             from .io.paths import write_bytes_atomic
 
             manifest = manifest_dict(files, n, d, choices)
-            write_bytes_atomic(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode())
-            summary.outputs.append({"path": str(out / MANIFEST)})
+            data = (json.dumps(manifest, indent=2) + "\n").encode()
+            write_bytes_atomic(out / MANIFEST, data)
+            summary.outputs.append({"path": str(out / MANIFEST), "bytes": len(data)})
         elif to == "exr-cube":
             px, _ = _encode_for(faces_to_exr_cube(result), "exr", d, linear)
             summary.outputs.append(write_exr_envmap(out, px, "cube", d, comp))

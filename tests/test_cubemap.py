@@ -544,3 +544,53 @@ def test_bench_quick_rows():
     for r in rows:
         assert {"method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"} <= set(r)
         assert math.isfinite(r["error"])
+
+
+def test_cli_yaw_and_convention(invoke, tmp_path):
+    # a mirrored (cmft) panorama read with --pano-convention mirrored gives the true faces; --yaw turns them
+    src = tmp_path / "m.exr"
+    write_image(src, make_pano(colour_env, 64, 128, "mirrored"), depth="float")
+    r = invoke("cubemap", src, "-o", tmp_path / "a", "--pano-convention", "mirrored", "--depth", "float")
+    assert r.exit_code == 0, r.stderr
+    assert np.abs(cm.read_cube(tmp_path / "a") - truth_faces(colour_env, 32)).max() <= bilinear_bound(64, 128, 2)
+    r = invoke("cubemap", src, "-o", tmp_path / "b", "--pano-convention", "mirrored", "--yaw", "-90",
+               "--depth", "float", "--filter", "bicubic")
+    assert r.exit_code == 0, r.stderr
+    rot = cm.yaw_matrix(-90.0)
+    truth = np.stack([colour_env(cv.face_directions(k, 32) @ rot) for k in range(6)])
+    assert np.abs(cm.read_cube(tmp_path / "b") - truth).max() < 2e-3
+
+
+def test_cli_radiance_hdr_end_to_end(invoke, tmp_path):
+    src = tmp_path / "p.hdr"
+    pano = make_pano(colour_env, 64, 128) * 40.0  # radiance well above 1 survives
+    write_image(src, pano, depth="float")
+    r = invoke("cubemap", src, "-o", tmp_path / "f", "--format", "hdr", "--json")
+    assert r.exit_code == 0, r.stderr
+    assert all(o["path"].endswith((".hdr", ".json")) for o in json.loads(r.stdout)["outputs"])
+    faces = cm.read_cube(tmp_path / "f")
+    truth = 40.0 * truth_faces(colour_env, 32)
+    # RGBE shares one exponent: each channel errs by up to 2^-8 of the pixel's largest channel, twice
+    # (the input and the output file), plus the bilinear error
+    rel = (np.abs(faces - truth) / truth.max(axis=-1, keepdims=True)).max()
+    assert rel < 2 * 2.0 ** -8 + bilinear_bound(64, 128, 2)
+
+
+def test_cli_explicit_from_that_does_not_fit(invoke, tmp_path, pano_exr):
+    assert_one_line_error(invoke("cubemap", pano_exr, "--from", "hcross", "-o", tmp_path / "o"), 1, "not a hcross")
+    assert_one_line_error(invoke("cubemap", pano_exr, "--from", "faces", "-o", tmp_path / "o"), 1, "folder")
+    assert not (tmp_path / "o").exists()
+
+
+def test_same_size_cube_conversions_copy_faces_exactly(tmp_path, rng):
+    faces = rng.random((6, 8, 8, 3)).astype(np.float32)
+    write_image(tmp_path / "c.exr", cm.faces_to_layout(faces, "vcross"), depth="float")
+    summary = cm.bake_cubemap(tmp_path / "c.exr", tmp_path / "s.exr", to="hstrip", depth="float")
+    assert "copied exactly" in summary.choices["filter"]
+    np.testing.assert_array_equal(cm.read_cube(tmp_path / "s.exr"), faces)
+    # a smaller cube from a bigger one goes through the (seamless) filter and keeps the mean
+    small = cm.bake_cubemap(tmp_path / "c.exr", tmp_path / "small.exr", to="hstrip", size=2, filter="area",
+                            depth="float")
+    assert small.stats["size"] == 2
+    got = cm.read_cube(tmp_path / "small.exr")
+    assert abs(got.mean() - faces.mean()) < 0.02
