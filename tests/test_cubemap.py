@@ -570,10 +570,11 @@ def test_cli_radiance_hdr_end_to_end(invoke, tmp_path):
     assert all(o["path"].endswith((".hdr", ".json")) for o in json.loads(r.stdout)["outputs"])
     faces = cm.read_cube(tmp_path / "f")
     truth = 40.0 * truth_faces(colour_env, 32)
-    # RGBE shares one exponent: each channel errs by up to 2^-8 of the pixel's largest channel, twice
-    # (the input and the output file), plus the bilinear error
+    # RGBE shares one exponent: the largest channel's mantissa is in [128, 255], so one step is at most
+    # 1/128 of it and (truncating) each channel errs by up to a step; twice (the input and the output
+    # file), plus the bilinear error
     rel = (np.abs(faces - truth) / truth.max(axis=-1, keepdims=True)).max()
-    assert rel < 2 * 2.0 ** -8 + bilinear_bound(64, 128, 2)
+    assert rel < 2 * 2.0 ** -7 + bilinear_bound(64, 128, 2)
 
 
 def test_cli_explicit_from_that_does_not_fit(invoke, tmp_path, pano_exr):
