@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -503,16 +504,25 @@ class Environment:
 
 
 def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Directions ``(R, N, K, 3)`` and weights ``(R, N, K)`` of sub-samples of face texels in ``rows``."""
+    """Directions ``(R, N, K, 3)`` and weights ``(R, N, K)`` of sub-samples of face texels in ``rows``.
+
+    With one sample per texel (K = 1) the directions are float32, built straight from Table 8.19: they are
+    texture-lookup coordinates, the precision GL uses, and the resampling hot path.
+    """
     j = np.arange(n)[rows].astype(np.float64)
     i = np.arange(n, dtype=np.float64)
     ox, oy = offsets[:, 0], offsets[:, 1]
     sc = (i[None, :, None] + ox[None, None, :]) / n * 2.0 - 1.0
     tc = (j[:, None, None] + oy[None, None, :]) / n * 2.0 - 1.0
+    if offsets.shape[0] == 1:
+        f = CUBE_FACES[face]
+        d = np.empty((len(j), n, 1, 3), dtype=np.float32)
+        d[..., f.major_axis] = f.major_sign
+        d[..., f.sc_axis] = (f.sc_sign * sc).astype(np.float32)
+        d[..., f.tc_axis] = (f.tc_sign * tc).astype(np.float32)
+        return d, None
     sc, tc = np.broadcast_arrays(sc, tc)
     d = cube_face_direction(face, sc, tc)
-    if offsets.shape[0] == 1:
-        return d, None
     r2 = 1.0 + sc * sc + tc * tc
     weight = 1.0 / (r2 * np.sqrt(r2))  # d(solid angle) / d(sc) d(tc)
     return d, weight
@@ -562,7 +572,7 @@ def _subsample_offsets(k: int) -> np.ndarray:
 
 
 def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
-              progress_range=(0.0, 1.0)) -> np.ndarray:
+              progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
     """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows.
 
     ``area`` supersamples each output texel k x k times, k = ceil(output texel angle / source texel angle)
@@ -576,13 +586,12 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
     # rows per block: about 1M samples at a time
     width_guess = max(1, height)
     block = max(1, int(_BLOCK // max(1, width_guess * k * k)))
-    out = None
     for start in range(0, height, block):
         stop = min(height, start + block)
         d, wgt = grid(slice(start, stop), offsets)
         vals = env.sample(d, filter)  # (R, W, K, C)
         if k == 1:
-            block_out = vals[:, :, 0, :]
+            block_out = vals.reshape(vals.shape[0], vals.shape[1], vals.shape[3])
         else:
             wgt = wgt.astype(np.float32)
             block_out = np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
@@ -599,23 +608,21 @@ def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", 
     _check_filter(filter)
     angle = 2.0 / size
 
-    def one(face):
-        return _resample(env, lambda rows, off: _face_grid(face, size, rows, off), size, angle, filter)
-
+    faces = np.empty((6, size, size, env.channels), dtype=np.float32)
     done = [0]
 
-    def tracked(face):
-        result = one(face)
+    def one(face):
+        _resample(env, lambda rows, off: _face_grid(face, size, rows, off), size, angle, filter, out=faces[face])
         done[0] += 1
         report(progress, done[0] / 6.0)
-        return result
 
     if threads > 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            faces = list(pool.map(tracked, range(6)))
+            list(pool.map(one, range(6)))
     else:
-        faces = [tracked(f) for f in range(6)]
-    return np.stack(faces).astype(np.float32, copy=False)
+        for f in range(6):
+            one(f)
+    return faces
 
 
 def environment_to_latlong(env: Environment, width: int, height: int, filter: str = "bilinear",
@@ -762,6 +769,8 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
         raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
     conv._check_convention(convention)
     p = Path(path)
+    if p.name == MANIFEST and p.is_file():  # the manifest stands for its folder
+        p = p.parent
     guessed = False
     if p.is_dir() or kind == "faces":
         if kind not in (None, "faces"):
@@ -838,8 +847,8 @@ def _encode_for(pixels: np.ndarray, fmt: str, depth: str, linear: bool) -> tuple
         if linear:
             return np.clip(pixels, 0.0, 1.0), "linear"
         return _apply_transfer(pixels, linear_to_srgb), "srgb"
-    if depth == "half":
-        return np.clip(pixels, 0.0, HALF_MAX), "linear"
+    if depth == "half" and pixels.size and (pixels.max() > HALF_MAX or pixels.min() < 0):
+        return np.clip(pixels, 0.0, HALF_MAX), "linear"  # half has no room above 65504: clamp, never inf
     return pixels, "linear"
 
 
@@ -1089,7 +1098,14 @@ def bake_cubemap(
         exact_copy = (scene is None and env.kind == "cube" and env.yaw_deg == 0.0
                       and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube")
                       and n == env.pixels.shape[1])
-        if scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
+        # faces resampled from a source: each face is computed and written by one task, so the writing of
+        # one face overlaps the computing of the next (done in the write step below)
+        pipelined = scene is None and to == "faces" and not exact_copy
+        if pipelined:
+            result = None
+            if env.kind == "latlong":
+                env.padded()  # made once, before the threads share it
+        elif scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
             result = env.pixels
         elif exact_copy:
             result = env.pixels
@@ -1101,23 +1117,37 @@ def bake_cubemap(
         else:
             result = environment_to_faces(env, n, filter, progress, threads=threads)
     summary.stats["size"] = n if to != "latlong" else [out_w, out_h]
-    summary.stats["channels"] = int(result.shape[-1])
-    if d == "half" and _clamp_half_warning(result):
+    summary.stats["channels"] = int(env.channels if result is None else result.shape[-1])
+    if result is not None and d == "half" and _clamp_half_warning(result):
         summary.warn("values above 65504 clamped to the largest half")
 
     # --- write --------------------------------------------------------------------------------------
     with summary.timer("write"):
         if to == "faces":
             out.mkdir(exist_ok=True)
-            encoded = [_encode_for(result[k], ff, d, linear) for k in range(6)]
+            face_seconds = [0.0] * 6
+            done = [0]
 
             def write_one(k):
-                px, cs = encoded[k]
-                return write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
+                if result is None:
+                    start = time.perf_counter()
+                    face = np.empty((n, n, env.channels), dtype=np.float32)
+                    _resample(env, lambda rows, off: _face_grid(k, n, rows, off), n, 2.0 / n, filter, out=face)
+                    face_seconds[k] = time.perf_counter() - start
+                else:
+                    face = result[k]
+                px, cs = _encode_for(face, ff, d, linear)
+                written = write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
+                done[0] += 1
+                report(progress, done[0] / 6.0)
+                return written
 
             with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
                 written = list(pool.map(write_one, range(6)))
             summary.outputs.extend(written)
+            if result is None:
+                # thread-seconds spent resampling, inside the (overlapped) write step
+                summary.timings["compute_in_write"] = round(sum(face_seconds), 6)
             choices = {"source": kind_label, "filter": summary.choices["filter"], "pano_convention": pano_convention,
                        "yaw_deg": yaw_deg, "transfer": summary.choices["transfer"], "names": names}
             from .io.paths import write_bytes_atomic
