@@ -113,9 +113,13 @@ def _target_latlong(quick):
         from ..cubemap import read_cube
 
         err = np.abs(read_cube(out) - _truth(n)).max()
+    # the faces are resampled and written by the same tasks (two threads), so "write" holds the resampling
+    # too: compute_s is the thread-seconds of resampling, encode_s the wall time of the overlapped step
     return _row("target:latlong4096-faces1024" if not quick else "target:latlong512-faces128", n,
-                round(timings.get("compute", 0.0), 4), round(timings.get("write", 0.0), 4), 6 * n * n / 1e6, err,
-                wall_s=round(wall, 3), read_s=timings.get("read"), target_s=1.0 if not quick else None)
+                round(timings.get("compute", 0.0) + timings.get("compute_in_write", 0.0), 4),
+                round(timings.get("write", 0.0), 4), 6 * n * n / 1e6, err,
+                wall_s=round(wall, 3), read_s=timings.get("read"), target_s=1.0 if not quick else None,
+                note="whole process in a subprocess; compute overlaps write")
 
 
 def _target_scene(quick):
