@@ -1,0 +1,272 @@
+"""UV-space rasterisation of triangles: which triangle covers each sub-texel sample, and where.
+
+A ``W x H`` map has its texel (row r, column c) centred at ``u = (c + 0.5) / W``, ``v = 1 - (r + 0.5) / H``
+(CONVENTIONS.md §1); in pixel coordinates ``x = u W``, ``y = (1 - v) H`` that centre is ``(c + 0.5, r + 0.5)``.
+With ``samples`` = S = n^2 in {1, 4, 16}, each texel carries an n x n stratified grid of samples at the
+centres of its n x n strata, ``(c + (i + 0.5)/n, r + (j + 0.5)/n)``: deterministic (no jitter, so no noise
+to average away) and, for S = 1, the texel centre itself.
+
+Coverage is the barycentric test ``lambda_k >= 0`` (edges inclusive). A sample inside several triangles
+(overlapping UV islands, or exactly on a shared edge) belongs to the one with the lowest index, so the
+result is deterministic; samples strictly inside two or more triangles are counted as *overlapped*.
+Triangles with zero UV area cover nothing.
+
+The work is vectorised over (triangle, sample row) spans inside the triangles' bounding boxes, never a
+loop over texels or triangles. :func:`dilate` extends islands outward
+(edge padding) so that bilinear filtering and mipmaps never pull in background.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SAMPLE_COUNTS = (1, 4, 16)
+
+
+def sample_offsets(samples: int) -> np.ndarray:
+    """Sub-texel offsets ``(S, 2) float64`` (x right, y down the rows) in [0, 1), stratum centres.
+
+    Sample s sits at ``(c + ox[s], r + oy[s])`` in pixel coordinates; S = 1 is the texel centre (0.5, 0.5).
+    """
+    n = int(round(np.sqrt(samples))) if samples > 0 else 0
+    if n * n != samples:  # the bake offers SAMPLE_COUNTS; tests and benches may use any square
+        from .errors import OptionError
+
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
+    k = (np.arange(n) + 0.5) / n
+    oy, ox = np.meshgrid(k, k, indexing="ij")
+    return np.column_stack([ox.ravel(), oy.ravel()])
+
+
+@dataclass
+class RasterSamples:
+    """The samples of a band of rows ``[row0, row1)`` of a ``width x height`` map that the bake shades.
+
+    ``texel``: ``(N,) int64`` flat texel index ``r * width + c`` (r over the whole map), ascending.
+    ``sample``: ``(N,) int64`` sample index in ``[0, samples)``. ``triangle``: ``(N,) int64``.
+    ``bary``: ``(N, 3) float64`` barycentric weights of the triangle's corners (sum 1).
+    ``inside``: ``(N,) bool``: the sample lies inside its triangle (weights >= 0). With several samples per
+    texel, a texel that has some samples inside LOW gets the others too, *extrapolated* on the plane of
+    the texel's lowest-index covering triangle (``inside`` False, weights may be slightly negative): so
+    every shaded texel is sampled symmetrically about its centre, and an island's edge texels are
+    not biased towards the island's interior.
+    ``overlapped``: extra claims on samples strictly inside more than one triangle.
+    """
+
+    width: int
+    height: int
+    samples: int
+    row0: int
+    row1: int
+    texel: np.ndarray
+    sample: np.ndarray
+    triangle: np.ndarray
+    bary: np.ndarray
+    inside: np.ndarray
+    overlapped: int
+
+    def __len__(self) -> int:
+        return len(self.texel)
+
+
+def uv_to_pixel_xy(uv: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``(N, 2)`` OpenGL uvs to continuous pixel coordinates ``x = u W``, ``y = (1 - v) H`` (§1)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    return np.column_stack([uv[:, 0] * width, (1.0 - uv[:, 1]) * height])
+
+
+class Rasteriser:
+    """Triangles set up once for a ``width x height`` map at ``samples`` per texel; :meth:`band` rasterises rows.
+
+    Per live triangle (finite, nonzero uv area, touching the map) the barycentric weights as planes in
+    pixel coordinates, ``lambda_k(x, y) = a_k x + b_k y + g_k``, and the rows it spans; triangles are
+    bucketed by ``band_rows``-row bands so a band only looks at its own triangles.
+    """
+
+    def __init__(self, uvs: np.ndarray, faces: np.ndarray, width: int, height: int, samples: int = 1,
+                 band_rows: int | None = None):
+        self.width, self.height, self.samples = int(width), int(height), int(samples)
+        self.n = int(round(np.sqrt(samples)))
+        self.sub = sample_offsets(samples)[: self.n, 0]  # the n stratum offsets, the same along x and y
+        self.band_rows = int(band_rows or height)
+        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        xy = uv_to_pixel_xy(uvs, width, height)
+        corner = xy[faces]  # (F, 3, 2)
+        xs, ys = corner[:, :, 0], corner[:, :, 1]
+        area2 = (xs[:, 1] - xs[:, 0]) * (ys[:, 2] - ys[:, 0]) - (ys[:, 1] - ys[:, 0]) * (xs[:, 2] - xs[:, 0])
+        with np.errstate(invalid="ignore"):
+            live = (np.isfinite(corner).all(axis=(1, 2)) & np.isfinite(area2) & (area2 != 0)
+                    & (xs.max(axis=1) >= 0) & (xs.min(axis=1) <= width)
+                    & (ys.max(axis=1) >= 0) & (ys.min(axis=1) <= height))
+        self.n_faces = len(faces)
+        self.tri = np.flatnonzero(live)
+        self.slot_of = np.full(len(faces), -1, dtype=np.int64)  # face id -> row in the arrays below
+        self.slot_of[self.tri] = np.arange(len(self.tri))
+        X, Y, A = xs[self.tri], ys[self.tri], area2[self.tri]
+        nxt, prv = [1, 2, 0], [2, 0, 1]
+        # lambda_k = cross(x_next - p, x_prev - p) / A, expanded in p = (x, y)
+        self.a = (Y[:, nxt] - Y[:, prv]) / A[:, None]  # (T, 3)
+        self.b = (X[:, prv] - X[:, nxt]) / A[:, None]
+        self.g = (X[:, nxt] * Y[:, prv] - X[:, prv] * Y[:, nxt]) / A[:, None]
+        self.x_lo, self.x_hi = X.min(axis=1), X.max(axis=1)
+        self.r_lo = np.clip(np.floor(Y.min(axis=1) - self.sub[-1]), 0, height - 1).astype(np.int64)
+        self.r_hi = np.clip(np.floor(Y.max(axis=1) - self.sub[0]), 0, height - 1).astype(np.int64)
+        # bucket the triangles by band: (band, slot) pairs sorted by band
+        b_lo, b_hi = self.r_lo // self.band_rows, self.r_hi // self.band_rows
+        spans = b_hi - b_lo + 1
+        slot = np.repeat(np.arange(len(self.tri)), spans)
+        band = np.repeat(b_lo, spans) + (np.arange(spans.sum()) - np.repeat(np.cumsum(spans) - spans, spans))
+        order = np.argsort(band, kind="stable")
+        self._band_slots = slot[order]
+        n_bands = -(-height // self.band_rows)
+        self._band_start = np.searchsorted(band[order], np.arange(n_bands + 1))
+
+    def bands(self) -> list[tuple[int, int]]:
+        return [(r0, min(self.height, r0 + self.band_rows)) for r0 in range(0, self.height, self.band_rows)]
+
+    def band(self, row0: int, row1: int) -> RasterSamples:
+        """The samples of rows ``[row0, row1)`` (a band of :meth:`bands`, or any range within one)."""
+        width, samples, n, sub = self.width, self.samples, self.n, self.sub
+        k = row0 // self.band_rows
+        slots = self._band_slots[self._band_start[k]:self._band_start[k + 1]]
+        r_lo = np.maximum(self.r_lo[slots], row0)
+        r_hi = np.minimum(self.r_hi[slots], row1 - 1)
+        keep = r_hi >= r_lo
+        slots, r_lo, r_hi = slots[keep], r_lo[keep], r_hi[keep]
+        band_keys = (row1 - row0) * width * samples
+        if len(slots) == 0:
+            return _empty(self, row0, row1)
+        # (triangle, sample row) pairs
+        per_tri = (r_hi - r_lo + 1) * n
+        t_of = np.repeat(slots, per_tri)
+        local = np.arange(per_tri.sum()) - np.repeat(np.cumsum(per_tri) - per_tri, per_tri)
+        j = local % n if n > 1 else np.zeros(len(local), dtype=np.int64)
+        r = np.repeat(r_lo, per_tri) + (local // n if n > 1 else local)
+        y = r + sub[j]
+        # x interval where every lambda_k >= 0 on the row: lambda_k = a_k x + rest_k
+        at = self.a[t_of]
+        rest = self.b[t_of] * y[:, None] + self.g[t_of]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = -rest / at
+        lo = np.maximum(np.where(at > 0, bound, -np.inf).max(axis=1), self.x_lo[t_of])
+        hi = np.minimum(np.where(at < 0, bound, np.inf).min(axis=1), self.x_hi[t_of])
+        flat_ok = np.where(at == 0, rest >= 0, True).all(axis=1)
+        # per sub-column i: columns c with lo <= c + sub[i] <= hi
+        c_first = np.clip(np.ceil(lo[:, None] - sub[None, :]), 0, width).astype(np.int64)  # (P, n)
+        c_last = np.clip(np.floor(hi[:, None] - sub[None, :]), -1, width - 1).astype(np.int64)
+        count = np.where(flat_ok[:, None], np.maximum(c_last - c_first + 1, 0), 0).reshape(-1)
+        total = int(count.sum())
+        if total == 0:
+            return _empty(self, row0, row1)
+        span = np.repeat(np.arange(len(count)), count)
+        c = np.repeat(c_first.reshape(-1), count) + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+        pair = span // n if n > 1 else span
+        key = ((r[pair] - row0) * width + c) * samples
+        if n > 1:
+            key += j[pair] * n + span % n
+        slot = t_of[pair]
+        triangle = self.tri[slot]
+        # the lowest triangle index owns a sample
+        big = np.iinfo(np.int64).max
+        owner = np.full(band_keys, big, dtype=np.int64)
+        np.minimum.at(owner, key, triangle)
+        win = owner[key] == triangle
+        # extra claims strictly inside (not on a shared edge) count as overlaps
+        overlapped = 0
+        if not win.all():
+            loser = np.flatnonzero(~win)
+            lam = self._weights(slot[loser], c[loser] + sub[span[loser] % n], y[pair[loser]])
+            overlapped = int(np.count_nonzero((lam > 1e-9).all(axis=1)))
+        inside = owner != big
+        if samples > 1:  # extrapolate the missing samples of partly covered texels (class docstring)
+            per_texel = owner.reshape(-1, samples)
+            first = per_texel.min(axis=1)
+            partial = (first != big) & (per_texel == big).any(axis=1)
+            if partial.any():
+                fill = np.where(per_texel[partial] == big, first[partial, None], per_texel[partial])
+                per_texel[partial] = fill
+        shaded = np.flatnonzero(owner != big)
+        tex_local = shaded // samples
+        s = shaded % samples
+        rr = row0 + tex_local // width
+        cc = tex_local % width
+        off = sample_offsets(samples)
+        bary = self._weights(self.slot_of[owner[shaded]], cc + off[s, 0], rr + off[s, 1])
+        ins = inside[shaded]
+        np.maximum(bary, 0.0, out=bary, where=ins[:, None])  # rounding at the edges of inside samples
+        bary /= bary.sum(axis=1, keepdims=True)
+        return RasterSamples(width=width, height=self.height, samples=samples, row0=row0, row1=row1,
+                             texel=tex_local + row0 * width, sample=s, triangle=owner[shaded], bary=bary,
+                             inside=ins, overlapped=overlapped)
+
+    def _weights(self, slot: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Barycentric weights ``(N, 3)`` of points (x, y) on the planes of triangles ``slot``."""
+        return self.a[slot] * x[:, None] + (self.b[slot] * y[:, None] + self.g[slot])
+
+
+def _empty(r: Rasteriser, row0: int, row1: int) -> RasterSamples:
+    z = np.zeros(0, dtype=np.int64)
+    return RasterSamples(r.width, r.height, r.samples, row0, row1, z, z, z, np.zeros((0, 3)),
+                         np.zeros(0, dtype=bool), 0)
+
+
+def rasterise(uvs: np.ndarray, faces: np.ndarray, width: int, height: int, samples: int = 1,
+              rows: tuple[int, int] | None = None) -> RasterSamples:
+    """Rasterise triangles ``faces (F, 3)`` with corner uvs ``uvs (V, 2)`` (v-up, §1) into a map.
+
+    ``rows = (row0, row1)`` restricts the work to a band of rows. Returns the shaded samples in texel
+    order (:class:`RasterSamples`). For many bands, build one :class:`Rasteriser` and call its ``band``.
+
+    Method: every (triangle, sample row) pair inside the triangle's bounding box gets the x interval where
+    all three barycentric weights are >= 0 (each weight is linear in x along the row); the samples in
+    that interval are emitted directly, so the work is proportional to the covered samples, not to the
+    bounding boxes.
+    """
+    row0, row1 = (0, height) if rows is None else (int(rows[0]), int(rows[1]))
+    r = Rasteriser(uvs, faces, width, height, samples, band_rows=height)
+    return r.band(row0, row1) if row1 > row0 else _empty(r, row0, row1)
+
+
+def dilate(values: np.ndarray, filled: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Extend the filled texels of ``values (H, W, C)`` outward by ``iterations`` texels (edge padding).
+
+    Each pass gives every empty texel with a filled 8-neighbour the mean of its filled neighbours; the
+    passes are synchronous, so an island grows by one texel per pass in every direction and where two
+    islands meet the texel between them averages both. Only the moving front is touched (sparse work,
+    proportional to the islands' perimeters). Returns ``(values, filled)``, new arrays.
+    Vectors are averaged, not renormalised: callers renormalise.
+    """
+    h, w = filled.shape
+    c = values.shape[2]
+    # a one-texel border that is never filled keeps neighbour offsets from wrapping around rows
+    pad_filled = np.zeros((h + 2, w + 2), dtype=bool)
+    pad_filled[1:-1, 1:-1] = filled
+    blocked = np.ones((h + 2, w + 2), dtype=bool)
+    blocked[1:-1, 1:-1] = False
+    pad_values = np.zeros((h + 2, w + 2, c), dtype=values.dtype)
+    pad_values[1:-1, 1:-1] = values
+    flat_filled = pad_filled.reshape(-1)
+    flat_blocked = blocked.reshape(-1)
+    flat_values = pad_values.reshape(-1, c)
+    stride = w + 2
+    neighbours = np.array([-stride - 1, -stride, -stride + 1, -1, 1, stride - 1, stride, stride + 1])
+
+    # the first front: empty texels next to filled ones
+    near = np.zeros_like(pad_filled)
+    near[1:-1, 1:-1] = (pad_filled[:-2, :-2] | pad_filled[:-2, 1:-1] | pad_filled[:-2, 2:] | pad_filled[1:-1, :-2]
+                        | pad_filled[1:-1, 2:] | pad_filled[2:, :-2] | pad_filled[2:, 1:-1] | pad_filled[2:, 2:])
+    front = np.flatnonzero(near.reshape(-1) & ~flat_filled & ~flat_blocked)
+    for _ in range(int(iterations)):
+        if len(front) == 0:
+            break
+        idx = front[:, None] + neighbours[None, :]  # (K, 8)
+        weight = flat_filled[idx].astype(values.dtype)
+        total = np.einsum("kn,knc->kc", weight, flat_values[idx])
+        count = weight.sum(axis=1, keepdims=True)
+        flat_values[front] = total / np.maximum(count, 1)
+        flat_filled[front] = True
+        candidates = idx.reshape(-1)
+        candidates = candidates[~flat_filled[candidates] & ~flat_blocked[candidates]]
+        front = np.unique(candidates)
+    return pad_values[1:-1, 1:-1].copy(), pad_filled[1:-1, 1:-1].copy()
