@@ -110,7 +110,8 @@ def mikktspace(positions, normals, uvs, faces) -> np.ndarray:
     if nan_corner.any():
         corner_id[nan_corner] = n_ids + np.arange(int(nan_corner.sum()))
         n_ids += int(nan_corner.sum())
-    return _mikktspace(p32[faces], n32[faces], uv32[faces], corner_id.reshape(-1, 3), n_ids)
+    return _mikktspace(np.ascontiguousarray(p32.T), np.ascontiguousarray(n32.T), np.ascontiguousarray(uv32.T),
+                       np.ascontiguousarray(faces.T), corner_id.reshape(-1, 3).T.copy(), n_ids)
 
 
 def mikktspace_corners(corner_positions, corner_normals, corner_uvs) -> np.ndarray:
@@ -133,7 +134,11 @@ def mikktspace_corners(corner_positions, corner_normals, corner_uvs) -> np.ndarr
     if nan.any():
         corner_id[nan] = n_ids + np.arange(int(nan.sum()))
         n_ids += int(nan.sum())
-    return _mikktspace(p32, n32, uv32, corner_id.reshape(-1, 3), n_ids)
+    n_faces = len(cp)
+    return _mikktspace(np.ascontiguousarray(p32.reshape(-1, 3).T), np.ascontiguousarray(n32.reshape(-1, 3).T),
+                       np.ascontiguousarray(uv32.reshape(-1, 2).T),
+                       np.arange(3 * n_faces, dtype=np.int64).reshape(n_faces, 3).T.copy(),
+                       corner_id.reshape(-1, 3).T.copy(), n_ids)
 
 
 def bitangents(normals, tangents) -> np.ndarray:
@@ -239,270 +244,409 @@ def _weld_rows(keys32: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
 # ---------------------------------------------------------------------------------------------------
 
 
-def _dot32(a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-    """``a.x*b.x + a.y*b.y + a.z*b.z`` over the last axis, in the reference's evaluation order.
+# ---------------------------------------------------------------------------------------------------
+# Float32 arithmetic in the reference's order, on component-major arrays: v[0], v[1], v[2] are x, y, z.
+# ---------------------------------------------------------------------------------------------------
 
-    With float32 input this is the reference's float arithmetic exactly (no fused or reordered sums).
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``vdot``: ``a.x*b.x + a.y*b.y + a.z*b.z`` evaluated left to right, for ``(3, ...)`` arrays.
+
+    On float32 this is the reference's float arithmetic exactly (numpy neither fuses nor reorders).
     """
-    if b is None:
-        b = a
-    return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]) + a[..., 2] * b[..., 2]
+    return (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]
 
 
-def _not_zero_vec(v: np.ndarray) -> np.ndarray:
-    """The reference's ``VNotZero``: some component's magnitude above FLT_MIN. ``(..., 3) -> (...)``."""
-    return (np.abs(v) > FLT_MIN).any(axis=-1)
+def _not_zero3(v: np.ndarray) -> np.ndarray:
+    """``VNotZero``: some component's magnitude above FLT_MIN. ``(3, ...) -> (...)``."""
+    return (np.abs(v[0]) > FLT_MIN) | (np.abs(v[1]) > FLT_MIN) | (np.abs(v[2]) > FLT_MIN)
 
 
-def _normalise32(v: np.ndarray) -> np.ndarray:
-    """``if (VNotZero(v)) v = vscale(1 / Length(v), v)`` on ``(..., 3) float32``; a new array."""
-    keep = _not_zero_vec(v)
-    inverse = _F32(1.0) / np.sqrt(_dot32(v))
-    return np.where(keep[..., None], v * inverse[..., None], v)
+def _normalise3(v: np.ndarray) -> np.ndarray:
+    """``if (VNotZero(v)) v = vscale(1 / Length(v), v)`` on ``(3, n) float32``; a new array.
+
+    Only where ``Length(v)`` is 0 can VNotZero be false, so only those few columns are tested.
+    """
+    length_sq = _dot3(v, v)
+    out = v * (_F32(1.0) / np.sqrt(length_sq))
+    zero = np.flatnonzero(length_sq == 0)
+    if zero.size:
+        keep = zero[~_not_zero3(v[:, zero])]
+        out[:, keep] = v[:, keep]
+    return out
 
 
-def _project32(v: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """``vsub(v, vscale(vdot(n, v), n))`` in float32 (n used as given, like the reference)."""
-    return v - _dot32(n, v)[..., None] * n
+def _project3(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``vsub(v, vscale(vdot(n, v), n))`` on ``(3, ...) float32`` (n used as given, like the reference)."""
+    return v - _dot3(n, v) * n
 
 
-def _mikktspace(p32, n32, uv32, vid, n_ids) -> np.ndarray:
-    """The algorithm on corner arrays ``(F, 3, 3|2) float32`` with welded ids ``vid (F, 3) int64``."""
-    n_faces = len(p32)
-    # Step 2: degenerate triangles (two equal positions, float ==).
-    degenerate = ((p32[:, 0] == p32[:, 1]).all(axis=1) | (p32[:, 0] == p32[:, 2]).all(axis=1)
-                  | (p32[:, 1] == p32[:, 2]).all(axis=1))
-    good = np.flatnonzero(~degenerate)  # the reference keeps their order (DegenPrologue)
-    n_good = len(good)
+def _sorted_with_payload(key: np.ndarray, payload: np.ndarray, payload_bits: int):
+    """Sort by ``(key, payload)`` (both non-negative int64); returns ``(key_sorted, payload_sorted)``.
 
-    tangent = np.zeros((n_good * 3, 3), dtype=np.float64)
-    sign = np.full(n_good * 3, -1.0)  # the reference's default frame: bOrient = false
-    valid = np.zeros(n_good * 3, dtype=bool)
-    if n_good:
-        _healthy_frames(p32[good], n32[good], uv32[good], vid[good], n_ids, tangent, sign, valid)
+    Packs both into one int64 when they fit, because numpy's plain sort of int64 is several times
+    faster than an argsort; otherwise falls back to a lexsort.
+    """
+    key_max = int(key.max()) if key.size else 0
+    if key_max.bit_length() + payload_bits <= 63:
+        packed = np.sort((key << np.int64(payload_bits)) | payload)
+        return packed >> np.int64(payload_bits), packed & np.int64((1 << payload_bits) - 1)
+    order = np.lexsort((payload, key))
+    return key[order], payload[order]
 
-    out_t = np.zeros((n_faces, 3, 3), dtype=np.float64)
-    out_w = np.full((n_faces, 3), -1.0)
-    out_valid = np.zeros((n_faces, 3), dtype=bool)
-    out_t[good] = tangent.reshape(-1, 3, 3)
-    out_w[good] = sign.reshape(-1, 3)
-    out_valid[good] = valid.reshape(-1, 3)
 
-    bad = np.flatnonzero(degenerate)
-    if len(bad) and n_good:
-        # DegenEpilogue: copy the frame of the first healthy corner (face order) of the same welded vertex.
-        good_ids = vid[good].ravel()
-        unique_ids, first = np.unique(good_ids, return_index=True)
-        bad_ids = vid[bad].ravel()
-        at = np.searchsorted(unique_ids, bad_ids)
-        at_clipped = np.minimum(at, len(unique_ids) - 1)
-        found = unique_ids[at_clipped] == bad_ids
-        source = first[at_clipped]
-        t_bad = np.zeros((len(bad_ids), 3))
-        w_bad = np.full(len(bad_ids), -1.0)
-        v_bad = np.zeros(len(bad_ids), dtype=bool)
-        t_bad[found] = tangent[source[found]]
-        w_bad[found] = sign[source[found]]
-        v_bad[found] = valid[source[found]]
-        out_t[bad] = t_bad.reshape(-1, 3, 3)
-        out_w[bad] = w_bad.reshape(-1, 3)
-        out_valid[bad] = v_bad.reshape(-1, 3)
+# ---------------------------------------------------------------------------------------------------
+# Steps 2-6
+# ---------------------------------------------------------------------------------------------------
 
-    # Never NaN: corners without a usable frame get the fallback orthogonal to their normal.
-    usable = out_valid & np.isfinite(out_t).all(axis=2)
-    if not usable.all():
-        missing = ~usable
-        out_t[missing] = fallback_tangents(n32[missing].astype(np.float64))
-    # The float32 unit vectors, renormalised in float64 (a change below 1e-7) so |T| = 1 to 1e-15.
-    out_t /= np.sqrt(np.einsum("fki,fki->fk", out_t, out_t))[..., None]
+
+def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
+    """The algorithm on component-major vertex arrays ``pT (3, V)``, ``nT (3, V)``, ``uT (2, V)``
+    float32 and ``faces_t (3, F)`` vertex indices (corner, face); ``vid (3, F) int64`` welded ids.
+
+    Returns ``(F, 3, 4) float64``.
+    """
+    n_faces = faces_t.shape[1]
+    # Step 2 (MARK_DEGENERATE, DegenPrologue) is evaluated in the triangle kernel: degenerate triangles
+    # stay in place but take no part (no neighbours, no contribution, no group).
+    tangent, sign, valid, degenerate = _healthy_frames(pT, nT, uT, faces_t, vid, n_ids)
+    any_degenerate = bool(degenerate.any())
+    frame = tangent.astype(np.float64)  # (component, corner, face)
+    if any_degenerate:
+        good = np.flatnonzero(~degenerate)
+        bad = np.flatnonzero(degenerate)
+        sign[:, bad] = -1.0  # the reference's default frame: bOrient = false
+        valid[:, bad] = False
+        if len(good):
+            # DegenEpilogue: copy from the first healthy corner (face order) of the same welded vertex.
+            bad_ids = vid[:, bad]  # (corner, face)
+            wanted = np.zeros(n_ids, dtype=bool)
+            wanted[bad_ids] = True
+            good_ids = vid[:, good].T.ravel()  # corners of non-degenerate faces in face order (3 g + k)
+            candidate = np.flatnonzero(wanted[good_ids])
+            unique_ids, first = np.unique(good_ids[candidate], return_index=True)
+            if len(unique_ids):
+                at = np.minimum(np.searchsorted(unique_ids, bad_ids), len(unique_ids) - 1)
+                found = unique_ids[at] == bad_ids
+                s_face, s_corner = np.divmod(candidate[first[at[found]]], 3)
+                s_face = good[s_face]
+                d_corner, d_face = np.nonzero(found)
+                d_face = bad[d_face]
+                frame[:, d_corner, d_face] = frame[:, s_corner, s_face]
+                sign[d_corner, d_face] = sign[s_corner, s_face]
+                valid[d_corner, d_face] = valid[s_corner, s_face]
+    frame_sign, frame_valid = sign, valid
+
+    # Never NaN: corners without a usable frame get the fallback orthogonal to their normal. The float32
+    # unit vectors are renormalised in float64 (a change below 1e-7) so |T| = 1 to 1e-15.
+    length = np.sqrt(frame[0] * frame[0] + frame[1] * frame[1] + frame[2] * frame[2])
+    missing = ~(frame_valid & np.isfinite(length) & (length > 0))
+    length[missing] = 1.0
+    frame /= length
+    if missing.any():
+        corner, face = np.nonzero(missing)
+        frame[:, corner, face] = fallback_tangents(nT[:, faces_t[corner, face]].T.astype(np.float64)).T
     result = np.empty((n_faces, 3, 4), dtype=np.float64)
-    result[..., :3] = out_t
-    result[..., 3] = out_w
+    result[..., :3] = frame.transpose(2, 1, 0)
+    result[..., 3] = frame_sign.T
     return result
 
 
-def _healthy_frames(p32, n32, uv32, vid, n_ids, tangent, sign, valid) -> None:
-    """Steps 3-6 on the G healthy triangles; fills ``tangent (3G, 3)``, ``sign (3G,)``, ``valid (3G,)``.
+_CHUNK = 1 << 15  # triangles per block of the element-wise kernels (their temporaries stay in cache)
 
-    Local corner ``3 g + k`` is corner k of healthy triangle g.
+
+def _run_blocks(n: int, kernel) -> None:
+    """Call ``kernel(start, stop)`` over blocks of ``range(n)`` on a small thread pool (numpy releases
+    the GIL in the element-wise work, so both cores of the target machine are used)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    blocks = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
+    workers = min(len(blocks), os.cpu_count() or 1, 4)
+    if workers <= 1:
+        for a, b in blocks:
+            kernel(a, b)
+        return
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for future in [pool.submit(kernel, a, b) for a, b in blocks]:
+            future.result()
+
+
+def _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerate):
+    """MARK_DEGENERATE and InitTriInfo for triangles ``[a, b)``, float32 as the reference evaluates it."""
+
+    def kernel(a, b):
+        f = faces_t[:, a:b]
+        p0, p1, p2 = pT[:, f[0]], pT[:, f[1]], pT[:, f[2]]
+        u0, u1, u2 = uT[:, f[0]], uT[:, f[1]], uT[:, f[2]]
+        degenerate[a:b] = (p0 == p1).all(axis=0) | (p0 == p2).all(axis=0) | (p1 == p2).all(axis=0)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
+            t21 = u1 - u0
+            t31 = u2 - u0
+            area = t21[0] * t31[1] - t21[1] * t31[0]
+            d1 = p1 - p0
+            d2 = p2 - p0
+            o_s = t31[1] * d1 - t21[1] * d2  # eq. 18
+            o_t = (-t31[0]) * d1 + t21[0] * d2  # eq. 19
+            len_s = np.sqrt(_dot3(o_s, o_s))
+            len_t = np.sqrt(_dot3(o_t, o_t))
+            abs_area = np.abs(area)
+            preserving[a:b] = area > 0
+            healthy[a:b] = ((abs_area > FLT_MIN) & (len_s / abs_area > FLT_MIN) & (len_t / abs_area > FLT_MIN)
+                            & ~degenerate[a:b])
+            face_sign = np.where(area > 0, _F32(1.0), _F32(-1.0))
+            # vscale(fS / fLenOs, vOs): unit, pointing along +u (meaningless where not healthy).
+            np.multiply(o_s, face_sign / len_s, out=v_os[:, a:b])
+            np.multiply(o_t, face_sign / len_t, out=v_ot[:, a:b])
+
+    return kernel
+
+
+def _corner_kernel(pT, nT, faces_t, v_os, v_ot, out):
+    """Per corner of triangles ``[a, b)``: the projected, normalised face vOs and vOt and the corner
+    angle, float32 in the reference's order (GenerateTSpaces / EvalTspace)."""
+
+    def kernel(a, b):
+        f = faces_t[:, a:b]
+        p = (pT[:, f[0]], pT[:, f[1]], pT[:, f[2]])
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
+            for k in range(3):
+                n = nT[:, f[k]]
+                here = p[k]
+                e_prev = _normalise3(_project3(p[(k + 2) % 3] - here, n))  # v1 = p0 - p1
+                e_next = _normalise3(_project3(p[(k + 1) % 3] - here, n))  # v2 = p2 - p1
+                cos_angle = np.clip(_dot3(e_prev, e_next), _F32(-1.0), _F32(1.0))
+                angle = np.arccos(cos_angle.astype(np.float64)).astype(_F32)  # (float) acos(fCos)
+                s = _normalise3(_project3(v_os[:, a:b], n))
+                np.multiply(angle, s, out=out[0:3, k, a:b])  # the contribution to EvalTspace's sum
+                out[3:6, k, a:b] = s
+                out[6:9, k, a:b] = _normalise3(_project3(v_ot[:, a:b], n))
+
+    return kernel
+
+
+def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
+    """Steps 2-6 on the G triangles (see :func:`_mikktspace`).
+
+    Returns ``tangent (3, 3, G) float32`` (component, corner, triangle), ``sign (3, G) float64``,
+    ``valid (3, G) bool`` (False: default frame or zero sum, to be replaced by the fallback) and
+    ``degenerate (G,) bool`` (those corners' outputs are left for DegenEpilogue). Corner ``(k, g)`` has
+    the flat id ``k * G + g``; the reference's face order of corners is ``3 g + k``.
     """
-    n_tri = len(p32)
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
-        # Step 3, the discrete part in float32 exactly as InitTriInfo evaluates it.
-        t21 = uv32[:, 1] - uv32[:, 0]
-        t31 = uv32[:, 2] - uv32[:, 0]
-        area = t21[:, 0] * t31[:, 1] - t21[:, 1] * t31[:, 0]
-        d1 = p32[:, 1] - p32[:, 0]
-        d2 = p32[:, 2] - p32[:, 0]
-        os32 = t31[:, 1:2] * d1 - t21[:, 1:2] * d2
-        ot32 = (-t31[:, 0:1]) * d1 + t21[:, 0:1] * d2
-        abs_area = np.abs(area)
-        mag_s = np.sqrt(_dot32(os32)) / abs_area
-        mag_t = np.sqrt(_dot32(ot32)) / abs_area
-        preserving = area > 0
-        healthy = (abs_area > FLT_MIN) & (mag_s > FLT_MIN) & (mag_t > FLT_MIN)  # not GROUP_WITH_ANY
+    n_tri = faces_t.shape[1]
+    n_corners = 3 * n_tri
+    tangent = np.zeros((3, 3, n_tri), dtype=_F32)
+    sign = np.full((3, n_tri), -1.0)
+    valid = np.zeros((3, n_tri), dtype=bool)
+    # Step 3 (InitTriInfo).
+    v_os = np.empty((3, n_tri), dtype=_F32)
+    v_ot = np.empty((3, n_tri), dtype=_F32)
+    healthy = np.empty(n_tri, dtype=bool)  # not GROUP_WITH_ANY, not degenerate
+    preserving = np.empty(n_tri, dtype=bool)  # ORIENT_PRESERVING
+    degenerate = np.empty(n_tri, dtype=bool)  # MARK_DEGENERATE
+    _run_blocks(n_tri, _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerate))
+    if not healthy.any():  # no group can form: every corner keeps the default frame
+        return tangent, sign, valid, degenerate
+    any_degenerate = bool(degenerate.any())
+    all_healthy = bool(healthy.all())
 
-        # vOs and vOt normalised and times the orientation sign: vscale(fS / fLenOs, vOs).
-        face_sign = np.where(preserving, _F32(1.0), _F32(-1.0))
-        v_os = np.where((np.sqrt(_dot32(os32)) > FLT_MIN)[:, None],
-                        (face_sign / np.sqrt(_dot32(os32)))[:, None] * os32, _F32(0.0))
-        v_ot = np.where((np.sqrt(_dot32(ot32)) > FLT_MIN)[:, None],
-                        (face_sign / np.sqrt(_dot32(ot32)))[:, None] * ot32, _F32(0.0))
-    del os32, ot32, d1, d2, t21, t31
+    # Step 4 (BuildNeighborsFast): edge k of triangle g runs from corner k to corner k+1. Uses of one
+    # welded edge sorted by (edge, direction, face); the k-th use in each direction pair up.
+    start = vid
+    end = vid[[1, 2, 0]]
+    forward = start < end
+    edge_key = np.minimum(start, end) * np.int64(n_ids) + np.maximum(start, end)
+    entry = 3 * np.arange(n_tri, dtype=np.int64)[None, :] + np.arange(3, dtype=np.int64)[:, None]
+    if any_degenerate:  # edges of degenerate triangles: keys of their own, never shared
+        edge_key[:, degenerate] = np.int64(n_ids) * np.int64(n_ids) + entry[:, degenerate]
+    entry_bits = max(int(3 * n_tri - 1).bit_length(), 1)
+    key_sorted, payload = _sorted_with_payload(edge_key.ravel(), ((forward.astype(np.int64) << entry_bits)
+                                                                  | entry).ravel(), entry_bits + 1)
+    del start, end, forward, edge_key, entry
+    fwd_sorted = (payload >> np.int64(entry_bits)).astype(bool)
+    entry_sorted = payload & np.int64((1 << entry_bits) - 1)
+    del payload
+    same_as_next = key_sorted[1:] == key_sorted[:-1]
+    # Runs of at most two uses (manifold edges and borders): a backward use followed by a forward one.
+    pair_first = np.flatnonzero(same_as_next & ~fwd_sorted[:-1] & fwd_sorted[1:])
+    run_start = np.flatnonzero(np.concatenate([[True], ~same_as_next]))
+    run_length = np.diff(np.append(run_start, len(key_sorted)))
+    if (run_length > 2).any():  # non-manifold edges: k-th backward with k-th forward use
+        long_runs = np.flatnonzero(run_length > 2)
+        in_long = np.repeat(run_length > 2, run_length)
+        pair_first = pair_first[~in_long[pair_first]]
+        extra_a, extra_b = [], []
+        for s, n in zip(run_start[long_runs].tolist(), run_length[long_runs].tolist()):
+            n_bwd = int((~fwd_sorted[s:s + n]).sum())
+            m = min(n_bwd, n - n_bwd)
+            extra_a.append(np.arange(s, s + m))
+            extra_b.append(np.arange(s + n_bwd, s + n_bwd + m))
+        pos_a = np.concatenate([pair_first, *extra_a]).astype(np.int64)
+        pos_b = np.concatenate([pair_first + 1, *extra_b]).astype(np.int64)
+    else:
+        pos_a, pos_b = pair_first, pair_first + 1
+    del key_sorted, same_as_next, run_start, run_length, fwd_sorted
+    a_tri, a_k = np.divmod(entry_sorted[pos_a], 3)
+    b_tri, b_k = np.divmod(entry_sorted[pos_b], 3)
+    del entry_sorted, pos_a, pos_b
+    # Corner links around a vertex: across edge k from corner k ("left", the edge leaving the corner)
+    # and across edge k-1 to corner k ("right", the edge arriving). Self-links mean "none".
+    a_here = a_k * n_tri + a_tri
+    a_next = (a_k + 1) % 3 * n_tri + a_tri
+    b_here = b_k * n_tri + b_tri
+    b_next = (b_k + 1) % 3 * n_tri + b_tri
+    del a_tri, a_k, b_tri, b_k
+    left = np.arange(n_corners, dtype=np.int64)
+    right = left.copy()
+    left[a_here] = b_next
+    right[b_next] = a_here
+    left[b_here] = a_next
+    right[a_next] = b_here
+    del a_here, a_next, b_here, b_next
 
-    # Step 4: neighbours through welded edges used in opposite directions.
-    edge_start = vid.ravel()
-    edge_end = vid[:, [1, 2, 0]].ravel()
-    key = np.minimum(edge_start, edge_end) * np.int64(n_ids) + np.maximum(edge_start, edge_end)
-    forward = edge_start < edge_end
-    order = np.argsort(key, kind="stable")  # stable: face order within an edge, as the reference sorts
-    key_sorted = key[order]
-    fwd_sorted = forward[order]
-    run_start = np.empty(len(order), dtype=bool)
-    run_start[0] = True
-    np.not_equal(key_sorted[1:], key_sorted[:-1], out=run_start[1:])
-    run_id = np.cumsum(run_start) - 1
-    starts = np.flatnonzero(run_start)
-    count_fwd = np.cumsum(fwd_sorted)
-    count_bwd = np.arange(1, len(order) + 1) - count_fwd
-    fwd_before = (count_fwd - fwd_sorted)[starts]
-    bwd_before = (count_bwd - ~fwd_sorted)[starts]
-    run_length = np.diff(np.append(starts, len(order)))
-    n_bwd_in_run = run_length - np.add.reduceat(fwd_sorted.astype(np.int64), starts)
-    fwd_pos = np.flatnonzero(fwd_sorted)
-    bwd_pos = np.flatnonzero(~fwd_sorted)
-    rank = count_fwd[fwd_pos] - 1 - fwd_before[run_id[fwd_pos]]
-    paired = rank < n_bwd_in_run[run_id[fwd_pos]]
-    a_entry = order[fwd_pos[paired]]
-    b_entry = order[bwd_pos[bwd_before[run_id[fwd_pos[paired]]] + rank[paired]]]
-    del key, key_sorted, fwd_sorted, run_start, run_id, count_fwd, count_bwd, order
-    # An edge k of triangle g runs from corner k to corner k+1; its partner runs the other way.
-    a_tri, a_k = np.divmod(a_entry, 3)
-    b_tri, b_k = np.divmod(b_entry, 3)
-    link_a = np.concatenate([a_entry, 3 * a_tri + (a_k + 1) % 3])
-    link_b = np.concatenate([3 * b_tri + (b_k + 1) % 3, b_entry])
-    tri_a = np.concatenate([a_tri, a_tri])
-    tri_b = np.concatenate([b_tri, b_tri])
-
-    # Step 5: groups.
-    from scipy.sparse import coo_matrix
+    # Step 5 (Build4RuleGroups): connected components of healthy corners with the same orientation.
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
-    n_corners = 3 * n_tri
-    healthy_c = np.repeat(healthy, 3)
-    preserving_c = np.repeat(preserving, 3)
-    base = healthy[tri_a] & healthy[tri_b] & (preserving[tri_a] == preserving[tri_b])
-    graph = coo_matrix((np.ones(int(base.sum()), dtype=np.int8), (link_a[base], link_b[base])),
-                       shape=(n_corners, n_corners)).tocsr()
-    n_comp, comp = connected_components(graph, directed=False)
+    healthy_c = np.broadcast_to(healthy, (3, n_tri)).ravel()
+    preserving_c = np.broadcast_to(preserving, (3, n_tri)).ravel()
+    node = np.arange(n_corners, dtype=np.int64)
+    if all_healthy:
+        keep_left = preserving_c == preserving_c[left]
+        keep_right = preserving_c == preserving_c[right]
+    else:
+        keep_left = healthy_c & healthy_c[left] & (preserving_c == preserving_c[left])
+        keep_right = healthy_c & healthy_c[right] & (preserving_c == preserving_c[right])
+    indices = np.empty((n_corners, 2), dtype=np.int32)
+    indices[:, 0] = np.where(keep_left, left, node)
+    indices[:, 1] = np.where(keep_right, right, node)
+    del keep_left, keep_right
+    graph = csr_matrix((np.ones(2 * n_corners, dtype=np.int8), indices.ravel(),
+                        np.arange(0, 2 * n_corners + 1, 2, dtype=np.int32)), shape=(n_corners, n_corners))
+    del indices
+    # The graph is symmetric, so strong components are the connected components (and cheaper).
+    n_comp, comp = connected_components(graph, directed=True, connection="strong")
+    del graph
     comp = comp.astype(np.int64)
     comp_preserving = np.zeros(n_comp, dtype=bool)
     comp_preserving[comp] = preserving_c
-    group_of_comp = np.arange(n_comp, dtype=np.int64)
-    if not healthy.all():
+    if all_healthy:
+        group = comp
+    else:
+        group_of_comp = np.arange(n_comp, dtype=np.int64)
         group_of_comp[comp[~healthy_c]] = -1  # GROUP_WITH_ANY corners: no group until one reaches them
-        touches_any = ~(healthy[tri_a] & healthy[tri_b])
+        touches_any = (left != node) & ~(healthy_c & healthy_c[left])
         if touches_any.any():
-            _resolve_group_with_any(comp[link_a[touches_any]], comp[link_b[touches_any]], comp,
+            _resolve_group_with_any(comp[node[touches_any]], comp[left[touches_any]], comp, n_tri,
                                     healthy_c, comp_preserving, group_of_comp)
-    group = group_of_comp[comp]
+        group = group_of_comp[comp]
+    del left, right, node
 
-    # Step 6: EvalTspace per group, in the reference's float32 arithmetic and summation order.
-    corner = np.flatnonzero(healthy_c)  # healthy corners contribute; increasing = face order
-    tri_of = corner // 3
-    k = corner % 3
-    n = n32.reshape(-1, 3)[corner]
-    p_flat = p32.reshape(-1, 3)
-    p_here = p_flat[corner]
+    # Step 6 (GenerateTSpaces, EvalTspace): per healthy corner, the face's vOs projected onto the plane
+    # of the vertex normal and normalised, times the corner angle between the two edges (projected and
+    # normalised too); summed per group in face order, in float32, and normalised.
+    per_corner = np.empty((9, 3, n_tri), dtype=_F32)  # contribution, projected vOs, projected vOt
+    _run_blocks(n_tri, _corner_kernel(pT, nT, faces_t, v_os, v_ot, per_corner))
+    per_corner = per_corner.reshape(9, n_corners)
+
+    # Rows: healthy corners, sorted by (group size, group, face order): the reference's order within a
+    # group, and groups of one size side by side so they sum as one (count, size) block.
+    rows = np.arange(n_corners, dtype=np.int64) if all_healthy else np.flatnonzero(healthy_c)
+    row_group = group[rows]
+    size_of = np.bincount(row_group, minlength=n_comp)
+    face_order = (rows % n_tri) * 3 + rows // n_tri
+    order_bits = max(int(n_corners - 1).bit_length(), 1)
+    group_bits = max(int(n_comp - 1).bit_length(), 1)
+    key = (size_of[row_group] << np.int64(group_bits)) | row_group
+    key_sorted, face_order_sorted = _sorted_with_payload(key, face_order, order_bits)
+    del rows, row_group, face_order, key
+    corner_sorted = (face_order_sorted % 3) * n_tri + face_order_sorted // 3
+    del face_order_sorted
+    group_sorted = key_sorted & np.int64((1 << group_bits) - 1)
+    del key_sorted
+    first = np.flatnonzero(np.concatenate([[True], group_sorted[1:] != group_sorted[:-1]]))
+    present = group_sorted[first]
+    size = size_of[present]
+    del group_sorted
+    values = np.take(per_corner, corner_sorted, axis=1)  # (9, M) in summation order
+    summed = np.empty((3, len(present)), dtype=_F32)
+    unit_sums = np.empty((6, len(present)), dtype=_F32)
+    bucket_sizes, bucket_first = np.unique(size, return_index=True)
+    bucket_bounds = np.append(bucket_first, len(size))
+    for i, s in enumerate(bucket_sizes.tolist()):
+        g0, g1 = bucket_bounds[i], bucket_bounds[i + 1]
+        block = values[:, first[g0]:first[g0] + (g1 - g0) * s].reshape(9, g1 - g0, s)
+        if s <= 32:
+            # res.vOs = vadd(res.vOs, ...) one member at a time, in float32.
+            total = block[:, :, 0].copy()
+            for r in range(1, s):
+                total += block[:, :, r]
+            summed[:, g0:g1] = total[:3]
+            unit_sums[:, g0:g1] = total[3:]
+        else:  # few, long groups: a float32 cumulative sum is sequential too
+            summed[:, g0:g1] = np.cumsum(block[:3], axis=2, dtype=_F32)[:, :, -1]
+            unit_sums[:, g0:g1] = block[3:].sum(axis=2, dtype=_F32)
+    del values
+    summed_ok = _not_zero3(summed)
     with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
-        s_proj = _normalise32(_project32(v_os[tri_of], n))
-        edge_prev = _normalise32(_project32(p_flat[3 * tri_of + (k + 2) % 3] - p_here, n))
-        edge_next = _normalise32(_project32(p_flat[3 * tri_of + (k + 1) % 3] - p_here, n))
-        cos_angle = np.clip(_dot32(edge_prev, edge_next), _F32(-1.0), _F32(1.0))
-        angle = np.arccos(cos_angle.astype(np.float64)).astype(_F32)  # (float) acos(fCos)
-        contribution = angle[:, None] * s_proj
-        del edge_prev, edge_next, cos_angle, angle, p_here
-        g = group[corner]
-        summed, order, first, size = _sequential_group_sums(g, contribution, n_comp)
-        summed_ok = _not_zero_vec(summed)
-        summed = _normalise32(summed)
+        summed = _normalise3(summed)
 
-    has_group = group >= 0
-    tangent[has_group] = summed[group[has_group]]
-    sign[has_group] = np.where(comp_preserving[group[has_group]], 1.0, -1.0)
-    valid[has_group] = summed_ok[group[has_group]]
+    slot = np.full(n_comp, -1, dtype=np.int64)
+    slot[present] = np.arange(len(present))
+    corner_slot = slot[group] if all_healthy else np.where(group >= 0, slot[np.maximum(group, 0)], -1)
+    flat_t = tangent.reshape(3, n_corners)
+    flat_s = sign.reshape(n_corners)
+    flat_v = valid.reshape(n_corners)
+    if all_healthy:
+        np.take(summed, corner_slot, axis=1, out=flat_t)
+        flat_s[...] = np.where(comp_preserving[group], 1.0, -1.0)
+        flat_v[...] = summed_ok[corner_slot]
+    else:  # corners of no group (slot -1) read the appended zero column and keep sign -1, not valid
+        has = corner_slot >= 0
+        np.take(np.concatenate([summed, np.zeros((3, 1), _F32)], axis=1), corner_slot, axis=1, out=flat_t)
+        flat_s[...] = np.where(has & comp_preserving[group], 1.0, -1.0)
+        flat_v[...] = has & np.concatenate([summed_ok, [False]])[corner_slot]
 
-    # GenerateTSpaces' subgroups: a corner of group g sums only the members whose projected vOs and
-    # vOt both have fCos > fThresCos (-1 at 180 degrees) with its own. Two unit vectors with fCos <= -1
-    # cancel, so |sum of the members' unit vectors| <= size - 2 + 1e-3: only those groups are checked.
-    with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
-        t_proj = _normalise32(_project32(v_ot[tri_of], n))
-    candidates = np.zeros(n_comp, dtype=bool)
-    for unit_vectors in (s_proj, t_proj):
-        sums = np.stack([np.bincount(g, weights=unit_vectors[:, i], minlength=n_comp) for i in range(3)], 1)
-        reach = np.sqrt(np.einsum("ij,ij->i", sums, sums))
-        candidates |= (size >= 2) & ~(reach > size - 2 + 1e-3)
+    # Subgroups (GenerateTSpaces): a corner sums only the members whose projected vOs and vOt both
+    # have fCos > fThresCos (-1 at 180 degrees) with its own. Two unit vectors with fCos <= -1 cancel,
+    # so a group can split only if |sum of its unit vectors| <= size - 2 + 1e-3: only those are checked.
+    reach_s = np.sqrt(_dot3(unit_sums[:3], unit_sums[:3]))
+    reach_t = np.sqrt(_dot3(unit_sums[3:], unit_sums[3:]))
+    candidates = (size >= 2) & ~((reach_s > size - 2 + 1e-3) & (reach_t > size - 2 + 1e-3))
     if candidates.any():
-        _split_subgroups(np.flatnonzero(candidates), order, first, size, corner, contribution, s_proj,
-                         t_proj, tangent, valid)
+        _split_subgroups(np.flatnonzero(candidates), first, size, corner_sorted, per_corner[0:3],
+                         per_corner[3:6], per_corner[6:9], flat_t, flat_v)
+    return tangent, sign, valid, degenerate
 
 
-def _sequential_group_sums(g, values, n_groups):
-    """Per-group sums of ``values (M, 3) float32`` added one by one in row order, as the reference's
-    ``res.vOs = vadd(res.vOs, ...)`` loop over the members sorted by triangle does.
-
-    ``g (M,)`` group of each row (rows of one group in increasing triangle order). Returns
-    ``(sums (n_groups, 3) float32, first (n_groups,) position of the group's first row in the stable
-    group-sorted order, size (n_groups,))`` and that order, ``np.argsort(g, kind="stable")``.
-    """
-    order = np.argsort(g, kind="stable")
-    size = np.bincount(g, minlength=n_groups)
-    first = np.concatenate([[0], np.cumsum(size)[:-1]])
-    rows = values[order]
-    sums = np.zeros((n_groups, 3), dtype=_F32)
-    by_size = np.argsort(-size, kind="stable")
-    sizes_desc = size[by_size]
-    longest = int(sizes_desc[0]) if n_groups else 0
-    vectorised = min(longest, 64)
-    for r in range(vectorised):
-        active = by_size[:np.searchsorted(-sizes_desc, -r, side="left")]  # groups with size > r
-        sums[active] += rows[first[active] + r]
-    for group in by_size[:np.searchsorted(-sizes_desc, -vectorised, side="left")]:  # very long groups
-        rest = rows[first[group] + vectorised:first[group] + size[group]]
-        sums[group] = np.cumsum(np.concatenate([sums[group][None], rest]), axis=0, dtype=_F32)[-1]
-    return sums, order, first, size
-
-
-def _split_subgroups(groups, order, first, size, corner, contribution, s_proj, t_proj, tangent,
-                     valid) -> None:
+def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t_proj, flat_t, flat_v):
     """The exact subgroup rule for the few candidate groups; updates the per-corner results in place.
 
-    Rows are healthy corners (``corner`` maps them to local corners); ``order``, ``first``, ``size``
-    list each group's rows in triangle order. A member set is summed once, as the reference does.
+    ``groups`` index the present groups; each one's healthy corners, in face order, are
+    ``corner_sorted[first:first + size]``. A member set is summed once, as the reference does.
     """
-    threshold = _F32(-1.0)  # (float) cos(180 deg * pi / 180)
+    threshold = _F32(-1.0)  # (float) cos(180 deg * (float) pi / 180)
     for grp in groups.tolist():
-        rows = order[first[grp]:first[grp] + size[grp]]  # healthy members in triangle order
-        s, t = s_proj[rows], t_proj[rows]
-        cos_s = _dot32(s[:, None, :], s[None, :, :])
-        cos_t = _dot32(t[:, None, :], t[None, :, :])
+        members_of = corner_sorted[first[grp]:first[grp] + size[grp]]
+        s, t = s_proj[:, members_of], t_proj[:, members_of]
+        cos_s = _dot3(s[:, :, None], s[:, None, :])
+        cos_t = _dot3(t[:, :, None], t[:, None, :])
         keep = (cos_s > threshold) & (cos_t > threshold)
         np.fill_diagonal(keep, True)
         if keep.all():
             continue
-        members_value = {}
-        for i, row in enumerate(rows.tolist()):
-            members = keep[i]
-            key = members.tobytes()
-            if key not in members_value:
-                total = np.cumsum(np.concatenate([np.zeros((1, 3), _F32), contribution[rows[members]]]),
-                                  axis=0, dtype=_F32)[-1]
-                ok = _not_zero_vec(total)
-                members_value[key] = (_normalise32(total[None])[0], ok)
-            value, ok = members_value[key]
-            tangent[corner[row]] = value
-            valid[corner[row]] = ok
-def _resolve_group_with_any(node_a, node_b, comp, healthy_c, comp_preserving, group_of_comp) -> None:
+        computed = {}
+        for i, corner in enumerate(members_of.tolist()):
+            key = keep[i].tobytes()
+            if key not in computed:
+                chosen = contribution[:, members_of[keep[i]]]
+                total = np.cumsum(chosen, axis=1, dtype=_F32)[:, -1]
+                with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
+                    computed[key] = (_normalise3(total[:, None])[:, 0], bool(_not_zero3(total)))
+            flat_t[:, corner], flat_v[corner] = computed[key]
+
+
+def _resolve_group_with_any(node_a, node_b, comp, n_tri, healthy_c, comp_preserving, group_of_comp) -> None:
     """Build4RuleGroups' order dependency, exactly: which group absorbs each GROUP_WITH_ANY corner.
 
     ``node_a``, ``node_b``: components linked through an edge around one vertex, at least one of them a
@@ -514,24 +658,25 @@ def _resolve_group_with_any(node_a, node_b, comp, healthy_c, comp_preserving, gr
     This loop runs over the few components next to GROUP_WITH_ANY triangles only.
     """
     n_comp = len(group_of_comp)
-    first_corner = np.full(n_comp, np.iinfo(np.int64).max)
     involved = np.zeros(n_comp, dtype=bool)
     involved[node_a] = True
     involved[node_b] = True
-    in_nodes = involved[comp]
-    np.minimum.at(first_corner, comp[in_nodes], np.flatnonzero(in_nodes))
+    corners_in = np.flatnonzero(involved[comp])
+    face_order = (corners_in % n_tri) * 3 + corners_in // n_tri
+    first_corner = np.full(n_comp, np.iinfo(np.int64).max)
+    np.minimum.at(first_corner, comp[corners_in], face_order)
     comp_is_any = np.zeros(n_comp, dtype=bool)
     comp_is_any[comp[~healthy_c]] = True
     comp_triangle = np.full(n_comp, -1, dtype=np.int64)
-    comp_triangle[comp[in_nodes]] = np.flatnonzero(in_nodes) // 3  # any components are single corners
+    comp_triangle[comp[corners_in]] = corners_in % n_tri  # GROUP_WITH_ANY components are single corners
 
     both_a = np.concatenate([node_a, node_b])
     both_b = np.concatenate([node_b, node_a])
     order = np.argsort(both_a, kind="stable")
     both_a, both_b = both_a[order], both_b[order]
-    nodes, first = np.unique(both_a, return_index=True)
-    bounds = np.append(first, len(both_a))
-    neighbours = {int(node): both_b[bounds[i]:bounds[i + 1]].tolist() for i, node in enumerate(nodes)}
+    nodes, start = np.unique(both_a, return_index=True)
+    bounds = np.append(start, len(both_a))
+    neighbours = {int(x): both_b[bounds[i]:bounds[i + 1]].tolist() for i, x in enumerate(nodes)}
 
     seeds = nodes[~comp_is_any[nodes]]
     seeds = seeds[np.argsort(first_corner[seeds], kind="stable")]
@@ -559,7 +704,6 @@ def _resolve_group_with_any(node_a, node_b, comp, healthy_c, comp_preserving, gr
                     if triangle_orientation[t] != orientation:
                         continue
                     triangle_corners_taken[t] = triangle_corners_taken.get(t, 0) + 1
-                    comp_preserving[y] = orientation
                 elif preserving[y] != orientation:
                     continue
                 assigned[y] = seed

@@ -728,3 +728,13 @@ def test_bad_arrays_raise_mesh_error():
     with pytest.raises(MeshError, match="expected"):
         mikktspace_corners(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 2)))
     assert mikktspace(positions, normals, uvs, np.zeros((0, 3), int)).shape == (0, 3, 4)
+
+
+def test_bench_quick_rows():
+    from bakekit.bench.tangents import run
+
+    rows = run(quick=True)
+    assert rows and all(r["suite"] == "tangents" and r["compute_s"] > 0 and r["finite"] for r in rows)
+    for key in ("method", "size", "encode_s", "mpix", "error", "error_unit", "peak_mb"):
+        assert all(key in r for r in rows)
+    assert max(r["error"] for r in rows) < 0.2  # mean angular error, deg, against analytic dp/du
