@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bakekit import preview
 from bakekit.errors import MeshError, OptionError
@@ -253,9 +255,11 @@ def test_preview_error_paths(invoke, tmp_path):
     assert_one_line_error(r, 1, "missing.png")
     r = invoke("preview", "teapot", "--light", "1,2,3", "--fov", "200", "-o", out)
     assert_one_line_error(r, 2, "--fov")
-    r = invoke("preview", "teapot", "--light", "1,2,3", "-o", tmp_path / "p.exr")
-    assert r.exit_code == 0 or r.exit_code == 2
-    assert not out.exists()
+    r = invoke("preview", "teapot", "--light", "1,2,3", "-o", tmp_path / "p.jpg")
+    assert_one_line_error(r, 2, "p.jpg")
+    r = invoke("preview", "teapot", "--light", "1,2,3", "--texenv", "blend", "-o", out)
+    assert_one_line_error(r, 2, "--texenv")
+    assert not list(tmp_path.iterdir())
 
 
 def test_preview_of_a_mesh_without_uvs_with_a_normal_map_fails_cleanly(invoke, tmp_path):
@@ -361,3 +365,23 @@ def test_uv_scale_repeats_the_texture(invoke, tmp_path):
     np.testing.assert_allclose(uv.max(axis=0), [3.0, 2.0], atol=1e-6)
     r = invoke("lightvec", "plane", "--light", "0,0,1", "--uv-scale", "0", "2", "-o", tmp_path / "q.glb")
     assert_one_line_error(r, 2, "--uv-scale")
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["vertex", "pixel"]), st.booleans())
+def test_random_meshes_and_lights_never_give_nan(seed, mode, light_on_vertex):
+    rng = np.random.default_rng(seed)
+    positions = rng.normal(size=(9, 3))
+    positions[3] = positions[4]  # a degenerate triangle
+    faces = rng.integers(0, 9, size=(6, 3))
+    normals = rng.normal(size=(9, 3))
+    normals[0] = 0.0  # a zero normal
+    tangents = np.column_stack([rng.normal(size=(9, 3)), np.sign(rng.normal(size=9))])
+    tangents[1, :3] = normals[1]  # a tangent parallel to its normal
+    mesh = {"positions": positions, "faces": faces, "normals": normals, "uvs": rng.random((9, 2)),
+            "tangents": tangents}
+    light = positions[2] if light_on_vertex else rng.normal(size=3) * 3
+    cam = Camera(eye=(0.0, 0.5, 6.0), width=24, height=24)
+    r = render(mesh, cam, light=tuple(light), light_vectors=mode,
+               normal_map=rng.random((4, 4, 3)).astype(np.float32), filter="linear")
+    assert np.all(np.isfinite(r.image)) and r.image.min() >= 0 and r.image.max() <= 1
