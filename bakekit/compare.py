@@ -123,6 +123,11 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
     path = check_readable_file(path, "image")
     if path.stat().st_size == 0:
         raise ImageIOError(f"{path}: empty file (0 bytes)")
+    declared = png_header_size(path)
+    if declared is not None and declared[0] * declared[1] > max_pixels:
+        w, h = declared
+        raise ImageIOError(f"{path}: header declares {w}x{h} = {w * h} pixels, over the limit of {max_pixels} "
+                           f"(--max-pixels)")
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # values as stored: a 2-channel (rg) PNG reads as grey +
     inp = oiio.ImageInput.open(str(path), config)  # alpha, which OpenImageIO would otherwise premultiply
@@ -159,6 +164,19 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
     if pixels.dtype not in (np.uint8, np.uint16):
         pixels = pixels.astype(np.float32, copy=False)
     return Raster(pixels, depth, names, path)
+
+
+def png_header_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """``(width, height)`` from a PNG's IHDR chunk (the first 24 bytes), or None if it is not a PNG.
+
+    Read before OpenImageIO opens the file, so a hostile header is refused against ``--max-pixels``
+    with bakekit's message (OpenImageIO's own guard names an attribute a user cannot set).
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
 
 
 def _oiio_error() -> str:

@@ -79,7 +79,7 @@ def _role(p: click.Parameter) -> str:
         return "value"
     help_text = (getattr(p, "help", None) or "").lstrip().lower()
     if (p.name in OUTPUT_NAMES or p.name.endswith(("_out", "_output"))
-            or help_text.startswith(("write", "also write", "the file to write", "the folder to write"))
+            or help_text.startswith(("write", "also ", "the file to write", "the folder to write"))
             or getattr(p.type, "writable", False) and not getattr(p.type, "readable", True)):
         return "output"
     return "input"
@@ -243,7 +243,7 @@ def _pool_factory(commands: list[str]):
 # The command
 # ---------------------------------------------------------------------------------------------------
 @click.command(cls=BakeCommand, epilog=EPILOG, short_help="Run several bakes from a TOML recipe, in parallel.")
-@click.argument("recipe", type=click.Path(dir_okay=False))
+@click.argument("recipe", type=click.Path())
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
               help="Entries run at the same time, each in its own worker process [default: the CPU count].")
 @report_options
