@@ -1,0 +1,250 @@
+"""Benchmark of ``bakekit mesh``: the issue's displaced sphere, speed, memory and error against samples.
+
+The case (issue 4): HIGH a 720 x 360-segment UV sphere displaced by ``r = 1 + a sin(k theta) sin(k phi)``
+(a = 0.05, k = 8; 516,960 triangles, analytic vertex normals) in a binary PLY; LOW a 32 x 16-segment UV
+sphere of radius 1 (960 triangles, unit normals) in a PLY with uvs. Both are generated here.
+
+Error: every texel whose centre LOW covers is decoded through LOW's MikkTSpace frame exactly as a
+consumer does (CONVENTIONS.md §7: unnormalised interpolated T, N; B = w cross(N, T) per pixel) and
+compared with the analytic normal of the displaced sphere on the ray. LOW's vertices lie on the unit
+sphere with unit radial normals, so the interpolated normal at p is p / |p| and every ray is radial:
+the analytic hit is ``r(theta, phi) p / |p|`` with theta, phi those of p. Errors are measured on the
+float bake, before quantisation (8-bit storage alone adds about 0.17 deg, CONVENTIONS.md §2).
+
+Speed: ``bakekit mesh`` runs in a subprocess, whole process (interpreter start to exit), and its peak
+resident memory is read from ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``. Rows follow the
+harness's schema (``suite``, ``method``, ``size``, ``compute_s``, ``encode_s``, ``mpix``, ``error``,
+``error_unit``) plus ``whole_process_s``, ``peak_mb``, ``rays_per_s``, ``p99_deg``, ``max_deg``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..io.meshes import MeshData
+
+AMPLITUDE, FREQUENCY = 0.05, 8
+
+
+# ---------------------------------------------------------------------------------------------------
+# The analytic case
+# ---------------------------------------------------------------------------------------------------
+def sphere_grid(segments_u: int, segments_v: int):
+    """Angles of a UV sphere's vertex grid: ``theta (nv+1, nu+1)`` from +z, ``phi`` from +x, and uvs.
+
+    u = phi / 2 pi, v = 1 - theta / pi (OpenGL v-up: the north pole is the top row, §1).
+    """
+    theta = np.linspace(0.0, np.pi, segments_v + 1)
+    phi = np.linspace(0.0, 2.0 * np.pi, segments_u + 1)
+    theta, phi = np.meshgrid(theta, phi, indexing="ij")
+    uv = np.column_stack([(phi / (2 * np.pi)).ravel(), (1.0 - theta / np.pi).ravel()])
+    return theta, phi, uv
+
+
+def sphere_faces(segments_u: int, segments_v: int) -> np.ndarray:
+    """Counter-clockwise (outward, and counter-clockwise in uv) triangles of the grid; the pole rows keep
+    one triangle per quad (the other would have two equal positions)."""
+    i, j = np.meshgrid(np.arange(segments_v), np.arange(segments_u), indexing="ij")
+    a = i * (segments_u + 1) + j
+    b, c = a + 1, a + segments_u + 1
+    d = c + 1
+    first = np.stack([a, c, d], -1)[: segments_v - 1]  # (a, c, d) is degenerate in the south row
+    second = np.stack([a, d, b], -1)[1:]  # (a, d, b) is degenerate in the north row
+    return np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)]).astype(np.int64)
+
+
+def _sin_theta(theta: np.ndarray) -> np.ndarray:
+    """sin(theta) with the pole rows exactly 0, so the pole's copies share one position (and weld)."""
+    st = np.sin(theta)
+    st[0], st[-1] = 0.0, 0.0
+    return st
+
+
+def _cos_sin_phi(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of phi with the seam column (phi = 2 pi) equal to the first, so the seam welds."""
+    cp, sp = np.cos(phi), np.sin(phi)
+    cp[:, -1], sp[:, -1] = cp[:, 0], sp[:, 0]
+    return cp, sp
+
+
+def displaced_radius(theta, phi, a=AMPLITUDE, k=FREQUENCY):
+    return 1.0 + a * np.sin(k * theta) * np.sin(k * phi)
+
+
+def analytic_normal(theta, phi, a=AMPLITUDE, k=FREQUENCY) -> np.ndarray:
+    """Unit outward normal of ``r = 1 + a sin(k theta) sin(k phi)`` at (theta, phi): ``(..., 3)``.
+
+    ``grad(|x| - r) = e_r - (r_theta / r) e_theta - (r_phi / (r sin theta)) e_phi``; at the poles
+    ``sin(k theta) / sin(theta)`` is taken as its limit k (the surface has a kink there).
+    """
+    theta, phi = np.asarray(theta, dtype=np.float64), np.asarray(phi, dtype=np.float64)
+    r = displaced_radius(theta, phi, a, k)
+    r_theta = a * k * np.cos(k * theta) * np.sin(k * phi)
+    st = np.sin(theta)
+    ratio = np.where(np.abs(st) > 1e-12, np.sin(k * theta) / np.where(np.abs(st) > 1e-12, st, 1.0),
+                     k * np.cos(k * theta) / np.cos(theta))
+    r_phi_over_sin = a * k * ratio * np.cos(k * phi)
+    ct, cp, sp = np.cos(theta), np.cos(phi), np.sin(phi)
+    e_r = np.stack([st * cp, st * sp, ct], -1)
+    e_theta = np.stack([ct * cp, ct * sp, -st], -1)
+    e_phi = np.stack([-sp, cp, np.zeros_like(sp)], -1)
+    g = e_r - (r_theta / r)[..., None] * e_theta - (r_phi_over_sin / r)[..., None] * e_phi
+    return g / np.linalg.norm(g, axis=-1, keepdims=True)
+
+
+def displaced_sphere(segments_u: int = 720, segments_v: int = 360, a=AMPLITUDE, k=FREQUENCY) -> MeshData:
+    """HIGH: the displaced UV sphere with analytic vertex normals and uvs."""
+    theta, phi, uv = sphere_grid(segments_u, segments_v)
+    r = displaced_radius(theta, phi, a, k)
+    st, cp, sp = _sin_theta(theta), *_cos_sin_phi(phi)
+    positions = np.stack([r * st * cp, r * st * sp, r * np.cos(theta)], -1).reshape(-1, 3)
+    normals = analytic_normal(theta, phi, a, k).reshape(-1, 3)
+    return MeshData(positions, sphere_faces(segments_u, segments_v), normals=normals, uvs=uv)
+
+
+def uv_sphere(segments_u: int = 32, segments_v: int = 16, radius: float = 1.0) -> MeshData:
+    """LOW: a UV sphere with unit radial normals; its seam and pole vertices are duplicated in uv."""
+    theta, phi, uv = sphere_grid(segments_u, segments_v)
+    st, cp, sp = _sin_theta(theta), *_cos_sin_phi(phi)
+    unit = np.stack([st * cp, st * sp, np.cos(theta)], -1).reshape(-1, 3)
+    return MeshData(radius * unit, sphere_faces(segments_u, segments_v), normals=unit, uvs=uv)
+
+
+def sphere_errors(low: MeshData, baked: np.ndarray, corner_tangents: np.ndarray, space: str = "tangent",
+                  reference: str = "point", box_samples: int = 64, a=AMPLITUDE, k=FREQUENCY) -> np.ndarray:
+    """Angular error in degrees ``(N,)`` at every texel whose centre LOW covers (see the module docstring).
+
+    ``baked``: ``(H, W, 3)`` the bake (tangent or object space) before padding. ``reference="point"``: the
+    analytic normal at the texel centre's surface point. ``"box"``: the analytic normal averaged over a
+    stratified grid of ``box_samples`` (default 8 x 8) points of the texel: the texel's box-filtered truth,
+    what supersampling converges to (positions on LOW follow the rasteriser's rules, extrapolated at island
+    edges).
+    """
+    from ..encode import angular_error_deg, normalise_vectors
+    from ..raster import Rasteriser
+
+    h, w, _ = baked.shape
+    r = Rasteriser(low.uvs, low.faces, w, h, 1).band(0, h)
+    tri, bary = r.triangle, r.bary
+    value = baked.reshape(-1, 3)[r.texel].astype(np.float64)
+    if space == "tangent":
+        # the consumer's decode (§7), written out here independently of the baker
+        cn = low.normals[low.faces][tri]
+        ct = corner_tangents[tri]
+        n = np.einsum("nk,nkc->nc", bary, cn)
+        t = np.einsum("nk,nkc->nc", bary, ct[:, :, :3])
+        sign = np.einsum("nk,nk->n", bary, ct[:, :, 3])
+        b = sign[:, None] * np.cross(n, t)
+        decoded = normalise_vectors(value[:, :1] * t + value[:, 1:2] * b + value[:, 2:3] * n)
+    else:
+        decoded = normalise_vectors(value)
+
+    def truth_at(triangle, weights):
+        p = np.einsum("nk,nkc->nc", weights, low.positions[low.faces][triangle])
+        direction = p / np.linalg.norm(p, axis=1, keepdims=True)
+        theta = np.arccos(np.clip(direction[:, 2], -1.0, 1.0))
+        phi = np.mod(np.arctan2(direction[:, 1], direction[:, 0]), 2 * np.pi)
+        return analytic_normal(theta, phi, a, k)
+
+    if reference == "point":
+        truth = truth_at(tri, bary)
+    else:
+        fine = Rasteriser(low.uvs, low.faces, w, h, box_samples, band_rows=max(1, (1 << 16) // (box_samples * w)))
+        sums = np.zeros((h * w, 3))
+        for r0, r1 in fine.bands():
+            s = fine.band(r0, r1)
+            start = np.flatnonzero(np.r_[True, s.texel[1:] != s.texel[:-1]]) if len(s) else np.zeros(0, int)
+            if len(start):
+                sums[s.texel[start]] += np.add.reduceat(truth_at(s.triangle, s.bary), start, axis=0)
+        truth = normalise_vectors(sums[r.texel])
+    return angular_error_deg(decoded, truth)
+
+
+def error_summary(errors: np.ndarray) -> dict:
+    return {"mean_deg": float(errors.mean()), "p99_deg": float(np.percentile(errors, 99)),
+            "max_deg": float(errors.max()), "texels": int(len(errors))}
+
+
+# ---------------------------------------------------------------------------------------------------
+# The benchmark
+# ---------------------------------------------------------------------------------------------------
+def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) -> tuple[Path, Path]:
+    from ..io.meshes import write_mesh
+
+    high_path, low_path = folder / "high.ply", folder / "low.ply"
+    write_mesh(high_path, displaced_sphere(*high_segments))
+    write_mesh(low_path, uv_sphere(*low_segments))
+    return high_path, low_path
+
+
+def _cli_run(args: list[str]) -> tuple[float, float, dict]:
+    """Run ``bakekit mesh`` in a fresh interpreter; (whole-process seconds, peak MB, JSON summary)."""
+    code = "import sys; from bakekit_cli.main import main; sys.argv = ['bakekit'] + sys.argv[1:]; main()"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", code, "mesh", *args, "--json"], capture_output=True, text=True)
+    elapsed = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if proc.returncode != 0:
+        raise RuntimeError(f"bakekit mesh failed: {proc.stderr.strip()}")
+    # ru_maxrss of children is the maximum over all children so far: run the largest case last, or read
+    # the per-run figure only when it grew (reported as the running maximum otherwise)
+    return elapsed, max(peak, before) / 1024.0, json.loads(proc.stdout)
+
+
+def run(quick: bool = False) -> list[dict]:
+    """Rows for the lead's harness: error against samples (in process) and whole-process speed (CLI)."""
+    from ..meshbake import HighScene, bake_normals
+    from ..tangents import mikktspace
+
+    rows = []
+    high_segments = (180, 90) if quick else (720, 360)
+    sizes = (128,) if quick else (1024, 2048)
+    sample_counts = (1, 4) if quick else (1, 4, 16)
+    low = uv_sphere(32, 16)
+    high = displaced_sphere(*high_segments)
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    scene = HighScene(high)
+    for size in sizes if quick else (1024,):
+        for samples in sample_counts:
+            start = time.perf_counter()
+            result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1,
+                                  corner_tangents=tangents)
+            compute = time.perf_counter() - start
+            err = error_summary(sphere_errors(low, result.normals, tangents))
+            rows.append({"suite": "mesh", "method": f"raycast {samples} spp", "size": size, "compute_s": compute,
+                         "encode_s": None, "mpix": size * size / 1e6, "error": err["mean_deg"],
+                         "error_unit": "mean angular error, deg", "p99_deg": err["p99_deg"], "max_deg": err["max_deg"],
+                         "samples": samples, "rays_per_s": result.stats["rays"] / compute,
+                         "high_faces": high.n_faces})
+    if quick:
+        return rows
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        high_path, low_path = write_case(folder, high_segments)
+        for size in sizes:
+            out = folder / f"n{size}.png"
+            elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_path), "-o", str(out), "--size", str(size),
+                                                  "--front", "0.1", "--rear", "0.1"])
+            stats, timings = summary["stats"], summary["timings"]
+            rows.append({"suite": "mesh", "method": "bakekit mesh (whole process)", "size": size,
+                         "compute_s": timings.get("compute"), "encode_s": timings.get("write"),
+                         "mpix": size * size / 1e6, "error": None, "error_unit": "mean angular error, deg",
+                         "whole_process_s": elapsed, "peak_mb": peak_mb, "rays_per_s": stats.get("rays_per_s"),
+                         "timings": timings, "samples": 1, "high_faces": stats.get("high_faces")})
+    return rows
+
+
+if __name__ == "__main__":  # python -m bakekit.bench.mesh [--quick]
+    for row in run(quick="--quick" in sys.argv):
+        print(json.dumps(row))
+    sys.stdout.flush()
+    os._exit(0)

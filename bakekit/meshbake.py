@@ -1,0 +1,601 @@
+"""High-poly to low-poly normal bake: LOW's UVs rasterised, rays cast onto HIGH through Embree.
+
+The pipeline (``bakekit mesh``), one concept per step:
+
+1. **LOW's frame.** UVs from the file (OpenGL v-up, CONVENTIONS.md §1; glTF's converted on load) or from
+   xatlas (``unwrap``); vertex normals from the file, else area-weighted and welded across UV seams
+   (:func:`bakekit.io.meshes.smooth_normals`); MikkTSpace tangents per corner (§7,
+   :mod:`bakekit.tangents`).
+2. **Rasterise** LOW's triangles in UV space (:mod:`bakekit.raster`): per sample the triangle and the
+   barycentric weights, S = 1, 4 or 16 stratified samples per texel.
+3. **Rays.** At each sample, p and n are LOW's interpolated position and normalised interpolated normal.
+   Without a cage the ray starts at ``p + front n`` and runs along ``-n`` for ``front + rear``; with a
+   cage (a mesh of LOW's topology) it starts at the cage's interpolated point and runs through p and
+   ``rear`` beyond it. The **first hit along the ray wins** (Embree's closest hit, so the nearest surface
+   to the cage / pushed-out LOW).
+4. **Backface policy.** A hit whose HIGH triangle faces away from the ray origin (``Ng . d > 0``: the
+   origin is inside HIGH, or HIGH's winding is inverted there) is **skipped** by default: the ray
+   continues from just past it (up to 4 times). ``backfaces="accept"`` takes it as it is. Skips are
+   counted; when most first hits are backfaces a warning says HIGH's faces probably point inwards.
+5. **HIGH's normal** at the hit: HIGH's vertex normals interpolated with the hit's barycentrics and
+   normalised (``high_normals="smooth"``; HIGH without normals gets welded area-weighted ones) or the
+   hit triangle's geometric normal (``"face"``).
+6. **Encode.** ``space="object"`` stores that normal. ``space="tangent"`` inverts the consumer's decode
+   exactly (§7): with T, N the *unnormalised* interpolations of the corner tangents and normals and
+   ``B = w cross(N, T)`` per pixel (``bitangent="per-pixel"``, Blender's and glTF's convention; w is the
+   interpolated tangent sign) or B the interpolation of the corner bitangents ``w cross(N_k, T_k)``
+   (``"per-vertex"``), the consumer computes ``n = normalize(x T + y B + z N)``; the baker stores
+   ``(x, y, z) = normalize(M^-1 n_high)``, ``M = [T B N]``, so the decode returns n_high to rounding.
+   Where M is singular (a degenerate frame) the texel is flat, (0, 0, 1), and counted.
+7. **Supersampling** averages the S unit vectors of a texel *in the output space* (tangent or object)
+   and renormalises: deterministic stratified positions, no jitter, so more samples only filter.
+8. **Misses** (no hit within the ray's length): the sample is flat, (0, 0, 1) in tangent space, LOW's
+   own normal in object space; counted, and the miss fraction per texel can be written as a mask.
+9. **Padding** (:func:`bakekit.raster.dilate`) extends every island outward by ``padding`` texels;
+   texels beyond it are flat (0, 0, 1) in either space. Never NaN anywhere.
+
+Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MeshError, OptionError
+from .io.meshes import MeshData, face_normals, smooth_normals
+from .progress import ProgressFn, report
+from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, dilate
+
+SPACES = ("tangent", "object")
+BITANGENTS = ("per-pixel", "per-vertex")
+HIGH_NORMALS = ("smooth", "face")
+BACKFACES = ("skip", "accept")
+UNWRAPS = ("auto", "always", "never")
+DEFAULT_DISTANCE_FRACTION = 0.05
+MAX_BACKFACE_SKIPS = 4
+_SAMPLES_PER_BAND = 1 << 15  # small bands: temporaries stay in the allocator's heap
+
+
+def check_choice(value: str, valid: tuple[str, ...], option: str) -> str:
+    if value not in valid:
+        raise OptionError(f"unknown value {value!r}; valid: {', '.join(valid)}", option)
+    return value
+
+
+# ---------------------------------------------------------------------------------------------------
+# HIGH: the ray-tracing scene
+# ---------------------------------------------------------------------------------------------------
+class HighScene:
+    """HIGH in Embree (embreex), with what shading a hit needs.
+
+    ``normals``: ``(V, 3) float64`` unit vertex normals (smooth mode) or None (face mode);
+    ``face_normals``: ``(F, 3) float64`` unit geometric normals (zero for degenerate faces).
+    """
+
+    def __init__(self, high: MeshData, high_normals: str = "smooth"):
+        from embreex import mesh_construction, rtcore_scene
+
+        check_choice(high_normals, HIGH_NORMALS, "--high-normals")
+        self.faces = high.faces
+        self.face_normals, _ = face_normals(high.positions, high.faces)
+        self.normals = None
+        if high_normals == "smooth":
+            n = high.normals if high.normals is not None else smooth_normals(high.positions, high.faces)
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+            bad = ~(length[:, 0] > 0)
+            if bad.any():  # zero normals in the file: the welded area-weighted ones there
+                n = n.copy()
+                n[bad] = smooth_normals(high.positions, high.faces)[bad]
+                length = np.linalg.norm(n, axis=1, keepdims=True)
+            self.normals = n / length
+        self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
+        self.scene = rtcore_scene.EmbreeScene()
+        self._mesh = mesh_construction.TriangleMesh(self.scene, high.positions.astype(np.float32),
+                                                    high.faces.astype(np.int32))
+        lo, hi = high.positions.min(axis=0), high.positions.max(axis=0)
+        self.epsilon = 1e-6 * max(float(np.linalg.norm(hi - lo)), 1e-12)
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip"):
+        """Closest hits of rays ``origins + t directions``, ``0 <= t <= lengths``.
+
+        ``origins``, ``directions``: ``(N, 3) float64`` (directions unit); ``lengths``: ``(N,)``. Returns
+        ``(triangle (N,) int64, -1 for a miss; bary (N, 3) float64; t (N,) float64; skipped (N,) int)``,
+        ``skipped`` counting backface hits passed over (policy in the module docstring). Embree works in
+        float32; its barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``.
+        """
+        n = len(origins)
+        d = directions.astype(np.float32)
+        result = self.scene.run(origins.astype(np.float32), d, dists=lengths.astype(np.float32), output=1)
+        triangle = result["primID"].astype(np.int64)
+        u, v, t = result["u"], result["v"], result["tfar"].astype(np.float64)
+        skipped = np.zeros(n, dtype=np.int64)
+        if backfaces == "skip":
+            # Embree's Ng is cross(p1 - p0, p2 - p0): the front side is counter-clockwise, as in the files
+            back = (triangle >= 0) & (np.einsum("ij,ij->i", result["Ng"], d) > 0)
+            for attempt in range(MAX_BACKFACE_SKIPS + 1):
+                if not back.any():
+                    break
+                idx = np.flatnonzero(back)
+                if attempt == MAX_BACKFACE_SKIPS:
+                    triangle[idx] = -1  # still a backface after the last skip: a miss
+                    break
+                skipped[idx] += 1
+                travelled = t[idx] + self.epsilon
+                remaining = lengths[idx] - travelled
+                start = origins[idx] + travelled[:, None] * directions[idx]
+                again = self.scene.run(start.astype(np.float32), d[idx],
+                                       dists=np.maximum(remaining, 0.0).astype(np.float32), output=1)
+                triangle[idx] = np.where(remaining > 0, again["primID"], -1)
+                u[idx] = again["u"]
+                v[idx] = again["v"]
+                t[idx] = travelled + again["tfar"]
+                back = np.zeros(n, dtype=bool)
+                back[idx] = (triangle[idx] >= 0) & (np.einsum("ij,ij->i", again["Ng"], d[idx]) > 0)
+        u = u.astype(np.float64)
+        v = v.astype(np.float64)
+        bary = np.column_stack([1.0 - u - v, u, v])
+        return triangle, bary, t, skipped
+
+    def shade(self, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Unit HIGH normals ``(N, 3)`` at hits (``triangle >= 0`` everywhere)."""
+        fn = self.face_normals[triangle]
+        if self.corner_normals is None:
+            return fn
+        n = np.einsum("nk,nkc->nc", bary, self.corner_normals[triangle])
+        length = np.sqrt(np.einsum("ij,ij->i", n, n))
+        ok = length > 1e-12
+        return np.where(ok[:, None], n / np.where(ok, length, 1.0)[:, None], fn)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Tangent frames: the consumer's decode and its exact inverse (§7)
+# ---------------------------------------------------------------------------------------------------
+def interpolated_frame(corner_normals: np.ndarray, corner_tangents: np.ndarray, triangle: np.ndarray,
+                       bary: np.ndarray, bitangent: str = "per-pixel") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The consumer's unnormalised T, B, N at samples (§7).
+
+    ``corner_normals (F, 3, 3)``, ``corner_tangents (F, 3, 4)`` (xyz, w); ``triangle (N,)``, ``bary (N, 3)``.
+    per-pixel: ``T = sum b_k T_k``, ``N = sum b_k N_k``, ``B = (sum b_k w_k) cross(N, T)``.
+    per-vertex: ``B = sum b_k w_k cross(N_k, T_k)``. Returns three ``(N, 3) float64`` arrays.
+    """
+    cn = corner_normals[triangle]
+    ct = corner_tangents[triangle]
+    n = np.einsum("nk,nkc->nc", bary, cn)
+    t = np.einsum("nk,nkc->nc", bary, ct[:, :, :3])
+    if check_choice(bitangent, BITANGENTS, "--bitangent") == "per-pixel":
+        w = np.einsum("nk,nk->n", bary, ct[:, :, 3])
+        b = w[:, None] * np.cross(n, t)
+    else:
+        b = np.einsum("nk,nkc->nc", bary, ct[:, :, 3:4] * np.cross(cn, ct[:, :, :3]))
+    return t, b, n
+
+
+def decode_tangent_space(x: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The consumer's decode ``normalize(x T + y B + z N)`` (§7); ``(N, 3)`` each, unit out (zero stays zero)."""
+    from .encode import normalise_vectors
+
+    return normalise_vectors(x[:, 0:1] * t + x[:, 1:2] * b + x[:, 2:3] * n)
+
+
+def encode_tangent_space(n_obj: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray,
+                         tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent-space vectors that :func:`decode_tangent_space` turns back into ``n_obj`` exactly.
+
+    Solves ``[T B N] x = n_obj`` by the adjugate, ``x = (n.(B x N), n.(N x T), n.(T x B)) / det``, and
+    normalises x. Returns ``(x (N, 3) unit, degenerate (N,) bool)``; where ``|det|`` is below
+    ``tolerance |T| |B| |N|`` (a singular frame) x is (0, 0, 1).
+    """
+    bn = _cross(b, n)
+    det = _dot(t, bn)
+    x = np.column_stack([_dot(n_obj, bn), _dot(n_obj, _cross(n, t)), _dot(n_obj, _cross(t, b))])
+    scale = np.sqrt(_dot(t, t) * _dot(b, b) * _dot(n, n))
+    degenerate = ~(np.abs(det) > tolerance * scale) | ~(scale > 0)
+    x /= np.where(degenerate, 1.0, det)[:, None]
+    length = np.sqrt(_dot(x, x))
+    degenerate |= ~(length > 0) | ~np.isfinite(length)
+    x /= np.where(degenerate, 1.0, length)[:, None]
+    x[degenerate] = (0.0, 0.0, 1.0)
+    return x, degenerate
+
+
+# ---------------------------------------------------------------------------------------------------
+# The bake over arrays
+# ---------------------------------------------------------------------------------------------------
+@dataclass
+class MeshBakeResult:
+    """``normals``: ``(H, W, 3) float32`` unit vectors in the baked space, before padding; texels no
+    sample covers are (0, 0, 1). ``coverage``: ``(H, W) float32``, the fraction of a texel's samples inside
+    LOW's triangles. ``misses``: ``(H, W) float32``, the fraction of a texel's samples whose ray missed.
+    ``stats``: counts (samples, rays, misses, backface skips, degenerate frames, overlapped samples)."""
+
+    normals: np.ndarray
+    coverage: np.ndarray
+    misses: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def default_distance(low: MeshData) -> float:
+    lo, hi = low.positions.min(axis=0), low.positions.max(axis=0)
+    return DEFAULT_DISTANCE_FRACTION * float(np.linalg.norm(hi - lo))
+
+
+def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: int, *, samples: int = 1,
+                 front: float | None = None, rear: float | None = None, cage: np.ndarray | None = None,
+                 space: str = "tangent", bitangent: str = "per-pixel", high_normals: str = "smooth",
+                 backfaces: str = "skip", corner_tangents: np.ndarray | None = None, threads: int | None = None,
+                 progress: ProgressFn | None = None) -> MeshBakeResult:
+    """Bake HIGH's normals into LOW's UV layout (the steps in the module docstring).
+
+    ``low``: a mesh with ``uvs`` and ``normals`` (unit; see :func:`prepare_low`). ``high``: a mesh or a
+    prepared :class:`HighScene`. ``cage``: ``(V_low, 3)`` cage positions, LOW's topology. ``corner_tangents``
+    ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``).
+    """
+    if samples not in SAMPLE_COUNTS:
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
+    check_choice(space, SPACES, "--space")
+    check_choice(bitangent, BITANGENTS, "--bitangent")
+    check_choice(backfaces, BACKFACES, "--backfaces")
+    if low.uvs is None or low.normals is None:
+        raise MeshError(f"{low.path or 'LOW'}: the bake needs LOW's uvs and normals (see prepare_low)")
+    front = default_distance(low) if front is None else float(front)
+    rear = default_distance(low) if rear is None else float(rear)
+    if not (np.isfinite(front) and front >= 0):
+        raise OptionError(f"{front!r} must be a finite distance >= 0", "--front")
+    if not (np.isfinite(rear) and rear >= 0):
+        raise OptionError(f"{rear!r} must be a finite distance >= 0", "--rear")
+    if cage is None and front + rear <= 0:
+        raise OptionError("--front and --rear are both 0: the rays have no length", "--front")
+    scene = high if isinstance(high, HighScene) else HighScene(high, high_normals)
+    if space == "tangent":
+        if corner_tangents is None:
+            from .tangents import mikktspace
+
+            corner_tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+        corner_tangents = np.asarray(corner_tangents, dtype=np.float64).reshape(-1, 3, 4)
+        if len(corner_tangents) != low.n_faces:
+            raise MeshError(f"{len(corner_tangents)} faces of tangents for LOW's {low.n_faces} faces")
+    # every per-corner attribute the shading interpolates, in one (F, 3, K) array: one gather per sample
+    parts = [low.positions[low.faces], low.normals[low.faces]]
+    if space == "tangent":
+        parts.append(corner_tangents)
+        if bitangent == "per-vertex":
+            parts.append(corner_tangents[:, :, 3:4] * _cross(low.normals[low.faces], corner_tangents[:, :, :3]))
+    if cage is not None:
+        parts.append(np.asarray(cage, dtype=np.float64)[low.faces])
+    corner_attr = np.ascontiguousarray(np.concatenate(parts, axis=2))
+    layout = _Layout(space=space, bitangent=bitangent, cage=cage is not None)
+    e = np.cross(corner_attr[:, 1, :3] - corner_attr[:, 0, :3], corner_attr[:, 2, :3] - corner_attr[:, 0, :3])
+    e[~(np.linalg.norm(e, axis=1) > 0)] = (0.0, 0.0, 1.0)
+    low_face_normals = e / np.linalg.norm(e, axis=1, keepdims=True)
+
+    normals = np.zeros((height * width, 3), dtype=np.float32)
+    normals[:, 2] = 1.0
+    covered = np.zeros(height * width, dtype=np.float32)
+    missed = np.zeros(height * width, dtype=np.float32)
+    band_rows = max(1, _SAMPLES_PER_BAND // (width * samples))
+    raster = Rasteriser(low.uvs, low.faces, width, height, samples, band_rows=band_rows)
+    bands = raster.bands()
+    counters = {"samples": 0, "misses": 0, "backface_skips": 0, "backface_first_hits": 0, "hits": 0,
+                "degenerate_frames": 0, "overlapped_samples": 0, "extrapolated_samples": 0}
+
+    def band(rows: tuple[int, int]) -> dict:
+        r = raster.band(*rows)
+        if not len(r):
+            return dict.fromkeys(counters, 0) | {"overlapped_samples": r.overlapped}
+        return _shade_band(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
+                           normals, covered, missed)
+
+    threads = threads or min(len(bands), os.cpu_count() or 1, 8)
+    results = []
+    if threads <= 1:
+        for i, b in enumerate(bands):
+            results.append(band(b))
+            report(progress, (i + 1) / len(bands))
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            for i, res in enumerate(pool.map(band, bands)):
+                results.append(res)
+                report(progress, (i + 1) / len(bands))
+    for res in results:
+        for k in counters:
+            counters[k] += res[k]
+    counters["rays"] = counters["samples"] + counters["backface_skips"]
+    counters["miss_texels"] = int(np.count_nonzero(missed))
+    counters["covered_texels"] = int(np.count_nonzero(covered))
+    counters.update(front=front, rear=rear, samples_per_texel=samples)
+    return MeshBakeResult(normals=normals.reshape(height, width, 3), coverage=covered.reshape(height, width),
+                          misses=missed.reshape(height, width), stats=counters)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where each attribute sits in the last axis of the per-corner array: P 0:3, N 3:6, then T 6:9 and
+    w 9 (tangent space), per-vertex B (3 more), cage (3 more)."""
+
+    space: str
+    bitangent: str
+    cage: bool
+
+    def slices(self):
+        k = 6
+        t = w = bv = c = None
+        if self.space == "tangent":
+            t, w, k = slice(6, 9), 9, 10
+            if self.bitangent == "per-vertex":
+                bv, k = slice(10, 13), 13
+        if self.cage:
+            c = slice(k, k + 3)
+        return t, w, bv, c
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``cross(a, b)`` over the last axis of ``(..., 3)`` arrays (faster than np.cross for long arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(ay * bz, az * by, out=out[..., 0])
+    np.subtract(az * bx, ax * bz, out=out[..., 1])
+    np.subtract(ax * by, ay * bx, out=out[..., 2])
+    return out
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
+                backfaces, normals_out, covered_out, missed_out) -> dict:
+    tri, bary = r.triangle, r.bary
+    attr = np.einsum("nk,nkc->nc", bary, corner_attr[tri])  # every interpolated attribute at once
+    sl_t, sl_w, sl_bv, sl_c = layout.slices()
+    p, n_low = attr[:, 0:3], attr[:, 3:6]
+    length = np.sqrt(_dot(n_low, n_low))
+    bad_normal = ~(length > 1e-12)
+    n_hat = n_low / np.where(bad_normal, 1.0, length)[:, None]
+    if bad_normal.any():  # interpolated normals cancel: the triangle's geometric normal
+        n_hat[bad_normal] = low_face_normals[tri[bad_normal]]
+    if sl_c is None:
+        origins = p + front * n_hat
+        directions = -n_hat
+        lengths = np.full(len(p), front + rear)
+    else:
+        c = attr[:, sl_c]
+        to_low = p - c
+        dist = np.sqrt(_dot(to_low, to_low))
+        far = dist > 1e-12
+        directions = np.where(far[:, None], to_low / np.where(far, dist, 1.0)[:, None], -n_hat)
+        origins = c
+        lengths = dist + rear
+    hit_tri, hit_bary, _, skipped = scene.cast(origins, directions, lengths, backfaces)
+    hit = hit_tri >= 0
+    n_obj = n_hat  # a miss in object space: LOW's own normal
+    if hit.all():
+        n_obj = scene.shade(hit_tri, hit_bary)
+    elif hit.any():
+        n_obj = n_hat.copy()
+        n_obj[hit] = scene.shade(hit_tri[hit], hit_bary[hit])
+    degenerate = 0
+    if layout.space == "tangent":
+        t = attr[:, sl_t]
+        if sl_bv is None:
+            b = attr[:, sl_w, None] * _cross(n_low, t)  # per pixel: B = w cross(N, T), unnormalised
+        else:
+            b = attr[:, sl_bv]
+        value, degen = encode_tangent_space(n_obj, t, b, n_low)
+        value[~hit] = (0.0, 0.0, 1.0)  # a miss: flat
+        degenerate = int(np.count_nonzero(degen & hit))
+    else:
+        value = n_obj
+    # average the samples of each texel (texel ids ascending, so each texel's samples are contiguous)
+    texel = r.texel
+    if r.samples == 1:
+        unique, sums = texel, value
+        inside_counts, miss_counts = r.inside.astype(np.float32), (~hit).astype(np.float32)
+    else:
+        start = np.flatnonzero(np.r_[True, texel[1:] != texel[:-1]])
+        unique = texel[start]
+        sums = np.add.reduceat(value, start, axis=0)
+        length = np.sqrt(_dot(sums, sums))
+        ok = length > 1e-12
+        sums = np.where(ok[:, None], sums / np.where(ok, length, 1.0)[:, None], np.array([0.0, 0.0, 1.0]))
+        inside_counts = np.add.reduceat(r.inside.astype(np.float32), start)
+        miss_counts = np.add.reduceat((~hit).astype(np.float32), start)
+    normals_out[unique] = sums
+    covered_out[unique] = inside_counts / r.samples
+    missed_out[unique] = miss_counts / r.samples
+    return {"samples": len(texel), "misses": int(np.count_nonzero(~hit)), "backface_skips": int(skipped.sum()),
+            "backface_first_hits": int(np.count_nonzero(skipped > 0)), "hits": int(np.count_nonzero(hit)),
+            "degenerate_frames": degenerate, "overlapped_samples": r.overlapped,
+            "extrapolated_samples": int(np.count_nonzero(~r.inside))}
+
+
+def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int) -> np.ndarray:
+    """Edge padding: extend covered texels outward by ``padding`` texels, renormalise; the rest (0, 0, 1).
+
+    ``normals (H, W, 3) float32``, ``coverage (H, W)``; returns a new ``(H, W, 3) float32`` array.
+    """
+    filled = coverage > 0
+    if padding > 0:
+        out, filled = dilate(normals, filled, padding)
+    else:
+        out = normals.copy()
+    length = np.linalg.norm(out, axis=2, keepdims=True)
+    ok = filled[:, :, None] & (length > 1e-12)
+    return np.where(ok, out / np.where(ok, length, 1.0), np.array([0.0, 0.0, 1.0], dtype=np.float32)).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------------
+# LOW's preparation: uvs, normals
+# ---------------------------------------------------------------------------------------------------
+def unwrap(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
+    """xatlas charts and packs ``mesh``; returns the new mesh (vertices split at chart seams, uvs in [0, 1])
+    and ``vmapping (V',) int64``, the original vertex of each new one."""
+    import xatlas
+
+    vmapping, indices, uvs = xatlas.parametrize(mesh.positions.astype(np.float32), mesh.faces.astype(np.uint32))
+    vmapping = vmapping.astype(np.int64)
+
+    def take(a):
+        return None if a is None else a[vmapping]
+
+    return MeshData(positions=mesh.positions[vmapping], faces=indices.astype(np.int64), normals=take(mesh.normals),
+                    uvs=uvs.astype(np.float64), tangents=None, colors=take(mesh.colors), path=mesh.path), vmapping
+
+
+def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple[MeshData, np.ndarray | None]:
+    """LOW with uvs (from the file, or xatlas per ``unwrap_mode``) and unit normals (file or welded smooth).
+
+    Returns ``(mesh, vmapping)``; ``vmapping`` maps new vertices to the file's (None when not unwrapped).
+    """
+    check_choice(unwrap_mode, UNWRAPS, "--unwrap")
+    vmapping = None
+    if low.uvs is None and unwrap_mode == "never":
+        raise MeshError(f"{low.path or 'LOW'}: has no uvs; use --unwrap auto to generate them")
+    if unwrap_mode == "always" or low.uvs is None:
+        low, vmapping = unwrap(low)
+        if summary is not None:
+            summary.choices["unwrap"] = "xatlas"
+    elif summary is not None:
+        summary.choices["unwrap"] = "from file"
+    smooth = None
+    if low.normals is None:
+        normals = smooth_normals(low.positions, low.faces)
+        if summary is not None:
+            summary.choices["low_normals"] = "computed (area-weighted, welded across uv seams)"
+    else:
+        normals = low.normals.copy()
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        bad = ~(length[:, 0] > 0)
+        if bad.any():
+            smooth = smooth_normals(low.positions, low.faces)
+            normals[bad] = smooth[bad]
+            length = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals /= length
+        if summary is not None:
+            summary.choices["low_normals"] = "from file"
+    return MeshData(positions=low.positions, faces=low.faces, normals=normals, uvs=low.uvs, tangents=None,
+                    colors=low.colors, path=low.path), vmapping
+
+
+# ---------------------------------------------------------------------------------------------------
+# File to file
+# ---------------------------------------------------------------------------------------------------
+def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 1, front: float | None = None,
+              rear: float | None = None, cage_path=None, space: str = "tangent", bitangent: str = "per-pixel",
+              high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
+              miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
+              depth: str | None = None, compression: str | None = None, threads: int | None = None,
+              progress: ProgressFn | None = None):
+    """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
+    samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
+    """
+    from .encode import encode_vectors
+    from .io.images import resolve_output_format, write_image
+    from .io.meshes import WRITE_EXTENSIONS, read_mesh, split_vertices_by_corner, write_mesh
+    from .io.paths import check_outputs
+    from .summary import BakeSummary
+
+    summary = BakeSummary("mesh")
+    width, height = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
+    if samples not in SAMPLE_COUNTS:
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
+    for value, valid, option in ((space, SPACES, "--space"), (bitangent, BITANGENTS, "--bitangent"),
+                                 (high_normals, HIGH_NORMALS, "--high-normals"), (backfaces, BACKFACES, "--backfaces"),
+                                 (unwrap_mode, UNWRAPS, "--unwrap"), (channels, ("rgb", "rg"), "--channels")):
+        check_choice(value, valid, option)
+    if not (isinstance(padding, int) and padding >= 0):
+        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
+    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    if signed and depth not in ("half", "float"):
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+    if space == "object" and y_down:
+        raise OptionError("--y-down flips the tangent-space green channel; it has no meaning with --space object",
+                          "--y-down")
+    if space == "object" and channels == "rg":
+        raise OptionError("object-space normals need all three channels (z can be negative)", "--channels")
+    mask_format = None
+    if miss_mask is not None:
+        mask_format = resolve_output_format(miss_mask, None, None, option="--miss-mask")
+    if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
+        raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
+                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
+    check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
+
+    with summary.timer("read"):
+        low_file = read_mesh(low_path)
+        summary.add_input(low_path)
+        high = read_mesh(high_path)
+        summary.add_input(high_path)
+        cage_file = None
+        if cage_path is not None:
+            cage_file = read_mesh(cage_path)
+            summary.add_input(cage_path)
+            if cage_file.n_vertices != low_file.n_vertices or not np.array_equal(cage_file.faces, low_file.faces):
+                raise MeshError(f"{cage_path}: a cage must have LOW's topology ({low_file.n_vertices} vertices, "
+                                f"the same faces); it has {cage_file.n_vertices} vertices and "
+                                f"{cage_file.n_faces} faces")
+    with summary.timer("prepare"):
+        low, vmapping = prepare_low(low_file, unwrap_mode, summary)
+        cage = None
+        if cage_file is not None:
+            cage = cage_file.positions if vmapping is None else cage_file.positions[vmapping]
+        corner_tangents = None
+        if space == "tangent" or low_out is not None:
+            from .tangents import mikktspace
+
+            with summary.timer("tangents"):
+                corner_tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    with summary.timer("build"):
+        scene = HighScene(high, high_normals)
+    with summary.timer("compute"):
+        result = bake_normals(low, scene, width, height, samples=samples, front=front, rear=rear, cage=cage,
+                              space=space, bitangent=bitangent, backfaces=backfaces,
+                              corner_tangents=corner_tangents, threads=threads, progress=progress)
+    with summary.timer("pad"):
+        padded = pad_normals(result.normals, result.coverage, padding)
+    stats = result.stats
+    if space == "tangent":
+        from .conventions import apply_y_convention
+
+        apply_y_convention(padded, y_down)
+    stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+    with summary.timer("write"):
+        summary.outputs.append(write_image(output, stored, depth=depth, compression=compression))
+        if miss_mask is not None:
+            summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
+                                               compression=mask_format[2]))
+        if low_out is not None:
+            exported = split_vertices_by_corner(low, corner_tangents)
+            summary.outputs.append(write_mesh(low_out, exported))
+    compute = summary.timings.get("compute", 0.0)
+    summary.choices.update(space=space, bitangent=bitangent if space == "tangent" else None, samples=samples,
+                           high_normals=high_normals, backfaces=backfaces, cage=str(cage_path) if cage_path else None,
+                           front=stats["front"], rear=stats["rear"], padding=padding, depth=depth, channels=channels,
+                           convention=("y-down (DirectX)" if y_down else "y-up (OpenGL)") if space == "tangent"
+                           else None, encoding="signed" if signed else "0.5 n + 0.5", tangents="MikkTSpace")
+    summary.choices = {k: v for k, v in summary.choices.items() if v is not None}
+    summary.stats.update(width=width, height=height, low_faces=low.n_faces, high_faces=high.n_faces,
+                         covered_texels=stats["covered_texels"], samples=stats["samples"], rays=stats["rays"],
+                         hits=stats["hits"], misses=stats["misses"], miss_texels=stats["miss_texels"],
+                         backface_skips=stats["backface_skips"], degenerate_frames=stats["degenerate_frames"],
+                         overlapped_samples=stats["overlapped_samples"],
+                         rays_per_s=round(stats["rays"] / compute) if compute > 0 else None)
+    if stats["samples"] == 0:
+        summary.warn(f"{low_path}: LOW's uvs cover no texel of the {width}x{height} map")
+    if stats["misses"]:
+        share = 100 * stats["misses"] / stats["samples"]
+        summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.2g}%) "
+                     f"found no HIGH surface and are flat; increase --front/--rear or use --cage")
+    hits_or_back = stats["hits"] + stats["backface_first_hits"]
+    if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):
+        summary.warn(f"{stats['backface_first_hits']} rays first hit the back of HIGH's faces: HIGH's faces may "
+                     "point inwards (try --backfaces accept) or --front is too small")
+    if stats["degenerate_frames"]:
+        summary.warn(f"{stats['degenerate_frames']} samples have a degenerate tangent frame and are flat")
+    return summary

@@ -1,0 +1,58 @@
+"""``bakekit mesh HIGH LOW -o OUT``: a thin front on :func:`bakekit.meshbake.bake_mesh`."""
+from __future__ import annotations
+
+import click
+
+from .options import SIZE, BakeCommand, FiniteFloat, encoding_options, output_option, report_options
+
+
+@click.command(
+    cls=BakeCommand,
+    epilog="""Examples:
+  bakekit mesh high.ply low.glb -o normal.png --size 2048 --low-out baked_low.glb
+  bakekit mesh high.obj low.obj -o normal.exr --depth float --samples 4 --front 0.02 --rear 0.02 \\
+      --miss-mask miss.png""",
+)
+@click.argument("high", type=click.Path(dir_okay=True))
+@click.argument("low", type=click.Path(dir_okay=True))
+@output_option
+@click.option("--size", type=SIZE, default="1024", show_default=True, help="Map size: N or WxH texels.")
+@click.option("--samples", type=click.Choice(["1", "4", "16"]), default="1", show_default=True,
+              help="Stratified samples per texel, averaged in the output space.")
+@click.option("--front", type=FiniteFloat(lo=0.0), default=None,
+              help="Rays start this far outside LOW along its normal [default: 5% of LOW's bounding-box diagonal].")
+@click.option("--rear", type=FiniteFloat(lo=0.0), default=None,
+              help="... and end this far inside it [default: 5% of LOW's bounding-box diagonal].")
+@click.option("--cage", type=click.Path(dir_okay=True), default=None,
+              help="A mesh of LOW's topology: rays start on it and run through LOW (plus --rear).")
+@click.option("--space", type=click.Choice(["tangent", "object"]), default="tangent", show_default=True,
+              help="tangent: MikkTSpace (x = T, y = B, z = N); object: the model's axes.")
+@click.option("--bitangent", type=click.Choice(["per-pixel", "per-vertex"]), default="per-pixel", show_default=True,
+              help="How the consumer builds B: w cross(N, T) per pixel (Blender, glTF) or interpolated per vertex.")
+@click.option("--high-normals", type=click.Choice(["smooth", "face"]), default="smooth", show_default=True,
+              help="HIGH's normal at a hit: interpolated vertex normals, or the flat face normal.")
+@click.option("--backfaces", type=click.Choice(["skip", "accept"]), default="skip", show_default=True,
+              help="A hit on the back of a HIGH face: pass through it, or take it.")
+@click.option("--unwrap", "unwrap_mode", type=click.Choice(["auto", "always", "never"]), default="auto",
+              show_default=True, help="Generate LOW's uvs with xatlas: when it has none, always, or never.")
+@click.option("--padding", type=click.IntRange(min=0), default=16, show_default=True,
+              help="Extend each uv island outward by this many texels.")
+@click.option("--miss-mask", type=click.Path(dir_okay=False), default=None,
+              help="Also write the fraction of each texel's rays that found no HIGH surface.")
+@click.option("--low-out", type=click.Path(dir_okay=False), default=None,
+              help="Also write LOW with the uvs, normals and tangents the bake used "
+                   "(.glb keeps tangents; .obj cannot).")
+@encoding_options
+@report_options
+def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
+            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
+    """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
+    from bakekit.meshbake import bake_mesh
+
+    summary = bake_mesh(
+        high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
+        bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
+        padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=channels,
+        depth=depth, compression=compression, progress=report.progress,
+    )
+    report.finish(summary)

@@ -1,0 +1,312 @@
+"""High -> low ray-cast bakes against analytic truth, and every failure place on purpose."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error
+
+from bakekit.bench.mesh import displaced_sphere, error_summary, sphere_errors, uv_sphere
+from bakekit.encode import angular_error_deg, decode_vectors
+from bakekit.errors import MeshError, OptionError
+from bakekit.io.images import read_image
+from bakekit.io.meshes import MeshData, read_mesh, write_mesh
+from bakekit.meshbake import (HighScene, bake_normals, decode_tangent_space, encode_tangent_space,
+                              interpolated_frame, prepare_low)
+from bakekit.raster import rasterise
+from bakekit.tangents import mikktspace
+
+
+def grid_plane(n: int, z=0.0, size=1.0, tilt=(0.0, 0.0), uv_flip=False) -> MeshData:
+    """An n x n grid of quads on [0, size]^2 at height z + tilt . (x, y), uvs = (x, y) / size."""
+    t = np.linspace(0.0, size, n + 1)
+    x, y = np.meshgrid(t, t)
+    zz = z + tilt[0] * x + tilt[1] * y
+    positions = np.column_stack([x.ravel(), y.ravel(), zz.ravel()])
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = i * (n + 1) + j
+    faces = np.concatenate([np.stack([a, a + 1, a + n + 2], -1).reshape(-1, 3),
+                            np.stack([a, a + n + 2, a + n + 1], -1).reshape(-1, 3)])
+    uv = positions[:, :2] / size
+    if uv_flip:
+        uv[:, 0] = 1.0 - uv[:, 0]
+        faces = faces[:, [0, 2, 1]]  # keep the geometric front facing +z
+        positions = positions.copy()
+    normal = np.array([-tilt[0], -tilt[1], 1.0]) / np.linalg.norm([-tilt[0], -tilt[1], 1.0])
+    return MeshData(positions, faces, normals=np.tile(normal, (len(positions), 1)), uvs=uv)
+
+
+def decode_map(low: MeshData, baked: np.ndarray, tangents: np.ndarray):
+    """Decode every covered texel centre through LOW's frame (per-pixel bitangent, §7)."""
+    h, w, _ = baked.shape
+    r = rasterise(low.uvs, low.faces, w, h, 1)
+    t, b, n = interpolated_frame(low.normals[low.faces], tangents, r.triangle, r.bary)
+    return r, decode_tangent_space(baked.reshape(-1, 3)[r.texel].astype(np.float64), t, b, n)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Analytic truth
+# ---------------------------------------------------------------------------------------------------
+def test_plane_over_plane_is_flat_everywhere():
+    low = grid_plane(2)
+    high = grid_plane(8, z=0.1)
+    result = bake_normals(low, high, 64, 64, front=0.2, rear=0.2)
+    assert result.stats["misses"] == 0 and result.stats["samples"] == 64 * 64
+    np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile([0, 0, 1], (64 * 64, 1)), atol=1e-6)
+    obj = bake_normals(low, high, 32, 32, front=0.2, rear=0.2, space="object")
+    np.testing.assert_allclose(obj.normals.reshape(-1, 3), np.tile([0, 0, 1], (32 * 32, 1)), atol=1e-6)
+
+
+def test_tilted_plane_encodes_its_slope_in_tangent_space():
+    # HIGH z = 0.1 + 0.3 x: normal (-0.3, 0, 1)/|.|; LOW's frame is T = +x, B = +y, N = +z
+    low = grid_plane(2)
+    high = grid_plane(4, z=0.1, tilt=(0.3, 0.0))
+    result = bake_normals(low, high, 32, 32, front=0.5, rear=0.5)
+    expected = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile(expected, (32 * 32, 1)), atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def sphere_case():
+    low = uv_sphere(32, 16)
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    scenes = {seg: HighScene(displaced_sphere(*seg)) for seg in ((180, 90), (360, 180))}
+    return low, tangents, scenes
+
+
+def test_displaced_sphere_against_the_analytic_normal(sphere_case):
+    """HIGH's smooth normals are linear interpolations of the analytic ones: error O(h^2), h the segment.
+
+    Measured through LOW's own MikkTSpace decode at every covered texel centre. At 360 x 180 segments the
+    interpolation error is about 0.08 deg mean; halving h must cut it about four-fold (second order), so
+    the halving test asks for at least three-fold. The max is set by the poles, where the displaced
+    surface has a kink (the normal depends on the direction of approach).
+    """
+    low, tangents, scenes = sphere_case
+    stats = {}
+    for seg, scene in scenes.items():
+        result = bake_normals(low, scene, 256, 256, front=0.1, rear=0.1, corner_tangents=tangents)
+        assert result.stats["misses"] == 0 and result.stats["degenerate_frames"] == 0
+        stats[seg] = error_summary(sphere_errors(low, result.normals, tangents))
+    fine, coarse = stats[(360, 180)], stats[(180, 90)]
+    assert fine["texels"] == 256 * 256 * 15 // 16  # the pole rows of LOW cover half their quads
+    assert fine["mean_deg"] < 0.1 and fine["p99_deg"] < 0.5 and fine["max_deg"] < 2.0, fine
+    assert coarse["mean_deg"] / fine["mean_deg"] > 3.0, (coarse, fine)
+
+
+def test_four_samples_beat_one_against_the_box_filtered_truth(sphere_case):
+    """A supersampled texel estimates the normal averaged over the texel; 4 stratified samples (no jitter)
+    must be closer to that box-filtered analytic truth than 1 sample, in mean and p99."""
+    low, tangents, scenes = sphere_case
+    scene = scenes[(360, 180)]
+    errs = {}
+    for samples in (1, 4):
+        result = bake_normals(low, scene, 256, 256, samples=samples, front=0.1, rear=0.1, corner_tangents=tangents)
+        errs[samples] = error_summary(sphere_errors(low, result.normals, tangents, reference="box", box_samples=16))
+    assert errs[4]["mean_deg"] < 0.85 * errs[1]["mean_deg"], errs
+    assert errs[4]["p99_deg"] < errs[1]["p99_deg"], errs
+
+
+def test_object_and_tangent_space_agree_after_decoding(sphere_case):
+    low, tangents, scenes = sphere_case
+    scene = scenes[(180, 90)]
+    ts = bake_normals(low, scene, 128, 128, front=0.1, rear=0.1, corner_tangents=tangents)
+    obj = bake_normals(low, scene, 128, 128, front=0.1, rear=0.1, space="object")
+    r, decoded = decode_map(low, ts.normals, tangents)
+    assert angular_error_deg(decoded, obj.normals.reshape(-1, 3)[r.texel]).max() < 1e-3
+    per_vertex = bake_normals(low, scene, 128, 128, front=0.1, rear=0.1, corner_tangents=tangents,
+                              bitangent="per-vertex")
+    t, _, n = interpolated_frame(low.normals[low.faces], tangents, r.triangle, r.bary)
+    cn, ct = low.normals[low.faces][r.triangle], tangents[r.triangle]
+    b = np.einsum("nk,nkc->nc", r.bary, ct[:, :, 3:4] * np.cross(cn, ct[:, :, :3]))
+    decoded_pv = decode_tangent_space(per_vertex.normals.reshape(-1, 3)[r.texel].astype(np.float64), t, b, n)
+    assert angular_error_deg(decoded_pv, obj.normals.reshape(-1, 3)[r.texel]).max() < 1e-3
+
+
+def test_encode_inverts_the_consumer_decode(rng):
+    t, b, n = rng.normal(size=(3, 500, 3))
+    n_obj = rng.normal(size=(500, 3))
+    n_obj /= np.linalg.norm(n_obj, axis=1, keepdims=True)
+    x, degenerate = encode_tangent_space(n_obj, t, b, n)
+    assert not degenerate.any()
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1.0)
+    assert angular_error_deg(decode_tangent_space(x, t, b, n), n_obj).max() < 1e-6
+    x, degenerate = encode_tangent_space(n_obj[:2], np.zeros((2, 3)), b[:2], n[:2])
+    assert degenerate.all() and np.array_equal(x, [[0, 0, 1], [0, 0, 1]])
+
+
+def test_mirrored_uvs_decode_on_both_halves():
+    """Left half normal uvs, right half mirrored (u flipped, w = -1), separate islands; HIGH is a tilted
+    plane, so the true normal is one constant vector that both halves must decode to."""
+    left = grid_plane(2, size=1.0)
+    left.uvs = left.uvs * [0.5, 1.0]
+    right = grid_plane(2, size=1.0)
+    right.positions = right.positions + [1.0, 0, 0]
+    right.uvs = np.column_stack([1.0 - 0.5 * right.uvs[:, 0], right.uvs[:, 1]])  # mirrored, on u in [0.5, 1]
+    low = MeshData(np.vstack([left.positions, right.positions]), np.vstack([left.faces, right.faces + 9]),
+                   normals=np.vstack([left.normals, right.normals]), uvs=np.vstack([left.uvs, right.uvs]))
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    assert set(tangents[: len(left.faces), :, 3].ravel()) == {1.0}
+    assert set(tangents[len(left.faces):, :, 3].ravel()) == {-1.0}
+    high = grid_plane(4, z=0.1, size=2.0, tilt=(0.2, -0.1))
+    result = bake_normals(low, high, 64, 32, front=0.5, rear=0.5, corner_tangents=tangents)
+    r, decoded = decode_map(low, result.normals, tangents)
+    expected = np.array([-0.2, 0.1, 1.0]) / np.linalg.norm([-0.2, 0.1, 1.0])
+    assert angular_error_deg(decoded, expected).max() < 1e-4
+    stored = result.normals.reshape(-1, 3)
+    np.testing.assert_allclose(stored[r.texel[r.texel % 64 < 32]][:, 0], expected[0], atol=1e-6)
+    np.testing.assert_allclose(stored[r.texel[r.texel % 64 >= 32]][:, 0], -expected[0], atol=1e-6)  # x mirrored
+
+
+# ---------------------------------------------------------------------------------------------------
+# Failure places
+# ---------------------------------------------------------------------------------------------------
+def test_misses_are_flat_and_counted():
+    low = grid_plane(2)
+    high = grid_plane(2, z=0.05, size=0.5, tilt=(0.5, 0))  # covers only the lower-left quarter
+    result = bake_normals(low, high, 32, 32, front=0.3, rear=0.3)
+    missed = result.misses > 0
+    assert 0.6 < missed.mean() < 0.9 and result.stats["misses"] == missed.sum()
+    np.testing.assert_allclose(result.normals[missed], np.tile([0, 0, 1], (missed.sum(), 1)), atol=0)
+    obj = bake_normals(low, high, 32, 32, front=0.3, rear=0.3, space="object")
+    np.testing.assert_allclose(obj.normals[missed], np.tile([0, 0, 1], (missed.sum(), 1)), atol=1e-7)
+
+
+def test_backfaces_skipped_or_accepted():
+    low = grid_plane(2)
+    high = grid_plane(2, z=0.1)
+    high.faces = high.faces[:, ::-1]  # inverted winding: the ray sees the back of every face
+    skip = bake_normals(low, high, 16, 16, front=0.3, rear=0.3)
+    assert skip.stats["backface_skips"] == 256 and skip.stats["misses"] == 256
+    accept = bake_normals(low, high, 16, 16, front=0.3, rear=0.3, backfaces="accept")
+    assert accept.stats["misses"] == 0
+    np.testing.assert_allclose(accept.normals.reshape(-1, 3)[:, 2], 1.0, atol=1e-6)  # smooth normals kept
+
+
+def test_cage_gives_the_same_bake_as_front():
+    low = grid_plane(2)
+    high = grid_plane(6, z=0.1, tilt=(0.1, 0.2))
+    cage = low.positions + [0, 0, 0.5]
+    a = bake_normals(low, high, 32, 32, front=0.5, rear=0.1)
+    b = bake_normals(low, high, 32, 32, cage=cage, rear=0.1)
+    np.testing.assert_allclose(a.normals, b.normals, atol=1e-6)
+
+
+def test_degenerate_and_zero_uv_area_triangles_give_no_nan():
+    low = grid_plane(2)
+    p = low.positions
+    extra_p = np.array([[0.2, 0.2, 0], [0.2, 0.2, 0], [0.2, 0.2, 0], [0.5, 0.5, 0], [0.6, 0.5, 0], [0.5, 0.6, 0]])
+    extra_uv = np.array([[0.1, 0.1], [0.3, 0.1], [0.2, 0.3], [0.4, 0.4], [0.4, 0.4], [0.4, 0.4]])
+    low = MeshData(np.vstack([p, extra_p]), np.vstack([low.faces, [[9, 10, 11], [12, 13, 14]]]),
+                   normals=np.vstack([low.normals, np.tile([0, 0, 1.0], (6, 1))]), uvs=np.vstack([low.uvs, extra_uv]))
+    high = grid_plane(4, z=0.1, tilt=(0.2, 0))
+    for samples in (1, 4):
+        result = bake_normals(low, high, 32, 32, samples=samples, front=0.3, rear=0.3)
+        assert np.isfinite(result.normals).all()
+        np.testing.assert_allclose(np.linalg.norm(result.normals, axis=2), 1.0, atol=1e-6)
+
+
+def test_options_are_checked():
+    low, high = grid_plane(1), grid_plane(1, z=0.1)
+    for kwargs, option in (({"samples": 2}, "--samples"), ({"space": "world"}, "--space"),
+                           ({"bitangent": "x"}, "--bitangent"), ({"backfaces": "x"}, "--backfaces"),
+                           ({"front": -1.0}, "--front"), ({"front": 0.0, "rear": 0.0}, "--front")):
+        with pytest.raises(OptionError, match=option):
+            bake_normals(low, high, 8, 8, **kwargs)
+    with pytest.raises(MeshError, match="uvs"):
+        bake_normals(MeshData(low.positions, low.faces, normals=low.normals), high, 8, 8)
+
+
+def test_prepare_low_unwraps_and_computes_normals():
+    low = uv_sphere(12, 6)
+    bare = MeshData(low.positions, low.faces)
+    prepared, vmapping = prepare_low(bare, "auto")
+    assert prepared.uvs is not None and vmapping is not None
+    assert prepared.uvs.min() >= 0 and prepared.uvs.max() <= 1
+    radial = prepared.positions / np.linalg.norm(prepared.positions, axis=1, keepdims=True)
+    assert angular_error_deg(prepared.normals, radial).max() < 10  # area-weighted, welded across seams
+    with pytest.raises(MeshError, match="no uvs"):
+        prepare_low(bare, "never")
+
+
+# ---------------------------------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------------------------------
+@pytest.fixture
+def plane_files(tmp_path):
+    write_mesh(tmp_path / "low.obj", grid_plane(2))
+    write_mesh(tmp_path / "high.ply", grid_plane(8, z=0.1, tilt=(0.3, 0)))
+    return tmp_path
+
+
+def test_cli_writes_map_mask_and_low_mesh(invoke, plane_files):
+    d = plane_files
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--size", "32", "--front", "0.5",
+                    "--rear", "0.5", "--miss-mask", d / "miss.png", "--low-out", d / "baked.glb", "--depth", "16",
+                    "--json")
+    assert result.exit_code == 0, result.stderr
+    image = read_image(d / "n.png")
+    assert image.pixels.shape == (32, 32, 3) and image.depth == "16"
+    expected = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    assert angular_error_deg(decode_vectors(image.pixels), expected).max() < 0.01
+    assert read_image(d / "miss.png").pixels.max() == 0
+    baked = read_mesh(d / "baked.glb")
+    low = prepare_low(read_mesh(d / "low.obj"))[0]
+    corner = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    np.testing.assert_allclose(baked.tangents[baked.faces], corner, atol=1e-6)  # the exact tangents baked with
+    np.testing.assert_allclose(baked.uvs[baked.faces], low.uvs[low.faces], atol=1e-7)
+
+
+def test_cli_unwraps_a_mesh_without_uvs(invoke, tmp_path):
+    sphere = uv_sphere(16, 8)
+    write_mesh(tmp_path / "low.ply", MeshData(sphere.positions * 0.99, sphere.faces))  # no uvs, no normals
+    write_mesh(tmp_path / "high.ply", displaced_sphere(64, 32, a=0.0))
+    result = invoke("mesh", tmp_path / "high.ply", tmp_path / "low.ply", "-o", tmp_path / "n.exr", "--size", "64",
+                    "--depth", "float", "--json")
+    assert result.exit_code == 0, result.stderr
+    assert '"unwrap": "xatlas"' in result.stdout
+    px = read_image(tmp_path / "n.exr").pixels
+    assert np.isfinite(px).all()
+    result = invoke("mesh", tmp_path / "high.ply", tmp_path / "low.ply", "-o", tmp_path / "m.png", "--unwrap", "never")
+    assert_one_line_error(result, 1, "no uvs")
+    assert not (tmp_path / "m.png").exists()
+
+
+def test_cli_high_not_enclosing_low_warns_and_is_flat(invoke, plane_files):
+    d = plane_files
+    write_mesh(d / "far.ply", grid_plane(2, z=5.0))
+    result = invoke("mesh", d / "far.ply", d / "low.obj", "-o", d / "n.png", "--size", "16", "--front", "0.1",
+                    "--rear", "0.1")
+    assert result.exit_code == 0
+    assert "found no HIGH surface" in result.stderr
+    px = read_image(d / "n.png").pixels
+    assert np.all(np.round(px * 255) == [128, 128, 255])
+
+
+@pytest.mark.parametrize("content, fragment", [
+    (b"", "empty file"),
+    (b"v 0 0 0\nv nan 1 0\nv 0 1 0\nf 1 2 3\n", "non-finite"),
+    (b"v 0 0 0\nv 1 0 0\n", "no triangles"),
+])
+def test_cli_bad_high_mesh(invoke, plane_files, content, fragment):
+    d = plane_files
+    (d / "bad.obj").write_bytes(content)
+    result = invoke("mesh", d / "bad.obj", d / "low.obj", "-o", d / "n.png", "--size", "16")
+    assert_one_line_error(result, 1, "bad.obj", fragment)
+    assert not (d / "n.png").exists()
+
+
+def test_cli_unreadable_and_usage_errors(invoke, plane_files):
+    d = plane_files
+    write_mesh(d / "far.ply", grid_plane(3, z=5.0))
+    (d / "junk.glb").write_bytes(b"glTF\x02\x00\x00\x00junk")
+    result = invoke("mesh", d / "high.ply", d / "junk.glb", "-o", d / "n.png")
+    assert_one_line_error(result, 1, "junk.glb")
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--space", "object", "--y-down")
+    assert_one_line_error(result, 2, "--y-down")
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--signed")
+    assert_one_line_error(result, 2, "--signed")
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--low-out", d / "low.obj")
+    assert_one_line_error(result, 2, "overwrite")
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--cage", d / "far.ply")
+    assert_one_line_error(result, 1, "topology")
+    assert not (d / "n.png").exists()
