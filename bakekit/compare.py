@@ -236,11 +236,14 @@ def decode_normals(pixels: np.ndarray, signed: bool = False, y_down: bool = Fals
     return v
 
 
-def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None,
+                      ordinary: bool = False) -> np.ndarray:
     """Angle in degrees between vectors ``a`` and ``b`` ``(..., 3)``, any length: ``(...) float32``.
 
     ``atan2(|a x b|, a . b)``, exact for tiny angles. Where exactly one of the two is shorter than
     :data:`ZERO_LENGTH` or not finite the angle is 180°; where both are, 0°. Never NaN.
+    ``ordinary=True`` skips those checks, for vectors known finite and far from zero (decoded 8/16-bit
+    ``rgb``: ``2 q / max - 1`` is never 0 since max is odd, so each vector is at least 1/max long).
     """
     a = np.asarray(a, dtype=np.float32)
     b = np.asarray(b, dtype=np.float32)
@@ -266,6 +269,8 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = Non
             out = np.empty(dot.shape, dtype=np.float32)
         np.arctan2(cx, dot, out=out)
         out *= np.float32(180.0 / math.pi)
+        if ordinary:
+            return out
         la = ax * ax
         la += ay * ay
         la += az * az
@@ -284,6 +289,55 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = Non
         special = a_none | b_none | ~np.isfinite(out)
         out[special] = np.where(a_none[special] & b_none[special], 0.0, 180.0)
     return out
+
+
+def _angle_planar(ax, ay, az, bx, by, bz, out) -> None:
+    """``out = atan2(|a x b|, a . b)`` in degrees from contiguous component planes (no special cases)."""
+    cx = ay * bz
+    cx -= az * by
+    cx *= cx
+    t = az * bx
+    t -= ax * bz
+    t *= t
+    cx += t
+    np.multiply(ax, by, out=t)
+    t -= ay * bx
+    t *= t
+    cx += t
+    np.sqrt(cx, out=cx)
+    np.multiply(ax, bx, out=t)
+    t += ay * by
+    t += az * bz
+    np.arctan2(cx, t, out=out)
+    out *= np.float32(180.0 / math.pi)
+
+
+def _integer_planes(r: Raster, r0: int, r1: int, idx: list[int], y_down: bool) -> tuple[np.ndarray, ...]:
+    """Rows ``r0:r1`` of an 8/16-bit map as three contiguous planes ``x, y, z`` of ``M v = 2 q - M``.
+
+    The angle does not depend on length, so the vectors stay scaled by M = 255 or 65535 (exact integers
+    in float32); one table look-up per sample decodes them. ``rg`` maps get ``z = sqrt(max(0, M^2 - x^2 - y^2))``.
+    """
+    m = 255 if r.pixels.dtype == np.uint8 else 65535
+    table = _DECODE_TABLES.get(m)
+    if table is None:
+        table = _DECODE_TABLES.setdefault(m, (2.0 * np.arange(m + 1) - m).astype(np.float32))
+    px = r.pixels[r0:r1]
+    x = table.take(px[..., idx[0]])
+    y = table.take(px[..., idx[1]])
+    if y_down:
+        np.negative(y, out=y)
+    if len(idx) == 3:
+        z = table.take(px[..., idx[2]])
+    else:
+        z = np.float32(m * m) - x * x
+        z -= y * y
+        np.maximum(z, 0, out=z)
+        np.sqrt(z, out=z)
+    return x, y, z
+
+
+_DECODE_TABLES: dict[int, np.ndarray] = {}
 
 
 def _decode_integer_block(r: Raster, r0: int, r1: int, idx: list[int], y_down: bool) -> np.ndarray:
@@ -338,7 +392,22 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
     err = np.empty((h, w), dtype=np.float32)
     negative = [False, False]
 
+    # decoded 8/16-bit rgb vectors are finite and never zero: the special cases cannot occur
+    ordinary = all(r.is_integer and not sg and r.pixels.dtype in (np.uint8, np.uint16) and c == 3
+                   for r, sg, c in ((a, signed[0], ca), (b, signed[1], cb)))
+
+    planar = all(r.is_integer and not sg and r.pixels.dtype in (np.uint8, np.uint16)
+                 for r, sg in ((a, signed[0]), (b, signed[1])))
+
     def block(r0, r1):
+        if planar:
+            pa = _integer_planes(a, r0, r1, ia, y_down[0])
+            pb = _integer_planes(b, r0, r1, ib, y_down[1])
+            if ordinary:
+                _angle_planar(*pa, *pb, err[r0:r1])
+            else:  # an rg map's rebuilt z can leave a zero vector: take the checked path
+                angle_between_deg(np.stack(pa, -1), np.stack(pb, -1), out=err[r0:r1])
+            return
         vectors = []
         for k, (r, idx) in enumerate(((a, ia), (b, ib))):
             if r.is_integer and not signed[k]:
@@ -349,7 +418,7 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
                     negative[k] = True
                 v = decode_normals(p, signed[k], y_down[k])
             vectors.append(v)
-        angle_between_deg(vectors[0], vectors[1], out=err[r0:r1])
+        angle_between_deg(vectors[0], vectors[1], out=err[r0:r1], ordinary=ordinary)
 
     _parallel(block, _row_blocks(h), progress)
     for k, r in enumerate((a, b)):
@@ -416,7 +485,22 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
     sums = np.zeros((len(blocks), 4), dtype=np.float64)  # sum d^2, sum a^2, max |a|, nonfinite
     index = {blk: i for i, blk in enumerate(blocks)}
 
+    same_integer = a.is_integer and b.is_integer and a.pixels.dtype == b.pixels.dtype
+
+    def integer_block(r0, r1):
+        # exact integer differences: no float temporaries, nothing non-finite to look for
+        qa = a.pixels[r0:r1].astype(np.int32)
+        qd = qa - b.pixels[r0:r1]
+        i = index[(r0, r1)]
+        sums[i, 0] = float(np.einsum("ijk,ijk->", qd, qd, dtype=np.int64)) * a.scale**2
+        sums[i, 1] = float(np.einsum("ijk,ijk->", qa, qa, dtype=np.int64)) * a.scale**2
+        sums[i, 2] = float(qa.max()) * a.scale
+        np.abs(qd, out=qd)
+        np.multiply(qd.max(axis=2), np.float32(a.scale), out=diff[r0:r1], casting="unsafe")
+
     def block(r0, r1):
+        if same_integer:
+            return integer_block(r0, r1)
         pa = a.block(r0, r1)
         pb = b.block(r0, r1)
         d = pa - pb
