@@ -207,6 +207,7 @@ def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, st
         argv = [*argv, "--json"]  # the summary run collects (outputs, inputs, figures)
     out, err = io.StringIO(), io.StringIO()
     previous = os.getcwd()
+    invoked = getattr(cli, "_invoked", None)  # the group remembers its subcommand; keep "run" for our errors
     code = 0
     _STATE["active"], _STATE["interrupted"] = True, False
     try:
@@ -221,6 +222,7 @@ def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, st
     finally:
         _STATE["active"] = False
         os.chdir(previous)
+        cli._invoked = invoked
     return code, out.getvalue(), err.getvalue()
 
 

@@ -505,7 +505,8 @@ def test_sigint_normal(folder):
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
-def test_sigint_run_jobs_2(folder):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigint_run(folder, jobs):
     big_height(folder / "h.png")
     make_height(folder / "small.png")
     (folder / "r.toml").write_text(
@@ -513,8 +514,9 @@ def test_sigint_run_jobs_2(folder):
         '[[bake]]\ncommand = "normal"\ninput = "h.png"\noutput = "n.png"\ndepth = 16\ncompression = 9\n')
     out = folder / "n.png"
     out.write_bytes(b"previous output")
-    code, err, _ = interrupt_when(["run", "r.toml", "--jobs", "2"], folder, temp_of(folder, "n.png"))
+    code, err, _ = interrupt_when(["run", "r.toml", "--jobs", jobs], folder, temp_of(folder, "n.png"))
     check_interrupted(code, err, folder, out)
+    assert "bakekit run: error: interrupted" in err
 
 
 PAUSE_BEFORE_WRITE = """
