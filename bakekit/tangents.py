@@ -222,6 +222,14 @@ def _weld_rows(keys32: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
         h *= _MIX[1]
         h ^= h >> np.uint64(31)
     h *= _MIX[2]
+    ids, n_ids = _ids_of_equal_words(words, h)
+    return ids, n_ids, nan
+
+
+def _ids_of_equal_words(words: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, int]:
+    """Ids of equal rows of ``words (N, W) uint64`` given a hash ``h (N,) uint64`` of each row: sort by
+    hash, split where the row changes; if two different rows share a hash, sort the full rows instead."""
+    n = len(words)
     order = np.argsort(h)
     ws = words[order]
     key_changes = (ws[1:] != ws[:-1]).any(axis=1)
@@ -230,13 +238,55 @@ def _weld_rows(keys32: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
         _, inverse = np.unique(words.view(np.dtype((np.void, words.shape[1] * 8))).ravel(),
                                return_inverse=True)
         inverse = inverse.ravel().astype(np.int64)
-        return inverse, int(inverse.max()) + 1, nan
+        return inverse, int(inverse.max()) + 1
     run = np.empty(n, dtype=np.int64)
     run[0] = 0
     np.cumsum(key_changes, out=run[1:])
     ids = np.empty(n, dtype=np.int64)
     ids[order] = run
-    return ids, int(run[-1]) + 1, nan
+    return ids, int(run[-1]) + 1
+
+
+# ---------------------------------------------------------------------------------------------------
+# Steps 2-6
+# ---------------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------------
+# Float32 arithmetic in the reference's order, on component-major arrays: v[0], v[1], v[2] are x, y, z.
+# ---------------------------------------------------------------------------------------------------
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``vdot``: ``a.x*b.x + a.y*b.y + a.z*b.z`` evaluated left to right, for ``(3, ...)`` arrays.
+
+    On float32 this is the reference's float arithmetic exactly (numpy neither fuses nor reorders).
+    """
+    return (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]
+
+
+def _not_zero3(v: np.ndarray) -> np.ndarray:
+    """``VNotZero``: some component's magnitude above FLT_MIN. ``(3, ...) -> (...)``."""
+    return (np.abs(v[0]) > FLT_MIN) | (np.abs(v[1]) > FLT_MIN) | (np.abs(v[2]) > FLT_MIN)
+
+
+def _normalise3(v: np.ndarray) -> np.ndarray:
+    """``if (VNotZero(v)) v = vscale(1 / Length(v), v)`` on ``(3, n) float32``; a new array.
+
+    Only where ``Length(v)`` is 0 can VNotZero be false, so only those few columns are tested.
+    """
+    length_sq = _dot3(v, v)
+    out = v * (_F32(1.0) / np.sqrt(length_sq))
+    zero = np.flatnonzero(length_sq == 0)
+    if zero.size:
+        keep = zero[~_not_zero3(v[:, zero])]
+        out[:, keep] = v[:, keep]
+    return out
+
+
+def _project3(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``vsub(v, vscale(vdot(n, v), n))`` on ``(3, ...) float32`` (n used as given, like the reference)."""
+    return v - _dot3(n, v) * n
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -322,14 +372,14 @@ def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
             bad_ids = vid[:, bad]  # (corner, face)
             wanted = np.zeros(n_ids, dtype=bool)
             wanted[bad_ids] = True
-            good_ids = vid[:, good].T.ravel()  # corners of non-degenerate faces in face order (3 g + k)
-            candidate = np.flatnonzero(wanted[good_ids])
-            unique_ids, first = np.unique(good_ids[candidate], return_index=True)
+            # Corners of non-degenerate faces at those vertices, in face order (face, then corner).
+            c_face, c_corner = np.nonzero((wanted[vid] & ~degenerate).T)
+            c_ids = vid[c_corner, c_face]
+            unique_ids, first = np.unique(c_ids, return_index=True)
             if len(unique_ids):
                 at = np.minimum(np.searchsorted(unique_ids, bad_ids), len(unique_ids) - 1)
                 found = unique_ids[at] == bad_ids
-                s_face, s_corner = np.divmod(candidate[first[at[found]]], 3)
-                s_face = good[s_face]
+                s_face, s_corner = c_face[first[at[found]]], c_corner[first[at[found]]]
                 d_corner, d_face = np.nonzero(found)
                 d_face = bad[d_face]
                 frame[:, d_corner, d_face] = frame[:, s_corner, s_face]
@@ -377,8 +427,8 @@ def _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerat
 
     def kernel(a, b):
         f = faces_t[:, a:b]
-        p0, p1, p2 = pT[:, f[0]], pT[:, f[1]], pT[:, f[2]]
-        u0, u1, u2 = uT[:, f[0]], uT[:, f[1]], uT[:, f[2]]
+        p0, p1, p2 = (np.take(pT, f[k], axis=1) for k in range(3))
+        u0, u1, u2 = (np.take(uT, f[k], axis=1) for k in range(3))
         degenerate[a:b] = (p0 == p1).all(axis=0) | (p0 == p2).all(axis=0) | (p1 == p2).all(axis=0)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
             t21 = u1 - u0
@@ -408,10 +458,10 @@ def _corner_kernel(pT, nT, faces_t, v_os, v_ot, out):
 
     def kernel(a, b):
         f = faces_t[:, a:b]
-        p = (pT[:, f[0]], pT[:, f[1]], pT[:, f[2]])
+        p = tuple(np.take(pT, f[k], axis=1) for k in range(3))
         with np.errstate(over="ignore", divide="ignore", invalid="ignore", under="ignore"):
             for k in range(3):
-                n = nT[:, f[k]]
+                n = np.take(nT, f[k], axis=1)
                 here = p[k]
                 e_prev = _normalise3(_project3(p[(k + 2) % 3] - here, n))  # v1 = p0 - p1
                 e_next = _normalise3(_project3(p[(k + 1) % 3] - here, n))  # v2 = p2 - p1
@@ -451,76 +501,89 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     all_healthy = bool(healthy.all())
 
     # Step 4 (BuildNeighborsFast): edge k of triangle g runs from corner k to corner k+1. Uses of one
-    # welded edge sorted by (edge, direction, face); the k-th use in each direction pair up.
-    start = vid
+    # welded edge sorted by (edge, direction); the k-th use in each direction, in face order, pair up.
+    # One int64 per use: (edge key, direction, corner id k G + g) packed so that a plain sort orders them.
     end = vid[[1, 2, 0]]
-    forward = start < end
-    edge_key = np.minimum(start, end) * np.int64(n_ids) + np.maximum(start, end)
-    entry = 3 * np.arange(n_tri, dtype=np.int64)[None, :] + np.arange(3, dtype=np.int64)[:, None]
+    forward = vid < end
+    corner_bits = max(int(n_corners - 1).bit_length(), 1)
+    key_limit = np.int64(n_ids) * np.int64(n_ids) + (n_corners if any_degenerate else 0)
+    packed = np.minimum(vid, end)
+    packed *= np.int64(n_ids)
+    packed += np.maximum(vid, end, out=end)
+    del end
+    corner_id = np.arange(n_corners, dtype=np.int64).reshape(3, n_tri)
     if any_degenerate:  # edges of degenerate triangles: keys of their own, never shared
-        edge_key[:, degenerate] = np.int64(n_ids) * np.int64(n_ids) + entry[:, degenerate]
-    entry_bits = max(int(3 * n_tri - 1).bit_length(), 1)
-    key_sorted, payload = _sorted_with_payload(edge_key.ravel(), ((forward.astype(np.int64) << entry_bits)
-                                                                  | entry).ravel(), entry_bits + 1)
-    del start, end, forward, edge_key, entry
-    fwd_sorted = (payload >> np.int64(entry_bits)).astype(bool)
-    entry_sorted = payload & np.int64((1 << entry_bits) - 1)
-    del payload
+        packed[:, degenerate] = np.int64(n_ids) * np.int64(n_ids) + corner_id[:, degenerate]
+    if int(key_limit).bit_length() + corner_bits + 1 <= 63:
+        packed <<= np.int64(corner_bits + 1)
+        packed |= forward.astype(np.int64) << np.int64(corner_bits)
+        packed |= corner_id
+        del forward
+        packed = packed.ravel()
+        packed.sort()
+        key_sorted = packed >> np.int64(corner_bits + 1)
+        fwd_sorted = ((packed >> np.int64(corner_bits)) & 1).astype(bool)
+        packed &= np.int64((1 << corner_bits) - 1)
+        use_sorted = packed
+    else:  # too many vertices to pack: sort by (edge, direction, corner) with a lexsort
+        order = np.lexsort((corner_id.ravel(), forward.ravel(), packed.ravel()))
+        key_sorted, fwd_sorted, use_sorted = packed.ravel()[order], forward.ravel()[order], order
+        del order, forward
+    del packed, corner_id
     same_as_next = key_sorted[1:] == key_sorted[:-1]
     # Runs of at most two uses (manifold edges and borders): a backward use followed by a forward one.
     pair_first = np.flatnonzero(same_as_next & ~fwd_sorted[:-1] & fwd_sorted[1:])
+    a_here = use_sorted[pair_first]  # corner at the start of edge k of triangle a
+    b_here = use_sorted[pair_first + 1]
     run_start = np.flatnonzero(np.concatenate([[True], ~same_as_next]))
     run_length = np.diff(np.append(run_start, len(key_sorted)))
-    if (run_length > 2).any():  # non-manifold edges: k-th backward with k-th forward use
-        long_runs = np.flatnonzero(run_length > 2)
+    if (run_length > 2).any():  # non-manifold edges: k-th backward with k-th forward use, face order
         in_long = np.repeat(run_length > 2, run_length)
-        pair_first = pair_first[~in_long[pair_first]]
-        extra_a, extra_b = [], []
-        for s, n in zip(run_start[long_runs].tolist(), run_length[long_runs].tolist()):
-            n_bwd = int((~fwd_sorted[s:s + n]).sum())
-            m = min(n_bwd, n - n_bwd)
-            extra_a.append(np.arange(s, s + m))
-            extra_b.append(np.arange(s + n_bwd, s + n_bwd + m))
-        pos_a = np.concatenate([pair_first, *extra_a]).astype(np.int64)
-        pos_b = np.concatenate([pair_first + 1, *extra_b]).astype(np.int64)
-    else:
-        pos_a, pos_b = pair_first, pair_first + 1
-    del key_sorted, same_as_next, run_start, run_length, fwd_sorted
-    a_tri, a_k = np.divmod(entry_sorted[pos_a], 3)
-    b_tri, b_k = np.divmod(entry_sorted[pos_b], 3)
-    del entry_sorted, pos_a, pos_b
-    # Corner links around a vertex: across edge k from corner k ("left", the edge leaving the corner)
-    # and across edge k-1 to corner k ("right", the edge arriving). Self-links mean "none".
-    a_here = a_k * n_tri + a_tri
-    a_next = (a_k + 1) % 3 * n_tri + a_tri
-    b_here = b_k * n_tri + b_tri
-    b_next = (b_k + 1) % 3 * n_tri + b_tri
-    del a_tri, a_k, b_tri, b_k
-    left = np.arange(n_corners, dtype=np.int64)
-    right = left.copy()
-    left[a_here] = b_next
-    right[b_next] = a_here
-    left[b_here] = a_next
-    right[a_next] = b_here
-    del a_here, a_next, b_here, b_next
+        keep = ~in_long[pair_first]
+        a_here, b_here = a_here[keep], b_here[keep]
+        extra_a, extra_b = [a_here], [b_here]
+        for s, n in zip(run_start[run_length > 2].tolist(), run_length[run_length > 2].tolist()):
+            uses = use_sorted[s:s + n]
+            fwd = fwd_sorted[s:s + n]
+            face_order = (uses % n_tri) * 3 + uses // n_tri
+            bwd_uses = uses[~fwd][np.argsort(face_order[~fwd])]
+            fwd_uses = uses[fwd][np.argsort(face_order[fwd])]
+            m = min(len(bwd_uses), len(fwd_uses))
+            extra_a.append(bwd_uses[:m])
+            extra_b.append(fwd_uses[:m])
+        a_here = np.concatenate(extra_a)
+        b_here = np.concatenate(extra_b)
+    del key_sorted, same_as_next, run_start, run_length, fwd_sorted, use_sorted, pair_first
+    # The corners at the other end of each edge: corner k+1 of the same triangle.
+    a_next = np.where(a_here >= 2 * n_tri, a_here - 2 * n_tri, a_here + n_tri)
+    b_next = np.where(b_here >= 2 * n_tri, b_here - 2 * n_tri, b_here + n_tri)
 
-    # Step 5 (Build4RuleGroups): connected components of healthy corners with the same orientation.
+    # Step 5 (Build4RuleGroups): connected components of corners linked around their vertex (corner k of
+    # a is corner k+1 of b on the shared edge, and the other way round), between healthy triangles of
+    # the same orientation. Each corner has at most two links: one per edge that touches it.
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
     healthy_c = np.broadcast_to(healthy, (3, n_tri)).ravel()
     preserving_c = np.broadcast_to(preserving, (3, n_tri)).ravel()
-    node = np.arange(n_corners, dtype=np.int64)
+    same_orientation = preserving_c[a_here] == preserving_c[b_here]
     if all_healthy:
-        keep_left = preserving_c == preserving_c[left]
-        keep_right = preserving_c == preserving_c[right]
+        base = same_orientation
     else:
-        keep_left = healthy_c & healthy_c[left] & (preserving_c == preserving_c[left])
-        keep_right = healthy_c & healthy_c[right] & (preserving_c == preserving_c[right])
-    indices = np.empty((n_corners, 2), dtype=np.int32)
-    indices[:, 0] = np.where(keep_left, left, node)
-    indices[:, 1] = np.where(keep_right, right, node)
-    del keep_left, keep_right
+        both_healthy = healthy_c[a_here] & healthy_c[b_here]
+        base = same_orientation & both_healthy
+    if base.all():
+        ka_here, ka_next, kb_here, kb_next = a_here, a_next, b_here, b_next
+    else:
+        ka_here, ka_next, kb_here, kb_next = a_here[base], a_next[base], b_here[base], b_next[base]
+    indices = np.empty((n_corners, 2), dtype=np.int32)  # "left" (edge leaving), "right" (edge arriving)
+    indices[:, 0] = np.arange(n_corners, dtype=np.int32)  # self-links mean "none"
+    indices[:, 1] = indices[:, 0]
+    indices[ka_here, 0] = kb_next
+    indices[kb_next, 1] = ka_here
+    indices[kb_here, 0] = ka_next
+    indices[ka_next, 1] = kb_here
+    del ka_here, ka_next, kb_here, kb_next, same_orientation, base
     graph = csr_matrix((np.ones(2 * n_corners, dtype=np.int8), indices.ravel(),
                         np.arange(0, 2 * n_corners + 1, 2, dtype=np.int32)), shape=(n_corners, n_corners))
     del indices
@@ -535,12 +598,13 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     else:
         group_of_comp = np.arange(n_comp, dtype=np.int64)
         group_of_comp[comp[~healthy_c]] = -1  # GROUP_WITH_ANY corners: no group until one reaches them
-        touches_any = (left != node) & ~(healthy_c & healthy_c[left])
+        touches_any = ~both_healthy
         if touches_any.any():
-            _resolve_group_with_any(comp[node[touches_any]], comp[left[touches_any]], comp, n_tri,
-                                    healthy_c, comp_preserving, group_of_comp)
+            x = np.concatenate([a_here[touches_any], a_next[touches_any]])
+            y = np.concatenate([b_next[touches_any], b_here[touches_any]])
+            _resolve_group_with_any(comp[x], comp[y], comp, n_tri, healthy_c, comp_preserving, group_of_comp)
         group = group_of_comp[comp]
-    del left, right, node
+    del a_here, a_next, b_here, b_next
 
     # Step 6 (GenerateTSpaces, EvalTspace): per healthy corner, the face's vOs projected onto the plane
     # of the vertex normal and normalised, times the corner angle between the two edges (projected and
@@ -549,44 +613,62 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     _run_blocks(n_tri, _corner_kernel(pT, nT, faces_t, v_os, v_ot, per_corner))
     per_corner = per_corner.reshape(9, n_corners)
 
-    # Rows: healthy corners, sorted by (group size, group, face order): the reference's order within a
-    # group, and groups of one size side by side so they sum as one (count, size) block.
-    rows = np.arange(n_corners, dtype=np.int64) if all_healthy else np.flatnonzero(healthy_c)
-    row_group = group[rows]
-    size_of = np.bincount(row_group, minlength=n_comp)
-    face_order = (rows % n_tri) * 3 + rows // n_tri
-    order_bits = max(int(n_corners - 1).bit_length(), 1)
+    # Rows: healthy corners, sorted by (group size, group, triangle): the reference's order within a
+    # group (a group has at most one corner per triangle), and groups of one size side by side so they
+    # sum as one (count, size) block. Packed as ((size, group, g) << 2) | k for one plain sort.
+    size_of = np.bincount(group[healthy_c] if not all_healthy else group, minlength=n_comp)
     group_bits = max(int(n_comp - 1).bit_length(), 1)
-    key = (size_of[row_group] << np.int64(group_bits)) | row_group
-    key_sorted, face_order_sorted = _sorted_with_payload(key, face_order, order_bits)
-    del rows, row_group, face_order, key
-    corner_sorted = (face_order_sorted % 3) * n_tri + face_order_sorted // 3
-    del face_order_sorted
-    group_sorted = key_sorted & np.int64((1 << group_bits) - 1)
-    del key_sorted
+    tri_bits = max(int(n_tri - 1).bit_length(), 1)
+    total_bits = int(size_of.max()).bit_length() + group_bits + tri_bits + 2
+    n_rows = int(size_of.sum())
+    if total_bits <= 63:
+        safe_group = group if all_healthy else np.maximum(group, 0)
+        key = size_of[safe_group]
+        key <<= np.int64(group_bits)
+        key |= safe_group
+        key = key.reshape(3, n_tri)
+        key <<= np.int64(tri_bits + 2)
+        key |= np.arange(n_tri, dtype=np.int64)[None, :] << np.int64(2)
+        key |= np.arange(3, dtype=np.int64)[:, None]
+        key = key.ravel()
+        if not all_healthy:
+            key[~healthy_c] = np.iinfo(np.int64).max  # sorts after every row; cut off below
+        key.sort()
+        key = key[:n_rows]
+        corner_sorted = (key & np.int64(3)) * n_tri + ((key >> np.int64(2)) & np.int64((1 << tri_bits) - 1))
+        group_sorted = (key >> np.int64(tri_bits + 2)) & np.int64((1 << group_bits) - 1)
+        del key, safe_group
+    else:
+        row_corner = np.flatnonzero(healthy_c)
+        row_group = group[row_corner]
+        order = np.lexsort((row_corner % n_tri, row_group, size_of[row_group]))
+        corner_sorted = row_corner[order]
+        group_sorted = row_group[order]
+        del order, row_corner, row_group
     first = np.flatnonzero(np.concatenate([[True], group_sorted[1:] != group_sorted[:-1]]))
     present = group_sorted[first]
     size = size_of[present]
     del group_sorted
-    values = np.take(per_corner, corner_sorted, axis=1)  # (9, M) in summation order
     summed = np.empty((3, len(present)), dtype=_F32)
     unit_sums = np.empty((6, len(present)), dtype=_F32)
     bucket_sizes, bucket_first = np.unique(size, return_index=True)
     bucket_bounds = np.append(bucket_first, len(size))
     for i, s in enumerate(bucket_sizes.tolist()):
         g0, g1 = bucket_bounds[i], bucket_bounds[i + 1]
-        block = values[:, first[g0]:first[g0] + (g1 - g0) * s].reshape(9, g1 - g0, s)
-        if s <= 32:
-            # res.vOs = vadd(res.vOs, ...) one member at a time, in float32.
-            total = block[:, :, 0].copy()
-            for r in range(1, s):
-                total += block[:, :, r]
-            summed[:, g0:g1] = total[:3]
-            unit_sums[:, g0:g1] = total[3:]
-        else:  # few, long groups: a float32 cumulative sum is sequential too
-            summed[:, g0:g1] = np.cumsum(block[:3], axis=2, dtype=_F32)[:, :, -1]
-            unit_sums[:, g0:g1] = block[3:].sum(axis=2, dtype=_F32)
-    del values
+        for c0 in range(g0, g1, _CHUNK):  # blocks of groups, so the gathered rows stay small
+            c1 = min(c0 + _CHUNK, g1)
+            lo = first[c0]
+            block = np.take(per_corner, corner_sorted[lo:lo + (c1 - c0) * s], axis=1).reshape(9, c1 - c0, s)
+            if s <= 32:
+                # res.vOs = vadd(res.vOs, ...) one member at a time, in float32.
+                total = block[:, :, 0].copy()
+                for r in range(1, s):
+                    total += block[:, :, r]
+                summed[:, c0:c1] = total[:3]
+                unit_sums[:, c0:c1] = total[3:]
+            else:  # long groups: a float32 cumulative sum is sequential too
+                summed[:, c0:c1] = np.cumsum(block[:3], axis=2, dtype=_F32)[:, :, -1]
+                unit_sums[:, c0:c1] = block[3:].sum(axis=2, dtype=_F32)
     summed_ok = _not_zero3(summed)
     with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
         summed = _normalise3(summed)

@@ -738,3 +738,36 @@ def test_bench_quick_rows():
     for key in ("method", "size", "encode_s", "mpix", "error", "error_unit", "peak_mb"):
         assert all(key in r for r in rows)
     assert max(r["error"] for r in rows) < 0.2  # mean angular error, deg, against analytic dp/du
+
+
+def test_weld_survives_hash_collisions():
+    # Every row given the same hash: the exact full-row sort must still separate the distinct rows.
+    from bakekit.tangents import _ids_of_equal_words
+
+    rng = np.random.default_rng(5)
+    rows = rng.integers(0, 4, size=(300, 4)).astype(np.uint64)
+    ids, n_ids = _ids_of_equal_words(rows, np.zeros(len(rows), dtype=np.uint64))
+    _, expected = np.unique(rows, axis=0, return_inverse=True)
+    assert n_ids == len(np.unique(expected))
+    # same partition: equal rows <=> equal ids
+    np.testing.assert_array_equal(ids[:, None] == ids[None, :], expected.ravel()[:, None] == expected.ravel()[None, :])
+
+
+def test_unpackable_edge_keys_fall_back_to_lexsort():
+    # With more welded ids than fit beside the corner index in one int64, the edge sort takes the
+    # lexsort path; the result must not change.
+    from bakekit.tangents import _mikktspace
+
+    cp, cn, cuv = random_messy_mesh(np.random.default_rng(11), nx=40, ny=40)
+    expected = mikktspace_corners(cp, cn, cuv)
+    keys = np.concatenate([cp.reshape(-1, 3), cn.reshape(-1, 3), cuv.reshape(-1, 2)], axis=1).astype(np.float32)
+    from bakekit.tangents import _weld_rows
+
+    ids, n_ids, _ = _weld_rows(keys)
+    n_faces = len(cp)
+    f32c = np.float32
+    out = _mikktspace(np.ascontiguousarray(cp.reshape(-1, 3).T.astype(f32c)),
+                      np.ascontiguousarray(cn.reshape(-1, 3).T.astype(f32c)),
+                      np.ascontiguousarray(cuv.reshape(-1, 2).T.astype(f32c)),
+                      np.arange(3 * n_faces).reshape(n_faces, 3).T.copy(), ids.reshape(-1, 3).T.copy(), 2**26)
+    np.testing.assert_array_equal(out, expected)
