@@ -425,7 +425,7 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
         if negative[k]:
             raise InputError(
                 f"{r.path}: holds negative values, so it is not 0.5 n + 0.5 encoded; "
-                f"pass --signed {'a' if k == 0 else 'b'} (or --signed) if it stores raw vectors"
+                f"pass --signed-{'a' if k == 0 else 'b'} (or --signed) if it stores raw vectors"
             )
     notes = {"channels_a": "rg" if ca == 2 else "rgb", "channels_b": "rg" if cb == 2 else "rgb"}
     return err, notes

@@ -6,11 +6,10 @@ import click
 from .options import BakeCommand, FiniteFloat, report_options
 
 EPILOG = """Examples:
-  bakekit compare reference/normal.png out/normal.png --max-mean-deg 0.2 --max-deg 5
-  bakekit compare ref/sky out/sky --kind cube --min-psnr 40 --heatmap sky-diff.png --json
+  bakekit compare ref/normal.png out/normal.png --max-mean-deg 0.2
+  bakekit compare ref/sky out/sky --min-psnr 40 --heatmap diff.png --json
 """
 
-_SIDES = click.Choice(["both", "a", "b"])
 _NONNEG = FiniteFloat(lo=0.0)
 
 
@@ -20,10 +19,12 @@ _NONNEG = FiniteFloat(lo=0.0)
 @click.option("--kind", type=click.Choice(["auto", "normal", "image", "cube"]), default="auto", show_default=True,
               help="auto: two folders are cube maps; two files are normal maps when both decode to unit vectors "
                    "(>= 90% of texels within 0.1 of length 1) or an angular threshold is given, else images.")
-@click.option("--signed", type=_SIDES, is_flag=False, flag_value="both", default=None,
-              help="Float EXR holding raw [-1, 1] vectors, not 0.5 n + 0.5: both files, or only 'a' or 'b'.")
-@click.option("--y-down", type=_SIDES, is_flag=False, flag_value="both", default=None,
-              help="DirectX (green down) map: both, or only 'a' or 'b' (one of each compares across conventions).")
+@click.option("--signed", is_flag=True, help="Both files are float EXR holding raw [-1, 1] vectors, not 0.5 n + 0.5.")
+@click.option("--signed-a", is_flag=True, help="Only A holds raw vectors.")
+@click.option("--signed-b", is_flag=True, help="Only B holds raw vectors.")
+@click.option("--y-down", is_flag=True, help="Both maps are DirectX (green down); the angles do not change.")
+@click.option("--y-down-a", is_flag=True, help="Only A is DirectX: compare it with an OpenGL B.")
+@click.option("--y-down-b", is_flag=True, help="Only B is DirectX: compare it with an OpenGL A.")
 @click.option("--channels", type=click.Choice(["auto", "rgb", "rg"]), default="auto", show_default=True,
               help="Normal maps: rg rebuilds z = sqrt(1 - x^2 - y^2); auto uses rg for two-channel files.")
 @click.option("--mask", type=click.Path(), default=None,
@@ -42,7 +43,8 @@ _NONNEG = FiniteFloat(lo=0.0)
 @click.option("--max-rel", type=_NONNEG, default=None, help="Images: fail if sqrt(sum (a-b)^2 / sum a^2) exceeds this.")
 @click.option("--min-psnr", type=FiniteFloat(), default=None, help="Images: fail if the PSNR (dB) is below this.")
 @report_options
-def command(a, b, kind, signed, y_down, channels, mask, coverage, heatmap, heatmap_scale, report, **limits):
+def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, channels, mask, coverage, heatmap,
+            heatmap_scale, report, **limits):
     """Compare A (the reference) with B: normal maps, images or cube-map folders.
 
     Normal maps give the mean, 95th-percentile and largest angle between the decoded vectors; images the
@@ -53,7 +55,7 @@ def command(a, b, kind, signed, y_down, channels, mask, coverage, heatmap, heatm
     from bakekit.compare import compare_paths
 
     summary = compare_paths(
-        a, b, kind=kind, signed=signed, y_down=y_down, channels=channels, mask=mask, coverage=coverage,
+        a, b, kind=kind, signed=_sides(signed, signed_a, signed_b), y_down=_sides(y_down, y_down_a, y_down_b), channels=channels, mask=mask, coverage=coverage,
         heatmap=heatmap, heatmap_scale=heatmap_scale, thresholds=limits, max_pixels=report.max_pixels,
         progress=report.progress,
     )
@@ -66,6 +68,12 @@ def command(a, b, kind, signed, y_down, channels, mask, coverage, heatmap, heatm
     if summary.stats.get("verdict") == "fail":
         click.echo(f"{report.command_path}: FAIL: {'; '.join(summary.stats['failures'])} ({a} vs {b})", err=True)
         click.get_current_context().exit(1)
+
+
+def _sides(both: bool, only_a: bool, only_b: bool) -> str | None:
+    if both or (only_a and only_b):
+        return "both"
+    return "a" if only_a else "b" if only_b else None
 
 
 def _figures(kind: str, s: dict) -> str:

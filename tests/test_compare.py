@@ -140,7 +140,7 @@ def test_y_down_per_side(tmp_path, invoke):
     b = save_normals(tmp_path / "b.exr", flipped, "float")
     _, wrong = run_json(invoke, a, b)
     assert wrong["stats"]["max_deg"] > 20
-    _, right = run_json(invoke, a, b, "--y-down", "b")
+    _, right = run_json(invoke, a, b, "--y-down-b")
     assert right["stats"]["max_deg"] < 1e-4
     _, both = run_json(invoke, a, b, "--y-down")  # both flipped: angles unchanged
     assert both["stats"]["max_deg"] == pytest.approx(wrong["stats"]["max_deg"], abs=1e-4)
@@ -150,7 +150,7 @@ def test_signed_exr_against_encoded_png(tmp_path, invoke):
     n = bumpy_normals()
     a = save_normals(tmp_path / "a.exr", n, "float", signed=True)
     b = save_normals(tmp_path / "b.png", n, "16")
-    _, out = run_json(invoke, a, b, "--signed", "a")
+    _, out = run_json(invoke, a, b, "--signed-a")
     assert out["stats"]["max_deg"] < 0.01
 
 
@@ -372,3 +372,21 @@ def test_cube_missing_face(tmp_path, invoke):
 def test_cube_needs_two_folders(tmp_path, invoke):
     a = make_cube(tmp_path / "a")
     assert_one_line_error(invoke("compare", a, a / "posx.png", "--kind", "cube"), 1, "not a folder")
+
+
+def test_compares_what_bakekit_cubemap_writes(tmp_path, invoke):
+    from bakekit_cli.main import cli
+
+    if "cubemap" not in cli.list_commands(None):
+        pytest.skip("bakekit cubemap has not landed yet")
+    y, x = np.mgrid[0:32, 0:64] / 64.0
+    write_image(tmp_path / "pano.png", np.stack([x, 2 * y, 0.5 + 0 * x], -1).astype(np.float32))
+    for name, yaw in (("c1", "0"), ("c2", "90")):
+        r = invoke("cubemap", tmp_path / "pano.png", "--from", "latlong", "-o", tmp_path / name, "--size", "8",
+                   "--yaw", yaw)
+        assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "c1" / "cubemap.json").exists()
+    _, same = run_json(invoke, tmp_path / "c1", tmp_path / "c1")
+    assert same["stats"]["max_abs"] == 0 and list(same["stats"]["faces"]) == list(FACES)
+    _, turned = run_json(invoke, tmp_path / "c1", tmp_path / "c2")
+    assert turned["stats"]["max_abs"] > 0.1

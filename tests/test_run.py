@@ -76,7 +76,7 @@ name = "check"
 command = "compare"
 a = "n0.png"
 b = "n1.png"
-y-down = "b"
+y-down-b = true
 max-mean-deg = 90
 """
     r = recipe(heights, text)
