@@ -595,3 +595,18 @@ def test_same_size_cube_conversions_copy_faces_exactly(tmp_path, rng):
     assert small.stats["size"] == 2
     got = cm.read_cube(tmp_path / "small.exr")
     assert abs(got.mean() - faces.mean()) < 0.02
+
+
+def test_faces_folder_onto_itself_is_refused(invoke, tmp_path, pano_exr):
+    folder = tmp_path / "f"
+    assert invoke("cubemap", pano_exr, "-o", folder).exit_code == 0
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert_one_line_error(invoke("cubemap", folder, "-o", folder, "--size", "8"), 2, "overwrite")
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_depfile_names_every_face(invoke, tmp_path, pano_exr):
+    dep = tmp_path / "cube.d"
+    assert invoke("cubemap", pano_exr, "-o", tmp_path / "f", "--depfile", dep).exit_code == 0
+    text = dep.read_text()
+    assert "posx.exr" in text and "cubemap.json" in text and str(pano_exr) in text
