@@ -610,3 +610,21 @@ def test_depfile_names_every_face(invoke, tmp_path, pano_exr):
     assert invoke("cubemap", pano_exr, "-o", tmp_path / "f", "--depfile", dep).exit_code == 0
     text = dep.read_text()
     assert "posx.exr" in text and "cubemap.json" in text and str(pano_exr) in text
+
+
+_WRAP_PANO = make_pano(colour_env, 32, 64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-1.4, 1.4), st.floats(1e-9, 1e-3), st.sampled_from(cv.PANORAMA_CONVENTIONS),
+       st.sampled_from(["bilinear", "bicubic"]))
+def test_wrap_continuity_across_the_seam(lat, eps, convention, filt):
+    """Two directions either side of the panorama's seam (x/W = 0 = 1) sample to nearly the same value."""
+    env = cm.Environment("latlong", _WRAP_PANO, convention)
+    y = 0.5 - lat / math.pi
+    a = cv.latlong_to_direction(eps, y, convention)
+    b = cv.latlong_to_direction(1 - eps, y, convention)
+    va, vb = env.sample(np.array([a]), filt), env.sample(np.array([b]), filt)
+    # a and b are at most 2 pi (2 eps) radians apart; the environment's slope is <= 1.3 per radian and an
+    # interpolant's at most 1.25 times its data's (Catmull-Rom's overshoot; bilinear's is 1)
+    assert np.abs(va - vb).max() <= 1.25 * 1.3 * 2 * math.pi * 2 * eps + 2e-6
