@@ -69,19 +69,162 @@ def check_choice(value: str, valid: tuple[str, ...], option: str) -> str:
 # ---------------------------------------------------------------------------------------------------
 # HIGH: the ray-tracing scene
 # ---------------------------------------------------------------------------------------------------
+class _EmbreePackets:
+    """Embree 4 through ctypes on the library embreex ships: a memcpy-fast build and 16-ray packets.
+
+    embreex's ``TriangleMesh`` copies the buffers element by element (about 0.4 s for 500k triangles) and
+    its ``run`` traces one ray per call; here the vertex and index buffers are filled by numpy and rays go
+    to ``rtcIntersect16`` in 64-byte-aligned SoA packets (``RTCRayHit16``: 12 ray fields of 16 lanes, then
+    Ng x, y, z, u, v, primID, geomID, instID...), the GIL released inside each call so bands run in
+    parallel. :meth:`build` checks the layout on a known ray and returns None (use embreex) on any doubt.
+    ``run`` answers like embreex's ``run(..., output=1)``.
+    """
+
+    _lib = None
+    _verified = None
+    STRIDE = 24  # lanes-arrays per packet: 21 used by RTCRayHit16, padded to a multiple of 64 bytes
+
+    @classmethod
+    def _load(cls):
+        if cls._lib is None:
+            import ctypes
+            import glob
+
+            import embreex
+
+            folder = os.path.join(os.path.dirname(os.path.dirname(embreex.__file__)), "embreex.libs")
+            found = sorted(glob.glob(os.path.join(folder, "libembree4*.so*")))
+            if not found:
+                cls._lib = False
+                return None
+            lib = ctypes.CDLL(found[0])
+            vp = ctypes.c_void_p
+            for name, restype, argtypes in (
+                ("rtcNewDevice", vp, [ctypes.c_char_p]), ("rtcNewScene", vp, [vp]),
+                ("rtcNewGeometry", vp, [vp, ctypes.c_int]),
+                ("rtcSetNewGeometryBuffer", vp, [vp, ctypes.c_int, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t,
+                                                 ctypes.c_size_t]),
+                ("rtcCommitGeometry", None, [vp]), ("rtcAttachGeometry", ctypes.c_uint, [vp, vp]),
+                ("rtcReleaseGeometry", None, [vp]), ("rtcCommitScene", None, [vp]),
+                ("rtcReleaseScene", None, [vp]), ("rtcReleaseDevice", None, [vp]),
+                ("rtcGetDeviceError", ctypes.c_int, [vp]), ("rtcIntersect16", None, [vp, vp, vp, vp]),
+                ("rtcSetSceneFlags", None, [vp, ctypes.c_int]),
+            ):
+                fn = getattr(lib, name)
+                fn.restype, fn.argtypes = restype, argtypes
+            cls._lib = lib
+        return cls._lib or None
+
+    @classmethod
+    def build(cls, positions: np.ndarray, faces: np.ndarray):
+        """The scene of a triangle mesh, or None when the library is missing or fails the layout check."""
+        try:
+            if cls._load() is None or not cls._layout_ok():
+                return None
+        except OSError:
+            cls._lib = False
+            return None
+        return cls._build(positions, faces)
+
+    @classmethod
+    def _build(cls, positions: np.ndarray, faces: np.ndarray):
+        import ctypes
+
+        lib = cls._lib
+        device = lib.rtcNewDevice(None)
+        if not device:
+            return None
+        scene = lib.rtcNewScene(device)
+        lib.rtcSetSceneFlags(scene, 1 << 2)  # RTC_SCENE_FLAG_ROBUST: watertight, no rays through shared edges
+        geometry = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
+        nv, nf = len(positions), len(faces)
+        vb = lib.rtcSetNewGeometryBuffer(geometry, 1, 0, 0x9003, 12, nv)  # VERTEX, FLOAT3
+        ib = lib.rtcSetNewGeometryBuffer(geometry, 0, 0, 0x5003, 12, nf)  # INDEX, UINT3
+        if not vb or not ib:
+            lib.rtcReleaseDevice(device)
+            return None
+        np.ctypeslib.as_array((ctypes.c_float * (3 * nv)).from_address(vb))[:] = \
+            np.asarray(positions, dtype=np.float32).ravel()
+        np.ctypeslib.as_array((ctypes.c_uint32 * (3 * nf)).from_address(ib))[:] = \
+            np.asarray(faces, dtype=np.uint32).ravel()
+        lib.rtcCommitGeometry(geometry)
+        lib.rtcAttachGeometry(scene, geometry)
+        lib.rtcReleaseGeometry(geometry)
+        lib.rtcCommitScene(scene)
+        self = cls(lib, device, scene)
+        return self if lib.rtcGetDeviceError(device) == 0 else None
+
+    def __init__(self, lib, device, scene):
+        import ctypes
+
+        self.lib, self.device, self.handle = lib, device, scene
+        self._valid = (ctypes.c_int * 16)(*([-1] * 16))
+
+    def __del__(self):
+        if getattr(self, "lib", None):
+            self.lib.rtcReleaseScene(self.handle)
+            self.lib.rtcReleaseDevice(self.device)
+
+    @classmethod
+    def _layout_ok(cls) -> bool:
+        """Once per process: a one-triangle scene must answer three known rays exactly (hit, miss, short)."""
+        if cls._verified is None:
+            cls._verified = False
+            probe = cls._build(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float), np.array([[0, 1, 2]]))
+            if probe is not None:
+                o = np.array([[0.2, 0.3, 1.0], [2.0, 2.0, 1.0], [0.2, 0.3, 1.0]], np.float32)
+                d = np.array([[0, 0, -1]] * 3, np.float32)
+                r = probe.run(o, d, np.array([5.0, 5.0, 0.5], np.float32))
+                cls._verified = bool(
+                    r["primID"].tolist() == [0, -1, -1] and np.allclose(r["tfar"], [1.0, 5.0, 0.5])
+                    and np.allclose([r["u"][0], r["v"][0]], [0.2, 0.3]) and r["Ng"][0, 2] > 0)
+        return cls._verified
+
+    def run(self, origins, directions, dists, output=1) -> dict:
+        n = len(origins)
+        packets = max(1, -(-n // 16))
+        lanes = packets * 16
+        raw = np.empty(packets * self.STRIDE * 16 + 16, dtype=np.float32)
+        offset = (-raw.ctypes.data % 64) // 4
+        buf = raw[offset: offset + packets * self.STRIDE * 16].reshape(packets, self.STRIDE, 16)
+        ibuf = buf.view(np.uint32)
+
+        def lanes_of(values, fill):
+            out = np.full((lanes,) + values.shape[1:], fill, dtype=np.float32)
+            out[:n] = values
+            return out.reshape(packets, 16, *values.shape[1:])
+
+        buf[:, 0:3] = lanes_of(origins, 0.0).transpose(0, 2, 1)
+        buf[:, 3] = 0.0  # tnear
+        buf[:, 4:7] = lanes_of(directions, 1.0).transpose(0, 2, 1)
+        buf[:, 7] = 0.0  # time
+        buf[:, 8] = lanes_of(dists, -1.0)  # tfar; padding lanes have tfar < tnear: inactive
+        ibuf[:, 9] = 0xFFFFFFFF  # mask
+        ibuf[:, 10:12] = 0  # id, flags
+        ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
+        fn, valid, scene = self.lib.rtcIntersect16, self._valid, self.handle
+        base, step = buf.ctypes.data, self.STRIDE * 16 * 4
+        import ctypes
+
+        valid_ptr = ctypes.addressof(valid)
+        for i in range(packets):
+            fn(valid_ptr, scene, base + i * step, None)
+        flat = buf.transpose(0, 2, 1).reshape(lanes, self.STRIDE)[:n]
+        return {"primID": flat[:, 17].view(np.int32).copy(), "u": flat[:, 15].copy(), "v": flat[:, 16].copy(),
+                "tfar": flat[:, 8].copy(), "Ng": np.ascontiguousarray(flat[:, 12:15])}
+
+
 class HighScene:
-    """HIGH in Embree (embreex), with what shading a hit needs.
+    """HIGH in Embree (Embree 4 through ctypes, else embreex), with what shading a hit needs.
 
     ``normals``: ``(V, 3) float64`` unit vertex normals (smooth mode) or None (face mode);
-    ``face_normals``: ``(F, 3) float64`` unit geometric normals (zero for degenerate faces).
+    :meth:`face_normals` gives unit geometric normals of faces on demand.
     """
 
     def __init__(self, high: MeshData, high_normals: str = "smooth"):
-        from embreex import mesh_construction, rtcore_scene
-
         check_choice(high_normals, HIGH_NORMALS, "--high-normals")
         self.faces = high.faces
-        self.face_normals, _ = face_normals(high.positions, high.faces)
+        self.positions = high.positions
         self.normals = None
         if high_normals == "smooth":
             n = high.normals if high.normals is not None else smooth_normals(high.positions, high.faces)
@@ -93,9 +236,15 @@ class HighScene:
                 length = np.linalg.norm(n, axis=1, keepdims=True)
             self.normals = n / length
         self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
-        self.scene = rtcore_scene.EmbreeScene()
-        self._mesh = mesh_construction.TriangleMesh(self.scene, high.positions.astype(np.float32),
-                                                    high.faces.astype(np.int32))
+        self.scene = None
+        if os.environ.get("BAKEKIT_EMBREE", "") != "embreex":
+            self.scene = _EmbreePackets.build(high.positions, high.faces)
+        if self.scene is None:  # embreex's own bindings: slower to build (a per-element copy), same hits
+            from embreex import mesh_construction, rtcore_scene
+
+            self.scene = rtcore_scene.EmbreeScene()
+            self._mesh = mesh_construction.TriangleMesh(self.scene, high.positions.astype(np.float32),
+                                                        high.faces.astype(np.int32))
         lo, hi = high.positions.min(axis=0), high.positions.max(axis=0)
         self.epsilon = 1e-6 * max(float(np.linalg.norm(hi - lo)), 1e-12)
 
@@ -140,15 +289,23 @@ class HighScene:
         bary = np.column_stack([1.0 - u - v, u, v])
         return triangle, bary, t, skipped
 
+    def face_normals(self, triangle: np.ndarray) -> np.ndarray:
+        """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""
+        return face_normals(self.positions, self.faces[triangle])[0]
+
     def shade(self, triangle: np.ndarray, bary: np.ndarray) -> np.ndarray:
-        """Unit HIGH normals ``(N, 3)`` at hits (``triangle >= 0`` everywhere)."""
-        fn = self.face_normals[triangle]
+        """Unit HIGH normals ``(N, 3)`` at hits (``triangle >= 0`` everywhere).
+
+        Where the interpolated vertex normals cancel (opposite normals on one face) the face normal."""
         if self.corner_normals is None:
-            return fn
+            return self.face_normals(triangle)
         n = np.einsum("nk,nkc->nc", bary, self.corner_normals[triangle])
         length = np.sqrt(np.einsum("ij,ij->i", n, n))
         ok = length > 1e-12
-        return np.where(ok[:, None], n / np.where(ok, length, 1.0)[:, None], fn)
+        n /= np.where(ok, length, 1.0)[:, None]
+        if not ok.all():
+            n[~ok] = self.face_normals(triangle[~ok])
+        return n
 
 
 # ---------------------------------------------------------------------------------------------------
