@@ -691,10 +691,11 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
 
     # Subgroups (GenerateTSpaces): a corner sums only the members whose projected vOs and vOt both
     # have fCos > fThresCos (-1 at 180 degrees) with its own. Two unit vectors with fCos <= -1 cancel,
-    # so a group can split only if |sum of its unit vectors| <= size - 2 + 1e-3: only those are checked.
+    # so a group can split only if |sum of its unit vectors| <= size - 2 + 1e-3 (float32 rounding of the
+    # unit lengths and of fCos allows about 1e-3): only groups within 1e-2 of that are checked.
     reach_s = np.sqrt(_dot3(unit_sums[:3], unit_sums[:3]))
     reach_t = np.sqrt(_dot3(unit_sums[3:], unit_sums[3:]))
-    candidates = (size >= 2) & ~((reach_s > size - 2 + 1e-3) & (reach_t > size - 2 + 1e-3))
+    candidates = (size >= 2) & ~((reach_s > size - 2 + 1e-2) & (reach_t > size - 2 + 1e-2))
     if candidates.any():
         _split_subgroups(np.flatnonzero(candidates), first, size, corner_sorted, per_corner[0:3],
                          per_corner[3:6], per_corner[6:9], flat_t, flat_v)
@@ -702,27 +703,37 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
 
 
 def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t_proj, flat_t, flat_v):
-    """The exact subgroup rule for the few candidate groups; updates the per-corner results in place.
+    """The exact subgroup rule for candidate groups; updates the per-corner results in place.
 
     ``groups`` index the present groups; each one's healthy corners, in face order, are
-    ``corner_sorted[first:first + size]``. A member set is summed once, as the reference does.
+    ``corner_sorted[first:first + size]``. The pairwise fCos test runs vectorised per group size; only
+    groups that really split are then evaluated one by one, each member set summed once, in order,
+    as the reference does.
     """
     threshold = _F32(-1.0)  # (float) cos(180 deg * (float) pi / 180)
-    for grp in groups.tolist():
+    splitting = []
+    for s in np.unique(size[groups]).tolist():
+        of_size = groups[size[groups] == s]
+        step = max(1, (1 << 22) // (s * s))
+        for c0 in range(0, len(of_size), step):
+            chunk = of_size[c0:c0 + step]
+            members = corner_sorted[first[chunk][:, None] + np.arange(s)]  # (c, s)
+            keep = np.ones((len(chunk), s, s), dtype=bool)
+            for unit in (s_proj, t_proj):
+                u = unit[:, members]  # (3, c, s)
+                keep &= _dot3(u[:, :, :, None], u[:, :, None, :]) > threshold
+            keep |= np.eye(s, dtype=bool)
+            splitting.extend(chunk[~keep.all(axis=(1, 2))].tolist())
+    for grp in splitting:
         members_of = corner_sorted[first[grp]:first[grp] + size[grp]]
         s, t = s_proj[:, members_of], t_proj[:, members_of]
-        cos_s = _dot3(s[:, :, None], s[:, None, :])
-        cos_t = _dot3(t[:, :, None], t[:, None, :])
-        keep = (cos_s > threshold) & (cos_t > threshold)
+        keep = (_dot3(s[:, :, None], s[:, None, :]) > threshold) & (_dot3(t[:, :, None], t[:, None, :]) > threshold)
         np.fill_diagonal(keep, True)
-        if keep.all():
-            continue
         computed = {}
         for i, corner in enumerate(members_of.tolist()):
             key = keep[i].tobytes()
             if key not in computed:
-                chosen = contribution[:, members_of[keep[i]]]
-                total = np.cumsum(chosen, axis=1, dtype=_F32)[:, -1]
+                total = np.cumsum(contribution[:, members_of[keep[i]]], axis=1, dtype=_F32)[:, -1]
                 with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
                     computed[key] = (_normalise3(total[:, None])[:, 0], bool(_not_zero3(total)))
             flat_t[:, corner], flat_v[corner] = computed[key]

@@ -515,6 +515,27 @@ def test_subgroup_split_for_exactly_antiparallel_tangents():
     assert_matches_reference(cp, cn, cuv)
 
 
+def _z_squared_fan(n):
+    """n triangles around a centre, uv = centre + 0.4 (cos 2 theta, sin 2 theta) on the ring: the uv map
+    winds twice, so face tangents turn through 720 degrees around the centre, and faces half a turn of
+    uv apart have (nearly or exactly) antiparallel tangents."""
+    theta = 2 * np.pi * np.arange(n) / n
+    ring = np.stack([np.cos(theta), np.sin(theta), np.zeros(n)], 1)
+    uv_ring = np.stack([0.5 + 0.4 * np.cos(2 * theta), 0.5 + 0.4 * np.sin(2 * theta)], 1)
+    nxt = (np.arange(n) + 1) % n
+    cp = np.stack([np.zeros((n, 3)), ring, ring[nxt]], axis=1)
+    cuv = np.stack([np.full((n, 2), 0.5), uv_ring, uv_ring[nxt]], axis=1)
+    return cp, np.tile([0.0, 0.0, 1.0], (n, 3, 1)), cuv
+
+
+@pytest.mark.parametrize("n", [8, 9, 12, 16])
+def test_subgroups_at_a_vertex_where_tangents_turn_twice(n):
+    cp, cn, cuv = _z_squared_fan(n)
+    ours, has_frame = assert_matches_reference(cp, cn, cuv)
+    centre = ours[:, 0, :3]
+    assert np.ptp(centre, axis=0).max() > 0.5  # the centre's one group was split into subgroups
+
+
 # ---------------------------------------------------------------------------------------------------
 # Analytic truth
 # ---------------------------------------------------------------------------------------------------
