@@ -30,9 +30,12 @@ step; the names below are the reference's so a reader can put the two side by si
    that touch a ``GROUP_WITH_ANY`` triangle are resolved in that order one by one.
 6. **Tangent per group** (``GenerateTSpaces``/``EvalTspace``): for each healthy corner of the group, the
    face's vOs is projected onto the plane of the vertex normal and normalised, weighted by the corner
-   angle (between the two edges at the corner, both projected onto that plane) and summed; the sum is
-   normalised. The output is that tangent T and ``w = +1`` for an orientation-preserving group, ``-1``
-   for a mirrored one (``m_setTSpaceBasic``).
+   angle (between the two edges at the corner, both projected onto that plane) and summed, in face
+   order; the sum is normalised. **Subgroups**: a corner sums only those members whose projected vOs
+   and vOt both have ``fCos > fThresCos`` (``-1`` at 180 degrees) with its own, so faces of one group
+   with exactly antiparallel projected tangents (a uv map winding twice round a vertex, a surface folded
+   back onto itself) keep apart. The output is T and ``w = +1`` for an orientation-preserving group,
+   ``-1`` for a mirrored one (``m_setTSpaceBasic``).
 
 Conventions and policies:
 
@@ -40,10 +43,12 @@ Conventions and policies:
   relation to B): convert them with ``bakekit.conventions.gltf_uv_to_gl`` first.
 * Normals are used exactly as given, like the reference (which assumes unit normals and never
   normalises them). Pass unit normals, or the projection is not onto the tangent plane.
-* Inputs are rounded to float32 on entry, as the reference's float callbacks receive them; the
-  continuous arithmetic (projections, angles, sums) is then float64, so results agree with a float32 run
-  of the reference to about 1e-6, and the discrete decisions (welds, degeneracy, orientation, zero
-  tests) are the reference's.
+* Arithmetic is the reference's: inputs are rounded to float32 on entry (as its float callbacks receive
+  them) and every step is evaluated in float32 in the reference's order of operations, sums included,
+  with ``acos`` in double as in C. This deliberately departs from bakekit's float64 rule for geometry:
+  the aim is to reproduce the reference's decisions (welds, degeneracy, orientation, zero tests,
+  subgroup splits) and values, not to improve on them. The final unit vectors are renormalised in
+  float64 (a change below 1e-7), so ``|T| = 1`` to 1e-15.
 * Never NaN. Where the reference has no frame for a corner (a ``GROUP_WITH_ANY`` triangle no group
   reached, a degenerate triangle whose welded vertex has no healthy corner) it writes the default frame
   T = (1, 0, 0), w = -1 regardless of the normal; where a group's sum is zero it writes a zero tangent,
@@ -52,11 +57,11 @@ Conventions and policies:
   normal itself is zero or not finite; w stays the reference's (-1 for the default frame, the group's
   sign for a zero sum). These corners lie on triangles with no uv area or no area at all, so no texel
   depends on them.
-* Differences from the reference that remain: (a) the angular-threshold subgroup split of
-  ``GenerateTSpaces`` is not applied; at the default threshold of 180 degrees it only acts when two
-  faces of one group have exactly antiparallel projected tangents (``fCos <= -1`` in float32), e.g. a
-  surface folded flat back onto itself with shared normals; (b) the fallback above; (c) float64
-  instead of float32 arithmetic in step 6 (last-bit differences).
+* Known differences from the reference: the fallback above; the float64 renormalisation (below 1e-7);
+  numpy's double ``arccos`` against the C library's ``acos`` (rarely one float32 ulp); a reference built
+  with fused multiply-adds or x87 arithmetic differs from its own SSE build in the last bits, and so
+  from this. Quads are not accepted (triangulate first: the reference splits a quad along its shorter
+  uv diagonal and averages the two halves' frames back into the quad's corners).
 """
 from __future__ import annotations
 
@@ -105,13 +110,14 @@ def mikktspace(positions, normals, uvs, faces) -> np.ndarray:
     # Weld the V vertices once (one index is trivially one welded vertex), then map to corners. A
     # vertex holding a NaN welds with nothing, not even another corner using the same index.
     vertex_id, n_ids, vertex_nan = _weld_rows(np.concatenate([p32, n32, uv32], axis=1))
-    corner_id = vertex_id[faces].ravel()
-    nan_corner = vertex_nan[faces].ravel()
-    if nan_corner.any():
+    faces_t = np.ascontiguousarray(faces.T)  # (corner, face)
+    corner_id = vertex_id[faces_t]
+    if vertex_nan.any():
+        nan_corner = vertex_nan[faces_t]
         corner_id[nan_corner] = n_ids + np.arange(int(nan_corner.sum()))
         n_ids += int(nan_corner.sum())
     return _mikktspace(np.ascontiguousarray(p32.T), np.ascontiguousarray(n32.T), np.ascontiguousarray(uv32.T),
-                       np.ascontiguousarray(faces.T), corner_id.reshape(-1, 3).T.copy(), n_ids)
+                       faces_t, corner_id, n_ids)
 
 
 def mikktspace_corners(corner_positions, corner_normals, corner_uvs) -> np.ndarray:

@@ -792,3 +792,23 @@ def test_unpackable_edge_keys_fall_back_to_lexsort():
                       np.ascontiguousarray(cuv.reshape(-1, 2).T.astype(f32c)),
                       np.arange(3 * n_faces).reshape(n_faces, 3).T.copy(), ids.reshape(-1, 3).T.copy(), 2**26)
     np.testing.assert_array_equal(out, expected)
+
+
+def test_long_groups_and_small_blocks_give_the_same_answer(monkeypatch):
+    # A fan of 40 triangles around one vertex (a group longer than the 32 members summed step by step)
+    # and the block size of the kernels shrunk to a few triangles: both paths must match the reference.
+    import bakekit.tangents as tangents_module
+
+    n = 40
+    theta = 2 * np.pi * np.arange(n) / n
+    ring = np.stack([np.cos(theta), np.sin(theta), 0.1 * np.sin(3 * theta)], 1)
+    nxt = (np.arange(n) + 1) % n
+    cp = np.stack([np.zeros((n, 3)), ring, ring[nxt]], axis=1)
+    cuv = 0.5 + 0.4 * cp[..., :2]
+    cn = np.tile(unit(np.array([0.1, 0.2, 1.0])), (n, 3, 1))
+    assert_matches_reference(cp, cn, cuv)
+    messy = random_messy_mesh(np.random.default_rng(21))
+    expected = mikktspace_corners(*messy)
+    monkeypatch.setattr(tangents_module, "_CHUNK", 7)
+    np.testing.assert_array_equal(mikktspace_corners(*messy), expected)
+    assert_matches_reference(cp, cn, cuv)
