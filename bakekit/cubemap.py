@@ -921,14 +921,6 @@ def _clamp_half_warning(pixels: np.ndarray) -> bool:
     return bool(np.any(pixels > HALF_MAX))
 
 
-@dataclass
-class _Plan:
-    to: str
-    fmt: str
-    depth: str
-    compression: str | None
-
-
 def bake_cubemap(
     source: str | os.PathLike | None,
     output: str | os.PathLike,
@@ -959,7 +951,7 @@ def bake_cubemap(
     ``latlong`` the width, or ``(W, H)``; for ``sphere`` the side); default from the source. Returns a
     :class:`BakeSummary`; raises :class:`OptionError` for bad options before any work is done.
     """
-    from .io.images import read_image, resolve_output_format, write_image  # noqa: F401 - read_image for scenes
+    from .io.images import resolve_output_format, write_image
     from .io.paths import check_outputs
 
     summary = BakeSummary("cubemap")

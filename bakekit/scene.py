@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BakeError, InputError, MeshError
+from .errors import BakeError, InputError
 
 STATEMENTS = ("background", "light", "mesh")
 
@@ -422,4 +422,4 @@ def benchmark_scene(triangles: int = 100_000) -> Scene:
 
 
 __all__ = ["Scene", "SceneError", "SceneMesh", "benchmark_scene", "capture_faces", "load_scene", "parse_scene",
-           "shade_rays", "MeshError"]
+           "shade_rays"]
