@@ -160,6 +160,14 @@ def test_vertex_colours_and_textures(tmp_path):
     # +Z face: column s grows with +x (Table 8.19: sc = +rx)
     assert face[8, 4, 0] == pytest.approx(1.0) and face[8, 11, 1] == pytest.approx(1.0)
     assert face[8, 4, 1] == 0 and face[8, 11, 0] == 0
+    # v up: the texture's top rows (v near 1) sit on the quad's top (+y), which row 0 of +Z looks at
+    tex = np.zeros((8, 8, 3), np.float32)
+    tex[:4, :, 2] = 1.0  # top half of the file: blue
+    tex[4:, :, 0] = 1.0  # bottom half: red
+    write_image(tmp_path / "tex2.exr", tex, depth="float")
+    s = sc.load_scene(_write(tmp_path, "mesh quad.ply texture=tex2.exr\n"))
+    face = sc.capture_faces(s, (0, 0, 0), 16)[4]
+    assert face[4, 8, 2] == pytest.approx(1.0) and face[11, 8, 0] == pytest.approx(1.0)
 
 
 def test_samples_antialias_an_edge(tmp_path, sphere_ply):
