@@ -183,35 +183,46 @@ class _EmbreePackets:
     def run(self, origins, directions, dists, output=1) -> dict:
         n = len(origins)
         packets = max(1, -(-n // 16))
-        lanes = packets * 16
+        full = n // 16
         raw = np.empty(packets * self.STRIDE * 16 + 16, dtype=np.float32)
         offset = (-raw.ctypes.data % 64) // 4
         buf = raw[offset: offset + packets * self.STRIDE * 16].reshape(packets, self.STRIDE, 16)
         ibuf = buf.view(np.uint32)
 
-        def lanes_of(values, fill):
-            out = np.full((lanes,) + values.shape[1:], fill, dtype=np.float32)
-            out[:n] = values
-            return out.reshape(packets, 16, *values.shape[1:])
+        def put(first: int, values: np.ndarray, fill: float) -> None:
+            """Write ``values (n, k)`` into lanes of fields first..first+k (SoA), padding the last packet."""
+            values = values.reshape(n, -1)
+            k = values.shape[1]
+            target = buf[:, first:first + k, :]
+            if full:
+                target[:full] = values[: full * 16].reshape(full, 16, k).transpose(0, 2, 1)
+            if full < packets:
+                tail = np.full((16, k), fill, dtype=np.float32)
+                tail[: n - full * 16] = values[full * 16:]
+                target[full] = tail.T
 
-        buf[:, 0:3] = lanes_of(origins, 0.0).transpose(0, 2, 1)
+        put(0, origins, 0.0)
         buf[:, 3] = 0.0  # tnear
-        buf[:, 4:7] = lanes_of(directions, 1.0).transpose(0, 2, 1)
+        put(4, directions, 1.0)
         buf[:, 7] = 0.0  # time
-        buf[:, 8] = lanes_of(dists, -1.0)  # tfar; padding lanes have tfar < tnear: inactive
+        put(8, dists, -1.0)  # tfar; padding lanes have tfar < tnear: inactive
         ibuf[:, 9] = 0xFFFFFFFF  # mask
         ibuf[:, 10:12] = 0  # id, flags
         ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
-        fn, valid, scene = self.lib.rtcIntersect16, self._valid, self.handle
-        base, step = buf.ctypes.data, self.STRIDE * 16 * 4
         import ctypes
 
-        valid_ptr = ctypes.addressof(valid)
+        fn, scene = self.lib.rtcIntersect16, self.handle
+        base, step = buf.ctypes.data, self.STRIDE * 16 * 4
+        valid_ptr = ctypes.addressof(self._valid)
         for i in range(packets):
             fn(valid_ptr, scene, base + i * step, None)
-        flat = buf.transpose(0, 2, 1).reshape(lanes, self.STRIDE)[:n]
-        return {"primID": flat[:, 17].view(np.int32).copy(), "u": flat[:, 15].copy(), "v": flat[:, 16].copy(),
-                "tfar": flat[:, 8].copy(), "Ng": np.ascontiguousarray(flat[:, 12:15])}
+
+        def get(field: int) -> np.ndarray:
+            return buf[:, field, :].reshape(-1)[:n]
+
+        ng = buf[:, 12:15, :].transpose(0, 2, 1).reshape(-1, 3)[:n]
+        return {"primID": ibuf[:, 17, :].reshape(-1)[:n].view(np.int32), "u": get(15), "v": get(16),
+                "tfar": get(8), "Ng": ng}
 
 
 class HighScene:
@@ -336,6 +347,29 @@ def decode_tangent_space(x: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndar
     from .encode import normalise_vectors
 
     return normalise_vectors(x[:, 0:1] * t + x[:, 1:2] * b + x[:, 2:3] * n)
+
+
+def encode_tangent_space_per_pixel(n_obj: np.ndarray, t: np.ndarray, n: np.ndarray, w: np.ndarray,
+                                   tolerance: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`encode_tangent_space` for the per-pixel bitangent ``B = w cross(N, T)``, in closed form.
+
+    With ``D = |T|^2 |N|^2 - (T.N)^2 = |N x T|^2 >= 0`` the inverse of ``[T, w N x T, N]`` applied to n is
+    ``((n.T)|N|^2 - (n.N)(T.N), n.(N x T) / w, (n.N)|T|^2 - (n.T)(T.N)) / D``; D > 0 only scales, so x is that
+    vector normalised. Degenerate (flat) where ``D <= tolerance |T|^2 |N|^2`` or w = 0.
+    """
+    nt_, nn_ = _dot(n_obj, t), _dot(n_obj, n)
+    tt, nn, tn = _dot(t, t), _dot(n, n), _dot(t, n)
+    d = tt * nn - tn * tn
+    degenerate = ~(d > tolerance * tt * nn) | ~(np.abs(w) > 0)
+    x = np.empty_like(n_obj)
+    x[:, 0] = nt_ * nn - nn_ * tn
+    x[:, 1] = _dot(n_obj, _cross(n, t)) / np.where(degenerate, 1.0, w)
+    x[:, 2] = nn_ * tt - nt_ * tn
+    length = np.sqrt(_dot(x, x))
+    degenerate |= ~(length > 0) | ~np.isfinite(length)
+    x /= np.where(degenerate, 1.0, length)[:, None]
+    x[degenerate] = (0.0, 0.0, 1.0)
+    return x, degenerate
 
 
 def encode_tangent_space(n_obj: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray,
@@ -538,11 +572,10 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
     degenerate = 0
     if layout.space == "tangent":
         t = attr[:, sl_t]
-        if sl_bv is None:
-            b = attr[:, sl_w, None] * _cross(n_low, t)  # per pixel: B = w cross(N, T), unnormalised
+        if sl_bv is None:  # per pixel: B = w cross(N, T) from the unnormalised interpolations
+            value, degen = encode_tangent_space_per_pixel(n_obj, t, n_low, attr[:, sl_w])
         else:
-            b = attr[:, sl_bv]
-        value, degen = encode_tangent_space(n_obj, t, b, n_low)
+            value, degen = encode_tangent_space(n_obj, t, attr[:, sl_bv], n_low)
         value[~hit] = (0.0, 0.0, 1.0)  # a miss: flat
         degenerate = int(np.count_nonzero(degen & hit))
     else:
@@ -570,19 +603,24 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
             "extrapolated_samples": int(np.count_nonzero(~r.inside))}
 
 
-def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int) -> np.ndarray:
-    """Edge padding: extend covered texels outward by ``padding`` texels, renormalise; the rest (0, 0, 1).
+def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int, inplace: bool = False) -> np.ndarray:
+    """Edge padding: extend covered texels outward by ``padding`` texels and renormalise them.
 
-    ``normals (H, W, 3) float32``, ``coverage (H, W)``; returns a new ``(H, W, 3) float32`` array.
+    ``normals (H, W, 3) float32`` unit where ``coverage (H, W) > 0``; texels neither covered nor reached
+    by the padding become (0, 0, 1). Returns a ``(H, W, 3) float32`` array (``normals`` itself if ``inplace``).
     """
+    out = normals if inplace else normals.copy()
     filled = coverage > 0
+    out[~filled] = (0.0, 0.0, 1.0)
     if padding > 0:
-        out, filled = dilate(normals, filled, padding)
-    else:
-        out = normals.copy()
-    length = np.linalg.norm(out, axis=2, keepdims=True)
-    ok = filled[:, :, None] & (length > 1e-12)
-    return np.where(ok, out / np.where(ok, length, 1.0), np.array([0.0, 0.0, 1.0], dtype=np.float32)).astype(np.float32)
+        out, grown = dilate(out, filled, padding, inplace=True)
+        new = grown & ~filled
+        v = out[new]
+        length = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+        ok = length > 1e-12
+        out[new] = np.where(ok, v / np.where(ok, length, 1.0), np.array([0.0, 0.0, 1.0], dtype=np.float32))
+        out[~grown] = (0.0, 0.0, 1.0)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -715,7 +753,7 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
                               space=space, bitangent=bitangent, backfaces=backfaces,
                               corner_tangents=corner_tangents, threads=threads, progress=progress)
     with summary.timer("pad"):
-        padded = pad_normals(result.normals, result.coverage, padding)
+        padded = pad_normals(result.normals, result.coverage, padding, inplace=True)
     stats = result.stats
     if space == "tangent":
         from .conventions import apply_y_convention

@@ -228,45 +228,50 @@ def rasterise(uvs: np.ndarray, faces: np.ndarray, width: int, height: int, sampl
     return r.band(row0, row1) if row1 > row0 else _empty(r, row0, row1)
 
 
-def dilate(values: np.ndarray, filled: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,
+           inplace: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Extend the filled texels of ``values (H, W, C)`` outward by ``iterations`` texels (edge padding).
 
     Each pass gives every empty texel with a filled 8-neighbour the mean of its filled neighbours; the
     passes are synchronous, so an island grows by one texel per pass in every direction and where two
     islands meet the texel between them averages both. Only the moving front is touched (sparse work,
-    proportional to the islands' perimeters). Returns ``(values, filled)``, new arrays.
-    Vectors are averaged, not renormalised: callers renormalise.
+    proportional to the islands' perimeters); neighbours never wrap across the image's edges. Returns
+    ``(values, filled)``: new arrays, or ``values`` itself when ``inplace``. Vectors are averaged, not
+    renormalised: callers renormalise.
     """
     h, w = filled.shape
     c = values.shape[2]
-    # a one-texel border that is never filled keeps neighbour offsets from wrapping around rows
-    pad_filled = np.zeros((h + 2, w + 2), dtype=bool)
-    pad_filled[1:-1, 1:-1] = filled
-    blocked = np.ones((h + 2, w + 2), dtype=bool)
-    blocked[1:-1, 1:-1] = False
-    pad_values = np.zeros((h + 2, w + 2, c), dtype=values.dtype)
-    pad_values[1:-1, 1:-1] = values
-    flat_filled = pad_filled.reshape(-1)
-    flat_blocked = blocked.reshape(-1)
-    flat_values = pad_values.reshape(-1, c)
-    stride = w + 2
-    neighbours = np.array([-stride - 1, -stride, -stride + 1, -1, 1, stride - 1, stride, stride + 1])
-
+    out = values if inplace else values.copy()
+    grown = filled.copy()
+    flat_values = out.reshape(-1, c)
+    flat_filled = grown.reshape(-1)
+    dr = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
+    dc = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
     # the first front: empty texels next to filled ones
-    near = np.zeros_like(pad_filled)
-    near[1:-1, 1:-1] = (pad_filled[:-2, :-2] | pad_filled[:-2, 1:-1] | pad_filled[:-2, 2:] | pad_filled[1:-1, :-2]
-                        | pad_filled[1:-1, 2:] | pad_filled[2:, :-2] | pad_filled[2:, 1:-1] | pad_filled[2:, 2:])
-    front = np.flatnonzero(near.reshape(-1) & ~flat_filled & ~flat_blocked)
+    near = np.zeros_like(grown)
+    near[1:] |= grown[:-1]
+    near[:-1] |= grown[1:]
+    near[:, 1:] |= grown[:, :-1]
+    near[:, :-1] |= grown[:, 1:]
+    near[1:, 1:] |= grown[:-1, :-1]
+    near[1:, :-1] |= grown[:-1, 1:]
+    near[:-1, 1:] |= grown[1:, :-1]
+    near[:-1, :-1] |= grown[1:, 1:]
+    front = np.flatnonzero(near & ~grown)
     for _ in range(int(iterations)):
         if len(front) == 0:
             break
-        idx = front[:, None] + neighbours[None, :]  # (K, 8)
-        weight = flat_filled[idx].astype(values.dtype)
+        r = front // w
+        col = front % w
+        nr = r[:, None] + dr[None, :]
+        nc = col[:, None] + dc[None, :]
+        inside = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
+        idx = np.where(inside, nr * w + nc, 0)  # (K, 8); outside neighbours masked below
+        weight = (flat_filled[idx] & inside).astype(values.dtype)
         total = np.einsum("kn,knc->kc", weight, flat_values[idx])
         count = weight.sum(axis=1, keepdims=True)
         flat_values[front] = total / np.maximum(count, 1)
         flat_filled[front] = True
-        candidates = idx.reshape(-1)
-        candidates = candidates[~flat_filled[candidates] & ~flat_blocked[candidates]]
-        front = np.unique(candidates)
-    return pad_values[1:-1, 1:-1].copy(), pad_filled[1:-1, 1:-1].copy()
+        candidates = idx[inside]
+        front = np.unique(candidates[~flat_filled[candidates]])
+    return out, grown

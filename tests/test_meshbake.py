@@ -11,7 +11,7 @@ from bakekit.errors import MeshError, OptionError
 from bakekit.io.images import read_image
 from bakekit.io.meshes import MeshData, read_mesh, write_mesh
 from bakekit.meshbake import (HighScene, bake_normals, decode_tangent_space, encode_tangent_space,
-                              interpolated_frame, prepare_low)
+                              encode_tangent_space_per_pixel, interpolated_frame, prepare_low)
 from bakekit.raster import rasterise
 from bakekit.tangents import mikktspace
 
@@ -131,6 +131,14 @@ def test_encode_inverts_the_consumer_decode(rng):
     np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1.0)
     assert angular_error_deg(decode_tangent_space(x, t, b, n), n_obj).max() < 1e-6
     x, degenerate = encode_tangent_space(n_obj[:2], np.zeros((2, 3)), b[:2], n[:2])
+    assert degenerate.all() and np.array_equal(x, [[0, 0, 1], [0, 0, 1]])
+    # the closed form for the per-pixel bitangent agrees with the general inverse
+    w = np.where(rng.random(500) < 0.5, -1.0, 1.0)
+    x_pp, degenerate = encode_tangent_space_per_pixel(n_obj, t, n, w)
+    x_general, _ = encode_tangent_space(n_obj, t, w[:, None] * np.cross(n, t), n)
+    assert not degenerate.any()
+    np.testing.assert_allclose(x_pp, x_general, atol=1e-9)
+    x, degenerate = encode_tangent_space_per_pixel(n_obj[:2], n[:2], n[:2], w[:2])  # T parallel to N
     assert degenerate.all() and np.array_equal(x, [[0, 0, 1], [0, 0, 1]])
 
 
