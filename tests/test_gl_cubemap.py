@@ -207,3 +207,36 @@ def test_reflective_torus_renders_the_cube(gl_context, baked):
     img = consumer.render_reflective_torus(gl_context, tex, 96)
     tex.release()
     assert np.ptp(img[img.sum(-1) > 0], axis=0).min() > 0.3
+
+
+def test_srgb_png_faces_decode_in_gl(gl_context, tmp_path, directions):
+    """8-bit PNG faces are sRGB-encoded colours: uploaded as GL_SRGB8, GL's lookups return the linear
+    environment within one 8-bit step (sRGB's steepest step, 1/255 / 12.92 near 0, is smaller in linear)."""
+    from click.testing import CliRunner
+
+    from bakekit_cli.main import cli
+
+    src = tmp_path / "p.exr"
+    write_image(src, pano_of("openexr"), depth="float")
+    folder = tmp_path / "png"
+    r = CliRunner().invoke(cli, ["cubemap", str(src), "-o", str(folder), "--format", "png", "--size", str(N)])
+    assert r.exit_code == 0, r.stderr
+    import OpenImageIO as oiio
+
+    assert oiio.ImageInput.open(str(folder / "posx.png")).spec().format == oiio.TypeDesc("uint8")
+    faces = consumer.load_faces(str(folder))  # stored values in [0, 1]
+    data = np.clip(np.round(faces * 255), 0, 255).astype(np.uint8)
+    GL_SRGB8 = 0x8C41
+    tex = gl_context.texture_cube((N, N), 3, data.tobytes(), internal_format=GL_SRGB8)
+    tex.filter = (0x2601, 0x2601)  # LINEAR
+    try:
+        got = consumer.sample_directions(gl_context, tex, directions)[:, :3]
+    finally:
+        tex.release()
+    # the largest linear step between 8-bit sRGB codes up to the environment's largest value (0.95 = code 249):
+    # rounding errs by half a step, GL's 8-bit sRGB decode and filter weights by less than the other half
+    step = float(np.max(np.diff(cm.srgb_to_linear(np.arange(256, dtype=np.float32) / 255)[:251])))
+    err = np.abs(got - env_fn(directions))
+    assert (err <= linear_tolerance(directions) + step).all(), err.max()
+    # and the same files read with --linear-style raw values are visibly wrong (the transfer matters)
+    assert np.abs(faces - np.stack([env_fn(cv.face_directions(k, N)) for k in range(6)])).max() > 0.1
