@@ -211,7 +211,7 @@ def test_reflective_torus_renders_the_cube(gl_context, baked):
 
 def test_srgb_png_faces_decode_in_gl(gl_context, tmp_path, directions):
     """8-bit PNG faces are sRGB-encoded colours: uploaded as GL_SRGB8, GL's lookups return the linear
-    environment within one 8-bit step (sRGB's steepest step, 1/255 / 12.92 near 0, is smaller in linear)."""
+    environment within one 8-bit sRGB step, measured in linear light, plus the resampling error."""
     from click.testing import CliRunner
 
     from bakekit_cli.main import cli
