@@ -233,29 +233,39 @@ def _weld_rows(keys32: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
 
 
 def _ids_of_equal_words(words: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, int]:
-    """Ids of equal rows of ``words (N, W) uint64`` given a hash ``h (N,) uint64`` of each row: sort by
-    hash, split where the row changes; if two different rows share a hash, sort the full rows instead."""
+    """Ids of equal rows of ``words (N, W) uint64`` given a hash ``h (N,) uint64`` of each row.
+
+    Rows are sorted by the hash's high bits (packed with the row index, for one plain sort) and split
+    where the row changes. A run of equal hash bits holding different rows (a collision) is resolved by
+    sorting those rows in full. Returns ``(ids (N,) int64, bound)``: ids are below ``bound`` but not
+    necessarily all used.
+    """
     n = len(words)
-    order = np.argsort(h)
+    index_bits = max(int(n - 1).bit_length(), 1)
+    packed = (h >> np.uint64(index_bits)) << np.uint64(index_bits)
+    packed |= np.arange(n, dtype=np.uint64)
+    packed.sort()
+    order = (packed & np.uint64((1 << index_bits) - 1)).astype(np.int64)
+    hash_changes = (packed[1:] >> np.uint64(index_bits)) != (packed[:-1] >> np.uint64(index_bits))
+    del packed
     ws = words[order]
-    key_changes = (ws[1:] != ws[:-1]).any(axis=1)
-    hs = h[order]
-    if np.any(key_changes & (hs[1:] == hs[:-1])):  # a 64-bit hash collision: sort the full keys
-        _, inverse = np.unique(words.view(np.dtype((np.void, words.shape[1] * 8))).ravel(),
-                               return_inverse=True)
-        inverse = inverse.ravel().astype(np.int64)
-        return inverse, int(inverse.max()) + 1
+    row_changes = (ws[1:] != ws[:-1]).any(axis=1)
     run = np.empty(n, dtype=np.int64)
     run[0] = 0
-    np.cumsum(key_changes, out=run[1:])
+    np.cumsum(row_changes | hash_changes, out=run[1:])
+    bound = int(run[-1]) + 1
+    collided = row_changes & ~hash_changes  # a different row inside one hash run
+    if collided.any():
+        hash_run = np.concatenate([[0], np.cumsum(hash_changes)])
+        bad = np.zeros(int(hash_run[-1]) + 1, dtype=bool)
+        bad[hash_run[1:][collided]] = True
+        rows = np.flatnonzero(bad[hash_run])
+        _, inverse = np.unique(ws[rows], axis=0, return_inverse=True)
+        run[rows] = bound + inverse.ravel()
+        bound += int(inverse.max()) + 1
     ids = np.empty(n, dtype=np.int64)
     ids[order] = run
-    return ids, int(run[-1]) + 1
-
-
-# ---------------------------------------------------------------------------------------------------
-# Steps 2-6
-# ---------------------------------------------------------------------------------------------------
+    return ids, bound
 
 
 # ---------------------------------------------------------------------------------------------------

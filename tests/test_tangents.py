@@ -767,9 +767,15 @@ def test_weld_survives_hash_collisions():
 
     rng = np.random.default_rng(5)
     rows = rng.integers(0, 4, size=(300, 4)).astype(np.uint64)
-    ids, n_ids = _ids_of_equal_words(rows, np.zeros(len(rows), dtype=np.uint64))
     _, expected = np.unique(rows, axis=0, return_inverse=True)
-    assert n_ids == len(np.unique(expected))
+    # Some rows in runs of their own hash, the others all sharing one: both paths at once.
+    code = ((rows[:, 0] * 4 + rows[:, 1]) * 4 + rows[:, 2]) * 4 + rows[:, 3]  # a function of the row
+    h = np.where(rows[:, 0] < 2, np.uint64(0), code << np.uint64(40))
+    ids, n_ids = _ids_of_equal_words(rows, h)
+    assert ids.min() >= 0 and ids.max() < n_ids
+    np.testing.assert_array_equal(ids[:, None] == ids[None, :], expected.ravel()[:, None] == expected.ravel()[None, :])
+    ids, n_ids = _ids_of_equal_words(rows, np.zeros(len(rows), dtype=np.uint64))
+    assert ids.min() >= 0 and ids.max() < n_ids
     # same partition: equal rows <=> equal ids
     np.testing.assert_array_equal(ids[:, None] == ids[None, :], expected.ravel()[:, None] == expected.ravel()[None, :])
 
