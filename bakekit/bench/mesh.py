@@ -12,7 +12,8 @@ the analytic hit is ``r(theta, phi) p / |p|`` with theta, phi those of p. Errors
 float bake, before quantisation (8-bit storage alone adds about 0.17 deg, CONVENTIONS.md §2).
 
 Speed: ``bakekit mesh`` runs in a subprocess, whole process (interpreter start to exit), and its peak
-resident memory is read from ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss``. Rows follow the
+resident memory is the child's own VmHWM at exit (the harness's recipe; ``ru_maxrss`` would carry the
+parent's high-water mark into the child). Rows follow the
 harness's schema (``suite``, ``method``, ``size``, ``compute_s``, ``encode_s``, ``mpix``, ``error``,
 ``error_unit``) plus ``whole_process_s``, ``peak_mb``, ``rays_per_s``, ``p99_deg``, ``max_deg``.
 """
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -186,60 +186,81 @@ def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) ->
 
 
 def _cli_run(args: list[str]) -> tuple[float, float, dict]:
-    """Run ``bakekit mesh`` in a fresh interpreter; (whole-process seconds, peak MB, JSON summary)."""
-    code = "import sys; from bakekit_cli.main import main; sys.argv = ['bakekit'] + sys.argv[1:]; main()"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", code, "mesh", *args, "--json"], capture_output=True, text=True)
-    elapsed = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if proc.returncode != 0:
-        raise RuntimeError(f"bakekit mesh failed: {proc.stderr.strip()}")
-    # ru_maxrss of children is the maximum over all children so far: run the largest case last, or read
-    # the per-run figure only when it grew (reported as the running maximum otherwise)
-    return elapsed, max(peak, before) / 1024.0, json.loads(proc.stdout)
+    """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary).
+
+    Peak memory is the child's own VmHWM at exit (the harness's recipe, :data:`bakekit.bench._CHILD`):
+    ``ru_maxrss`` would carry this parent's high-water mark into the child.
+    """
+    from . import _CHILD
+
+    with tempfile.TemporaryDirectory() as tmp:
+        peak_file = os.path.join(tmp, "peak")
+        env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
+        start = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", _CHILD, "mesh", *args, "--json"], env=env,
+                              capture_output=True, text=True)
+        elapsed = time.perf_counter() - start
+        if proc.returncode != 0:
+            raise RuntimeError(f"bakekit mesh failed: {proc.stderr.strip()}")
+        with open(peak_file) as fh:
+            peak_mb = int(fh.read()) / 1024.0
+    return elapsed, peak_mb, json.loads(proc.stdout)
 
 
 def run(quick: bool = False) -> list[dict]:
-    """Rows for the lead's harness: error against samples (in process) and whole-process speed (CLI)."""
+    """Rows for the harness: error against samples (in process) and whole-process speed and memory (CLI).
+
+    Error rows (``method`` "raycast N spp"): ``error`` is the mean angular error against the analytic
+    normal at the texel centre (the issue's measure); ``box_*`` keys compare with the texel's
+    box-filtered analytic normal (what supersampling estimates). Speed rows ("bakekit mesh, whole
+    process"): the CLI on the binary PLY case, 1 sample, PNG 8-bit output, wall time from start to exit.
+    """
     from ..meshbake import HighScene, bake_normals
     from ..tangents import mikktspace
 
     rows = []
     high_segments = (180, 90) if quick else (720, 360)
-    sizes = (128,) if quick else (1024, 2048)
+    error_sizes = (128,) if quick else (1024,)
     sample_counts = (1, 4) if quick else (1, 4, 16)
     low = uv_sphere(32, 16)
     high = displaced_sphere(*high_segments)
     tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    start = time.perf_counter()
     scene = HighScene(high)
-    for size in sizes if quick else (1024,):
+    build = time.perf_counter() - start
+    for size in error_sizes:
         for samples in sample_counts:
             start = time.perf_counter()
             result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1,
                                   corner_tangents=tangents)
             compute = time.perf_counter() - start
-            err = error_summary(sphere_errors(low, result.normals, tangents))
+            point = error_summary(sphere_errors(low, result.normals, tangents))
+            box = error_summary(sphere_errors(low, result.normals, tangents, reference="box",
+                                              box_samples=16 if quick else 64))
             rows.append({"suite": "mesh", "method": f"raycast {samples} spp", "size": size, "compute_s": compute,
-                         "encode_s": None, "mpix": size * size / 1e6, "error": err["mean_deg"],
-                         "error_unit": "mean angular error, deg", "p99_deg": err["p99_deg"], "max_deg": err["max_deg"],
-                         "samples": samples, "rays_per_s": result.stats["rays"] / compute,
-                         "high_faces": high.n_faces})
+                         "encode_s": None, "mpix": size * size / 1e6, "error": point["mean_deg"],
+                         "error_unit": "mean angular error, deg", "p99_deg": point["p99_deg"],
+                         "max_deg": point["max_deg"], "box_mean_deg": box["mean_deg"], "box_p99_deg": box["p99_deg"],
+                         "box_max_deg": box["max_deg"], "samples": samples, "rays": result.stats["rays"],
+                         "rays_per_s": result.stats["rays"] / compute, "misses": result.stats["misses"],
+                         "high_faces": high.n_faces, "build_s": build})
     if quick:
         return rows
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         high_path, low_path = write_case(folder, high_segments)
-        for size in sizes:
+        for size, samples in ((1024, 1), (2048, 1), (1024, 4)):
             out = folder / f"n{size}.png"
             elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_path), "-o", str(out), "--size", str(size),
-                                                  "--front", "0.1", "--rear", "0.1"])
+                                                  "--samples", str(samples), "--front", "0.1", "--rear", "0.1"])
             stats, timings = summary["stats"], summary["timings"]
-            rows.append({"suite": "mesh", "method": "bakekit mesh (whole process)", "size": size,
+            rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, {samples} spp", "size": size,
                          "compute_s": timings.get("compute"), "encode_s": timings.get("write"),
                          "mpix": size * size / 1e6, "error": None, "error_unit": "mean angular error, deg",
                          "whole_process_s": elapsed, "peak_mb": peak_mb, "rays_per_s": stats.get("rays_per_s"),
-                         "timings": timings, "samples": 1, "high_faces": stats.get("high_faces")})
+                         "rays": stats.get("rays"), "misses": stats.get("misses"), "timings": timings,
+                         "samples": samples, "high_faces": stats.get("high_faces"),
+                         "target": {1024: "<= 1.5 s", 2048: "<= 4 s, <= 800 MB"}.get(size) if samples == 1 else None})
     return rows
 
 
