@@ -740,12 +740,12 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         cage = None
         if cage_file is not None:
             cage = cage_file.positions if vmapping is None else cage_file.positions[vmapping]
-        corner_tangents = None
-        if space == "tangent" or low_out is not None:
-            from .tangents import mikktspace
+    corner_tangents = None
+    if space == "tangent" or low_out is not None:
+        from .tangents import mikktspace
 
-            with summary.timer("tangents"):
-                corner_tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+        with summary.timer("tangents"):
+            corner_tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
     with summary.timer("build"):
         scene = HighScene(high, high_normals)
     with summary.timer("compute"):

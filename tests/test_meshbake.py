@@ -330,3 +330,79 @@ def test_bench_quick_rows():
             assert key in row
         assert row["suite"] == "mesh" and row["misses"] == 0 and np.isfinite(row["error"])
     assert rows[1]["box_mean_deg"] < rows[0]["box_mean_deg"]  # 4 spp beat 1 against the box-filtered truth
+
+
+def cube_low(half=0.6) -> MeshData:
+    """A cube with hard edges (one normal per face, 24 vertices) and each face its own uv cell (3 x 2)."""
+    positions, normals, uvs, faces = [], [], [], []
+    axes = [(0, 1, 2, 1), (0, 1, 2, -1), (1, 2, 0, 1), (1, 2, 0, -1), (2, 0, 1, 1), (2, 0, 1, -1)]
+    for f, (a, b, c, sign) in enumerate(axes):
+        cell = np.array([f % 3, f // 3]) * [1 / 3, 1 / 2]
+        for k, (s, t) in enumerate([(-1, -1), (1, -1), (1, 1), (-1, 1)]):
+            p = np.zeros(3)
+            p[c], p[a], p[b] = sign * half, s * half * sign, t * half
+            positions.append(p)
+            n = np.zeros(3)
+            n[c] = sign
+            normals.append(n)
+            uvs.append(cell + (np.array([s, t]) * 0.45 + 0.5) * [1 / 3, 1 / 2])
+        o = 4 * f
+        faces += [[o, o + 1, o + 2], [o, o + 2, o + 3]]
+    return MeshData(np.array(positions), np.array(faces), normals=np.array(normals), uvs=np.array(uvs))
+
+
+def test_hard_edged_cube_with_uv_seams_bakes_a_sphere():
+    """LOW a cube (hard edges, six uv islands), HIGH the unit sphere: every ray runs along a face normal
+    from outside, and the analytic answer is the sphere's normal where that ray meets it."""
+    low = cube_low()
+    assert (np.einsum("ij,ij->i", np.cross(*(low.positions[low.faces][:, 1:] - low.positions[low.faces][:, :1])
+                                               .transpose(1, 0, 2)), low.normals[low.faces[:, 0]]) > 0).all()
+    high = displaced_sphere(96, 48, a=0.0)
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    result = bake_normals(low, high, 96, 64, front=0.8, rear=0.8, corner_tangents=tangents)
+    assert result.stats["misses"] == 0
+    r, decoded = decode_map(low, result.normals, tangents)
+    p = np.einsum("nk,nkc->nc", r.bary, low.positions[low.faces][r.triangle])
+    n = low.normals[low.faces][r.triangle][:, 0]
+    # the ray p + s n meets |x| = 1 where s = -p.n + sqrt((p.n)^2 - |p|^2 + 1)
+    pn = np.einsum("ij,ij->i", p, n)
+    s = -pn + np.sqrt(pn ** 2 - np.einsum("ij,ij->i", p, p) + 1.0)
+    truth = p + s[:, None] * n
+    err = angular_error_deg(decoded, truth)
+    assert err.mean() < 0.05 and err.max() < 0.5, (err.mean(), err.max())
+
+
+def test_high_without_normals_and_face_normals():
+    low = grid_plane(2)
+    tilted = grid_plane(3, z=0.1, tilt=(0.2, 0.1))
+    bare = MeshData(tilted.positions, tilted.faces)
+    expected = np.array([-0.2, -0.1, 1.0]) / np.linalg.norm([-0.2, -0.1, 1.0])
+    for high, mode in ((bare, "smooth"), (tilted, "face")):
+        result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5, high_normals=mode)
+        np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile(expected, (256, 1)), atol=1e-6)
+
+
+def test_non_manifold_and_disconnected_high():
+    low = grid_plane(2)
+    plane = grid_plane(2, z=0.1)
+    fin_p = np.array([[0.0, 0.5, 0.1], [1.0, 0.5, 0.1], [0.5, 0.5, 0.3], [3, 3, 3], [4, 3, 3], [3, 4, 3]])
+    high = MeshData(np.vstack([plane.positions, fin_p]), np.vstack([plane.faces, [[9, 10, 11], [12, 13, 14]]]))
+    result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5)
+    assert np.isfinite(result.normals).all() and result.stats["misses"] == 0
+
+
+def test_cli_y_down_and_two_channels(invoke, tmp_path):
+    write_mesh(tmp_path / "low.obj", grid_plane(2))
+    write_mesh(tmp_path / "high.glb", grid_plane(4, z=0.1, tilt=(0.0, 0.3)))  # n = (0, -0.3, 1) / |.|
+    ny = -0.3 / np.hypot(0.3, 1.0)
+    for flags, expected_g in (((), ny), (("--y-down",), -ny)):
+        result = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.obj", "-o", tmp_path / "n.exr", "--size", "8",
+                        "--front", "0.5", "--rear", "0.5", "--depth", "float", "--signed", *flags)
+        assert result.exit_code == 0, result.stderr
+        np.testing.assert_allclose(read_image(tmp_path / "n.exr").pixels[..., 1], expected_g, atol=1e-6)
+    result = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.obj", "-o", tmp_path / "rg.png", "--size", "8",
+                    "--front", "0.5", "--rear", "0.5", "--channels", "rg", "--depth", "16")
+    assert result.exit_code == 0, result.stderr
+    px = read_image(tmp_path / "rg.png").pixels
+    assert px.shape == (8, 8, 2)
+    np.testing.assert_allclose(decode_vectors(px)[..., 1], ny, atol=1e-4)
