@@ -818,3 +818,32 @@ def test_long_groups_and_small_blocks_give_the_same_answer(monkeypatch):
     monkeypatch.setattr(tangents_module, "_CHUNK", 7)
     np.testing.assert_array_equal(mikktspace_corners(*messy), expected)
     assert_matches_reference(cp, cn, cuv)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Property test: random tiny meshes full of coincidences, against the sequential reference
+# ---------------------------------------------------------------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_NORMALS = np.round(unit(np.array([[0, 0, 1], [0, 0.6, 0.8], [0.6, 0, 0.8], [0, 0, -1], [1, 1, 1.0]])) * 1024) / 1024
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(min_value=0, max_value=2**32 - 1))
+def test_random_tiny_meshes_match_the_sequential_reference(seed):
+    # Few vertices on a coarse grid, normals and uvs from small sets, random index triples: repeated
+    # indices (degenerate), equal positions with different attributes (hard edges, uv seams), zero and
+    # negative uv areas, edges shared by three or more faces in either direction, isolated faces.
+    rng = np.random.default_rng(seed)
+    n_vertices = int(rng.integers(4, 10))
+    positions = rng.integers(0, 3, size=(n_vertices, 3)).astype(float)
+    normals = _NORMALS[rng.integers(0, len(_NORMALS), n_vertices)]
+    uvs = rng.integers(0, 3, size=(n_vertices, 2)) / 2.0
+    faces = rng.integers(0, n_vertices, size=(int(rng.integers(1, 16)), 3))
+    ours = mikktspace(positions, normals, uvs, faces)
+    ref, has_frame = _reference(positions[faces], normals[faces], uvs[faces])
+    np.testing.assert_array_equal(ours[..., 3], ref[..., 3])
+    np.testing.assert_allclose(ours[has_frame][:, :3], ref[has_frame][:, :3], atol=5e-7)
+    np.testing.assert_allclose(ours[~has_frame][:, :3], fallback_tangents(normals[faces][~has_frame]), atol=1e-12)
+    assert np.isfinite(ours).all()
