@@ -479,6 +479,35 @@ class Environment:
             self._padded = pad_panorama(self.pixels, 2)
         return self._padded
 
+    def coarser(self) -> Environment | None:
+        """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
+        covers (a panorama's rows weighted by cos(latitude), a face's texels by their solid angle); None
+        when a side is odd or already 1. Made once; used by ``area`` when k would exceed 16."""
+        if getattr(self, "_coarser", None) is not None:
+            return self._coarser
+        px = self.pixels
+        if self.kind == "latlong":
+            h, w = px.shape[:2]
+            if h % 2 or w % 2 or h < 2 or w < 2:
+                return None
+            lat = np.pi * (0.5 - (np.arange(h) + 0.5) / h)
+            wr = np.cos(lat).astype(np.float32)[:, None, None]
+            pairs = (px * wr).reshape(h // 2, 2, w // 2, 2, -1).sum(axis=(1, 3))
+            norm = (wr[:, 0, 0].reshape(h // 2, 2).sum(axis=1) * 2)[:, None, None]
+            half = (pairs / norm).astype(np.float32)
+        else:
+            n = px.shape[1]
+            if n % 2 or n < 2:
+                return None
+            st = (np.arange(n) + 0.5) / n * 2 - 1
+            r2 = 1 + st[None, :] ** 2 + st[:, None] ** 2
+            wt = (1 / (r2 * np.sqrt(r2))).astype(np.float32)[None, :, :, None]
+            pairs = (px * wt).reshape(6, n // 2, 2, n // 2, 2, -1).sum(axis=(2, 4))
+            norm = wt[0, :, :, 0].reshape(n // 2, 2, n // 2, 2).sum(axis=(1, 3))[None, :, :, None]
+            half = (pairs / norm).astype(np.float32)
+        self._coarser = Environment(self.kind, np.ascontiguousarray(half), self.convention, self.yaw_deg)
+        return self._coarser
+
     def sample(self, directions: np.ndarray, filter: str) -> np.ndarray:
         """Radiance ``(..., C) float32`` along world ``directions`` ``(..., 3)``; ``area`` samples bilinearly
         (the caller supersamples)."""
@@ -578,12 +607,18 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
     ``area`` supersamples each output texel k x k times, k = ceil(output texel angle / source texel angle)
     (at most 16), weighting by solid angle; the other filters take one sample at the texel centre.
     """
+    k = 1
     if filter == "area":
+        # at most 16 x 16 samples per output texel. Where an output texel spans more than 32 source texels,
+        # first halve the source (a mip level, each texel the solid-angle mean of four) until it spans at
+        # most 32: the 16 samples then lie at most 2 source texels apart and their bilinear taps see every
+        # texel. (Halving sooner blurs across output texel edges; measured on a ripple: 32 is the better
+        # threshold, 0.002 against 0.017 for 16, and 0.12 without a mip.)
+        while math.ceil(out_angle / env.texel_angle - 1e-9) > 32 and env.coarser() is not None:
+            env = env.coarser()
         k = int(min(16, max(1, math.ceil(out_angle / env.texel_angle - 1e-9))))
-    else:
-        k = 1
     offsets = _subsample_offsets(k)
-    # rows per block: about 1M samples at a time
+    # rows per block: about _BLOCK samples at a time
     width_guess = max(1, height)
     block = max(1, int(_BLOCK // max(1, width_guess * k * k)))
     for start in range(0, height, block):

@@ -628,3 +628,38 @@ def test_wrap_continuity_across_the_seam(lat, eps, convention, filt):
     # a and b are at most 2 pi (2 eps) radians apart; the environment's slope is <= 1.3 per radian and an
     # interpolant's at most 1.25 times its data's (Catmull-Rom's overshoot; bilinear's is 1)
     assert np.abs(va - vb).max() <= 1.25 * 1.3 * 2 * math.pi * 2 * eps + 2e-6
+
+
+def test_area_downsampling_far_beyond_16_uses_a_solid_angle_mip():
+    # a ripple of 200 periods round the equator, 1024 texels wide, seen by 4x4 faces: k would be
+    # ceil((2/4) / (2 pi / 1024)) = 82; 16 x 16 samples of the full panorama alias (measured 0.12), the
+    # solid-angle mip keeps the samples seeing every texel
+    def ripple(d):
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        lon = np.arctan2(d[..., 0], d[..., 2])
+        return (1.0 + 0.5 * np.cos(200 * lon) * (1 - d[..., 1] ** 2) ** 8 + 0.3 * d[..., 1])[..., None]
+
+    env = cm.Environment("latlong", make_pano(ripple, 512, 1024))
+    n = 4
+    off = cm._subsample_offsets(64)
+    mean = []
+    for k in range(6):
+        d, wgt = cm._face_grid(k, n, slice(0, n), off)
+        mean.append((ripple(d)[..., 0] * wgt).sum(-1) / wgt.sum(-1))
+    mean = np.stack(mean)[..., None]
+    err = np.abs(cm.environment_to_faces(env, n, "area") - mean).max()
+    err_point = np.abs(cm.environment_to_faces(env, n, "bilinear") - mean).max()
+    assert err < 0.02 * err_point  # measured 0.0021 against 0.31
+    coarse = env.coarser()
+    assert coarse.pixels.shape == (256, 512, 1)
+    # the mip keeps the solid-angle mean of the whole sphere
+    lat = np.pi * (0.5 - (np.arange(512) + 0.5) / 512)
+    lat2 = np.pi * (0.5 - (np.arange(256) + 0.5) / 256)
+    m1 = (env.pixels[..., 0] * np.cos(lat)[:, None]).sum() / (np.cos(lat).sum() * 1024)
+    m2 = (coarse.pixels[..., 0] * np.cos(lat2)[:, None]).sum() / (np.cos(lat2).sum() * 512)
+    assert abs(m1 - m2) < 1e-3
+    # a cube mip too
+    faces = cm.environment_to_faces(env, 16, "area")
+    cube = cm.Environment("cube", faces)
+    assert cube.coarser().pixels.shape == (6, 8, 8, 1)
+    assert abs(cube.coarser().pixels.mean() - faces.mean()) < 0.01
