@@ -791,6 +791,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):
         summary.warn(f"{stats['backface_first_hits']} rays first hit the back of HIGH's faces: HIGH's faces may "
                      "point inwards (try --backfaces accept) or --front is too small")
+    if stats["overlapped_samples"]:
+        summary.warn(f"{stats['overlapped_samples']} samples lie in overlapping uv islands; each keeps the bake of "
+                     "its lowest-numbered triangle")
     if stats["degenerate_frames"]:
         summary.warn(f"{stats['degenerate_frames']} samples have a degenerate tangent frame and are flat")
     return summary

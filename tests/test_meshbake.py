@@ -406,3 +406,21 @@ def test_cli_y_down_and_two_channels(invoke, tmp_path):
     px = read_image(tmp_path / "rg.png").pixels
     assert px.shape == (8, 8, 2)
     np.testing.assert_allclose(decode_vectors(px)[..., 1], ny, atol=1e-4)
+
+
+def test_overlapping_uvs_keep_the_first_triangle_and_warn(invoke, tmp_path):
+    a = grid_plane(1)
+    b = grid_plane(1)
+    b.positions = b.positions + [2.0, 0, 0]  # a second piece sharing the same uv square
+    low = MeshData(np.vstack([a.positions, b.positions]), np.vstack([a.faces, b.faces + 4]),
+                   normals=np.vstack([a.normals, b.normals]), uvs=np.vstack([a.uvs, b.uvs]))
+    high = MeshData(np.vstack([grid_plane(1, z=0.1).positions, grid_plane(1, z=0.1, tilt=(0.5, 0)).positions + [2, 0, 0]]),
+                    np.vstack([a.faces, a.faces + 4]))
+    result = bake_normals(low, high, 16, 16, front=1.0, rear=1.0)
+    assert result.stats["overlapped_samples"] > 200
+    np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile([0, 0, 1], (256, 1)), atol=1e-6)  # piece a
+    write_mesh(tmp_path / "low.glb", low)
+    write_mesh(tmp_path / "high.glb", high)
+    res = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.glb", "-o", tmp_path / "n.png", "--size", "16",
+                 "--front", "1", "--rear", "1")
+    assert res.exit_code == 0 and "overlapping uv islands" in res.stderr
