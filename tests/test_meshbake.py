@@ -414,8 +414,8 @@ def test_overlapping_uvs_keep_the_first_triangle_and_warn(invoke, tmp_path):
     b.positions = b.positions + [2.0, 0, 0]  # a second piece sharing the same uv square
     low = MeshData(np.vstack([a.positions, b.positions]), np.vstack([a.faces, b.faces + 4]),
                    normals=np.vstack([a.normals, b.normals]), uvs=np.vstack([a.uvs, b.uvs]))
-    high = MeshData(np.vstack([grid_plane(1, z=0.1).positions, grid_plane(1, z=0.1, tilt=(0.5, 0)).positions + [2, 0, 0]]),
-                    np.vstack([a.faces, a.faces + 4]))
+    tilted = grid_plane(1, z=0.1, tilt=(0.5, 0)).positions + [2, 0, 0]
+    high = MeshData(np.vstack([grid_plane(1, z=0.1).positions, tilted]), np.vstack([a.faces, a.faces + 4]))
     result = bake_normals(low, high, 16, 16, front=1.0, rear=1.0)
     assert result.stats["overlapped_samples"] > 200
     np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile([0, 0, 1], (256, 1)), atol=1e-6)  # piece a
