@@ -483,25 +483,33 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
     return err, notes
 
 
-def percentile_linear(values: np.ndarray, q: float) -> float:
-    """The ``q``-th percentile of ``values`` (1-D), numpy's default linear interpolation, by partition."""
+def percentile_linear(values: np.ndarray, q: float, overwrite: bool = False) -> float:
+    """The ``q``-th percentile of ``values`` (1-D), numpy's default linear interpolation, by partition.
+
+    ``overwrite=True`` partitions ``values`` in place (no copy; its order is lost)."""
     n = values.size
     if n == 0:
         return 0.0
     h = (q / 100.0) * (n - 1)
     lo = int(math.floor(h))
     hi = min(lo + 1, n - 1)
-    part = np.partition(values, lo)
+    if overwrite:
+        values.partition(lo)
+        part = values
+    else:
+        part = np.partition(values, lo)
     v_lo = float(part[lo])
     v_hi = float(part[lo + 1:].min()) if hi != lo else v_lo
     return v_lo + (h - lo) * (v_hi - v_lo)
 
 
-def angle_stats(err: np.ndarray, keep: np.ndarray | None = None, sums: list | None = None) -> dict:
+def angle_stats(err: np.ndarray, keep: np.ndarray | None = None, sums: list | None = None,
+                overwrite: bool = False) -> dict:
     """``mean_deg``, ``p95_deg``, ``max_deg``, ``rms_deg`` and ``texels`` of an angle map over ``keep``.
 
     ``sums``: ``[sum, sum of squares, max, count >= 180]`` of the whole map, already known (used when
-    ``keep`` is None, so only the percentile needs another pass).
+    ``keep`` is None, so only the percentile needs another pass). ``overwrite``: ``err`` may be
+    reordered (when nothing needs the map afterwards).
     """
     values = err.reshape(-1) if keep is None else err[keep]
     n = int(values.size)
@@ -518,7 +526,7 @@ def angle_stats(err: np.ndarray, keep: np.ndarray | None = None, sums: list | No
     return {
         "texels": n,
         "mean_deg": round(total / n, 6),
-        "p95_deg": round(percentile_linear(values, 95.0), 6),
+        "p95_deg": round(percentile_linear(values, 95.0, overwrite=overwrite or keep is not None), 6),
         "max_deg": round(float(largest), 6),
         "rms_deg": round(math.sqrt(max(total_sq, 0.0) / n), 6),
         "degenerate_texels": int(degenerate),
@@ -873,7 +881,8 @@ def compare_paths(
         summary.add_input(p)
     kind = _resolve_kind(kind, a, b, signed_ab, thresholds, summary)
     with summary.timer("compute"):
-        values, stats = _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress)
+        values, stats = _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress,
+                                         keep_map=heatmap is not None)
     summary.stats.update(stats)
     _describe(summary, kind, a, b, signed_ab, y_down_ab, mask, coverage)
     if heatmap is not None:
@@ -897,11 +906,14 @@ def _resolve_kind(kind, a, b, signed_ab, thresholds, summary) -> str:
     return guess
 
 
-def _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress) -> tuple[np.ndarray, dict]:
+def _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress,
+                     keep_map: bool = True) -> tuple[np.ndarray | None, dict]:
     if kind == "normal":
         err, notes = normal_angle_map(a, b, signed=signed_ab, y_down=y_down_ab, channels=channels,
                                       progress=progress)
-        stats = angle_stats(err, keep, notes.pop("_sums"))
+        stats = angle_stats(err, keep, notes.pop("_sums"), overwrite=not keep_map)
+        if not keep_map:
+            err = None
         stats.update(notes)
         return err, stats
     diff, sums = image_difference(a, b, progress)
