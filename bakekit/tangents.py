@@ -378,10 +378,11 @@ def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
     tangent, sign, valid, degenerate = _healthy_frames(pT, nT, uT, faces_t, vid, n_ids)
     any_degenerate = bool(degenerate.any())
     frame = tangent.astype(np.float64)  # (component, corner, face)
+    del tangent
     if any_degenerate:
         good = np.flatnonzero(~degenerate)
         bad = np.flatnonzero(degenerate)
-        sign[:, bad] = -1.0  # the reference's default frame: bOrient = false
+        sign[:, bad] = False  # the reference's default frame: bOrient = false
         valid[:, bad] = False
         if len(good):
             # DegenEpilogue: copy from the first healthy corner (face order) of the same welded vertex.
@@ -414,7 +415,7 @@ def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
         frame[:, corner, face] = fallback_tangents(nT[:, faces_t[corner, face]].T.astype(np.float64)).T
     result = np.empty((n_faces, 3, 4), dtype=np.float64)
     result[..., :3] = frame.transpose(2, 1, 0)
-    result[..., 3] = frame_sign.T
+    result[..., 3] = np.where(frame_sign, 1.0, -1.0).T
     return result
 
 
@@ -494,15 +495,15 @@ def _corner_kernel(pT, nT, faces_t, v_os, v_ot, out):
 def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     """Steps 2-6 on the G triangles (see :func:`_mikktspace`).
 
-    Returns ``tangent (3, 3, G) float32`` (component, corner, triangle), ``sign (3, G) float64``,
+    Returns ``tangent (3, 3, G) float32`` (component, corner, triangle), ``sign (3, G) bool`` (True:
+    w = +1, ORIENT_PRESERVING),
     ``valid (3, G) bool`` (False: default frame or zero sum, to be replaced by the fallback) and
     ``degenerate (G,) bool`` (those corners' outputs are left for DegenEpilogue). Corner ``(k, g)`` has
     the flat id ``k * G + g``; the reference's face order of corners is ``3 g + k``.
     """
     n_tri = faces_t.shape[1]
     n_corners = 3 * n_tri
-    tangent = np.zeros((3, 3, n_tri), dtype=_F32)
-    sign = np.full((3, n_tri), -1.0)
+    sign = np.zeros((3, n_tri), dtype=bool)
     valid = np.zeros((3, n_tri), dtype=bool)
     # Step 3 (InitTriInfo).
     v_os = np.empty((3, n_tri), dtype=_F32)
@@ -512,7 +513,7 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     degenerate = np.empty(n_tri, dtype=bool)  # MARK_DEGENERATE
     _run_blocks(n_tri, _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerate))
     if not healthy.any():  # no group can form: every corner keeps the default frame
-        return tangent, sign, valid, degenerate
+        return np.zeros((3, 3, n_tri), dtype=_F32), sign, valid, degenerate
     any_degenerate = bool(degenerate.any())
     all_healthy = bool(healthy.all())
 
@@ -628,6 +629,7 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     per_corner = np.empty((9, 3, n_tri), dtype=_F32)  # contribution, projected vOs, projected vOt
     _run_blocks(n_tri, _corner_kernel(pT, nT, faces_t, v_os, v_ot, per_corner))
     per_corner = per_corner.reshape(9, n_corners)
+    del v_os, v_ot
 
     # Rows: healthy corners, sorted by (group size, group, triangle): the reference's order within a
     # group (a group has at most one corner per triangle), and groups of one size side by side so they
@@ -692,17 +694,18 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     slot = np.full(n_comp, -1, dtype=np.int64)
     slot[present] = np.arange(len(present))
     corner_slot = slot[group] if all_healthy else np.where(group >= 0, slot[np.maximum(group, 0)], -1)
+    tangent = np.empty((3, 3, n_tri), dtype=_F32)
     flat_t = tangent.reshape(3, n_corners)
     flat_s = sign.reshape(n_corners)
     flat_v = valid.reshape(n_corners)
     if all_healthy:
         np.take(summed, corner_slot, axis=1, out=flat_t)
-        flat_s[...] = np.where(comp_preserving[group], 1.0, -1.0)
+        np.take(comp_preserving, group, out=flat_s)
         flat_v[...] = summed_ok[corner_slot]
     else:  # corners of no group (slot -1) read the appended zero column and keep sign -1, not valid
         has = corner_slot >= 0
         np.take(np.concatenate([summed, np.zeros((3, 1), _F32)], axis=1), corner_slot, axis=1, out=flat_t)
-        flat_s[...] = np.where(has & comp_preserving[group], 1.0, -1.0)
+        flat_s[...] = has & comp_preserving[group]
         flat_v[...] = has & np.concatenate([summed_ok, [False]])[corner_slot]
 
     # Subgroups (GenerateTSpaces): a corner sums only the members whose projected vOs and vOt both
