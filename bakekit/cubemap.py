@@ -424,6 +424,49 @@ def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.
     return out
 
 
+def _bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:
+    """Bilinear lookup ``(M, C) float32`` in a panorama ``(H, W, C)`` at ``(M,)`` fractions, x/W in [0, 1).
+
+    The same values as :func:`sample_latlong_frac`, without a padded copy of the panorama: columns wrap by
+    index, and the few samples within half a texel of a pole (whose taps cross it) take the general path.
+    """
+    h, w, c = pano.shape
+    flat = pano.reshape(-1, c)
+    x = x_frac * w
+    x -= 0.5
+    x[x < 0] += w  # the half texel left of column 0's centre blends column W-1 with column 0
+    x[x >= w] -= w  # (-tiny + W rounds to W in float32)
+    y = y_frac * h
+    y -= 0.5
+    polar = (y < 0) | (y > h - 1)
+    np.clip(y, 0, h - 1, out=y)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx = (x - x0).astype(np.float32)[:, None]
+    fy = (y - y0).astype(np.float32)[:, None]
+    x1 = x0 + 1
+    x1[x1 == w] = 0
+    row0 = y0 * w
+    row1 = np.minimum(y0 + 1, h - 1) * w
+    top = np.take(flat, row0 + x0, axis=0)
+    right = np.take(flat, row0 + x1, axis=0)
+    right -= top
+    right *= fx
+    top += right
+    bottom = np.take(flat, row1 + x0, axis=0)
+    corner = np.take(flat, row1 + x1, axis=0)
+    corner -= bottom
+    corner *= fx
+    bottom += corner
+    bottom -= top
+    bottom *= fy
+    top += bottom
+    if np.any(polar):
+        top[polar] = sample_latlong_frac(pano, x_frac[polar].astype(np.float64), y_frac[polar].astype(np.float64),
+                                         "bilinear")
+    return top
+
+
 def yaw_matrix(yaw_deg: float) -> np.ndarray:
     """Rotation by ``yaw_deg`` about +Y (right-handed: +Z turns towards +X), ``(3, 3) float64``."""
     a = math.radians(yaw_deg)
@@ -515,8 +558,14 @@ class Environment:
         if self.yaw_deg:
             d = d @ yaw_matrix(self.yaw_deg)  # out(d) = src(R^-1 d): R^-1 d = R^T d, as rows d @ R
         f = "bilinear" if filter == "area" else filter
+        if self.kind == "latlong" and f == "bilinear":
+            # texture coordinates in float32, as GL computes them: the hot path of every resampling
+            x_frac, y_frac = conv.direction_to_latlong(d, self.convention, dtype=np.float32)
+            shape = x_frac.shape
+            out = _bilinear_latlong(self.pixels, x_frac.reshape(-1), y_frac.reshape(-1))
+            return out.reshape(shape + (self.channels,))
         if self.kind == "latlong":
-            padded = self.padded() if f != "nearest" else None
+            padded = self.padded() if f == "bicubic" else None
             if padded is None:
                 return sample_latlong(self.pixels, d, f, self.convention)
             # texture coordinates in float32, as GL computes them: the hot path of every resampling
@@ -1130,7 +1179,7 @@ def bake_cubemap(
         pipelined = scene is None and to == "faces" and not exact_copy
         if pipelined:
             result = None
-            if env.kind == "latlong":
+            if env.kind == "latlong" and filter == "bicubic":
                 env.padded()  # made once, before the threads share it
         elif scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
             result = env.pixels
