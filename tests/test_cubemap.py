@@ -663,3 +663,18 @@ def test_area_downsampling_far_beyond_16_uses_a_solid_angle_mip():
     cube = cm.Environment("cube", faces)
     assert cube.coarser().pixels.shape == (6, 8, 8, 1)
     assert abs(cube.coarser().pixels.mean() - faces.mean()) < 0.01
+
+
+@pytest.mark.parametrize("h, w", [(64, 128), (63, 127), (1, 2), (2, 1), (5, 6)])
+def test_fast_bilinear_equals_the_general_lookup(h, w, rng):
+    """The hot-path bilinear (index wrap, poles through the general path) and the general lookup agree
+    to float32 rounding of the coordinates, at the seam and the poles too."""
+    p = rng.random((h, w, 3)).astype(np.float32)
+    xf = rng.random(5000).astype(np.float32)
+    yf = rng.random(5000).astype(np.float32)
+    xf[:50], yf[:50] = 0, 0
+    yf[50:100] = 1
+    xf[100:150] = np.nextafter(np.float32(1), np.float32(0))
+    a = cm._bilinear_latlong(p, xf, yf)
+    b = cm.sample_latlong_frac(p, xf.astype(np.float64), yf.astype(np.float64), "bilinear")
+    assert np.abs(a - b).max() < 1e-5
