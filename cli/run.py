@@ -249,7 +249,7 @@ def _pool_factory(commands: list[str]):
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
               help="Entries run at the same time, each in its own worker process [default: the CPU count].")
 @report_options
-def command(recipe, jobs, report):
+def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     """Run the [[bake]] entries of RECIPE: each names a command and gives its options as keys.
 
     \b
@@ -274,6 +274,7 @@ def command(recipe, jobs, report):
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
     jobs = jobs or os.cpu_count() or 1
+    _pass_max_pixels(entries, tables, report.max_pixels)
     base = os.path.dirname(os.path.abspath(recipe))
     summary = RunSummary("run")
     summary.add_input(recipe)
@@ -338,6 +339,19 @@ def command(recipe, jobs, report):
         click.echo(f"{report.command_path}: error: {names} failed: {_last_error(failed[0].stderr) or 'exit ' + str(failed[0].exit_code)}"
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
         click.get_current_context().exit(1)
+
+
+def _pass_max_pixels(entries, tables, max_pixels) -> None:
+    """``bakekit run --max-pixels N`` applies to every entry that does not set its own."""
+    from bakekit.io.images import DEFAULT_MAX_PIXELS
+
+    if max_pixels is None or max_pixels == DEFAULT_MAX_PIXELS:
+        return
+    for e in entries:
+        spec = command_spec(e.command)
+        own = any(spec.key_to_param(k) == "max_pixels" for k in tables[e.index - 1])
+        if "max_pixels" in spec.params and not own:
+            e.argv += ["--max-pixels", str(max_pixels)]
 
 
 def RunSummary(command: str):  # noqa: N802 - a class made on first use, so --help stays light

@@ -276,3 +276,10 @@ def test_run_as_module_subprocess(heights):
                           capture_output=True, text=True, timeout=120, cwd=os.getcwd())
     assert proc.returncode == 0, proc.stderr
     assert (heights / "n2.exr").exists()
+
+
+def test_run_max_pixels_reaches_entries(heights, invoke):
+    text = '[[bake]]\ncommand = "normal"\ninput = "h0.png"\noutput = "x.png"\n'
+    result = invoke("run", recipe(heights, text), "--max-pixels", "100")
+    assert_one_line_error(result, 1, 'entry 1', "--max-pixels")
+    assert not (heights / "x.png").exists()

@@ -115,7 +115,7 @@ def _compare_rows(size: int, folder: Path, repeats: int) -> list[dict]:
         summary = _compare_json(a, b, "--kind", "normal")
         ref = _reference_angles(a, b)
         rows.append({
-            "suite": "compare", "method": method, "size": size,
+            "suite": "compare", "method": method, "size": size, "note": "encode_s: decoding both files",
             "compute_s": summary["timings"].get("compute"), "encode_s": summary["timings"].get("read"),
             "whole_process_s": round(best, 4), "peak_rss_mb": round(rss / 2**20, 1),
             "mpix": size * size / 1e6,
