@@ -53,7 +53,10 @@ def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, 
     stderr and exits 1; sizes, channels or encodings that cannot be compared are a one-line error (1).
     """
     from bakekit.compare import compare_paths
+    from bakekit.errors import OptionError
 
+    if report.depfile and not heatmap:
+        raise OptionError("compare writes no file without --heatmap, and a Make rule needs one", "--depfile")
     summary = compare_paths(
         a, b, kind=kind, signed=_sides(signed, signed_a, signed_b), y_down=_sides(y_down, y_down_a, y_down_b), channels=channels, mask=mask, coverage=coverage,
         heatmap=heatmap, heatmap_scale=heatmap_scale, thresholds=limits, max_pixels=report.max_pixels,

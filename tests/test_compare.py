@@ -390,3 +390,13 @@ def test_compares_what_bakekit_cubemap_writes(tmp_path, invoke):
     assert same["stats"]["max_abs"] == 0 and list(same["stats"]["faces"]) == list(FACES)
     _, turned = run_json(invoke, tmp_path / "c1", tmp_path / "c2")
     assert turned["stats"]["max_abs"] > 0.1
+
+
+def test_depfile_names_heatmap_and_inputs(tmp_path, invoke):
+    a = save_normals(tmp_path / "a.png", bumpy_normals())
+    b = save_normals(tmp_path / "b b.png", bumpy_normals())
+    assert_one_line_error(invoke("compare", a, b, "--depfile", tmp_path / "d.d"), 2, "--depfile", "--heatmap")
+    r = invoke("compare", a, b, "--heatmap", tmp_path / "h.png", "--depfile", tmp_path / "d.d")
+    assert r.exit_code == 0, r.stderr
+    rule = (tmp_path / "d.d").read_text()
+    assert rule.startswith(str(tmp_path / "h.png") + ":") and "b\\ b.png" in rule
