@@ -768,6 +768,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         if low_out is not None:
             exported = split_vertices_by_corner(low, corner_tangents)
             summary.outputs.append(write_mesh(low_out, exported))
+            if Path(low_out).suffix.lower() == ".obj":
+                summary.warn(f"{low_out}: OBJ carries no tangents; the consumer must regenerate MikkTSpace tangents "
+                             "(write .glb to ship the exact ones)")
     compute = summary.timings.get("compute", 0.0)
     summary.choices.update(space=space, bitangent=bitangent if space == "tangent" else None, samples=samples,
                            high_normals=high_normals, backfaces=backfaces, cage=str(cage_path) if cage_path else None,
