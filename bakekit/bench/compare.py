@@ -25,38 +25,7 @@ import numpy as np
 
 from ..encode import encode_vectors
 from ..io.images import read_image, write_image
-
-_HWM_WRAPPER = """
-import atexit, sys
-path = sys.argv.pop(1)
-def _hwm():
-    with open("/proc/self/status") as fh:
-        kb = next((line.split()[1] for line in fh if line.startswith("VmHWM:")), "0")
-    with open(path, "w") as out:
-        out.write(kb)
-atexit.register(_hwm)
-sys.argv[0] = "bakekit"
-from bakekit_cli.main import main
-main()
-"""
-
-
-def whole_process(args: list) -> tuple[float, int]:
-    """Wall seconds and peak resident memory (bytes) of ``bakekit ARGS`` as a fresh process.
-
-    Peak memory is the child's own ``VmHWM`` (read from /proc at exit): ``ru_maxrss`` of a child started
-    by ``posix_spawn``/``vfork`` starts from the parent's resident size, which here holds the test maps.
-    """
-    with tempfile.NamedTemporaryFile("r", suffix=".hwm") as hwm:
-        cmd = [sys.executable, "-c", _HWM_WRAPPER, hwm.name, *map(str, args)]
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        elapsed = time.perf_counter() - t0
-        if proc.returncode not in (0, 1):
-            raise RuntimeError(f"bakekit {' '.join(map(str, args))} failed: {proc.stderr.strip()}")
-        text = open(hwm.name).read().strip()
-    return elapsed, int(text or 0) * 1024
-
+from . import whole_process  # wall time and the child's own peak memory (VmHWM)
 
 def _normals(size: int, seed: int, noise: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
     """A smooth tangent-space normal field ``(size, size, 3) float32`` (a sum of sinusoid bumps), optionally
