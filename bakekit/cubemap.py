@@ -240,7 +240,8 @@ def _keys_weights(f: np.ndarray) -> np.ndarray:
                      (-3 * f3 + 4 * f2 + f) * 0.5, (f3 - f2) * 0.5], axis=-1)
 
 
-def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "bilinear", seamless: bool = False) -> np.ndarray:
+def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "bilinear",
+                seamless: bool = False) -> np.ndarray:
     """Look up a cube map along ``directions`` as OpenGL does (§4, Table 8.19).
 
     ``faces``: ``(6, N, N, C)``; ``directions``: ``(..., 3)``, any non-zero length. Returns ``(..., C) float32``.
@@ -309,7 +310,8 @@ def _row_taps(rows: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray]:
     return np.clip(r, 0, h - 1), above | below
 
 
-def sample_latlong_frac(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray, filter: str = "bilinear") -> np.ndarray:
+def sample_latlong_frac(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray,
+                        filter: str = "bilinear") -> np.ndarray:
     """Sample a panorama ``(H, W, C)`` at continuous ``(x/W, y/H)`` (pixel centres at (i + 0.5)/W).
 
     Columns wrap (x/W and x/W + 1 are one place); rows beyond the first or last row centre continue over
@@ -474,7 +476,8 @@ def yaw_matrix(yaw_deg: float) -> np.ndarray:
     return np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
 
 
-def sample_latlong(pano: np.ndarray, directions: np.ndarray, filter: str = "bilinear", convention: str = "openexr") -> np.ndarray:
+def sample_latlong(pano: np.ndarray, directions: np.ndarray, filter: str = "bilinear",
+                   convention: str = "openexr") -> np.ndarray:
     """Sample a panorama ``(H, W, C)`` along ``directions`` ``(..., 3)`` by its ``convention`` (§6)."""
     x_frac, y_frac = conv.direction_to_latlong(directions, convention)
     return sample_latlong_frac(pano, x_frac, y_frac, filter)
@@ -687,7 +690,8 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
     return out
 
 
-def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", progress=None, threads: int = 2) -> np.ndarray:
+def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", progress=None,
+                         threads: int = 2) -> np.ndarray:
     """Six ``size x size`` faces ``(6, N, N, C) float32`` of ``env`` (§4), the faces in parallel threads."""
     _check_filter(filter)
     angle = 2.0 / size
@@ -1090,8 +1094,8 @@ def bake_cubemap(
             is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
             kind_label = src.kind
             if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
-                summary.warn(f"{source}: read as {src.kind} (guessed from its "
-                             f"{'folder' if src.kind == 'faces' else 'shape or envmap attribute'}; say --from to choose)")
+                summary.warn(f"{source}: read as {src.kind} (guessed from its shape or envmap attribute; "
+                             f"say --from to choose)")
     for what, count in counts.items():
         if count:
             label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",

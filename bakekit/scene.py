@@ -258,7 +258,8 @@ class _Tracer:
         v = np.zeros(n, dtype=np.float32)
         for start in range(0, n, chunk):
             stop = min(n, start + chunk)
-            o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape)[start:stop] - self.centre, dtype=np.float32)
+            o = np.broadcast_to(origins, directions.shape)[start:stop] - self.centre
+            o = np.ascontiguousarray(o, dtype=np.float32)
             d = np.ascontiguousarray(directions[start:stop], dtype=np.float32)
             r = self.scene.run(o, d, output=1)
             prim[start:stop] = r["primID"]

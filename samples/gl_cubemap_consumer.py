@@ -173,7 +173,8 @@ def torus_mesh(major: float = 1.0, minor: float = 0.4, segments: int = 96, sides
 
 def _perspective(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / np.tan(np.radians(fov_deg) / 2)
-    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0], [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+    depth = (far + near) / (near - far), 2 * far * near / (near - far)
+    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0], [0, 0, depth[0], depth[1]],
                      [0, 0, -1, 0]])
 
 

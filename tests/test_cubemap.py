@@ -203,7 +203,8 @@ def test_z_up_is_blender_cycles_formula_through_the_gltf_axis_map():
     x, y = cv.direction_to_latlong(d, "z-up")
     np.testing.assert_allclose(np.mod(u, 1), x, atol=1e-12)
     np.testing.assert_allclose(1 - v_up, y, atol=1e-12)
-    np.testing.assert_allclose(cv.latlong_to_direction(x, y, "z-up"), cv.latlong_to_direction(x, y, "x-centre"), atol=1e-12)
+    np.testing.assert_allclose(cv.latlong_to_direction(x, y, "z-up"), cv.latlong_to_direction(x, y, "x-centre"),
+                               atol=1e-12)
 
 
 @settings(max_examples=40, deadline=None)
@@ -272,7 +273,8 @@ def test_area_filter_integrates_the_texel_instead_of_aliasing():
 def test_area_is_bilinear_where_output_texels_are_no_larger_than_source_texels():
     # a face texel at the centre spans 2/N radians, a panorama texel 2 pi / W: k = 1 once N >= W / pi
     env = cm.Environment("latlong", make_pano(colour_env, 64, 128))
-    np.testing.assert_array_equal(cm.environment_to_faces(env, 41, "area"), cm.environment_to_faces(env, 41, "bilinear"))
+    np.testing.assert_array_equal(cm.environment_to_faces(env, 41, "area"),
+                                  cm.environment_to_faces(env, 41, "bilinear"))
 
 
 def test_meridian_wraps_and_poles_are_filtered_across():
@@ -425,7 +427,8 @@ def test_cli_names_and_png_srgb(invoke, tmp_path, pano_exr):
     out = tmp_path / "px"
     result = invoke("cubemap", pano_exr, "-o", out, "--format", "png", "--names", "px", "--size", "16")
     assert result.exit_code == 0, result.stderr
-    assert sorted(os.listdir(out)) == sorted(["cubemap.json"] + [f"{n}.png" for n in ("px", "nx", "py", "ny", "pz", "nz")])
+    names = ["cubemap.json"] + [f"{n}.png" for n in ("px", "nx", "py", "ny", "pz", "nz")]
+    assert sorted(os.listdir(out)) == sorted(names)
     stored = read_image(out / "pz.png")
     assert stored.depth == "8"
     lin = cm.read_cube(out, linear=False)  # decode sRGB back to linear
