@@ -759,15 +759,69 @@ def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t
 
 
 def _resolve_group_with_any(node_a, node_b, comp, n_tri, healthy_c, comp_preserving, group_of_comp) -> None:
-    """Build4RuleGroups' order dependency, exactly: which group absorbs each GROUP_WITH_ANY corner.
+    """Build4RuleGroups for GROUP_WITH_ANY corners: which group, if any, absorbs each of them.
 
     ``node_a``, ``node_b``: components linked through an edge around one vertex, at least one of them a
-    GROUP_WITH_ANY corner (a singleton component). Components of healthy corners are processed in the
-    order the reference creates their groups (their first corner in face order); each floods through
-    GROUP_WITH_ANY corners it may take: an untouched triangle takes the flooding group's orientation,
-    a touched one only admits groups of its orientation; a healthy component of the same orientation
-    reached this way merges into the group. Updates ``group_of_comp`` in place (component -> group).
-    This loop runs over the few components next to GROUP_WITH_ANY triangles only.
+    GROUP_WITH_ANY corner (a singleton component). Updates ``group_of_comp`` (component -> group) in
+    place. In the reference a GROUP_WITH_ANY triangle takes the orientation of the first group that
+    reaches it, at any of its corners, and then admits only groups of that orientation. Where every
+    group that can reach a cluster of such triangles (linked around vertices and through the triangles
+    themselves) has one orientation, order cannot matter: each group absorbs the GROUP_WITH_ANY
+    corners connected to it around its vertex, and healthy components joined that way merge; that is
+    computed at once. Only clusters reached by both orientations are resolved in the reference's order.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    comp_is_any = np.zeros(len(group_of_comp), dtype=bool)
+    comp_is_any[comp[~healthy_c]] = True
+    # Compact the involved components; add links between the corners of each GROUP_WITH_ANY triangle.
+    any_corner = np.flatnonzero(~healthy_c)
+    touched = np.zeros(len(group_of_comp), dtype=bool)
+    touched[node_a] = True
+    touched[node_b] = True
+    triangle_touched = np.zeros(n_tri, dtype=bool)
+    triangle_touched[any_corner[touched[comp[any_corner]]] % n_tri] = True
+    triangles = np.flatnonzero(triangle_touched)
+    corner_nodes = comp[np.arange(3, dtype=np.int64)[:, None] * n_tri + triangles[None, :]]  # (3, T)
+    touched[corner_nodes] = True
+    nodes = np.flatnonzero(touched)
+    compact = np.cumsum(touched) - 1  # component -> index among the involved ones
+    la, lb = compact[node_a], compact[node_b]
+    ta, tb = compact[corner_nodes[[0, 1]].ravel()], compact[corner_nodes[[1, 2]].ravel()]
+    del compact
+    m = len(nodes)
+
+    def components(a, b):
+        graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(m, m)).tocsr()
+        return connected_components(graph, directed=False)[1]
+
+    cluster = components(np.concatenate([la, ta]), np.concatenate([lb, tb]))
+    healthy_node = ~comp_is_any[nodes]
+    pres = comp_preserving[nodes]
+    n_clusters = int(cluster.max()) + 1
+    mixed = ((np.bincount(cluster[healthy_node & pres], minlength=n_clusters) > 0)
+             & (np.bincount(cluster[healthy_node & ~pres], minlength=n_clusters) > 0))
+    uniform_link = ~mixed[cluster[la]]
+    # One orientation: groups are the components around each vertex; a healthy component names each.
+    around = components(la[uniform_link], lb[uniform_link])
+    name = np.full(int(around.max()) + 1, -1, dtype=np.int64)
+    np.maximum.at(name, around[healthy_node], nodes[healthy_node])
+    uniform_node = ~mixed[cluster]
+    group_of_comp[nodes[uniform_node]] = name[around[uniform_node]]
+    if mixed.any():
+        _resolve_in_order(node_a[~uniform_link], node_b[~uniform_link], comp, n_tri, healthy_c, comp_preserving,
+                          group_of_comp)
+
+
+def _resolve_in_order(node_a, node_b, comp, n_tri, healthy_c, comp_preserving, group_of_comp) -> None:
+    """The reference's order, exactly, for clusters reached by groups of both orientations.
+
+    Components of healthy corners are processed in the order the reference creates their groups (their
+    first corner in face order); each floods through GROUP_WITH_ANY corners it may take: an untouched
+    triangle takes the flooding group's orientation, a touched one only admits groups of its
+    orientation; a healthy component of the same orientation reached this way merges into the group.
+    This loop runs over the components of those clusters only.
     """
     n_comp = len(group_of_comp)
     involved = np.zeros(n_comp, dtype=bool)
