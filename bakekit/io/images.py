@@ -283,6 +283,8 @@ def write_image(
         if not closed:
             raise ImageIOError(f"{path}: cannot finish writing: {_error_text(out)}")
         size = tmp.stat().st_size
+        if size == 0:  # OpenImageIO can report success and write nothing (e.g. "textureformat" on scanline EXR)
+            raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {_error_text(out)}")
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
 
 
