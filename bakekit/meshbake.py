@@ -603,6 +603,12 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
             "extrapolated_samples": int(np.count_nonzero(~r.inside))}
 
 
+def _mikktspace(low: MeshData) -> np.ndarray:
+    from .tangents import mikktspace
+
+    return mikktspace(low.positions, low.normals, low.uvs, low.faces)
+
+
 def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int, inplace: bool = False) -> np.ndarray:
     """Edge padding: extend covered texels outward by ``padding`` texels and renormalise them.
 
@@ -725,8 +731,6 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     with summary.timer("read"):
         low_file = read_mesh(low_path)
         summary.add_input(low_path)
-        high = read_mesh(high_path)
-        summary.add_input(high_path)
         cage_file = None
         if cage_path is not None:
             cage_file = read_mesh(cage_path)
@@ -740,14 +744,22 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         cage = None
         if cage_file is not None:
             cage = cage_file.positions if vmapping is None else cage_file.positions[vmapping]
-    corner_tangents = None
-    if space == "tangent" or low_out is not None:
-        from .tangents import mikktspace
-
-        with summary.timer("tangents"):
-            corner_tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
-    with summary.timer("build"):
-        scene = HighScene(high, high_normals)
+    # LOW's tangents (and the import of their module's dependencies) run on a worker thread while HIGH is
+    # read and built: both of those spend most of their time outside the GIL (file reads, Embree's build)
+    pool = ThreadPoolExecutor(1)
+    try:
+        tangent_job = None
+        if space == "tangent" or low_out is not None:
+            tangent_job = pool.submit(_mikktspace, low)
+        with summary.timer("read"):
+            high = read_mesh(high_path)
+            summary.add_input(high_path)
+        with summary.timer("build"):
+            scene = HighScene(high, high_normals)
+        with summary.timer("tangents"):  # only the time left waiting for them
+            corner_tangents = None if tangent_job is None else tangent_job.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     with summary.timer("compute"):
         result = bake_normals(low, scene, width, height, samples=samples, front=front, rear=rear, cage=cage,
                               space=space, bitangent=bitangent, backfaces=backfaces,
