@@ -424,3 +424,15 @@ def test_overlapping_uvs_keep_the_first_triangle_and_warn(invoke, tmp_path):
     res = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.glb", "-o", tmp_path / "n.png", "--size", "16",
                  "--front", "1", "--rear", "1")
     assert res.exit_code == 0 and "overlapping uv islands" in res.stderr
+
+
+def test_cli_cage(invoke, plane_files):
+    d = plane_files
+    low = read_mesh(d / "low.obj")
+    cage = MeshData(low.positions + [0, 0, 0.5], low.faces, normals=low.normals, uvs=low.uvs)
+    write_mesh(d / "cage.obj", cage)
+    result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.exr", "--size", "16", "--cage", d / "cage.obj",
+                    "--rear", "0.2", "--depth", "float", "--signed")
+    assert result.exit_code == 0, result.stderr
+    expected = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    np.testing.assert_allclose(read_image(d / "n.exr").pixels.reshape(-1, 3), np.tile(expected, (256, 1)), atol=1e-6)
