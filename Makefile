@@ -31,7 +31,7 @@ gl-deps:
 	fi
 
 demo: $(STAMP)
-	$(MAKE) --no-print-directory -C samples BAKEKIT=$(abspath $(BAKEKIT)) OUT=$(abspath out) demo
+	$(MAKE) --no-print-directory -C samples BAKEKIT=$(abspath $(BAKEKIT)) PYTHON=$(abspath $(PY)) OUT=$(abspath out) demo
 
 test: $(TEST_STAMP) gl-deps
 	$(PY) -m pytest -n $(JOBS) -q

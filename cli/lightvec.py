@@ -22,7 +22,7 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, depth_options, output
 @click.option("--size", type=SIZE, default="256", show_default=True, help="Size N or WxH of the --texture image.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
-@click.option("--segments", type=SIZE, default=None,
+@click.option("--tessellation", "--segments", "segments", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @depth_options
 @report_options

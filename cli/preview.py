@@ -49,7 +49,7 @@ from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report
               help="pixel: reflect about the renormalised normal per pixel; vertex: the seed's per-vertex texgen, interpolated.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
-@click.option("--segments", type=SIZE, default=None,
+@click.option("--tessellation", "--segments", "segments", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @click.option("--alpha", is_flag=True, help="Write RGBA: alpha 1 where a surface covers the pixel, 0 elsewhere.")
 @report_options

@@ -1,11 +1,15 @@
 """Make the small inputs the demo and the README use. Deterministic: the same bytes every run.
 
-    python samples/make_samples.py        # writes samples/rivets-height.png (256 x 256, 16-bit)
+    python samples/make_samples.py        # writes samples/rivets-height.png and samples/sky-latlong.exr
 
 rivets-height.png: a plate of rounded rivets on a gently rolling surface, with a bevelled groove, all
 smooth (so a 16-bit source makes sense) and with features that show the tangent-space convention at a
 glance: each rivet lights green on its upper flank and red on its right flank (CONVENTIONS.md §2).
 It tiles: every term is periodic over the image.
+
+sky-latlong.exr: a 512 x 256 half-float HDR lat-long sky in OpenEXR's convention with a sun and four
+coloured beacons on the horizon (red +X, blue +Z, yellow -X, green -Z), for the cube-map demos.
+The brick textures of the DOT3 demo come from make_bricks.py.
 """
 from __future__ import annotations
 
@@ -36,9 +40,38 @@ def rivets_height(size: int = 256) -> np.ndarray:
     return h.astype(np.float32)
 
 
+def sky_latlong(width: int = 512) -> np.ndarray:
+    """``(width/2, width, 3) float32`` linear HDR lat-long sky in OpenEXR's convention (CONVENTIONS.md §6).
+
+    A blue zenith fading to a pale horizon, brown ground, a sun (radiance 40) and four coloured beacons on
+    the horizon so a cube map's orientation can be read off: red at +X, blue at +Z, yellow at -X, green at -Z.
+    """
+    from bakekit.conventions import latlong_to_direction
+
+    height = width // 2
+    x = (np.arange(width) + 0.5) / width
+    y = (np.arange(height) + 0.5) / height
+    d = latlong_to_direction(x[None, :], y[:, None])
+    up = d[..., 1:2]
+    sky = np.where(up > 0, (1 - up) * np.array([0.9, 0.95, 1.0]) + up * np.array([0.15, 0.35, 0.9]),
+                   np.array([0.25, 0.18, 0.1]) * (1 + up))
+    sun = np.array([0.4, 0.6, 0.7])
+    sun /= np.linalg.norm(sun)
+    sky = sky + 40.0 * (d @ sun > np.cos(np.radians(3)))[..., None] * np.array([1.0, 0.95, 0.8])
+    for axis, colour in (((1, 0, 0), (1, 0.1, 0.1)), ((0, 0, 1), (0.1, 0.2, 1)), ((-1, 0, 0), (1, 0.9, 0.1)),
+                         ((0, 0, -1), (0.1, 0.9, 0.2))):
+        beacon = np.exp(-np.sum((d - np.array(axis)) ** 2, axis=-1) / 0.01)
+        sky = sky + 3.0 * beacon[..., None] * np.array(colour)
+    return sky.astype(np.float32)
+
+
 def main() -> None:
     write_image(HERE / "rivets-height.png", rivets_height(), depth="16")
     print(f"wrote {HERE / 'rivets-height.png'}")
+    from bakekit.cubemap import write_exr_envmap
+
+    write_exr_envmap(HERE / "sky-latlong.exr", sky_latlong(), envmap="latlong", depth="half")
+    print(f"wrote {HERE / 'sky-latlong.exr'}")
 
 
 if __name__ == "__main__":

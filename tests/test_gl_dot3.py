@@ -66,7 +66,7 @@ def files(tmp_path_factory):
     write_mesh(d / "quad.glb", _quad_mesh())
     _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.glb")
     _cli("lightvec", d / "quad.glb", "--light", "0.4,0.3,0.7", "-o", d / "quad_lv.ply")
-    _cli("lightvec", "teapot", "--segments", "6", "--light", "4,6,5", "-o", d / "teapot_lv.glb",
+    _cli("lightvec", "teapot", "--tessellation", "6", "--light", "4,6,5", "-o", d / "teapot_lv.glb",
          "--texture", d / "teapot_light.png", "--size", "128")
     return d
 

@@ -267,7 +267,7 @@ def test_lightvec_ply_colours_are_rounded_bytes(invoke, tmp_path):
     from bakekit.io.meshes import read_mesh
 
     out = tmp_path / "teapot.ply"
-    r = invoke("lightvec", "teapot", "--segments", "3", "--light", "4,6,5", "-o", out)
+    r = invoke("lightvec", "teapot", "--tessellation", "3", "--light", "4,6,5", "-o", out)
     assert r.exit_code == 0, r.stderr
     back = read_mesh(out)
     np.testing.assert_allclose(back.colors * 255, np.round(back.colors * 255), atol=1e-6)

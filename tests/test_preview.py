@@ -337,7 +337,7 @@ def test_preview_envmap_command(invoke, tmp_path):
 def test_preview_and_lightvec_of_the_torus(invoke, tmp_path):
     from bakekit.io.meshes import read_mesh
 
-    r = invoke("lightvec", "torus", "--segments", "24x12", "--light", "2,3,4", "-o", tmp_path / "torus.glb")
+    r = invoke("lightvec", "torus", "--tessellation", "24x12", "--light", "2,3,4", "-o", tmp_path / "torus.glb")
     assert r.exit_code == 0, r.stderr
     m = read_mesh(tmp_path / "torus.glb")
     assert m.n_faces == 2 * 24 * 12 and m.tangents is not None and m.colors is not None
@@ -348,10 +348,10 @@ def test_preview_and_lightvec_of_the_torus(invoke, tmp_path):
 def test_baked_light_vectors_and_light_option_give_the_same_picture(invoke, tmp_path):
     from bakekit.io.images import read_image
 
-    assert invoke("lightvec", "teapot", "--segments", "4", "--light", "4,6,5", "-o", tmp_path / "t.glb").exit_code == 0
+    assert invoke("lightvec", "teapot", "--tessellation", "4", "--light", "4,6,5", "-o", tmp_path / "t.glb").exit_code == 0
     view = ["--size", "40", "--eye", "3,3,7", "--target", "0,0,0"]
     assert invoke("preview", tmp_path / "t.glb", *view, "-o", tmp_path / "a.png").exit_code == 0
-    assert invoke("preview", "teapot", "--segments", "4", "--light", "4,6,5", *view, "-o", tmp_path / "b.png").exit_code == 0
+    assert invoke("preview", "teapot", "--tessellation", "4", "--light", "4,6,5", *view, "-o", tmp_path / "b.png").exit_code == 0
     a, b = read_image(tmp_path / "a.png").pixels, read_image(tmp_path / "b.png").pixels
     assert np.abs(a - b).max() <= 1 / 255 + 1e-6  # float32 COLOR_0 against float64 vectors
 
@@ -359,7 +359,7 @@ def test_baked_light_vectors_and_light_option_give_the_same_picture(invoke, tmp_
 def test_uv_scale_repeats_the_texture(invoke, tmp_path):
     from bakekit.io.meshes import read_mesh
 
-    assert invoke("lightvec", "plane", "--segments", "2", "--light", "0,0,1", "--uv-scale", "3", "2",
+    assert invoke("lightvec", "plane", "--tessellation", "2", "--light", "0,0,1", "--uv-scale", "3", "2",
                   "-o", tmp_path / "p.glb").exit_code == 0
     uv = read_mesh(tmp_path / "p.glb").uvs
     np.testing.assert_allclose(uv.max(axis=0), [3.0, 2.0], atol=1e-6)
