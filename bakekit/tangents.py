@@ -577,10 +577,7 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
 
     # Step 5 (Build4RuleGroups): connected components of corners linked around their vertex (corner k of
     # a is corner k+1 of b on the shared edge, and the other way round), between healthy triangles of
-    # the same orientation. Each corner has at most two links: one per edge that touches it.
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    # the same orientation.
     healthy_c = np.broadcast_to(healthy, (3, n_tri)).ravel()
     preserving_c = np.broadcast_to(preserving, (3, n_tri)).ravel()
     same_orientation = preserving_c[a_here] == preserving_c[b_here]
@@ -593,21 +590,23 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
         ka_here, ka_next, kb_here, kb_next = a_here, a_next, b_here, b_next
     else:
         ka_here, ka_next, kb_here, kb_next = a_here[base], a_next[base], b_here[base], b_next[base]
-    indices = np.empty((n_corners, 2), dtype=np.int32)  # "left" (edge leaving), "right" (edge arriving)
-    indices[:, 0] = np.arange(n_corners, dtype=np.int32)  # self-links mean "none"
-    indices[:, 1] = indices[:, 0]
-    indices[ka_here, 0] = kb_next
-    indices[kb_next, 1] = ka_here
-    indices[kb_here, 0] = ka_next
-    indices[ka_next, 1] = kb_here
+    # Around a vertex, "the corner across the edge leaving this corner" steps from face to face in one
+    # rotational sense; every corner has at most one such successor and one predecessor, so the linked
+    # corners form disjoint paths and cycles, no longer than the corners of one welded vertex. Their
+    # components come from pointer doubling: a path is named by its last corner, a cycle by its least.
+    successor = np.arange(n_corners, dtype=np.int64)  # itself: no successor
+    successor[ka_here] = kb_next
+    successor[kb_here] = ka_next
     del ka_here, ka_next, kb_here, kb_next, same_orientation, base
-    graph = csr_matrix((np.ones(2 * n_corners, dtype=np.int8), indices.ravel(),
-                        np.arange(0, 2 * n_corners + 1, 2, dtype=np.int32)), shape=(n_corners, n_corners))
-    del indices
-    # The graph is symmetric, so strong components are the connected components (and cheaper).
-    n_comp, comp = connected_components(graph, directed=True, connection="strong")
-    del graph
-    comp = comp.astype(np.int64)
+    longest = int(np.bincount(vid.ravel()).max())
+    jump = successor.copy()
+    least = np.minimum(successor, np.arange(n_corners, dtype=np.int64))
+    for _ in range(max(int(np.ceil(np.log2(max(longest - 1, 1)))), 0)):
+        np.minimum(least, least[jump], out=least)
+        jump = jump[jump]
+    comp = np.where(successor[jump] == jump, jump, least)  # a component label: one of its corner ids
+    del jump, least, successor
+    n_comp = n_corners
     comp_preserving = np.zeros(n_comp, dtype=bool)
     comp_preserving[comp] = preserving_c
     if all_healthy:
