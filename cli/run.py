@@ -188,12 +188,12 @@ def _on_sigint(signum, frame):
 
 
 def _worker_init(commands: list[str]) -> None:
-    signal.signal(signal.SIGINT, _on_sigint)
-    from .main import cli
+    import importlib
 
-    for name in commands:  # import each command's module once per worker, not once per entry
+    signal.signal(signal.SIGINT, _on_sigint)
+    for module in _library_modules(commands):  # once per worker, not once per entry
         try:
-            cli.get_command(None, name)
+            importlib.import_module(module)
         except Exception:  # noqa: BLE001 - the entry itself will report a broken command
             pass
 
@@ -226,16 +226,41 @@ def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, st
     return code, out.getvalue(), err.getvalue()
 
 
+def _library_modules(commands: list[str]) -> list[str]:
+    """The ``bakekit.*`` modules each command's function imports lazily (read off its code object), so
+    the forkserver imports them once and every worker starts with them."""
+    from .main import cli
+
+    names = []
+    for name in commands:
+        try:
+            cmd = cli.get_command(None, name)
+        except Exception:  # noqa: BLE001 - the entry itself reports a broken command
+            continue
+        fn = getattr(cmd, "callback", None)
+        fn = getattr(fn, "__wrapped__", fn)
+        code = getattr(fn, "__code__", None)
+        names.append(f"bakekit_cli.{name}")
+        if code is not None:
+            names.extend(n for n in code.co_names if n.startswith("bakekit.") and n not in names)
+    return names
+
+
 def _pool_factory(commands: list[str]):
     def make(workers: int):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        # forkserver: workers fork from a clean process that imported bakekit, numpy and OpenImageIO
-        # once (forking this process could copy a held lock of one of its threads).
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["bakekit_cli.main", "bakekit_cli.run", "bakekit.io.images", "numpy",
-                                    "OpenImageIO"])
+        # fork is the fastest start and safe while this process has not used OpenImageIO (whose thread
+        # pool could hold a lock at the fork; numpy's BLAS threads are fork-aware). Otherwise (a test
+        # runner that baked in-process, say) workers fork from a forkserver that imported bakekit, numpy
+        # and OpenImageIO once.
+        if "OpenImageIO" not in sys.modules and "fork" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("fork")
+        else:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["bakekit_cli.main", "bakekit_cli.run", "bakekit.io.images", "numpy",
+                                        "OpenImageIO", *_library_modules(commands)])
         return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(commands,))
 
     return make
