@@ -487,10 +487,13 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
             results.append(band(b))
             report(progress, (i + 1) / len(bands))
     else:
-        with ThreadPoolExecutor(threads) as pool:
+        pool = ThreadPoolExecutor(threads)
+        try:
             for i, res in enumerate(pool.map(band, bands)):
                 results.append(res)
                 report(progress, (i + 1) / len(bands))
+        finally:  # on an interrupt, drop the bands not yet started instead of finishing the bake
+            pool.shutdown(wait=True, cancel_futures=True)
     for res in results:
         for k in counters:
             counters[k] += res[k]
