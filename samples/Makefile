@@ -3,6 +3,7 @@
 #
 #   make -C samples                 # bake everything into samples/out
 #   make -C samples regress         # bake into a scratch folder, compare with the committed references
+#   make -C samples references      # refresh those references (deliberately)
 BAKEKIT ?= bakekit
 PYTHON  ?= python3
 OUT     ?= out
@@ -17,7 +18,13 @@ CUBES   := $(OUT)/sky/cubemap.json $(OUT)/sky-cross.png $(OUT)/mirror_teapot.png
 
 ASSETS  := $(NORMALS) $(BUMPS) $(DOT3) $(CUBES)
 
-.PHONY: all demo regress clean
+# The CI regression check: bake into a scratch folder and compare with the committed references, with
+# tolerances that allow another machine's floating point but catch any real change of convention.
+REF      := reference
+SCRATCH  ?= $(OUT)/regress
+REGRESS  := rivets-normal.png torus-bump-normal.png dot3_quad.png sky/cubemap.json
+
+.PHONY: all demo regress references clean
 all: $(ASSETS)
 
 demo: $(ASSETS)
@@ -77,6 +84,21 @@ $(OUT)/mirror_teapot.png: $(OUT)/sky/cubemap.json
 $(OUT)/mirror_torus.png: $(OUT)/sky/cubemap.json
 	$(BAKEKIT) preview torus --tessellation 96x48 --envmap $(OUT)/sky --eye 0,2.2,3.2 --target 0,0,0 \
 	  --reflect vertex --envmap-space eye -o $@ $(FLAGS) $(DEP)
+
+regress:
+	@$(MAKE) --no-print-directory OUT=$(SCRATCH) $(addprefix $(SCRATCH)/,$(REGRESS))
+	$(BAKEKIT) compare $(REF)/rivets-normal.png $(SCRATCH)/rivets-normal.png --kind normal --max-mean-deg 0.01 --max-deg 1
+	$(BAKEKIT) compare $(REF)/torus-bump-normal.png $(SCRATCH)/torus-bump-normal.png --kind normal --max-mean-deg 0.01 --max-deg 1
+	$(BAKEKIT) compare $(REF)/dot3_quad.png $(SCRATCH)/dot3_quad.png --kind image --max-abs 0.02 --max-rmse 0.002
+	$(BAKEKIT) compare $(REF)/sky $(SCRATCH)/sky --kind cube --max-rel 0.001
+	@echo "regress: every bake matches its reference"
+
+# Refresh the references deliberately, after a change whose new output has been checked by eye.
+references:
+	@$(MAKE) --no-print-directory OUT=$(SCRATCH) $(addprefix $(SCRATCH)/,$(REGRESS))
+	mkdir -p $(REF)/sky
+	cp $(SCRATCH)/rivets-normal.png $(SCRATCH)/torus-bump-normal.png $(SCRATCH)/dot3_quad.png $(REF)/
+	cp $(SCRATCH)/sky/* $(REF)/sky/
 
 clean:
 	rm -rf $(OUT)
