@@ -140,11 +140,21 @@ def mikktspace_corners(corner_positions, corner_normals, corner_uvs) -> np.ndarr
     if nan.any():
         corner_id[nan] = n_ids + np.arange(int(nan.sum()))
         n_ids += int(nan.sum())
-    n_faces = len(cp)
-    return _mikktspace(np.ascontiguousarray(p32.reshape(-1, 3).T), np.ascontiguousarray(n32.reshape(-1, 3).T),
-                       np.ascontiguousarray(uv32.reshape(-1, 2).T),
-                       np.arange(3 * n_faces, dtype=np.int64).reshape(n_faces, 3).T.copy(),
-                       corner_id.reshape(-1, 3).T.copy(), n_ids)
+    # As the reference does, every corner of a welded vertex then reads one representative corner's
+    # values (they are equal; at most the sign of a zero differs): an indexed mesh of welded vertices.
+    # Vertices are numbered in order of first use, so the kernels' gathers stay local.
+    used = np.zeros(n_ids, dtype=bool)
+    used[corner_id] = True
+    representative = np.zeros(n_ids, dtype=np.int64)
+    representative[corner_id[::-1]] = np.arange(len(corner_id) - 1, -1, -1)  # some corner of each
+    representative = np.sort(representative[used])
+    n_ids = len(representative)
+    renumber = np.empty(len(used), dtype=np.int64)
+    renumber[corner_id[representative]] = np.arange(n_ids)
+    faces_t = np.ascontiguousarray(renumber[corner_id].reshape(-1, 3).T)
+    vertices = np.take(keys, representative, axis=0).T  # (8, V): position, normal, uv
+    return _mikktspace(np.ascontiguousarray(vertices[0:3]), np.ascontiguousarray(vertices[3:6]),
+                       np.ascontiguousarray(vertices[6:8]), faces_t, faces_t, n_ids)
 
 
 def bitangents(normals, tangents) -> np.ndarray:
@@ -248,8 +258,10 @@ def _ids_of_equal_words(words: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, i
     order = (packed & np.uint64((1 << index_bits) - 1)).astype(np.int64)
     hash_changes = (packed[1:] >> np.uint64(index_bits)) != (packed[:-1] >> np.uint64(index_bits))
     del packed
-    ws = words[order]
-    row_changes = (ws[1:] != ws[:-1]).any(axis=1)
+    ws = np.take(words, order, axis=0)
+    row_changes = ws[1:, 0] != ws[:-1, 0]
+    for j in range(1, ws.shape[1]):
+        row_changes |= ws[1:, j] != ws[:-1, j]
     run = np.empty(n, dtype=np.int64)
     run[0] = 0
     np.cumsum(row_changes | hash_changes, out=run[1:])
