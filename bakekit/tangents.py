@@ -85,9 +85,12 @@ def mikktspace(positions, normals, uvs, faces) -> np.ndarray:
 
     ``positions (V, 3)``, ``normals (V, 3)`` (unit), ``uvs (V, 2)`` (OpenGL v-up, §1), ``faces (F, 3)``
     integer vertex indices, counter-clockwise front. Returns ``(F, 3, 4) float64``: per corner the unit
-    tangent xyz and the sign w in {+1, -1} (``B = w * cross(N, T)``, :func:`bitangents`). Corners of one
-    vertex index always get the same frame when position, normal and uv make them one welded vertex,
-    which is always the case for one index (NaN aside).
+    tangent xyz and the sign w in {+1, -1} (``B = w * cross(N, T)``, :func:`bitangents`). The result is
+    per corner because corners of one vertex can differ: a vertex on a mirror line belongs to one group
+    per orientation, and a fan split into unconnected pieces, or by the subgroup rule, has one frame
+    per piece. A renderer draws them by splitting vertices where corner frames differ. Vertices are
+    welded by value (position, normal, uv exactly equal), so the index buffer's own sharing is irrelevant.
+    Float inputs are rounded to float32 first, as the reference receives them.
     """
     positions = _coerce(positions, 3, "positions")
     normals = _coerce(normals, 3, "normals")
