@@ -84,7 +84,8 @@ _BLOCK_ROWS = 8
 # ---------------------------------------------------------------------------------------------------
 @dataclass
 class Raster:
-    """Pixels as stored: ``(H, W, C)`` ``uint8``/``uint16`` (``scale`` = 1/max) or ``float32`` (scale 1)."""
+    """Pixels as stored: ``(H, W, C)`` ``uint8``/``uint16`` (``scale`` = 1/max), ``float16`` (half files)
+    or ``float32`` (scale 1)."""
 
     pixels: np.ndarray
     depth: str
@@ -97,7 +98,7 @@ class Raster:
 
     @property
     def is_integer(self) -> bool:
-        return self.pixels.dtype != np.float32
+        return self.pixels.dtype in (np.uint8, np.uint16)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -147,6 +148,8 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
             fmt, depth = "uint8", "8"
         elif spec.format == oiio.TypeDesc("uint16"):
             fmt, depth = "uint16", "16"
+        elif spec.format == oiio.TypeDesc("half") and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
+            fmt, depth = "half", "half"  # kept as float16: half the memory, converted per block
         else:
             fmt = "float"
             depth = "half" if spec.format == oiio.TypeDesc("half") else (
@@ -162,7 +165,7 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
     finally:
         inp.close()
     pixels = np.ascontiguousarray(pixels).reshape(h, w, c)
-    if pixels.dtype not in (np.uint8, np.uint16):
+    if pixels.dtype not in (np.uint8, np.uint16, np.float16):
         pixels = pixels.astype(np.float32, copy=False)
     return Raster(pixels, depth, names, path)
 
@@ -307,90 +310,92 @@ class _Scratch(threading.local):
 _SCRATCH = _Scratch()
 
 
-def _integer_angles_into(a: Raster, b: Raster, r0: int, r1: int, ia: list[int], ib: list[int],
-                         y_down: tuple[bool, bool], out: np.ndarray) -> None:
-    """Angles of rows ``r0:r1`` of two 8/16-bit maps into ``out`` (flat, contiguous), in scratch arrays.
+def _angles_into(a: Raster, b: Raster, r0: int, r1: int, ia: list[int], ib: list[int],
+                 signed: tuple[bool, bool], y_down: tuple[bool, bool], out: np.ndarray,
+                 negative: list[bool]) -> None:
+    """Angles of rows ``r0:r1`` of two normal maps into ``out`` (flat, contiguous), in scratch arrays.
 
-    Each vector is decoded as ``M v = 2 q - M`` (M = 255 or 65535; the angle does not depend on
-    length); two-channel maps get ``z = sqrt(max(0, M^2 - x^2 - y^2))``. Then
-    ``atan2(|a x b|, a . b)`` (the special cases of :func:`angle_between_deg` need no check: a decoded
-    8/16-bit rgb vector is never zero and always finite). Callers route rg maps, which can be zero,
-    elsewhere.
+    Vectors are decoded per file (§2): integer files as ``M v = 2 q - M`` (M = 255 or 65535: the
+    angle does not depend on length, and these are exact in float32), half/float files as ``2 p - 1``,
+    or as stored when ``signed``; two-channel maps get ``z = sqrt(max(0, S^2 - x^2 - y^2))`` (S = M or
+    1); ``y_down`` negates y. Then ``atan2(|a x b|, a . b)`` in degrees. The special cases of
+    :func:`angle_between_deg` (zero or non-finite vectors) are checked only where they can occur: a
+    decoded 8/16-bit rgb vector is never zero (M is odd) and always finite. ``negative[k]`` is set when
+    an unsigned float file holds a value below -1e-3, which its encoding cannot hold.
     """
     n = out.size
     ax, ay, az, bx, by, bz, c, t, u = _SCRATCH.get(9, n)
-    for r, idx, planes, flip in ((a, ia, (ax, ay, az), y_down[0]), (b, ib, (bx, by, bz), y_down[1])):
-        m = np.float32(255 if r.pixels.dtype == np.uint8 else 65535)
+    checked = False
+    for k, (r, idx, planes) in enumerate(((a, ia, (ax, ay, az)), (b, ib, (bx, by, bz)))):
         px = r.pixels[r0:r1]
-        for k, plane in zip(idx, planes):
-            np.multiply(px[..., k], np.float32(2.0), out=plane.reshape(px.shape[:2]))
-            plane -= m
-        if flip:
+        shape = px.shape[:2]
+        if r.is_integer:
+            m = np.float32(255 if r.pixels.dtype == np.uint8 else 65535)
+            for ch, plane in zip(idx, planes):
+                np.multiply(px[..., ch], np.float32(2.0), out=plane.reshape(shape), dtype=np.float32)
+                plane -= m
+        else:
+            m = np.float32(1.0)
+            for ch, plane in zip(idx, planes):
+                np.copyto(plane.reshape(shape), px[..., ch], casting="unsafe")
+                if not signed[k]:
+                    if not negative[k] and float(plane.min()) < -1e-3:
+                        negative[k] = True
+                    plane *= np.float32(2.0)
+                    plane -= m
+            checked = True
+        if len(idx) == 2:  # rg: rebuild z
+            x, y, z = planes
+            np.multiply(x, x, out=z)
+            z += y * y
+            np.subtract(m * m, z, out=z)
+            np.maximum(z, 0, out=z)
+            np.sqrt(z, out=z)
+            checked = True
+        if y_down[k]:
             np.negative(planes[1], out=planes[1])
-    np.multiply(ay, bz, out=t)
-    np.multiply(az, by, out=u)
-    t -= u
-    np.multiply(t, t, out=c)
-    np.multiply(az, bx, out=t)
-    np.multiply(ax, bz, out=u)
-    t -= u
-    t *= t
-    c += t
-    np.multiply(ax, by, out=t)
-    np.multiply(ay, bx, out=u)
-    t -= u
-    t *= t
-    c += t
-    np.sqrt(c, out=c)
-    np.multiply(ax, bx, out=t)
-    np.multiply(ay, by, out=u)
-    t += u
-    np.multiply(az, bz, out=u)
-    t += u
-    np.arctan2(c, t, out=out)
-    out *= np.float32(180.0 / math.pi)
-
-
-def _integer_planes(r: Raster, r0: int, r1: int, idx: list[int], y_down: bool) -> tuple[np.ndarray, ...]:
-    """Rows ``r0:r1`` of an 8/16-bit map as three contiguous planes ``x, y, z`` of ``M v = 2 q - M``.
-
-    The angle does not depend on length, so the vectors stay scaled by M = 255 or 65535 (exact integers
-    in float32); one table look-up per sample decodes them. ``rg`` maps get ``z = sqrt(max(0, M^2 - x^2 - y^2))``.
-    """
-    m = 255 if r.pixels.dtype == np.uint8 else 65535
-    table = _DECODE_TABLES.get(m)
-    if table is None:
-        table = _DECODE_TABLES.setdefault(m, (2.0 * np.arange(m + 1) - m).astype(np.float32))
-    px = r.pixels[r0:r1]
-    x = table.take(px[..., idx[0]])
-    y = table.take(px[..., idx[1]])
-    if y_down:
-        np.negative(y, out=y)
-    if len(idx) == 3:
-        z = table.take(px[..., idx[2]])
-    else:
-        z = np.float32(m * m) - x * x
-        z -= y * y
-        np.maximum(z, 0, out=z)
-        np.sqrt(z, out=z)
-    return x, y, z
-
-
-_DECODE_TABLES: dict[int, np.ndarray] = {}
-
-
-def _decode_integer_block(r: Raster, r0: int, r1: int, idx: list[int], y_down: bool) -> np.ndarray:
-    """:func:`decode_normals` of an integer raster's rows ``r0:r1`` in three passes: ``q * 2/max - 1``."""
-    px = r.pixels[r0:r1]
-    px = px[..., : len(idx)] if px.shape[2] != len(idx) or idx != list(range(px.shape[2])) else px
-    v = px.astype(np.float32)
-    v *= np.float32(2.0 * r.scale)
-    v -= np.float32(1.0)
-    if len(idx) == 2:
-        return decode_normals(v, signed=True, y_down=y_down)
-    if y_down:
-        v[..., 1] *= np.float32(-1.0)
-    return v
+    with np.errstate(invalid="ignore", over="ignore"):
+        np.multiply(ay, bz, out=t)
+        np.multiply(az, by, out=u)
+        t -= u
+        np.multiply(t, t, out=c)
+        np.multiply(az, bx, out=t)
+        np.multiply(ax, bz, out=u)
+        t -= u
+        t *= t
+        c += t
+        np.multiply(ax, by, out=t)
+        np.multiply(ay, bx, out=u)
+        t -= u
+        t *= t
+        c += t
+        np.sqrt(c, out=c)
+        np.multiply(ax, bx, out=t)
+        np.multiply(ay, by, out=u)
+        t += u
+        np.multiply(az, bz, out=u)
+        t += u
+        np.arctan2(c, t, out=out)
+        out *= np.float32(180.0 / math.pi)
+        if not checked:
+            return
+        # lengths squared, relative to each file's scale, for the zero / non-finite cases
+        np.multiply(ax, ax, out=t)
+        t += ay * ay
+        t += az * az
+        np.multiply(bx, bx, out=u)
+        u += by * by
+        u += bz * bz
+    sa = 1.0 if not a.is_integer else (255.0 if a.pixels.dtype == np.uint8 else 65535.0)
+    sb = 1.0 if not b.is_integer else (255.0 if b.pixels.dtype == np.uint8 else 65535.0)
+    za, zb = (ZERO_LENGTH * sa) ** 2, (ZERO_LENGTH * sb) ** 2
+    if (za <= float(t.min()) and float(t.max()) < math.inf and zb <= float(u.min())
+            and float(u.max()) < math.inf and math.isfinite(float(out.sum()))):
+        return
+    a_none = ~((t >= za) & (t < np.inf))
+    b_none = ~((u >= zb) & (u < np.inf))
+    special = a_none | b_none | ~np.isfinite(out)
+    out[special] = np.where(a_none[special] & b_none[special], 0.0, 180.0)
 
 
 def _channels_for(r: Raster, mode: str, who: str) -> tuple[int, list[int]]:
@@ -431,33 +436,8 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
     err = np.empty((h, w), dtype=np.float32)
     negative = [False, False]
 
-    # decoded 8/16-bit rgb vectors are finite and never zero: the special cases cannot occur
-    ordinary = all(r.is_integer and not sg and r.pixels.dtype in (np.uint8, np.uint16) and c == 3
-                   for r, sg, c in ((a, signed[0], ca), (b, signed[1], cb)))
-
-    planar = all(r.is_integer and not sg and r.pixels.dtype in (np.uint8, np.uint16)
-                 for r, sg in ((a, signed[0]), (b, signed[1])))
-
     def block(r0, r1):
-        if planar and ordinary:
-            _integer_angles_into(a, b, r0, r1, ia, ib, y_down, err[r0:r1].reshape(-1))
-            return
-        if planar:  # an rg map's rebuilt z can leave a zero vector: the checked path
-            pa = _integer_planes(a, r0, r1, ia, y_down[0])
-            pb = _integer_planes(b, r0, r1, ib, y_down[1])
-            angle_between_deg(np.stack(pa, -1), np.stack(pb, -1), out=err[r0:r1])
-            return
-        vectors = []
-        for k, (r, idx) in enumerate(((a, ia), (b, ib))):
-            if r.is_integer and not signed[k]:
-                v = _decode_integer_block(r, r0, r1, idx, y_down[k])
-            else:
-                p = r.block(r0, r1, idx)
-                if not signed[k] and not negative[k] and float(p.min()) < -1e-3:
-                    negative[k] = True
-                v = decode_normals(p, signed[k], y_down[k])
-            vectors.append(v)
-        angle_between_deg(vectors[0], vectors[1], out=err[r0:r1], ordinary=ordinary)
+        _angles_into(a, b, r0, r1, ia, ib, signed, y_down, err[r0:r1].reshape(-1), negative)
 
     blocks = _row_blocks(h)
     index = {blk: i for i, blk in enumerate(blocks)}
@@ -558,15 +538,21 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
     same_integer = a.is_integer and b.is_integer and a.pixels.dtype == b.pixels.dtype
 
     def integer_block(r0, r1):
-        # exact integer differences: no float temporaries, nothing non-finite to look for
-        qa = a.pixels[r0:r1].astype(np.int32)
-        qd = qa - b.pixels[r0:r1]
+        # integer samples in scratch float32 arrays (exact differences), nothing non-finite to look for
+        qa, qb = a.pixels[r0:r1], b.pixels[r0:r1]
+        d, sq = _SCRATCH.get(2, qa.size)
+        d = d.reshape(qa.shape)
+        sq = sq.reshape(qa.shape)
+        np.subtract(qa, qb, out=d, dtype=np.float32)
+        np.multiply(d, d, out=sq)
         i = index[(r0, r1)]
-        sums[i, 0] = float(np.einsum("ijk,ijk->", qd, qd, dtype=np.int64)) * a.scale**2
-        sums[i, 1] = float(np.einsum("ijk,ijk->", qa, qa, dtype=np.int64)) * a.scale**2
+        sums[i, 0] = float(sq.sum(dtype=np.float64)) * a.scale**2
+        np.multiply(qa, qa, out=sq, dtype=np.float32)
+        sums[i, 1] = float(sq.sum(dtype=np.float64)) * a.scale**2
         sums[i, 2] = float(qa.max()) * a.scale
-        np.abs(qd, out=qd)
-        np.multiply(qd.max(axis=2), np.float32(a.scale), out=diff[r0:r1], casting="unsafe")
+        np.abs(d, out=d)
+        _channel_max(d, diff[r0:r1])
+        diff[r0:r1] *= np.float32(a.scale)
 
     def block(r0, r1):
         if same_integer:
@@ -586,11 +572,19 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
         sums[i, 1] = np.einsum("ijk,ijk->", fa, fa, dtype=np.float64)
         sums[i, 2] = float(np.abs(fa).max())
         sums[i, 3] = nbad
-        np.max(d, axis=2, out=diff[r0:r1])
+        _channel_max(d, diff[r0:r1])
 
     _parallel(block, blocks, progress)
     return diff, {"sum_d2": sums[:, 0], "sum_a2": sums[:, 1], "max_a": float(sums[:, 2].max()),
                   "nonfinite": int(sums[:, 3].sum()), "channels": c}
+
+
+def _channel_max(d: np.ndarray, out: np.ndarray) -> None:
+    """``out = d.max(axis=2)`` for ``(rows, W, C)``, channel by channel (numpy's reduction over a
+    3-long last axis is 40x slower than elementwise maxima)."""
+    np.copyto(out, d[..., 0])
+    for ch in range(1, d.shape[2]):
+        np.maximum(out, d[..., ch], out=out)
 
 
 def image_stats(a: Raster, b: Raster, diff: np.ndarray, sums: dict, keep: np.ndarray | None = None) -> dict:

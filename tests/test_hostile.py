@@ -315,17 +315,16 @@ def fill(path: Path):
                 fh.write(b"\0" * 4096)
 
 
-# OpenImageIO's PNG writer does not report a failed write on a full disk (ImageOutput.write_image and
-# close both return True): bakekit.io.images.write_image then renames a 0-byte temporary file over the
-# previous output and exits 0. The EXR writer reports it when the pixels overflow its buffer before close
-# (test_disk_full_exr[64]) but not for a small image flushed only at close (test_disk_full_exr[32]).
-PNG_FULL_DISK_BUG = ("bakekit/io/images.py write_image: on a full disk OpenImageIO's PNG writer (and its EXR "
-                     "writer for small images, whose bytes are only flushed at close) reports success; a 0-byte "
-                     "file replaces the previous output and the command exits 0")
+# OpenImageIO's PNG writer (and its EXR writer for small images, flushed only at close) reports success
+# on a full disk. bakekit.io.images.write_image refuses the 0-byte file that leaves (test_disk_full_tmpfs),
+# but not a truncated one: with a few kB free, the first kB land and the rest is lost silently
+# (test_disk_nearly_full_truncates).
+TRUNCATED_WRITE_BUG = ("bakekit/io/images.py write_image (size == 0 check after close): on a nearly full disk "
+                       "OpenImageIO's PNG writer reports success for a truncated file, which replaces the "
+                       "previous output; the command exits 0")
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=PNG_FULL_DISK_BUG))
-                                  if c.output_name.endswith((".png", ".exr")) else c for c in CASES], ids=ids(CASES))
+@pytest.mark.parametrize("case", CASES, ids=ids(CASES))
 def test_disk_full_tmpfs(folder, invoke, case, tmp_path):
     need(case)
     inp, _, before = prepare(case, folder)
@@ -343,7 +342,22 @@ def test_disk_full_tmpfs(folder, invoke, case, tmp_path):
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
-@pytest.mark.parametrize("size", [pytest.param(32, marks=pytest.mark.xfail(strict=True, reason=PNG_FULL_DISK_BUG)), 256])
+@pytest.mark.xfail(strict=True, reason=TRUNCATED_WRITE_BUG)
+def test_disk_nearly_full_truncates(folder, invoke, tmp_path):
+    write_image(folder / "h.png", np.random.default_rng(3).random((128, 128)).astype(np.float32), depth="16")
+    with tmpfs(tmp_path / "full", size="64k") as full:
+        (full / "n.png").write_bytes(b"previous output")
+        fill(full)
+        os.truncate(full / ".filler", (full / ".filler").stat().st_size - 8192)  # 8 kB left: a partial write
+        (full / ".filler").rename(full / "filler")
+        result = invoke("normal", folder / "h.png", "-o", full / "n.png")
+        assert_one_line_error(result, 1, "n.png")
+        assert (full / "n.png").read_bytes() == b"previous output"
+        assert sorted(os.listdir(full)) == ["filler", "n.png"]
+
+
+@pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
+@pytest.mark.parametrize("size", [32, 256])
 def test_disk_full_exr(folder, invoke, tmp_path, size):
     if size == 32:
         make_height(folder / "h.png", size)
