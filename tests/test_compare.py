@@ -400,3 +400,47 @@ def test_depfile_names_heatmap_and_inputs(tmp_path, invoke):
     assert r.exit_code == 0, r.stderr
     rule = (tmp_path / "d.d").read_text()
     assert rule.startswith(str(tmp_path / "h.png") + ":") and "b\\ b.png" in rule
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from(["8", "16", "half", "float"]), st.sampled_from(["8", "16", "half", "float"]),
+       st.sampled_from([3, 2]), st.booleans(), st.booleans(), st.integers(0, 2**31 - 1))
+def test_fused_kernel_matches_reference(depth_a, depth_b, channels, y_down_b, signed_b, seed):
+    """normal_angle_map's fused per-block kernel equals decode_normals + angle_between_deg, for every
+    encoding pair, rg maps, y-down and signed float maps (zero vectors and NaN included)."""
+    from pathlib import Path
+
+    from bakekit.compare import Raster, normal_angle_map
+
+    rng = np.random.default_rng(seed)
+    h, w = 9, 7
+    n = rng.normal(size=(h, w, 3))
+    n[..., 2] = np.abs(n[..., 2]) + 0.1
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    signed_b = signed_b and depth_b in ("half", "float")
+
+    def raster(v, depth, signed):
+        p = v if signed else 0.5 * v + 0.5
+        if depth in ("8", "16"):
+            m = 255 if depth == "8" else 65535
+            q = np.clip(np.floor(p * m + 0.5), 0, m).astype(np.uint8 if depth == "8" else np.uint16)
+            return Raster(q, depth, ("R", "G", "B")[:v.shape[-1]], Path(f"{depth}.png")), q / m
+        stored = p.astype(np.float16 if depth == "half" else np.float32)
+        if depth == "float" and signed:
+            stored[0, 0] = 0.0  # a zero vector and a NaN, which only float maps can hold
+            stored[1, 1, 0] = np.nan
+        return Raster(stored, depth, ("R", "G", "B")[:v.shape[-1]], Path(f"{depth}.exr")), stored.astype(np.float64)
+
+    m = n.copy()
+    m[..., 0] += 0.05 * rng.normal(size=(h, w))
+    m /= np.linalg.norm(m, axis=-1, keepdims=True)
+    if y_down_b:
+        m[..., 1] *= -1
+    ra, pa = raster(n[..., :channels], depth_a, False)
+    rb, pb = raster(m[..., :channels], depth_b, signed_b)
+    got, _ = normal_angle_map(ra, rb, signed=(False, signed_b), y_down=(False, y_down_b))
+    va = decode_normals(pa)
+    vb = decode_normals(pb, signed=signed_b, y_down=y_down_b)
+    want = angle_between_deg(va.astype(np.float32), vb.astype(np.float32))
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, want, atol=2e-3)
