@@ -744,29 +744,45 @@ def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t
     as the reference does.
     """
     threshold = _F32(-1.0)  # (float) cos(180 deg * (float) pi / 180)
+    budget = 1 << 22  # pairwise tests per array operation, to bound memory for large groups
     splitting = []
     for s in np.unique(size[groups]).tolist():
         of_size = groups[size[groups] == s]
-        step = max(1, (1 << 22) // (s * s))
-        for c0 in range(0, len(of_size), step):
-            chunk = of_size[c0:c0 + step]
-            members = corner_sorted[first[chunk][:, None] + np.arange(s)]  # (c, s)
-            keep = np.ones((len(chunk), s, s), dtype=bool)
-            for unit in (s_proj, t_proj):
-                u = unit[:, members]  # (3, c, s)
-                keep &= _dot3(u[:, :, :, None], u[:, :, None, :]) > threshold
-            keep |= np.eye(s, dtype=bool)
-            splitting.extend(chunk[~keep.all(axis=(1, 2))].tolist())
+        if s * s <= budget:
+            step = budget // (s * s)
+            for c0 in range(0, len(of_size), step):
+                chunk = of_size[c0:c0 + step]
+                members = corner_sorted[first[chunk][:, None] + np.arange(s)]  # (c, s)
+                keep = np.ones((len(chunk), s, s), dtype=bool)
+                for unit in (s_proj, t_proj):
+                    u = unit[:, members]  # (3, c, s)
+                    keep &= _dot3(u[:, :, :, None], u[:, :, None, :]) > threshold
+                keep |= np.eye(s, dtype=bool)
+                splitting.extend(chunk[~keep.all(axis=(1, 2))].tolist())
+        else:  # a very large group (a fan of thousands of faces): rows of the pairwise test in blocks
+            rows_per_block = max(1, budget // s)
+            for grp in of_size.tolist():
+                members_of = corner_sorted[first[grp]:first[grp] + s]
+                su, tu = s_proj[:, members_of], t_proj[:, members_of]
+                for r0 in range(0, s, rows_per_block):
+                    r1 = min(r0 + rows_per_block, s)
+                    keep = ((_dot3(su[:, r0:r1, None], su[:, None, :]) > threshold)
+                            & (_dot3(tu[:, r0:r1, None], tu[:, None, :]) > threshold))
+                    keep[np.arange(r1 - r0), np.arange(r0, r1)] = True
+                    if not keep.all():
+                        splitting.append(grp)
+                        break
     for grp in splitting:
         members_of = corner_sorted[first[grp]:first[grp] + size[grp]]
-        s, t = s_proj[:, members_of], t_proj[:, members_of]
-        keep = (_dot3(s[:, :, None], s[:, None, :]) > threshold) & (_dot3(t[:, :, None], t[:, None, :]) > threshold)
-        np.fill_diagonal(keep, True)
+        su, tu = s_proj[:, members_of], t_proj[:, members_of]
         computed = {}
         for i, corner in enumerate(members_of.tolist()):
-            key = keep[i].tobytes()
+            # members of corner i: fCos > fThresCos for both vOs and vOt, and itself (bSameOrgFace)
+            keep = (_dot3(su[:, i:i + 1], su) > threshold) & (_dot3(tu[:, i:i + 1], tu) > threshold)
+            keep[i] = True
+            key = keep.tobytes()
             if key not in computed:
-                total = np.cumsum(contribution[:, members_of[keep[i]]], axis=1, dtype=_F32)[:, -1]
+                total = np.cumsum(contribution[:, members_of[keep]], axis=1, dtype=_F32)[:, -1]
                 with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
                     computed[key] = (_normalise3(total[:, None])[:, 0], bool(_not_zero3(total)))
             flat_t[:, corner], flat_v[corner] = computed[key]
