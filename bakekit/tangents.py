@@ -362,6 +362,48 @@ def _project3(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     return v - _dot3(n, v) * n
 
 
+# ---------------------------------------------------------------------------------------------------
+# Steps 2-6
+# ---------------------------------------------------------------------------------------------------
+
+
+# ---------------------------------------------------------------------------------------------------
+# Float32 arithmetic in the reference's order, on component-major arrays: v[0], v[1], v[2] are x, y, z.
+# ---------------------------------------------------------------------------------------------------
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``vdot``: ``a.x*b.x + a.y*b.y + a.z*b.z`` evaluated left to right, for ``(3, ...)`` arrays.
+
+    On float32 this is the reference's float arithmetic exactly (numpy neither fuses nor reorders).
+    """
+    return (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2]
+
+
+def _not_zero3(v: np.ndarray) -> np.ndarray:
+    """``VNotZero``: some component's magnitude above FLT_MIN. ``(3, ...) -> (...)``."""
+    return (np.abs(v[0]) > FLT_MIN) | (np.abs(v[1]) > FLT_MIN) | (np.abs(v[2]) > FLT_MIN)
+
+
+def _normalise3(v: np.ndarray) -> np.ndarray:
+    """``if (VNotZero(v)) v = vscale(1 / Length(v), v)`` on ``(3, n) float32``; a new array.
+
+    Only where ``Length(v)`` is 0 can VNotZero be false, so only those few columns are tested.
+    """
+    length_sq = _dot3(v, v)
+    out = v * (_F32(1.0) / np.sqrt(length_sq))
+    zero = np.flatnonzero(length_sq == 0)
+    if zero.size:
+        keep = zero[~_not_zero3(v[:, zero])]
+        out[:, keep] = v[:, keep]
+    return out
+
+
+def _project3(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``vsub(v, vscale(vdot(n, v), n))`` on ``(3, ...) float32`` (n used as given, like the reference)."""
+    return v - _dot3(n, v) * n
+
+
 def _sorted_with_payload(key: np.ndarray, payload: np.ndarray, payload_bits: int):
     """Sort by ``(key, payload)`` (both non-negative int64); returns ``(key_sorted, payload_sorted)``.
 

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bakekit.errors import MeshError
 from bakekit.tangents import bitangents, fallback_tangents, mikktspace, mikktspace_corners
@@ -823,8 +825,6 @@ def test_long_groups_and_small_blocks_give_the_same_answer(monkeypatch):
 # ---------------------------------------------------------------------------------------------------
 # Property test: random tiny meshes full of coincidences, against the sequential reference
 # ---------------------------------------------------------------------------------------------------
-
-from hypothesis import given, settings, strategies as st  # noqa: E402
 
 _NORMALS = np.round(unit(np.array([[0, 0, 1], [0, 0.6, 0.8], [0.6, 0, 0.8], [0, 0, -1], [1, 1, 1.0]])) * 1024) / 1024
 
