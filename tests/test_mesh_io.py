@@ -225,3 +225,11 @@ def test_truncated_binary_ply(tmp_path):
     (tmp_path / "cut.ply").write_bytes(data[:-10])
     with pytest.raises(MeshError, match="cut.ply"):
         read_mesh(tmp_path / "cut.ply")
+
+
+def test_obj_quads_are_triangulated_with_their_uvs(tmp_path):
+    (tmp_path / "q.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                                    "f 1/1 2/2 3/3 4/4\n")
+    m = read_mesh(tmp_path / "q.obj")
+    assert m.n_faces == 2
+    np.testing.assert_allclose(m.uvs, m.positions[:, :2])

@@ -2,8 +2,10 @@
 
 In memory a mesh is a :class:`MeshData` of plain float64/int64 arrays, one row per vertex; a vertex is
 a unique combination of position, normal, uv (and tangent), so UV seams and hard edges are duplicated
-vertices, exactly as a GPU draws them. Reading never merges, welds or re-sorts vertices the file keeps
-apart (trimesh is called with ``process=False``).
+vertices, exactly as a GPU draws them. Reading never merges or welds vertices the file keeps apart
+(trimesh is called with ``process=False``); PLY and glTF keep the file's vertex order, OBJ comes out with
+one vertex per distinct ``v/vt/vn`` combination in trimesh's order (its order-keeping mode loses the uvs
+of quads).
 
 UVs are OpenGL/OBJ v-up in memory (CONVENTIONS.md §1). glTF stores v down: the glTF reader converts
 with ``v = 1 - v_gltf`` on load and the writer converts back on save, nowhere else.
@@ -38,6 +40,7 @@ import base64
 import json
 import os
 import struct
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -114,12 +117,14 @@ def read_mesh(path: str | os.PathLike) -> MeshData:
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: empty file")
     try:
-        if ext in (".glb", ".gltf"):
-            parts = _read_gltf_parts(p)
-        elif ext == ".ply":
-            parts = _read_ply_parts(p)
-        else:
-            parts = _read_trimesh_parts(p)
+        with warnings.catch_warnings():  # trimesh's own RuntimeWarnings are not the user's business
+            warnings.simplefilter("ignore")
+            if ext in (".glb", ".gltf"):
+                parts = _read_gltf_parts(p)
+            elif ext == ".ply":
+                parts = _read_ply_parts(p)
+            else:
+                parts = _read_trimesh_parts(p)
     except MeshError:
         raise
     except Exception as exc:  # noqa: BLE001 - a parser's failure of any kind is an unreadable file
@@ -211,7 +216,7 @@ def _read_trimesh_parts(p: Path) -> list[_Part]:
 
     if p.suffix.lower() == ".obj":  # the loader's own keywords keep "v r g b" colours beside uvs
         with open(p, "rb") as fh:
-            loaded = trimesh.exchange.obj.load_obj(fh, maintain_order=True, resolver=None)
+            loaded = trimesh.exchange.obj.load_obj(fh, resolver=None)  # maintain_order=True drops quads' uvs
         parts = []
         for kwargs in loaded.get("geometry", {}).values():
             if kwargs.get("faces") is None or len(kwargs.get("faces", [])) == 0:
@@ -223,13 +228,16 @@ def _read_trimesh_parts(p: Path) -> list[_Part]:
                 colors = colors / 255.0 if np.issubdtype(colors.dtype, np.integer) else colors.astype(np.float64)
                 if len(colors) != len(kwargs["vertices"]):
                     colors = None
-            mesh = MeshData(positions=kwargs["vertices"], faces=kwargs["faces"], normals=kwargs.get("vertex_normals"),
+            faces = kwargs["faces"]
+            if not (isinstance(faces, np.ndarray) and faces.ndim == 2 and faces.shape[1] == 3):
+                faces = trimesh.geometry.triangulate_quads(faces)  # quads (and mixed) to triangles
+            mesh = MeshData(positions=kwargs["vertices"], faces=faces, normals=kwargs.get("vertex_normals"),
                             uvs=None if uvs is None or len(uvs) != len(kwargs["vertices"]) else uvs,
                             colors=colors, path=p)
             parts.append(_Part(mesh, np.eye(4)))
         return parts
 
-    scene = trimesh.load(str(p), process=False, force="scene", maintain_order=True)
+    scene = trimesh.load(str(p), process=False, force="scene")
     parts = []
     for node in scene.graph.nodes_geometry:
         matrix, name = scene.graph[node]
