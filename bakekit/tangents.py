@@ -107,9 +107,10 @@ def mikktspace(positions, normals, uvs, faces) -> np.ndarray:
         raise MeshError(f"faces index vertices {faces.min()}..{faces.max()} but the mesh has {n_vertices}")
     if len(faces) == 0:
         return np.zeros((0, 3, 4), dtype=np.float64)
-    p32 = positions.astype(_F32)
-    n32 = normals.astype(_F32)
-    uv32 = uvs.astype(_F32)
+    with np.errstate(over="ignore", invalid="ignore"):  # beyond float32 range: inf, as a float callback gets
+        p32 = positions.astype(_F32)
+        n32 = normals.astype(_F32)
+        uv32 = uvs.astype(_F32)
     # Weld the V vertices once (one index is trivially one welded vertex), then map to corners. A
     # vertex holding a NaN welds with nothing, not even another corner using the same index.
     vertex_id, n_ids, vertex_nan = _weld_rows(np.concatenate([p32, n32, uv32], axis=1))
@@ -137,7 +138,8 @@ def mikktspace_corners(corner_positions, corner_normals, corner_uvs) -> np.ndarr
         raise MeshError(f"corner arrays have {len(cp)}, {len(cn)} and {len(cuv)} faces; they must match")
     if len(cp) == 0:
         return np.zeros((0, 3, 4), dtype=np.float64)
-    p32, n32, uv32 = cp.astype(_F32), cn.astype(_F32), cuv.astype(_F32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        p32, n32, uv32 = cp.astype(_F32), cn.astype(_F32), cuv.astype(_F32)
     keys = np.concatenate([p32.reshape(-1, 3), n32.reshape(-1, 3), uv32.reshape(-1, 2)], axis=1)
     corner_id, n_ids, nan = _weld_rows(keys)
     if nan.any():
