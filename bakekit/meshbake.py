@@ -637,11 +637,19 @@ def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int, inplace
 # ---------------------------------------------------------------------------------------------------
 def unwrap(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
     """xatlas charts and packs ``mesh``; returns the new mesh (vertices split at chart seams, uvs in [0, 1])
-    and ``vmapping (V',) int64``, the original vertex of each new one."""
+    and ``vmapping (V',) int64``, the original vertex of each new one. A mesh without normals is first
+    welded by exact position (STL files are triangle soups)."""
     import xatlas
 
-    vmapping, indices, uvs = xatlas.parametrize(mesh.positions.astype(np.float32), mesh.faces.astype(np.uint32))
-    vmapping = vmapping.astype(np.int64)
+    positions, faces, original = mesh.positions, mesh.faces, np.arange(mesh.n_vertices)
+    if mesh.normals is None:
+        # a triangle soup (STL) or a mesh split only for attributes it no longer has: weld exactly equal
+        # positions so that xatlas sees the surface's connectivity instead of one chart per triangle
+        _, first, weld = np.unique(positions + 0.0, axis=0, return_index=True, return_inverse=True)
+        original = first
+        positions, faces = positions[first], weld.reshape(-1)[faces]
+    vmapping, indices, uvs = xatlas.parametrize(positions.astype(np.float32), faces.astype(np.uint32))
+    vmapping = original[vmapping.astype(np.int64)]
 
     def take(a):
         return None if a is None else a[vmapping]

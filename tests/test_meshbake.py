@@ -436,3 +436,13 @@ def test_cli_cage(invoke, plane_files):
     assert result.exit_code == 0, result.stderr
     expected = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
     np.testing.assert_allclose(read_image(d / "n.exr").pixels.reshape(-1, 3), np.tile(expected, (256, 1)), atol=1e-6)
+
+
+def test_unwrap_welds_a_triangle_soup_first():
+    sphere = uv_sphere(16, 8)
+    p = sphere.positions[sphere.faces].reshape(-1, 3)  # every triangle on its own, as STL stores them
+    soup = MeshData(p, np.arange(len(p)).reshape(-1, 3))
+    prepared, vmapping = prepare_low(soup, "auto")
+    np.testing.assert_array_equal(prepared.positions, soup.positions[vmapping])
+    # far fewer vertices than corners: charts span many triangles
+    assert prepared.n_vertices < 0.6 * len(p)
