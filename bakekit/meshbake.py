@@ -7,12 +7,15 @@ The pipeline (``bakekit mesh``), one concept per step:
    (:func:`bakekit.io.meshes.smooth_normals`); MikkTSpace tangents per corner (§7,
    :mod:`bakekit.tangents`).
 2. **Rasterise** LOW's triangles in UV space (:mod:`bakekit.raster`): per sample the triangle and the
-   barycentric weights, S = 1, 4 or 16 stratified samples per texel.
+   barycentric weights, S = 1, 4 or 16 stratified samples per texel; with S > 1 the missing samples of a
+   partly covered texel are extrapolated on its covering triangle's plane, so every shaded texel is
+   sampled symmetrically about its centre. UVs outside [0, 1] are not wrapped (they cover no texel).
 3. **Rays.** At each sample, p and n are LOW's interpolated position and normalised interpolated normal.
    Without a cage the ray starts at ``p + front n`` and runs along ``-n`` for ``front + rear``; with a
    cage (a mesh of LOW's topology) it starts at the cage's interpolated point and runs through p and
    ``rear`` beyond it. The **first hit along the ray wins** (Embree's closest hit, so the nearest surface
-   to the cage / pushed-out LOW).
+   to the cage / pushed-out LOW). Embree runs in robust (watertight) mode: a ray through a shared edge
+   hits one of its triangles.
 4. **Backface policy.** A hit whose HIGH triangle faces away from the ray origin (``Ng . d > 0``: the
    origin is inside HIGH, or HIGH's winding is inverted there) is **skipped** by default: the ray
    continues from just past it (up to 4 times). ``backfaces="accept"`` takes it as it is. Skips are
