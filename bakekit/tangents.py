@@ -423,9 +423,10 @@ def _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerat
             healthy[a:b] = ((abs_area > FLT_MIN) & (len_s / abs_area > FLT_MIN) & (len_t / abs_area > FLT_MIN)
                             & ~degenerate[a:b])
             face_sign = np.where(area > 0, _F32(1.0), _F32(-1.0))
-            # vscale(fS / fLenOs, vOs): unit, pointing along +u (meaningless where not healthy).
-            np.multiply(o_s, face_sign / len_s, out=v_os[:, a:b])
-            np.multiply(o_t, face_sign / len_t, out=v_ot[:, a:b])
+            # if (NotZero(fLenOs)) vOs = vscale(fS / fLenOs, vOs), else zero: unit, pointing along +u
+            # (meaningless where not healthy).
+            np.multiply(o_s, np.where(len_s > FLT_MIN, face_sign / len_s, _F32(0.0)), out=v_os[:, a:b])
+            np.multiply(o_t, np.where(len_t > FLT_MIN, face_sign / len_t, _F32(0.0)), out=v_ot[:, a:b])
 
     return kernel
 
@@ -647,6 +648,7 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
             else:  # long groups: a float32 cumulative sum is sequential too
                 summed[:, c0:c1] = np.cumsum(block[:3], axis=2, dtype=_F32)[:, :, -1]
                 unit_sums[:, c0:c1] = block[3:].sum(axis=2, dtype=_F32)
+    summed += _F32(0.0)  # the reference starts its sums at +0.0: an all -0.0 sum ends +0.0, as there
     summed_ok = _not_zero3(summed)
     with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
         summed = _normalise3(summed)
@@ -728,7 +730,7 @@ def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t
             keep[i] = True
             key = keep.tobytes()
             if key not in computed:
-                total = np.cumsum(contribution[:, members_of[keep]], axis=1, dtype=_F32)[:, -1]
+                total = np.cumsum(contribution[:, members_of[keep]], axis=1, dtype=_F32)[:, -1] + _F32(0.0)
                 with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
                     computed[key] = (_normalise3(total[:, None])[:, 0], bool(_not_zero3(total)))
             flat_t[:, corner], flat_v[corner] = computed[key]
