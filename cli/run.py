@@ -2,8 +2,9 @@
 
 Each ``[[bake]]`` entry names a ``command`` and gives its options as keys; the keys are read off the
 command's own click parameters, so every command (including ones added later) works without changes
-here. Entries run in worker processes that import bakekit once (a forkserver preloads it), so twenty
-small bakes do not pay twenty start-ups.
+here. With ``--jobs`` > 1 entries run in worker processes that import bakekit once (forked from this
+process, or from a forkserver that preloaded it), so twenty small bakes do not pay twenty start-ups;
+with ``--jobs 1`` they run one after another in this process.
 """
 from __future__ import annotations
 
