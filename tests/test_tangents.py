@@ -633,8 +633,16 @@ def test_hard_edge_seam_keeps_sides_apart():
     t = mikktspace_corners(cp, cn, cuv)
     np.testing.assert_allclose(t[..., :3].reshape(-1, 3), np.tile([1, 0, 0], (12, 1)), atol=1e-12)
     assert_valid_frames(t, cn)
-    # Now share the normal along the edge (smooth): those corners weld and the result is still x.
     assert_matches_reference(cp, cn, cuv)
+    # Now share one normal along the edge (smooth): the edge corners weld, one group spans both faces
+    # there, and the tangent is still x (both faces have dp/du = x), orthogonal to the shared normal.
+    shared = unit(np.array([0.0, -1.0, 1.0]))
+    cn_smooth = cn.copy()
+    on_edge = (cp[..., 1] == 0) & (cp[..., 2] == 1)
+    cn_smooth[on_edge] = np.round(shared * 1024) / 1024
+    t_smooth = mikktspace_corners(cp, cn_smooth, cuv)
+    np.testing.assert_allclose(t_smooth[..., :3].reshape(-1, 3), np.tile([1, 0, 0], (12, 1)), atol=1e-7)
+    assert_matches_reference(cp, cn_smooth, cuv)
     # And with the side face's u reversed, the edge splits by orientation as well.
     cuv2 = cuv.copy()
     cuv2[2:, :, 0] = 1 - cuv2[2:, :, 0]
