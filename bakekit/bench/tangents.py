@@ -4,7 +4,7 @@ Meshes are made here: UV spheres (seam, poles with degenerate triangles, smooth 
 sizes, up to the 1M-triangle target, and a mirrored-UV sphere (u folded at the seam, so every vertex on
 the mirror line is split into two orientation groups). Each row reports the best of a few timed runs
 (``compute_s``), the peak traced memory of one run (``peak_mb``, numpy allocations through tracemalloc),
-the process's peak resident set so far (``maxrss_mb``), and the accuracy against the analytic tangent
+the process's peak resident set so far (``maxrss_mb``, which includes the earlier rows), and the accuracy against the analytic tangent
 ``dp/du = (-sin phi, cos phi, 0)`` (mirrored: ``-dp/du`` on the mirrored half) away from the poles.
 While other work shares the machine, timings are inflated; ``load_average`` says how busy it was.
 """
@@ -59,7 +59,7 @@ def run(quick: bool = False) -> list[dict]:
 
     cases = [(32, 16, False), (100, 50, False)] if quick else \
         [(100, 50, False), (316, 158, False), (1000, 500, False), (1000, 500, True)]
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 5
     mikktspace(*uv_sphere(8, 4))  # warm-up: the first call imports scipy.sparse.csgraph
     rows = []
     for n_lon, n_lat, mirrored in cases:
