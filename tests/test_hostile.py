@@ -536,23 +536,25 @@ def test_sigint_run(folder, jobs):
 PAUSE_BEFORE_WRITE = """
 import pathlib, sys, time
 import bakekit.io.images as images
-real = images.write_image
+import bakekit.io.meshes as meshes
 marker = pathlib.Path(sys.argv.pop(1))
-def paused(*args, **kwargs):
-    marker.write_text("writing")
-    time.sleep(60)  # the SIGINT arrives here: the bake is computed, nothing is written yet
-    return real(*args, **kwargs)
-images.write_image = paused
+def pausing(real):
+    def paused(*args, **kwargs):
+        marker.write_text("writing")
+        time.sleep(60)  # the SIGINT arrives here: the bake is computed, nothing is written yet
+        return real(*args, **kwargs)
+    return paused
+images.write_image = pausing(images.write_image)
+meshes.write_mesh = pausing(meshes.write_mesh)
 sys.argv[0] = "bakekit"
 from bakekit_cli.main import main
 main()
 """
 
 
-@pytest.mark.parametrize("case", [c for c in CASES if c.output_name.endswith((".png", ".exr"))],
-                         ids=ids([c for c in CASES if c.output_name.endswith((".png", ".exr"))]))
+@pytest.mark.parametrize("case", CASES, ids=ids(CASES))
 def test_sigint_between_compute_and_write(folder, case):
-    """Every command that writes images: SIGINT after the bake is computed (write_image paused) gives 130."""
+    """Every command: SIGINT after the bake is computed (write_image / write_mesh paused) gives 130."""
     need(case)
     inp, out, _ = prepare(case, folder)
     out.write_bytes(b"previous output")
