@@ -73,9 +73,12 @@ def _role(p: click.Parameter) -> str:
     """``output`` for the files a command writes, ``input`` for the other path parameters, else ``value``.
 
     Writes: ``--output``, ``--depfile``, ``--heatmap``, a name ending in ``_out``/``_output``, a path
-    whose help starts with "Write" (``--miss-mask PATH: Write where ...``), or ``click.Path(writable=True)``.
+    whose help starts with "Write" or "Also" (``--miss-mask FILE: Also write ...``), or
+    ``click.Path(writable=True)``. A positional string argument counts as an input (it may name a file).
     A command can say it outright with a ``recipe_roles = {"param": "output"}`` attribute.
     """
+    if isinstance(p, click.Argument) and isinstance(p.type, click.types.StringParamType):
+        return "input"  # a positional such as SOURCE may be a file or a built-in name ("teapot")
     if not isinstance(p.type, (click.Path, click.File)):
         return "value"
     help_text = (getattr(p, "help", None) or "").lstrip().lower()
@@ -141,7 +144,7 @@ def _expects(t) -> str:
 def _converter(p: click.Parameter):
     """``value -> argument words`` for one click parameter (an option's words include its flag)."""
     is_arg = isinstance(p, click.Argument)
-    flag = None if is_arg else max((o for o in p.opts if o.startswith("--")), key=len, default=p.opts[0])
+    flag = None if is_arg else next((o for o in p.opts if o.startswith("--")), p.opts[0])
     off = None if is_arg else next((o for o in p.secondary_opts if o.startswith("--")), None)
 
     def convert(value):

@@ -283,3 +283,31 @@ def test_run_max_pixels_reaches_entries(heights, invoke):
     result = invoke("run", recipe(heights, text), "--max-pixels", "100")
     assert_one_line_error(result, 1, 'entry 1', "--max-pixels")
     assert not (heights / "x.png").exists()
+
+
+def test_string_positional_is_an_input_for_ordering(tmp_path, invoke):
+    # preview's SOURCE is a string (a file or a built-in surface name): reading lightvec's output orders it
+    from bakekit_cli.main import cli
+
+    if not {"lightvec", "preview"} <= set(cli.list_commands(None)):
+        pytest.skip("needs lightvec and preview")
+    write_image(tmp_path / "n.png", np.full((8, 8, 3), 0.5, np.float32))
+    text = """
+[[bake]]
+command = "preview"
+input = "o/lv.glb"
+normal-map = "n.png"
+size = 16
+output = "o/p.png"
+
+[[bake]]
+command = "lightvec"
+source = "teapot"
+segments = 2
+light = [1, 2, 3]
+output = "o/lv.glb"
+"""
+    (tmp_path / "o").mkdir()
+    result = invoke("run", recipe(tmp_path, text), "--jobs", "2", "--json")
+    assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout)["choices"]["order"] == [2, 1]
