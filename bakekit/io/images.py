@@ -72,7 +72,24 @@ class Image:
 def _oiio():
     import OpenImageIO as oiio
 
+    # bakekit refuses oversized images itself, against --max-pixels and with a message naming it; OpenImageIO's
+    # own guess (its memory limit) would refuse first, with a message that names neither.
+    oiio.attribute("limits:imagesize_MB", 1 << 30)
     return oiio
+
+
+_PNG_TRAILER = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+
+
+def _check_complete(path: Path, fmt: str) -> None:
+    """Refuse a file a writer reported as written but did not finish (a full disk can do that to PNG)."""
+    if fmt != "png":
+        return
+    with open(path, "rb") as fh:
+        fh.seek(max(0, path.stat().st_size - len(_PNG_TRAILER)))
+        tail = fh.read()
+    if tail != _PNG_TRAILER:
+        raise ImageIOError(f"{path.name}: the PNG writer stopped before the end of the file (is the disk full?)")
 
 
 def _error_text(obj=None) -> str:
@@ -98,6 +115,10 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) ->
     path = check_readable_file(path, "image")
     if path.stat().st_size == 0:
         raise ImageIOError(f"{path}: empty file (0 bytes)")
+    declared = _declared_png_size(path)
+    if declared is not None and declared[0] * declared[1] > max_pixels:
+        w, h = declared
+        raise ImageIOError(f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)")
     oiio = _oiio()
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
@@ -126,6 +147,16 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) ->
     finally:
         inp.close()
     return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+
+
+def _declared_png_size(path: Path) -> tuple[int, int] | None:
+    """The width and height a PNG's IHDR declares (read before OpenImageIO, whose own plausibility check
+    would refuse a huge header without naming --max-pixels), or None for other files."""
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
 
 
 def _depth_of(spec) -> str:
@@ -285,6 +316,10 @@ def write_image(
         size = tmp.stat().st_size
         if size == 0:  # OpenImageIO can report success and write nothing (e.g. "textureformat" on scanline EXR)
             raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {_error_text(out)}")
+        try:
+            _check_complete(tmp, fmt)
+        except ImageIOError as exc:
+            raise ImageIOError(f"{path}: cannot write: {exc}") from None
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
 
 
