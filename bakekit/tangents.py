@@ -336,16 +336,11 @@ def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
     n_faces = faces_t.shape[1]
     # Step 2 (MARK_DEGENERATE, DegenPrologue) is evaluated in the triangle kernel: degenerate triangles
     # stay in place but take no part (no neighbours, no contribution, no group).
-    tangent, sign, valid, degenerate = _healthy_frames(pT, nT, uT, faces_t, vid, n_ids)
-    any_degenerate = bool(degenerate.any())
-    frame = tangent.astype(np.float64)  # (component, corner, face)
-    del tangent
-    if any_degenerate:
-        good = np.flatnonzero(~degenerate)
+    slot, slot_tangent, slot_ok, slot_orient, degenerate = _healthy_frames(pT, nT, uT, faces_t, vid, n_ids)
+    if degenerate.any():
         bad = np.flatnonzero(degenerate)
-        sign[:, bad] = False  # the reference's default frame: bOrient = false
-        valid[:, bad] = False
-        if len(good):
+        slot[:, bad] = -1  # the reference's default frame (1, 0, 0), bOrient = false
+        if not degenerate.all():
             # DegenEpilogue: copy from the first healthy corner (face order) of the same welded vertex.
             bad_ids = vid[:, bad]  # (corner, face)
             wanted = np.zeros(n_ids, dtype=bool)
@@ -357,26 +352,26 @@ def _mikktspace(pT, nT, uT, faces_t, vid, n_ids) -> np.ndarray:
             if len(unique_ids):
                 at = np.minimum(np.searchsorted(unique_ids, bad_ids), len(unique_ids) - 1)
                 found = unique_ids[at] == bad_ids
-                s_face, s_corner = c_face[first[at[found]]], c_corner[first[at[found]]]
                 d_corner, d_face = np.nonzero(found)
-                d_face = bad[d_face]
-                frame[:, d_corner, d_face] = frame[:, s_corner, s_face]
-                sign[d_corner, d_face] = sign[s_corner, s_face]
-                valid[d_corner, d_face] = valid[s_corner, s_face]
-    frame_sign, frame_valid = sign, valid
+                slot[d_corner, bad[d_face]] = slot[c_corner[first[at[found]]], c_face[first[at[found]]]]
 
-    # Never NaN: corners without a usable frame get the fallback orthogonal to their normal. The float32
-    # unit vectors are renormalised in float64 (a change below 1e-7) so |T| = 1 to 1e-15.
-    length = np.sqrt(frame[0] * frame[0] + frame[1] * frame[1] + frame[2] * frame[2])
-    missing = ~(frame_valid & np.isfinite(length) & (length > 0))
-    length[missing] = 1.0
-    frame /= length
+    # One row per slot (group or subgroup): the float32 unit tangent renormalised in float64 (a change
+    # below 1e-7, so |T| = 1 to 1e-15) and w; an extra last row for corners of no group (w = -1).
+    n_slots = slot_tangent.shape[1]
+    table = np.empty((n_slots + 1, 4), dtype=np.float64)
+    t64 = slot_tangent.T.astype(np.float64)
+    length = np.sqrt(np.einsum("si,si->s", t64, t64))
+    usable = np.append(slot_ok & np.isfinite(length) & (length > 0), False)
+    table[:n_slots, :3] = t64 / np.where(usable[:-1], length, 1.0)[:, None]
+    table[:n_slots, 3] = np.where(slot_orient, 1.0, -1.0)
+    table[n_slots] = (1.0, 0.0, 0.0, -1.0)
+    corner_slot = np.where(slot < 0, n_slots, slot).T.ravel()  # (face, corner) order
+    result = np.take(table, corner_slot, axis=0).reshape(n_faces, 3, 4)
+    # Never NaN: corners without a usable frame get the fallback orthogonal to their normal.
+    missing = ~usable[corner_slot]
     if missing.any():
-        corner, face = np.nonzero(missing)
-        frame[:, corner, face] = fallback_tangents(nT[:, faces_t[corner, face]].T.astype(np.float64)).T
-    result = np.empty((n_faces, 3, 4), dtype=np.float64)
-    result[..., :3] = frame.transpose(2, 1, 0)
-    result[..., 3] = np.where(frame_sign, 1.0, -1.0).T
+        face, corner = np.divmod(np.flatnonzero(missing), 3)
+        result[face, corner, :3] = fallback_tangents(nT[:, faces_t[corner, face]].T.astype(np.float64))
     return result
 
 
@@ -457,16 +452,15 @@ def _corner_kernel(pT, nT, faces_t, v_os, v_ot, out):
 def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     """Steps 2-6 on the G triangles (see :func:`_mikktspace`).
 
-    Returns ``tangent (3, 3, G) float32`` (component, corner, triangle), ``sign (3, G) bool`` (True:
-    w = +1, ORIENT_PRESERVING),
-    ``valid (3, G) bool`` (False: default frame or zero sum, to be replaced by the fallback) and
-    ``degenerate (G,) bool`` (those corners' outputs are left for DegenEpilogue). Corner ``(k, g)`` has
-    the flat id ``k * G + g``; the reference's face order of corners is ``3 g + k``.
+    Returns ``slot (3, G) int64`` (corner, triangle): which frame each corner takes, -1 for none (the
+    default frame); the frames, ``slot_tangent (3, S) float32`` unit tangents, ``slot_ok (S,) bool``
+    (False: the sum was zero) and ``slot_orient (S,) bool`` (ORIENT_PRESERVING: w = +1); and
+    ``degenerate (G,) bool`` (those corners are left for DegenEpilogue). A slot is a group, or a
+    subgroup where GenerateTSpaces splits one. Corner ``(k, g)`` has the flat id ``k * G + g``; the
+    reference's face order of corners is ``3 g + k``.
     """
     n_tri = faces_t.shape[1]
     n_corners = 3 * n_tri
-    sign = np.zeros((3, n_tri), dtype=bool)
-    valid = np.zeros((3, n_tri), dtype=bool)
     # Step 3 (InitTriInfo).
     v_os = np.empty((3, n_tri), dtype=_F32)
     v_ot = np.empty((3, n_tri), dtype=_F32)
@@ -475,7 +469,8 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     degenerate = np.empty(n_tri, dtype=bool)  # MARK_DEGENERATE
     _run_blocks(n_tri, _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerate))
     if not healthy.any():  # no group can form: every corner keeps the default frame
-        return np.zeros((3, 3, n_tri), dtype=_F32), sign, valid, degenerate
+        return (np.full((3, n_tri), -1, dtype=np.int64), np.zeros((3, 0), dtype=_F32), np.zeros(0, dtype=bool),
+                np.zeros(0, dtype=bool), degenerate)
     any_degenerate = bool(degenerate.any())
     all_healthy = bool(healthy.all())
 
@@ -653,22 +648,13 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
         summed = _normalise3(summed)
 
-    slot = np.full(n_comp, -1, dtype=np.int64)
-    slot[present] = np.arange(len(present))
-    corner_slot = slot[group] if all_healthy else np.where(group >= 0, slot[np.maximum(group, 0)], -1)
-    tangent = np.empty((3, 3, n_tri), dtype=_F32)
-    flat_t = tangent.reshape(3, n_corners)
-    flat_s = sign.reshape(n_corners)
-    flat_v = valid.reshape(n_corners)
+    slot_of_group = np.full(n_comp, -1, dtype=np.int64)
+    slot_of_group[present] = np.arange(len(present))
     if all_healthy:
-        np.take(summed, corner_slot, axis=1, out=flat_t)
-        np.take(comp_preserving, group, out=flat_s)
-        flat_v[...] = summed_ok[corner_slot]
-    else:  # corners of no group (slot -1) read the appended zero column and keep sign -1, not valid
-        has = corner_slot >= 0
-        np.take(np.concatenate([summed, np.zeros((3, 1), _F32)], axis=1), corner_slot, axis=1, out=flat_t)
-        flat_s[...] = has & comp_preserving[group]
-        flat_v[...] = has & np.concatenate([summed_ok, [False]])[corner_slot]
+        corner_slot = slot_of_group[group]
+    else:
+        corner_slot = np.where(group >= 0, slot_of_group[np.maximum(group, 0)], -1)
+    slot_orient = comp_preserving[present]
 
     # Subgroups (GenerateTSpaces): a corner sums only the members whose projected vOs and vOt both
     # have fCos > fThresCos (-1 at 180 degrees) with its own. Two unit vectors with fCos <= -1 cancel,
@@ -678,13 +664,22 @@ def _healthy_frames(pT, nT, uT, faces_t, vid, n_ids):
     reach_t = np.sqrt(_dot3(unit_sums[3:], unit_sums[3:]))
     candidates = (size >= 2) & ~((reach_s > size - 2 + 1e-2) & (reach_t > size - 2 + 1e-2))
     if candidates.any():
-        _split_subgroups(np.flatnonzero(candidates), first, size, corner_sorted, per_corner[0:3],
-                         per_corner[3:6], per_corner[6:9], flat_t, flat_v)
-    return tangent, sign, valid, degenerate
+        extra_tangent, extra_ok, extra_orient = _split_subgroups(
+            np.flatnonzero(candidates), first, size, corner_sorted, per_corner[0:3], per_corner[3:6],
+            per_corner[6:9], corner_slot, slot_orient)
+        if extra_ok.size:
+            summed = np.concatenate([summed, extra_tangent], axis=1)
+            summed_ok = np.concatenate([summed_ok, extra_ok])
+            slot_orient = np.concatenate([slot_orient, extra_orient])
+    return corner_slot.reshape(3, n_tri), summed, summed_ok, slot_orient, degenerate
 
 
-def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t_proj, flat_t, flat_v):
-    """The exact subgroup rule for candidate groups; updates the per-corner results in place.
+def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t_proj, corner_slot, slot_orient):
+    """The exact subgroup rule for candidate groups.
+
+    Each member set of a group that really splits becomes a new slot, numbered after the existing
+    ``len(slot_orient)`` ones; ``corner_slot`` is updated in place. Returns the new slots'
+    ``(tangent (3, K) float32, ok (K,) bool, orient (K,) bool)``.
 
     ``groups`` index the present groups; each one's healthy corners, in face order, are
     ``corner_sorted[first:first + size]``. The pairwise fCos test runs vectorised per group size; only
@@ -720,9 +715,12 @@ def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t
                     if not keep.all():
                         splitting.append(grp)
                         break
+    tangents, oks, orients = [], [], []
+    next_slot = len(slot_orient)
     for grp in splitting:
         members_of = corner_sorted[first[grp]:first[grp] + size[grp]]
         su, tu = s_proj[:, members_of], t_proj[:, members_of]
+        orient = bool(slot_orient[corner_slot[members_of[0]]])
         computed = {}
         for i, corner in enumerate(members_of.tolist()):
             # members of corner i: fCos > fThresCos for both vOs and vOt, and itself (bSameOrgFace)
@@ -732,8 +730,15 @@ def _split_subgroups(groups, first, size, corner_sorted, contribution, s_proj, t
             if key not in computed:
                 total = np.cumsum(contribution[:, members_of[keep]], axis=1, dtype=_F32)[:, -1] + _F32(0.0)
                 with np.errstate(invalid="ignore", over="ignore", under="ignore", divide="ignore"):
-                    computed[key] = (_normalise3(total[:, None])[:, 0], bool(_not_zero3(total)))
-            flat_t[:, corner], flat_v[corner] = computed[key]
+                    tangents.append(_normalise3(total[:, None])[:, 0])
+                oks.append(bool(_not_zero3(total)))
+                orients.append(orient)
+                computed[key] = next_slot
+                next_slot += 1
+            corner_slot[corner] = computed[key]
+    if not tangents:
+        return np.zeros((3, 0), dtype=_F32), np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
+    return np.stack(tangents, axis=1), np.array(oks), np.array(orients)
 
 
 def _resolve_group_with_any(node_a, node_b, comp, n_tri, healthy_c, comp_preserving, group_of_comp) -> None:
