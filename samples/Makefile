@@ -13,10 +13,11 @@ DEP      = --depfile $(DEPS)/$(@F).d
 
 NORMALS := $(OUT)/rivets-normal.png $(OUT)/rivets-normal.exr $(OUT)/rivets-normal-directx.png
 BUMPS   := $(OUT)/torus-bump-normal.png $(OUT)/torus.glb
+MESHES  := $(OUT)/sphere-normal.png $(OUT)/sphere-low.glb $(OUT)/sphere-preview.png
 DOT3    := $(OUT)/bricks_normal.png $(OUT)/quad_lv.glb $(OUT)/dot3_quad.png $(OUT)/torus_lv.glb $(OUT)/dot3_torus.png
 CUBES   := $(OUT)/sky/cubemap.json $(OUT)/sky-cross.png $(OUT)/mirror_teapot.png $(OUT)/mirror_torus.png
 
-ASSETS  := $(NORMALS) $(BUMPS) $(DOT3) $(CUBES)
+ASSETS  := $(NORMALS) $(BUMPS) $(MESHES) $(DOT3) $(CUBES)
 
 # The CI regression check: bake into a scratch folder and compare with the committed references, with
 # tolerances that allow another machine's floating point but catch any real change of convention.
@@ -48,6 +49,18 @@ $(OUT)/rivets-normal-directx.png: rivets-height.png | $(OUT) $(DEPS)
 $(OUT)/torus-bump-normal.png $(OUT)/torus.glb &: | $(OUT) $(DEPS)
 	$(BAKEKIT) bump --surface torus --bump "0.01*sin(32*pi*u)*sin(8*pi*v)" --size 1024x512 \
 	  -o $(OUT)/torus-bump-normal.png --mesh $(OUT)/torus.glb $(FLAGS) --depfile $(DEPS)/torus-bump.d
+
+# -- bakekit mesh: a displaced sphere (HIGH, 130k triangles) baked onto a 32x16 UV sphere (LOW) -------
+$(OUT)/high.ply $(OUT)/low.ply &: make_samples.py | $(OUT)
+	$(PYTHON) make_samples.py --spheres $(OUT)
+
+$(OUT)/sphere-normal.png $(OUT)/sphere-low.glb &: $(OUT)/high.ply $(OUT)/low.ply | $(DEPS)
+	$(BAKEKIT) mesh $(OUT)/high.ply $(OUT)/low.ply -o $(OUT)/sphere-normal.png --size 1024 \
+	  --low-out $(OUT)/sphere-low.glb $(FLAGS) --depfile $(DEPS)/sphere-normal.d
+
+$(OUT)/sphere-preview.png: $(OUT)/sphere-low.glb $(OUT)/sphere-normal.png
+	$(BAKEKIT) preview $(OUT)/sphere-low.glb --normal-map $(OUT)/sphere-normal.png --light 3,4,5 \
+	  --light-vectors pixel --eye 0,0.8,3.2 --target 0,0,0 --fov 40 -o $@ $(FLAGS) $(DEP)
 
 # -- DOT3: bricks, light vectors, the seed's bump-mapped quad and torus lit by a point light -----------
 $(OUT)/bricks_height.png $(OUT)/bricks_color.png &: make_bricks.py | $(OUT)

@@ -1,6 +1,7 @@
 """Make the small inputs the demo and the README use. Deterministic: the same bytes every run.
 
     python samples/make_samples.py        # writes samples/rivets-height.png and samples/sky-latlong.exr
+    python samples/make_samples.py --spheres OUT   # writes the mesh bake's HIGH and LOW spheres into OUT
 
 rivets-height.png: a plate of rounded rivets on a gently rolling surface, with a bevelled groove, all
 smooth (so a 16-bit source makes sense) and with features that show the tangent-space convention at a
@@ -65,7 +66,19 @@ def sky_latlong(width: int = 512) -> np.ndarray:
     return sky.astype(np.float32)
 
 
+def sphere_meshes(folder: Path) -> None:
+    """The mesh bake's demo pair: a 360x180-segment displaced sphere (HIGH, binary PLY) and a 32x16 UV sphere
+    (LOW, GLB), made by the same code the benchmark uses. Written where asked (the demo's out/), not committed."""
+    from bakekit.bench.mesh import write_case
+
+    high, low = write_case(Path(folder), high_segments=(360, 180), low_segments=(32, 16))
+    print(f"wrote {high} and {low}")
+
+
 def main() -> None:
+    if len(sys.argv) > 2 and sys.argv[1] == "--spheres":
+        sphere_meshes(Path(sys.argv[2]))
+        return
     write_image(HERE / "rivets-height.png", rivets_height(), depth="16")
     print(f"wrote {HERE / 'rivets-height.png'}")
     from bakekit.cubemap import write_exr_envmap
