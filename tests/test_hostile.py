@@ -576,3 +576,53 @@ def test_sigint_between_compute_and_write(folder, case):
             proc.kill()
     check_interrupted(proc.returncode, err, folder, out)
     assert snapshot(folder) == before
+
+
+PAUSE_IN_PNG_WRITE = """
+import pathlib, sys, time
+import OpenImageIO as oiio
+marker = pathlib.Path(sys.argv.pop(1))
+real_create = oiio.ImageOutput.create
+class Slow:
+    def __init__(self, real):
+        self.real = real
+    def open(self, *a):
+        return self.real.open(*a)
+    def write_image(self, *a):  # the file is open, no pixel written yet: the SIGINT lands here
+        marker.write_text("x")
+        time.sleep(60)
+        return self.real.write_image(*a)
+    def close(self):
+        return self.real.close()
+    def geterror(self, *a):
+        return self.real.geterror(*a)
+oiio.ImageOutput.create = staticmethod(lambda *a: (lambda w: w and Slow(w))(real_create(*a)))
+sys.argv[0] = "bakekit"
+from bakekit_cli.main import main
+main()
+"""
+LIBPNG_LINE_BUG = ("bakekit/io/images.py write_image: a SIGINT after ImageOutput.open() and before the pixels are "
+                   "written reaches 'finally: out.close()', and libpng prints 'libpng error: No IDATs written into "
+                   "file' on stderr: two more lines before bakekit's one-line message")
+
+
+@pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
+@pytest.mark.xfail(strict=True, reason=LIBPNG_LINE_BUG)
+def test_sigint_inside_png_write_is_one_line(folder):
+    make_height(folder / "h.png")
+    out = folder / "n.png"
+    out.write_bytes(b"previous output")
+    marker = folder.parent / "marker"
+    proc = subprocess.Popen([sys.executable, "-c", PAUSE_IN_PNG_WRITE, str(marker), "normal", "h.png", "-o", "n.png"],
+                            cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        while not marker.exists():
+            assert proc.poll() is None and time.monotonic() - t0 < 30
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    check_interrupted(proc.returncode, err, folder, out)
