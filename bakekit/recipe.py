@@ -29,6 +29,7 @@ import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -364,7 +365,11 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
                             finished(EntryResult(i, -1, skipped_because=why))
                         elif e.after <= set(results) and len(running) < jobs:
                             pending.remove(i)
-                            running[pool.submit(execute, e.command, e.argv, cwd)] = (i, time.perf_counter())
+                            try:
+                                running[pool.submit(execute, e.command, e.argv, cwd)] = (i, time.perf_counter())
+                            except BrokenProcessPool:  # a worker died (killed, out of memory): no more workers
+                                finished(EntryResult(i, 1, stderr=f"bakekit {e.command}: error: not run: a worker "
+                                                                  "process died"))
                 else:
                     pending.clear()
                 if not running:
@@ -380,7 +385,8 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
                     try:
                         code, out, err = fut.result()
                     except Exception as exc:  # noqa: BLE001 - a worker that died: that entry failed
-                        code, out, err = 1, "", f"bakekit {by_index[i].command}: error: worker process failed: {exc}"
+                        why = "a worker process died" if isinstance(exc, BrokenProcessPool) else str(exc)
+                        code, out, err = 1, "", f"bakekit {by_index[i].command}: error: {why}"
                     finished(EntryResult(i, code, out, err, round(time.perf_counter() - t0, 6)))
                     if code == 130:
                         interrupted = True

@@ -311,3 +311,24 @@ output = "o/lv.glb"
     result = invoke("run", recipe(tmp_path, text), "--jobs", "2", "--json")
     assert result.exit_code == 0, result.stderr
     assert json.loads(result.stdout)["choices"]["order"] == [2, 1]
+
+
+def _die_or_succeed(command, argv, cwd):
+    if command == "die":
+        os._exit(3)  # a worker killed mid-entry (out of memory, say)
+    return 0, "", ""
+
+
+def test_dead_worker_fails_its_entry_not_the_run():
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bakekit.recipe import Entry, run_entries
+
+    entries = [Entry(1, "a", "ok", [], [], []), Entry(2, "b", "die", [], [], []), Entry(3, "c", "ok", [], [], [])]
+    ctx = multiprocessing.get_context("forkserver")
+    results = run_entries(entries, os.getcwd(), _die_or_succeed, jobs=2,
+                          pool_factory=lambda n: ProcessPoolExecutor(n, mp_context=ctx))
+    codes = {r.index: r.exit_code for r in results}
+    assert codes[2] == 1 and "died" in results[1].stderr
+    assert set(codes) == {1, 2, 3}
