@@ -39,6 +39,7 @@ from .encode import encode_vectors, normalise_vectors
 from .errors import InputError, MeshError, OptionError
 from .progress import ProgressFn, report
 from .summary import BakeSummary
+from .tangents import fallback_tangents
 
 TEXENV_MODES = ("modulate", "decal")
 PROGRAMS = ("fixed", "cg")
@@ -75,14 +76,6 @@ def light_directions(positions: np.ndarray, light, directional: bool = False) ->
     return L, coincident
 
 
-def fallback_tangents(normals: np.ndarray) -> np.ndarray:
-    """A fixed unit perpendicular of each unit normal ``(N, 3)``: world +X projected off N, else +Y."""
-    n = np.asarray(normals, dtype=np.float64)
-    axis = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t = axis - np.sum(axis * n, axis=1, keepdims=True) * n
-    return normalise_vectors(t, fallback=(1.0, 0.0, 0.0))
-
-
 def vertex_normals_from_faces(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals ``(V, 3)`` (unit; zero where every adjacent face is degenerate)."""
     p = np.asarray(positions, dtype=np.float64)
@@ -111,6 +104,9 @@ def tangent_frames(normals: np.ndarray, tangents: np.ndarray | None) -> tuple[np
         finite = np.all(np.isfinite(tan[:, :3]), axis=1)
         t_raw = np.where(finite[:, None], tan[:, :3], 0.0)  # a tangent with any non-finite part is unusable
         w = np.where(tan[:, 3] < 0, -1.0, 1.0) if tan.shape[1] > 3 else np.ones(v)
+        # scale by the largest component first: a tiny tangent (1e-161) would otherwise square into subnormals
+        scale = np.max(np.abs(t_raw), axis=1, keepdims=True)
+        t_raw = t_raw / np.where(scale > 0, scale, 1.0)
     t_perp = t_raw - np.sum(t_raw * n, axis=1, keepdims=True) * n
     length = np.linalg.norm(t_perp, axis=1)
     raw_length = np.linalg.norm(t_raw, axis=1)
