@@ -208,18 +208,9 @@ def png_with_size(path: Path, width: int, height: int):
     path.write_bytes(bytes(data))
 
 
-# Commands reading through bakekit.io.images.read_image: OpenImageIO's ImageInput.open refuses such a
-# header itself ("png header claims a 28610 MB image from a 122 byte file", or "raise the OIIO attribute
-# limits:imagesize_MB"), before read_image's --max-pixels check is reached. The file is refused before
-# allocating, but the message names an OpenImageIO attribute, not --max-pixels. compare reads the IHDR
-# first (bakekit.compare.png_header_size) and passes; read_image should do the same.
-READ_IMAGE_HEADER_BUG = ("bakekit/io/images.py read_image: OpenImageIO refuses the 100000x100000 header at "
-                         "ImageInput.open before the --max-pixels check; the message does not name --max-pixels")
-HUGE_XFAIL = {"normal", "bump", "cubemap", "preview"}
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=READ_IMAGE_HEADER_BUG))
-                                  if c.command in HUGE_XFAIL else c for c in IMAGE_CASES], ids=ids(IMAGE_CASES))
+# A PNG header is read before OpenImageIO opens the file (whose own plausibility check would refuse it
+# with a message naming neither the file's size nor --max-pixels).
+@pytest.mark.parametrize("case", IMAGE_CASES, ids=ids(IMAGE_CASES))
 def test_huge_header_refused_against_max_pixels(folder, invoke, case):
     need(case)
     inp, out, before = prepare(case, folder, lambda p: png_with_size(p, 100000, 100000))
@@ -316,12 +307,8 @@ def fill(path: Path):
 
 
 # OpenImageIO's PNG writer (and its EXR writer for small images, flushed only at close) reports success
-# on a full disk. bakekit.io.images.write_image refuses the 0-byte file that leaves (test_disk_full_tmpfs),
-# but not a truncated one: with a few kB free, the first kB land and the rest is lost silently
-# (test_disk_nearly_full_truncates).
-TRUNCATED_WRITE_BUG = ("bakekit/io/images.py write_image (size == 0 check after close): on a nearly full disk "
-                       "OpenImageIO's PNG writer reports success for a truncated file, which replaces the "
-                       "previous output; the command exits 0")
+# on a full disk; bakekit.io.images.write_image checks the file it got: not empty (test_disk_full_tmpfs)
+# and, for PNG, ending in IEND (test_disk_nearly_full_truncates: a few kB free, the rest lost).
 
 
 @pytest.mark.parametrize("case", CASES, ids=ids(CASES))
@@ -342,18 +329,20 @@ def test_disk_full_tmpfs(folder, invoke, case, tmp_path):
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
-@pytest.mark.xfail(strict=True, reason=TRUNCATED_WRITE_BUG)
-def test_disk_nearly_full_truncates(folder, invoke, tmp_path):
+@pytest.mark.parametrize("ext", ["png", "exr"])
+def test_disk_nearly_full_truncates(folder, invoke, tmp_path, ext):
     write_image(folder / "h.png", np.random.default_rng(3).random((128, 128)).astype(np.float32), depth="16")
+    out = f"n.{ext}"
     with tmpfs(tmp_path / "full", size="64k") as full:
-        (full / "n.png").write_bytes(b"previous output")
+        (full / out).write_bytes(b"previous output")
         fill(full)
         os.truncate(full / ".filler", (full / ".filler").stat().st_size - 8192)  # 8 kB left: a partial write
         (full / ".filler").rename(full / "filler")
-        result = invoke("normal", folder / "h.png", "-o", full / "n.png")
-        assert_one_line_error(result, 1, "n.png")
-        assert (full / "n.png").read_bytes() == b"previous output"
-        assert sorted(os.listdir(full)) == ["filler", "n.png"]
+        extra = ["--depth", "float", "--compression", "none"] if ext == "exr" else []
+        result = invoke("normal", folder / "h.png", "-o", full / out, *extra)
+        assert_one_line_error(result, 1, out)
+        assert (full / out).read_bytes() == b"previous output"
+        assert sorted(os.listdir(full)) == ["filler", out]
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
