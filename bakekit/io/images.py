@@ -11,6 +11,7 @@ or cHRM chunk (CONVENTIONS.md §2). Colour images may ask for ``colorspace="srgb
 """
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,6 +148,23 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) ->
     finally:
         inp.close()
     return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Send file descriptor 2 to /dev/null for the ``with`` block (C libraries write there directly)."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _declared_png_size(path: Path) -> tuple[int, int] | None:
@@ -309,8 +327,13 @@ def write_image(
                 raise ImageIOError(f"{path}: cannot open for writing: {_error_text(out)}")
             if not out.write_image(stored):
                 raise ImageIOError(f"{path}: cannot write pixels: {_error_text(out)}")
-        finally:
-            closed = out.close()
+        except BaseException:
+            # abandoning the file (a failure or an interrupt): close it quietly, since libpng prints its own
+            # complaints ("No IDATs written") straight to stderr, which would break the one-line error
+            with _quiet_stderr():
+                out.close()
+            raise
+        closed = out.close()
         if not closed:
             raise ImageIOError(f"{path}: cannot finish writing: {_error_text(out)}")
         size = tmp.stat().st_size
