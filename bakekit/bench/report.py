@@ -1,8 +1,8 @@
 """The benchmark report: one table (CSV, JSON, Markdown) and one speed-versus-accuracy chart (PNG).
 
-The chart plots, for every row with both a time and an error, the time per megapixel (compute seconds
-divided by ``mpix``) against the error, log axes, one point per method and size, one colour per suite
-and one marker per error unit. Errors of exactly zero sit on the chart's floor and are labelled so.
+The chart has one panel per suite; each plots, for every row with both a time and an error, the time per
+megapixel (compute seconds divided by ``mpix``) against the error, log axes, one point per method and
+size, one colour and marker per error unit. Errors of exactly zero sit on the chart's floor and are labelled so.
 """
 from __future__ import annotations
 
@@ -47,7 +47,9 @@ def table_csv(rows: list[dict]) -> str:
 
 
 def chart(rows: list[dict], path: str | os.PathLike, machine: dict) -> int:
-    """Write the speed-versus-accuracy chart; return the number of points plotted."""
+    """Write the speed-versus-accuracy chart, one panel per suite; return the number of points plotted."""
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,34 +57,38 @@ def chart(rows: list[dict], path: str | os.PathLike, machine: dict) -> int:
 
     points = [r for r in rows if r.get("compute_s") and r.get("error") is not None and r.get("mpix")
               and not r.get("whole_process")]
-    fig, ax = plt.subplots(figsize=(10, 7), dpi=100)
-    suites = sorted({r["suite"] for r in points})
-    units = sorted({r.get("error_unit", "") for r in points})
+    suites = sorted({r["suite"] for r in points}) or ["(none)"]
+    cols = min(3, len(suites))
+    nrows = math.ceil(len(suites) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(6.2 * cols, 4.6 * nrows), dpi=90, squeeze=False)
     markers = "o^sDvP*X"
     colours = plt.get_cmap("tab10")
-    for si, suite in enumerate(suites):
+    for ax, suite in zip(axes.flat, suites):
+        sel_suite = [r for r in points if r["suite"] == suite]
+        units = sorted({r.get("error_unit", "") for r in sel_suite})
         for ui, unit in enumerate(units):
-            sel = [r for r in points if r["suite"] == suite and r.get("error_unit", "") == unit]
-            if not sel:
-                continue
+            sel = [r for r in sel_suite if r.get("error_unit", "") == unit]
             x = [r["compute_s"] / r["mpix"] for r in sel]
             y = [max(ERROR_FLOOR, float(r["error"])) for r in sel]
-            ax.scatter(x, y, color=colours(si % 10), marker=markers[ui % len(markers)], s=40,
-                       label=f"{suite}: {unit}")
+            ax.scatter(x, y, color=colours(ui % 10), marker=markers[ui % len(markers)], s=36, label=unit)
             for r, xi, yi in zip(sel, x, y):
                 label = f"{r['method']} {r.get('field', '')} {r.get('size', '')}".replace("  ", " ")
                 if float(r["error"]) <= ERROR_FLOOR:
                     label += " (error 0)"
-                ax.annotate(label, (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("compute time per megapixel (s)")
-    ax.set_ylabel("error against analytic truth (unit per legend)")
-    ax.set_title("bakekit: speed against accuracy\n" + ", ".join(
-        f"{k} {v}" for k, v in machine.items() if k in ("cpu", "cpus", "memory_gb")), fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    if points:
-        ax.legend(fontsize=7, loc="best")
+                ax.annotate(label, (xi, yi), fontsize=5.5, xytext=(3, 3), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(suite, fontsize=10)
+        ax.set_xlabel("compute time per megapixel (s)", fontsize=8)
+        ax.set_ylabel("error against analytic truth", fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        if sel_suite:
+            ax.legend(fontsize=6, loc="best")
+    for ax in list(axes.flat)[len(suites):]:
+        ax.set_visible(False)
+    fig.suptitle("bakekit: speed against accuracy (" + ", ".join(
+        f"{k} {v}" for k, v in machine.items() if k in ("cpu", "cpus", "memory_gb", "load_average")) + ")",
+        fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
