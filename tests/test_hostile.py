@@ -590,13 +590,10 @@ sys.argv[0] = "bakekit"
 from bakekit_cli.main import main
 main()
 """
-LIBPNG_LINE_BUG = ("bakekit/io/images.py write_image: a SIGINT after ImageOutput.open() and before the pixels are "
-                   "written reaches 'finally: out.close()', and libpng prints 'libpng error: No IDATs written into "
-                   "file' on stderr: two more lines before bakekit's one-line message")
+# A PNG abandoned after ImageOutput.open() must not let libpng print "No IDATs written into file".
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
-@pytest.mark.xfail(strict=True, reason=LIBPNG_LINE_BUG)
 def test_sigint_inside_png_write_is_one_line(folder):
     make_height(folder / "h.png")
     out = folder / "n.png"
