@@ -396,6 +396,15 @@ def test_injected_write_failure(folder, invoke, case, monkeypatch):
     real_create = oiio.ImageOutput.create
     monkeypatch.setattr(oiio.ImageOutput, "create",
                         staticmethod(lambda *a: (lambda w: w and _FullDiskOutput(w))(real_create(*a))))
+    import errno
+
+    import bakekit.io.png as png
+
+    def full_disk_png(fh, *args, **kwargs):  # bakekit's own PNG encoder, failing as a full disk does
+        fh.write(b"\x89PNG partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(png, "write_png", full_disk_png)
     result = invoke(case.command, *case.argv(folder, inp, out))
     assert_clean_failure(result, 1, folder, before, "No space left on device")
 
@@ -590,16 +599,18 @@ sys.argv[0] = "bakekit"
 from bakekit_cli.main import main
 main()
 """
-# A PNG abandoned after ImageOutput.open() must not let libpng print "No IDATs written into file".
+# A file abandoned after ImageOutput.open() must not let the C library print its own complaints (libpng:
+# "No IDATs written into file"). PNG outputs now go through bakekit's own encoder (covered by
+# test_sigint_normal); OpenImageIO still writes TIFF and EXR, so the quiet close is exercised on TIFF.
 
 
 @pytest.mark.skipif("normal" not in available_commands(), reason="bakekit normal has not landed")
-def test_sigint_inside_png_write_is_one_line(folder):
+def test_sigint_inside_an_openimageio_write_is_one_line(folder):
     make_height(folder / "h.png")
-    out = folder / "n.png"
+    out = folder / "n.tif"
     out.write_bytes(b"previous output")
     marker = folder.parent / "marker"
-    proc = subprocess.Popen([sys.executable, "-c", PAUSE_IN_PNG_WRITE, str(marker), "normal", "h.png", "-o", "n.png"],
+    proc = subprocess.Popen([sys.executable, "-c", PAUSE_IN_PNG_WRITE, str(marker), "normal", "h.png", "-o", "n.tif"],
                             cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t0 = time.monotonic()

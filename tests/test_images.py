@@ -147,8 +147,56 @@ def test_failed_image_write_leaves_no_temporary(tmp_path, monkeypatch):
     real_create = oiio.ImageOutput.create
     monkeypatch.setattr(oiio.ImageOutput, "create", lambda name: FailingOutput(real_create(name)))
     with pytest.raises(ImageIOError, match="No space left on device"):
-        write_image(tmp_path / "x.png", np.zeros((2, 2, 3), np.float32))
+        write_image(tmp_path / "x.exr", np.zeros((2, 2, 3), np.float32))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_png_write_leaves_no_temporary(tmp_path, monkeypatch):
+    import errno
+
+    import bakekit.io.png as png
+
+    def full_disk(fh, *args, **kwargs):
+        fh.write(b"\x89PNG partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    (tmp_path / "x.png").write_bytes(b"previous")
+    monkeypatch.setattr(png, "write_png", full_disk)
+    with pytest.raises(ImageIOError, match="x.png: cannot write: No space left on device"):
+        write_image(tmp_path / "x.png", np.zeros((2, 2, 3), np.float32))
+    assert [p.name for p in tmp_path.iterdir()] == ["x.png"] and (tmp_path / "x.png").read_bytes() == b"previous"
+
+
+@pytest.mark.parametrize("channels,depth", [(1, "8"), (2, "16"), (3, "8"), (3, "16"), (4, "8")])
+def test_own_png_encoder_round_trips_through_openimageio(tmp_path, rng, channels, depth):
+    """bakekit writes PNG itself (two cores); OpenImageIO and libpng must read back exactly what was stored."""
+    from bakekit.io import png
+
+    old = png.BLOCK_BYTES
+    png.BLOCK_BYTES = 1000  # many deflate blocks and IDAT chunks even for a small image
+    try:
+        px = rng.random((67, 45, channels)).astype(np.float32)
+        info = write_image(tmp_path / "x.png", px, depth=depth, attributes={"bakekit:note": "hello"})
+    finally:
+        png.BLOCK_BYTES = old
+    img = read_image(tmp_path / "x.png")
+    m = 255 if depth == "8" else 65535
+    assert np.array_equal(np.round(img.pixels * m), np.floor(px * m + 0.5))
+    assert img.attributes.get("bakekit:note") == "hello"
+    assert info["bytes"] == (tmp_path / "x.png").stat().st_size
+    chunks = _png_chunks(tmp_path / "x.png")
+    assert chunks[0] == "IHDR" and chunks[-1] == "IEND" and chunks.count("IDAT") > 1
+    # the IDAT chunks form one valid zlib stream: zlib itself checks the combined Adler-32
+    import zlib
+
+    data, pos, stream = (tmp_path / "x.png").read_bytes(), 8, b""
+    while pos < len(data):
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        if data[pos + 4:pos + 8] == b"IDAT":
+            stream += data[pos + 8:pos + 8 + length]
+        pos += 12 + length
+    raw = zlib.decompress(stream)
+    assert len(raw) == 67 * (1 + 45 * channels * (1 if depth == "8" else 2))
 
 
 def test_check_outputs_refuses_inputs_and_missing_folders(tmp_path):

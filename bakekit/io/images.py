@@ -167,6 +167,21 @@ def _quiet_stderr():
         os.close(saved)
 
 
+def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None) -> dict:
+    """PNG through bakekit's own two-core encoder (:mod:`bakekit.io.png`), atomically."""
+    from .png import write_png
+
+    h, w, c = stored.shape
+    with atomic_path(path) as tmp:
+        try:
+            with open(tmp, "wb") as fh:
+                size = write_png(fh, stored, srgb=colorspace == "srgb", level=level, text=attributes)
+        except OSError as exc:
+            raise ImageIOError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    return {"path": str(path), "width": w, "height": h, "channels": c,
+            "depth": "8" if stored.dtype == np.uint8 else "16", "bytes": size}
+
+
 def _declared_png_size(path: Path) -> tuple[int, int] | None:
     """The width and height a PNG's IHDR declares (read before OpenImageIO, whose own plausibility check
     would refuse a huge header without naming --max-pixels), or None for other files."""
@@ -318,6 +333,8 @@ def write_image(
         spec.attribute("png:filter", PNG_FILTER_PAETH)
     for name, value in (attributes or {}).items():
         spec.attribute(name, value)
+    if fmt == "png":
+        return _write_png(path, stored, colorspace, int(compression), attributes)
     with atomic_path(path) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None:
