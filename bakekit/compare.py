@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from .conventions import CUBE_FACE_NAMES, CUBE_FACES
-from .errors import ImageIOError, InputError, OptionError
-from .io.images import DEFAULT_MAX_PIXELS, write_image
+from .errors import InputError, OptionError
+from .io.images import DEFAULT_MAX_PIXELS, read_image, write_image
 from .io.paths import check_outputs, check_readable_file
 from .progress import report
 from .summary import BakeSummary
@@ -114,79 +114,14 @@ class Raster:
 
 
 def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Raster:
-    """Read ``path`` keeping 8- and 16-bit samples as integers (everything else as float32).
+    """Read ``path`` keeping 8- and 16-bit samples as integers and half as float16 (everything else float32).
 
-    The same checks as :func:`bakekit.io.images.read_image` (missing, empty, truncated, unreadable, or
-    a header over ``max_pixels`` refused before allocating), in the type the file stores: comparing two
-    4096^2 PNGs this way reads each twice as fast and in a quarter of the memory.
+    :func:`bakekit.io.images.read_image` with ``native=True``: the same checks (missing, empty, truncated,
+    unreadable, a header over ``max_pixels`` refused before allocating), in the type the file stores:
+    comparing two 4096^2 PNGs this way reads each twice as fast and in a quarter of the memory.
     """
-    import OpenImageIO as oiio
-
-    path = check_readable_file(path, "image")
-    if path.stat().st_size == 0:
-        raise ImageIOError(f"{path}: empty file (0 bytes)")
-    declared = png_header_size(path)
-    if declared is not None and declared[0] * declared[1] > max_pixels:
-        w, h = declared
-        raise ImageIOError(f"{path}: header declares {w}x{h} = {w * h} pixels, over the limit of {max_pixels} "
-                           f"(--max-pixels)")
-    config = oiio.ImageSpec()
-    config.attribute("oiio:UnassociatedAlpha", 1)  # values as stored: a 2-channel (rg) PNG reads as grey +
-    inp = oiio.ImageInput.open(str(path), config)  # alpha, which OpenImageIO would otherwise premultiply
-    if inp is None:
-        raise ImageIOError(f"{path}: cannot read image: {_oiio_error()}")
-    try:
-        spec = inp.spec()
-        w, h, c = spec.width, spec.height, spec.nchannels
-        if w <= 0 or h <= 0 or c <= 0:
-            raise ImageIOError(f"{path}: image has no pixels ({w}x{h}, {c} channels)")
-        if w * h > max_pixels:
-            raise ImageIOError(
-                f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)"
-            )
-        if spec.format == oiio.TypeDesc("uint8"):
-            fmt, depth = "uint8", "8"
-        elif spec.format == oiio.TypeDesc("uint16"):
-            fmt, depth = "uint16", "16"
-        elif spec.format == oiio.TypeDesc("half") and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
-            fmt, depth = "half", "half"  # kept as float16: half the memory, converted per block
-        else:
-            fmt = "float"
-            depth = "half" if spec.format == oiio.TypeDesc("half") else (
-                "float" if spec.format in (oiio.TypeDesc("float"), oiio.TypeDesc("double")) else str(spec.format))
-        bits = spec.get_int_attribute("oiio:BitsPerSample", 0)
-        if fmt != "float" and bits and bits not in (8, 16):
-            fmt, depth = "float", str(bits)  # odd bit depths: let OpenImageIO scale them to [0, 1]
-        pixels = inp.read_image(0, 0, 0, c, fmt)
-        err = inp.geterror()
-        if pixels is None or err:
-            raise ImageIOError(f"{path}: cannot read pixels: {(err or _oiio_error()).strip()}")
-        names = tuple(spec.channelnames)
-    finally:
-        inp.close()
-    pixels = np.ascontiguousarray(pixels).reshape(h, w, c)
-    if pixels.dtype not in (np.uint8, np.uint16, np.float16):
-        pixels = pixels.astype(np.float32, copy=False)
-    return Raster(pixels, depth, names, path)
-
-
-def png_header_size(path: str | os.PathLike) -> tuple[int, int] | None:
-    """``(width, height)`` from a PNG's IHDR chunk (the first 24 bytes), or None if it is not a PNG.
-
-    Read before OpenImageIO opens the file, so a hostile header is refused against ``--max-pixels``
-    with bakekit's message (OpenImageIO's own guard names an attribute a user cannot set).
-    """
-    with open(path, "rb") as fh:
-        head = fh.read(24)
-    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
-        return None
-    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
-
-
-def _oiio_error() -> str:
-    import OpenImageIO as oiio
-
-    return " ".join(oiio.geterror().split()) or "unknown error"
+    image = read_image(path, max_pixels=max_pixels, native=True)
+    return Raster(image.pixels, image.depth, image.channel_names, image.path)
 
 
 def _row_blocks(height: int, rows: int = _BLOCK_ROWS) -> list[tuple[int, int]]:

@@ -20,7 +20,7 @@ SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 @click.option("--bump", "bump", metavar="EXPR", default=None,
               help="Bump d(u, v) as an expression: numbers, u, v, pi, tau, e, + - * / ^ **, and functions "
                    "such as sin, cos, exp, log, sqrt, abs, min, max, pow, clamp, mix, step, smoothstep, fract.")
-@click.option("--bump-map", type=click.Path(dir_okay=False), default=None, metavar="IMAGE",
+@click.option("--bump-map", type=click.Path(), default=None, metavar="IMAGE",
               help="Bump as a height image over (u, v) instead of --bump: d = --bump-scale * h.")
 @click.option("--bump-scale", type=FiniteFloat(), default=1.0, show_default=True,
               help="World units of displacement per unit of --bump-map height.")

@@ -106,10 +106,12 @@ def _error_text(obj=None) -> str:
     return text or "unknown error"
 
 
-def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Image:
+def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, native: bool = False) -> Image:
     """Read ``path`` (anything OpenImageIO reads: PNG, TIFF, EXR, HDR, TGA, JPEG, ...).
 
-    Values are read as stored: a PNG's second or fourth channel is never treated as alpha to
+    ``native=True`` keeps 8-bit, 16-bit and half samples in the stored type (``uint8``, ``uint16``,
+    ``float16``, unscaled) instead of ``float32`` in [0, 1]: a quarter of the memory, for readers that
+    convert block by block (``bakekit compare``). Values are read as stored: a PNG's second or fourth channel is never treated as alpha to
     premultiply by (data maps use them for data). Raises :class:`ImageIOError` naming the file for a missing, empty, truncated or unreadable file, and
     for one whose header declares more than ``max_pixels`` pixels (checked before any allocation).
     """
@@ -136,13 +138,20 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) ->
                 f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)"
             )
         depth = _depth_of(spec)
-        pixels = inp.read_image(0, 0, 0, c, "float")
+        fmt = "float"
+        if native and depth in ("8", "16"):
+            fmt = {"8": "uint8", "16": "uint16"}[depth]
+        elif native and depth == "half" and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
+            fmt = "half"
+        pixels = inp.read_image(0, 0, 0, c, fmt)
         if pixels is None:
             raise ImageIOError(f"{path}: cannot read pixels: {_error_text(inp)}")
         err = inp.geterror()
         if err:
             raise ImageIOError(f"{path}: cannot read pixels: {err.strip()}")
-        pixels = np.asarray(pixels, dtype=np.float32).reshape(h, w, c)
+        pixels = np.asarray(pixels).reshape(h, w, c)
+        if pixels.dtype not in (np.uint8, np.uint16, np.float16):
+            pixels = pixels.astype(np.float32, copy=False)
         names = tuple(spec.channelnames)
         attributes = {a.name: a.value for a in spec.extra_attribs}
     finally:
@@ -336,14 +345,18 @@ def write_image(
     if fmt == "png":
         return _write_png(path, stored, colorspace, int(compression), attributes)
     with atomic_path(path) as tmp:
+
+        def why(obj=None) -> str:  # OpenImageIO's error text, naming the target, not the hidden temporary
+            return _error_text(obj).replace(str(tmp), str(path)).replace(tmp.name, Path(path).name)
+
         out = oiio.ImageOutput.create(str(tmp))
         if out is None:
-            raise ImageIOError(f"{path}: cannot create a {fmt.upper()} writer: {_error_text()}")
+            raise ImageIOError(f"{path}: cannot create a {fmt.upper()} writer: {why()}")
         try:
             if not out.open(str(tmp), spec):
-                raise ImageIOError(f"{path}: cannot open for writing: {_error_text(out)}")
+                raise ImageIOError(f"{path}: cannot open for writing: {why(out)}")
             if not out.write_image(stored):
-                raise ImageIOError(f"{path}: cannot write pixels: {_error_text(out)}")
+                raise ImageIOError(f"{path}: cannot write pixels: {why(out)}")
         except BaseException:
             # abandoning the file (a failure or an interrupt): close it quietly, since libpng prints its own
             # complaints ("No IDATs written") straight to stderr, which would break the one-line error
@@ -352,10 +365,10 @@ def write_image(
             raise
         closed = out.close()
         if not closed:
-            raise ImageIOError(f"{path}: cannot finish writing: {_error_text(out)}")
+            raise ImageIOError(f"{path}: cannot finish writing: {why(out)}")
         size = tmp.stat().st_size
         if size == 0:  # OpenImageIO can report success and write nothing (e.g. "textureformat" on scanline EXR)
-            raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {_error_text(out)}")
+            raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {why(out)}")
         try:
             _check_complete(tmp, fmt)
         except ImageIOError as exc:
