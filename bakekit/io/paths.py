@@ -19,7 +19,8 @@ def check_readable_file(path: str | os.PathLike, what: str = "input") -> Path:
     """Return ``path`` as a Path if it is an existing regular file, else raise :class:`BakeError`."""
     p = Path(path)
     if p.is_dir():
-        raise BakeError(f"{p}: is a directory, expected a {what} file")
+        article = "an" if what[:1].lower() in "aeiou" else "a"
+        raise BakeError(f"{p}: is a directory, expected {article} {what} file")
     if not p.exists():
         raise BakeError(f"{p}: no such file")
     if not os.access(p, os.R_OK):
