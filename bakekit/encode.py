@@ -32,9 +32,14 @@ def encode_vectors(vectors: np.ndarray, signed: bool = False) -> np.ndarray:
     v = np.asarray(vectors, dtype=np.float32)
     if signed:
         return np.ascontiguousarray(v)
-    out = v * np.float32(0.5)
-    out += np.float32(0.5)
-    return out
+    return encode_into(v.copy())
+
+
+def encode_into(values: np.ndarray) -> np.ndarray:
+    """``0.5 v + 0.5`` in place on a ``float32`` array (the one arithmetic every encoder uses); returns it."""
+    values *= np.float32(0.5)
+    values += np.float32(0.5)
+    return values
 
 
 def decode_vectors(pixels: np.ndarray, signed: bool = False, normalise: bool = True) -> np.ndarray:
@@ -73,15 +78,23 @@ def quantise(values: np.ndarray, depth: str) -> np.ndarray:
     depth = check_depth(depth)
     x = np.asarray(values, dtype=np.float32)
     if depth in INTEGER_MAX:
-        m = np.float32(INTEGER_MAX[depth])
-        q = np.nan_to_num(x, nan=0.0) * m
-        q += np.float32(0.5)
-        np.floor(q, out=q)
-        np.clip(q, 0, m, out=q)
-        return q.astype(INTEGER_DTYPE[depth])
+        return quantise_into(np.nan_to_num(x, nan=0.0), depth).astype(INTEGER_DTYPE[depth])
     if depth == "half":
         return x.astype(np.float16)
     return np.ascontiguousarray(x)
+
+
+def quantise_into(values: np.ndarray, depth: str) -> np.ndarray:
+    """``clamp(floor(max * x + 0.5), 0, max)`` in place on a finite ``float32`` array; returns it (still float).
+
+    The one rounding every integer writer uses, so a fused bake and :func:`quantise` store the same bytes.
+    """
+    m = np.float32(INTEGER_MAX[depth])
+    values *= m
+    values += np.float32(0.5)
+    np.floor(values, out=values)
+    np.clip(values, 0, m, out=values)
+    return values
 
 
 def dequantised_value(stored: np.ndarray, depth: str) -> np.ndarray:

@@ -290,22 +290,12 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         np.divide(np.float32(1.0), inv, out=inv)
         nx *= inv
         ny *= inv
-        comps = (nx, ny, inv)[:channels]
-        if depth is None or depth in ("half", "float"):
-            for k, comp in enumerate(comps):
-                if not signed:
-                    comp *= np.float32(0.5)
-                    comp += np.float32(0.5)
-                out[r0:r1, :, k] = comp
-        else:
-            m = np.float32(encode.INTEGER_MAX[depth])
-            for k, comp in enumerate(comps):
-                # q = floor(max * (0.5 n + 0.5) + 0.5), clamped (CONVENTIONS.md §2)
-                comp *= np.float32(0.5) * m
-                comp += np.float32(0.5) * m + np.float32(0.5)
-                np.floor(comp, out=comp)
-                np.clip(comp, 0, m, out=comp)
-                out[r0:r1, :, k] = comp
+        for k, comp in enumerate((nx, ny, inv)[:channels]):
+            if not signed:
+                encode.encode_into(comp)  # 0.5 n + 0.5 (CONVENTIONS.md §2)
+            if depth in encode.INTEGER_MAX:
+                encode.quantise_into(comp, depth)  # clamp(floor(max x + 0.5)), exactly as encode.quantise
+            out[r0:r1, :, k] = comp
         done[0] += r1 - r0
         report(progress, done[0] / rows)
 

@@ -58,10 +58,11 @@ def test_bad_depth_lists_valid_names():
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.01, 1))
-def test_round_trip_16_bit_is_within_a_thousandth_of_a_degree(x, y, z):
+def test_round_trip_16_bit_is_within_two_thousandths_of_a_degree(x, y, z):
     n = normalise_vectors(np.array([x, y, z]))
     back = decode_vectors(dequantised_value(quantise(encode_vectors(n), "16"), "16"))
-    assert angular_error_deg(back, n) < 0.005
+    # half a level, 1/65535 of n per component, at most ~0.0013 deg off axis
+    assert angular_error_deg(back, n) < 0.0015
 
 
 def test_angular_error_is_accurate_for_tiny_angles():

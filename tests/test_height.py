@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from bakekit.bench.normal import interior_error, sinusoid_field, smooth_unit_field
-from bakekit.encode import angular_error_deg
+from bakekit.encode import angular_error_deg, encode_vectors, quantise
 from bakekit.errors import InputError, OptionError
 from bakekit.height import (DERIVATIVE_METHODS, check_finite_heights, dequantise_heights, encode_normal_map,
                             get_method, height_to_normals, slope_multiplier)
@@ -71,7 +71,7 @@ def test_product_sinusoid_response_matches_the_stencil_gain(method, k):
     dh_dy = -g * s_cross * amplitude * w * np.sin(w * x)[None, :] * np.cos(w * x)[:, None]
     predicted = _normal(dh_dx, dh_dy)
     n = height_to_normals(h, method=method, edges="wrap")
-    assert angular_error_deg(n, predicted).max() < 2e-3  # float32 rounding only
+    assert angular_error_deg(n, predicted).max() < 2e-4  # float32 rounding only (measured ~3e-5 deg)
 
 
 def test_issue_accuracy_targets_on_the_45_degree_sinusoid():
@@ -192,11 +192,12 @@ def test_fused_encoder_matches_the_reference_encoding():
     n = height_to_normals(h, method="central4")
     for depth, m in (("8", 255), ("16", 65535)):
         stored = encode_normal_map(h, method="central4", depth=depth)
+        # the fused path stores exactly the bytes of the library's own encoding and rounding
+        assert np.array_equal(stored, quantise(encode_vectors(n), depth))
         reference = np.clip(np.floor(m * (0.5 * n.astype(np.float64) + 0.5) + 0.5), 0, m)
-        assert np.abs(stored.astype(np.int64) - reference).max() <= 1  # float32 ties may round either way
-        assert (stored == reference).mean() > 0.999
-    rg = encode_normal_map(h, depth="half", channels="rg")
-    assert rg.shape == (64, 64, 2)
+        assert np.abs(stored.astype(np.int64) - reference).max() <= 1  # float64 ties may round the other way
+    rg = encode_normal_map(h, method="central4", depth="half", channels="rg")
+    assert rg.shape == (64, 64, 2) and np.array_equal(rg, encode_vectors(n[..., :2]))
     signed = encode_normal_map(h, method="central4", depth="float", signed=True)
     assert np.allclose(signed, n, atol=1e-6)
 
