@@ -34,7 +34,7 @@ demo: $(STAMP)
 	$(MAKE) --no-print-directory -C samples BAKEKIT=$(abspath $(BAKEKIT)) PYTHON=$(abspath $(PY)) OUT=$(abspath out) demo
 
 test: $(TEST_STAMP) gl-deps
-	$(PY) -m pytest -n $(JOBS) -q
+	$(PY) -m pytest -n $(JOBS) --dist loadfile -q
 
 bench: $(TEST_STAMP)
 	$(BAKEKIT) bench --output bench-out

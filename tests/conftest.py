@@ -10,6 +10,12 @@ import os
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import settings
+
+# CI (CI=true) draws the same examples every run, so a failure there reproduces here.
+settings.register_profile("ci", derandomize=True, database=None, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture
