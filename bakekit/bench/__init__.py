@@ -13,6 +13,8 @@ import platform
 import sys
 import time
 
+from ..errors import BakeError
+
 SUITES = ("normal", "bump", "tangents", "mesh", "lightvec", "cubemap", "compare")
 
 
@@ -50,7 +52,7 @@ def whole_process(args: list[str]) -> tuple[float, int]:
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
-            raise RuntimeError(f"bakekit {' '.join(map(str, args))} failed: {proc.stderr.decode(errors='replace').strip()}")
+            raise BakeError(f"bakekit {' '.join(map(str, args))} failed: {proc.stderr.decode(errors='replace').strip()}")
         with open(peak_file) as fh:
             peak = int(fh.read()) * 1024
     return elapsed, peak

@@ -26,6 +26,7 @@ import numpy as np
 from ..encode import encode_vectors
 from ..io.images import read_image, write_image
 from . import whole_process  # wall time and the child's own peak memory (VmHWM)
+from ..errors import BakeError
 
 def _normals(size: int, seed: int, noise: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
     """A smooth tangent-space normal field ``(size, size, 3) float32`` (a sum of sinusoid bumps), optionally
@@ -66,7 +67,7 @@ def _compare_json(a, b, *extra) -> dict:
     cmd = [sys.executable, "-m", "bakekit_cli", "compare", str(a), str(b), "--json", *map(str, extra)]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode not in (0, 1):
-        raise RuntimeError(proc.stderr.strip())
+        raise BakeError(proc.stderr.strip())
     return json.loads(proc.stdout)
 
 
@@ -173,8 +174,3 @@ def run(quick: bool = False) -> list[dict]:
         run_folder.mkdir()
         rows += _run_rows(4 if quick else 20, 64 if quick else 128, run_folder)
     return rows
-
-
-if __name__ == "__main__":  # python -m bakekit.bench.compare [--quick]
-    for row in run(quick="--quick" in sys.argv):
-        print(json.dumps(row))

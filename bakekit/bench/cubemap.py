@@ -22,6 +22,7 @@ import tempfile
 import time
 
 import numpy as np
+from ..errors import BakeError
 
 SUITE = "cubemap"
 
@@ -106,7 +107,7 @@ def _target_latlong(quick):
                                      "--depth", "half"], capture_output=True, text=True)
         wall = time.perf_counter() - t
         if proc.returncode != 0:
-            raise RuntimeError(f"bakekit cubemap failed: {proc.stderr.strip()}")
+            raise BakeError(f"bakekit cubemap failed: {proc.stderr.strip()}")
         import json
 
         timings = json.loads(proc.stdout)["timings"]
@@ -143,8 +144,3 @@ def run(quick: bool = False) -> list[dict]:
     except ImportError:  # scene capture not available
         pass
     return rows
-
-
-if __name__ == "__main__":
-    for r in run(quick="--quick" in sys.argv):
-        print(r)

@@ -144,10 +144,3 @@ def interpolation_rows(quick: bool) -> list[dict]:
 def run(quick: bool = False) -> list[dict]:
     """All rows; ``quick`` uses a small teapot at 128^2 and fewer ratios (a few seconds)."""
     return interpolation_rows(quick) + preview_rows(quick)
-
-
-if __name__ == "__main__":
-    import json
-
-    for row in run(quick=bool(os.environ.get("QUICK"))):
-        print(json.dumps(row))

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.meshes import MeshData
+from ..errors import BakeError
 
 AMPLITUDE, FREQUENCY = 0.05, 8
 
@@ -201,7 +202,7 @@ def _cli_run(args: list[str]) -> tuple[float, float, dict]:
                               capture_output=True, text=True)
         elapsed = time.perf_counter() - start
         if proc.returncode != 0:
-            raise RuntimeError(f"bakekit mesh failed: {proc.stderr.strip()}")
+            raise BakeError(f"bakekit mesh failed: {proc.stderr.strip()}")
         with open(peak_file) as fh:
             peak_mb = int(fh.read()) / 1024.0
     return elapsed, peak_mb, json.loads(proc.stdout)
@@ -262,10 +263,3 @@ def run(quick: bool = False) -> list[dict]:
                          "samples": samples, "high_faces": stats.get("high_faces"),
                          "target": {1024: "<= 1.5 s", 2048: "<= 4 s, <= 800 MB"}.get(size) if samples == 1 else None})
     return rows
-
-
-if __name__ == "__main__":  # python -m bakekit.bench.mesh [--quick]
-    for row in run(quick="--quick" in sys.argv):
-        print(json.dumps(row))
-    sys.stdout.flush()
-    os._exit(0)

@@ -103,8 +103,3 @@ def run(quick: bool = False) -> list[dict]:
                 "target": "<= 1 s at 1M triangles",
             })
     return rows
-
-
-if __name__ == "__main__":  # pragma: no cover - a manual run prints the rows
-    for row in run():
-        print(row)
