@@ -79,20 +79,6 @@ def _oiio():
     return oiio
 
 
-_PNG_TRAILER = b"\x00\x00\x00\x00IEND\xaeB`\x82"
-
-
-def _check_complete(path: Path, fmt: str) -> None:
-    """Refuse a file a writer reported as written but did not finish (a full disk can do that to PNG)."""
-    if fmt != "png":
-        return
-    with open(path, "rb") as fh:
-        fh.seek(max(0, path.stat().st_size - len(_PNG_TRAILER)))
-        tail = fh.read()
-    if tail != _PNG_TRAILER:
-        raise ImageIOError(f"{path.name}: the PNG writer stopped before the end of the file (is the disk full?)")
-
-
 def _error_text(obj=None) -> str:
     oiio = _oiio()
     parts = []
@@ -352,27 +338,25 @@ def write_image(
         out = oiio.ImageOutput.create(str(tmp))
         if out is None:
             raise ImageIOError(f"{path}: cannot create a {fmt.upper()} writer: {why()}")
+        written = False
         try:
             if not out.open(str(tmp), spec):
                 raise ImageIOError(f"{path}: cannot open for writing: {why(out)}")
             if not out.write_image(stored):
                 raise ImageIOError(f"{path}: cannot write pixels: {why(out)}")
-        except BaseException:
-            # abandoning the file (a failure or an interrupt): close it quietly, since libpng prints its own
-            # complaints ("No IDATs written") straight to stderr, which would break the one-line error
-            with _quiet_stderr():
-                out.close()
-            raise
+            written = True
+        finally:
+            if not written:
+                # abandoning the file (a failure or an interrupt): close it quietly, since libpng and libtiff
+                # print their own complaints straight to stderr, which would break the one-line error
+                with _quiet_stderr():
+                    out.close()
         closed = out.close()
         if not closed:
             raise ImageIOError(f"{path}: cannot finish writing: {why(out)}")
         size = tmp.stat().st_size
         if size == 0:  # OpenImageIO can report success and write nothing (e.g. "textureformat" on scanline EXR)
             raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {why(out)}")
-        try:
-            _check_complete(tmp, fmt)
-        except ImageIOError as exc:
-            raise ImageIOError(f"{path}: cannot write: {exc}") from None
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
 
 
