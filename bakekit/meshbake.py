@@ -18,8 +18,12 @@ The pipeline (``bakekit mesh``), one concept per step:
    hits one of its triangles.
 4. **Backface policy.** A hit whose HIGH triangle faces away from the ray origin (``Ng . d > 0``: the
    origin is inside HIGH, or HIGH's winding is inverted there) is **skipped** by default: the ray
-   continues from just past it (up to 4 times). ``backfaces="accept"`` takes it as it is. Skips are
-   counted; when most first hits are backfaces a warning says HIGH's faces probably point inwards.
+   continues from just past it (up to 4 times; at least 16 float32 ulps of the largest coordinate across
+   the face's plane, in Embree's frame centred on HIGH's bounding box, so the skip holds for a mesh far
+   from the origin too). ``backfaces="accept"`` takes it as it is. Skips are counted; when most first
+   hits are backfaces a warning says HIGH's faces probably point inwards. Embree traces in float32 on
+   HIGH shifted to its bounding-box centre (the rays too), so precision does not depend on where the
+   mesh sits.
 5. **HIGH's normal** at the hit: HIGH's vertex normals interpolated with the hit's barycentrics and
    normalised (``high_normals="smooth"``; HIGH without normals gets welded area-weighted ones) or the
    hit triangle's geometric normal (``"face"``).
@@ -60,6 +64,7 @@ BACKFACES = ("skip", "accept")
 UNWRAPS = ("auto", "always", "never")
 DEFAULT_DISTANCE_FRACTION = 0.05
 MAX_BACKFACE_SKIPS = 4
+SKIP_ULPS = 16  # a skip restarts this many float32 ulps past the face (HighScene._skip_step)
 _SAMPLES_PER_BAND = 1 << 15  # small bands: temporaries stay in the allocator's heap
 
 
@@ -211,6 +216,7 @@ class _EmbreePackets:
         put(8, dists, -1.0)  # tfar; padding lanes have tfar < tnear: inactive
         ibuf[:, 9] = 0xFFFFFFFF  # mask
         ibuf[:, 10:12] = 0  # id, flags
+        buf[:, 12:17] = 0.0  # Ng, u, v: Embree leaves a miss's untouched (no garbage, no NaN)
         ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
         import ctypes
 
@@ -232,7 +238,8 @@ class HighScene:
     """HIGH in Embree (Embree 4 through ctypes, else embreex), with what shading a hit needs.
 
     ``normals``: ``(V, 3) float64`` unit vertex normals (smooth mode) or None (face mode);
-    :meth:`face_normals` gives unit geometric normals of faces on demand.
+    :meth:`face_normals` gives unit geometric normals of faces on demand. ``centre``: ``(3,) float64``, the
+    centre of HIGH's bounding box, the origin of the float32 frame Embree traces in.
     """
 
     def __init__(self, high: MeshData, high_normals: str = "smooth"):
@@ -250,16 +257,20 @@ class HighScene:
                 length = np.linalg.norm(n, axis=1, keepdims=True)
             self.normals = n / length
         self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
+        # Embree works in float32: HIGH goes to it shifted to its bounding-box centre (rays follow), so a
+        # mesh far from the origin keeps the precision of one at the origin
+        lo, hi = high.positions.min(axis=0), high.positions.max(axis=0)
+        self.centre = 0.5 * (lo + hi)
+        shifted = np.ascontiguousarray(high.positions - self.centre, dtype=np.float32)
+        self.magnitude = float(np.abs(shifted).max(initial=0.0))  # largest coordinate Embree sees
         self.scene = None
         if os.environ.get("BAKEKIT_EMBREE", "") != "embreex":
-            self.scene = _EmbreePackets.build(high.positions, high.faces)
+            self.scene = _EmbreePackets.build(shifted, high.faces)
         if self.scene is None:  # embreex's own bindings: slower to build (a per-element copy), same hits
             from embreex import mesh_construction, rtcore_scene
 
-            self.scene = rtcore_scene.EmbreeScene()
-            self._mesh = mesh_construction.TriangleMesh(self.scene, high.positions.astype(np.float32),
-                                                        high.faces.astype(np.int32))
-        lo, hi = high.positions.min(axis=0), high.positions.max(axis=0)
+            self.scene = rtcore_scene.EmbreeScene(robust=True)  # watertight, as the ctypes scene
+            self._mesh = mesh_construction.TriangleMesh(self.scene, shifted, high.faces.astype(np.int32))
         self.epsilon = 1e-6 * max(float(np.linalg.norm(hi - lo)), 1e-12)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip"):
@@ -268,17 +279,22 @@ class HighScene:
         ``origins``, ``directions``: ``(N, 3) float64`` (directions unit); ``lengths``: ``(N,)``. Returns
         ``(triangle (N,) int64, -1 for a miss; bary (N, 3) float64; t (N,) float64; skipped (N,) int)``,
         ``skipped`` counting backface hits passed over (policy in the module docstring). Embree works in
-        float32; its barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``.
+        float32, on HIGH shifted to :attr:`centre` (the rays too); its barycentrics (u, v) weigh corners 1 and
+        2: ``hit = (1-u-v) p0 + u p1 + v p2``.
         """
         n = len(origins)
         d = directions.astype(np.float32)
-        result = self.scene.run(origins.astype(np.float32), d, dists=lengths.astype(np.float32), output=1)
+        local = origins - self.centre  # Embree's frame (float64 here, rounded once below)
+        result = self.scene.run(local.astype(np.float32), d, dists=lengths.astype(np.float32), output=1)
         triangle = result["primID"].astype(np.int64)
         u, v, t = result["u"], result["v"], result["tfar"].astype(np.float64)
         skipped = np.zeros(n, dtype=np.int64)
         if backfaces == "skip":
             # Embree's Ng is cross(p1 - p0, p2 - p0): the front side is counter-clockwise, as in the files
-            back = (triangle >= 0) & (np.einsum("ij,ij->i", result["Ng"], d) > 0)
+            ng = np.array(result["Ng"], dtype=np.float32)  # a copy: updated after each skip
+            back = (triangle >= 0) & (np.einsum("ij,ij->i", ng, d) > 0)
+            # float32 ulps of the largest coordinate either cast of a ray sees, in Embree's frame
+            ulp = np.maximum(self.magnitude, np.abs(local).max(axis=1)) * float(np.finfo(np.float32).eps)
             for attempt in range(MAX_BACKFACE_SKIPS + 1):
                 if not back.any():
                     break
@@ -287,21 +303,32 @@ class HighScene:
                     triangle[idx] = -1  # still a backface after the last skip: a miss
                     break
                 skipped[idx] += 1
-                travelled = t[idx] + self.epsilon
+                travelled = t[idx] + self._skip_step(ng[idx], d[idx], ulp[idx])
                 remaining = lengths[idx] - travelled
-                start = origins[idx] + travelled[:, None] * directions[idx]
+                start = local[idx] + travelled[:, None] * directions[idx]
                 again = self.scene.run(start.astype(np.float32), d[idx],
                                        dists=np.maximum(remaining, 0.0).astype(np.float32), output=1)
                 triangle[idx] = np.where(remaining > 0, again["primID"], -1)
                 u[idx] = again["u"]
                 v[idx] = again["v"]
                 t[idx] = travelled + again["tfar"]
+                ng[idx] = again["Ng"]
                 back = np.zeros(n, dtype=bool)
                 back[idx] = (triangle[idx] >= 0) & (np.einsum("ij,ij->i", again["Ng"], d[idx]) > 0)
         u = u.astype(np.float64)
         v = v.astype(np.float64)
         bary = np.column_stack([1.0 - u - v, u, v])
         return triangle, bary, t, skipped
+
+    def _skip_step(self, ng: np.ndarray, d: np.ndarray, ulp: np.ndarray) -> np.ndarray:
+        """How far past a skipped backface ``(K,)`` the ray restarts: ``SKIP_ULPS`` float32 ulps ``ulp (K,)`` of
+        the largest coordinate in Embree's frame *across the face's plane* (along the ray that is
+        ``/ cos``, ``cos = |Ng . d| / |Ng|``), and at least ``1e-6 x`` HIGH's diagonal. The restart point's
+        rounding to float32 (half an ulp per coordinate) and Embree's error in t (a few ulps) are far
+        below that, so the next cast cannot re-hit the face it skipped."""
+        ng = ng.astype(np.float64)
+        cos = np.abs(np.einsum("ij,ij->i", ng, d)) / np.maximum(np.sqrt(np.einsum("ij,ij->i", ng, ng)), 1e-300)
+        return np.maximum(self.epsilon, SKIP_ULPS * ulp / np.maximum(cos, 1e-3))
 
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""

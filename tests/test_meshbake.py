@@ -190,6 +190,96 @@ def test_backfaces_skipped_or_accepted():
     np.testing.assert_allclose(accept.normals.reshape(-1, 3)[:, 2], 1.0, atol=1e-6)  # smooth normals kept
 
 
+def _embree_backend(monkeypatch, backend):
+    """Select the ctypes packet path (the default) or embreex's own bindings (``BAKEKIT_EMBREE=embreex``)."""
+    if backend == "embreex":
+        monkeypatch.setenv("BAKEKIT_EMBREE", "embreex")
+    else:
+        monkeypatch.delenv("BAKEKIT_EMBREE", raising=False)
+
+
+def _check_backend(scene, backend):
+    from bakekit.meshbake import _EmbreePackets
+
+    if backend == "packets" and not isinstance(scene.scene, _EmbreePackets):
+        pytest.skip("the ctypes Embree 4 library is not usable here")
+    assert isinstance(scene.scene, _EmbreePackets) == (backend == "packets")
+
+
+@pytest.mark.parametrize("backend", ["packets", "embreex"])
+def test_far_from_the_origin_bakes_the_same(monkeypatch, backend):
+    """The same bake moved by 0, 1e3 and 1e5 on every axis: no misses, one backface skip per ray, the same map.
+
+    HIGH is a bumpy heightfield (smooth normals vary across every triangle, so the barycentrics matter)
+    under a back-facing sheet every ray crosses first. Embree traces in float32 on HIGH shifted to its
+    bounding-box centre (the rays too), so at every offset it sees the offset-0 inputs up to the float64
+    rounding of the offset (<= 1e5 2^-53, about 1e-11), far below half a float32 ulp of the shifted
+    coordinates (~3e-8 at 0.5): they round to the same floats, or one ulp apart next to a rounding boundary,
+    which moves a hit's barycentrics by ~ulp / edge (6e-8 / 0.04 = 1.5e-6) and its normal by that times the
+    normal's turn across one triangle (< 0.3 rad): < 1e-6, the tolerance. Unshifted, at 1e3 a float32 ulp
+    (6e-5) outgrew the skip step, every ray re-hit the sheet four times and was a miss (errors of 12 deg).
+    """
+    _embree_backend(monkeypatch, backend)
+    low = grid_plane(2)
+    surface = grid_plane(24)
+    x, y = surface.positions[:, 0], surface.positions[:, 1]
+    surface.positions[:, 2] = 0.1 + 0.05 * np.sin(2 * np.pi * x) * np.cos(3 * np.pi * y)
+    sheet = grid_plane(2, z=0.3, size=1.2)
+    sheet.positions[:, :2] -= 0.1
+    sheet.faces = sheet.faces[:, ::-1]  # facing away from LOW's rays: skipped
+    positions = np.concatenate([surface.positions, sheet.positions])
+    faces = np.concatenate([surface.faces, sheet.faces + len(surface.positions)])
+    baked = {}
+    for offset in (0.0, 1e3, 1e5):
+        shift = np.full(3, offset)
+        scene = HighScene(MeshData(positions + shift, faces))
+        _check_backend(scene, backend)
+        moved = MeshData(low.positions + shift, low.faces, normals=low.normals, uvs=low.uvs)
+        for space in ("object", "tangent"):
+            r = bake_normals(moved, scene, 32, 32, samples=4, front=0.5, rear=0.1, space=space)
+            assert r.stats["misses"] == 0, (offset, space, r.stats)
+            assert r.stats["backface_skips"] == r.stats["samples"] == 32 * 32 * 4, (offset, space, r.stats)
+            baked[offset, space] = r.normals
+    for (offset, space), normals in baked.items():
+        np.testing.assert_allclose(normals, baked[0.0, space], rtol=0, atol=1e-6, err_msg=f"{offset} {space}")
+    assert np.abs(baked[0.0, "object"][..., :2]).max() > 0.3  # the bumps are in the map
+
+
+@pytest.mark.parametrize("backend", ["packets", "embreex"])
+@pytest.mark.parametrize("cos_incidence", [0.5, 0.01, 0.001])
+def test_backface_skip_at_grazing_incidence_far_from_the_origin(monkeypatch, backend, cos_incidence):
+    """Rays cross the back of a tilted plane at angle acos(c) to its normal, 1e-3 before it across the
+    plane, and must hit the front-facing plane 2e-3 past it after exactly one skip, at offsets 0 and 1e3.
+
+    The restart point lies at least 16 float32 ulps (of coordinates up to 20) past the skipped plane
+    *across* it, the step along the ray growing as 1/c; a fixed step along the ray (1e-6 of the diagonal)
+    is only ~0.05 ulp across the plane at c = 0.001: the ray re-hits the plane it skipped (measured: a
+    quarter of the rays at c = 0.01, some misses at c = 0.001). The plane is tilted so that rounding the
+    restart point to float32 moves it across the plane (an axis-aligned plane hides that)."""
+    _embree_backend(monkeypatch, backend)
+    a, b = np.radians(37.0), np.radians(23.0)
+    rotation = (np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+                @ np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]]))
+    quad = 20.0 * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0.0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]])  # z = 0 faces +z (its back below), top -z
+    m = 2048
+    for offset in (0.0, 1e3):
+        rng = np.random.default_rng(7)
+        positions = np.concatenate([quad, quad + [0, 0, 2e-3]]) @ rotation.T + offset
+        scene = HighScene(MeshData(positions, faces, normals=np.tile(rotation[:, 2], (8, 1))))
+        _check_backend(scene, backend)
+        phi = rng.uniform(0, 2 * np.pi, m)
+        s = np.sqrt(1 - cos_incidence ** 2)
+        d = np.column_stack([s * np.cos(phi), s * np.sin(phi), np.full(m, cos_incidence)])
+        crossing = np.column_stack([rng.uniform(10, 15, m), rng.uniform(-2, 2, m), np.zeros(m)])
+        origins = (crossing - 1e-3 / cos_incidence * d) @ rotation.T + offset
+        triangle, bary, t, skipped = scene.cast(origins, d @ rotation.T, np.full(m, 4e-3 / cos_incidence))
+        assert (skipped == 1).all(), (offset, np.bincount(skipped))
+        assert np.isin(triangle, [2, 3]).all(), offset
+        # the top plane, measured across the planes: Embree's float32 hit is good to a few ulps of 20 there
+        np.testing.assert_allclose(t * cos_incidence, 3e-3, rtol=0, atol=8 * 20 * 2.0 ** -23)
+        assert np.isfinite(bary).all()
+
 def test_cage_gives_the_same_bake_as_front():
     low = grid_plane(2)
     high = grid_plane(6, z=0.1, tilt=(0.1, 0.2))
