@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BakeError, InputError
+from .errors import BakeError, InputError, OptionError
 
 STATEMENTS = ("background", "light", "mesh")
 
@@ -235,7 +235,8 @@ def load_scene(path: str | os.PathLike, max_pixels: int | None = None) -> Scene:
 
 
 class _Tracer:
-    """Embree over all meshes of a scene, concatenated; float32 inside Embree, geometry shifted to its centre."""
+    """Embree over all meshes of a scene, concatenated; float32 inside Embree, geometry shifted to its centre,
+    robust (watertight) triangle tests."""
 
     def __init__(self, scene: Scene):
         from embreex import rtcore_scene
@@ -247,7 +248,7 @@ class _Tracer:
         self.face_mesh = np.concatenate([np.full(len(m.faces), k) for k, m in enumerate(scene.meshes)])
         self.face_base = np.cumsum([0] + [len(m.faces) for m in scene.meshes])
         self.centre = 0.5 * (self.positions.min(axis=0) + self.positions.max(axis=0))
-        self.scene = rtcore_scene.EmbreeScene()
+        self.scene = rtcore_scene.EmbreeScene(robust=True)
         self._mesh = TriangleMesh(self.scene, np.ascontiguousarray(self.positions - self.centre, dtype=np.float32),
                                   np.ascontiguousarray(self.faces, dtype=np.int32))
 
@@ -367,9 +368,12 @@ def capture_faces(scene: Scene, at, size: int, samples: int = 1, yaw_deg: float 
     from .cubemap import yaw_matrix
     from .progress import report
 
-    origin = np.asarray(at, dtype=np.float64)
-    if origin.shape != (3,) or not np.isfinite(origin).all():
-        raise InputError(f"--at {at!r} is not a finite point X,Y,Z")
+    try:
+        origin = np.asarray(at, dtype=np.float64)
+    except (TypeError, ValueError):
+        origin = None
+    if origin is None or origin.shape != (3,) or not np.isfinite(origin).all():
+        raise OptionError(f"{at!r} is not a finite point X,Y,Z", "--at")
     tracer = _Tracer(scene) if scene.meshes else None
     k = int(samples)
     offsets = (np.arange(k) + 0.5) / k

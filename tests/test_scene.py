@@ -16,6 +16,7 @@ from conftest import assert_one_line_error
 from bakekit import conventions as cv
 from bakekit import cubemap as cm
 from bakekit import scene as sc
+from bakekit.errors import OptionError
 from bakekit.io.images import write_image
 from bakekit.io.meshes import MeshData, write_mesh
 
@@ -215,3 +216,16 @@ def test_cli_scene_capture(invoke, tmp_path, sphere_ply):
     assert_one_line_error(invoke("cubemap", "--scene", tmp_path / "missing.scene", "-o", tmp_path / "o"), 1,
                           "missing.scene")
     assert_one_line_error(invoke("cubemap", path, "--scene", path, "-o", tmp_path / "o"), 2, "not both")
+
+
+@pytest.mark.parametrize("at", [(math.nan, 0, 0), (0, math.inf, 0), (1, 2), "0,0,0"])
+def test_bad_at_is_an_option_error(tmp_path, invoke, at):
+    """A bad --at is a bad option value (exit 2, naming --at), not a failed input; nothing is traced."""
+    s = sc.parse_scene("background 0.1 0.2 0.3\n")
+    with pytest.raises(OptionError) as info:
+        sc.capture_faces(s, at, 4)
+    assert info.value.option == "--at" and info.value.exit_code == 2 and str(info.value).startswith("--at: ")
+    path = _write(tmp_path, "background 0.1 0.2 0.3\n")
+    result = invoke("cubemap", "--scene", path, "--at", "nan,0,0", "-o", tmp_path / "out", "--size", "4")
+    assert_one_line_error(result, 2, "--at")
+    assert not (tmp_path / "out").exists()
