@@ -142,7 +142,7 @@ class RayCaster:
         if len(self.faces) == 0:
             raise MeshError("mesh has no faces")
         self.centre = 0.5 * (self.positions.min(axis=0) + self.positions.max(axis=0))
-        self.scene = rtcore_scene.EmbreeScene()
+        self.scene = rtcore_scene.EmbreeScene(robust=True)
         self._mesh = TriangleMesh(
             self.scene,
             np.ascontiguousarray(self.positions - self.centre, dtype=np.float32),
