@@ -67,13 +67,20 @@ class BakekitGroup(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         self._invoked = None
         prefix = "bakekit"
+        import warnings
+
+        # numpy's RuntimeWarnings (overflow, invalid value) are for developers; a user gets one-line errors
+        warnings.simplefilter("ignore", RuntimeWarning)
         try:
             rv = super().main(args=args, prog_name=prog_name or "bakekit", complete_var=complete_var,
                               standalone_mode=False, **extra)
         except click.exceptions.Exit as exc:
             sys.exit(exc.exit_code)
+        except click.exceptions.NoArgsIsHelpError as exc:  # plain `bakekit`: the help, as it is
+            click.echo(exc.format_message(), err=True)
+            sys.exit(EXIT_USAGE)
         except click.UsageError as exc:
-            where = exc.ctx.command_path if exc.ctx is not None else prefix
+            where = exc.ctx.command_path if exc.ctx is not None and exc.ctx.parent is not None else self._where(prefix)
             _fail(where, exc.format_message() + f" (see '{where} --help')", EXIT_USAGE)
         except click.Abort:
             _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)

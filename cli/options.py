@@ -138,6 +138,10 @@ def report_options(f):
     @functools.wraps(f)
     def wrapper(*args, as_json, quiet, verbose, depfile, max_pixels, **kwargs):
         ctx = click.get_current_context()
+        if depfile is not None:
+            from bakekit.io.paths import check_outputs
+
+            check_outputs([depfile], [])  # its folder exists and is writable, before any work is done
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
         return f(*args, report=report, **kwargs)

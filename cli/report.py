@@ -11,7 +11,7 @@ import time
 
 import click
 
-from bakekit.io.paths import write_depfile
+from bakekit.io.paths import check_depfile, write_depfile
 from bakekit.summary import BakeSummary
 
 
@@ -67,6 +67,9 @@ class Reporter:
     def finish(self, summary: BakeSummary) -> None:
         """Show warnings, write the depfile, print the JSON summary or (``--verbose``) what was written."""
         self.end_progress()
+        if self.depfile:
+            # the depfile must not land on a file the bake read or wrote (it would replace it)
+            check_depfile(self.depfile, [o["path"] for o in summary.outputs], summary.inputs)
         for w in summary.warnings:
             self.warn(w)
         for n in getattr(summary, "notes", ()):

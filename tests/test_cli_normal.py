@@ -1,5 +1,6 @@
 """``bakekit normal`` end to end through the real command group: outputs reopened, errors one line."""
 import json
+import os
 
 import numpy as np
 import pytest
@@ -161,3 +162,41 @@ def test_help_ends_with_examples_and_version(invoke):
     assert result.exit_code == 0 and "bakekit normal height.png -o normal.png" in result.stdout
     assert invoke("--version").stdout.startswith("bakekit ")
     assert_one_line_error(invoke("nosuchcommand"), 2, "No such command")
+
+
+def test_depfile_never_replaces_an_input_or_output_and_escapes_make_specials(invoke, height16, tmp_path):
+    path, _, _ = height16
+    before = path.read_bytes()
+    out = tmp_path / "n.png"
+    assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", path), 2, "--depfile", "reads or writes")
+    assert path.read_bytes() == before
+    assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", out), 2, "--depfile")
+    assert read_image(out).pixels.shape == (64, 64, 3)  # still the normal map, not a Make rule
+    assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", tmp_path / "none" / "n.d"), 1,
+                          "does not exist")
+    odd = tmp_path / "we$ird#na:me%.png"
+    odd.write_bytes(path.read_bytes())
+    dep = tmp_path / "w.d"
+    assert invoke("normal", odd, "-o", out, "--depfile", dep).exit_code == 0
+    assert dep.read_text().endswith("we$$ird\\#na\\:me%.png\n")  # GNU Make reads it back (checked by hand)
+
+
+def test_gnu_make_reads_the_depfile_of_odd_names(invoke, height16, tmp_path):
+    import shutil
+    import subprocess
+
+    path, _, _ = height16
+    odd = tmp_path / "in put#1:a%b$.png"
+    odd.write_bytes(path.read_bytes())
+    out = tmp_path / "out%:x.png"
+    assert invoke("normal", odd, "-o", out, "--depfile", tmp_path / "rules.d").exit_code == 0
+    from bakekit.io.paths import _make_escape
+
+    (tmp_path / "Makefile").write_text(f"all: {_make_escape(str(out))}\ninclude rules.d\n")
+    make = shutil.which("make")
+    assert make, "GNU make is needed by the samples and these tests"
+    up_to_date = subprocess.run([make, "-q", "-C", str(tmp_path), "all"], capture_output=True, text=True)
+    assert up_to_date.returncode == 0, up_to_date.stderr
+    old = odd.stat().st_mtime - 60
+    os.utime(out, (old, old))  # the output is now older than its input: Make must see that through the depfile
+    assert subprocess.run([make, "-q", "-C", str(tmp_path), "all"], capture_output=True).returncode == 1

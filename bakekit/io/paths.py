@@ -106,10 +106,25 @@ def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> None:
 
 def write_depfile(depfile: str | os.PathLike, outputs: Iterable[str | os.PathLike], inputs: Iterable[str | os.PathLike]) -> None:
     """Write a Make rule ``output...: input...`` naming every file read, spaces escaped as Make wants."""
-    outs = " ".join(_make_escape(str(o)) for o in outputs)
+    outs = " ".join(_make_escape(str(o), target=True) for o in outputs)
     ins = " ".join(_make_escape(str(i)) for i in dict.fromkeys(str(i) for i in inputs))
     write_bytes_atomic(depfile, f"{outs}: {ins}\n".encode())
 
 
-def _make_escape(path: str) -> str:
-    return path.replace("\\", "\\\\").replace(" ", "\\ ").replace("#", "\\#").replace("$", "$$")
+def _make_escape(path: str, target: bool = False) -> str:
+    """A path as GNU Make reads it in a rule: backslash, space, ``#`` and ``:`` escaped, ``$`` doubled, and
+    in a target ``%`` escaped too (a target with a bare ``%`` is a pattern; a prerequisite keeps it literally)."""
+    out = path.replace("\\", "\\\\")
+    for ch in " #:" + ("%" if target else ""):
+        out = out.replace(ch, "\\" + ch)
+    return out.replace("$", "$$")
+
+
+def check_depfile(depfile: str | os.PathLike | None, outputs, inputs) -> None:
+    """Refuse a depfile path that is one of the bake's inputs or outputs, or whose folder is missing."""
+    if depfile is None:
+        return
+    taken = {_key(p): str(p) for p in list(inputs) + list(outputs) if p is not None}
+    if _key(depfile) in taken:
+        raise OptionError(f"{depfile}: is also a file this bake reads or writes ({taken[_key(depfile)]})", "--depfile")
+    check_outputs([depfile], [])
