@@ -192,7 +192,8 @@ def test_gnu_make_reads_the_depfile_of_odd_names(invoke, height16, tmp_path):
     assert invoke("normal", odd, "-o", out, "--depfile", tmp_path / "rules.d").exit_code == 0
     from bakekit.io.paths import _make_escape
 
-    (tmp_path / "Makefile").write_text(f"all: {_make_escape(str(out))}\ninclude rules.d\n")
+    target = _make_escape(str(out), target=True)
+    (tmp_path / "Makefile").write_text(f"all: {_make_escape(str(out))}\n{target}:\n\t@echo rebake\ninclude rules.d\n")
     make = shutil.which("make")
     assert make, "GNU make is needed by the samples and these tests"
     up_to_date = subprocess.run([make, "-q", "-C", str(tmp_path), "all"], capture_output=True, text=True)
