@@ -891,7 +891,8 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
                     f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
                     f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
                 )
-            guessed = True
+            # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
+            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
         px = image.pixels
         if kind == "latlong":
             pixels = px
@@ -1094,8 +1095,7 @@ def bake_cubemap(
             is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
             kind_label = src.kind
             if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
-                summary.warn(f"{source}: read as {src.kind} (guessed from its shape or envmap attribute; "
-                             f"say --from to choose)")
+                summary.note(f"{source}: read as {src.kind}, guessed from its shape (say --from to choose)")
     for what, count in counts.items():
         if count:
             label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
