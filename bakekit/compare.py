@@ -497,6 +497,9 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
         d = pa - pb
         np.abs(d, out=d)
         bad = ~np.isfinite(d)
+        if bad.any():  # the same NaN or the same infinity in both files is no difference
+            bad &= ~((pa == pb) | (np.isnan(pa) & np.isnan(pb)))
+            d[~np.isfinite(d) & ~bad] = 0.0
         nbad = int(np.count_nonzero(bad))
         if nbad:
             d[bad] = np.float32(1e30)
@@ -669,6 +672,9 @@ def check_thresholds(stats: dict, thresholds: dict, kind: str) -> list[str]:
                               f"and these are compared as {'normal maps' if kind == 'normal' else 'images'}"
                               f" (--kind)", option)
         value = stats.get(stat)
+        if stats.get("nonfinite_samples"):  # NaN or inf where the other file differs: no figure can pass
+            failures.append(f"{stats['nonfinite_samples']} non-finite samples differ ({option} {limit:g})")
+            continue
         if key == "min_psnr":
             if value is not None and value < limit:  # None: identical, infinite PSNR
                 failures.append(f"{what} {value:g}{unit} < {option} {limit:g}")

@@ -444,3 +444,20 @@ def test_fused_kernel_matches_reference(depth_a, depth_b, channels, y_down_b, si
     want = angle_between_deg(va.astype(np.float32), vb.astype(np.float32))
     assert np.isfinite(got).all()
     np.testing.assert_allclose(got, want, atol=2e-3)
+
+
+def test_nan_differences_fail_every_image_threshold_and_shared_nonfinite_is_equal(tmp_path, invoke):
+    from bakekit.io.images import write_image
+
+    a = np.random.default_rng(0).random((8, 8, 3)).astype(np.float32)
+    c = a.copy()
+    c[2, 3, 1] = np.nan
+    b = a.copy()
+    b[1, 1, 0] = np.inf
+    for name, px in (("a.exr", a), ("c.exr", c), ("b.exr", b)):
+        write_image(tmp_path / name, px, depth="float")
+    for threshold in (["--max-rmse", "0.001"], ["--min-psnr", "40"], ["--max-rel", "0.001"], ["--max-abs", "1"]):
+        r = invoke("compare", tmp_path / "a.exr", tmp_path / "c.exr", "--kind", "image", *threshold)
+        assert r.exit_code == 1 and "FAIL" in r.stderr, (threshold, r.stderr)
+    same = invoke("compare", tmp_path / "b.exr", tmp_path / "b.exr", "--kind", "image", "--max-abs", "0")
+    assert same.exit_code == 0, same.stderr  # the same infinity in both files is no difference
