@@ -39,6 +39,8 @@ from .progress import ProgressFn, report
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
 NAN_POLICIES = ("error", "fill")
+MAX_SLOPE_MULTIPLIER = 1e6
+"""|S| above this makes any height step of one 16-bit level a slope beyond 89.99 deg: refused, not NaN."""
 
 # (derivative weights along the axis, offsets), (smoothing weights across the axis)
 _STENCILS: dict[str, tuple[np.ndarray, np.ndarray]] = {
@@ -196,15 +198,22 @@ def slope_multiplier(
             raise OptionError("--height-range and --map-size go together", "--height-range")
         if not map_size > 0:
             raise OptionError(f"must be greater than 0, not {map_size}", "--map-size")
-        return float(height_range) * width / float(map_size)
-    return 1.0 if strength is None else float(strength)
+        s = float(height_range) * width / float(map_size)
+        option = "--height-range"
+    else:
+        s = 1.0 if strength is None else float(strength)
+        option = "--strength"
+    if not abs(s) <= MAX_SLOPE_MULTIPLIER:
+        raise OptionError(f"a slope multiplier of {s:g} per texel is beyond {MAX_SLOPE_MULTIPLIER:g}: every sloped "
+                          "texel would lie flat on the surface", option)
+    return s
 
 
 def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "height map") -> np.ndarray:
     """Refuse or fill non-finite heights.
 
     ``nan="error"``: :class:`InputError` with the count and the first (row, column). ``nan="fill"``: each
-    non-finite texel takes the value of the nearest finite texel (an all-non-finite map becomes 0).
+    non-finite texel takes the value of the nearest finite texel (a map with no finite texel is refused).
     """
     if nan not in NAN_POLICIES:
         raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
@@ -219,7 +228,7 @@ def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "heigh
             f"column {c} (--nan fill replaces them with the nearest finite height)"
         )
     if count == h.size:
-        return np.zeros_like(h)
+        raise InputError(f"{source}: every height texel is non-finite: there is nothing to fill from")
     from scipy import ndimage
 
     _, (ri, ci) = ndimage.distance_transform_edt(bad, return_indices=True)

@@ -165,6 +165,11 @@ def test_strength_and_physical_units():
         slope_multiplier(height_range=0.05, width=10)
     with pytest.raises(OptionError, match="not both"):
         slope_multiplier(2.0, 0.05, 2.0, width=10)
+    with pytest.raises(OptionError, match="--strength.*beyond"):
+        slope_multiplier(1e300)
+    with pytest.raises(OptionError, match="--height-range.*beyond"):
+        slope_multiplier(height_range=1e9, map_size=1e-3, width=1024)
+    assert slope_multiplier(-1e6) == -1e6
 
 
 def test_unknown_method_lists_valid_names():
@@ -184,7 +189,8 @@ def test_non_finite_heights_error_or_fill():
     h[2, 2] = h[2, 4] = h[3, 3] = 7.0  # every nearest neighbour of (2, 3) holds 7
     filled = check_finite_heights(h, "fill")
     assert np.isfinite(filled).all() and filled[2, 3] == 7.0 and filled[3, 0] in (0.0, 7.0)
-    assert np.array_equal(check_finite_heights(np.full((2, 2), np.nan), "fill"), np.zeros((2, 2)))
+    with pytest.raises(InputError, match="nothing to fill from"):
+        check_finite_heights(np.full((2, 2), np.nan), "fill")
 
 
 def test_fused_encoder_matches_the_reference_encoding():
