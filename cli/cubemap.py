@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, FiniteFloat, depth_options, report_options
+from .options import SIZE, VEC3, BakeCommand, check_output_size, depth_options, FiniteFloat, report_options
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -56,6 +56,7 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
             yaw_deg, linear, scene, at, samples, report):
     """Build a cube map for GL_TEXTURE_CUBE_MAP from SOURCE (a panorama, cross, strip, OpenEXR cube or a folder
     of six faces) or from a --scene captured at a point."""
+    check_output_size(size, report.max_pixels, count=1 if to in ("latlong", "sphere") else 6)
     from bakekit.cubemap import bake_cubemap
 
     if size is not None and size[0] == size[1]:

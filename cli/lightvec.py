@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, FiniteFloat, depth_options, output_option, report_options
+from .options import SIZE, VEC3, BakeCommand, check_output_size, depth_options, FiniteFloat, output_option, report_options
 
 
 @click.command(
@@ -34,6 +34,7 @@ def command(source, light, directional, output, texture, size, uv_scale, segment
     MikkTSpace). Per-vertex vectors interpolated across a large triangle near a point light shorten and
     turn; --texture bakes exact per-texel vectors for a per-pixel consumer.
     """
+    check_output_size(size if texture else None, report.max_pixels)
     from bakekit.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, BakeCommand, FiniteFloat, encoding_options, output_option, report_options
+from .options import SIZE, BakeCommand, check_output_size, encoding_options, FiniteFloat, output_option, report_options
 
 
 @click.command(
@@ -47,6 +47,7 @@ from .options import SIZE, BakeCommand, FiniteFloat, encoding_options, output_op
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
             unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
+    check_output_size(size, report.max_pixels)
     from bakekit.meshbake import bake_mesh
 
     summary = bake_mesh(

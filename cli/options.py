@@ -97,6 +97,20 @@ VEC3 = Vec3()
 SIZE = Size()
 
 
+def check_output_size(size, max_pixels: int, option: str = "--size", count: int = 1) -> None:
+    """Refuse an output of ``count`` images of ``size`` (``(W, H)``, or N for N x N) over ``--max-pixels``,
+    before any memory is allocated (exit 2)."""
+    if size is None:
+        return
+    w, h = (size, size) if isinstance(size, int) else size
+    if w * h * count > max_pixels:
+        from bakekit.errors import OptionError
+
+        what = f"{count} x {w}x{h}" if count > 1 else f"{w}x{h}"
+        raise OptionError(f"{what} = {w * h * count} pixels is over the limit of {max_pixels} (--max-pixels)",
+                          option)
+
+
 def output_option(f):
     return click.option(
         "-o", "--output", required=True, type=click.Path(dir_okay=False), help="The file to write (format from its extension)."
@@ -129,7 +143,7 @@ def report_options(f):
     """``--json``, ``--quiet``, ``--verbose``, ``--depfile``, ``--max-pixels`` as one ``report`` argument."""
 
     @click.option("--max-pixels", type=click.IntRange(min=1), default=DEFAULT_MAX_PIXELS, show_default=True,
-                  help="Refuse input images with more pixels than this, before reading them.")
+                  help="Refuse images (read or baked) with more pixels than this, before allocating them.")
     @click.option("--depfile", type=click.Path(dir_okay=False), default=None,
                   help="Write a Make rule 'outputs: inputs' naming every file read.")
     @click.option("-v", "--verbose", is_flag=True, help="Say what was chosen, written and how long it took.")

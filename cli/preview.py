@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, FiniteFloat, output_option, report_options
+from .options import SIZE, VEC3, BakeCommand, check_output_size, FiniteFloat, output_option, report_options
 
 
 @click.command(
@@ -62,6 +62,7 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
     colours) or a built-in surface (teapot, and the surfaces of 'bakekit bump'). Visibility by ray
     casting (Embree), GL's rules for pixel centres, interpolation and texture filtering.
     """
+    check_output_size(size, report.max_pixels)
     from bakekit.preview import bake_preview
 
     summary = bake_preview(

@@ -623,3 +623,20 @@ def test_sigint_inside_an_openimageio_write_is_one_line(folder):
         if proc.poll() is None:
             proc.kill()
     check_interrupted(proc.returncode, err, folder, out)
+
+
+@pytest.mark.parametrize("args", [
+    ["mesh", "{d}/h.ply", "{d}/l.ply", "-o", "{d}/m.png", "--size", "65536"],
+    ["cubemap", "{d}/sky.exr", "-o", "{d}/faces", "--size", "20000"],
+    ["preview", "torus", "-o", "{d}/p.png", "--size", "65536"],
+    ["lightvec", "teapot", "--light", "1,2,3", "-o", "{d}/l.glb", "--texture", "{d}/l.png", "--size", "65536"],
+    ["bump", "--surface", "plane", "--bump", "0", "-o", "{d}/b.png", "--size", "65536"],
+])
+def test_absurd_output_sizes_are_refused_against_max_pixels(tmp_path, invoke, args):
+    """An output size that would need gigabytes is a usage error naming --max-pixels, at once."""
+    args = [a.replace("{d}", str(tmp_path)) for a in args]
+    t0 = time.perf_counter()
+    result = invoke(*args)
+    assert time.perf_counter() - t0 < 10
+    assert_one_line_error(result, 2, "--max-pixels")
+    assert list(tmp_path.iterdir()) == []
