@@ -867,7 +867,7 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
             raise InputError(f"{p}: --from faces takes a folder of six face files")
         guessed = kind is None
         kind = "faces"
-        paths, _ = _face_paths_in(p, names)
+        paths, how = _face_paths_in(p, names)
         images = [read_image(q, max_pixels=max_pixels) for q in paths]
         first = images[0]
         for q, im in zip(paths, images):
@@ -881,7 +881,7 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
         pixels = np.stack([im.pixels for im in images])
         is_integer = all(im.is_integer for im in images)
         depth = first.depth
-        inputs = [str(q) for q in paths]
+        inputs = [str(q) for q in paths] + ([str(p / MANIFEST)] if how == "manifest" else [])
     else:
         image = read_image(p, max_pixels=max_pixels)
         if kind is None:
@@ -908,6 +908,17 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
     pixels, counts = sanitise_radiance(pixels)
     env = Environment("latlong" if kind == "latlong" else "cube", pixels, convention, yaw_deg)
     return Source(env, kind, guessed, inputs, is_integer, depth, counts)
+
+
+def cube_source_files(path: str | os.PathLike, names: str | None = None) -> list[Path]:
+    """The files :func:`read_cube` reads for ``path``: a folder's six faces (and its manifest), else the file."""
+    p = Path(path)
+    if p.name == MANIFEST and p.is_file():
+        p = p.parent
+    if not p.is_dir():
+        return [p]
+    paths, how = _face_paths_in(p, names)
+    return list(paths) + ([p / MANIFEST] if how == "manifest" else [])
 
 
 def read_cube(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = True,

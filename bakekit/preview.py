@@ -537,7 +537,11 @@ def bake_preview(
     if shading == "envmap" and envmap is None:
         raise OptionError("shading envmap needs a cube map", "--envmap")
     source_is_file = str(source) != lightvec.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
-    inputs = [p for p in (source if source_is_file else None, normal_map, color, envmap, light_texture) if p is not None]
+    inputs = [p for p in (source if source_is_file else None, normal_map, color, light_texture) if p is not None]
+    if envmap is not None:
+        from .cubemap import cube_source_files
+
+        inputs += cube_source_files(envmap)  # the faces themselves: an output must not land on one
     check_outputs([output], inputs)
     _, depth, compression = resolve_output_format(output, None, None)
     summary.choices.update({"shading": shading, "filter": filter})

@@ -38,7 +38,5 @@ def command(suites, folder, quick, report):
     machine = machine_description()
     summary.outputs.extend(write_report(rows, folder, machine))
     summary.stats.update(rows=len(rows), suites=list(suites or known), quick=quick, machine=machine)
+    report.info(f"wrote {len(rows)} rows to {folder}/bench.md, bench.csv, bench.json and the chart bench.png")
     report.finish(summary)
-    if not report.quiet and not report.as_json:
-        click.echo(f"wrote {len(rows)} rows to {folder}/bench.md, bench.csv, bench.json and the chart bench.png",
-                   err=True)

@@ -640,3 +640,21 @@ def test_absurd_output_sizes_are_refused_against_max_pixels(tmp_path, invoke, ar
     assert time.perf_counter() - t0 < 10
     assert_one_line_error(result, 2, "--max-pixels")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_outputs_never_land_on_the_files_of_an_input_cube_folder(tmp_path, invoke):
+    from bakekit.io.images import write_image
+
+    pano = np.random.default_rng(5).random((32, 64, 3)).astype(np.float32)
+    write_image(tmp_path / "sky.exr", pano, depth="float")
+    faces = tmp_path / "F"
+    assert invoke("cubemap", tmp_path / "sky.exr", "-o", faces, "--size", "8", "--from", "latlong").exit_code == 0
+    before = snapshot(faces)
+    assert_one_line_error(invoke("cubemap", faces, "-o", faces, "--format", "png"), 2, "cubemap.json")
+    assert_one_line_error(invoke("preview", "torus", "--size", "16", "-o", faces / "posx.exr", "--envmap", faces),
+                          2, "posx.exr")
+    assert snapshot(faces) == before
+    dep = tmp_path / "m.d"
+    assert invoke("preview", "torus", "--size", "16", "-o", tmp_path / "m.png", "--envmap", faces,
+                  "--depfile", dep).exit_code == 0
+    assert "posx.exr" in dep.read_text() and "cubemap.json" in dep.read_text()  # the files read, not the folder
