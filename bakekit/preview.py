@@ -551,6 +551,10 @@ def bake_preview(
         normal_pixels = read_image(normal_map, max_pixels=max_pixels).pixels if normal_map is not None else None
         color_pixels = read_image(color, max_pixels=max_pixels).pixels if color is not None else None
         light_pixels = read_image(light_texture, max_pixels=max_pixels).pixels if light_texture is not None else None
+        for path_, px in ((normal_map, normal_pixels), (color, color_pixels), (light_texture, light_pixels)):
+            if px is not None and not np.isfinite(px).all():
+                bad = int(np.count_nonzero(~np.isfinite(px)))
+                raise InputError(f"{path_}: {bad} non-finite sample{'s' if bad > 1 else ''} (NaN or inf) in a texture")
         envmap_faces = None
         if envmap is not None:
             from .cubemap import read_cube

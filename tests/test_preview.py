@@ -385,3 +385,18 @@ def test_random_meshes_and_lights_never_give_nan(seed, mode, light_on_vertex):
     r = render(mesh, cam, light=tuple(light), light_vectors=mode,
                normal_map=rng.random((4, 4, 3)).astype(np.float32), filter="linear")
     assert np.all(np.isfinite(r.image)) and r.image.min() >= 0 and r.image.max() <= 1
+
+
+def test_non_finite_textures_are_refused(tmp_path, invoke):
+    from conftest import assert_one_line_error
+
+    from bakekit.io.images import write_image
+
+    tex = np.ones((4, 4, 3), np.float32)
+    tex[1, 1, 1] = np.nan
+    write_image(tmp_path / "nan.exr", tex, depth="float")
+    for option in ("--color", "--normal-map"):
+        result = invoke("preview", "plane", "--light", "0,0,1", option, tmp_path / "nan.exr", "-o", tmp_path / "o.exr",
+                        "--size", "8")
+        assert_one_line_error(result, 1, "nan.exr", "non-finite")
+    assert not (tmp_path / "o.exr").exists()
