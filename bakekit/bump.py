@@ -24,7 +24,7 @@ Defined behaviour where the construction fails:
   texel. Where it vanishes (``a = 0`` exactly, at tessellation vertices or user samples, with ``d_u = 0``)
   the normal is the meridian limit ``normalize(0, -d_v, Bv)``, and ``(0, 0, 1)`` if that vanishes too. A
   bump that varies with u at a pole tears the displaced sphere there: the normals of the pole rows then
-  tilt towards -+T, which is the geometry, and :func:`bake_bump` warns.
+  tilt towards ±T, which is the geometry, and :func:`bake_bump` warns.
 * **Folds**: where the displaced surface folds over or collapses, ``n' . n <= 0``; bakekit counts a texel
   as folded when ``A Bv <= FOLD_EPS a b`` (the displaced surface's area, relative to the base surface's,
   is at most 1e-6 or reversed) and applies ``--on-fold`` (:data:`FOLD_POLICIES`): ``clamp`` (default:
@@ -480,7 +480,7 @@ def seam_report(surface: Surface, bump, samples: int = 257) -> tuple[dict, list[
         stats[f"pole_v{int(pole)}_spread"] = spread
         if spread > tol_d:
             warnings.append(f"the bump varies with u at the pole v = {pole:g} (by {spread:.3g}): the displaced "
-                            "sphere tears there, so the pole rows tilt towards -+T")
+                            "sphere tears there, so the pole rows tilt towards ±T")
     return stats, warnings
 
 

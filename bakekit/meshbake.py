@@ -841,7 +841,7 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         summary.warn(f"{low_path}: LOW's uvs cover no texel of the {width}x{height} map")
     if stats["misses"]:
         share = 100 * stats["misses"] / stats["samples"]
-        summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.2g}%) "
+        summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.3g} %) "
                      f"found no HIGH surface and are flat; increase --front/--rear or use --cage")
     hits_or_back = stats["hits"] + stats["backface_first_hits"]
     if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):

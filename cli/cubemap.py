@@ -46,7 +46,7 @@ Examples:
               help="Turn the environment about +Y by this many degrees (+Z towards +X).")
 @click.option("--linear", is_flag=True,
               help="8/16-bit files hold linear data: no sRGB decoding on read or encoding on write.")
-@click.option("--scene", type=click.Path(dir_okay=False), default=None,
+@click.option("--scene", type=click.Path(), default=None,
               help="Capture this scene file (see bakekit/scene.py) instead of reading SOURCE.")
 @click.option("--at", type=VEC3, default="0,0,0", show_default=True, help="Where --scene is captured from.")
 @click.option("--samples", type=click.IntRange(1, 16), default=1, show_default=True,

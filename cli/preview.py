@@ -23,15 +23,15 @@ from .options import SIZE, VEC3, BakeCommand, check_output_size, FiniteFloat, ou
 @click.option("--size", type=SIZE, default="512", show_default=True, help="Image size N or WxH in pixels.")
 @click.option("--shading", type=click.Choice(["dot3", "envmap", "normals"]), default=None,
               help="dot3 (the seed's bump mapping), envmap (a mirror), normals [default: envmap with --envmap, else dot3].")
-@click.option("--normal-map", type=click.Path(dir_okay=False), default=None,
+@click.option("--normal-map", type=click.Path(), default=None,
               help="Tangent-space normal map (0.5 n + 0.5, OpenGL Y+) [default: flat].")
-@click.option("--color", type=click.Path(dir_okay=False), default=None, help="Colour texture [default: white].")
+@click.option("--color", type=click.Path(), default=None, help="Colour texture [default: white].")
 @click.option("--light", type=VEC3, default=None,
               help="Light position in object space [default: the mesh's vertex colours, as baked by 'bakekit lightvec'].")
 @click.option("--directional", is_flag=True, help="--light is the direction towards a light at infinity.")
 @click.option("--light-vectors", type=click.Choice(["vertex", "pixel"]), default="vertex", show_default=True,
               help="vertex: per-vertex colours interpolated, not renormalised (the seed); pixel: exact per pixel.")
-@click.option("--light-texture", type=click.Path(dir_okay=False), default=None,
+@click.option("--light-texture", type=click.Path(), default=None,
               help="Per-texel light vectors (from 'bakekit lightvec --texture') instead of the vertex colours.")
 @click.option("--texenv", type=click.Choice(["modulate", "decal"]), default="modulate", show_default=True,
               help="Stage 2: GL_MODULATE (N.L times texture) or GL_DECAL (the texture alone).")
