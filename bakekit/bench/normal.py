@@ -137,8 +137,9 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(dict(suite="normal", method="spectral", size=size, compute_s=None, encode_s=None,
                          mpix=size * size / 1e6, error=float(e.mean()), error_max=float(e.max()),
                          error_unit="mean angular error, deg", note=f"tileable, {k} cycles per texel"))
-    # output quantisation on the central4 result (nearly exact normals)
-    h, n_true = sinusoid_field(size, 1 / 32)
+    # output quantisation on the central4 result (nearly exact normals), over a field with many distinct normals:
+    # the one-axis sinusoid holds only 32, which biases the estimate (0.24 deg for 8 bits instead of 0.17)
+    h, n_true = sinusoid_field(size, 1 / 29.37, kind="product", tileable=False)
     n = height_to_normals(h, method="central4", edges="wrap").astype(np.float64)
     base = interior_error(n, n_true).mean()
     for depth in ("8", "16"):
@@ -148,7 +149,7 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(dict(suite="normal", method=f"output {depth}-bit", size=size, compute_s=None, encode_s=None,
                          mpix=size * size / 1e6, error=float(interior_error(decoded, n.astype(np.float64)).mean()),
                          error_added=float(added), error_unit="mean angular error, deg",
-                         note="quantisation of the encoded normal alone (rounding)"))
+                         note="quantisation of the encoded normal alone (rounding), product field, many normals"))
     # 8-bit terracing of the input, with and without --dequantize
     hq_size = 128 if quick else 1024
     h, strength, n_true = smooth_unit_field(hq_size, cycles=2, slope_deg=30)
