@@ -316,6 +316,16 @@ def _check_finite(normals, u, v):
                           f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "--bump")
 
 
+def _check_choices(model: str, space: str, on_fold: str, tolerance: float) -> None:
+    """The named choices of a bump bake, each an :class:`OptionError` naming its option and the valid names."""
+    for value, valid, option in ((model, MODELS, "--model"), (space, SPACES, "--space"),
+                                 (on_fold, FOLD_POLICIES, "--on-fold")):
+        if value not in valid:
+            raise OptionError(f"unknown {option[2:].replace('-', ' ')} {value!r}; valid: {', '.join(valid)}", option)
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+
+
 def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str = "exact",
                      tolerance: float = DEFAULT_TOLERANCE_DEG, space: str = "tangent", on_fold: str = "clamp",
                      y_down: bool = False, keep_heights: bool = False, threads: int | None = None,
@@ -328,14 +338,7 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
     for the ``blinn_max_error_deg`` statistic, unless ``blinn_error=False``. Row blocks run on a thread per
     core.
     """
-    if model not in MODELS:
-        raise OptionError(f"unknown model {model!r}; valid: {', '.join(MODELS)}", "--model")
-    if space not in SPACES:
-        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "--space")
-    if on_fold not in FOLD_POLICIES:
-        raise OptionError(f"unknown fold policy {on_fold!r}; valid: {', '.join(FOLD_POLICIES)}", "--on-fold")
-    if not (np.isfinite(tolerance) and tolerance >= 0):
-        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+    _check_choices(model, space, on_fold, tolerance)
     bump = as_bump(bump)
     width, height = int(width), int(height)
     u_all = ((np.arange(width, dtype=np.float64) + 0.5) / width)[None, :]
@@ -540,12 +543,7 @@ def bake_bump(
     if bump_map is None and bump_scale != 1.0:
         raise OptionError("applies only to --bump-map (write the factor into the expression)", "--bump-scale")
     surf = make_surface(surface, **(surface_params or {}))
-    if model not in MODELS:
-        raise OptionError(f"unknown model {model!r}; valid: {', '.join(MODELS)}", "--model")
-    if space not in SPACES:
-        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "--space")
-    if on_fold not in FOLD_POLICIES:
-        raise OptionError(f"unknown fold policy {on_fold!r}; valid: {', '.join(FOLD_POLICIES)}", "--on-fold")
+    _check_choices(model, space, on_fold, tolerance)
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
     if space == "object" and channels == "rg":

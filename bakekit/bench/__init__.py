@@ -58,6 +58,16 @@ def whole_process(args: list[str]) -> tuple[float, int]:
     return elapsed, peak
 
 
+def best_time(fn, repeat: int = 3) -> float:
+    """The shortest of ``repeat`` wall-clock runs of ``fn()``, in seconds."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def machine_description() -> dict:
     """What the figures were measured on."""
     info = {"python": platform.python_version(), "platform": platform.platform(), "cpus": os.cpu_count()}

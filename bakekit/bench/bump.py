@@ -29,19 +29,12 @@ import numpy as np
 from .. import expr as E
 from ..bump import bake_bump_arrays, perturbed_components, perturbed_normals_vector, _normalise_components
 from ..encode import angular_error_deg
+from . import best_time
 from ..surfaces import make_surface
 
 THREE_TERMS = "0.02*sin(16*pi*u)*sin(8*pi*v) + 0.01*cos(12*pi*u)*cos(6*pi*v) + 0.005*sin(40*pi*(u+v))"
 SUBSAMPLE = 96  # reference texels per side (the long-double evaluation is slow)
 
-
-def _time(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _sample_index(size: int, count: int = SUBSAMPLE) -> np.ndarray:
@@ -132,7 +125,7 @@ def run(quick: bool = False) -> list[dict]:
             "height map + bakekit normal": lambda: _height_map_flat(expression, size, 1.0),
         }
         for method, fn in methods.items():
-            compute = _time(fn, repeat)
+            compute = best_time(fn, repeat)
             normals = fn()
             err = _errors(normals, reference, idx, idx)
             # float32 storage of the map rounds to ~1e-5 deg; the float64 arrays are the method's own error
@@ -145,7 +138,7 @@ def run(quick: bool = False) -> list[dict]:
             with tempfile.TemporaryDirectory() as tmp:
                 png = os.path.join(tmp, "n.png")
                 pixels = (0.5 * normals + 0.5).astype(np.float32)
-                encode_s = _time(lambda: write_image(png, pixels, depth="8"), 1)
+                encode_s = best_time(lambda: write_image(png, pixels, depth="8"), 1)
             row = dict(suite="bump", method=method, size=size, compute_s=compute, encode_s=encode_s,
                        mpix=size * size / 1e6, error=float(err.mean()), error_max=float(err.max()),
                        error_unit="mean angular error, deg", surface="torus R=1 r=0.25", threads=threads,

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from ..encode import angular_error_deg, decode_vectors, dequantised_value, quantise
-from . import whole_process
+from . import best_time, whole_process
 from ..height import DERIVATIVE_METHODS, dequantise_heights, encode_normal_map, height_to_normals
 
 MARGIN = 4
@@ -90,14 +90,6 @@ def method_error(method: str, size: int, cycles_per_texel: float, slope_deg: flo
     return float(interior_error(n, n_true).mean())
 
 
-def _time(fn, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
 
 def run(quick: bool = False) -> list[dict]:
     """Rows for the report: every method at each size (error at 1/32 cycles per texel, 45 deg), plus
@@ -111,17 +103,17 @@ def run(quick: bool = False) -> list[dict]:
         h, n_true = sinusoid_field(size, 1 / 32, kind=kind)
         h32 = h.astype(np.float32)
         for method in DERIVATIVE_METHODS:
-            compute = _time(lambda: encode_normal_map(h32, method=method, edges="wrap", depth="16"),
+            compute = best_time(lambda: encode_normal_map(h32, method=method, edges="wrap", depth="16"),
                             repeat=1 if quick else 3)
             n = height_to_normals(h32, method=method, edges="wrap")
             err = interior_error(n, n_true)
             stored = encode_normal_map(h32, method=method, edges="wrap", depth="16")
             with tempfile.TemporaryDirectory() as tmp:
                 png = os.path.join(tmp, "n.png")
-                encode_s = _time(lambda: write_image(png, stored, depth="16"), repeat=1)
+                encode_s = best_time(lambda: write_image(png, stored, depth="16"), repeat=1)
                 exr = os.path.join(tmp, "n.exr")
                 half = encode_normal_map(h32, method=method, edges="wrap", depth="half")
-                encode_exr = _time(lambda: write_image(exr, half, depth="half"), repeat=1)
+                encode_exr = best_time(lambda: write_image(exr, half, depth="half"), repeat=1)
             rows.append(dict(suite="normal", method=method, size=size, compute_s=compute, encode_s=encode_s,
                              encode_exr_half_s=encode_exr, mpix=size * size / 1e6, error=float(err.mean()),
                              error_p99=float(np.percentile(err, 99)), error_max=float(err.max()),
