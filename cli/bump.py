@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, BakeCommand, FiniteFloat, encoding_options, output_option, report_options
+from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, output_option, report_options
 
 SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 
@@ -66,6 +66,8 @@ def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, mod
     """
     from bakekit.bump import bake_bump
 
+    if given("tessellation"):
+        applies_only("--tessellation", mesh is not None, "with --mesh")
     params = {"width": width, "height": plane_height, "radius": radius, "length": length,
               "major_radius": major_radius, "minor_radius": minor_radius}
     summary = bake_bump(

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, check_output_size, depth_options, FiniteFloat, report_options
+from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -57,6 +57,11 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
     """Build a cube map for GL_TEXTURE_CUBE_MAP from SOURCE (a panorama, cross, strip, OpenEXR cube or a folder
     of six faces) or from a --scene captured at a point."""
     check_output_size(size, report.max_pixels, count=1 if to in ("latlong", "sphere") else 6)
+    for name, option in (("samples", "--samples"), ("at", "--at")):
+        if given(name):
+            applies_only(option, scene is not None, "with --scene")
+    if given("names"):
+        applies_only("--names", to == "faces", "to --to faces (face files)")
     from bakekit.cubemap import bake_cubemap
 
     if size is not None and size[0] == size[1]:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, check_output_size, depth_options, FiniteFloat, output_option, report_options
+from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options
 
 
 @click.command(
@@ -35,6 +35,12 @@ def command(source, light, directional, output, texture, size, uv_scale, segment
     turn; --texture bakes exact per-texel vectors for a per-pixel consumer.
     """
     check_output_size(size if texture else None, report.max_pixels)
+    from bakekit.lightvec import builtin_names
+
+    if given("size"):
+        applies_only("--size", texture is not None, "with --texture")
+    if given("segments"):
+        applies_only("--tessellation", str(source) in builtin_names(), "to a built-in surface")
     from bakekit.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,

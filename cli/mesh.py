@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, BakeCommand, check_output_size, encoding_options, FiniteFloat, output_option, report_options
+from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options
 
 
 @click.command(
@@ -48,6 +48,8 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
             unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
+    if given("bitangent"):
+        applies_only("--bitangent", space == "tangent", "to --space tangent")
     from bakekit.meshbake import bake_mesh
 
     summary = bake_mesh(

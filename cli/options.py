@@ -97,6 +97,20 @@ VEC3 = Vec3()
 SIZE = Size()
 
 
+def given(name: str) -> bool:
+    """Whether the parameter ``name`` was given (on the command line or by a recipe), not left at its default."""
+    source = click.get_current_context().get_parameter_source(name)
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
+
+
+def applies_only(option: str, condition: bool, when: str) -> None:
+    """Refuse an option given where it has no effect (exit 2), rather than silently ignore it."""
+    if not condition:
+        from bakekit.errors import OptionError
+
+        raise OptionError(f"applies only {when}", option)
+
+
 def check_output_size(size, max_pixels: int, option: str = "--size", count: int = 1) -> None:
     """Refuse an output of ``count`` images of ``size`` (``(W, H)``, or N for N x N) over ``--max-pixels``,
     before any memory is allocated (exit 2)."""

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, BakeCommand, check_output_size, FiniteFloat, output_option, report_options
+from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, FiniteFloat, given, output_option, report_options
 
 
 @click.command(
@@ -63,6 +63,11 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
     casting (Embree), GL's rules for pixel centres, interpolation and texture filtering.
     """
     check_output_size(size, report.max_pixels)
+    if given("directional"):
+        applies_only("--directional", light is not None, "with --light")
+    for name, option in (("envmap_space", "--envmap-space"), ("reflect", "--reflect")):
+        if given(name):
+            applies_only(option, envmap is not None, "with --envmap")
     from bakekit.preview import bake_preview
 
     summary = bake_preview(
