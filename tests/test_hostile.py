@@ -459,12 +459,11 @@ def test_run_entry_with_broken_input(folder, invoke):
 # ---------------------------------------------------------------------------------------------------
 # SIGINT in the middle of a bake: exit 130, one line, no partial output, the previous output untouched
 # ---------------------------------------------------------------------------------------------------
-def interrupt_when(args, cwd, ready: Callable[[], bool], timeout=60.0, delay=0.15):
+def interrupt_when(args, cwd, ready: Callable[[], bool], timeout=60.0, delay=0.05):
     """Run ``python -m bakekit_cli ARGS``; send SIGINT ``delay`` s after ``ready()``; return (code, stderr, waited).
 
-    The delay puts the signal inside the long write rather than between creating the temporary file
-    and OpenImageIO's first write (see the report: a SIGINT in that window lets libpng print a second
-    line, "No IDATs written into file", from bakekit.io.images.write_image's close)."""
+    ``ready`` sees the temporary output appear; the PNG write that follows takes about a second here
+    (2048² noise, 16 bits, zlib level 9), so a short delay lands the signal well inside it."""
     proc = subprocess.Popen([sys.executable, "-m", "bakekit_cli", *map(str, args)], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
