@@ -430,9 +430,11 @@ def bake_normal(
         elif dequantize:
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
         stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
-                                   signed=signed, channels=channels, progress=progress)
-    with summary.timer("write"):
-        info = write_image(output, stored, depth=depth, compression=compression)
+                                   signed=signed, channels=channels,
+                                   progress=(lambda f: progress(0.4 * f)) if progress else None)
+    with summary.timer("write"):  # encoding the file is most of a big bake: the bar covers it too
+        info = write_image(output, stored, depth=depth, compression=compression,
+                           progress=(lambda f: progress(0.4 + 0.6 * f)) if progress else None)
     summary.outputs.append(info)
     summary.stats.update(width=h.shape[1], height=h.shape[0], input_depth=image.depth)
     return summary

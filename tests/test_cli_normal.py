@@ -201,3 +201,16 @@ def test_gnu_make_reads_the_depfile_of_odd_names(invoke, height16, tmp_path):
     old = odd.stat().st_mtime - 60
     os.utime(out, (old, old))  # the output is now older than its input: Make must see that through the depfile
     assert subprocess.run([make, "-q", "-C", str(tmp_path), "all"], capture_output=True).returncode == 1
+
+
+def test_progress_covers_compute_and_write_and_never_reaches_a_log(height16, tmp_path, invoke):
+    from bakekit.height import bake_normal
+
+    path = tmp_path / "tall.png"
+    write_image(path, np.random.default_rng(1).random((1400, 1024)).astype(np.float32), depth="16")
+    seen = []
+    bake_normal(path, tmp_path / "n.png", progress=seen.append)  # a PNG of several deflate blocks
+    assert seen and seen == sorted(seen) and seen[-1] == 1.0
+    assert any(f <= 0.4 for f in seen) and any(0.4 < f < 1.0 for f in seen)  # both phases report
+    result = invoke("normal", path, "-o", tmp_path / "n.png")  # CliRunner's stderr is not a terminal
+    assert result.stderr == ""

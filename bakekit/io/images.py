@@ -162,7 +162,7 @@ def _quiet_stderr():
         os.close(saved)
 
 
-def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None) -> dict:
+def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None, progress=None) -> dict:
     """PNG through bakekit's own two-core encoder (:mod:`bakekit.io.png`), atomically."""
     from .png import write_png
 
@@ -170,7 +170,8 @@ def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes
     with atomic_path(path) as tmp:
         try:
             with open(tmp, "wb") as fh:
-                size = write_png(fh, stored, srgb=colorspace == "srgb", level=level, text=attributes)
+                size = write_png(fh, stored, srgb=colorspace == "srgb", level=level, text=attributes,
+                                 progress=progress)
         except OSError as exc:
             raise ImageIOError(f"{path}: cannot write: {exc.strerror or exc}") from None
     return {"path": str(path), "width": w, "height": h, "channels": c,
@@ -286,6 +287,7 @@ def write_image(
     colorspace: str = "data",
     channel_names: tuple[str, ...] | None = None,
     attributes: dict | None = None,
+    progress=None,
 ) -> dict:
     """Write ``pixels`` to ``path`` atomically; return ``{"path", "width", "height", "channels", "depth", "bytes"}``.
 
@@ -294,6 +296,7 @@ def write_image(
     taken as already quantised for depth 8/16. ``colorspace``: ``"data"`` (no
     colour chunks, the default, for normal maps), ``"srgb"`` (values already sRGB-encoded; PNG gets the sRGB
     chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
+    ``progress(fraction)``: called as the file is written (PNG block by block; other formats at the end).
     """
     fmt, depth, compression = resolve_output_format(path, depth, compression)
     if colorspace not in COLORSPACES:
@@ -329,7 +332,7 @@ def write_image(
     for name, value in (attributes or {}).items():
         spec.attribute(name, value)
     if fmt == "png":
-        return _write_png(path, stored, colorspace, int(compression), attributes)
+        return _write_png(path, stored, colorspace, int(compression), attributes, progress)
     with atomic_path(path) as tmp:
 
         def why(obj=None) -> str:  # OpenImageIO's error text, naming the target, not the hidden temporary
@@ -357,6 +360,8 @@ def write_image(
         size = tmp.stat().st_size
         if size == 0:  # OpenImageIO can report success and write nothing (e.g. "textureformat" on scanline EXR)
             raise ImageIOError(f"{path}: the {fmt.upper()} writer wrote nothing: {why(out)}")
+    if progress is not None:
+        progress(1.0)
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
 
 

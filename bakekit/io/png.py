@@ -50,13 +50,14 @@ def up_filter(raw: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
 
 
 def write_png(fh, stored: np.ndarray, srgb: bool = False, level: int = 6, threads: int | None = None,
-              text: dict | None = None) -> int:
+              text: dict | None = None, progress=None) -> int:
     """Write a PNG holding ``stored`` ``(H, W, C)`` ``uint8`` or ``uint16`` (C = 1 to 4) to the binary file
     ``fh``, block by block as the blocks are compressed; return the number of bytes written.
 
     ``srgb`` adds the sRGB chunk (colour images); ``level`` is zlib's 0-9; ``text`` adds one tEXt chunk per
     item (keyword: 1-79 Latin-1 characters; OpenImageIO reads them back as string attributes). Each block
     is one IDAT chunk; the first carries the zlib header and the last the Adler-32 of all the data.
+    ``progress(fraction)`` is called as blocks are written.
     """
     px = np.ascontiguousarray(stored)
     if px.ndim == 2:
@@ -103,6 +104,8 @@ def write_png(fh, stored: np.ndarray, srgb: bool = False, level: int = 6, thread
             if index == len(blocks) - 1:
                 data = data + struct.pack(">I", adler)
             written += fh.write(_chunk(b"IDAT", data))
+            if progress is not None:
+                progress((index + 1) / len(blocks))
     written += fh.write(_chunk(b"IEND", b""))
     return written
 
