@@ -35,7 +35,6 @@ WRITE_FORMATS: dict[str, tuple[tuple[str, ...], tuple[str, ...], str]] = {
 EXR_COMPRESSIONS = ("none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab")
 PNG_COMPRESSIONS = tuple(str(level) for level in range(10))
 DEFAULT_PNG_LEVEL = "6"
-PNG_FILTER_PAETH = 128  # libpng's PNG_FILTER_PAETH
 COLORSPACES = ("data", "srgb", "linear")
 
 _OIIO_TYPE = {"8": "uint8", "16": "uint16", "half": "half", "float": "float"}
@@ -316,6 +315,8 @@ def write_image(
         stored = np.ascontiguousarray(px)
     else:
         stored = np.ascontiguousarray(quantise(px, depth))
+    if fmt == "png":  # bakekit's own two-core encoder (bakekit/io/png.py)
+        return _write_png(path, stored, colorspace, int(compression), attributes, progress)
     oiio = _oiio()
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
     spec.channelnames = channel_names or default_channel_names(c)
@@ -325,14 +326,8 @@ def write_image(
     spec.attribute("oiio:ColorSpace", {"data": "raw", "srgb": "srgb_rec709_scene", "linear": "lin_rec709_scene"}[colorspace])
     if fmt == "exr":
         spec.attribute("compression", compression)
-    elif fmt == "png":
-        spec.attribute("png:compressionLevel", int(compression))
-        # Paeth alone: the same size as libpng's adaptive choice on normal maps, 1.3-2x faster to write
-        spec.attribute("png:filter", PNG_FILTER_PAETH)
     for name, value in (attributes or {}).items():
         spec.attribute(name, value)
-    if fmt == "png":
-        return _write_png(path, stored, colorspace, int(compression), attributes, progress)
     with atomic_path(path) as tmp:
 
         def why(obj=None) -> str:  # OpenImageIO's error text, naming the target, not the hidden temporary
