@@ -226,3 +226,21 @@ def test_two_and_four_channel_pngs_keep_their_values(tmp_path, rng, channels):
     write_image(tmp_path / "d.png", px, depth="8")
     back = read_image(tmp_path / "d.png").pixels
     assert np.abs(back - px).max() <= 0.5 / 255 + 1e-7
+
+
+@pytest.mark.parametrize("name,oiio_type,exactness", [("h.tga", "uint8", 1 / 255), ("h.jpg", "uint8", 0.05),
+                                                       ("h.hdr", "float", 0.01), ("h.tif", "uint16", 1 / 65535),
+                                                       ("h.exr", "half", 1e-3)])
+def test_reads_what_openimageio_writes(tmp_path, name, oiio_type, exactness):
+    """Inputs in any format OpenImageIO reads, written here by OpenImageIO itself (not by bakekit)."""
+    import OpenImageIO as oiio
+
+    x = np.linspace(0.1, 0.9, 16, dtype=np.float32)
+    px = np.repeat(np.stack([np.tile(x, (8, 1))] * 3, axis=-1), 1, axis=0)
+    spec = oiio.ImageSpec(16, 8, 3, oiio_type)
+    out = oiio.ImageOutput.create(str(tmp_path / name))
+    assert out.open(str(tmp_path / name), spec) and out.write_image(px) and out.close()
+    img = read_image(tmp_path / name)
+    assert img.pixels.shape == (8, 16, 3) and img.pixels.dtype == np.float32
+    assert np.abs(img.pixels - px).max() <= exactness
+    assert img.is_integer == (oiio_type.startswith("uint"))
