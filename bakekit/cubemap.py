@@ -28,6 +28,7 @@ import numpy as np
 
 from . import conventions as conv
 from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction, direction_to_cube_face
+from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported for callers of cubemap)
 from .errors import BakeError, InputError, OptionError
 from .progress import report
 from .summary import BakeSummary
@@ -121,20 +122,8 @@ def exr_cube_face_direction(face: int, size: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Colour: the sRGB transfer for 8/16-bit colour files
+# Colour: which channels the sRGB transfer (bakekit.encode) applies to
 # ---------------------------------------------------------------------------------------------------
-
-
-def srgb_to_linear(x: np.ndarray) -> np.ndarray:
-    """The sRGB decoding (IEC 61966-2-1), ``float32`` in, ``float32`` out; values outside [0, 1] clamp."""
-    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
-def linear_to_srgb(x: np.ndarray) -> np.ndarray:
-    """The sRGB encoding, ``float32`` in [0, 1] out (values above 1 clip, as an 8-bit file must)."""
-    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
-    return np.where(x <= 0.0031308, x * 12.92, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(np.float32)
 
 
 def _colour_channels(nchannels: int) -> slice:

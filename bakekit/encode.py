@@ -115,3 +115,28 @@ def angular_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     cross = np.linalg.norm(np.cross(a, b), axis=-1)
     dot = np.sum(a * b, axis=-1)
     return np.degrees(np.arctan2(cross, dot))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Colour: the sRGB transfer for 8/16-bit colour files
+# ---------------------------------------------------------------------------------------------------
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """The sRGB decoding (IEC 61966-2-1), ``(...)`` ``float32`` in, ``(...) float32`` out.
+
+    ``linear = srgb / 12.92`` for ``srgb <= 0.04045``, else ``((srgb + 0.055) / 1.055) ** 2.4``.
+    Values outside [0, 1] (and so the result) clamp to [0, 1] first.
+    """
+    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """The sRGB encoding (IEC 61966-2-1), ``(...)`` ``float32`` in, ``(...) float32`` in [0, 1] out.
+
+    ``srgb = 12.92 linear`` for ``linear <= 0.0031308``, else ``1.055 linear ** (1 / 2.4) - 0.055``.
+    Values outside [0, 1] clamp first (values above 1 clip, as an 8-bit file must).
+    """
+    x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
+    return np.where(x <= 0.0031308, x * 12.92, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(np.float32)

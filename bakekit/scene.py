@@ -104,7 +104,8 @@ def _options(words: list[str], allowed: tuple[str, ...], where: str, statement: 
 def parse_scene(text: str, path: str | os.PathLike | None = None, max_pixels: int | None = None) -> Scene:
     """Parse a scene's ``text`` (relative paths against ``path``'s folder); read its meshes and images."""
     from . import conventions as conv
-    from .cubemap import sanitise_radiance, srgb_to_linear
+    from .cubemap import sanitise_radiance
+    from .encode import srgb_to_linear
     from .io.images import DEFAULT_MAX_PIXELS, read_image
     from .io.meshes import read_mesh, smooth_normals
 

@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bakekit.encode import (angular_error_deg, check_depth, decode_vectors, dequantised_value, encode_vectors,
-                            normalise_vectors, quantise)
+                            linear_to_srgb, normalise_vectors, quantise, srgb_to_linear)
 from bakekit.errors import OptionError
 
 
@@ -69,3 +69,21 @@ def test_angular_error_is_accurate_for_tiny_angles():
     a = np.array([1.0, 0.0, 0.0])
     b = np.array([np.cos(1e-9), np.sin(1e-9), 0.0])
     assert angular_error_deg(a, b) == pytest.approx(np.degrees(1e-9), rel=1e-6)
+
+
+def test_srgb_transfer_known_values_round_trip_and_linear_segment():
+    # IEC 61966-2-1: srgb = 12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055
+    assert linear_to_srgb(np.float32(0.0)) == 0.0 and srgb_to_linear(np.float32(0.0)) == 0.0
+    assert abs(linear_to_srgb(np.float32(1.0)) - 1.0) < 1e-6 and abs(srgb_to_linear(np.float32(1.0)) - 1.0) < 1e-6
+    assert abs(float(linear_to_srgb(np.float32(0.5))) - 0.7353569830524495) < 1e-6  # float32 precision
+    assert abs(float(srgb_to_linear(np.float32(0.7353569830524495))) - 0.5) < 1e-6
+    low = np.array([0.0, 1e-4, 0.001, 0.003], dtype=np.float32)  # all below the 0.0031308 knee
+    np.testing.assert_allclose(linear_to_srgb(low), low * np.float32(12.92), rtol=1e-6)
+    np.testing.assert_allclose(srgb_to_linear(low * np.float32(12.92)), low, rtol=1e-6)
+    x = np.linspace(0.0, 1.0, 1001, dtype=np.float32)
+    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=2e-6)
+    np.testing.assert_allclose(srgb_to_linear(linear_to_srgb(x)), x, atol=2e-6)
+    assert linear_to_srgb(x).dtype == np.float32 and srgb_to_linear(x).dtype == np.float32
+    # outside [0, 1] clamps
+    assert linear_to_srgb(np.float32(2.0)) == linear_to_srgb(np.float32(1.0))
+    assert srgb_to_linear(np.float32(-0.5)) == 0.0
