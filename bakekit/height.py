@@ -46,6 +46,8 @@ MAX_SLOPE_MULTIPLIER = 1e6
 _STENCILS: dict[str, tuple[np.ndarray, np.ndarray]] = {
     "central": (np.array([-0.5, 0.0, 0.5]), np.array([1.0])),
     "central4": (np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0, np.array([1.0])),
+    # sixth order: not offered as a method; the yardstick --method auto measures central4 against
+    "central6": (np.array([-1.0, 9.0, -45.0, 0.0, 45.0, -9.0, 1.0]) / 60.0, np.array([1.0])),
     "sobel": (np.array([-0.5, 0.0, 0.5]), np.array([1.0, 2.0, 1.0]) / 4.0),
     "scharr": (np.array([-0.5, 0.0, 0.5]), np.array([3.0, 10.0, 3.0]) / 16.0),
 }
@@ -170,8 +172,46 @@ def get_method(name: str) -> DerivativeFn:
         ) from None
 
 
+AUTO_METHODS = ("central", "central4")
+"""``--method auto`` tries these, cheapest first."""
+DEFAULT_TOLERANCE_DEG = 0.1
+
+
+def choose_method(height: np.ndarray, strength: float, edges: str, tolerance: float = DEFAULT_TOLERANCE_DEG):
+    """The cheapest derivative method whose mean angular error on *this* map is within ``tolerance`` degrees.
+
+    Each candidate (:data:`AUTO_METHODS`, cheapest first) is measured against the next stencil up in
+    order (central against central4, central4 against a sixth-order stencil) on the same map and edges:
+    the difference is the candidate's leading error term. The last candidate is taken when none is
+    within tolerance. Returns ``(method, estimated mean error in degrees)``.
+    """
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+    from .encode import angular_error_deg
+
+    ladder = (*AUTO_METHODS, "central6")
+    normals = {}
+
+    def normals_of(name: str) -> np.ndarray:
+        if name not in normals:
+            h = np.ascontiguousarray(height, dtype=np.float32)
+            out = np.empty(h.shape + (3,), dtype=np.float32)
+            _normals_into(lambda r0, r1: _stencil_block(h, r0, r1, name, edges), np.float32(strength), False,
+                          out, None, signed=True)
+            normals[name] = out
+        return normals[name]
+
+    for i, method in enumerate(AUTO_METHODS):
+        error = float(angular_error_deg(normals_of(method), normals_of(ladder[i + 1])).mean())
+        if error <= tolerance or method == AUTO_METHODS[-1]:
+            return method, error
+    raise AssertionError("unreachable")
+
+
 def resolve_edges(method: str, edges: str | None) -> str:
     """The edge mode to use: ``edges``, or the method's natural one (``wrap`` for spectral, else ``clamp``)."""
+    if method == "auto":
+        method = AUTO_METHODS[0]
     get_method(method)
     if edges is None:
         return "wrap" if method == "spectral" else "clamp"
@@ -378,10 +418,14 @@ def bake_normal(
     compression: str | None = None,
     dequantize: bool = False,
     nan: str = "error",
+    tolerance: float = DEFAULT_TOLERANCE_DEG,
     max_pixels: int | None = None,
     progress: ProgressFn | None = None,
 ):
     """Read a height image, bake its normal map, write it: ``bakekit normal`` as a function.
+
+    ``method="auto"`` picks the cheapest method within ``tolerance`` degrees of mean error on this map
+    (:func:`choose_method`) and reports the choice and the estimate as a note.
 
     Returns a :class:`bakekit.summary.BakeSummary`. Options as in :func:`height_to_normals` and the
     README; ``signed`` needs a float (EXR) output; ``dequantize`` smooths 8-bit terraces
@@ -392,7 +436,8 @@ def bake_normal(
     from .summary import BakeSummary
 
     summary = BakeSummary("normal")
-    get_method(method)
+    if method != "auto":
+        get_method(method)
     edges_used = resolve_edges(method, edges)
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
@@ -429,6 +474,11 @@ def bake_normal(
                 )
         elif dequantize:
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
+        if method == "auto":
+            method, estimate = choose_method(h, s, edges_used, tolerance)
+            summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
+            summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
+                         f"(--tolerance {tolerance:g})")
         stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
                                    signed=signed, channels=channels,
                                    progress=(lambda f: progress(0.4 * f)) if progress else None)

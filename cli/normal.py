@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, encoding_options, output_option, report_options
+from .options import BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options
 
-METHODS = ("central", "central4", "sobel", "scharr", "spectral")
+METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
 
 @click.command(
@@ -17,7 +17,10 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral")
 @click.argument("height", type=click.Path(dir_okay=True))
 @output_option
 @click.option("--method", type=click.Choice(METHODS), default="central", show_default=True,
-              help="Derivative: central (2nd order), central4 (4th order), sobel, scharr, spectral (FFT).")
+              help="Derivative: central (2nd order), central4 (4th order), sobel, scharr, spectral (FFT), or auto "
+                   "(the cheapest within --tolerance on this map).")
+@click.option("--tolerance", type=FiniteFloat(lo=0), default=0.1, show_default=True,
+              help="--method auto: the mean angular error (degrees) allowed.")
 @click.option("--strength", type=FiniteFloat(), default=None,
               help="Slope multiplier S in n = normalize(-S dh/dx, -S dh/dy, 1), per texel [default: 1].")
 @click.option("--height-range", type=FiniteFloat(), default=None,
@@ -35,15 +38,19 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral")
               help="Non-finite heights: refuse, or fill from the nearest finite texel.")
 @encoding_options
 @report_options
-def command(height, output, method, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
+def command(height, output, method, tolerance, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
             depth, compression, y_down, signed, channels, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
     from bakekit.height import bake_normal
 
+    if given("tolerance"):
+        applies_only("--tolerance", method == "auto", "with --method auto")
+
     summary = bake_normal(
         height, output, method=method, strength=strength, height_range=height_range, map_size=map_size,
         edges=edges, channel=channel, y_down=y_down, invert=invert, signed=signed, channels=channels,
-        depth=depth, compression=compression, dequantize=dequantize, nan=nan, max_pixels=report.max_pixels,
+        depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=tolerance,
+        max_pixels=report.max_pixels,
         progress=report.progress,
     )
     report.finish(summary)

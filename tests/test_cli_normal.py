@@ -214,3 +214,14 @@ def test_progress_covers_compute_and_write_and_never_reaches_a_log(height16, tmp
     assert any(f <= 0.4 for f in seen) and any(0.4 < f < 1.0 for f in seen)  # both phases report
     result = invoke("normal", path, "-o", tmp_path / "n.png")  # CliRunner's stderr is not a terminal
     assert result.stderr == ""
+
+
+def test_method_auto_reports_its_choice(invoke, height16, tmp_path):
+    path, strength, _ = height16
+    result = invoke("normal", path, "-o", tmp_path / "n.png", "--strength", strength, "--method", "auto", "--json")
+    assert result.exit_code == 0
+    summary = json.loads(result.stdout)
+    assert summary["choices"]["method"] in ("central", "central4")
+    assert "method_estimated_error_deg" in summary["choices"] and summary["notes"]
+    assert_one_line_error(invoke("normal", path, "-o", tmp_path / "n.png", "--tolerance", "0.5"), 2,
+                          "--tolerance", "--method auto")

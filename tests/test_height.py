@@ -219,3 +219,19 @@ def test_dequantize_brings_8_bit_terracing_under_one_degree():
     assert np.array_equal(np.floor(smooth * 255 + 0.5), np.floor(hq * 255 + 0.5))  # stays in its levels
     h16 = (np.floor(h * 65535 + 0.5) / 65535).astype(np.float32)
     assert interior_error(height_to_normals(h16, strength=strength), n_true).mean() < 0.05
+
+
+def test_auto_method_takes_the_cheapest_within_tolerance():
+    from bakekit.height import choose_method
+
+    smooth, n_smooth = sinusoid_field(256, 1 / 64, kind="product")
+    method, estimate = choose_method(smooth, 1.0, "clamp", tolerance=0.1)
+    true_error = interior_error(height_to_normals(smooth, method="central"), n_smooth).mean()
+    assert method == "central" and true_error <= estimate <= 0.1  # the estimate is conservative here
+    assert choose_method(smooth, 1.0, "clamp", tolerance=0.01)[0] == "central4"
+    busy, n_busy = sinusoid_field(256, 1 / 16, kind="product")
+    method, estimate = choose_method(busy, 1.0, "wrap", tolerance=0.1)
+    assert method == "central4"  # central's error here (0.6 deg) is far over 0.1
+    assert interior_error(height_to_normals(busy, method="central4", edges="wrap"), n_busy).mean() <= 2 * estimate
+    with pytest.raises(OptionError, match="--tolerance"):
+        choose_method(smooth, 1.0, "clamp", tolerance=float("nan"))
