@@ -23,7 +23,8 @@ Singular places, each with a defined result (never NaN):
   program lets it go negative before adding ambient;
 * degenerate tangent frame (T zero, not finite or parallel to N): T is replaced by a fixed perpendicular of N
   (world +X projected off N, or world +Y where N is along X) and w = +1; counted in the stats;
-* zero or missing normals: the area-weighted normal of the faces around the vertex; where that too is zero,
+* zero or missing normals: the area-weighted normal of the faces around the vertex, welded across UV seams
+  (:func:`bakekit.io.meshes.smooth_normals`), so both sides of a seam get the same normal; where that too is zero,
   L_ts = (0, 0, 1);
 * meshes without UVs: no tangent frame exists; the fixed perpendicular frame above is used for every vertex
   (with a warning). L_ts.z = L.N, and hence a flat-normal DOT3, is still exact.
@@ -37,6 +38,7 @@ import numpy as np
 
 from .encode import encode_vectors, normalise_vectors
 from .errors import InputError, MeshError, OptionError
+from .io.meshes import smooth_normals
 from .progress import ProgressFn, report
 from .summary import BakeSummary
 from .tangents import fallback_tangents
@@ -77,14 +79,9 @@ def light_directions(positions: np.ndarray, light, directional: bool = False) ->
 
 
 def vertex_normals_from_faces(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals ``(V, 3)`` (unit; zero where every adjacent face is degenerate)."""
-    p = np.asarray(positions, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    face_n = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])  # length = 2 area
-    acc = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(acc, f[:, k], face_n)
-    return normalise_vectors(acc)
+    """Deprecated alias kept for callers outside lightvec: :func:`bakekit.io.meshes.smooth_normals` with
+    ``fallback=None`` (welded across UV seams; zero where every adjacent face is degenerate)."""
+    return smooth_normals(positions, faces, fallback=None)
 
 
 def tangent_frames(normals: np.ndarray, tangents: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -135,11 +132,11 @@ def tangent_light_vectors(
     if normals is None:
         if faces is None:
             raise MeshError("mesh has neither normals nor faces to compute them from")
-        normals = vertex_normals_from_faces(p, faces)
+        normals = smooth_normals(p, faces, fallback=None)
     n_in = normalise_vectors(np.asarray(normals, dtype=np.float64).reshape(-1, 3))
     zero_normal = np.linalg.norm(n_in, axis=1) == 0
     if np.any(zero_normal) and faces is not None:
-        n_in[zero_normal] = vertex_normals_from_faces(p, faces)[zero_normal]
+        n_in[zero_normal] = smooth_normals(p, faces, fallback=None)[zero_normal]
         zero_normal = np.linalg.norm(n_in, axis=1) == 0
     t, b, n, degenerate = tangent_frames(n_in, tangents)
     L, coincident = light_directions(p, light, directional)
@@ -295,7 +292,7 @@ def with_tangent_frame(mesh, summary: BakeSummary | None = None):
     whose corners disagree; without UVs, the fixed fallback frame (a warning says so)."""
     from dataclasses import replace
 
-    from .io.meshes import smooth_normals, split_vertices_by_corner
+    from .io.meshes import split_vertices_by_corner
 
     if mesh.normals is None:
         mesh = replace(mesh, normals=smooth_normals(mesh.positions, mesh.faces))

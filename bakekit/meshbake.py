@@ -489,9 +489,8 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
         parts.append(np.asarray(cage, dtype=np.float64)[low.faces])
     corner_attr = np.ascontiguousarray(np.concatenate(parts, axis=2))
     layout = _Layout(space=space, bitangent=bitangent, cage=cage is not None)
-    e = np.cross(corner_attr[:, 1, :3] - corner_attr[:, 0, :3], corner_attr[:, 2, :3] - corner_attr[:, 0, :3])
-    e[~(np.linalg.norm(e, axis=1) > 0)] = (0.0, 0.0, 1.0)
-    low_face_normals = e / np.linalg.norm(e, axis=1, keepdims=True)
+    low_face_normals, low_face_areas = face_normals(low.positions, low.faces)
+    low_face_normals[~(low_face_areas > 0)] = (0.0, 0.0, 1.0)  # a degenerate face: +Z, never NaN
 
     normals = np.zeros((height * width, 3), dtype=np.float32)
     normals[:, 2] = 1.0

@@ -322,3 +322,21 @@ def test_mesh_without_tangents_gets_mikktspace(invoke, tmp_path):
     assert '"MikkTSpace"' in r.stdout
     back = read_mesh(tmp_path / "lv.glb")
     np.testing.assert_allclose(back.tangents, np.tile([1.0, 0.0, 0.0, 1.0], (back.n_vertices, 1)), atol=1e-6)
+
+
+def test_zero_normals_are_repaired_alike_on_both_sides_of_a_uv_seam():
+    # two equal triangles folded by phi along the seam x = 0; the seam's vertices are duplicated (a UV seam)
+    phi = np.radians(40.0)
+    c, s = np.cos(phi), np.sin(phi)
+    positions = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.5, 0.0],   # side A, normal +Z
+                          [0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [c, 0.5, s]])       # side B, normal (-s, 0, c)
+    faces = np.array([[0, 1, 2], [3, 5, 4]])
+    light = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])
+    L_ts, stats = lightvec.tangent_light_vectors(positions, np.zeros((6, 3)), None, light, directional=True,
+                                                 faces=faces)
+    assert stats["zero_normals"] == 0
+    np.testing.assert_allclose(L_ts[[0, 1]], L_ts[[3, 4]], atol=1e-12)  # one normal across the seam
+    n_seam = np.array([-np.sin(phi / 2), 0.0, np.cos(phi / 2)])  # equal areas: the bisector of the two faces
+    np.testing.assert_allclose(L_ts[[0, 1, 3, 4], 2], light @ n_seam, atol=1e-12)  # L_ts.z = L.N
+    np.testing.assert_allclose(L_ts[2, 2], light[2], atol=1e-12)  # off the seam, each face's own normal
+    np.testing.assert_allclose(L_ts[5, 2], light @ [-s, 0.0, c], atol=1e-12)

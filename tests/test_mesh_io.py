@@ -186,6 +186,18 @@ def test_smooth_normals_weld_across_seams():
     np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0)
 
 
+def test_smooth_normals_fallback_where_every_face_is_degenerate():
+    # vertices 0-2: a real triangle; 3-5: a triangle collapsed to a line, so no normal exists there
+    positions = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [7, 0, 0]], dtype=np.float64)
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    n = smooth_normals(positions, faces)
+    np.testing.assert_array_equal(n[:3], [[0, 0, 1]] * 3)
+    np.testing.assert_array_equal(n[3:], [[0, 0, 1]] * 3)  # the default fallback, never NaN
+    n = smooth_normals(positions, faces, fallback=None)
+    np.testing.assert_array_equal(n[:3], [[0, 0, 1]] * 3)
+    np.testing.assert_array_equal(n[3:], np.zeros((3, 3)))  # left for the caller to define
+
+
 def test_large_binary_ply_round_trip(tmp_path, rng):
     positions = rng.normal(size=(20000, 3))
     faces = rng.integers(0, 20000, size=(40000, 3))

@@ -718,11 +718,13 @@ def face_normals(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
     return n, 0.5 * double_area
 
 
-def smooth_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def smooth_normals(positions: np.ndarray, faces: np.ndarray,
+                   fallback: tuple[float, float, float] | None = (0.0, 0.0, 1.0)) -> np.ndarray:
     """Area-weighted vertex normals ``(V, 3)``, welded across vertices with exactly equal positions.
 
     Welding by position means a UV seam (duplicated vertices) is not a hard edge. A vertex touched only
-    by degenerate faces gets (0, 0, 1) so nothing downstream sees NaN.
+    by degenerate faces gets ``fallback``, (0, 0, 1) by default so nothing downstream sees NaN;
+    ``fallback=None`` leaves it (0, 0, 0), for callers that define their own result there.
     """
     positions = np.asarray(positions, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
@@ -737,5 +739,6 @@ def smooth_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
     n = total[weld]
     length = np.linalg.norm(n, axis=1, keepdims=True)
     out = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    out[length[:, 0] == 0] = (0.0, 0.0, 1.0)
+    if fallback is not None:
+        out[length[:, 0] == 0] = fallback
     return out
