@@ -361,13 +361,13 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     summary.stats["skipped"] = len(skipped)
     report.finish(summary)
     if failed:
-        first = by_index[failed[0].index]
         names = ", ".join(by_index[r.index].label for r in failed)
         tail = f"; {len(skipped)} entr{'ies' if len(skipped) != 1 else 'y'} reading its outputs skipped" if skipped else ""
         finished = len(results) - len(failed) - len(skipped)
         click.echo(f"{report.command_path}: error: {names} failed: {_last_error(failed[0].stderr) or 'exit ' + str(failed[0].exit_code)}"
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
-        click.get_current_context().exit(1)
+        # every failure a usage error (a bad option value an entry's command refused): the recipe is wrong
+        click.get_current_context().exit(2 if all(r.exit_code == 2 for r in failed) else 1)
 
 
 def _pass_max_pixels(entries, tables, max_pixels) -> None:

@@ -332,3 +332,16 @@ def test_dead_worker_fails_its_entry_not_the_run():
     codes = {r.index: r.exit_code for r in results}
     assert codes[2] == 1 and "died" in results[1].stderr
     assert set(codes) == {1, 2, 3}
+
+
+def test_an_entry_refused_as_a_usage_error_makes_run_a_usage_error(tmp_path, invoke):
+    import numpy as np
+
+    from bakekit.io.images import write_image
+
+    write_image(tmp_path / "h.png", np.zeros((8, 8), np.float32), depth="16")
+    (tmp_path / "r.toml").write_text('[[bake]]\ncommand = "normal"\ninput = "h.png"\noutput = "n.png"\n'
+                                     'depth = "half"\n')
+    result = invoke("run", tmp_path / "r.toml")
+    assert result.exit_code == 2 and "PNG cannot store depth half" in result.stderr
+    assert not (tmp_path / "n.png").exists()
