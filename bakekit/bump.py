@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import expr as expr_module
+from .conventions import texel_centre_axes
+from .encode import angular_error_deg
 from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
 from .surfaces import Surface, make_surface
@@ -302,11 +304,6 @@ class BumpBake:
     stats: dict = field(default_factory=dict)
 
 
-def _angle_deg(n1, n2):
-    cross = np.cross(n1, n2)
-    return np.degrees(np.arctan2(np.sqrt(np.sum(cross * cross, -1)), np.sum(n1 * n2, -1)))
-
-
 def _check_finite(normals, u, v):
     """Refuse normals that overflowed (a bump beyond ~1e150 world units), naming the first (u, v)."""
     ok = np.isfinite(normals).all(axis=-1)
@@ -341,8 +338,8 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
     _check_choices(model, space, on_fold, tolerance)
     bump = as_bump(bump)
     width, height = int(width), int(height)
-    u_all = ((np.arange(width, dtype=np.float64) + 0.5) / width)[None, :]
-    v_all = (1.0 - (np.arange(height, dtype=np.float64) + 0.5) / height)[:, None]
+    u_axis, v_axis = texel_centre_axes(height, width)
+    u_all, v_all = u_axis[None, :], v_axis[:, None]  # (1, W) and (H, 1)
     want_blinn = model in ("blinn", "auto")
     want_exact = model in ("exact", "auto")
     exact = np.empty((height, width, 3), dtype=np.float32) if want_exact else None
@@ -374,13 +371,13 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
             x, y, z, _, big_b = perturbed_components(co, d, d_u, d_v, "blinn")
             n_blinn = _normalise_components(x, y, z, d_v, big_b)
             if want_exact:
-                result["blinn_err"] = float(_angle_deg(n_blinn, n_exact).max())
+                result["blinn_err"] = float(angular_error_deg(n_blinn, n_exact).max())
             elif not blinn_error:
                 result["min_z"] = float(n_blinn[..., 2].min())
             else:
                 # blinn alone: its error against exact is still reported
                 x, y, z, ratio, big_b = perturbed_components(co, d, d_u, d_v, "exact")
-                result["blinn_err"] = float(_angle_deg(n_blinn, _normalise_components(x, y, z, d_v, big_b)).max())
+                result["blinn_err"] = float(angular_error_deg(n_blinn, _normalise_components(x, y, z, d_v, big_b)).max())
                 result["min_z"] = float(n_blinn[..., 2].min())
             _check_finite(n_blinn, u_all, v)
             blinn[r0:r1] = n_blinn

@@ -25,9 +25,19 @@ def texel_centres_uv(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
 
     Returns ``(u, v)``, each ``(H, W) float64``: u grows along a row, v grows towards row 0.
     """
+    u, v = texel_centre_axes(height, width)
+    return np.broadcast_to(u[None, :], (height, width)), np.broadcast_to(v[:, None], (height, width))
+
+
+def texel_centre_axes(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The two axes of :func:`texel_centres_uv` (§1): ``u (W,) float64`` along a row, ``u = (c + 0.5) / W``,
+    and ``v (H,) float64`` down the rows, ``v = 1 - (r + 0.5) / H`` (growing towards row 0).
+
+    For code that broadcasts a ``(1, W)`` row against an ``(H, 1)`` column: ``u[None, :]``, ``v[:, None]``.
+    """
     u = (np.arange(width, dtype=np.float64) + 0.5) / width
     v = 1.0 - (np.arange(height, dtype=np.float64) + 0.5) / height
-    return np.broadcast_to(u[None, :], (height, width)), np.broadcast_to(v[:, None], (height, width))
+    return u, v
 
 
 def uv_to_pixel(u: np.ndarray, v: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ import pytest
 
 from bakekit.conventions import (CUBE_FACE_NAMES, CUBE_FACES, direction_to_cube_face, direction_to_latlong,
                                  face_directions, gltf_uv_to_gl, latlong_to_direction, reflect, sphere_map_st,
-                                 texel_centres_uv)
+                                 texel_centre_axes, texel_centres_uv)
 
 # §4: the direction of face coordinates (sc, tc), each face as CONVENTIONS.md writes it
 LITERAL_FACES = {
@@ -59,6 +59,16 @@ def test_texel_centres_and_gltf_flip():
     assert u[0].tolist() == [0.125, 0.375, 0.625, 0.875]
     assert v[:, 0].tolist() == [0.75, 0.25]  # row 0 is the top: v near 1
     assert gltf_uv_to_gl(np.array([[0.25, 0.1]])).tolist() == [[0.25, 0.9]]
+
+
+def test_texel_centre_axes_are_the_grids_axes():
+    u, v = texel_centre_axes(3, 4)
+    assert u.shape == (4,) and v.shape == (3,)
+    assert u.tolist() == [0.125, 0.375, 0.625, 0.875]
+    np.testing.assert_allclose(v, [1 - 0.5 / 3, 0.5, 0.5 / 3], rtol=0, atol=1e-15)  # row 0 is the top
+    u_grid, v_grid = texel_centres_uv(3, 4)
+    np.testing.assert_array_equal(u_grid, np.broadcast_to(u[None, :], (3, 4)))
+    np.testing.assert_array_equal(v_grid, np.broadcast_to(v[:, None], (3, 4)))
 
 
 @pytest.mark.parametrize("convention,centre,quarter_left,quarter_right", [

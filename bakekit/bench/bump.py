@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from .. import expr as E
+from ..conventions import texel_centre_axes
 from ..bump import bake_bump_arrays, perturbed_components, perturbed_normals_vector, _normalise_components
 from ..encode import angular_error_deg
 from . import best_time
@@ -54,9 +55,14 @@ def _errors(normals: np.ndarray, reference: np.ndarray, rows: np.ndarray, cols: 
     return angular_error_deg(normals[np.ix_(rows, cols)].astype(np.float64), reference)
 
 
+def _texel_centres(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``size x size`` map's texel centres as a ``(1, W)`` row of u and an ``(H, 1)`` column of v (§1)."""
+    u, v = texel_centre_axes(size, size)
+    return u[None, :], v[:, None]
+
+
 def _height_map_exact_frame(surface, expression, size):
-    u = ((np.arange(size) + 0.5) / size)[None, :]
-    v = (1.0 - (np.arange(size) + 0.5) / size)[:, None]
+    u, v = _texel_centres(size)
     d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)))
     d_u = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (0.5 * size)
     d_v = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (0.5 * size)  # v grows towards row 0
@@ -67,8 +73,7 @@ def _height_map_exact_frame(surface, expression, size):
 def _height_map_flat(expression, size, major_radius):
     from ..height import height_to_normals
 
-    u = ((np.arange(size) + 0.5) / size)[None, :]
-    v = (1.0 - (np.arange(size) + 0.5) / size)[:, None]
+    u, v = _texel_centres(size)
     d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)), dtype=np.float32)
     return height_to_normals(d, method="central", strength=size / (2 * np.pi * major_radius), edges="wrap")
 
@@ -114,8 +119,8 @@ def run(quick: bool = False) -> list[dict]:
     threads = min(os.cpu_count() or 1, 4)
     for size in sizes:
         idx = _sample_index(size)
-        u_ref = ((idx + 0.5) / size)[None, :]
-        v_ref = (1.0 - (idx + 0.5) / size)[:, None]
+        u_ref, v_ref = _texel_centres(size)
+        u_ref, v_ref = u_ref[:, idx], v_ref[idx, :]
         reference = reference_normals(surface, expression, u_ref, v_ref)
         methods = {
             "exact": lambda: bake_bump_arrays(surface, expression, size, size, model="exact").normals,

@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import gl_uv_to_gltf, gltf_uv_to_gl
 from ..errors import MeshError
 from .paths import atomic_path, check_readable_file
 
@@ -462,8 +463,7 @@ def _read_gltf_parts(p: Path) -> list[_Part]:
             faces = np.column_stack([np.full(len(k), index[0]), index[k], index[k + 1]])
         uvs = None
         if "TEXCOORD_0" in attrs:
-            uvs = accessor(attrs["TEXCOORD_0"]).astype(np.float64).copy()
-            uvs[:, 1] = 1.0 - uvs[:, 1]  # glTF v-down to OpenGL v-up (§1)
+            uvs = gltf_uv_to_gl(accessor(attrs["TEXCOORD_0"]))  # glTF v-down to OpenGL v-up (§1)
         colors = accessor(attrs["COLOR_0"]).astype(np.float64) if "COLOR_0" in attrs else None
         return MeshData(positions=positions, faces=faces,
                         normals=accessor(attrs["NORMAL"]).astype(np.float64) if "NORMAL" in attrs else None,
@@ -579,8 +579,7 @@ def _gltf_bytes(mesh: MeshData, binary: bool) -> bytes:
     if mesh.normals is not None:
         attributes["NORMAL"] = add(mesh.normals.astype("<f4"), "VEC3", 5126, 34962)
     if mesh.uvs is not None:
-        uv = mesh.uvs.astype(np.float64).copy()
-        uv[:, 1] = 1.0 - uv[:, 1]  # OpenGL v-up to glTF v-down (§1)
+        uv = gl_uv_to_gltf(mesh.uvs)  # OpenGL v-up to glTF v-down (§1)
         attributes["TEXCOORD_0"] = add(uv.astype("<f4"), "VEC2", 5126, 34962)
     if mesh.tangents is not None:
         attributes["TANGENT"] = add(mesh.tangents.astype("<f4"), "VEC4", 5126, 34962)
