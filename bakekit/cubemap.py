@@ -229,6 +229,30 @@ def _keys_weights(f: np.ndarray) -> np.ndarray:
                      (-3 * f3 + 4 * f2 + f) * 0.5, (f3 - f2) * 0.5], axis=-1)
 
 
+def _keys_sum_clamped(fetch, wx: np.ndarray, wy: np.ndarray, c: int) -> np.ndarray:
+    """Bicubic (Keys) lookup ``(M, C) float32`` from its 4 x 4 taps, clamped to the taps' range per channel.
+
+    ``fetch(da, db)`` gives the taps ``(M, C) float32`` at column offset ``da`` and row offset ``db`` (each in
+    -1..2) from the texel before the sample; ``wx``, ``wy``: ``(M, 4)`` :func:`_keys_weights` along a row and
+    down a column. Each row is summed with ``wx``, then the rows with ``wy``. The clamp keeps Catmull-Rom's
+    overshoot inside the data (no negative radiance next to a bright texel).
+    """
+    m = wx.shape[0]
+    out = np.zeros((m, c), dtype=np.float32)
+    lo = np.full((m, c), np.inf, dtype=np.float32)
+    hi = np.full((m, c), -np.inf, dtype=np.float32)
+    for b in range(4):
+        row = np.zeros((m, c), dtype=np.float32)
+        for a in range(4):
+            p = fetch(a - 1, b - 1)
+            row += p * wx[:, a, None]
+            np.minimum(lo, p, out=lo)
+            np.maximum(hi, p, out=hi)
+        out += row * wy[:, b, None]
+    np.clip(out, lo, hi, out=out)
+    return out
+
+
 def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "bilinear",
                 seamless: bool = False) -> np.ndarray:
     """Look up a cube map along ``directions`` as OpenGL does (§4, Table 8.19).
@@ -271,18 +295,9 @@ def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "biline
         bottom = p01 + (p11 - p01) * fu
         out = top + (bottom - top) * fv
         return out.reshape(shape + (c,))
-    wu = _keys_weights(fu[:, 0])
-    wv = _keys_weights(fv[:, 0])
-    out = np.zeros((d.shape[0], c), dtype=np.float32)
-    lo = np.full((d.shape[0], c), np.inf, dtype=np.float32)
-    hi = np.full((d.shape[0], c), -np.inf, dtype=np.float32)
-    for b in range(4):
-        for a in range(4):
-            p = _fetch_cube(flat, n, face, i0 + a - 1, j0 + b - 1, seamless)
-            out += p * (wu[:, a] * wv[:, b])[:, None]
-            np.minimum(lo, p, out=lo)
-            np.maximum(hi, p, out=hi)
-    return np.clip(out, lo, hi).reshape(shape + (c,))
+    out = _keys_sum_clamped(lambda da, db: _fetch_cube(flat, n, face, i0 + da, j0 + db, seamless),
+                            _keys_weights(fu[:, 0]), _keys_weights(fv[:, 0]), c)
+    return out.reshape(shape + (c,))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -398,21 +413,8 @@ def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.
         bottom *= fy
         top += bottom
         return top
-    wx = _keys_weights(fx[:, 0])
-    wy = _keys_weights(fy[:, 0])
-    out = np.zeros((x.shape[0], c), dtype=np.float32)
-    lo = np.full((x.shape[0], c), np.inf, dtype=np.float32)
-    hi = np.full((x.shape[0], c), -np.inf, dtype=np.float32)
-    for b in range(4):
-        row = np.zeros((x.shape[0], c), dtype=np.float32)
-        for a in range(4):
-            p = np.take(flat, base + ((b - 1) * wp + a - 1), axis=0)
-            row += p * wx[:, a, None]
-            np.minimum(lo, p, out=lo)
-            np.maximum(hi, p, out=hi)
-        out += row * wy[:, b, None]
-    np.clip(out, lo, hi, out=out)
-    return out
+    return _keys_sum_clamped(lambda da, db: np.take(flat, base + (db * wp + da), axis=0),
+                             _keys_weights(fx[:, 0]), _keys_weights(fy[:, 0]), c)
 
 
 def _bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:

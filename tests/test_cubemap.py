@@ -370,6 +370,36 @@ def test_sample_cube_bilinear_clamps_inside_a_face_seamless_crosses(rng):
     assert cm.sample_cube(faces, np.array([[0.2, 0.3, -1.0]]), "linear")[0, 0] == 5.0  # "linear" is GL's name
 
 
+def test_bicubic_cube_and_panorama_lookups_reproduce_quadratics_and_never_overshoot(rng):
+    # Keys' cubic (a = -1/2) reproduces polynomials up to degree 2 exactly; its clamp to the 4 x 4 taps
+    # keeps a step inside [0, 1] where Catmull-Rom alone dips to about -0.07 (both lookups share one helper)
+    n = 16
+    i, j = np.meshgrid(np.arange(n), np.arange(n))
+    quadratic = lambda x, y: (x / n) ** 2 + 0.5 * (y / n) - 0.25 * (x / n) * (y / n)  # noqa: E731
+    faces = np.zeros((6, n, n, 1), np.float32)
+    faces[0, ..., 0] = quadratic(i, j)
+    s, t = rng.uniform(1.5 / n, 13.5 / n, size=(2, 500))  # every tap inside face 0 (+X)
+    got = cm.sample_cube(faces, cv.cube_face_direction(0, 2 * s - 1, 2 * t - 1), "bicubic")[:, 0]
+    np.testing.assert_allclose(got, quadratic(s * n - 0.5, t * n - 0.5), atol=2e-6)
+    pad = 2
+    pano = np.zeros((n, 2 * n, 1), np.float32)
+    ii, jj = np.meshgrid(np.arange(2 * n), np.arange(n))
+    pano[..., 0] = quadratic(ii, jj)
+    x, y = rng.uniform(1.5, 2 * n - 2.5, 500) / (2 * n), rng.uniform(1.5, n - 2.5, 500) / n  # taps off the border
+    got = cm._sample_padded(cm.pad_panorama(pano, pad), pad, x, y, "bicubic")[:, 0]
+    np.testing.assert_allclose(got, quadratic(x * 2 * n - 0.5, y * n - 0.5), atol=2e-6)
+    step_faces = np.zeros((6, n, n, 1), np.float32)
+    step_faces[0, :, n // 2:] = 1.0
+    s = np.linspace(0.3, 0.7, 201)
+    got = cm.sample_cube(step_faces, cv.cube_face_direction(0, 2 * s - 1, np.zeros_like(s)), "bicubic")
+    assert got.min() == 0.0 and got.max() == 1.0 and np.any((got > 0.1) & (got < 0.9))
+    step_pano = np.zeros((n, 2 * n, 1), np.float32)
+    step_pano[:, n:] = 1.0
+    x = np.linspace(0.3, 0.7, 201)
+    got = cm._sample_padded(cm.pad_panorama(step_pano, pad), pad, x, np.full_like(x, 0.5), "bicubic")
+    assert got.min() == 0.0 and got.max() == 1.0 and np.any((got > 0.1) & (got < 0.9))
+
+
 def test_sample_cube_rejects_bad_shapes_and_names():
     with pytest.raises(InputError):
         cm.sample_cube(np.zeros((5, 4, 4, 3)), np.zeros((1, 3)))
