@@ -78,12 +78,6 @@ def light_directions(positions: np.ndarray, light, directional: bool = False) ->
     return L, coincident
 
 
-def vertex_normals_from_faces(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Deprecated alias kept for callers outside lightvec: :func:`bakekit.io.meshes.smooth_normals` with
-    ``fallback=None`` (welded across UV seams; zero where every adjacent face is degenerate)."""
-    return smooth_normals(positions, faces, fallback=None)
-
-
 def tangent_frames(normals: np.ndarray, tangents: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Orthonormal frames ``T, B, N`` (each ``(V, 3) float64``) from normals and tangents ``(V, 4)`` (xyz, w).
 

@@ -357,7 +357,9 @@ def render(
     tangents = _get(mesh, "tangents")
     colors = _get(mesh, "colors")
     if normals is None:
-        normals = lightvec.vertex_normals_from_faces(positions, faces)
+        from .io.meshes import smooth_normals
+
+        normals = smooth_normals(positions, faces, fallback=None)  # welded across UV seams
     normals = np.asarray(normals, dtype=np.float64)
     stats: dict = {}
 
