@@ -55,6 +55,7 @@ from .encode import angular_error_deg
 from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
 from .surfaces import Surface, make_surface
+from .parallel import available_cpus
 
 MODELS = ("exact", "blinn", "auto")
 SPACES = ("tangent", "object")
@@ -389,7 +390,7 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
         report(progress, 0.9 * done[0] / height)
         return result
 
-    threads = threads or min(len(blocks), os.cpu_count() or 1, 4)
+    threads = threads or min(len(blocks), available_cpus(), 4)
     if threads <= 1:
         results = [block(b) for b in blocks]
     else:

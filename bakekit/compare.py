@@ -37,6 +37,7 @@ from .io.images import DEFAULT_MAX_PIXELS, read_image, write_image
 from .io.paths import check_outputs, check_readable_file
 from .progress import report
 from .summary import BakeSummary
+from .parallel import available_cpus
 
 KINDS = ("auto", "normal", "image", "cube")
 SIDES = ("both", "a", "b")
@@ -130,7 +131,7 @@ def _row_blocks(height: int, rows: int = _BLOCK_ROWS) -> list[tuple[int, int]]:
 
 def _parallel(fn, blocks, progress=None) -> None:
     """Run ``fn(r0, r1)`` over row blocks on every core (numpy releases the GIL)."""
-    workers = max(1, min(len(blocks), os.cpu_count() or 1))
+    workers = max(1, min(len(blocks), available_cpus()))
     if workers == 1:
         for i, (r0, r1) in enumerate(blocks):
             fn(r0, r1)

@@ -27,7 +27,6 @@ is periodic by nature: it implies ``wrap`` and refuses the others.
 """
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -36,6 +35,7 @@ import numpy as np
 from . import encode
 from .errors import InputError, OptionError
 from .progress import ProgressFn, report
+from .parallel import available_cpus
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
 NAN_POLICIES = ("error", "fill")
@@ -139,7 +139,7 @@ def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray,
     from scipy import fft
 
     rows, cols = h.shape
-    workers = os.cpu_count() or 1
+    workers = available_cpus()
     spectrum = fft.rfft2(np.asarray(h, dtype=np.float64), workers=workers)
     kx = 2j * np.pi * np.fft.rfftfreq(cols)
     ky = 2j * np.pi * np.fft.fftfreq(rows)
@@ -364,7 +364,7 @@ def _gradient_source(h: np.ndarray, method: str, edges: str):
 def _run_row_blocks(rows: int, fn, threads: int | None = None, block_rows: int = 128) -> None:
     """Call ``fn(r0, r1)`` over row blocks, on a thread per core (numpy releases the GIL)."""
     blocks = [(r0, min(rows, r0 + block_rows)) for r0 in range(0, rows, block_rows)]
-    threads = threads or min(len(blocks), os.cpu_count() or 1, 4)
+    threads = threads or min(len(blocks), available_cpus(), 4)
     if threads <= 1 or len(blocks) == 1:
         for r0, r1 in blocks:
             fn(r0, r1)

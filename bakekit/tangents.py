@@ -68,6 +68,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import MeshError
+from .parallel import available_cpus
 
 FLT_MIN = np.float32(np.finfo(np.float32).tiny)  # the reference's NotZero threshold
 _F32 = np.float32
@@ -381,11 +382,10 @@ _CHUNK = 1 << 15  # triangles per block of the element-wise kernels (their tempo
 def _run_blocks(n: int, kernel) -> None:
     """Call ``kernel(start, stop)`` over blocks of ``range(n)`` on a small thread pool (numpy releases
     the GIL in the element-wise work, so both cores of the target machine are used)."""
-    import os
     from concurrent.futures import ThreadPoolExecutor
 
     blocks = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
-    workers = min(len(blocks), os.cpu_count() or 1, 4)
+    workers = min(len(blocks), available_cpus(), 4)
     if workers <= 1:
         for a, b in blocks:
             kernel(a, b)

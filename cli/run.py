@@ -19,6 +19,7 @@ from contextlib import redirect_stderr, redirect_stdout
 import click
 
 from .options import BakeCommand, report_options
+from bakekit.parallel import available_cpus
 
 EPILOG = """Examples:
   bakekit run assets.toml --jobs 2
@@ -302,7 +303,7 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
-    jobs = jobs or os.cpu_count() or 1
+    jobs = jobs or available_cpus()
     _pass_max_pixels(entries, tables, report.max_pixels)
     base = os.path.dirname(os.path.abspath(recipe))
     summary = RunSummary("run")

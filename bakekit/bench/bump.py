@@ -32,6 +32,7 @@ from ..bump import bake_bump_arrays, perturbed_components, perturbed_normals_vec
 from ..encode import angular_error_deg
 from . import best_time
 from ..surfaces import make_surface
+from ..parallel import available_cpus
 
 THREE_TERMS = "0.02*sin(16*pi*u)*sin(8*pi*v) + 0.01*cos(12*pi*u)*cos(6*pi*v) + 0.005*sin(40*pi*(u+v))"
 SUBSAMPLE = 96  # reference texels per side (the long-double evaluation is slow)
@@ -116,7 +117,7 @@ def run(quick: bool = False) -> list[dict]:
     sizes = (128,) if quick else (512, 1024, 2048)
     repeat = 1 if quick else 3
     rows: list[dict] = []
-    threads = min(os.cpu_count() or 1, 4)
+    threads = min(available_cpus(), 4)
     for size in sizes:
         idx = _sample_index(size)
         u_ref, v_ref = _texel_centres(size)

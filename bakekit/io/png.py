@@ -14,12 +14,12 @@ colour chunk at all (CONVENTIONS.md §2).
 """
 from __future__ import annotations
 
-import os
 import struct
 import zlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from ..parallel import available_cpus
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 COLOUR_TYPE = {1: 0, 2: 4, 3: 2, 4: 6}  # channels -> grey, grey+alpha, RGB, RGBA
@@ -95,7 +95,7 @@ def write_png(fh, stored: np.ndarray, srgb: bool = False, level: int = 6, thread
         header.append(_chunk(b"tEXt", keyword + b"\x00" + str(value).encode("latin-1", "replace")))
     written = fh.write(b"".join(header))
     adler = 1
-    threads = threads or min(len(blocks), os.cpu_count() or 1)
+    threads = threads or min(len(blocks), available_cpus())
     with ThreadPoolExecutor(max(1, threads)) as pool:
         for index, (data, part_adler, length) in enumerate(pool.map(deflate_block, range(len(blocks)))):
             adler = _adler32_combine(adler, part_adler, length)
