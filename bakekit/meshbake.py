@@ -56,6 +56,7 @@ from .errors import MeshError, OptionError
 from .io.meshes import MeshData, face_normals, smooth_normals
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, dilate
+from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
 
 SPACES = ("tangent", "object")
 BITANGENTS = ("per-pixel", "per-vertex")
@@ -63,8 +64,6 @@ HIGH_NORMALS = ("smooth", "face")
 BACKFACES = ("skip", "accept")
 UNWRAPS = ("auto", "always", "never")
 DEFAULT_DISTANCE_FRACTION = 0.05
-MAX_BACKFACE_SKIPS = 4
-SKIP_ULPS = 16  # a skip restarts this many float32 ulps past the face (HighScene._skip_step)
 _SAMPLES_PER_BAND = 1 << 15  # small bands: temporaries stay in the allocator's heap
 
 
@@ -77,163 +76,6 @@ def check_choice(value: str, valid: tuple[str, ...], option: str) -> str:
 # ---------------------------------------------------------------------------------------------------
 # HIGH: the ray-tracing scene
 # ---------------------------------------------------------------------------------------------------
-class _EmbreePackets:
-    """Embree 4 through ctypes on the library embreex ships: a memcpy-fast build and 16-ray packets.
-
-    embreex's ``TriangleMesh`` copies the buffers element by element (about 0.4 s for 500k triangles) and
-    its ``run`` traces one ray per call; here the vertex and index buffers are filled by numpy and rays go
-    to ``rtcIntersect16`` in 64-byte-aligned SoA packets (``RTCRayHit16``: 12 ray fields of 16 lanes, then
-    Ng x, y, z, u, v, primID, geomID, instID...), the GIL released inside each call so bands run in
-    parallel. :meth:`build` checks the layout on a known ray and returns None (use embreex) on any doubt.
-    ``run`` answers like embreex's ``run(..., output=1)``.
-    """
-
-    _lib = None
-    _verified = None
-    STRIDE = 24  # lanes-arrays per packet: 21 used by RTCRayHit16, padded to a multiple of 64 bytes
-
-    @classmethod
-    def _load(cls):
-        if cls._lib is None:
-            import ctypes
-            import glob
-
-            import embreex
-
-            folder = os.path.join(os.path.dirname(os.path.dirname(embreex.__file__)), "embreex.libs")
-            found = sorted(glob.glob(os.path.join(folder, "libembree4*.so*")))
-            if not found:
-                cls._lib = False
-                return None
-            lib = ctypes.CDLL(found[0])
-            vp = ctypes.c_void_p
-            for name, restype, argtypes in (
-                ("rtcNewDevice", vp, [ctypes.c_char_p]), ("rtcNewScene", vp, [vp]),
-                ("rtcNewGeometry", vp, [vp, ctypes.c_int]),
-                ("rtcSetNewGeometryBuffer", vp, [vp, ctypes.c_int, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t,
-                                                 ctypes.c_size_t]),
-                ("rtcCommitGeometry", None, [vp]), ("rtcAttachGeometry", ctypes.c_uint, [vp, vp]),
-                ("rtcReleaseGeometry", None, [vp]), ("rtcCommitScene", None, [vp]),
-                ("rtcReleaseScene", None, [vp]), ("rtcReleaseDevice", None, [vp]),
-                ("rtcGetDeviceError", ctypes.c_int, [vp]), ("rtcIntersect16", None, [vp, vp, vp, vp]),
-                ("rtcSetSceneFlags", None, [vp, ctypes.c_int]),
-            ):
-                fn = getattr(lib, name)
-                fn.restype, fn.argtypes = restype, argtypes
-            cls._lib = lib
-        return cls._lib or None
-
-    @classmethod
-    def build(cls, positions: np.ndarray, faces: np.ndarray):
-        """The scene of a triangle mesh, or None when the library is missing or fails the layout check."""
-        try:
-            if cls._load() is None or not cls._layout_ok():
-                return None
-        except OSError:
-            cls._lib = False
-            return None
-        return cls._build(positions, faces)
-
-    @classmethod
-    def _build(cls, positions: np.ndarray, faces: np.ndarray):
-        import ctypes
-
-        lib = cls._lib
-        device = lib.rtcNewDevice(None)
-        if not device:
-            return None
-        scene = lib.rtcNewScene(device)
-        lib.rtcSetSceneFlags(scene, 1 << 2)  # RTC_SCENE_FLAG_ROBUST: watertight, no rays through shared edges
-        geometry = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
-        nv, nf = len(positions), len(faces)
-        vb = lib.rtcSetNewGeometryBuffer(geometry, 1, 0, 0x9003, 12, nv)  # VERTEX, FLOAT3
-        ib = lib.rtcSetNewGeometryBuffer(geometry, 0, 0, 0x5003, 12, nf)  # INDEX, UINT3
-        if not vb or not ib:
-            lib.rtcReleaseDevice(device)
-            return None
-        np.ctypeslib.as_array((ctypes.c_float * (3 * nv)).from_address(vb))[:] = \
-            np.asarray(positions, dtype=np.float32).ravel()
-        np.ctypeslib.as_array((ctypes.c_uint32 * (3 * nf)).from_address(ib))[:] = \
-            np.asarray(faces, dtype=np.uint32).ravel()
-        lib.rtcCommitGeometry(geometry)
-        lib.rtcAttachGeometry(scene, geometry)
-        lib.rtcReleaseGeometry(geometry)
-        lib.rtcCommitScene(scene)
-        self = cls(lib, device, scene)
-        return self if lib.rtcGetDeviceError(device) == 0 else None
-
-    def __init__(self, lib, device, scene):
-        import ctypes
-
-        self.lib, self.device, self.handle = lib, device, scene
-        self._valid = (ctypes.c_int * 16)(*([-1] * 16))
-
-    def __del__(self):
-        if getattr(self, "lib", None):
-            self.lib.rtcReleaseScene(self.handle)
-            self.lib.rtcReleaseDevice(self.device)
-
-    @classmethod
-    def _layout_ok(cls) -> bool:
-        """Once per process: a one-triangle scene must answer three known rays exactly (hit, miss, short)."""
-        if cls._verified is None:
-            cls._verified = False
-            probe = cls._build(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float), np.array([[0, 1, 2]]))
-            if probe is not None:
-                o = np.array([[0.2, 0.3, 1.0], [2.0, 2.0, 1.0], [0.2, 0.3, 1.0]], np.float32)
-                d = np.array([[0, 0, -1]] * 3, np.float32)
-                r = probe.run(o, d, np.array([5.0, 5.0, 0.5], np.float32))
-                cls._verified = bool(
-                    r["primID"].tolist() == [0, -1, -1] and np.allclose(r["tfar"], [1.0, 5.0, 0.5])
-                    and np.allclose([r["u"][0], r["v"][0]], [0.2, 0.3]) and r["Ng"][0, 2] > 0)
-        return cls._verified
-
-    def run(self, origins, directions, dists, output=1) -> dict:
-        n = len(origins)
-        packets = max(1, -(-n // 16))
-        full = n // 16
-        raw = np.empty(packets * self.STRIDE * 16 + 16, dtype=np.float32)
-        offset = (-raw.ctypes.data % 64) // 4
-        buf = raw[offset: offset + packets * self.STRIDE * 16].reshape(packets, self.STRIDE, 16)
-        ibuf = buf.view(np.uint32)
-
-        def put(first: int, values: np.ndarray, fill: float) -> None:
-            """Write ``values (n, k)`` into lanes of fields first..first+k (SoA), padding the last packet."""
-            values = values.reshape(n, -1)
-            k = values.shape[1]
-            target = buf[:, first:first + k, :]
-            if full:
-                target[:full] = values[: full * 16].reshape(full, 16, k).transpose(0, 2, 1)
-            if full < packets:
-                tail = np.full((16, k), fill, dtype=np.float32)
-                tail[: n - full * 16] = values[full * 16:]
-                target[full] = tail.T
-
-        put(0, origins, 0.0)
-        buf[:, 3] = 0.0  # tnear
-        put(4, directions, 1.0)
-        buf[:, 7] = 0.0  # time
-        put(8, dists, -1.0)  # tfar; padding lanes have tfar < tnear: inactive
-        ibuf[:, 9] = 0xFFFFFFFF  # mask
-        ibuf[:, 10:12] = 0  # id, flags
-        buf[:, 12:17] = 0.0  # Ng, u, v: Embree leaves a miss's untouched (no garbage, no NaN)
-        ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
-        import ctypes
-
-        fn, scene = self.lib.rtcIntersect16, self.handle
-        base, step = buf.ctypes.data, self.STRIDE * 16 * 4
-        valid_ptr = ctypes.addressof(self._valid)
-        for i in range(packets):
-            fn(valid_ptr, scene, base + i * step, None)
-
-        def get(field: int) -> np.ndarray:
-            return buf[:, field, :].reshape(-1)[:n]
-
-        ng = buf[:, 12:15, :].transpose(0, 2, 1).reshape(-1, 3)[:n]
-        return {"primID": ibuf[:, 17, :].reshape(-1)[:n].view(np.int32), "u": get(15), "v": get(16),
-                "tfar": get(8), "Ng": ng}
-
-
 class HighScene:
     """HIGH in Embree (Embree 4 through ctypes, else embreex), with what shading a hit needs.
 
@@ -257,78 +99,25 @@ class HighScene:
                 length = np.linalg.norm(n, axis=1, keepdims=True)
             self.normals = n / length
         self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
-        # Embree works in float32: HIGH goes to it shifted to its bounding-box centre (rays follow), so a
-        # mesh far from the origin keeps the precision of one at the origin
-        lo, hi = high.positions.min(axis=0), high.positions.max(axis=0)
-        self.centre = 0.5 * (lo + hi)
-        shifted = np.ascontiguousarray(high.positions - self.centre, dtype=np.float32)
-        self.magnitude = float(np.abs(shifted).max(initial=0.0))  # largest coordinate Embree sees
-        self.scene = None
-        if os.environ.get("BAKEKIT_EMBREE", "") != "embreex":
-            self.scene = _EmbreePackets.build(shifted, high.faces)
-        if self.scene is None:  # embreex's own bindings: slower to build (a per-element copy), same hits
-            from embreex import mesh_construction, rtcore_scene
-
-            self.scene = rtcore_scene.EmbreeScene(robust=True)  # watertight, as the ctypes scene
-            self._mesh = mesh_construction.TriangleMesh(self.scene, shifted, high.faces.astype(np.int32))
-        self.epsilon = 1e-6 * max(float(np.linalg.norm(hi - lo)), 1e-12)
+        # Embree (bakekit.raycast) works in float32 on HIGH shifted to its bounding-box centre (rays follow),
+        # so a mesh far from the origin keeps the precision of one at the origin; BAKEKIT_EMBREE=embreex
+        # selects embreex's own bindings over the ctypes packet path
+        self.rays = RayScene(high.positions, high.faces)
+        self.scene = self.rays.backend  # the Embree object (an _EmbreePackets, else embreex's scene)
+        self.centre = self.rays.centre
+        self.magnitude = self.rays.magnitude  # largest coordinate Embree sees
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip"):
         """Closest hits of rays ``origins + t directions``, ``0 <= t <= lengths``.
 
         ``origins``, ``directions``: ``(N, 3) float64`` (directions unit); ``lengths``: ``(N,)``. Returns
         ``(triangle (N,) int64, -1 for a miss; bary (N, 3) float64; t (N,) float64; skipped (N,) int)``,
-        ``skipped`` counting backface hits passed over (policy in the module docstring). Embree works in
-        float32, on HIGH shifted to :attr:`centre` (the rays too); its barycentrics (u, v) weigh corners 1 and
-        2: ``hit = (1-u-v) p0 + u p1 + v p2``.
+        ``skipped`` counting backface hits passed over (policy in the module docstring, implemented by
+        :meth:`bakekit.raycast.RayScene.cast`). Embree works in float32, on HIGH shifted to :attr:`centre`
+        (the rays too); its barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``.
         """
-        n = len(origins)
-        d = directions.astype(np.float32)
-        local = origins - self.centre  # Embree's frame (float64 here, rounded once below)
-        result = self.scene.run(local.astype(np.float32), d, dists=lengths.astype(np.float32), output=1)
-        triangle = result["primID"].astype(np.int64)
-        u, v, t = result["u"], result["v"], result["tfar"].astype(np.float64)
-        skipped = np.zeros(n, dtype=np.int64)
-        if backfaces == "skip":
-            # Embree's Ng is cross(p1 - p0, p2 - p0): the front side is counter-clockwise, as in the files
-            ng = np.array(result["Ng"], dtype=np.float32)  # a copy: updated after each skip
-            back = (triangle >= 0) & (np.einsum("ij,ij->i", ng, d) > 0)
-            # float32 ulps of the largest coordinate either cast of a ray sees, in Embree's frame
-            ulp = np.maximum(self.magnitude, np.abs(local).max(axis=1)) * float(np.finfo(np.float32).eps)
-            for attempt in range(MAX_BACKFACE_SKIPS + 1):
-                if not back.any():
-                    break
-                idx = np.flatnonzero(back)
-                if attempt == MAX_BACKFACE_SKIPS:
-                    triangle[idx] = -1  # still a backface after the last skip: a miss
-                    break
-                skipped[idx] += 1
-                travelled = t[idx] + self._skip_step(ng[idx], d[idx], ulp[idx])
-                remaining = lengths[idx] - travelled
-                start = local[idx] + travelled[:, None] * directions[idx]
-                again = self.scene.run(start.astype(np.float32), d[idx],
-                                       dists=np.maximum(remaining, 0.0).astype(np.float32), output=1)
-                triangle[idx] = np.where(remaining > 0, again["primID"], -1)
-                u[idx] = again["u"]
-                v[idx] = again["v"]
-                t[idx] = travelled + again["tfar"]
-                ng[idx] = again["Ng"]
-                back = np.zeros(n, dtype=bool)
-                back[idx] = (triangle[idx] >= 0) & (np.einsum("ij,ij->i", again["Ng"], d[idx]) > 0)
-        u = u.astype(np.float64)
-        v = v.astype(np.float64)
-        bary = np.column_stack([1.0 - u - v, u, v])
-        return triangle, bary, t, skipped
-
-    def _skip_step(self, ng: np.ndarray, d: np.ndarray, ulp: np.ndarray) -> np.ndarray:
-        """How far past a skipped backface ``(K,)`` the ray restarts: ``SKIP_ULPS`` float32 ulps ``ulp (K,)`` of
-        the largest coordinate in Embree's frame *across the face's plane* (along the ray that is
-        ``/ cos``, ``cos = |Ng . d| / |Ng|``), and at least ``1e-6 x`` HIGH's diagonal. The restart point's
-        rounding to float32 (half an ulp per coordinate) and Embree's error in t (a few ulps) are far
-        below that, so the next cast cannot re-hit the face it skipped."""
-        ng = ng.astype(np.float64)
-        cos = np.abs(np.einsum("ij,ij->i", ng, d)) / np.maximum(np.sqrt(np.einsum("ij,ij->i", ng, ng)), 1e-300)
-        return np.maximum(self.epsilon, SKIP_ULPS * ulp / np.maximum(cos, 1e-3))
+        hits = self.rays.cast(origins, directions, lengths, backfaces=backfaces)
+        return hits.triangle, hits.bary, hits.t, hits.skipped
 
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""

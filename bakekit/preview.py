@@ -128,72 +128,22 @@ class Hits:
 class RayCaster:
     """Embree's first-hit queries over a triangle mesh ``positions (V, 3)``, ``faces (F, 3)``.
 
-    Geometry is shifted to its bounding-box centre before it goes to Embree in float32, which keeps
-    precision for meshes far from the origin; hits are refined in float64 (Moller-Trumbore), so the
-    barycentric coordinates are those of the exact ray-triangle intersection.
+    Built on :class:`bakekit.raycast.RayScene`: geometry is shifted to its bounding-box centre before it goes
+    to Embree in float32, which keeps precision for meshes far from the origin; hits are refined in float64
+    (Moller-Trumbore, :func:`bakekit.raycast.refine_hits`), so the barycentric coordinates are those of the
+    exact ray-triangle intersection.
     """
 
     def __init__(self, positions: np.ndarray, faces: np.ndarray):
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
+        from .raycast import RayScene
 
-        self.positions = np.asarray(positions, dtype=np.float64)
-        self.faces = np.asarray(faces, dtype=np.int64)
-        if len(self.faces) == 0:
-            raise MeshError("mesh has no faces")
-        self.centre = 0.5 * (self.positions.min(axis=0) + self.positions.max(axis=0))
-        self.scene = rtcore_scene.EmbreeScene(robust=True)
-        self._mesh = TriangleMesh(
-            self.scene,
-            np.ascontiguousarray(self.positions - self.centre, dtype=np.float32),
-            np.ascontiguousarray(self.faces, dtype=np.int32),
-        )
+        self.rays = RayScene(positions, faces)
+        self.positions, self.faces, self.centre = self.rays.positions, self.rays.faces, self.rays.centre
 
-    def first_hits(self, origins: np.ndarray, directions: np.ndarray, chunk: int = 1 << 18) -> Hits:
+    def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> Hits:
         """First hit of every ray ``origins (N, 3)`` (or one ``(3,)``) along ``directions (N, 3)``."""
-        directions = np.asarray(directions, dtype=np.float64)
-        origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
-        n = len(directions)
-        face = np.full(n, -1, dtype=np.int64)
-        for start in range(0, n, chunk):
-            stop = min(n, start + chunk)
-            o = np.ascontiguousarray(origins[start:stop] - self.centre, dtype=np.float32)
-            d = np.ascontiguousarray(directions[start:stop], dtype=np.float32)
-            face[start:stop] = self.scene.run(o, d)
-        bary = np.zeros((n, 3))
-        distance = np.full(n, np.inf)
-        hit = np.nonzero(face >= 0)[0]
-        if len(hit):
-            b, t = _refine(self.positions, self.faces[face[hit]], origins[hit], directions[hit])
-            bary[hit] = b
-            distance[hit] = t
-        return Hits(face, bary, distance)
-
-
-def _refine(positions, tri, origins, directions):
-    """Moller-Trumbore in float64 for known hits: barycentrics ``(K, 3)`` and distances ``(K,)``.
-
-    A degenerate (zero-area) triangle Embree reported gets weights (1/3, 1/3, 1/3); weights are clipped to
-    the triangle so a hit on an edge never extrapolates.
-    """
-    a = positions[tri[:, 0]]
-    e1 = positions[tri[:, 1]] - a
-    e2 = positions[tri[:, 2]] - a
-    pvec = np.cross(directions, e2)
-    det = np.sum(e1 * pvec, axis=1)
-    ok = np.abs(det) > 1e-300
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tvec = origins - a
-    u = np.sum(tvec * pvec, axis=1) * inv
-    qvec = np.cross(tvec, e1)
-    v = np.sum(directions * qvec, axis=1) * inv
-    t = np.sum(e2 * qvec, axis=1) * inv
-    u = np.where(ok, u, 1.0 / 3.0)
-    v = np.where(ok, v, 1.0 / 3.0)
-    b = np.stack([1.0 - u - v, u, v], axis=1)
-    np.clip(b, 0.0, 1.0, out=b)
-    b /= b.sum(axis=1, keepdims=True)
-    return b, t
+        r = self.rays.cast(origins, directions, refine=True)
+        return Hits(r.triangle, r.bary, np.where(r.hit, r.t, np.inf))
 
 
 def interpolate(attribute: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:

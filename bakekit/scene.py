@@ -236,43 +236,27 @@ def load_scene(path: str | os.PathLike, max_pixels: int | None = None) -> Scene:
 
 
 class _Tracer:
-    """Embree over all meshes of a scene, concatenated; float32 inside Embree, geometry shifted to its centre,
-    robust (watertight) triangle tests."""
+    """Embree over all meshes of a scene, concatenated (:class:`bakekit.raycast.RayScene`: float32 inside
+    Embree, geometry shifted to its centre, robust (watertight) triangle tests)."""
 
     def __init__(self, scene: Scene):
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
+        from .raycast import RayScene
 
         offsets = np.cumsum([0] + [len(m.positions) for m in scene.meshes])
         self.positions = np.concatenate([m.positions for m in scene.meshes])
         self.faces = np.concatenate([m.faces + o for m, o in zip(scene.meshes, offsets)])
         self.face_mesh = np.concatenate([np.full(len(m.faces), k) for k, m in enumerate(scene.meshes)])
         self.face_base = np.cumsum([0] + [len(m.faces) for m in scene.meshes])
-        self.centre = 0.5 * (self.positions.min(axis=0) + self.positions.max(axis=0))
-        self.scene = rtcore_scene.EmbreeScene(robust=True)
-        self._mesh = TriangleMesh(self.scene, np.ascontiguousarray(self.positions - self.centre, dtype=np.float32),
-                                  np.ascontiguousarray(self.faces, dtype=np.int32))
+        self.rays = RayScene(self.positions, self.faces)
+        self.centre = self.rays.centre
 
-    def run(self, origins: np.ndarray, directions: np.ndarray, chunk: int = 1 << 19):
-        n = len(directions)
-        prim = np.full(n, -1, dtype=np.int64)
-        u = np.zeros(n, dtype=np.float32)
-        v = np.zeros(n, dtype=np.float32)
-        for start in range(0, n, chunk):
-            stop = min(n, start + chunk)
-            o = np.broadcast_to(origins, directions.shape)[start:stop] - self.centre
-            o = np.ascontiguousarray(o, dtype=np.float32)
-            d = np.ascontiguousarray(directions[start:stop], dtype=np.float32)
-            r = self.scene.run(o, d, output=1)
-            prim[start:stop] = r["primID"]
-            u[start:stop] = r["u"]
-            v[start:stop] = r["v"]
-        return prim, u, v
+    def run(self, origins: np.ndarray, directions: np.ndarray):
+        """Closest hits: ``(triangle (N,) int64, -1 a miss; u, v (N,) float32)``, Embree's barycentrics."""
+        r = self.rays.cast(origins, directions)
+        return r.triangle, r.u, r.v
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        o = np.ascontiguousarray(origins - self.centre, dtype=np.float32)
-        d = np.ascontiguousarray(directions, dtype=np.float32)
-        return np.asarray(self.scene.run(o, d)) >= 0
+        return self.rays.occluded(origins, directions)
 
 
 def _sample_texture(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
