@@ -261,7 +261,8 @@ class RayScene:
                   tnear: np.ndarray | None = None) -> dict:
         """One Embree query in its own frame: float32 ``origins (n, 3)`` (already minus :attr:`centre`),
         ``directions (n, 3)``, ``tfar (n,)``, ``tnear (n,)`` or None (0). Returns embreex's ``output=1`` dict
-        (``primID``, ``u``, ``v``, ``tfar``, ``Ng``), chunked by :data:`CHUNK` rays."""
+        (``primID``, ``u``, ``v``, ``tfar``, ``Ng``), chunked by :data:`CHUNK` rays. Thread-safe: the packet
+        path releases the GIL inside Embree, so callers may cast bands on several threads."""
         n = len(origins)
         if n <= CHUNK:
             return self._run_local(origins, directions, tfar, tnear)
