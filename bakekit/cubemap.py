@@ -229,6 +229,21 @@ def _keys_weights(f: np.ndarray) -> np.ndarray:
                      (-3 * f3 + 4 * f2 + f) * 0.5, (f3 - f2) * 0.5], axis=-1)
 
 
+def _lerp2(top, right, bottom, corner, fx, fy):
+    """Bilinear blend of four fetched taps ``(N, C) float32`` with weights ``fx, fy (N, 1)``, in place:
+    ``top + fx (right - top)`` along each row, then ``fy`` between the rows. Returns the first array."""
+    right -= top
+    right *= fx
+    top += right
+    corner -= bottom
+    corner *= fx
+    bottom += corner
+    bottom -= top
+    bottom *= fy
+    top += bottom
+    return top
+
+
 def _keys_sum_clamped(fetch, wx: np.ndarray, wy: np.ndarray, c: int) -> np.ndarray:
     """Bicubic (Keys) lookup ``(M, C) float32`` from its 4 x 4 taps, clamped to the taps' range per channel.
 
@@ -399,20 +414,8 @@ def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.
     base = y0 * wp
     base += x0
     if filter == "bilinear":
-        top = np.take(flat, base, axis=0)
-        right = np.take(flat, base + 1, axis=0)
-        right -= top
-        right *= fx
-        top += right
-        bottom = np.take(flat, base + wp, axis=0)
-        corner = np.take(flat, base + wp + 1, axis=0)
-        corner -= bottom
-        corner *= fx
-        bottom += corner
-        bottom -= top
-        bottom *= fy
-        top += bottom
-        return top
+        return _lerp2(np.take(flat, base, axis=0), np.take(flat, base + 1, axis=0),
+                      np.take(flat, base + wp, axis=0), np.take(flat, base + wp + 1, axis=0), fx, fy)
     return _keys_sum_clamped(lambda da, db: np.take(flat, base + (db * wp + da), axis=0),
                              _keys_weights(fx[:, 0]), _keys_weights(fy[:, 0]), c)
 
@@ -441,19 +444,8 @@ def _bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) 
     x1[x1 == w] = 0
     row0 = y0 * w
     row1 = np.minimum(y0 + 1, h - 1) * w
-    top = np.take(flat, row0 + x0, axis=0)
-    right = np.take(flat, row0 + x1, axis=0)
-    right -= top
-    right *= fx
-    top += right
-    bottom = np.take(flat, row1 + x0, axis=0)
-    corner = np.take(flat, row1 + x1, axis=0)
-    corner -= bottom
-    corner *= fx
-    bottom += corner
-    bottom -= top
-    bottom *= fy
-    top += bottom
+    top = _lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
+                 np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
     if np.any(polar):
         top[polar] = sample_latlong_frac(pano, x_frac[polar].astype(np.float64), y_frac[polar].astype(np.float64),
                                          "bilinear")

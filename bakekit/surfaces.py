@@ -214,7 +214,17 @@ class Plane(Surface):
         return Coefficients(t(self.width), t(self.height), t(0.0), t(0.0))
 
 
-class Sphere(Surface):
+class _AngularSurface(Surface):
+    """A surface of longitude phi = 2 pi u and an angle t from ``_angles``, framed T = (cos phi, 0, -sin phi),
+    B = (-sin t sin phi, cos t, -sin t cos phi), N = (cos t sin phi, sin t, cos t cos phi): sphere and torus."""
+
+    def frame_vectors(self, u, v):
+        u, v, shape, pi, cp, sp, ct, st = self._angles(u, v)
+        zero = np.zeros(shape, dtype=u.dtype)
+        return (_vec(cp, zero, -sp, shape), _vec(-st * sp, ct, -st * cp, shape), _vec(ct * sp, st, ct * cp, shape))
+
+
+class Sphere(_AngularSurface):
     name = "sphere"
     PARAMS = {"radius": ("--radius", 1.0)}
     periodic_u = True
@@ -238,11 +248,6 @@ class Sphere(Surface):
         n_u = _vec(2 * pi * ct * cp, zero, -2 * pi * ct * sp, shape)   # d n / du = p_u / R
         n_v = _vec(-pi * st * sp, pi * ct, -pi * st * cp, shape)         # d n / dv = p_v / R
         return SurfacePoint(r * n, r * n_u, r * n_v, n, n_u, n_v)
-
-    def frame_vectors(self, u, v):
-        u, v, shape, pi, cp, sp, ct, st = self._angles(u, v)
-        zero = np.zeros(shape, dtype=u.dtype)
-        return (_vec(cp, zero, -sp, shape), _vec(-st * sp, ct, -st * cp, shape), _vec(ct * sp, st, ct * cp, shape))
 
     def coefficients(self, u, v):
         u, v, shape, pi, cp, sp, ct, st = self._angles(u, v)
@@ -285,7 +290,7 @@ class Cylinder(Surface):
         return Coefficients(2 * pi * t(self.radius), t(self.length), 2 * pi, t(0.0))
 
 
-class Torus(Surface):
+class Torus(_AngularSurface):
     name = "torus"
     PARAMS = {"major_radius": ("--major-radius", 1.0), "minor_radius": ("--minor-radius", 0.25)}
     periodic_u = True
@@ -317,11 +322,6 @@ class Torus(Surface):
         n = _vec(ct * sp, st, ct * cp, shape)
         n_u = _vec(2 * pi * ct * cp, zero, -2 * pi * ct * sp, shape)
         return SurfacePoint(p, p_u, 2 * pi * small * b_vec, n, n_u, 2 * pi * b_vec)
-
-    def frame_vectors(self, u, v):
-        u, v, shape, pi, cp, sp, ct, st = self._angles(u, v)
-        zero = np.zeros(shape, dtype=u.dtype)
-        return (_vec(cp, zero, -sp, shape), _vec(-st * sp, ct, -st * cp, shape), _vec(ct * sp, st, ct * cp, shape))
 
     def coefficients(self, u, v):
         u, v, shape, pi, cp, sp, ct, st = self._angles(u, v)
