@@ -4,7 +4,7 @@ The pipeline (``bakekit mesh``), one concept per step:
 
 1. **LOW's frame.** UVs from the file (OpenGL v-up, CONVENTIONS.md §1; glTF's converted on load) or from
    xatlas (``unwrap``); vertex normals from the file, else area-weighted and welded across UV seams
-   (:func:`bakekit.io.meshes.smooth_normals`); MikkTSpace tangents per corner (§7,
+   (:func:`bakekit.geometry.smooth_normals`); MikkTSpace tangents per corner (§7,
    :mod:`bakekit.tangents`).
 2. **Rasterise** LOW's triangles in UV space (:mod:`bakekit.raster`): per sample the triangle and the
    barycentric weights, S = 1, 4 or 16 stratified samples per texel; with S > 1 the missing samples of a
@@ -53,7 +53,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MeshError, OptionError
-from .io.meshes import MeshData, face_normals, smooth_normals
+from .geometry import face_normals, smooth_normals
+from .io.meshes import MeshData
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, dilate
 from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
