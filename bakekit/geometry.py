@@ -71,3 +71,23 @@ def smooth_normals(positions: np.ndarray, faces: np.ndarray,
     if fallback is not None:
         out[length[:, 0] == 0] = fallback
     return out
+
+
+def fan_triangles(corner_vertices: np.ndarray, corner_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles of polygons as fans from their first corner: ``(0, i, i + 1)``, i = 1 .. k - 2.
+
+    ``corner_vertices (C,) int64``: every polygon's corners in order, one polygon after another;
+    ``corner_counts (P,) int64``: corners per polygon (polygons of 0, 1 or 2 corners give no triangle).
+    Returns ``(triangles (T, 3) int64, polygon (T,) int64)``, the source polygon of each triangle, in order.
+    """
+    corner_vertices = np.asarray(corner_vertices, dtype=np.int64).reshape(-1)
+    corner_counts = np.asarray(corner_counts, dtype=np.int64).reshape(-1)
+    if len(corner_counts) and np.all(corner_counts == 3):
+        return corner_vertices.reshape(-1, 3), np.arange(len(corner_counts))
+    first = np.cumsum(corner_counts) - corner_counts
+    per = np.maximum(corner_counts - 2, 0)
+    polygon = np.repeat(np.arange(len(corner_counts)), per)
+    i = np.arange(len(polygon)) - np.repeat(np.cumsum(per) - per, per)
+    base = first[polygon]
+    return (np.column_stack([corner_vertices[base], corner_vertices[base + i + 1], corner_vertices[base + i + 2]]),
+            polygon)

@@ -44,7 +44,9 @@ class MeshData:
     ``positions``: ``(V, 3) float64``. ``faces``: ``(F, 3) int64``, counter-clockwise is the front.
     ``normals``: ``(V, 3) float64`` or None. ``uvs``: ``(V, 2) float64`` or None, OpenGL v-up (§1).
     ``tangents``: ``(V, 4) float64`` or None, xyz unit, w = +1 or -1 (§7). ``colors``: ``(V, 3|4) float64``
-    in [0, 1] or None. ``path``: the file it came from, if any.
+    in [0, 1] or None. ``path``: the file it came from, if any. ``face_parts``: ``(F,) int64`` or None,
+    each face's index into ``part_names`` (a ``tuple[str, ...]``): the named objects of the file (glTF
+    nodes, OBJ ``o``/``g`` groups) the faces came from, for name-matched bakes.
     """
 
     positions: np.ndarray
@@ -54,6 +56,8 @@ class MeshData:
     tangents: np.ndarray | None = None
     colors: np.ndarray | None = None
     path: Path | None = None
+    face_parts: np.ndarray | None = None
+    part_names: tuple[str, ...] | None = None
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -68,6 +72,14 @@ class MeshData:
                 raise MeshError(f"{self.path or 'mesh'}: {name} have shape {value.shape}, expected ({n}, "
                                 f"{'|'.join(map(str, width))})")
             setattr(self, name, value)
+        if self.face_parts is not None:
+            self.face_parts = np.ascontiguousarray(self.face_parts, dtype=np.int64).reshape(-1)
+            names = tuple(self.part_names or ())
+            if len(self.face_parts) != len(self.faces) or (len(self.face_parts) and (
+                    self.face_parts.min() < 0 or self.face_parts.max() >= len(names))):
+                raise MeshError(f"{self.path or 'mesh'}: face_parts must give each of the {len(self.faces)} faces "
+                                f"one of the {len(names)} part names")
+            self.part_names = names
 
     @property
     def n_vertices(self) -> int:
@@ -148,6 +160,7 @@ def validate_mesh(mesh: MeshData, where=None) -> MeshData:
 class _Part:
     mesh: MeshData
     matrix: np.ndarray  # (4, 4) world transform
+    name: str | None = None  # the object's name (glTF node or mesh); OBJ parts carry face_parts instead
 
 
 def _concatenate(parts: list[_Part], path: Path) -> MeshData:
@@ -173,12 +186,32 @@ def _concatenate(parts: list[_Part], path: Path) -> MeshData:
         return np.vstack(out)
 
     offsets = np.cumsum([0] + [m.n_vertices for m in meshes[:-1]])
+    face_parts, part_names = _named_parts(parts)
     return MeshData(
         positions=np.vstack([m.positions for m in meshes]),
         faces=np.vstack([m.faces + o for m, o in zip(meshes, offsets)]),
         normals=stack("normals"), uvs=stack("uvs"), tangents=stack("tangents"), colors=stack("colors", 1.0),
-        path=path,
+        path=path, face_parts=face_parts, part_names=part_names,
     )
+
+
+def _named_parts(parts: list[_Part]) -> tuple[np.ndarray | None, tuple[str, ...] | None]:
+    """Each face's part index and the part names, in first-appearance order; equal names share a part.
+
+    A part's faces take its mesh's own ``face_parts`` (OBJ groups) or else the part's ``name``; None when
+    no part is named."""
+    if all(q.name is None and q.mesh.face_parts is None for q in parts):
+        return None, None
+    names: dict[str, int] = {}
+    out = []
+    for i, q in enumerate(parts):
+        if q.mesh.face_parts is not None:
+            ids = np.array([names.setdefault(n, len(names)) for n in q.mesh.part_names], dtype=np.int64)
+            out.append(ids[q.mesh.face_parts])
+        else:
+            name = q.name if q.name is not None else f"part{i}"
+            out.append(np.full(q.mesh.n_faces, names.setdefault(name, len(names)), dtype=np.int64))
+    return np.concatenate(out), tuple(names)
 
 
 def _transformed(mesh: MeshData, matrix: np.ndarray) -> MeshData:

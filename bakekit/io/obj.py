@@ -1,5 +1,19 @@
 """Wavefront OBJ reading and writing.
 
+Reading is numpy over the whole byte buffer (no trimesh, no per-line Python loop): lines are found and
+classified by their first bytes (``v``, ``vt``, ``vn``, ``f``, ``o``, ``g``; everything else, ``usemtl``,
+``mtllib``, ``s``, ``l``, comments, is ignored), each block of ``v``/``vt``/``vn`` lines is parsed at
+once by numpy's C float parser (``np.fromstring`` with a separator: correctly rounded, the same values
+trimesh's parser gave), and the ``f`` block as integers. Faces take ``v``, ``v/vt``, ``v//vn`` or
+``v/vt/vn`` corners, 1-based or negative (relative to the vertices read so far); quads and n-gons are
+triangulated as a fan from their first corner, ``(0, i, i + 1)``, the way MikkTSpace consumers do. ``v``
+lines may carry ``w`` (ignored) and ``r g b`` colours. A vertex of the mesh is one distinct ``v/vt/vn``
+combination; they are numbered as trimesh 4/5 numbered them (``process=False``) for files it read (the
+distinct combinations in its hash order, then by position index), so existing bakes keep their bytes.
+``o`` and ``g`` statements name the faces that follow (the latest of either wins): they become the mesh's
+named parts (:attr:`MeshData.face_parts`). Malformed lines raise one :class:`MeshError` naming the file
+and line number.
+
 Writing: ``v`` (with ``r g b`` appended when there are colours, the common extension), ``vt``, ``vn`` and
 ``f a/a/a``, written with 17 significant digits. **OBJ cannot carry tangents**: a consumer of an OBJ must
 regenerate MikkTSpace tangents (they come out identical from the same positions, normals and uvs); write
@@ -7,38 +21,287 @@ GLB when the exact tangents must travel.
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import MeshError
+from ..geometry import fan_triangles
 from .meshes import MeshData, _Part
+
+_V, _VT, _VN, _F, _NAME = 1, 2, 3, 4, 5
+_SPACE, _TAB, _NL, _SLASH = 32, 9, 10, 47
 
 
 def read_parts(p: Path) -> list[_Part]:
-    """OBJ through trimesh's loader (its own keywords keep "v r g b" colours beside uvs)."""
-    import trimesh
+    """The OBJ file ``p`` as one part (its ``o``/``g`` groups in ``face_parts``)."""
+    return [_Part(read_obj(p), np.eye(4))]
 
-    with open(p, "rb") as fh:
-        loaded = trimesh.exchange.obj.load_obj(fh, resolver=None)  # maintain_order=True drops quads' uvs
-    parts = []
-    for kwargs in loaded.get("geometry", {}).values():
-        if kwargs.get("faces") is None or len(kwargs.get("faces", [])) == 0:
-            continue
-        uvs = getattr(kwargs.get("visual"), "uv", None)
-        colors = kwargs.get("vertex_colors")
-        if colors is not None:
-            colors = np.asarray(colors)
-            colors = colors / 255.0 if np.issubdtype(colors.dtype, np.integer) else colors.astype(np.float64)
-            if len(colors) != len(kwargs["vertices"]):
-                colors = None
-        faces = kwargs["faces"]
-        if not (isinstance(faces, np.ndarray) and faces.ndim == 2 and faces.shape[1] == 3):
-            faces = trimesh.geometry.triangulate_quads(faces)  # quads (and mixed) to triangles
-        mesh = MeshData(positions=kwargs["vertices"], faces=faces, normals=kwargs.get("vertex_normals"),
-                        uvs=None if uvs is None or len(uvs) != len(kwargs["vertices"]) else uvs,
-                        colors=colors, path=p)
-        parts.append(_Part(mesh, np.eye(4)))
-    return parts
+
+def read_obj(p: Path, data: bytes | None = None) -> MeshData:
+    """Parse an OBJ file (the module docstring's rules) into a :class:`MeshData`."""
+    data = p.read_bytes() if data is None else data
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if b"\\\n" in data:  # a backslash continues a line
+        data = data.replace(b"\\\n", b" ")
+    buf = bytearray(data)
+    if not buf.endswith(b"\n"):
+        buf += b"\n"
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    ends = np.flatnonzero(arr == _NL)
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    first = _at(arr, starts)
+    if np.any(((first == _SPACE) | (first == _TAB)) & (ends - starts > 1)):  # indented lines: strip them
+        return read_obj(p, b"\n".join(line.strip() for line in bytes(buf).split(b"\n")))
+    second, third = _at(arr, starts + 1), _at(arr, starts + 2)
+    ws2, ws3 = _is_blank(second), _is_blank(third)
+    kind = np.zeros(len(starts), dtype=np.int8)
+    kind[(first == ord("v")) & ws2] = _V
+    kind[(first == ord("v")) & (second == ord("t")) & ws3] = _VT
+    kind[(first == ord("v")) & (second == ord("n")) & ws3] = _VN
+    kind[(first == ord("f")) & ws2] = _F
+    kind[((first == ord("o")) | (first == ord("g"))) & ws2] = _NAME
+    # blank the keywords so each block is bare numbers
+    arr[starts[kind != 0]] = _SPACE
+    arr[starts[(kind == _VT) | (kind == _VN)] + 1] = _SPACE
+
+    def fail(line_index: int, message: str):
+        raise MeshError(f"{p}: line {int(line_index) + 1}: {message}")
+
+    v_lines = np.flatnonzero(kind == _V)
+    v_values, v_width, v_offset = _floats(arr, starts, ends, v_lines, fail, "v", (3, 7))
+    positions = _columns(v_values, v_offset, 3)
+    colors = None
+    if len(v_width) and np.all(v_width == v_width[0]) and v_width[0] in (6, 7):
+        colors = _columns(v_values, v_offset + v_width[0] - 3, 3)
+    vt_lines = np.flatnonzero(kind == _VT)
+    vt_values, vt_width, vt_offset = _floats(arr, starts, ends, vt_lines, fail, "vt", (1, 3))
+    uv_table = None
+    if len(vt_lines):
+        uv_table = np.zeros((len(vt_lines), 2))
+        uv_table[:, 0] = vt_values[vt_offset]
+        has_v = vt_width >= 2
+        uv_table[has_v, 1] = vt_values[vt_offset[has_v] + 1]
+    vn_lines = np.flatnonzero(kind == _VN)
+    vn_values, _, vn_offset = _floats(arr, starts, ends, vn_lines, fail, "vn", (3, 3))
+    normal_table = _columns(vn_values, vn_offset, 3)
+
+    f_lines = np.flatnonzero(kind == _F)
+    if not len(f_lines):
+        raise MeshError(f"{p}: mesh has no triangles")
+    corners, fields, corner_counts = _face_corners(arr, starts, ends, f_lines, fail)
+    face_of_corner = np.repeat(np.arange(len(f_lines)), corner_counts)
+    short = np.flatnonzero(corner_counts < 3)
+    if len(short):
+        fail(f_lines[short[0]], f"a face needs at least 3 vertices, this one has {int(corner_counts[short[0]])}")
+
+    def resolve(column: int, table_lines: np.ndarray, what: str) -> np.ndarray:
+        """0-based indices of one corner field; negative ones count back from the lines read so far."""
+        index = corners[:, column]
+        n = len(table_lines)
+        out = index - 1
+        negative = index < 0
+        if negative.any():
+            before = np.searchsorted(table_lines, f_lines[face_of_corner[negative]])  # lines read so far
+            out[negative] = before + index[negative]
+        bad = np.flatnonzero((index == 0) | (out < 0) | (out >= n))
+        if len(bad):
+            fail(f_lines[face_of_corner[bad[0]]],
+                 f"face {what} index {int(index[bad[0]])} is out of range ({n} {what} lines)")
+        return out
+
+    v_index = resolve(0, v_lines, "v")
+    columns = [v_index]
+    vt_index = vn_index = None
+    if fields[1]:
+        vt_index = resolve(1, vt_lines, "vt")
+        columns.append(vt_index)
+    if fields[2]:
+        vn_index = resolve(2, vn_lines, "vn")
+        columns.append(vn_index)
+    vertex_of_corner, rows = _distinct_vertices(columns, len(positions))
+    mesh_positions = positions[rows[0]]
+    uvs = None if vt_index is None else uv_table[rows[1]]
+    normals = None if vn_index is None else normal_table[rows[-1]]
+    faces, face_of_triangle = fan_triangles(vertex_of_corner, corner_counts)
+
+    name_lines = np.flatnonzero(kind == _NAME)
+    face_parts = part_names = None
+    if len(name_lines):
+        group = np.searchsorted(name_lines, f_lines, side="right") - 1  # the latest o/g before each face, -1 none
+        texts = [bytes(buf[starts[i] + 1:ends[i]]).strip().decode("utf-8", "replace") for i in name_lines]
+        used = np.unique(group)
+        ids: dict[str, int] = {}
+        lookup = np.zeros(len(name_lines) + 1, dtype=np.int64)
+        for g in used.tolist():  # one entry per o/g statement that names faces, in file order
+            lookup[g + 1] = ids.setdefault(texts[g] if g >= 0 else "", len(ids))
+        face_parts = lookup[group + 1][face_of_triangle]
+        part_names = tuple(ids)
+    return MeshData(positions=mesh_positions, faces=faces, normals=normals, uvs=uvs,
+                    colors=None if colors is None else colors[rows[0]], path=p,
+                    face_parts=face_parts, part_names=part_names)
+
+
+def parse_numbers(text: bytes, dtype) -> np.ndarray | None:
+    """Every whitespace-separated number of ``text`` by numpy's C parser (correctly rounded), or None when
+    one is not a number of ``dtype``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return np.fromstring(text, dtype=dtype, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def first_bad_line(text: bytes, kind) -> int:
+    """The index of the first line of ``text`` with a token ``kind`` (float, int) cannot read (error path)."""
+    for i, line in enumerate(text.split(b"\n")):
+        try:
+            [kind(t) for t in line.split()]
+        except ValueError:
+            return i
+    return 0
+
+
+def _at(arr: np.ndarray, index: np.ndarray) -> np.ndarray:
+    return arr[np.minimum(index, len(arr) - 1)]
+
+
+def _is_blank(c: np.ndarray) -> np.ndarray:
+    return (c == _SPACE) | (c == _TAB) | (c == _NL)
+
+
+def _block(arr: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """The bytes of ``lines`` (indices into starts/ends, ascending), each with its newline: ``(B,) uint8``."""
+    if not len(lines):
+        return np.zeros(0, dtype=np.uint8)
+    breaks = np.flatnonzero(np.diff(lines) != 1)
+    first = np.r_[lines[0], lines[breaks + 1]]
+    last = np.r_[lines[breaks], lines[-1]]
+    if len(first) <= 4096:  # contiguous runs of lines (the usual file): a few slices
+        return np.concatenate([arr[a:b + 1] for a, b in zip(starts[first].tolist(), ends[last].tolist())])
+    keep = np.zeros(len(arr) + 1, dtype=np.int8)
+    np.add.at(keep, starts[first], 1)
+    np.add.at(keep, ends[last] + 1, -1)
+    return arr[np.cumsum(keep[:-1]).astype(bool)]
+
+
+def _tokens_per_line(block: np.ndarray) -> np.ndarray:
+    """How many whitespace-separated tokens each newline-terminated line of ``block`` holds: ``(L,) int64``.
+
+    ``block`` starts with a blank (the blanked keyword), so every token start follows a blank byte."""
+    blank = block <= _SPACE
+    token_starts = np.flatnonzero(blank[:-1] > blank[1:]) + 1
+    line_ends = np.flatnonzero(block == _NL)
+    return np.diff(np.searchsorted(token_starts, np.r_[0, line_ends]))
+
+
+def _floats(arr, starts, ends, lines, fail, keyword: str, width: tuple[int, int]):
+    """Every number of the ``keyword`` lines: ``(values (K,), per-line width (L,), per-line offset (L,))``."""
+    if not len(lines):
+        return np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    block = _block(arr, starts, ends, lines)
+    counts = _tokens_per_line(block)
+    values = parse_numbers(block.tobytes(), np.float64)
+    offset = np.cumsum(counts) - counts
+    if values is None or len(values) != int(counts.sum()):
+        bad = first_bad_line(block.tobytes(), float)
+        text = bytes(arr[starts[lines[bad]]:ends[lines[bad]]]).decode("utf-8", "replace").strip()[:60]
+        fail(lines[bad], f"{keyword} line {text!r} has a value that is not a number")
+    wrong = np.flatnonzero((counts < width[0]) | (counts > width[1]))
+    if len(wrong):
+        fail(lines[wrong[0]], f"{keyword} needs {width[0]}"
+                              f"{'' if width[0] == width[1] else f' to {width[1]}'} numbers, found {int(counts[wrong[0]])}")
+    return values, counts, offset
+
+
+def _columns(values: np.ndarray, offset: np.ndarray, k: int) -> np.ndarray:
+    if not len(offset):
+        return np.zeros((0, k))
+    if len(values) == k * len(offset):
+        return values.reshape(-1, k)
+    return values[offset[:, None] + np.arange(k)]
+
+
+def _face_corners(arr, starts, ends, f_lines, fail):
+    """Corner indices of every ``f`` line: ``(corners (C, 3) int64, zero where a field is absent; which fields
+    the faces carry (v, vt, vn) as bools; corners per face (F,))``. Every corner of the file must have the
+    same form (``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``)."""
+    block = _block(arr, starts, ends, f_lines)
+    counts = _tokens_per_line(block)
+    n_corners = int(counts.sum())
+    raw = block.tobytes()
+    slashes, doubles = raw.count(b"/"), raw.count(b"//")
+    first_token = raw.split(None, 1)[0] if raw.strip() else b""
+    per = first_token.count(b"/")
+    form = {0: (True, False, False), 1: (True, True, False),
+            2: (True, "//" not in first_token.decode("ascii", "replace"), True)}.get(per)
+    uniform = form is not None and slashes == per * n_corners and doubles == (n_corners if per == 2 and not form[1]
+                                                                                else 0)
+    if not uniform:
+        bad = _first_odd_face(block, f_lines, first_token)
+        fail(bad, "faces mix corner forms (v, v/vt, v//vn, v/vt/vn); every corner must have the same form as "
+                  f"the first, {first_token.decode('ascii', 'replace')!r}")
+    k = 1 + sum(form[1:])
+    values = parse_numbers(raw.replace(b"/", b" "), np.int64)
+    if values is None or len(values) != n_corners * k:
+        fail(f_lines[first_bad_line(raw.replace(b"/", b" "), int)], "a face index is not a whole number")
+    values = values.reshape(-1, k)
+    corners = np.zeros((n_corners, 3), dtype=np.int64)
+    corners[:, 0] = values[:, 0]
+    column = 1
+    for field in (1, 2):
+        if form[field]:
+            corners[:, field] = values[:, column]
+            column += 1
+    return corners, form, counts
+
+
+def _first_odd_face(block: np.ndarray, f_lines: np.ndarray, first_token: bytes) -> int:
+    """The first face line whose corners differ in form from ``first_token`` (a message's line number)."""
+    def form(token: bytes) -> tuple[int, bool]:
+        return token.count(b"/"), b"//" in token
+
+    want = form(first_token)
+    for i, line in enumerate(block.tobytes().split(b"\n")):
+        if any(form(t) != want for t in line.split()):
+            return int(f_lines[min(i, len(f_lines) - 1)])
+    return int(f_lines[0])
+
+
+def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """One mesh vertex per distinct combination of corner indices ``columns`` (v, then vt and/or vn).
+
+    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])``. Numbering, the same
+    as trimesh's for the files it read: v alone keeps the referenced positions in file order; with vt or
+    vn, the distinct combinations ordered by the packed key ``v + vt << b + vn << 2b`` (b = 64 // fields
+    bits), then by v index (numpy's default sort on that sequence).
+    """
+    v = columns[0]
+    if len(columns) == 1:
+        used = np.zeros(n_positions, dtype=bool)
+        used[v] = True
+        renumber = np.cumsum(used) - 1
+        return renumber[v], [np.flatnonzero(used)]
+    bits = 64 // len(columns)
+    offset = 1 << (bits - 1)
+    if max(int(c.max()) for c in columns) >= offset - 1:  # too many to pack: plain lexicographic rows
+        unique, inverse = np.unique(np.column_stack(columns), axis=0, return_inverse=True)
+        return inverse.reshape(-1), list(unique.T)
+    key = np.zeros(len(v), dtype=np.uint64)
+    for i, c in enumerate(columns):
+        key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)
+    unique_keys, inverse = np.unique(key, return_inverse=True)
+    mask = np.uint64((1 << bits) - 1)
+    rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
+    order = rows[0].argsort()
+    renumber = np.empty(len(order), dtype=np.int64)
+    renumber[order] = np.arange(len(order))
+    return renumber[inverse.reshape(-1)], [r[order] for r in rows]
 
 
 def mesh_bytes(mesh: MeshData) -> bytes:

@@ -1,48 +1,289 @@
-"""PLY reading and writing.
+"""PLY reading and writing, numpy only (no trimesh).
+
+Reading: the header's elements and properties (ASCII, binary little- and big-endian); the ``vertex``
+element's scalar properties give positions ``x y z``, normals ``nx ny nz``, uvs (``s t``, ``u v``,
+``texture_u texture_v``, ``texture_s texture_t``), tangents ``tx ty tz tw`` and colours ``red green blue
+[alpha]``; the ``face`` element's ``vertex_indices`` (or ``vertex_index``) list gives polygons of any
+size (0 and 255 corners included), triangulated as a fan ``(0, i, i + 1)`` from the first corner, in file
+order; a per-face ``texcoord`` list (6 values a triangle) gives uvs when the vertices have none. Other
+elements and properties are skipped. Binary records of fixed size are read by one ``np.frombuffer``; an
+element with list properties is read run by run (consecutive records with the same list lengths in one
+strided view). ASCII: one record per line, each element's lines parsed at once. Errors name the file
+and the element (and record) at fault.
 
 Writing: binary little-endian with a fixed header; extra vertex properties ``nx ny nz``, ``s t`` (uv),
-``tx ty tz tw`` (tangent with sign) and ``red green blue [alpha]`` (uchar, rounded). Reading: a binary
-file of triangles is read by numpy directly (``np.fromfile``); anything else (ASCII, polygons, extra
-elements) goes through trimesh's parser with ``fix_texture=False``, so file order is kept. Both pick those
-properties, and the other common uv names, from the vertex element.
+``tx ty tz tw`` (tangent with sign) and ``red green blue [alpha]`` (uchar, rounded).
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MeshError
+from ..geometry import fan_triangles
 from .meshes import MeshData, _Part
-
+from .obj import first_bad_line, parse_numbers
 
 _PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
+_INDEX_NAMES = ("vertex_indices", "vertex_index")
+MAX_HEADER = 1 << 20
+
+
+@dataclass
+class _Property:
+    name: str
+    type: str  # numpy type code of the value (list items for a list)
+    count_type: str | None = None  # numpy type code of a list's length; None for a scalar
+
+
+@dataclass
+class _Element:
+    name: str
+    count: int
+    properties: list
 
 
 def read_parts(p: Path) -> list[_Part]:
-    """PLY: a fast numpy path for binary triangle files, else trimesh's parser, both in file order."""
-    fast = _read_ply_binary_triangles(p)
-    if fast is not None:
-        return [_Part(fast, np.eye(4))]
-    import trimesh
+    """The PLY file ``p`` as one part."""
+    return [_Part(read_ply(p), np.eye(4))]
 
-    with open(p, "rb") as fh:
-        kwargs = trimesh.exchange.ply.load_ply(fh, fix_texture=False)
-    if kwargs.get("faces") is None or "vertices" not in kwargs:
+
+def read_ply(p: Path) -> MeshData:
+    """Parse a PLY file (the module docstring's rules) into a :class:`MeshData`."""
+    data = p.read_bytes()
+    fmt, elements, body = _header(p, data)
+    vertex = face = None
+    offset = body
+    text_lines = None
+    if fmt == "ascii":
+        text_lines = _AsciiBody(p, data, body)
+    for element in elements:
+        want = element.name in ("vertex", "face")
+        if fmt == "ascii":
+            columns = text_lines.element(element, want)
+        else:
+            columns, offset = _binary_element(p, data, offset, element, fmt, want)
+        if element.name == "vertex" and vertex is None:
+            vertex = columns
+        elif element.name == "face" and face is None:
+            face = columns
+    if vertex is None:
+        raise MeshError(f"{p}: PLY file has no vertex element")
+    if face is None:
         raise MeshError(f"{p}: PLY file has no faces")
-    vertex = kwargs["metadata"]["_ply_raw"]["vertex"]["data"]
-    faces = kwargs["faces"]
-    if not (isinstance(faces, np.ndarray) and faces.ndim == 2 and faces.shape[1] == 3):
-        faces = trimesh.geometry.triangulate_quads(faces)  # quads and polygons to a fan of triangles
-    mesh = _ply_mesh(vertex, np.asarray(kwargs["vertices"], dtype=np.float64), np.asarray(faces), p)
-    if mesh.uvs is None and getattr(kwargs.get("visual"), "uv", None) is not None:
-        # per-face "texcoord" lists, scattered to vertices by trimesh (a vertex shared across a uv seam
-        # keeps one of its uvs: such files should be written with per-vertex uvs)
-        corner_uv = np.asarray(kwargs["visual"].uv)
-        if len(corner_uv) == mesh.n_vertices:
-            mesh = replace(mesh, uvs=corner_uv)
-    return [_Part(mesh, np.eye(4))]
+    if not {"x", "y", "z"} <= set(vertex):
+        raise MeshError(f"{p}: PLY vertices have no x, y, z")
+    index_name = next((k for k in _INDEX_NAMES if k in face), None)
+    if index_name is None:
+        raise MeshError(f"{p}: PLY element 'face' has no vertex_indices list")
+    corners, counts = face[index_name]
+    faces, polygon = fan_triangles(corners.astype(np.int64), counts)
+    positions = np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(positions)):
+        bad = int(polygon[np.flatnonzero((faces < 0) | (faces >= len(positions)))[0] // 3])
+        raise MeshError(f"{p}: PLY element 'face' record {bad}: a vertex index is outside the "
+                        f"{len(positions)} vertices")
+    mesh = _ply_mesh(vertex, positions, faces, p)
+    if mesh.uvs is None and "texcoord" in face:
+        values, n = face["texcoord"]
+        if np.array_equal(n, 2 * counts):  # per-corner uvs, scattered to the vertices (a vertex on a uv
+            uvs = np.zeros((mesh.n_vertices, 2))  # seam keeps the uv of its last corner in the file)
+            uvs[corners.astype(np.int64)] = values.reshape(-1, 2)
+            mesh = replace(mesh, uvs=uvs)
+    return mesh
+
+
+def _header(p: Path, data: bytes) -> tuple[str, list, int]:
+    if not data.startswith(b"ply"):
+        raise MeshError(f"{p}: not a PLY file (no 'ply' magic)")
+    end = data.find(b"end_header", 0, MAX_HEADER)
+    if end < 0:
+        raise MeshError(f"{p}: PLY header has no end_header")
+    newline = data.find(b"\n", end)
+    body = len(data) if newline < 0 else newline + 1
+    fmt = None
+    elements: list[_Element] = []
+    for number, line in enumerate(data[:end].decode("ascii", "replace").splitlines()[1:], start=2):
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        try:
+            if words[0] == "format":
+                fmt = {"ascii": "ascii", "binary_little_endian": "<", "binary_big_endian": ">"}[words[1]]
+            elif words[0] == "element":
+                count = int(words[2])
+                if count < 0:
+                    raise ValueError(count)
+                elements.append(_Element(words[1], count, []))
+            elif words[0] == "property" and elements:
+                if words[1] == "list":
+                    elements[-1].properties.append(_Property(words[4], _PLY_TYPES[words[3]], _PLY_TYPES[words[2]]))
+                else:
+                    elements[-1].properties.append(_Property(words[2], _PLY_TYPES[words[1]]))
+            else:
+                raise ValueError(words[0])
+        except (KeyError, IndexError, ValueError):
+            raise MeshError(f"{p}: PLY header line {number} is not valid: {line.strip()[:80]!r}") from None
+    if fmt is None:
+        raise MeshError(f"{p}: PLY header has no format line")
+    return fmt, elements, body
+
+
+def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order: str, want: bool):
+    """Read (or skip) one binary element from ``offset``: ``({name: values}, the offset after it)``.
+
+    Scalars come as ``(N,)`` arrays, lists as ``(items (sum of lengths,), lengths (N,))``."""
+    props = element.properties
+    n = element.count
+    if all(q.count_type is None for q in props):
+        dtype = np.dtype([(q.name, order + q.type) for q in props])
+        need = offset + dtype.itemsize * n
+        if need > len(data):
+            raise MeshError(f"{p}: PLY file is truncated in element '{element.name}' ({len(data)} bytes, the "
+                            f"header describes {need})")
+        if not want:
+            return None, need
+        records = np.frombuffer(data, dtype=dtype, count=n, offset=offset)
+        return {q.name: records[q.name] for q in props}, need
+    runs = []  # (offset, record count, list lengths) of records whose lists have equal lengths
+    done = 0
+    window = 64
+    while done < n:
+        lengths, size = _record_layout(p, data, offset, props, order, element, done)
+        # how many of the following records have the same list lengths: check a window of them at once
+        limit = min(n - done, window, max(1, (len(data) - offset) // size))
+        starts = offset + size * np.arange(limit)
+        same = np.ones(limit, dtype=bool)
+        position = 0
+        for q, k in zip(props, lengths):
+            width = np.dtype(q.type if q.count_type is None else q.count_type).itemsize
+            if q.count_type is not None:
+                counts = _read_scalars(data, starts + position, order + q.count_type)
+                same &= counts == k
+                position += width + k * np.dtype(q.type).itemsize
+            else:
+                position += width
+        run = int(limit if same.all() else np.argmin(same))
+        runs.append((offset, run, lengths, size))
+        offset += run * size
+        done += run
+        window = min(window * 2, 1 << 20) if run == limit else 64
+    if not want:
+        return None, offset
+    out: dict[str, object] = {}
+    for q in props:
+        parts, lengths_of = [], []
+        for start, run, lengths, size in runs:
+            fields, position = [], 0
+            for r, k in zip(props, lengths):
+                if r.count_type is None:
+                    fields.append((r.name, order + r.type))
+                else:
+                    fields.append((r.name + "\0n", order + r.count_type))
+                    if k:
+                        fields.append((r.name, order + r.type, (k,)))
+            dtype = np.dtype(fields)
+            records = np.frombuffer(data, dtype=dtype, count=run, offset=start)
+            k = lengths[props.index(q)]
+            if q.count_type is None:
+                parts.append(records[q.name])
+            else:
+                parts.append(records[q.name].reshape(-1) if k else np.zeros(0, dtype=q.type))
+                lengths_of.append(np.full(run, k, dtype=np.int64))
+        if q.count_type is None:
+            out[q.name] = np.concatenate(parts)
+        else:
+            out[q.name] = (np.concatenate(parts), np.concatenate(lengths_of))
+    return out, offset
+
+
+def _read_scalars(data: bytes, positions: np.ndarray, dtype: str) -> np.ndarray:
+    width = np.dtype(dtype).itemsize
+    raw = np.frombuffer(data, dtype=np.uint8)
+    index = positions[:, None] + np.arange(width)
+    return raw[index].reshape(-1).view(dtype) if width > 1 else raw[positions].view(dtype)
+
+
+def _record_layout(p, data, offset, props, order, element, record):
+    """The list lengths and the byte size of the record at ``offset``."""
+    lengths, position = [], offset
+    for q in props:
+        if q.count_type is None:
+            lengths.append(None)
+            position += np.dtype(q.type).itemsize
+            continue
+        width = np.dtype(q.count_type).itemsize
+        if position + width > len(data):
+            raise MeshError(f"{p}: PLY file is truncated in element '{element.name}' at record {record}")
+        k = np.frombuffer(data, dtype=order + q.count_type, count=1, offset=position)[0]
+        if k < 0:
+            raise MeshError(f"{p}: PLY element '{element.name}' record {record}: list '{q.name}' has length {k}")
+        lengths.append(int(k))
+        position += width + int(k) * np.dtype(q.type).itemsize
+    if position > len(data):
+        raise MeshError(f"{p}: PLY file is truncated in element '{element.name}' at record {record}")
+    return lengths, max(position - offset, 1)
+
+
+class _AsciiBody:
+    """The lines of an ASCII PLY body, handed out element by element (one record a line)."""
+
+    def __init__(self, p: Path, data: bytes, body: int):
+        self.p = p
+        self.text = data[body:]
+        arr = np.frombuffer(self.text, dtype=np.uint8)
+        self.ends = np.flatnonzero(arr == 10)
+        if len(self.text) and not self.text.endswith(b"\n"):
+            self.ends = np.r_[self.ends, len(self.text)]
+        self.line = 0
+
+    def element(self, element: _Element, want: bool):
+        n = element.count
+        first, stop = self.line, self.line + n
+        if stop > len(self.ends):
+            raise MeshError(f"{self.p}: PLY file is truncated in element '{element.name}' "
+                            f"({len(self.ends) - first} of {n} lines)")
+        self.line = stop
+        if not want or n == 0:
+            return {q.name: (np.zeros(0), np.zeros(0, np.int64)) if q.count_type else np.zeros(0)
+                    for q in element.properties} if want else None
+        start = 0 if first == 0 else int(self.ends[first - 1]) + 1
+        block = self.text[start:int(self.ends[stop - 1]) + 1]
+        arr = np.frombuffer(block + b"\n", dtype=np.uint8)
+        blank = arr <= 32
+        token_starts = np.flatnonzero(np.r_[True, blank[:-1]] & ~blank)
+        line_ends = np.flatnonzero(arr == 10)[:n]
+        counts = np.diff(np.searchsorted(token_starts, np.r_[0, line_ends]))
+        values = parse_numbers(block, np.float64)
+        if values is None or len(values) != int(counts.sum()):
+            row = first_bad_line(block, float)
+            raise MeshError(f"{self.p}: PLY element '{element.name}' record {row}: a value is not a number")
+        cursor = np.cumsum(counts) - counts
+        out = {}
+        for q in element.properties:
+            if q.count_type is None:
+                out[q.name] = values[np.minimum(cursor, len(values) - 1)]
+                cursor = cursor + 1
+            else:
+                k = values[np.minimum(cursor, len(values) - 1)]
+                if not (np.all(k >= 0) and np.all(k == np.floor(k))):
+                    row = int(np.flatnonzero(~((k >= 0) & (k == np.floor(k))))[0])
+                    raise MeshError(f"{self.p}: PLY element '{element.name}' record {row}: list '{q.name}' has a "
+                                    "bad length")
+                k = k.astype(np.int64)
+                items = np.repeat(cursor + 1 - (np.cumsum(k) - k), k) + np.arange(int(k.sum()))
+                if len(items) and items.max() >= len(values):
+                    items = np.minimum(items, len(values) - 1)
+                out[q.name] = (values[items], k)
+                cursor = cursor + 1 + k
+        wrong = np.flatnonzero(cursor - (np.cumsum(counts) - counts) != counts)
+        if len(wrong):
+            raise MeshError(f"{self.p}: PLY element '{element.name}' record {int(wrong[0])}: "
+                            f"{int(counts[wrong[0]])} values where the header describes "
+                            f"{int(cursor[wrong[0]] - (np.cumsum(counts) - counts)[wrong[0]])}")
+        return out
 
 
 def _ply_mesh(vertex: np.ndarray, positions: np.ndarray, faces: np.ndarray, p: Path) -> MeshData:
@@ -69,56 +310,6 @@ def _ply_mesh(vertex: np.ndarray, positions: np.ndarray, faces: np.ndarray, p: P
 _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
               "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
               "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
-
-
-def _read_ply_binary_triangles(p: Path) -> MeshData | None:
-    """Read a binary PLY of scalar vertex properties and triangle faces with numpy alone (no trimesh).
-
-    Returns None for anything else (ASCII, polygons, extra elements or face properties), which the
-    trimesh path then reads. A file shorter than its header promises is a :class:`MeshError`.
-    """
-    with open(p, "rb") as fh:
-        head = fh.read(65536)
-    end = head.find(b"end_header")
-    if not head.startswith(b"ply") or end < 0:
-        return None
-    body_start = head.index(b"\n", end) + 1
-    lines = head[:end].decode("ascii", "replace").splitlines()
-    order = None
-    elements: list[list] = []
-    for line in lines[1:]:
-        words = line.split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        if words[0] == "format":
-            order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(words[1])
-        elif words[0] == "element":
-            elements.append([words[1], int(words[2]), []])
-        elif words[0] == "property" and elements:
-            elements[-1][2].append(words[1:])
-    if order is None or [e[0] for e in elements] != ["vertex", "face"]:
-        return None
-    (_, n_vertices, vprops), (_, n_faces, fprops) = elements
-    if any(prop[0] == "list" or prop[0] not in _PLY_TYPES for prop in vprops):
-        return None
-    if len(fprops) != 1 or fprops[0][0] != "list" or fprops[0][1] not in _PLY_TYPES or fprops[0][2] not in _PLY_TYPES:
-        return None
-    vdtype = np.dtype([(prop[1], order + _PLY_TYPES[prop[0]]) for prop in vprops])
-    fdtype = np.dtype([("n", order + _PLY_TYPES[fprops[0][1]]), ("i", order + _PLY_TYPES[fprops[0][2]], (3,))])
-    need = body_start + vdtype.itemsize * n_vertices + fdtype.itemsize * n_faces
-    size = p.stat().st_size
-    if size < need:
-        raise MeshError(f"{p}: PLY file is truncated ({size} bytes, the header describes {need})")
-    with open(p, "rb") as fh:
-        fh.seek(body_start)
-        vertex = np.fromfile(fh, dtype=vdtype, count=n_vertices)
-        face = np.fromfile(fh, dtype=fdtype, count=n_faces)
-    if n_faces and not (face["n"] == 3).all():
-        return None  # polygons: trimesh triangulates
-    if not {"x", "y", "z"} <= set(vdtype.names):
-        raise MeshError(f"{p}: PLY vertices have no x, y, z")
-    positions = np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
-    return _ply_mesh(vertex, positions, face["i"].astype(np.int64), p)
 
 
 def mesh_bytes(mesh: MeshData) -> bytes:

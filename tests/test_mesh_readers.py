@@ -1,0 +1,194 @@
+"""bakekit's own OBJ and PLY readers: what artists export, read without trimesh, faults named by line/element."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bakekit.errors import MeshError
+from bakekit.io.meshes import MeshData, read_mesh, write_mesh
+
+CUBE_OBJ = """# a unit cube: quads, shared v, per-face vt and vn, two named objects
+mtllib cube.mtl
+o Top_low
+v 0 0 1
+v 1 0 1
+v 1 1 1
+v 0 1 1
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+vn 0 0 1
+usemtl red
+s off
+f 1/1/1 2/2/1 3/3/1 4/4/1
+o Side_low
+v 0 0 0
+v 1 0 0
+vn 0 -1 0
+usemtl blue
+f -2/-4/-1 -1/-3/-1 -5/-2/-1 -6/-1/-1
+"""
+
+
+def test_obj_quads_negative_indices_groups(tmp_path):
+    (tmp_path / "c.obj").write_text(CUBE_OBJ)
+    m = read_mesh(tmp_path / "c.obj")
+    assert m.n_faces == 4  # two quads, each a fan of two triangles
+    corner_positions = m.positions[m.faces]
+    np.testing.assert_array_equal(corner_positions[0], [[0, 0, 1], [1, 0, 1], [1, 1, 1]])
+    np.testing.assert_array_equal(corner_positions[1], [[0, 0, 1], [1, 1, 1], [0, 1, 1]])  # (0, 2, 3)
+    # the second quad by negative indices: v 5, 6, 2, 1 (relative to the 6 v lines read so far)
+    np.testing.assert_array_equal(corner_positions[2], [[0, 0, 0], [1, 0, 0], [1, 0, 1]])
+    np.testing.assert_array_equal(m.uvs[m.faces][2], [[0, 0], [1, 0], [1, 1]])
+    np.testing.assert_array_equal(m.normals[m.faces][3], [[0, -1, 0]] * 3)
+    assert m.part_names == ("Top_low", "Side_low")
+    np.testing.assert_array_equal(m.face_parts, [0, 0, 1, 1])
+    # vertex 1 is used with two uvs (0,0) and (0,1)... each distinct v/vt/vn combination is its own vertex
+    assert m.n_vertices == 8
+
+
+def test_obj_ngon_fan_and_vertex_colours(tmp_path):
+    (tmp_path / "h.obj").write_text("v 1 0 0 1 0 0\nv 0 1 0 0 1 0\nv -1 0 0 0 0 1\nv -1 -1 0 1 1 1\n"
+                                    "v 0 -1 0 0 0 0\nf 1 2 3 4 5\n")
+    m = read_mesh(tmp_path / "h.obj")
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3], [0, 3, 4]])
+    np.testing.assert_array_equal(m.colors[1], [0, 1, 0])
+    assert m.part_names is None
+
+
+def test_obj_groups_with_g_and_faces_before_any_name(tmp_path):
+    (tmp_path / "g.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\ng a\nf 1 3 2\ng b\nf 2 1 3\ng a\nf 3 2 1\n")
+    m = read_mesh(tmp_path / "g.obj")
+    assert m.part_names == ("", "a", "b")
+    np.testing.assert_array_equal(m.face_parts, [0, 1, 2, 1])
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("v 0 0 0\nv 1 0 0\nv 0 1 x\nf 1 2 3\n", "line 3"),
+    ("v 0 0 0\nv 1 0\nv 0 1 0\nf 1 2 3\n", "line 2"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 4\n", "line 5"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", "line 4"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "line 4"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 1 2 3\n", "line 6"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 3/1\n", "vt index"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 a\n", "line 4"),
+])
+def test_malformed_obj_names_the_line(tmp_path, text, fragment):
+    (tmp_path / "bad.obj").write_text(text)
+    with pytest.raises(MeshError, match=fragment) as info:
+        read_mesh(tmp_path / "bad.obj")
+    assert "bad.obj" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_obj_crlf_tabs_and_indentation(tmp_path):
+    (tmp_path / "w.obj").write_bytes(b"v\t0 0 0\r\n  v 1 0 0\r\nv 0 1 0\r\n\tf 1 2 3\r\n")
+    m = read_mesh(tmp_path / "w.obj")
+    np.testing.assert_array_equal(m.positions[m.faces][0], [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+
+
+def _binary_ply(faces: list[list[int]], count_type="uchar", order="<") -> bytes:
+    positions = np.array([[np.cos(a), np.sin(a), 0.0] for a in np.linspace(0, 2 * np.pi, 256)[:-1]], "<f4")
+    header = (f"ply\nformat binary_{'little' if order == '<' else 'big'}_endian 1.0\nelement vertex 255\n"
+              "property float x\nproperty float y\nproperty float z\n"
+              f"element face {len(faces)}\nproperty list {count_type} int vertex_indices\nproperty uchar flags\n"
+              "element edge 1\nproperty int a\nproperty int b\nend_header\n").encode()
+    body = positions.astype(order + "f4").tobytes()
+    ctype = {"uchar": "u1", "ushort": "u2", "int": "i4"}[count_type]
+    for f in faces:
+        body += np.array([len(f)], order + ctype).tobytes() + np.array(f, order + "i4").tobytes() + b"\x07"
+    return header + body + np.array([0, 1], order + "i4").tobytes()
+
+
+MIXED = [[0, 1, 2], [3, 4, 5, 6], [], list(range(255)), [7, 8, 9], [7, 8, 9], [10, 11, 12, 13]]
+
+
+def _fan(faces):
+    out = []
+    for f in faces:
+        out += [[f[0], f[i], f[i + 1]] for i in range(1, len(f) - 1)]
+    return np.array(out)
+
+
+@pytest.mark.parametrize("count_type, order", [("uchar", "<"), ("ushort", "<"), ("int", ">")])
+def test_binary_ply_with_mixed_face_sizes(tmp_path, count_type, order):
+    """A triangle, a quad, a 0-vertex face, a 255-vertex face...: fans in file order, other elements skipped."""
+    (tmp_path / "m.ply").write_bytes(_binary_ply(MIXED, count_type, order))
+    m = read_mesh(tmp_path / "m.ply")
+    np.testing.assert_array_equal(m.faces, _fan(MIXED))
+    assert m.n_faces == 1 + 2 + 0 + 253 + 1 + 1 + 2
+
+
+def test_ascii_ply_with_mixed_face_sizes_matches_binary(tmp_path):
+    (tmp_path / "b.ply").write_bytes(_binary_ply(MIXED))
+    binary = read_mesh(tmp_path / "b.ply")
+    lines = ["ply", "format ascii 1.0", "element vertex 255", "property float x", "property float y",
+             "property float z", f"element face {len(MIXED)}", "property list uchar int vertex_indices",
+             "property uchar flags", "end_header"]
+    lines += [" ".join(repr(float(np.float32(x))) for x in row) for row in binary.positions]
+    lines += [" ".join(map(str, [len(f), *f, 7])) for f in MIXED]
+    (tmp_path / "a.ply").write_text("\n".join(lines) + "\n")
+    ascii_mesh = read_mesh(tmp_path / "a.ply")
+    np.testing.assert_array_equal(ascii_mesh.faces, binary.faces)
+    np.testing.assert_array_equal(ascii_mesh.positions, binary.positions)
+
+
+@pytest.mark.parametrize("mutate, fragment", [
+    (lambda d: d[:-30], "truncated in element 'face'"),
+    (lambda d: d.replace(b"element face 7", b"element face x"), "header line"),
+    (lambda d: d.replace(b"property float x\n", b""), "no x, y, z"),
+])
+def test_malformed_ply_names_the_element(tmp_path, mutate, fragment):
+    (tmp_path / "bad.ply").write_bytes(mutate(_binary_ply(MIXED)))
+    with pytest.raises(MeshError, match=fragment) as info:
+        read_mesh(tmp_path / "bad.ply")
+    assert "bad.ply" in str(info.value)
+
+
+def test_ply_index_out_of_range_names_the_record(tmp_path):
+    (tmp_path / "bad.ply").write_bytes(_binary_ply([[0, 1, 2], [0, 1, 300]]))
+    with pytest.raises(MeshError, match="element 'face' record 1"):
+        read_mesh(tmp_path / "bad.ply")
+
+
+def test_ascii_ply_bad_value_names_the_record(tmp_path):
+    (tmp_path / "bad.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                      "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                                      "end_header\n0 0 0\n1 0 0\n0 one 0\n3 0 1 2\n")
+    with pytest.raises(MeshError, match="element 'vertex' record 2"):
+        read_mesh(tmp_path / "bad.ply")
+
+
+def test_obj_ply_gltf_do_not_import_trimesh(tmp_path):
+    mesh = MeshData(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float), np.array([[0, 1, 2]]),
+                    uvs=np.array([[0, 0], [1, 0], [0, 1]], float))
+    for ext in (".obj", ".ply", ".glb", ".gltf"):
+        write_mesh(tmp_path / f"m{ext}", mesh)
+    code = ("import sys; from bakekit.io.meshes import read_mesh\n"
+            f"for e in ('.obj', '.ply', '.glb', '.gltf'): read_mesh({str(tmp_path)!r} + '/m' + e)\n"
+            "print('trimesh' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+def test_obj_numbering_matches_trimesh(tmp_path):
+    """Vertices are numbered as trimesh numbered them (so bakes of existing OBJ files keep their bytes)."""
+    trimesh = pytest.importorskip("trimesh")
+    rng = np.random.default_rng(3)
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in rng.normal(size=(40, 3)).tolist()]
+    lines += [f"vt {u!r} {v!r}" for u, v in rng.random((30, 2)).tolist()]
+    lines += [f"vn {x!r} {y!r} {z!r}" for x, y, z in rng.normal(size=(20, 3)).tolist()]
+    for _ in range(60):
+        c = rng.integers(1, [41, 31, 21], size=(3, 3))
+        lines.append("f " + " ".join(f"{a}/{b}/{n}" for a, b, n in c))
+    (tmp_path / "r.obj").write_text("\n".join(lines) + "\n")
+    ours = read_mesh(tmp_path / "r.obj")
+    with open(tmp_path / "r.obj", "rb") as fh:
+        theirs = next(iter(trimesh.exchange.obj.load_obj(fh, resolver=None)["geometry"].values()))
+    np.testing.assert_array_equal(ours.faces, theirs["faces"])
+    np.testing.assert_array_equal(ours.positions, theirs["vertices"])
+    np.testing.assert_array_equal(ours.uvs, theirs["visual"].uv)
+    np.testing.assert_array_equal(ours.normals, theirs["vertex_normals"])
