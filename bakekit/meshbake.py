@@ -107,8 +107,19 @@ class HighScene:
         self.scene = self.rays.backend  # the Embree object (an _EmbreePackets, else embreex's scene)
         self.centre = self.rays.centre
         self.magnitude = self.rays.magnitude  # largest coordinate Embree sees
+        self.group_rays: list = []  # per bake group: (HIGH face indices (K,), its RayScene)
 
-    def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip"):
+    def set_groups(self, high_faces: list) -> None:
+        """One Embree scene per bake group (:mod:`bakekit.groups`): ``high_faces``, per group the HIGH face
+        indices its rays may hit. Each scene keeps all of HIGH's vertices, so every group traces in the same
+        float32 frame as the whole mesh."""
+        self.group_rays = []
+        for faces in high_faces:
+            faces = np.asarray(faces, dtype=np.int64)
+            self.group_rays.append((faces, RayScene(self.positions, self.faces[faces]) if len(faces) else None))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip",
+             group: np.ndarray | None = None):
         """Closest hits of rays ``origins + t directions``, ``0 <= t <= lengths``.
 
         ``origins``, ``directions``: ``(N, 3) float64`` (directions unit); ``lengths``: ``(N,)``. Returns
@@ -116,9 +127,28 @@ class HighScene:
         ``skipped`` counting backface hits passed over (policy in the module docstring, implemented by
         :meth:`bakekit.raycast.RayScene.cast`). Embree works in float32, on HIGH shifted to :attr:`centre`
         (the rays too); its barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``.
+        ``group (N,) int64``: each ray's bake group (:meth:`set_groups`; -1: all of HIGH), or None.
         """
-        hits = self.rays.cast(origins, directions, lengths, backfaces=backfaces)
-        return hits.triangle, hits.bary, hits.t, hits.skipped
+        if group is None or not self.group_rays or np.all(group < 0):
+            hits = self.rays.cast(origins, directions, lengths, backfaces=backfaces)
+            return hits.triangle, hits.bary, hits.t, hits.skipped
+        n = len(directions)
+        triangle = np.full(n, -1, dtype=np.int64)
+        bary = np.zeros((n, 3))
+        t = np.asarray(lengths, dtype=np.float64).copy()
+        skipped = np.zeros(n, dtype=np.int64)
+        for g in np.unique(group).tolist():
+            idx = np.flatnonzero(group == g)
+            faces, rays = (np.arange(len(self.faces)), self.rays) if g < 0 else self.group_rays[g]
+            if rays is None:
+                continue
+            hits = rays.cast(origins[idx], directions[idx], lengths[idx], backfaces=backfaces)
+            hit = hits.triangle >= 0
+            triangle[idx[hit]] = faces[hits.triangle[hit]]
+            bary[idx] = hits.bary
+            t[idx] = hits.t
+            skipped[idx] = hits.skipped
+        return triangle, bary, t, skipped
 
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""
@@ -238,12 +268,13 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
                  front: float | None = None, rear: float | None = None, cage: np.ndarray | None = None,
                  space: str = "tangent", bitangent: str = "per-pixel", high_normals: str = "smooth",
                  backfaces: str = "skip", corner_tangents: np.ndarray | None = None, threads: int | None = None,
-                 progress: ProgressFn | None = None) -> MeshBakeResult:
+                 progress: ProgressFn | None = None, groups=None) -> MeshBakeResult:
     """Bake HIGH's normals into LOW's UV layout (the steps in the module docstring).
 
     ``low``: a mesh with ``uvs`` and ``normals`` (unit; see :func:`prepare_low`). ``high``: a mesh or a
     prepared :class:`HighScene`. ``cage``: ``(V_low, 3)`` cage positions, LOW's topology. ``corner_tangents``
-    ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``).
+    ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``). ``groups``: a
+    :class:`bakekit.groups.BakeGroups` (rays from a LOW face hit only its group's HIGH faces), or None.
     """
     if samples not in SAMPLE_COUNTS:
         raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
@@ -261,6 +292,12 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     if cage is None and front + rear <= 0:
         raise OptionError("--front and --rear are both 0: the rays have no length", "--front")
     scene = high if isinstance(high, HighScene) else HighScene(high, high_normals)
+    low_face_group = None
+    if groups is not None:
+        low_face_group = np.asarray(groups.low_face_group, dtype=np.int64)
+        if len(low_face_group) != low.n_faces:
+            raise MeshError(f"{low.path or 'LOW'}: bake groups for {len(low_face_group)} faces, LOW has {low.n_faces}")
+        scene.set_groups(groups.high_faces)
     if space == "tangent":
         if corner_tangents is None:
             from .tangents import mikktspace
@@ -297,7 +334,7 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
         if not len(r):
             return dict.fromkeys(counters, 0) | {"overlapped_samples": r.overlapped}
         return _shade_band(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
-                           normals, covered, missed)
+                           normals, covered, missed, low_face_group)
 
     threads = threads or min(len(bands), os.cpu_count() or 1, 8)
     results = []
@@ -361,7 +398,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
-                backfaces, normals_out, covered_out, missed_out) -> dict:
+                backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
     tri, bary = r.triangle, r.bary
     attr = np.einsum("nk,nkc->nc", bary, corner_attr[tri])  # every interpolated attribute at once
     sl_t, sl_w, sl_bv, sl_c = layout.slices()
@@ -383,7 +420,8 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
         directions = np.where(far[:, None], to_low / np.where(far, dist, 1.0)[:, None], -n_hat)
         origins = c
         lengths = dist + rear
-    hit_tri, hit_bary, _, skipped = scene.cast(origins, directions, lengths, backfaces)
+    group = None if low_face_group is None else low_face_group[tri]
+    hit_tri, hit_bary, _, skipped = scene.cast(origins, directions, lengths, backfaces, group=group)
     hit = hit_tri >= 0
     n_obj = n_hat  # a miss in object space: LOW's own normal
     if hit.all():
@@ -474,7 +512,8 @@ def unwrap(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
         return None if a is None else a[vmapping]
 
     return MeshData(positions=mesh.positions[vmapping], faces=indices.astype(np.int64), normals=take(mesh.normals),
-                    uvs=uvs.astype(np.float64), tangents=None, colors=take(mesh.colors), path=mesh.path), vmapping
+                    uvs=uvs.astype(np.float64), tangents=None, colors=take(mesh.colors), path=mesh.path,
+                    face_parts=mesh.face_parts, part_names=mesh.part_names), vmapping  # xatlas keeps face order
 
 
 def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple[MeshData, np.ndarray | None]:
@@ -509,7 +548,7 @@ def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple
         if summary is not None:
             summary.choices["low_normals"] = "from file"
     return MeshData(positions=low.positions, faces=low.faces, normals=normals, uvs=low.uvs, tangents=None,
-                    colors=low.colors, path=low.path), vmapping
+                    colors=low.colors, path=low.path, face_parts=low.face_parts, part_names=low.part_names), vmapping
 
 
 # ---------------------------------------------------------------------------------------------------

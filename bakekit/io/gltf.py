@@ -134,10 +134,12 @@ def read_parts(p: Path) -> list[_Part]:
         node = nodes[node_index]
         world = parent @ _node_matrix(node)
         if "mesh" in node:
-            for prim in doc["meshes"][node["mesh"]].get("primitives", []):
+            mesh = doc["meshes"][node["mesh"]]
+            name = node.get("name") or mesh.get("name")  # the object's name, for name-matched bakes
+            for prim in mesh.get("primitives", []):
                 m = primitive_mesh(prim)
                 if m is not None:
-                    parts.append(_Part(m, world))
+                    parts.append(_Part(m, world, None if name is None else str(name)))
         for child in node.get("children", []):
             visit(child, world, depth + 1)
 
@@ -154,7 +156,7 @@ def read_parts(p: Path) -> list[_Part]:
             for prim in mesh.get("primitives", []):
                 m = primitive_mesh(prim)
                 if m is not None:
-                    parts.append(_Part(m, np.eye(4)))
+                    parts.append(_Part(m, np.eye(4), None if mesh.get("name") is None else str(mesh["name"])))
     return parts
 
 
