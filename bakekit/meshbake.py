@@ -283,6 +283,7 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     check_choice(backfaces, BACKFACES, "--backfaces")
     if low.uvs is None or low.normals is None:
         raise MeshError(f"{low.path or 'LOW'}: the bake needs LOW's uvs and normals (see prepare_low)")
+    check_low_geometry(low)
     front = default_distance(low) if front is None else float(front)
     rear = default_distance(low) if rear is None else float(rear)
     if not (np.isfinite(front) and front >= 0):
@@ -516,12 +517,22 @@ def unwrap(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
                     face_parts=mesh.face_parts, part_names=mesh.part_names), vmapping  # xatlas keeps face order
 
 
+def check_low_geometry(low: MeshData) -> None:
+    """Raise :class:`MeshError` naming LOW when no face has an area (every triangle collapsed to a line or a
+    point): there is no surface to bake onto, and the default ray distances (a share of the bounding box)
+    would be zero."""
+    _, areas = face_normals(low.positions, low.faces)
+    if not (areas > 0).any():
+        raise MeshError(f"{low.path or 'LOW'}: LOW is degenerate: none of its {low.n_faces} triangles has an area")
+
+
 def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple[MeshData, np.ndarray | None]:
     """LOW with uvs (from the file, or xatlas per ``unwrap_mode``) and unit normals (file or welded smooth).
 
     Returns ``(mesh, vmapping)``; ``vmapping`` maps new vertices to the file's (None when not unwrapped).
     """
     check_choice(unwrap_mode, UNWRAPS, "--unwrap")
+    check_low_geometry(low)
     vmapping = None
     if low.uvs is None and unwrap_mode == "never":
         raise MeshError(f"{low.path or 'LOW'}: has no uvs; use --unwrap auto to generate them")

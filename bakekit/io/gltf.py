@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import struct
 from pathlib import Path
 
@@ -26,9 +27,58 @@ _GLTF_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint
                     5126: np.float32}
 _GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _GLB_MAGIC, _CHUNK_JSON, _CHUNK_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
+_SINGULAR = {"accessors": "accessor", "bufferViews": "bufferView", "meshes": "mesh", "nodes": "node",
+             "scenes": "scene"}
 
 
-def read_parts(p: Path) -> list[_Part]:
+def read_parts(p: Path, allow_external_uris: bool = False, sources: list | None = None) -> list[_Part]:
+    """The meshes of a glTF/GLB file's default scene, one part per primitive with its world transform.
+
+    External buffers (``uri`` not a data URI) must lie in the asset's folder (after resolving ``..`` and
+    symlinks), as must external image URIs, unless ``allow_external_uris``; each external buffer read is
+    appended to ``sources`` (for depfiles). Every malformed reference raises a :class:`MeshError` naming the
+    glTF object at fault."""
+    try:
+        return _read_parts(p, allow_external_uris, sources)
+    except MeshError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        kind = {KeyError: "missing field", IndexError: "index out of range"}.get(type(exc), type(exc).__name__)
+        detail = str(exc).splitlines()[0][:80] if str(exc) else ""
+        raise MeshError(f"{p}: malformed glTF ({kind}{': ' + detail if detail else ''})") from None
+
+
+def _item(p: Path, doc: dict, key: str, index, what: str) -> dict:
+    """``doc[key][index]`` as a dict, or a MeshError naming the bad reference (``what`` says who made it)."""
+    items = doc.get(key)
+    if not isinstance(items, list):
+        raise MeshError(f"{p}: glTF {what} refers to {key}[{index!r}] but the file has no {key} list")
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(items):
+        raise MeshError(f"{p}: glTF {what} refers to {_SINGULAR[key]} {index!r}, which does not exist "
+                        f"({len(items)} {key})")
+    item = items[index]
+    if not isinstance(item, dict):
+        raise MeshError(f"{p}: glTF {_SINGULAR[key]} {index} is not an object")
+    return item
+
+
+def _inside(folder: Path, uri: str) -> tuple[Path | None, bool]:
+    """The file a relative ``uri`` names, and whether it lies in ``folder`` (symlinks and ``..`` resolved)."""
+    from urllib.parse import unquote, urlparse
+
+    parsed = urlparse(uri)
+    if parsed.scheme and len(parsed.scheme) > 1:  # http:, file:, ... (a one-letter scheme is a drive)
+        if parsed.scheme != "file":
+            return None, False
+        target = Path(unquote(parsed.path))
+    else:
+        target = folder / unquote(uri)
+    real_folder = os.path.realpath(folder)
+    real = os.path.realpath(target)
+    return target, os.path.commonpath([real, real_folder]) == real_folder
+
+
+def _read_parts(p: Path, allow_external_uris: bool, sources: list | None) -> list[_Part]:
     data = p.read_bytes()
     glb_bin = None
     if data[:4] == b"glTF":
@@ -48,6 +98,8 @@ def read_parts(p: Path) -> list[_Part]:
             raise MeshError(f"{p}: GLB file has no JSON chunk")
     else:
         doc = json.loads(data.decode("utf-8"))
+    if not isinstance(doc, dict):
+        raise MeshError(f"{p}: glTF JSON is not an object")
     required = set(doc.get("extensionsRequired", []))
     if required:
         raise MeshError(f"{p}: glTF needs unsupported extensions {', '.join(sorted(required))}")
@@ -62,26 +114,55 @@ def read_parts(p: Path) -> list[_Part]:
         elif uri.startswith("data:"):
             buffers.append(base64.b64decode(uri.split(",", 1)[1]))
         else:
-            from urllib.parse import unquote
-
-            buffers.append((p.parent / unquote(uri)).read_bytes())
+            target, inside = _inside(p.parent, uri)
+            if target is None:
+                raise MeshError(f"{p}: glTF buffer {i} has uri {uri[:80]!r}: only files can be read")
+            if not inside and not allow_external_uris:
+                raise MeshError(f"{p}: glTF buffer {i} uri {uri[:80]!r} lies outside the asset's folder; "
+                                "pass --allow-external-uris to read it")
+            try:
+                buffers.append(target.read_bytes())
+            except OSError as exc:
+                raise MeshError(f"{p}: glTF buffer {i}: cannot read {uri[:80]!r}: {exc.strerror or exc}") from None
+            if sources is not None:
+                sources.append(target)
+    for i, image in enumerate(doc.get("images", []) or []):
+        uri = image.get("uri") if isinstance(image, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            target, inside = _inside(p.parent, uri)
+            if (target is None or not inside) and not allow_external_uris:
+                raise MeshError(f"{p}: glTF image {i} uri {uri[:80]!r} lies outside the asset's folder; "
+                                "pass --allow-external-uris to accept it")
 
     cache: dict[int, np.ndarray] = {}
 
     def accessor(index: int) -> np.ndarray:
         if index in cache:
             return cache[index]
-        acc = doc["accessors"][index]
+        acc = _item(p, doc, "accessors", index, "primitive")
         if "sparse" in acc:
             raise MeshError(f"{p}: sparse glTF accessors are not supported")
+        if acc.get("componentType") not in _GLTF_COMPONENTS:
+            raise MeshError(f"{p}: glTF accessor {index} has unknown componentType {acc.get('componentType')!r}")
+        if acc.get("type") not in _GLTF_WIDTH:
+            raise MeshError(f"{p}: glTF accessor {index} has unknown type {acc.get('type')!r}; "
+                            f"valid: {', '.join(_GLTF_WIDTH)}")
         dtype = np.dtype(_GLTF_COMPONENTS[acc["componentType"]]).newbyteorder("<")
-        width, count = _GLTF_WIDTH[acc["type"]], acc["count"]
+        width, count = _GLTF_WIDTH[acc["type"]], acc.get("count")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise MeshError(f"{p}: glTF accessor {index} has count {count!r}, not a whole number >= 0")
         if "bufferView" not in acc:
             out = np.zeros((count, width), dtype=np.float64)
         else:
-            view = doc["bufferViews"][acc["bufferView"]]
+            view = _item(p, doc, "bufferViews", acc["bufferView"], f"accessor {index}")
+            if not isinstance(view.get("buffer"), int) or not 0 <= view["buffer"] < len(buffers):
+                raise MeshError(f"{p}: glTF bufferView {acc['bufferView']} refers to buffer {view.get('buffer')!r}, "
+                                f"which does not exist ({len(buffers)} buffers)")
             raw = buffers[view["buffer"]]
             start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+            if not isinstance(start, int) or start < 0 or not isinstance(view.get("byteStride", 0), int) \
+                    or view.get("byteStride", 1) <= 0:
+                raise MeshError(f"{p}: glTF accessor {index} has a bad byteOffset or byteStride")
             item = dtype.itemsize * width
             stride = view.get("byteStride", item)
             if count and start + stride * (count - 1) + item > len(raw):
@@ -99,6 +180,8 @@ def read_parts(p: Path) -> list[_Part]:
         return out
 
     def primitive_mesh(prim) -> MeshData | None:
+        if not isinstance(prim, dict) or not isinstance(prim.get("attributes"), dict):
+            raise MeshError(f"{p}: a glTF primitive has no attributes object")
         mode = prim.get("mode", 4)
         attrs = prim["attributes"]
         if "POSITION" not in attrs or mode not in (4, 5, 6):
@@ -131,10 +214,10 @@ def read_parts(p: Path) -> list[_Part]:
     def visit(node_index: int, parent: np.ndarray, depth: int):
         if depth > 256:
             raise MeshError(f"{p}: glTF node hierarchy is cyclic or too deep")
-        node = nodes[node_index]
-        world = parent @ _node_matrix(node)
+        node = _item(p, doc, "nodes", node_index, "scene or node")
+        world = parent @ _node_matrix(p, node_index, node)
         if "mesh" in node:
-            mesh = doc["meshes"][node["mesh"]]
+            mesh = _item(p, doc, "meshes", node["mesh"], f"node {node_index}")
             name = node.get("name") or mesh.get("name")  # the object's name, for name-matched bakes
             for prim in mesh.get("primitives", []):
                 m = primitive_mesh(prim)
@@ -145,7 +228,7 @@ def read_parts(p: Path) -> list[_Part]:
 
     scenes = doc.get("scenes")
     if scenes:
-        roots = scenes[doc.get("scene", 0)].get("nodes", [])
+        roots = _item(p, doc, "scenes", doc.get("scene", 0), "file's default scene").get("nodes", [])
     else:
         children = {c for node in nodes for c in node.get("children", [])}
         roots = [i for i in range(len(nodes)) if i not in children]
@@ -160,18 +243,29 @@ def read_parts(p: Path) -> list[_Part]:
     return parts
 
 
-def _node_matrix(node: dict) -> np.ndarray:
+def _numbers(p: Path, index: int, node: dict, key: str, n: int, default) -> np.ndarray:
+    value = node.get(key, default)
+    try:
+        out = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        out = np.zeros(0)
+    if out.shape != (n,) or not np.isfinite(out).all():
+        raise MeshError(f"{p}: glTF node {index} {key} must be {n} finite numbers, not {str(value)[:60]}")
+    return out
+
+
+def _node_matrix(p: Path, index: int, node: dict) -> np.ndarray:
     if "matrix" in node:
-        return np.asarray(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major in glTF
-    x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
+        return _numbers(p, index, node, "matrix", 16, None).reshape(4, 4).T  # column-major in glTF
+    x, y, z, w = _numbers(p, index, node, "rotation", 4, (0.0, 0.0, 0.0, 1.0))
     rotation = np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
     m = np.eye(4)
-    m[:3, :3] = rotation * np.asarray(node.get("scale", (1.0, 1.0, 1.0)), dtype=np.float64)[None, :]
-    m[:3, 3] = node.get("translation", (0.0, 0.0, 0.0))
+    m[:3, :3] = rotation * _numbers(p, index, node, "scale", 3, (1.0, 1.0, 1.0))[None, :]
+    m[:3, 3] = _numbers(p, index, node, "translation", 3, (0.0, 0.0, 0.0))
     return m
 
 

@@ -46,7 +46,8 @@ class MeshData:
     ``tangents``: ``(V, 4) float64`` or None, xyz unit, w = +1 or -1 (§7). ``colors``: ``(V, 3|4) float64``
     in [0, 1] or None. ``path``: the file it came from, if any. ``face_parts``: ``(F,) int64`` or None,
     each face's index into ``part_names`` (a ``tuple[str, ...]``): the named objects of the file (glTF
-    nodes, OBJ ``o``/``g`` groups) the faces came from, for name-matched bakes.
+    nodes, OBJ ``o``/``g`` groups) the faces came from, for name-matched bakes. ``sources``: the other
+    files the mesh was read from (a glTF's external buffers), for depfiles.
     """
 
     positions: np.ndarray
@@ -58,6 +59,7 @@ class MeshData:
     path: Path | None = None
     face_parts: np.ndarray | None = None
     part_names: tuple[str, ...] | None = None
+    sources: tuple[Path, ...] = ()
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -97,13 +99,15 @@ class MeshData:
 # ---------------------------------------------------------------------------------------------------
 # Reading
 # ---------------------------------------------------------------------------------------------------
-def read_mesh(path: str | os.PathLike) -> MeshData:
+def read_mesh(path: str | os.PathLike, allow_external_uris: bool = False) -> MeshData:
     """Read a triangle mesh (OBJ, PLY, STL, OFF, GLB, glTF) into :class:`MeshData`.
 
     Raises :class:`MeshError` naming the file when it cannot be read, has no triangles, has non-finite
     vertex positions (NaN, inf) or face indices out of range. Quads and polygons are triangulated by the
     loader. Attributes absent from the file are None; where a scene's parts disagree (one has uvs,
     another not) the attribute is dropped for the whole mesh, except colours (missing ones are white).
+    A glTF's external buffers and images must lie in its folder unless ``allow_external_uris``; the
+    buffers read are listed in ``sources``.
     """
     p = check_readable_file(path, "mesh")
     ext = p.suffix.lower()
@@ -112,13 +116,14 @@ def read_mesh(path: str | os.PathLike) -> MeshData:
                         f"expected one of {', '.join(READ_EXTENSIONS)}")
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: empty file")
+    sources: list[Path] = []
     try:
         with warnings.catch_warnings():  # trimesh's own RuntimeWarnings are not the user's business
             warnings.simplefilter("ignore")
             if ext in (".glb", ".gltf"):
                 from . import gltf
 
-                parts = gltf.read_parts(p)
+                parts = gltf.read_parts(p, allow_external_uris, sources)
             elif ext == ".ply":
                 from . import ply
 
@@ -135,6 +140,7 @@ def read_mesh(path: str | os.PathLike) -> MeshData:
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise MeshError(f"{p}: cannot read mesh: {text}") from None
     mesh = _concatenate(parts, p)
+    mesh.sources = tuple(dict.fromkeys(sources))
     return validate_mesh(mesh, p)
 
 
