@@ -113,6 +113,9 @@ class HighScene:
         """One Embree scene per bake group (:mod:`bakekit.groups`): ``high_faces``, per group the HIGH face
         indices its rays may hit. Each scene keeps all of HIGH's vertices, so every group traces in the same
         float32 frame as the whole mesh."""
+        if getattr(self, "_groups_of", None) is high_faces:  # already built (UDIM tiles share the groups)
+            return
+        self._groups_of = high_faces
         self.group_rays = []
         for faces in high_faces:
             faces = np.asarray(faces, dtype=np.int64)
@@ -360,6 +363,42 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     counters.update(front=front, rear=rear, samples_per_texel=samples)
     return MeshBakeResult(normals=normals.reshape(height, width, 3), coverage=covered.reshape(height, width),
                           misses=missed.reshape(height, width), stats=counters)
+
+
+def bake_udim_tiles(low: MeshData, high: MeshData | HighScene, width: int, height: int, *,
+                    corner_tangents: np.ndarray | None = None, cage: np.ndarray | None = None, groups=None,
+                    space: str = "tangent", **kwargs) -> list[tuple[int, MeshBakeResult]]:
+    """:func:`bake_normals` once per UDIM tile LOW's faces use (:mod:`bakekit.udim`), in tile order.
+
+    Each tile bakes only its own faces, with uvs shifted into [0, 1] (so coverage and padding stay inside
+    the tile); tangents, the cage and the bake groups are LOW's own, taken per face. ``kwargs`` go to
+    :func:`bake_normals`. Returns ``[(tile number, result), ...]``; front/rear default from all of LOW.
+    """
+    from dataclasses import replace as _replace
+
+    from .udim import tile_of_faces, tile_offset
+
+    tiles = tile_of_faces(low.uvs, low.faces, low.path or "LOW")
+    scene = high if isinstance(high, HighScene) else HighScene(high, kwargs.get("high_normals", "smooth"))
+    if space == "tangent" and corner_tangents is None:
+        corner_tangents = _mikktspace(low)
+    kwargs.setdefault("front", default_distance(low))
+    kwargs.setdefault("rear", default_distance(low))
+    if kwargs["front"] is None:
+        kwargs["front"] = default_distance(low)
+    if kwargs["rear"] is None:
+        kwargs["rear"] = default_distance(low)
+    out = []
+    for tile in np.unique(tiles).tolist():
+        faces = np.flatnonzero(tiles == tile)
+        part = MeshData(positions=low.positions, faces=low.faces[faces], normals=low.normals,
+                        uvs=low.uvs - tile_offset(tile), path=low.path)
+        tile_groups = None if groups is None else _replace(groups, low_face_group=groups.low_face_group[faces])
+        result = bake_normals(part, scene, width, height, space=space, cage=cage, groups=tile_groups,
+                              corner_tangents=None if corner_tangents is None else
+                              np.asarray(corner_tangents).reshape(-1, 3, 4)[faces], **kwargs)
+        out.append((int(tile), result))
+    return out
 
 
 @dataclass(frozen=True)
