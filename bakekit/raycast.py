@@ -185,8 +185,8 @@ class _EmbreePackets:
         fn, scene = self.lib.rtcIntersect16, self.handle
         base, step = buf.ctypes.data, self.STRIDE * 16 * 4
         valid_ptr = ctypes.addressof(self._valid)
-        for i in range(packets):
-            fn(valid_ptr, scene, base + i * step, None)
+        for address in range(base, base + packets * step, step):  # ~1 us of Python a packet: keep it bare
+            fn(valid_ptr, scene, address, None)
 
         def get(field: int) -> np.ndarray:
             return buf[:, field, :].reshape(-1)[:n]
@@ -316,8 +316,7 @@ class RayScene:
         skipped = np.zeros(n, dtype=np.int64)
         if backfaces == "skip":
             back = (triangle >= 0) & (np.einsum("ij,ij->i", ng, d) > 0)
-            # float32 ulps of the largest coordinate either cast of a ray sees, in Embree's frame
-            ulp = np.maximum(self.magnitude, np.abs(local).max(axis=1)) * float(np.finfo(np.float32).eps)
+            eps32 = float(np.finfo(np.float32).eps)
             for attempt in range(MAX_BACKFACE_SKIPS + 1):
                 if not back.any():
                     break
@@ -326,7 +325,9 @@ class RayScene:
                     triangle[idx] = -1  # still a backface after the last skip: a miss
                     break
                 skipped[idx] += 1
-                travelled = t[idx] + self._skip_step(ng[idx], d[idx], ulp[idx])
+                # float32 ulps of the largest coordinate either cast of a ray sees, in Embree's frame
+                ulp = np.maximum(self.magnitude, np.abs(local[idx]).max(axis=1)) * eps32
+                travelled = t[idx] + self._skip_step(ng[idx], d[idx], ulp)
                 remaining = lengths[idx] - travelled
                 start = local[idx] + travelled[:, None] * directions[idx]
                 again = self.run_local(start.astype(np.float32), d[idx],
