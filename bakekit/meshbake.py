@@ -503,6 +503,16 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
             "extrapolated_samples": int(np.count_nonzero(~r.inside))}
 
 
+def _summed_stats(all_stats: list[dict]) -> dict:
+    """The counters of several bakes (UDIM tiles) added up; front, rear and samples per texel from the first."""
+    out = dict(all_stats[0])
+    for more in all_stats[1:]:
+        for k, v in more.items():
+            if k not in ("front", "rear", "samples_per_texel"):
+                out[k] += v
+    return out
+
+
 def _mikktspace(low: MeshData) -> np.ndarray:
     from .tangents import mikktspace
 
@@ -609,11 +619,16 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
-              progress: ProgressFn | None = None):
+              progress: ProgressFn | None = None, match_names: str | None = None, match_suffix="_low,_high",
+              udim: bool = False, allow_external_uris: bool = False):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
 
     ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
     samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
+    ``match_names``: ``"strict"`` or ``"loose"`` bake groups by name (:mod:`bakekit.groups`, suffixes
+    ``match_suffix``), None for none. An ``output`` with the ``<UDIM>`` token (required with ``udim``)
+    writes one image per UDIM tile (:mod:`bakekit.udim`); ``miss_mask`` then needs the token too.
+    ``allow_external_uris``: read glTF buffers outside the asset's folder (listed as inputs).
     """
     from .encode import encode_vectors
     from .io.images import resolve_output_format, write_image
@@ -645,15 +660,27 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
         raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
                           f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
+    from .groups import match_meshes, parse_suffixes
+    from .udim import check_pattern, has_token, tile_path
+
+    tiled = check_pattern(output, udim)
+    if tiled and miss_mask is not None and not has_token(miss_mask):
+        raise OptionError(f"{miss_mask}: with UDIM tiles the miss mask needs the <UDIM> token too", "--miss-mask")
+    suffixes = parse_suffixes(match_suffix) if match_names is not None else None
     check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
 
+    def read(path):
+        mesh = read_mesh(path, allow_external_uris=allow_external_uris)
+        summary.add_input(path)
+        for source in mesh.sources:  # a glTF's external buffers: the depfile must name them too
+            summary.add_input(source)
+        return mesh
+
     with summary.timer("read"):
-        low_file = read_mesh(low_path)
-        summary.add_input(low_path)
+        low_file = read(low_path)
         cage_file = None
         if cage_path is not None:
-            cage_file = read_mesh(cage_path)
-            summary.add_input(cage_path)
+            cage_file = read(cage_path)
             if cage_file.n_vertices != low_file.n_vertices or not np.array_equal(cage_file.faces, low_file.faces):
                 raise MeshError(f"{cage_path}: a cage must have LOW's topology ({low_file.n_vertices} vertices, "
                                 f"the same faces); it has {cage_file.n_vertices} vertices and "
@@ -671,8 +698,8 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         if space == "tangent" or low_out is not None:
             tangent_job = pool.submit(_mikktspace, low)
         with summary.timer("read"):
-            high = read_mesh(high_path)
-            summary.add_input(high_path)
+            high = read(high_path)
+        groups = None if match_names is None else match_meshes(low, high, match_names, suffixes)
         with summary.timer("build"):
             scene = HighScene(high, high_normals)
         with summary.timer("tangents"):  # only the time left waiting for them
@@ -680,22 +707,29 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     with summary.timer("compute"):
-        result = bake_normals(low, scene, width, height, samples=samples, front=front, rear=rear, cage=cage,
-                              space=space, bitangent=bitangent, backfaces=backfaces,
-                              corner_tangents=corner_tangents, threads=threads, progress=progress)
-    with summary.timer("pad"):
-        padded = pad_normals(result.normals, result.coverage, padding, inplace=True)
-    stats = result.stats
-    if space == "tangent":
-        from .conventions import apply_y_convention
+        options = dict(samples=samples, front=front, rear=rear, cage=cage, space=space, bitangent=bitangent,
+                       backfaces=backfaces, corner_tangents=corner_tangents, threads=threads, progress=progress,
+                       groups=groups)
+        if tiled:
+            tiles = bake_udim_tiles(low, scene, width, height, **options)
+        else:
+            tiles = [(None, bake_normals(low, scene, width, height, **options))]
+    stats = _summed_stats([result.stats for _, result in tiles])
+    for tile, result in tiles:
+        with summary.timer("pad"):
+            padded = pad_normals(result.normals, result.coverage, padding, inplace=True)
+        if space == "tangent":
+            from .conventions import apply_y_convention
 
-        apply_y_convention(padded, y_down)
-    stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+            apply_y_convention(padded, y_down)
+        stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+        with summary.timer("write"):
+            summary.outputs.append(write_image(output if tile is None else tile_path(output, tile), stored,
+                                               depth=depth, compression=compression))
+            if miss_mask is not None:
+                summary.outputs.append(write_image(miss_mask if tile is None else tile_path(miss_mask, tile),
+                                                   result.misses, depth=mask_format[1], compression=mask_format[2]))
     with summary.timer("write"):
-        summary.outputs.append(write_image(output, stored, depth=depth, compression=compression))
-        if miss_mask is not None:
-            summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
-                                               compression=mask_format[2]))
         if low_out is not None:
             exported = split_vertices_by_corner(low, corner_tangents)
             summary.outputs.append(write_mesh(low_out, exported))
@@ -707,7 +741,10 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
                            high_normals=high_normals, backfaces=backfaces, cage=str(cage_path) if cage_path else None,
                            front=stats["front"], rear=stats["rear"], padding=padding, depth=depth, channels=channels,
                            convention=("y-down (DirectX)" if y_down else "y-up (OpenGL)") if space == "tangent"
-                           else None, encoding="signed" if signed else "0.5 n + 0.5", tangents="MikkTSpace")
+                           else None, encoding="signed" if signed else "0.5 n + 0.5", tangents="MikkTSpace",
+                           match_names=match_names, match_suffix=",".join(suffixes) if suffixes else None,
+                           bake_groups=len(groups.names) if groups is not None else None,
+                           udim_tiles=[t for t, _ in tiles] if tiled else None)
     summary.choices = {k: v for k, v in summary.choices.items() if v is not None}
     summary.stats.update(width=width, height=height, low_faces=low.n_faces, high_faces=high.n_faces,
                          covered_texels=stats["covered_texels"], samples=stats["samples"], rays=stats["rays"],

@@ -66,3 +66,21 @@ def check_pattern(output, udim: bool, option: str = "--output") -> bool:
         raise OptionError(f"{output}: --udim needs the {TOKEN} token in the file name (e.g. normal.{TOKEN}.png)",
                           option)
     return has_token(output)
+
+
+def tiles_in(names, pattern) -> dict[int, str]:
+    """The UDIM tiles among file ``names`` (paths) that match ``pattern`` (with the token): ``{tile: name}``.
+
+    Pure string matching (the caller lists the folder): ``normal.<UDIM>.png`` matches ``normal.1001.png``
+    to ``normal.1999.png``."""
+    import re
+
+    text = str(pattern)
+    head, _, tail = text.partition(TOKEN)
+    rule = re.compile(re.escape(head) + r"(1\d{3})" + re.escape(tail) + r"\Z")
+    out = {}
+    for name in names:
+        m = rule.match(str(name))
+        if m and int(m.group(1)) >= FIRST_TILE:
+            out[int(m.group(1))] = str(name)
+    return dict(sorted(out.items()))

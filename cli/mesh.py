@@ -42,10 +42,20 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
 @click.option("--low-out", type=click.Path(dir_okay=False), default=None,
               help="Also write LOW with the uvs, normals and tangents the bake used "
                    "(.glb keeps tangents; .obj cannot).")
+@click.option("--match-names", type=click.Choice(["strict", "loose"]), is_flag=False, flag_value="strict",
+              default=None, help="Bake objects pair by pair by name (NAME_low onto NAME_high): strict refuses "
+                                 "unmatched objects, loose bakes them against everything. Alone: strict.")
+@click.option("--match-suffix", default="_low,_high", show_default=True, metavar="LOW,HIGH",
+              help="The name suffixes --match-names pairs (case-insensitive).")
+@click.option("--udim", is_flag=True, default=False,
+              help="UDIM tiles: -o must hold the <UDIM> token (normal.<UDIM>.png), one image per tile used.")
+@click.option("--allow-external-uris", is_flag=True, default=False,
+              help="Read glTF buffers and images outside the asset's folder (refused by default).")
 @encoding_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
-            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
+            unwrap_mode, padding, miss_mask, low_out, match_names, match_suffix, udim, allow_external_uris, depth,
+            compression, y_down, signed, channels, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -56,6 +66,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
         padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=channels,
-        depth=depth, compression=compression, progress=report.progress,
+        depth=depth, compression=compression, progress=report.progress, match_names=match_names,
+        match_suffix=match_suffix, udim=udim, allow_external_uris=allow_external_uris,
     )
     report.finish(summary)

@@ -25,7 +25,7 @@ REF      := reference
 SCRATCH  ?= $(OUT)/regress
 REGRESS  := rivets-normal.png torus-bump-normal.png dot3_quad.png sky/cubemap.json
 
-.PHONY: all demo regress references clean
+.PHONY: all demo regress references clean pipeline
 all: $(ASSETS)
 
 demo: $(ASSETS)
@@ -117,3 +117,16 @@ clean:
 	rm -rf $(OUT)
 
 -include $(wildcard $(DEPS)/*.d)
+
+# -- the README's artist pipeline: named pairs, a cage, 4 samples, a miss mask, LOW out with tangents ---
+PIPE := $(OUT)/pipeline
+$(PIPE)/high.obj $(PIPE)/low.obj $(PIPE)/cage.obj &: make_pipeline.py
+	$(PYTHON) make_pipeline.py $(PIPE)
+
+$(PIPE)/normal.png $(PIPE)/miss.png $(PIPE)/low-baked.glb &: $(PIPE)/high.obj $(PIPE)/low.obj $(PIPE)/cage.obj | $(DEPS)
+	$(BAKEKIT) mesh $(PIPE)/high.obj $(PIPE)/low.obj -o $(PIPE)/normal.png --size 512 --samples 4 \
+	  --match-names --cage $(PIPE)/cage.obj --miss-mask $(PIPE)/miss.png --low-out $(PIPE)/low-baked.glb \
+	  $(FLAGS) --depfile $(DEPS)/pipeline-normal.d
+
+pipeline: $(PIPE)/normal.png $(PIPE)/miss.png $(PIPE)/low-baked.glb
+	@echo "bakekit pipeline wrote $^"

@@ -68,3 +68,8 @@ def test_each_tile_bakes_like_its_faces_alone():
         assert result.coverage.sum() > 0.4 * 32 * 32
         padded = pad_normals(result.normals, result.coverage, 4)
         assert np.isfinite(padded).all()
+
+
+def test_tiles_in_matches_the_pattern_only():
+    names = ["out/n.1001.png", "out/n.1012.png", "out/n.0999.png", "out/n.1001.png.bak", "out/m.1002.png"]
+    assert udim.tiles_in(names, "out/n.<UDIM>.png") == {1001: "out/n.1001.png", 1012: "out/n.1012.png"}
