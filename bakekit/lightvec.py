@@ -31,7 +31,6 @@ Singular places, each with a defined result (never NaN):
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +38,6 @@ import numpy as np
 from .encode import encode_vectors, normalise_vectors
 from .errors import InputError, MeshError, OptionError
 from .io.meshes import smooth_normals
-from .progress import ProgressFn, report
 from .summary import BakeSummary
 from .tangents import fallback_tangents
 
@@ -217,69 +215,6 @@ def cg_program(normal_texel: np.ndarray, light_colour: np.ndarray, colour: np.nd
 # Sources: mesh files and built-in surfaces
 # ---------------------------------------------------------------------------------------------------
 
-BUILTIN_TEAPOT = "teapot"
-MESH_OUTPUT_EXTENSIONS = (".glb", ".gltf", ".ply")
-
-
-def builtin_names() -> tuple[str, ...]:
-    """Names a source may be instead of a file: the teapot and :mod:`bakekit.surfaces`' surfaces."""
-    names = [BUILTIN_TEAPOT]
-    try:
-        from . import surfaces
-
-        names += [n for n in getattr(surfaces, "SURFACES", {}) if n not in names]
-    except ImportError:
-        pass
-    return tuple(names)
-
-
-def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = None, uv_scale=None):
-    """A :class:`bakekit.io.meshes.MeshData` from a mesh file or a built-in surface name.
-
-    ``segments``: tessellation ``(nu, nv)`` of a built-in surface (the teapot uses ``nu`` per patch side;
-    default 8 for the teapot, 64 x 32 for surfaces). Files are read by :func:`bakekit.io.meshes.read_mesh`.
-    ``uv_scale``: ``(su, sv)``, both positive: UVs are multiplied by them (a texture repeats su x sv times;
-    tangents keep their directions).
-    """
-    mesh = _load_source(source, segments)
-    if uv_scale is not None:
-        su, sv = (float(x) for x in uv_scale)
-        if not (su > 0 and sv > 0 and np.isfinite(su) and np.isfinite(sv)):
-            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "--uv-scale")
-        if mesh.uvs is not None:
-            from dataclasses import replace
-
-            mesh = replace(mesh, uvs=mesh.uvs * [su, sv])
-    return mesh
-
-
-def _load_source(source, segments):
-    from .io.meshes import MeshData, read_mesh
-
-    text = str(source)
-    if text == BUILTIN_TEAPOT:
-        from .teapot import teapot
-
-        data = teapot(segments[0] if segments else 8)
-        return MeshData(**data, path=Path("teapot"))
-    path = Path(text)
-    if path.exists() or path.suffix:
-        return read_mesh(path)
-    try:
-        from .surfaces import make_surface
-    except ImportError:
-        raise OptionError(f"{text!r} is not a mesh file, and built-in surfaces other than the teapot are not "
-                          f"available", "SOURCE") from None
-    try:
-        surface = make_surface(text)
-    except OptionError:
-        raise OptionError(f"{text!r} is neither a mesh file nor a built-in surface "
-                          f"({', '.join(builtin_names())})", "SOURCE") from None
-    nu, nv = segments or (64, 32)
-    data = surface.tessellate(nu, nv)
-    return MeshData(positions=data["positions"], faces=data["faces"], normals=data.get("normals"),
-                    uvs=data.get("uvs"), tangents=data.get("tangents"), path=Path(text))
-
 
 def with_tangent_frame(mesh, summary: BakeSummary | None = None):
     """``mesh`` with normals and per-vertex tangents: the file's own, else MikkTSpace (§7), splitting vertices
@@ -374,67 +309,3 @@ def bake_light_texture(mesh, light, directional: bool, width: int, height: int) 
 # ---------------------------------------------------------------------------------------------------
 
 
-def bake_lightvec(
-    source: str | os.PathLike,
-    output: str | os.PathLike,
-    *,
-    light,
-    directional: bool = False,
-    texture: str | os.PathLike | None = None,
-    size: tuple[int, int] = (256, 256),
-    depth: str | None = None,
-    compression: str | None = None,
-    segments: tuple[int, int] | None = None,
-    uv_scale=None,
-    progress: ProgressFn | None = None,
-) -> BakeSummary:
-    """``bakekit lightvec``: per-vertex RGB light vectors as vertex colours (GLB ``COLOR_0`` or PLY), written
-    with the tangents they were computed in; optionally the same per texel into ``texture``.
-
-    ``light``: the light's position in object space, or with ``directional`` the direction towards it.
-    ``size``: ``(width, height)`` of the texture; ``uv_scale`` as :func:`load_source` (the written UVs are
-    scaled). Returns a :class:`BakeSummary`.
-    """
-    from dataclasses import replace
-
-    from .io.images import resolve_output_format, write_image
-    from .io.meshes import write_mesh
-    from .io.paths import check_outputs
-
-    summary = BakeSummary("lightvec")
-    out_ext = Path(output).suffix.lower()
-    if out_ext not in MESH_OUTPUT_EXTENSIONS:
-        raise OptionError(f"{output}: light vectors travel as vertex colours with their tangents; write "
-                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "--output")
-    source_is_file = str(source) != BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
-    check_outputs([output, texture], [source] if source_is_file else [])
-    if texture is not None:
-        _, depth, compression = resolve_output_format(texture, depth, compression)
-    light_directions(np.zeros((1, 3)), light, directional)  # validates the light before any reading
-    summary.choices.update({"light": tuple(float(x) for x in light), "directional": bool(directional)})
-
-    with summary.timer("read"):
-        mesh = load_source(source, segments, uv_scale)
-    if source_is_file:
-        summary.add_input(source)
-    report(progress, 0.1)
-    with summary.timer("compute"):
-        mesh = with_tangent_frame(mesh, summary)
-        L_ts, stats = tangent_light_vectors(mesh.positions, mesh.normals, mesh.tangents, light, directional, mesh.faces)
-        mesh = replace(mesh, colors=encode_light_vectors(L_ts).astype(np.float64))
-    summary.stats.update(stats)
-    if stats["light_at_vertex"]:
-        summary.warn(f"the light sits on {stats['light_at_vertex']} vertices; they get L = (0, 0, 1)")
-    report(progress, 0.4)
-    with summary.timer("write"):
-        summary.outputs.append(write_mesh(output, mesh))
-    if texture is not None:
-        width, height = size
-        with summary.timer("compute"):
-            encoded, covered, tstats = bake_light_texture(mesh, light, directional, width, height)
-        summary.stats.update({f"texture_{k}": v for k, v in tstats.items()})
-        report(progress, 0.8)
-        with summary.timer("write"):
-            summary.outputs.append(write_image(texture, encoded, depth=depth, compression=compression, colorspace="data"))
-    report(progress, 1.0)
-    return summary

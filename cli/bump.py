@@ -1,4 +1,4 @@
-"""``bakekit bump --surface S --bump EXPR -o OUT``: a thin front on :func:`bakekit.bump.bake_bump`."""
+"""``bakekit bump --surface S --bump EXPR -o OUT``: a thin front on :func:`bakekit.bakes.bump.bake_bump`."""
 from __future__ import annotations
 
 import click
@@ -64,7 +64,7 @@ def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, mod
     displaced surface, p'_u x p'_v with p'_u = p_u + d_u n + d n_u (and likewise for v), computed
     exactly from the expression's symbolic derivatives.
     """
-    from bakekit.bump import bake_bump
+    from bakekit.bakes.bump import bake_bump
 
     if given("tessellation"):
         applies_only("--tessellation", mesh is not None, "with --mesh")

@@ -52,7 +52,7 @@ def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, 
     a cubemap.json) the same per face and overall. A threshold exceeded prints a one-line verdict on
     stderr and exits 1; sizes, channels or encodings that cannot be compared are a one-line error (1).
     """
-    from bakekit.compare import compare_paths
+    from bakekit.bakes.compare import compare_paths
     from bakekit.errors import OptionError
 
     if report.depfile and not heatmap:

@@ -62,7 +62,7 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
             applies_only(option, scene is not None, "with --scene")
     if given("names"):
         applies_only("--names", to == "faces", "to --to faces (face files)")
-    from bakekit.cubemap import bake_cubemap
+    from bakekit.bakes.cubemap import bake_cubemap
 
     if size is not None and size[0] == size[1]:
         size_arg = size[0]

@@ -1,4 +1,4 @@
-"""``bakekit lightvec SOURCE --light X,Y,Z -o OUT``: a thin front on :func:`bakekit.lightvec.bake_lightvec`."""
+"""``bakekit lightvec SOURCE --light X,Y,Z -o OUT``: a thin front on :func:`bakekit.bakes.lightvec.bake_lightvec`."""
 from __future__ import annotations
 
 import click
@@ -35,13 +35,13 @@ def command(source, light, directional, output, texture, size, uv_scale, segment
     turn; --texture bakes exact per-texel vectors for a per-pixel consumer.
     """
     check_output_size(size if texture else None, report.max_pixels)
-    from bakekit.lightvec import builtin_names
+    from bakekit.bakes.sources import builtin_names
 
     if given("size"):
         applies_only("--size", texture is not None, "with --texture")
     if given("segments"):
         applies_only("--tessellation", str(source) in builtin_names(), "to a built-in surface")
-    from bakekit.lightvec import bake_lightvec
+    from bakekit.bakes.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
                             depth=depth, compression=compression, segments=segments, uv_scale=uv_scale or None, progress=report.progress)

@@ -1,4 +1,4 @@
-"""``bakekit mesh HIGH LOW -o OUT``: a thin front on :func:`bakekit.meshbake.bake_mesh`."""
+"""``bakekit mesh HIGH LOW -o OUT``: a thin front on :func:`bakekit.bakes.mesh.bake_mesh`."""
 from __future__ import annotations
 
 import click
@@ -50,7 +50,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
         applies_only("--bitangent", space == "tangent", "to --space tangent")
-    from bakekit.meshbake import bake_mesh
+    from bakekit.bakes.mesh import bake_mesh
 
     summary = bake_mesh(
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,

@@ -1,4 +1,4 @@
-"""``bakekit normal HEIGHT -o OUT``: a thin front on :func:`bakekit.height.bake_normal`."""
+"""``bakekit normal HEIGHT -o OUT``: a thin front on :func:`bakekit.bakes.normal.bake_normal`."""
 from __future__ import annotations
 
 import click
@@ -41,7 +41,7 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 def command(height, output, method, tolerance, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
             depth, compression, y_down, signed, channels, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
-    from bakekit.height import bake_normal
+    from bakekit.bakes.normal import bake_normal
 
     if given("tolerance"):
         applies_only("--tolerance", method == "auto", "with --method auto")

@@ -1,4 +1,4 @@
-"""``bakekit preview SOURCE -o OUT.png``: a thin front on :func:`bakekit.preview.bake_preview`."""
+"""``bakekit preview SOURCE -o OUT.png``: a thin front on :func:`bakekit.bakes.preview.bake_preview`."""
 from __future__ import annotations
 
 import click
@@ -68,7 +68,7 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
     for name, option in (("envmap_space", "--envmap-space"), ("reflect", "--reflect")):
         if given(name):
             applies_only(option, envmap is not None, "with --envmap")
-    from bakekit.preview import bake_preview
+    from bakekit.bakes.preview import bake_preview
 
     summary = bake_preview(
         source, output, eye=eye, target=target, up=up, fov=fov, size=size, shading=shading, normal_map=normal_map,

@@ -204,7 +204,7 @@ def test_gnu_make_reads_the_depfile_of_odd_names(invoke, height16, tmp_path):
 
 
 def test_progress_covers_compute_and_write_and_never_reaches_a_log(height16, tmp_path, invoke):
-    from bakekit.height import bake_normal
+    from bakekit.bakes.normal import bake_normal
 
     path = tmp_path / "tall.png"
     write_image(path, np.random.default_rng(1).random((1400, 1024)).astype(np.float32), depth="16")

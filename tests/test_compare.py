@@ -11,9 +11,9 @@ from conftest import assert_one_line_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bakekit.bakes.compare import cube_face_files
 from bakekit.compare import (
     angle_between_deg,
-    cube_face_files,
     decode_normals,
     heatmap_colours,
     percentile_linear,

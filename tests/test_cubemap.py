@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from bakekit import conventions as cv
 from bakekit import cubemap as cm
+from bakekit.bakes.cubemap import bake_cubemap
 from bakekit.errors import InputError, OptionError
 from bakekit.io.images import read_image, write_image
 
@@ -619,12 +620,12 @@ def test_cli_explicit_from_that_does_not_fit(invoke, tmp_path, pano_exr):
 def test_same_size_cube_conversions_copy_faces_exactly(tmp_path, rng):
     faces = rng.random((6, 8, 8, 3)).astype(np.float32)
     write_image(tmp_path / "c.exr", cm.faces_to_layout(faces, "vcross"), depth="float")
-    summary = cm.bake_cubemap(tmp_path / "c.exr", tmp_path / "s.exr", to="hstrip", depth="float")
+    summary = bake_cubemap(tmp_path / "c.exr", tmp_path / "s.exr", to="hstrip", depth="float")
     assert "copied exactly" in summary.choices["filter"]
     np.testing.assert_array_equal(cm.read_cube(tmp_path / "s.exr"), faces)
     # a smaller cube from a bigger one goes through the (seamless) filter and keeps the mean
-    small = cm.bake_cubemap(tmp_path / "c.exr", tmp_path / "small.exr", to="hstrip", size=2, filter="area",
-                            depth="float")
+    small = bake_cubemap(tmp_path / "c.exr", tmp_path / "small.exr", to="hstrip", size=2, filter="area",
+                         depth="float")
     assert small.stats["size"] == 2
     got = cm.read_cube(tmp_path / "small.exr")
     assert abs(got.mean() - faces.mean()) < 0.02

@@ -1,0 +1,295 @@
+"""``bakekit cubemap`` file to file: read a panorama, cross, strip, cube or scene, resample
+(:mod:`bakekit.cubemap`), write faces, a layout, a panorama or a sphere map."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .. import conventions as conv
+from ..cubemap import (
+    Environment, FACE_EXTENSIONS, FACE_FORMATS, HALF_MAX, MANIFEST, NAME_SCHEMES, READ_EXTENSIONS,
+    TARGET_KINDS, _apply_transfer, _check_filter, _face_grid, _resample, environment_to_faces,
+    environment_to_latlong, environment_to_sphere, faces_to_exr_cube, faces_to_layout, load_source,
+    manifest_dict, write_exr_envmap,
+)
+from ..encode import linear_to_srgb
+from ..errors import BakeError, OptionError
+from ..progress import report
+from ..summary import BakeSummary
+
+
+def _encode_for(pixels: np.ndarray, fmt: str, depth: str, linear: bool) -> tuple[np.ndarray, str]:
+    """Pixels ready for ``write_image`` and their colour space: sRGB-encoded for integer files unless linear."""
+    if depth in ("8", "16"):
+        if linear:
+            return np.clip(pixels, 0.0, 1.0), "linear"
+        return _apply_transfer(pixels, linear_to_srgb), "srgb"
+    if depth == "half" and pixels.size and (pixels.max() > HALF_MAX or pixels.min() < 0):
+        return np.clip(pixels, 0.0, HALF_MAX), "linear"  # half has no room above 65504: clamp, never inf
+    return pixels, "linear"
+
+
+def _clamp_half_warning(pixels: np.ndarray) -> bool:
+    return bool(np.any(pixels > HALF_MAX))
+
+
+def bake_cubemap(
+    source: str | os.PathLike | None,
+    output: str | os.PathLike,
+    *,
+    source_kind: str | None = None,
+    to: str = "faces",
+    size: int | tuple[int, int] | None = None,
+    filter: str = "bilinear",
+    face_format: str | None = None,
+    depth: str | None = None,
+    compression: str | None = None,
+    names: str = "posx",
+    pano_convention: str = "openexr",
+    yaw_deg: float = 0.0,
+    linear: bool = False,
+    scene: str | os.PathLike | None = None,
+    at: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    samples: int = 1,
+    max_pixels: int | None = None,
+    threads: int = 2,
+    progress=None,
+) -> BakeSummary:
+    """Read ``source`` (or capture ``scene`` from ``at``), build the cube map, write ``output``.
+
+    ``to``: ``faces`` (a folder ``output`` of six files plus ``cubemap.json``), ``hcross`` ``vcross`` ``hstrip``
+    ``vstrip`` (one image), ``latlong`` (a panorama; EXR carries ``envmap = latlong``), ``sphere`` (a
+    GL_SPHERE_MAP image) or ``exr-cube`` (OpenEXR's cube, ``envmap = cube``). ``size``: face size N (for
+    ``latlong`` the width, or ``(W, H)``; for ``sphere`` the side); default from the source. Returns a
+    :class:`BakeSummary`; raises :class:`OptionError` for bad options before any work is done.
+    """
+    from ..io.images import resolve_output_format, write_image
+    from ..io.paths import check_outputs
+
+    summary = BakeSummary("cubemap")
+    if to not in TARGET_KINDS:
+        raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "--to")
+    _check_filter(filter)
+    conv._check_convention(pano_convention)
+    if names not in NAME_SCHEMES:
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+    if face_format is not None and face_format not in FACE_FORMATS:
+        raise OptionError(f"unknown face format {face_format!r}; valid: {', '.join(FACE_FORMATS)}", "--format")
+    if face_format is not None and to != "faces":
+        raise OptionError("--format chooses the face files of --to faces; other outputs take the format of "
+                          "their file's extension", "--format")
+    if (source is None) == (scene is None):
+        raise OptionError("give either a SOURCE image or --scene, not both" if source is not None
+                          else "give a SOURCE image or folder, or --scene FILE", "--scene")
+    if not (math.isfinite(yaw_deg)):
+        raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
+    if samples < 1:
+        raise OptionError(f"{samples} must be at least 1", "--samples")
+    out = Path(output)
+
+    # Fail fast on the output side: format, depth and compression, before reading anything.
+    if to == "faces":
+        if out.exists() and not out.is_dir():
+            raise OptionError(f"{out}: exists and is not a folder; --to faces writes a folder of six faces", "-o")
+        if out.suffix.lower() in READ_EXTENSIONS:
+            raise OptionError(f"{out}: --to faces writes a folder; name a folder, or say --to hcross/latlong/...",
+                              "--to")
+    else:
+        fmt, _, _ = resolve_output_format(out, depth, compression)
+        if to == "exr-cube" and fmt != "exr":
+            raise OptionError(f"{out.name}: --to exr-cube writes an OpenEXR file (.exr)", "-o")
+
+    # --- the source ---------------------------------------------------------------------------------
+    with summary.timer("read"):
+        if scene is not None:
+            from ..scene import load_scene
+
+            sc = load_scene(scene, max_pixels=max_pixels)
+            for q in sc.inputs:
+                summary.add_input(q)
+            src = None
+            is_integer, src_depth, counts = False, "float", {}
+            kind_label = "scene"
+        else:
+            src = load_source(source, kind=source_kind, names=None, linear=linear, convention=pano_convention,
+                              yaw_deg=yaw_deg, max_pixels=max_pixels)
+            for q in src.inputs:
+                summary.add_input(q)
+            is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
+            kind_label = src.kind
+            if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
+                summary.note(f"{source}: read as {src.kind}, guessed from its shape (say --from to choose)")
+    for what, count in counts.items():
+        if count:
+            label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
+                     "over_half": "values above 65504 (the largest half) set to 65504",
+                     "negative": "negative values set to 0"}[what]
+            summary.warn(f"{source}: {count} {label}")
+    summary.stats["source_fixes"] = counts
+
+    # --- sizes --------------------------------------------------------------------------------------
+    if scene is not None:
+        default_n = 256
+    else:
+        default_n = src.env.default_face_size()
+    if to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
+        n = _single_size(size, default_n, "face size")
+        if scene is None and n > default_n:
+            summary.warn(f"faces of {n} upsample a source that supports about {default_n} (--size)")
+        out_w = out_h = n
+    elif to == "latlong":
+        if size is None:
+            out_w, out_h = 4 * default_n, 2 * default_n
+        elif isinstance(size, tuple):
+            out_w, out_h = int(size[0]), int(size[1])
+        else:
+            out_w, out_h = int(size), max(1, int(size) // 2)
+        if scene is None and out_w > 4 * default_n:
+            summary.warn(f"a {out_w}-wide panorama upsamples a source that supports about {4 * default_n} (--size)")
+        n = out_w
+    else:  # sphere
+        n = _single_size(size, 2 * default_n, "sphere-map size")
+        out_w = out_h = n
+    summary.choices.update({"from": kind_label, "to": to, "filter": filter, "pano_convention": pano_convention,
+                            "yaw_deg": yaw_deg})
+
+    # --- output format ------------------------------------------------------------------------------
+    if to == "faces":
+        ff = face_format or ("png" if is_integer else "exr")
+        if ff == "png":
+            d = depth or (src_depth if src_depth in ("8", "16") else "8")
+        elif ff == "exr":
+            d = depth or "half"
+        else:
+            d = depth or "float"
+        ext = FACE_EXTENSIONS[ff]
+        files = [f"{stem}{ext}" for stem in NAME_SCHEMES[names]]
+        paths = [out / f for f in files]
+        _, d, comp = resolve_output_format(paths[0], d, compression)
+        if ff == "hdr" and scene is None and src.env.channels != 3:
+            raise OptionError(f"Radiance HDR faces store 3 channels; the source has {src.env.channels}", "--format")
+        outputs = paths + [out / MANIFEST]
+    else:
+        ff, d, comp = resolve_output_format(out, depth if depth is not None else (
+            (src_depth if src_depth in ("8", "16") else "8") if out.suffix.lower() == ".png" and is_integer else None),
+            compression)
+        outputs = [out]
+    summary.choices["depth"] = d
+    summary.choices["transfer"] = "srgb" if d in ("8", "16") and not linear else "linear"
+    check_outputs([o for o in outputs] if to != "faces" else [], summary.inputs)
+    if to == "faces":
+        if not out.exists():
+            parent = out.parent if str(out.parent) else Path(".")
+            if not parent.is_dir():
+                raise BakeError(f"{out}: folder {parent} does not exist")
+        input_keys = {os.path.realpath(i) for i in summary.inputs}
+        for o in outputs:
+            if os.path.realpath(o) in input_keys:
+                raise OptionError(f"{o}: output would overwrite the input {o}")
+
+    # --- compute ------------------------------------------------------------------------------------
+    with summary.timer("compute"):
+        if scene is not None:
+            from ..scene import capture_faces
+
+            capture_n = {"latlong": max(1, out_w // 4), "sphere": max(1, n // 2)}.get(to, n)
+            faces = capture_faces(sc, at, capture_n, samples=samples, yaw_deg=yaw_deg, progress=progress)
+            env = Environment("cube", faces, pano_convention, 0.0)
+            summary.stats.update(sc.stats)
+        else:
+            env = src.env
+        exact_copy = (scene is None and env.kind == "cube" and env.yaw_deg == 0.0
+                      and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube")
+                      and n == env.pixels.shape[1])
+        # faces resampled from a source: each face is computed and written by one task, so the writing of
+        # one face overlaps the computing of the next (done in the write step below)
+        pipelined = scene is None and to == "faces" and not exact_copy
+        if pipelined:
+            result = None
+            if env.kind == "latlong" and filter == "bicubic":
+                env.padded()  # made once, before the threads share it
+        elif scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
+            result = env.pixels
+        elif exact_copy:
+            result = env.pixels
+            summary.choices["filter"] = "none (same size: faces copied exactly)"
+        elif to == "latlong":
+            result = environment_to_latlong(env, out_w, out_h, filter, pano_convention, progress)
+        elif to == "sphere":
+            result = environment_to_sphere(env, n, filter, progress)
+        else:
+            result = environment_to_faces(env, n, filter, progress, threads=threads)
+    summary.stats["size"] = n if to != "latlong" else [out_w, out_h]
+    summary.stats["channels"] = int(env.channels if result is None else result.shape[-1])
+    if result is not None and d == "half" and _clamp_half_warning(result):
+        summary.warn("values above 65504 clamped to the largest half")
+
+    # --- write --------------------------------------------------------------------------------------
+    with summary.timer("write"):
+        if to == "faces":
+            out.mkdir(exist_ok=True)
+            face_seconds = [0.0] * 6
+            done = [0]
+
+            def write_one(k):
+                if result is None:
+                    start = time.perf_counter()
+                    face = np.empty((n, n, env.channels), dtype=np.float32)
+                    _resample(env, lambda rows, off: _face_grid(k, n, rows, off), n, 2.0 / n, filter, out=face)
+                    face_seconds[k] = time.perf_counter() - start
+                else:
+                    face = result[k]
+                px, cs = _encode_for(face, ff, d, linear)
+                written = write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
+                done[0] += 1
+                report(progress, done[0] / 6.0)
+                return written
+
+            with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+                written = list(pool.map(write_one, range(6)))
+            summary.outputs.extend(written)
+            if result is None:
+                # thread-seconds spent resampling, inside the (overlapped) write step
+                summary.timings["compute_in_write"] = round(sum(face_seconds), 6)
+            choices = {"source": kind_label, "filter": summary.choices["filter"], "pano_convention": pano_convention,
+                       "yaw_deg": yaw_deg, "transfer": summary.choices["transfer"], "names": names}
+            from ..io.paths import write_bytes_atomic
+
+            manifest = manifest_dict(files, n, d, choices)
+            data = (json.dumps(manifest, indent=2) + "\n").encode()
+            write_bytes_atomic(out / MANIFEST, data)
+            summary.outputs.append({"path": str(out / MANIFEST), "bytes": len(data)})
+        elif to == "exr-cube":
+            px, _ = _encode_for(faces_to_exr_cube(result), "exr", d, linear)
+            summary.outputs.append(write_exr_envmap(out, px, "cube", d, comp))
+        else:
+            if to == "latlong" or to == "sphere":
+                img = result
+            else:
+                img = faces_to_layout(result, to)
+            if to == "latlong" and ff == "exr":
+                px, _ = _encode_for(img, ff, d, linear)
+                summary.outputs.append(write_exr_envmap(out, px, "latlong", d, comp))
+            else:
+                px, cs = _encode_for(img, ff, d, linear)
+                summary.outputs.append(write_image(out, px, depth=d, compression=comp, colorspace=cs))
+    return summary
+
+
+def _single_size(size, default: int, what: str) -> int:
+    if size is None:
+        return default
+    if isinstance(size, tuple):
+        if size[0] != size[1]:
+            raise OptionError(f"a {what} is one number N (square), not {size[0]}x{size[1]}", "--size")
+        return int(size[0])
+    n = int(size)
+    if n < 1:
+        raise OptionError(f"a {what} must be at least 1, not {n}", "--size")
+    return n

@@ -1,0 +1,144 @@
+"""``bakekit mesh`` file to file: read HIGH and LOW, ray-cast bake (:mod:`bakekit.meshbake`), pad, encode, write."""
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MeshError, OptionError
+from ..meshbake import (
+    BACKFACES, BITANGENTS, HIGH_NORMALS, HighScene, SPACES, UNWRAPS, _mikktspace, bake_normals, check_choice,
+    pad_normals, prepare_low,
+)
+from ..progress import ProgressFn
+from ..raster import SAMPLE_COUNTS
+
+
+def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 1, front: float | None = None,
+              rear: float | None = None, cage_path=None, space: str = "tangent", bitangent: str = "per-pixel",
+              high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
+              miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
+              depth: str | None = None, compression: str | None = None, threads: int | None = None,
+              progress: ProgressFn | None = None):
+    """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
+    samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
+    """
+    from ..encode import encode_vectors
+    from ..io.images import resolve_output_format, write_image
+    from ..io.meshes import WRITE_EXTENSIONS, read_mesh, split_vertices_by_corner, write_mesh
+    from ..io.paths import check_outputs
+    from ..summary import BakeSummary
+
+    summary = BakeSummary("mesh")
+    width, height = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
+    if samples not in SAMPLE_COUNTS:
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
+    for value, valid, option in ((space, SPACES, "--space"), (bitangent, BITANGENTS, "--bitangent"),
+                                 (high_normals, HIGH_NORMALS, "--high-normals"), (backfaces, BACKFACES, "--backfaces"),
+                                 (unwrap_mode, UNWRAPS, "--unwrap"), (channels, ("rgb", "rg"), "--channels")):
+        check_choice(value, valid, option)
+    if not (isinstance(padding, int) and padding >= 0):
+        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
+    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    if signed and depth not in ("half", "float"):
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+    if space == "object" and y_down:
+        raise OptionError("--y-down flips the tangent-space green channel; it has no meaning with --space object",
+                          "--y-down")
+    if space == "object" and channels == "rg":
+        raise OptionError("object-space normals need all three channels (z can be negative)", "--channels")
+    mask_format = None
+    if miss_mask is not None:
+        mask_format = resolve_output_format(miss_mask, None, None, option="--miss-mask")
+    if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
+        raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
+                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
+    check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
+
+    with summary.timer("read"):
+        low_file = read_mesh(low_path)
+        summary.add_input(low_path)
+        cage_file = None
+        if cage_path is not None:
+            cage_file = read_mesh(cage_path)
+            summary.add_input(cage_path)
+            if cage_file.n_vertices != low_file.n_vertices or not np.array_equal(cage_file.faces, low_file.faces):
+                raise MeshError(f"{cage_path}: a cage must have LOW's topology ({low_file.n_vertices} vertices, "
+                                f"the same faces); it has {cage_file.n_vertices} vertices and "
+                                f"{cage_file.n_faces} faces")
+    with summary.timer("prepare"):
+        low, vmapping = prepare_low(low_file, unwrap_mode, summary)
+        cage = None
+        if cage_file is not None:
+            cage = cage_file.positions if vmapping is None else cage_file.positions[vmapping]
+    # LOW's tangents (and the import of their module's dependencies) run on a worker thread while HIGH is
+    # read and built: both of those spend most of their time outside the GIL (file reads, Embree's build)
+    pool = ThreadPoolExecutor(1)
+    try:
+        tangent_job = None
+        if space == "tangent" or low_out is not None:
+            tangent_job = pool.submit(_mikktspace, low)
+        with summary.timer("read"):
+            high = read_mesh(high_path)
+            summary.add_input(high_path)
+        with summary.timer("build"):
+            scene = HighScene(high, high_normals)
+        with summary.timer("tangents"):  # only the time left waiting for them
+            corner_tangents = None if tangent_job is None else tangent_job.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    with summary.timer("compute"):
+        result = bake_normals(low, scene, width, height, samples=samples, front=front, rear=rear, cage=cage,
+                              space=space, bitangent=bitangent, backfaces=backfaces,
+                              corner_tangents=corner_tangents, threads=threads, progress=progress)
+    with summary.timer("pad"):
+        padded = pad_normals(result.normals, result.coverage, padding, inplace=True)
+    stats = result.stats
+    if space == "tangent":
+        from ..conventions import apply_y_convention
+
+        apply_y_convention(padded, y_down)
+    stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+    with summary.timer("write"):
+        summary.outputs.append(write_image(output, stored, depth=depth, compression=compression))
+        if miss_mask is not None:
+            summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
+                                               compression=mask_format[2]))
+        if low_out is not None:
+            exported = split_vertices_by_corner(low, corner_tangents)
+            summary.outputs.append(write_mesh(low_out, exported))
+            if Path(low_out).suffix.lower() == ".obj":
+                summary.warn(f"{low_out}: OBJ carries no tangents; the consumer must regenerate MikkTSpace tangents "
+                             "(write .glb to ship the exact ones)")
+    compute = summary.timings.get("compute", 0.0)
+    summary.choices.update(space=space, bitangent=bitangent if space == "tangent" else None, samples=samples,
+                           high_normals=high_normals, backfaces=backfaces, cage=str(cage_path) if cage_path else None,
+                           front=stats["front"], rear=stats["rear"], padding=padding, depth=depth, channels=channels,
+                           convention=("y-down (DirectX)" if y_down else "y-up (OpenGL)") if space == "tangent"
+                           else None, encoding="signed" if signed else "0.5 n + 0.5", tangents="MikkTSpace")
+    summary.choices = {k: v for k, v in summary.choices.items() if v is not None}
+    summary.stats.update(width=width, height=height, low_faces=low.n_faces, high_faces=high.n_faces,
+                         covered_texels=stats["covered_texels"], samples=stats["samples"], rays=stats["rays"],
+                         hits=stats["hits"], misses=stats["misses"], miss_texels=stats["miss_texels"],
+                         backface_skips=stats["backface_skips"], degenerate_frames=stats["degenerate_frames"],
+                         overlapped_samples=stats["overlapped_samples"],
+                         rays_per_s=round(stats["rays"] / compute) if compute > 0 else None)
+    if stats["samples"] == 0:
+        summary.warn(f"{low_path}: LOW's uvs cover no texel of the {width}x{height} map")
+    if stats["misses"]:
+        share = 100 * stats["misses"] / stats["samples"]
+        summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.3g} %) "
+                     f"found no HIGH surface and are flat; increase --front/--rear or use --cage")
+    hits_or_back = stats["hits"] + stats["backface_first_hits"]
+    if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):
+        summary.warn(f"{stats['backface_first_hits']} rays first hit the back of HIGH's faces: HIGH's faces may "
+                     "point inwards (try --backfaces accept) or --front is too small")
+    if stats["overlapped_samples"]:
+        summary.warn(f"{stats['overlapped_samples']} samples lie in overlapping uv islands; each keeps the bake of "
+                     "its lowest-numbered triangle")
+    if stats["degenerate_frames"]:
+        summary.warn(f"{stats['degenerate_frames']} samples have a degenerate tangent frame and are flat")
+    return summary

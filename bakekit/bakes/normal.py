@@ -1,0 +1,98 @@
+"""``bakekit normal`` file to file: read a height image, bake its normal map (:mod:`bakekit.height`), write it."""
+from __future__ import annotations
+
+from ..errors import OptionError
+from ..height import (
+    DEFAULT_TOLERANCE_DEG, NAN_POLICIES, check_finite_heights, choose_method, dequantise_heights,
+    encode_normal_map, get_method, resolve_edges, slope_multiplier,
+)
+from ..progress import ProgressFn
+
+
+def bake_normal(
+    height_path,
+    output,
+    method: str = "central",
+    strength: float | None = None,
+    height_range: float | None = None,
+    map_size: float | None = None,
+    edges: str | None = None,
+    channel: str = "luma",
+    y_down: bool = False,
+    invert: bool = False,
+    signed: bool = False,
+    channels: str = "rgb",
+    depth: str | None = None,
+    compression: str | None = None,
+    dequantize: bool = False,
+    nan: str = "error",
+    tolerance: float = DEFAULT_TOLERANCE_DEG,
+    max_pixels: int | None = None,
+    progress: ProgressFn | None = None,
+):
+    """Read a height image, bake its normal map, write it: ``bakekit normal`` as a function.
+
+    ``method="auto"`` picks the cheapest method within ``tolerance`` degrees of mean error on this map
+    (:func:`choose_method`) and reports the choice and the estimate as a note.
+
+    Returns a :class:`bakekit.summary.BakeSummary`. Options as in :func:`height_to_normals` and the
+    README; ``signed`` needs a float (EXR) output; ``dequantize`` smooths 8-bit terraces
+    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone.
+    """
+    from ..io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, select_channel, write_image
+    from ..io.paths import check_outputs
+    from ..summary import BakeSummary
+
+    summary = BakeSummary("normal")
+    if method != "auto":
+        get_method(method)
+    edges_used = resolve_edges(method, edges)
+    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    if signed and depth not in ("half", "float"):
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+    if channels not in ("rgb", "rg"):
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+    if nan not in NAN_POLICIES:
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+    check_outputs([output], [height_path])
+
+    with summary.timer("read"):
+        image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
+        h = select_channel(image, channel)
+    summary.add_input(height_path)
+    s = slope_multiplier(strength, height_range, map_size, width=h.shape[1])
+    if invert:
+        s = -s
+    summary.choices.update(method=method, edges=edges_used, strength=s, depth=depth, channels=channels,
+                           convention="y-down (DirectX)" if y_down else "y-up (OpenGL)",
+                           encoding="signed" if signed else "0.5 n + 0.5")
+    if method == "spectral" and edges is None:
+        summary.choices["note"] = "spectral implies --edges wrap"
+
+    with summary.timer("compute"):
+        h = check_finite_heights(h, nan, source=str(height_path))
+        if image.depth == "8" or (image.is_integer and image.depth.isdigit() and int(image.depth) < 8):
+            if dequantize:
+                h = dequantise_heights(h, levels=(1 << int(image.depth)) - 1, edges=edges_used)
+                summary.choices["dequantize"] = True
+            else:
+                summary.warn(
+                    f"{height_path}: {image.depth}-bit heights terrace (about 4 deg mean error on smooth fields); "
+                    "use --dequantize or a 16-bit source"
+                )
+        elif dequantize:
+            summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
+        if method == "auto":
+            method, estimate = choose_method(h, s, edges_used, tolerance)
+            summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
+            summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
+                         f"(--tolerance {tolerance:g})")
+        stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
+                                   signed=signed, channels=channels,
+                                   progress=(lambda f: progress(0.4 * f)) if progress else None)
+    with summary.timer("write"):  # encoding the file is most of a big bake: the bar covers it too
+        info = write_image(output, stored, depth=depth, compression=compression,
+                           progress=(lambda f: progress(0.4 + 0.6 * f)) if progress else None)
+    summary.outputs.append(info)
+    summary.stats.update(width=h.shape[1], height=h.shape[0], input_depth=image.depth)
+    return summary
