@@ -260,14 +260,14 @@ def uv_coverage(uvs: np.ndarray, faces: np.ndarray, width: int, height: int):
     row (v near 1). Where UV islands overlap, one of them wins.
     """
     from .conventions import texel_centres_uv
-    from .preview import RayCaster
+    from .raycast import RayScene
 
     flat = np.column_stack([np.asarray(uvs, dtype=np.float64), np.zeros(len(uvs))])
     u, v = texel_centres_uv(height, width)
     origins = np.column_stack([u.ravel(), v.ravel(), np.ones(u.size)])
     directions = np.broadcast_to([0.0, 0.0, -1.0], origins.shape)
-    hits = RayCaster(flat, faces).first_hits(origins, directions)
-    return hits.face.reshape(height, width), hits.bary.reshape(height, width, 3)
+    hits = RayScene(flat, faces).cast(origins, directions, refine=True)
+    return hits.triangle.reshape(height, width), hits.bary.reshape(height, width, 3)
 
 
 def bake_light_texture(mesh, light, directional: bool, width: int, height: int) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -279,7 +279,7 @@ def bake_light_texture(mesh, light, directional: bool, width: int, height: int) 
     """
     from scipy import ndimage
 
-    from .preview import interpolate
+    from .raycast import interpolate
 
     if mesh.uvs is None:
         raise MeshError(f"{mesh.path or 'mesh'}: has no UVs, so a per-texel light-vector texture has no layout")

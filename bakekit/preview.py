@@ -28,6 +28,7 @@ import numpy as np
 from . import lightvec
 from .encode import normalise_vectors
 from .errors import MeshError, OptionError
+from .raycast import interpolate
 
 FILTERS = ("nearest", "linear")
 SHADINGS = ("dot3", "envmap", "normals")
@@ -144,15 +145,6 @@ class RayCaster:
         """First hit of every ray ``origins (N, 3)`` (or one ``(3,)``) along ``directions (N, 3)``."""
         r = self.rays.cast(origins, directions, refine=True)
         return Hits(r.triangle, r.bary, np.where(r.hit, r.t, np.inf))
-
-
-def interpolate(attribute: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
-    """Barycentric interpolation of a per-vertex ``attribute (V, K)`` at hits ``face (N,)``, ``bary (N, 3)``."""
-    corners = faces[face]  # (N, 3)
-    attr = np.asarray(attribute)
-    return (
-        attr[corners[:, 0]] * bary[:, 0:1] + attr[corners[:, 1]] * bary[:, 1:2] + attr[corners[:, 2]] * bary[:, 2:3]
-    )
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -389,3 +389,12 @@ def refine_hits(positions, tri, origins, directions):
     np.clip(b, 0.0, 1.0, out=b)
     b /= b.sum(axis=1, keepdims=True)
     return b, t
+
+
+def interpolate(attribute: np.ndarray, faces: np.ndarray, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation of a per-vertex ``attribute (V, K)`` at hits ``face (N,)``, ``bary (N, 3)``."""
+    corners = faces[face]  # (N, 3)
+    attr = np.asarray(attribute)
+    return (
+        attr[corners[:, 0]] * bary[:, 0:1] + attr[corners[:, 1]] * bary[:, 1:2] + attr[corners[:, 2]] * bary[:, 2:3]
+    )

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from bakekit import preview
 from bakekit.errors import MeshError, OptionError
-from bakekit.preview import Camera, RayCaster, interpolate, render, sample_texture
+from bakekit.preview import Camera, RayCaster, render, sample_texture
+from bakekit.raycast import interpolate
 from conftest import assert_one_line_error
 
 
