@@ -16,37 +16,21 @@ extremes (no ringing below 0 next to a bright sun).
 """
 from __future__ import annotations
 
-import json
 import math
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from . import conventions as conv
-from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction, direction_to_cube_face
-from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported for callers of cubemap)
-from .errors import BakeError, InputError, OptionError
+from .conventions import CUBE_FACES, cube_face_direction, direction_to_cube_face
+from .errors import InputError, OptionError
 from .progress import report
 
-HALF_MAX = 65504.0
 _BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
 FILTERS = ("nearest", "bilinear", "bicubic", "area")
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
-FACE_FORMATS = ("exr", "png", "hdr")
-FACE_EXTENSIONS = {"exr": ".exr", "png": ".png", "hdr": ".hdr"}
-READ_EXTENSIONS = (".exr", ".png", ".hdr", ".tif", ".tiff", ".tga", ".jpg", ".jpeg")
-MANIFEST = "cubemap.json"
-
-# File stems of the six faces, in the GL order +X, -X, +Y, -Y, +Z, -Z (``--names``).
-NAME_SCHEMES: dict[str, tuple[str, ...]] = {
-    "posx": CUBE_FACE_NAMES,  # posx negx posy negy posz negz (bakekit's default)
-    "px": ("px", "nx", "py", "ny", "pz", "nz"),  # three.js examples
-    "right": ("right", "left", "top", "bottom", "front", "back"),  # skybox tutorials: front = +Z
-}
 
 # ---------------------------------------------------------------------------------------------------
 # Layouts: crosses and strips, as data. Each cell is (face, column, row, turn) on a grid of N x N cells;
@@ -134,26 +118,6 @@ def _apply_transfer(pixels: np.ndarray, fn) -> np.ndarray:
     sl = _colour_channels(out.shape[-1])
     out[..., sl] = fn(out[..., sl])
     return out
-
-
-def sanitise_radiance(pixels: np.ndarray) -> tuple[np.ndarray, dict]:
-    """Apply the module's value policy; return ``(pixels float32, counts)``.
-
-    NaN -> 0, +inf and values > 65504 -> 65504, negatives and -inf -> 0. ``counts`` has the number of
-    values changed per kind (``nan``, ``inf``, ``over_half``, ``negative``); all zero for clean input.
-    """
-    px = np.asarray(pixels, dtype=np.float32)
-    counts = {"nan": 0, "inf": 0, "over_half": 0, "negative": 0}
-    lo, hi = (px.min(), px.max()) if px.size else (0.0, 0.0)
-    if lo >= 0.0 and hi <= HALF_MAX:  # NaN fails both comparisons: clean input costs two passes
-        return np.ascontiguousarray(px), counts
-    nan = np.isnan(px)
-    posinf = np.isposinf(px)
-    counts = {"nan": int(nan.sum()), "inf": int(posinf.sum() + np.isneginf(px).sum()),
-              "over_half": int(((px > HALF_MAX) & ~posinf).sum()), "negative": int((px < 0).sum())}
-    px = np.nan_to_num(px, nan=0.0, posinf=HALF_MAX, neginf=0.0)
-    np.clip(px, 0.0, HALF_MAX, out=px)
-    return np.ascontiguousarray(px), counts
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -765,21 +729,8 @@ def exr_cube_to_faces(image: np.ndarray, name: str = "image") -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Reading sources
+# Guessing a source's layout
 # ---------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class Source:
-    """What a reader found: the environment (linear), where it came from, and what was guessed."""
-
-    env: Environment
-    kind: str  # one of SOURCE_KINDS
-    guessed: bool
-    inputs: list[str]
-    is_integer: bool  # all inputs 8/16-bit (then faces default to PNG)
-    depth: str
-    counts: dict
 
 
 def guess_kind(width: int, height: int, attributes: dict | None = None) -> str | None:
@@ -794,196 +745,3 @@ def guess_kind(width: int, height: int, attributes: dict | None = None) -> str |
         if width * b == height * a:
             return kind
     return None
-
-
-def _face_paths_in(folder: Path, names: str | None) -> tuple[list[Path], str]:
-    manifest = folder / MANIFEST
-    if manifest.is_file():
-        try:
-            data = json.loads(manifest.read_text())
-            files = [folder / f["file"] for f in data["faces"]]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise InputError(f"{manifest}: not a bakekit cube-map manifest ({exc})") from None
-        if len(files) != 6:
-            raise InputError(f"{manifest}: lists {len(files)} faces, not 6")
-        return files, "manifest"
-    schemes = [names] if names else list(NAME_SCHEMES)
-    for scheme in schemes:
-        for ext in READ_EXTENSIONS:
-            paths = [folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]]
-            if all(p.is_file() for p in paths):
-                return paths, scheme
-        for ext in READ_EXTENSIONS:
-            present = [p for p in (folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]) if p.is_file()]
-            if present:
-                missing = [p.name for p in (folder / f"{s}{ext}" for s in NAME_SCHEMES[scheme]) if not p.is_file()]
-                raise InputError(f"{folder}: face files missing: {', '.join(missing)}")
-    valid = "; ".join(" ".join(v) for v in NAME_SCHEMES.values())
-    raise InputError(f"{folder}: no {MANIFEST} and no six face files named {valid}")
-
-
-def load_source(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = False,
-                convention: str = "openexr", yaw_deg: float = 0.0, max_pixels: int | None = None) -> Source:
-    """Read a panorama, a cross or strip, an OpenEXR cube or a folder of six faces into a linear :class:`Source`.
-
-    ``kind`` (``--from``) is guessed when None: a folder is ``faces``; a file by its envmap attribute, then
-    its aspect ratio (2:1 latlong, 4:3 hcross, 3:4 vcross, 6:1 hstrip, 1:6 vstrip).
-    """
-    from .io.images import DEFAULT_MAX_PIXELS, read_image
-
-    max_pixels = max_pixels or DEFAULT_MAX_PIXELS
-    if kind is not None and kind not in SOURCE_KINDS:
-        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "--from")
-    if names is not None and names not in NAME_SCHEMES:
-        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
-    conv._check_convention(convention)
-    p = Path(path)
-    if p.name == MANIFEST and p.is_file():  # the manifest stands for its folder
-        p = p.parent
-    guessed = False
-    if p.is_dir() or kind == "faces":
-        if kind not in (None, "faces"):
-            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "--from")
-        if not p.is_dir():
-            raise InputError(f"{p}: --from faces takes a folder of six face files")
-        guessed = kind is None
-        kind = "faces"
-        paths, how = _face_paths_in(p, names)
-        images = [read_image(q, max_pixels=max_pixels) for q in paths]
-        first = images[0]
-        for q, im in zip(paths, images):
-            if im.width != im.height:
-                raise InputError(f"{q}: a cube face must be square, not {im.width}x{im.height}")
-            if (im.width, im.pixels.shape[2]) != (first.width, first.pixels.shape[2]):
-                raise InputError(
-                    f"{q}: is {im.width}x{im.height} with {im.pixels.shape[2]} channels, but {paths[0].name} is "
-                    f"{first.width}x{first.height} with {first.pixels.shape[2]}: faces must match"
-                )
-        pixels = np.stack([im.pixels for im in images])
-        is_integer = all(im.is_integer for im in images)
-        depth = first.depth
-        inputs = [str(q) for q in paths] + ([str(p / MANIFEST)] if how == "manifest" else [])
-    else:
-        image = read_image(p, max_pixels=max_pixels)
-        if kind is None:
-            kind = guess_kind(image.width, image.height, image.attributes)
-            if kind is None:
-                raise OptionError(
-                    f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
-                    f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
-                )
-            # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
-            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
-        px = image.pixels
-        if kind == "latlong":
-            pixels = px
-        elif kind == "exr-cube":
-            pixels = exr_cube_to_faces(px, str(p))
-        else:
-            pixels = layout_to_faces(px, kind, str(p))
-        is_integer = image.is_integer
-        depth = image.depth
-        inputs = [str(p)]
-    if is_integer and not linear:
-        pixels = _apply_transfer(pixels, srgb_to_linear)
-    pixels, counts = sanitise_radiance(pixels)
-    env = Environment("latlong" if kind == "latlong" else "cube", pixels, convention, yaw_deg)
-    return Source(env, kind, guessed, inputs, is_integer, depth, counts)
-
-
-def cube_source_files(path: str | os.PathLike, names: str | None = None) -> list[Path]:
-    """The files :func:`read_cube` reads for ``path``: a folder's six faces (and its manifest), else the file."""
-    p = Path(path)
-    if p.name == MANIFEST and p.is_file():
-        p = p.parent
-    if not p.is_dir():
-        return [p]
-    paths, how = _face_paths_in(p, names)
-    return list(paths) + ([p / MANIFEST] if how == "manifest" else [])
-
-
-def read_cube(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = True,
-              max_pixels: int | None = None) -> np.ndarray:
-    """A cube map from files, as ``(6, N, N, C) float32`` faces in GL order and orientation (§4).
-
-    ``path``: a folder of faces (with or without ``cubemap.json``), a cross, a strip or an OpenEXR cube.
-    Values are as stored (``linear=True``: no sRGB decoding; integers scaled to [0, 1]); pass
-    ``linear=False`` to decode 8/16-bit colour files to linear light. A panorama is not a cube:
-    :class:`InputError`.
-    """
-    src = load_source(path, kind=kind, names=names, linear=linear, max_pixels=max_pixels)
-    if src.env.kind != "cube":
-        raise InputError(f"{path}: is a lat-long panorama, not a cube map (convert it with bakekit cubemap)")
-    return src.env.pixels
-
-
-# ---------------------------------------------------------------------------------------------------
-# Writing
-# ---------------------------------------------------------------------------------------------------
-
-
-def write_exr_envmap(path: str | os.PathLike, pixels: np.ndarray, envmap: str, depth: str = "half",
-                     compression: str = "zip") -> dict:
-    """Write an OpenEXR environment map (``envmap`` = ``latlong`` or ``cube``) through the OpenEXR module.
-
-    OpenImageIO writes no file at all when asked for ``textureformat`` on a scanline EXR (seen here), so
-    this writer sets OpenEXR's own ``envmap`` attribute. Atomic, no time stamp.
-    """
-    import OpenEXR
-
-    from .io.paths import atomic_path
-
-    px = np.asarray(pixels, dtype=np.float32)
-    h, w, c = px.shape
-    dtype = np.float16 if depth == "half" else np.float32
-    comp = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION", "zip": "ZIP_COMPRESSION",
-            "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION", "b44": "B44_COMPRESSION",
-            "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION", "dwab": "DWAB_COMPRESSION"}[compression]
-    header = {"compression": getattr(OpenEXR, comp), "type": OpenEXR.scanlineimage,
-              "envmap": OpenEXR.ENVMAP_CUBE if envmap == "cube" else OpenEXR.ENVMAP_LATLONG}
-    names = {1: "Y", 2: "YA", 3: "RGB", 4: "RGBA"}.get(c)
-    if names is None:
-        raise BakeError(f"{path}: cannot write {c} channels as an OpenEXR environment map")
-    data = np.ascontiguousarray(px.astype(dtype))
-    channels = {"RGB" if c == 3 else "RGBA": data} if c in (3, 4) else {n: np.ascontiguousarray(data[..., k])
-                                                                        for k, n in enumerate(names)}
-    with atomic_path(path) as tmp:
-        try:
-            with OpenEXR.File(header, channels) as f:
-                f.write(str(tmp))
-        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
-            raise BakeError(f"{path}: cannot write OpenEXR: {exc}") from None
-        size = tmp.stat().st_size
-    return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size,
-            "envmap": envmap}
-
-
-def manifest_dict(files: list[str], size: int, depth: str, choices: dict) -> dict:
-    """The ``cubemap.json`` manifest: each face's file and GL target, and the conventions used (§4)."""
-    faces = []
-    for f, file in zip(CUBE_FACES, files):
-        axis = "xyz"
-        faces.append({
-            "file": file,
-            "target": f.target,
-            "gl_enum": f.gl_enum,
-            "major_axis": f"{'+' if f.major_sign > 0 else '-'}r{axis[f.major_axis]}",
-            "sc": f"{'+' if f.sc_sign > 0 else '-'}r{axis[f.sc_axis]}",
-            "tc": f"{'+' if f.tc_sign > 0 else '-'}r{axis[f.tc_axis]}",
-        })
-    return {
-        "format": "bakekit-cubemap",
-        "version": 1,
-        "size": size,
-        "depth": depth,
-        "faces": faces,
-        "conventions": {
-            "table": "OpenGL 4.6 core, section 8.13, Table 8.19; face order +X -X +Y -Y +Z -Z",
-            "texel_centres": "s = (i + 0.5)/N, t = (j + 0.5)/N",
-            "rows": "row 0 of each file is t = 0: upload it first, no flip",
-            "world": "y up, right-handed",
-            **choices,
-        },
-    }
-
-

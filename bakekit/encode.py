@@ -14,6 +14,7 @@ from .errors import OptionError
 DEPTHS = ("8", "16", "half", "float")
 INTEGER_MAX = {"8": 255, "16": 65535}
 INTEGER_DTYPE = {"8": np.uint8, "16": np.uint16}
+HALF_MAX = 65504.0  # the largest finite half
 
 
 def check_depth(depth: str) -> str:
@@ -140,3 +141,23 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
     """
     x = np.clip(np.asarray(x, dtype=np.float32), 0.0, 1.0)
     return np.where(x <= 0.0031308, x * 12.92, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(np.float32)
+
+
+def sanitise_radiance(pixels: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Radiance made storable: the value policy of environment maps; return ``(pixels float32, counts)``.
+
+    NaN -> 0, +inf and values > 65504 -> 65504, negatives and -inf -> 0. ``counts`` has the number of
+    values changed per kind (``nan``, ``inf``, ``over_half``, ``negative``); all zero for clean input.
+    """
+    px = np.asarray(pixels, dtype=np.float32)
+    counts = {"nan": 0, "inf": 0, "over_half": 0, "negative": 0}
+    lo, hi = (px.min(), px.max()) if px.size else (0.0, 0.0)
+    if lo >= 0.0 and hi <= HALF_MAX:  # NaN fails both comparisons: clean input costs two passes
+        return np.ascontiguousarray(px), counts
+    nan = np.isnan(px)
+    posinf = np.isposinf(px)
+    counts = {"nan": int(nan.sum()), "inf": int(posinf.sum() + np.isneginf(px).sum()),
+              "over_half": int(((px > HALF_MAX) & ~posinf).sum()), "negative": int((px < 0).sum())}
+    px = np.nan_to_num(px, nan=0.0, posinf=HALF_MAX, neginf=0.0)
+    np.clip(px, 0.0, HALF_MAX, out=px)
+    return np.ascontiguousarray(px), counts

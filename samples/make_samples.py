@@ -81,7 +81,7 @@ def main() -> None:
         return
     write_image(HERE / "rivets-height.png", rivets_height(), depth="16")
     print(f"wrote {HERE / 'rivets-height.png'}")
-    from bakekit.cubemap import write_exr_envmap
+    from bakekit.io.envmaps import write_exr_envmap
 
     write_exr_envmap(HERE / "sky-latlong.exr", sky_latlong(), envmap="latlong", depth="half")
     print(f"wrote {HERE / 'sky-latlong.exr'}")

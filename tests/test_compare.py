@@ -11,7 +11,6 @@ from conftest import assert_one_line_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bakekit.bakes.compare import cube_face_files
 from bakekit.compare import (
     angle_between_deg,
     decode_normals,
@@ -19,6 +18,7 @@ from bakekit.compare import (
     percentile_linear,
 )
 from bakekit.encode import encode_vectors
+from bakekit.io.envmaps import cube_face_paths
 from bakekit.io.images import read_image, write_image
 
 
@@ -354,7 +354,7 @@ def test_cube_manifest_and_heatmap_strip(tmp_path, invoke):
                "GL_TEXTURE_CUBE_MAP_NEGATIVE_Y", "GL_TEXTURE_CUBE_MAP_POSITIVE_Z", "GL_TEXTURE_CUBE_MAP_NEGATIVE_Z"]
     manifest = {"faces": [{"target": t, "file": f"sky_{i}.png"} for i, t in enumerate(targets)]}
     (a / "cubemap.json").write_text(json.dumps(manifest))
-    assert [p.name for p in cube_face_files(a)] == [f"sky_{i}.png" for i in range(6)]
+    assert [p.name for p in cube_face_paths(a)[0]] == [f"sky_{i}.png" for i in range(6)]
     b = make_cube(tmp_path / "b", bump="negz")
     _, out = run_json(invoke, a, b, "--heatmap", tmp_path / "h.png")
     heat = read_image(tmp_path / "h.png").pixels

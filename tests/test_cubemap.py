@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 
 from bakekit import conventions as cv
 from bakekit import cubemap as cm
-from bakekit.bakes.cubemap import bake_cubemap
+from bakekit.bakes.cubemap import bake_cubemap, read_cube
+from bakekit.encode import linear_to_srgb, sanitise_radiance, srgb_to_linear
 from bakekit.errors import InputError, OptionError
 from bakekit.io.images import read_image, write_image
 
@@ -413,17 +414,17 @@ def test_sample_cube_rejects_bad_shapes_and_names():
 
 def test_sanitise_policy():
     px = np.array([np.nan, np.inf, -np.inf, -2.0, 1e6, 0.5], np.float32)
-    out, counts = cm.sanitise_radiance(px)
+    out, counts = sanitise_radiance(px)
     np.testing.assert_array_equal(out, [0, 65504, 0, 0, 65504, 0.5])
     assert counts == {"nan": 1, "inf": 2, "over_half": 1, "negative": 2}
-    clean, counts = cm.sanitise_radiance(np.ones(4, np.float32))
+    clean, counts = sanitise_radiance(np.ones(4, np.float32))
     assert not any(counts.values())
 
 
 def test_srgb_transfer_round_trip():
     x = np.linspace(0, 1, 1001, dtype=np.float32)
-    np.testing.assert_allclose(cm.linear_to_srgb(cm.srgb_to_linear(x)), x, atol=2e-6)
-    assert abs(cm.linear_to_srgb(np.float32(0.5)) - 0.7354) < 1e-3
+    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=2e-6)
+    assert abs(linear_to_srgb(np.float32(0.5)) - 0.7354) < 1e-3
 
 
 # --- files and the command ------------------------------------------------------------------------
@@ -447,11 +448,11 @@ def test_cli_latlong_to_faces_writes_faces_and_manifest(invoke, tmp_path, pano_e
     assert [f["file"] for f in manifest["faces"]] == [f"{n}.exr" for n in cv.CUBE_FACE_NAMES]
     assert manifest["faces"][0]["target"] == "GL_TEXTURE_CUBE_MAP_POSITIVE_X"
     assert manifest["size"] == 32 and manifest["conventions"]["pano_convention"] == "openexr"
-    faces = cm.read_cube(out)
+    faces = read_cube(out)
     assert np.abs(faces - truth_faces(colour_env, 32)).max() <= bilinear_bound(64, 128, 2)
     # the same faces without the manifest, found by name
     (out / "cubemap.json").unlink()
-    np.testing.assert_array_equal(cm.read_cube(out), faces)
+    np.testing.assert_array_equal(read_cube(out), faces)
 
 
 def test_cli_names_and_png_srgb(invoke, tmp_path, pano_exr):
@@ -462,26 +463,26 @@ def test_cli_names_and_png_srgb(invoke, tmp_path, pano_exr):
     assert sorted(os.listdir(out)) == sorted(names)
     stored = read_image(out / "pz.png")
     assert stored.depth == "8"
-    lin = cm.read_cube(out, linear=False)  # decode sRGB back to linear
+    lin = read_cube(out, linear=False)  # decode sRGB back to linear
     truth = np.clip(truth_faces(colour_env, 16), 0, 1)
     assert np.abs(lin - truth).max() < 0.01
     raw = invoke("cubemap", pano_exr, "-o", tmp_path / "raw", "--format", "png", "--linear", "--size", "16")
     assert raw.exit_code == 0
-    assert np.abs(cm.read_cube(tmp_path / "raw") - truth).max() < 0.01
+    assert np.abs(read_cube(tmp_path / "raw") - truth).max() < 0.01
 
 
 def test_cli_faces_to_crosses_and_back_exactly(invoke, tmp_path, pano_exr):
     faces_dir = tmp_path / "f"
     assert invoke("cubemap", pano_exr, "-o", faces_dir, "--depth", "float").exit_code == 0
-    faces = cm.read_cube(faces_dir)
+    faces = read_cube(faces_dir)
     for layout in ("hcross", "vcross", "hstrip", "vstrip"):
         path = tmp_path / f"{layout}.exr"
         r = invoke("cubemap", faces_dir, "--to", layout, "-o", path, "--depth", "float")
         assert r.exit_code == 0, r.stderr
-        np.testing.assert_array_equal(cm.read_cube(path), faces)  # guessed from the aspect ratio
+        np.testing.assert_array_equal(read_cube(path), faces)  # guessed from the aspect ratio
     r = invoke("cubemap", tmp_path / "hcross.exr", "-o", tmp_path / "f2", "--depth", "float")
     assert r.exit_code == 0
-    np.testing.assert_array_equal(cm.read_cube(tmp_path / "f2"), faces)
+    np.testing.assert_array_equal(read_cube(tmp_path / "f2"), faces)
 
 
 def test_cli_exr_cube_and_latlong_carry_envmap(invoke, tmp_path, pano_exr):
@@ -491,7 +492,7 @@ def test_cli_exr_cube_and_latlong_carry_envmap(invoke, tmp_path, pano_exr):
     assert invoke("cubemap", pano_exr, "--to", "exr-cube", "-o", cube, "--depth", "float").exit_code == 0
     with OpenEXR.File(str(cube)) as f:
         assert f.header()["envmap"] == OpenEXR.ENVMAP_CUBE
-    faces = cm.read_cube(cube)
+    faces = read_cube(cube)
     assert faces.shape == (6, 32, 32, 3)
     assert np.abs(faces - truth_faces(colour_env, 32)).max() <= bilinear_bound(64, 128, 2)
     ll = tmp_path / "ll.exr"
@@ -520,7 +521,7 @@ def test_cli_hdr_policy_warns_and_output_is_finite(invoke, tmp_path):
     r = invoke("cubemap", src, "-o", tmp_path / "o", "--from", "latlong")
     assert r.exit_code == 0
     assert "NaN values set to 0" in r.stderr and "negative values set to 0" in r.stderr
-    faces = cm.read_cube(tmp_path / "o")
+    faces = read_cube(tmp_path / "o")
     assert np.isfinite(faces).all() and faces.min() >= 0
 
 
@@ -586,13 +587,13 @@ def test_cli_yaw_and_convention(invoke, tmp_path):
     write_image(src, make_pano(colour_env, 64, 128, "mirrored"), depth="float")
     r = invoke("cubemap", src, "-o", tmp_path / "a", "--pano-convention", "mirrored", "--depth", "float")
     assert r.exit_code == 0, r.stderr
-    assert np.abs(cm.read_cube(tmp_path / "a") - truth_faces(colour_env, 32)).max() <= bilinear_bound(64, 128, 2)
+    assert np.abs(read_cube(tmp_path / "a") - truth_faces(colour_env, 32)).max() <= bilinear_bound(64, 128, 2)
     r = invoke("cubemap", src, "-o", tmp_path / "b", "--pano-convention", "mirrored", "--yaw", "-90",
                "--depth", "float", "--filter", "bicubic")
     assert r.exit_code == 0, r.stderr
     rot = cm.yaw_matrix(-90.0)
     truth = np.stack([colour_env(cv.face_directions(k, 32) @ rot) for k in range(6)])
-    assert np.abs(cm.read_cube(tmp_path / "b") - truth).max() < 2e-3
+    assert np.abs(read_cube(tmp_path / "b") - truth).max() < 2e-3
 
 
 def test_cli_radiance_hdr_end_to_end(invoke, tmp_path):
@@ -602,7 +603,7 @@ def test_cli_radiance_hdr_end_to_end(invoke, tmp_path):
     r = invoke("cubemap", src, "-o", tmp_path / "f", "--format", "hdr", "--json")
     assert r.exit_code == 0, r.stderr
     assert all(o["path"].endswith((".hdr", ".json")) for o in json.loads(r.stdout)["outputs"])
-    faces = cm.read_cube(tmp_path / "f")
+    faces = read_cube(tmp_path / "f")
     truth = 40.0 * truth_faces(colour_env, 32)
     # RGBE shares one exponent: the largest channel's mantissa is in [128, 255], so one step is at most
     # 1/128 of it and (truncating) each channel errs by up to a step; twice (the input and the output
@@ -622,12 +623,12 @@ def test_same_size_cube_conversions_copy_faces_exactly(tmp_path, rng):
     write_image(tmp_path / "c.exr", cm.faces_to_layout(faces, "vcross"), depth="float")
     summary = bake_cubemap(tmp_path / "c.exr", tmp_path / "s.exr", to="hstrip", depth="float")
     assert "copied exactly" in summary.choices["filter"]
-    np.testing.assert_array_equal(cm.read_cube(tmp_path / "s.exr"), faces)
+    np.testing.assert_array_equal(read_cube(tmp_path / "s.exr"), faces)
     # a smaller cube from a bigger one goes through the (seamless) filter and keeps the mean
     small = bake_cubemap(tmp_path / "c.exr", tmp_path / "small.exr", to="hstrip", size=2, filter="area",
                          depth="float")
     assert small.stats["size"] == 2
-    got = cm.read_cube(tmp_path / "small.exr")
+    got = read_cube(tmp_path / "small.exr")
     assert abs(got.mean() - faces.mean()) < 0.02
 
 

@@ -23,6 +23,7 @@ import pytest
 
 from bakekit import conventions as cv
 from bakekit import cubemap as cm
+from bakekit.encode import srgb_to_linear
 from bakekit.io.images import write_image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "samples"))
@@ -235,7 +236,7 @@ def test_srgb_png_faces_decode_in_gl(gl_context, tmp_path, directions):
         tex.release()
     # the largest linear step between 8-bit sRGB codes up to the environment's largest value (0.95 = code 249):
     # rounding errs by half a step, GL's 8-bit sRGB decode and filter weights by less than the other half
-    step = float(np.max(np.diff(cm.srgb_to_linear(np.arange(256, dtype=np.float32) / 255)[:251])))
+    step = float(np.max(np.diff(srgb_to_linear(np.arange(256, dtype=np.float32) / 255)[:251])))
     err = np.abs(got - env_fn(directions))
     assert (err <= linear_tolerance(directions) + step).all(), err.max()
     # and the same files read with --linear-style raw values are visibly wrong (the transfer matters)

@@ -14,10 +14,12 @@ import pytest
 from conftest import assert_one_line_error
 
 from bakekit import conventions as cv
-from bakekit import cubemap as cm
 from bakekit import scene as sc
+from bakekit.bakes.cubemap import read_cube
+from bakekit.encode import srgb_to_linear
 from bakekit.errors import OptionError
 from bakekit.io.images import write_image
+from bakekit.io.scene import SceneError, load_scene, parse_scene
 from bakekit.io.meshes import MeshData, write_mesh
 
 
@@ -67,7 +69,7 @@ def box(tmp_path, half=5.0):
 
 
 def test_empty_scene_is_its_background_colour(tmp_path):
-    s = sc.parse_scene("background 0.1 0.2 0.3\n")
+    s = parse_scene("background 0.1 0.2 0.3\n")
     faces = sc.capture_faces(s, (0, 0, 0), 4)
     np.testing.assert_allclose(faces, np.broadcast_to([0.1, 0.2, 0.3], faces.shape), atol=1e-7)
 
@@ -78,7 +80,7 @@ def test_background_panorama_is_sampled_by_its_convention(tmp_path):
     d = cv.latlong_to_direction(xf[None, :], yf[:, None], "x-centre")
     pano = (0.5 + 0.4 * d).astype(np.float32)
     write_image(tmp_path / "sky.exr", pano, depth="float")
-    s = sc.load_scene(_write(tmp_path, "background sky.exr convention=x-centre\n"))
+    s = load_scene(_write(tmp_path, "background sky.exr convention=x-centre\n"))
     faces = sc.capture_faces(s, (0, 0, 0), 8)
     truth = np.stack([0.5 + 0.4 * cv.face_directions(k, 8) for k in range(6)])
     assert np.abs(faces - truth).max() < ((2 * math.pi / w) ** 2 + (math.pi / h) ** 2) / 8 * 0.4 + 1e-4
@@ -92,13 +94,13 @@ def _write(tmp_path, text, name="s.scene"):
 
 def test_box_around_the_point_fills_every_face(tmp_path):
     box(tmp_path)
-    s = sc.load_scene(_write(tmp_path, "background 1 0 0\nmesh box.ply colour=0.2,0.4,0.6\n"))
+    s = load_scene(_write(tmp_path, "background 1 0 0\nmesh box.ply colour=0.2,0.4,0.6\n"))
     faces = sc.capture_faces(s, (0.5, -0.2, 0.1), 6)
     np.testing.assert_allclose(faces, np.broadcast_to([0.2, 0.4, 0.6], faces.shape), atol=1e-6)  # unlit: base
 
 
 def test_sphere_silhouette_and_lambert_shading(tmp_path, sphere_ply):
-    s = sc.load_scene(_write(tmp_path, "background 0 0 0\nlight towards=0,0,1 ambient=0.25\n"
+    s = load_scene(_write(tmp_path, "background 0 0 0\nlight towards=0,0,1 ambient=0.25\n"
                                        "mesh sphere.ply colour=1,1,1 translate=0,0,4\n"))
     n = 64
     faces = sc.capture_faces(s, (0, 0, 0), n)
@@ -121,7 +123,7 @@ def test_sphere_silhouette_and_lambert_shading(tmp_path, sphere_ply):
 
 
 def test_light_from_the_viewer_and_shadows(tmp_path, sphere_ply):
-    s = sc.load_scene(_write(tmp_path, "light towards=0,0,-1 ambient=0\nmesh sphere.ply translate=0,0,4\n"))
+    s = load_scene(_write(tmp_path, "light towards=0,0,-1 ambient=0\nmesh sphere.ply translate=0,0,4\n"))
     faces = sc.capture_faces(s, (0, 0, 0), 32)
     centre = faces[4, 15:17, 15:17].mean(axis=(0, 1))
     np.testing.assert_allclose(centre, 0.8, atol=0.01)  # default colour 0.8, n . L = 1 at the centre
@@ -130,8 +132,8 @@ def test_light_from_the_viewer_and_shadows(tmp_path, sphere_ply):
     g = np.array([[-6, -1.5, -2], [6, -1.5, -2], [6, -1.5, 10], [-6, -1.5, 10.0]])
     write_mesh(floor, MeshData(g, np.array([[0, 2, 1], [0, 3, 2]])))
     body = "mesh sphere.ply translate=0,0,4\nmesh floor.ply\n"
-    lit = sc.capture_faces(sc.load_scene(_write(tmp_path, "light towards=0,1,0\n" + body)), (0, 0, 0), 32)
-    dark = sc.capture_faces(sc.load_scene(_write(tmp_path, "light towards=0,1,0 shadows=yes\n" + body)), (0, 0, 0), 32)
+    lit = sc.capture_faces(load_scene(_write(tmp_path, "light towards=0,1,0\n" + body)), (0, 0, 0), 32)
+    dark = sc.capture_faces(load_scene(_write(tmp_path, "light towards=0,1,0 shadows=yes\n" + body)), (0, 0, 0), 32)
     ray = np.array([[0.0, -1.5, 4.0]]) / np.linalg.norm([0, -1.5, 4.0])  # to the floor point under the sphere
     face, s_, t_ = cv.direction_to_cube_face(ray)
     i, j = int(s_[0] * 32), int(t_[0] * 32)
@@ -145,9 +147,9 @@ def test_vertex_colours_and_textures(tmp_path):
                   [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     colours = np.full((8, 3), 0.5)
     write_mesh(tmp_path / "vc.ply", MeshData(c, f, colors=colours))
-    s = sc.load_scene(_write(tmp_path, "mesh vc.ply\n"))
+    s = load_scene(_write(tmp_path, "mesh vc.ply\n"))
     faces = sc.capture_faces(s, (0, 0, 0), 4)
-    np.testing.assert_allclose(faces, cm.srgb_to_linear(np.float32(128 / 255)), atol=2e-3)  # sRGB 0.5 -> linear
+    np.testing.assert_allclose(faces, srgb_to_linear(np.float32(128 / 255)), atol=2e-3)  # sRGB 0.5 -> linear
     # a quad in front of +Z with a texture: left half red, right half green (v up)
     quad = np.array([[-2, -2, 3], [2, -2, 3], [2, 2, 3], [-2, 2, 3.0]])
     uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
@@ -156,7 +158,7 @@ def test_vertex_colours_and_textures(tmp_path):
     tex[:, :4, 0] = 1.0
     tex[:, 4:, 1] = 1.0
     write_image(tmp_path / "tex.exr", tex, depth="float")
-    s = sc.load_scene(_write(tmp_path, "mesh quad.ply texture=tex.exr\n"))
+    s = load_scene(_write(tmp_path, "mesh quad.ply texture=tex.exr\n"))
     face = sc.capture_faces(s, (0, 0, 0), 16)[4]
     # +Z face: column s grows with +x (Table 8.19: sc = +rx)
     assert face[8, 4, 0] == pytest.approx(1.0) and face[8, 11, 1] == pytest.approx(1.0)
@@ -166,13 +168,13 @@ def test_vertex_colours_and_textures(tmp_path):
     tex[:4, :, 2] = 1.0  # top half of the file: blue
     tex[4:, :, 0] = 1.0  # bottom half: red
     write_image(tmp_path / "tex2.exr", tex, depth="float")
-    s = sc.load_scene(_write(tmp_path, "mesh quad.ply texture=tex2.exr\n"))
+    s = load_scene(_write(tmp_path, "mesh quad.ply texture=tex2.exr\n"))
     face = sc.capture_faces(s, (0, 0, 0), 16)[4]
     assert face[4, 8, 2] == pytest.approx(1.0) and face[11, 8, 0] == pytest.approx(1.0)
 
 
 def test_samples_antialias_an_edge(tmp_path, sphere_ply):
-    s = sc.load_scene(_write(tmp_path, "background 0 0 0\nmesh sphere.ply colour=1,1,1 translate=0,0,4\n"))
+    s = load_scene(_write(tmp_path, "background 0 0 0\nmesh sphere.ply colour=1,1,1 translate=0,0,4\n"))
     one = sc.capture_faces(s, (0, 0, 0), 16, samples=1)
     four = sc.capture_faces(s, (0, 0, 0), 16, samples=4)
     assert set(np.unique(one[4])) <= {0.0, 1.0}
@@ -196,8 +198,8 @@ def test_samples_antialias_an_edge(tmp_path, sphere_ply):
 ])
 def test_scene_errors_name_the_line(tmp_path, sphere_ply, text, fragment, invoke):
     path = _write(tmp_path, text)
-    with pytest.raises(sc.SceneError) as info:
-        sc.load_scene(path)
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
     assert str(path) in str(info.value) and fragment in str(info.value)
     result = invoke("cubemap", "--scene", path, "-o", tmp_path / "out")
     assert_one_line_error(result, 1, fragment)
@@ -209,7 +211,7 @@ def test_cli_scene_capture(invoke, tmp_path, sphere_ply):
                             "mesh sphere.ply translate=0,0,4\n")
     r = invoke("cubemap", "--scene", path, "--at", "0,0,0", "-o", tmp_path / "faces", "--size", "16", "--samples", "2")
     assert r.exit_code == 0, r.stderr
-    faces = cm.read_cube(tmp_path / "faces")
+    faces = read_cube(tmp_path / "faces")
     assert faces.shape == (6, 16, 16, 3)
     np.testing.assert_allclose(faces[0], np.broadcast_to([0.2, 0.3, 0.4], faces[0].shape), atol=1e-3)
     assert faces[4, 7:9, 7:9, 0].mean() > 0.7
@@ -221,7 +223,7 @@ def test_cli_scene_capture(invoke, tmp_path, sphere_ply):
 @pytest.mark.parametrize("at", [(math.nan, 0, 0), (0, math.inf, 0), (1, 2), "0,0,0"])
 def test_bad_at_is_an_option_error(tmp_path, invoke, at):
     """A bad --at is a bad option value (exit 2, naming --at), not a failed input; nothing is traced."""
-    s = sc.parse_scene("background 0.1 0.2 0.3\n")
+    s = parse_scene("background 0.1 0.2 0.3\n")
     with pytest.raises(OptionError) as info:
         sc.capture_faces(s, at, 4)
     assert info.value.option == "--at" and info.value.exit_code == 2 and str(info.value).startswith("--at: ")

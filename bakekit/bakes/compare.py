@@ -2,7 +2,6 @@
 write the heat map and the verdict."""
 from __future__ import annotations
 
-import json
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -15,10 +14,11 @@ from ..compare import (
     _heatmap_scale, _sides, angle_stats, check_thresholds, heatmap_colours, image_difference, image_stats,
     looks_like_normal_map, normal_angle_map,
 )
-from ..conventions import CUBE_FACES, CUBE_FACE_NAMES
+from ..conventions import CUBE_FACE_NAMES
 from ..errors import InputError, OptionError
+from ..io.envmaps import cube_face_paths
 from ..io.images import DEFAULT_MAX_PIXELS, read_image, write_image
-from ..io.paths import check_outputs, check_readable_file
+from ..io.paths import check_outputs
 from ..progress import report
 from ..summary import BakeSummary
 
@@ -64,77 +64,6 @@ def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_
     if keep is not None and not keep.any():
         raise InputError(f"{', '.join(inputs)}: the mask keeps no texels")
     return keep, inputs
-
-
-_TARGET_TO_FACE = {f.target: f.name for f in CUBE_FACES}
-
-_TARGET_TO_FACE.update({f.target.replace("GL_TEXTURE_CUBE_MAP_", ""): f.name for f in CUBE_FACES})
-
-_TARGET_TO_FACE.update({hex(f.gl_enum): f.name for f in CUBE_FACES})
-
-_TARGET_TO_FACE.update({f.name: f.name for f in CUBE_FACES})
-
-_TARGET_TO_FACE.update({n: f for n, f in zip(("+x", "-x", "+y", "-y", "+z", "-z"), CUBE_FACE_NAMES)})
-
-
-def cube_face_files(folder: str | os.PathLike) -> list[Path]:
-    """The six face files of a cube-map folder in the order +X, -X, +Y, -Y, +Z, -Z (§4).
-
-    From ``cubemap.json`` when the folder has one (any object that pairs a face - ``posx`` or a GL
-    target name such as ``GL_TEXTURE_CUBE_MAP_POSITIVE_X`` - with a file name), else the files
-    ``posx.*`` ... ``negz.*`` (exactly one of each).
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: not a folder; a cube map is a folder of six faces")
-    manifest = folder / "cubemap.json"
-    if manifest.exists():
-        try:
-            data = json.loads(manifest.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"{manifest}: not a readable JSON manifest: {exc}") from None
-        found: dict[str, str] = {}
-        _walk_manifest(data, found)
-        missing = [n for n in CUBE_FACE_NAMES if n not in found]
-        if missing:
-            raise InputError(f"{manifest}: names no file for {', '.join(missing)}")
-        files = [folder / found[n] for n in CUBE_FACE_NAMES]
-    else:
-        files = []
-        for name in CUBE_FACE_NAMES:
-            matches = sorted(p for p in folder.glob(f"{name}.*") if p.is_file() and not p.name.startswith("."))
-            if len(matches) != 1:
-                what = "no file" if not matches else f"{len(matches)} files ({', '.join(m.name for m in matches)})"
-                raise InputError(f"{folder}: {what} for face {name}; expected {name}.EXT or a cubemap.json")
-            files.append(matches[0])
-    for f in files:
-        check_readable_file(f, "cube face")
-    return files
-
-
-def _walk_manifest(node, found: dict) -> None:
-    if isinstance(node, dict):
-        file_value = next((node[k] for k in ("file", "path", "filename", "image") if isinstance(node.get(k), str)), None)
-        face_value = next((node[k] for k in ("face", "target", "name", "gl_target") if isinstance(node.get(k), str)), None)
-        if file_value and face_value and _face_key(face_value):
-            found.setdefault(_face_key(face_value), file_value)
-        for key, value in node.items():
-            if isinstance(value, str) and _face_key(key) and _looks_like_file(value):
-                found.setdefault(_face_key(key), value)
-            else:
-                _walk_manifest(value, found)
-    elif isinstance(node, list):
-        for item in node:
-            _walk_manifest(item, found)
-
-
-def _face_key(text: str) -> str | None:
-    t = text.strip()
-    return _TARGET_TO_FACE.get(t) or _TARGET_TO_FACE.get(t.lower()) or _TARGET_TO_FACE.get(t.upper())
-
-
-def _looks_like_file(value: str) -> bool:
-    return "." in Path(value).name
 
 
 def compare_paths(
@@ -280,8 +209,8 @@ def _verdict(summary, kind, thresholds) -> None:
 
 def _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                    thresholds, max_pixels, progress) -> BakeSummary:
-    files_a = cube_face_files(path_a)
-    files_b = cube_face_files(path_b)
+    files_a, _ = cube_face_paths(path_a)
+    files_b, _ = cube_face_paths(path_b)
     if heatmap is not None:
         check_outputs([heatmap], files_a + files_b)
         from ..io.images import resolve_output_format

@@ -2,10 +2,10 @@
 (:mod:`bakekit.cubemap`), write faces, a layout, a panorama or a sphere map."""
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
+from dataclasses import dataclass
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -13,15 +13,104 @@ import numpy as np
 
 from .. import conventions as conv
 from ..cubemap import (
-    Environment, FACE_EXTENSIONS, FACE_FORMATS, HALF_MAX, MANIFEST, NAME_SCHEMES, READ_EXTENSIONS,
-    TARGET_KINDS, _apply_transfer, _check_filter, _face_grid, _resample, environment_to_faces,
-    environment_to_latlong, environment_to_sphere, faces_to_exr_cube, faces_to_layout, load_source,
-    manifest_dict, write_exr_envmap,
+    SOURCE_KINDS, TARGET_KINDS, Environment, _apply_transfer, _check_filter, _face_grid, _resample,
+    environment_to_faces, environment_to_latlong, environment_to_sphere, exr_cube_to_faces, faces_to_exr_cube,
+    faces_to_layout, guess_kind, layout_to_faces,
 )
-from ..encode import linear_to_srgb
-from ..errors import BakeError, OptionError
+from ..encode import HALF_MAX, linear_to_srgb, sanitise_radiance, srgb_to_linear
+from ..errors import BakeError, InputError, OptionError
+from ..io.envmaps import (
+    FACE_EXTENSIONS, FACE_FORMATS, MANIFEST, NAME_SCHEMES, READ_EXTENSIONS, read_cube_folder, write_exr_envmap,
+    write_manifest,
+)
+from ..io.images import DEFAULT_MAX_PIXELS, read_image
 from ..progress import report
 from ..summary import BakeSummary
+
+
+# ---------------------------------------------------------------------------------------------------
+# Reading sources: files through bakekit.io.envmaps and .images, layouts through bakekit.cubemap
+# ---------------------------------------------------------------------------------------------------
+@dataclass
+class Source:
+    """What a reader found: the environment (linear), where it came from, and what was guessed."""
+
+    env: Environment
+    kind: str  # one of SOURCE_KINDS
+    guessed: bool
+    inputs: list[str]
+    is_integer: bool  # all inputs 8/16-bit (then faces default to PNG)
+    depth: str
+    counts: dict
+
+
+def load_source(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = False,
+                convention: str = "openexr", yaw_deg: float = 0.0, max_pixels: int | None = None) -> Source:
+    """Read a panorama, a cross or strip, an OpenEXR cube or a folder of six faces into a linear :class:`Source`.
+
+    ``kind`` (``--from``) is guessed when None: a folder is ``faces``; a file by its envmap attribute, then
+    its aspect ratio (2:1 latlong, 4:3 hcross, 3:4 vcross, 6:1 hstrip, 1:6 vstrip).
+    """
+    max_pixels = max_pixels or DEFAULT_MAX_PIXELS
+    if kind is not None and kind not in SOURCE_KINDS:
+        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "--from")
+    if names is not None and names not in NAME_SCHEMES:
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+    conv._check_convention(convention)
+    p = Path(path)
+    if p.name == MANIFEST and p.is_file():  # the manifest stands for its folder
+        p = p.parent
+    guessed = False
+    if p.is_dir() or kind == "faces":
+        if kind not in (None, "faces"):
+            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "--from")
+        if not p.is_dir():
+            raise InputError(f"{p}: --from faces takes a folder of six face files")
+        guessed = kind is None
+        kind = "faces"
+        cube = read_cube_folder(p, names, max_pixels)
+        pixels, is_integer, depth, inputs = cube.pixels, cube.is_integer, cube.depth, cube.inputs
+    else:
+        image = read_image(p, max_pixels=max_pixels)
+        if kind is None:
+            kind = guess_kind(image.width, image.height, image.attributes)
+            if kind is None:
+                raise OptionError(
+                    f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
+                    f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
+                )
+            # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
+            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
+        px = image.pixels
+        if kind == "latlong":
+            pixels = px
+        elif kind == "exr-cube":
+            pixels = exr_cube_to_faces(px, str(p))
+        else:
+            pixels = layout_to_faces(px, kind, str(p))
+        is_integer = image.is_integer
+        depth = image.depth
+        inputs = [str(p)]
+    if is_integer and not linear:
+        pixels = _apply_transfer(pixels, srgb_to_linear)
+    pixels, counts = sanitise_radiance(pixels)
+    env = Environment("latlong" if kind == "latlong" else "cube", pixels, convention, yaw_deg)
+    return Source(env, kind, guessed, inputs, is_integer, depth, counts)
+
+
+def read_cube(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = True,
+              max_pixels: int | None = None) -> np.ndarray:
+    """A cube map from files, as ``(6, N, N, C) float32`` faces in GL order and orientation (§4).
+
+    ``path``: a folder of faces (with or without ``cubemap.json``), a cross, a strip or an OpenEXR cube.
+    Values are as stored (``linear=True``: no sRGB decoding; integers scaled to [0, 1]); pass
+    ``linear=False`` to decode 8/16-bit colour files to linear light. A panorama is not a cube:
+    :class:`InputError`.
+    """
+    src = load_source(path, kind=kind, names=names, linear=linear, max_pixels=max_pixels)
+    if src.env.kind != "cube":
+        raise InputError(f"{path}: is a lat-long panorama, not a cube map (convert it with bakekit cubemap)")
+    return src.env.pixels
 
 
 def _encode_for(pixels: np.ndarray, fmt: str, depth: str, linear: bool) -> tuple[np.ndarray, str]:
@@ -108,7 +197,7 @@ def bake_cubemap(
     # --- the source ---------------------------------------------------------------------------------
     with summary.timer("read"):
         if scene is not None:
-            from ..scene import load_scene
+            from ..io.scene import load_scene
 
             sc = load_scene(scene, max_pixels=max_pixels)
             for q in sc.inputs:
@@ -259,12 +348,7 @@ def bake_cubemap(
                 summary.timings["compute_in_write"] = round(sum(face_seconds), 6)
             choices = {"source": kind_label, "filter": summary.choices["filter"], "pano_convention": pano_convention,
                        "yaw_deg": yaw_deg, "transfer": summary.choices["transfer"], "names": names}
-            from ..io.paths import write_bytes_atomic
-
-            manifest = manifest_dict(files, n, d, choices)
-            data = (json.dumps(manifest, indent=2) + "\n").encode()
-            write_bytes_atomic(out / MANIFEST, data)
-            summary.outputs.append({"path": str(out / MANIFEST), "bytes": len(data)})
+            summary.outputs.append(write_manifest(out, files, n, d, choices))
         elif to == "exr-cube":
             px, _ = _encode_for(faces_to_exr_cube(result), "exr", d, linear)
             summary.outputs.append(write_exr_envmap(out, px, "cube", d, comp))

@@ -4,9 +4,11 @@ from __future__ import annotations
 import numpy as np
 
 from .. import lightvec
-from . import sources
 from ..errors import InputError, OptionError
+from ..io.envmaps import cube_source_files
 from ..preview import framing_camera, render
+from . import sources
+from .cubemap import read_cube
 
 
 def bake_preview(
@@ -42,7 +44,7 @@ def bake_preview(
     """``bakekit preview``: render ``source`` (a mesh file or a built-in surface) to the PNG ``output``.
 
     ``shading`` defaults to ``envmap`` when ``envmap`` (a cube map: a folder of faces, a cross, a strip or an
-    OpenEXR cube, read by :func:`bakekit.cubemap.read_cube`) is given and ``dot3`` otherwise; ``filter``
+    OpenEXR cube, read by :func:`bakekit.bakes.cubemap.read_cube`) is given and ``dot3`` otherwise; ``filter``
     applies to the cube map too (``linear`` is GL_LINEAR within a face, GL_CLAMP_TO_EDGE, not seamless). Images are read with
     :func:`bakekit.io.images.read_image`. ``alpha`` adds a fourth channel, 1 where a surface covers the
     pixel and 0 elsewhere. See :func:`render` for the rest. Returns a ``BakeSummary``.
@@ -63,8 +65,6 @@ def bake_preview(
     source_is_file = str(source) != sources.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     inputs = [p for p in (source if source_is_file else None, normal_map, color, light_texture) if p is not None]
     if envmap is not None:
-        from ..cubemap import cube_source_files
-
         inputs += cube_source_files(envmap)  # the faces themselves: an output must not land on one
     check_outputs([output], inputs)
     _, depth, compression = resolve_output_format(output, None, None)
@@ -81,8 +81,6 @@ def bake_preview(
                 raise InputError(f"{path_}: {bad} non-finite sample{'s' if bad > 1 else ''} (NaN or inf) in a texture")
         envmap_faces = None
         if envmap is not None:
-            from ..cubemap import read_cube
-
             envmap_faces = read_cube(envmap)
     for p in inputs:
         summary.add_input(p)

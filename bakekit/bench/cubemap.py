@@ -111,7 +111,7 @@ def _target_latlong(quick):
         import json
 
         timings = json.loads(proc.stdout)["timings"]
-        from ..cubemap import read_cube
+        from ..bakes.cubemap import read_cube
 
         err = np.abs(read_cube(out) - _truth(n)).max()
     # the faces are resampled and written by the same tasks (two threads), so "write" holds the resampling
