@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import expr as expr_module
-from .conventions import texel_centre_axes
+from .conventions import texel_centre_axes, texel_centres
 from .encode import angular_error_deg
 from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
@@ -440,9 +440,9 @@ def seam_report(surface: Surface, bump, samples: int = 257) -> tuple[dict, list[
     """
     stats: dict = {}
     warnings: list[str] = []
-    t = (np.arange(samples, dtype=np.float64) + 0.5) / samples
+    t = texel_centres(samples)
     # amplitude and slope of the bump over a coarse grid: jumps are judged relative to them
-    g = (np.arange(64, dtype=np.float64) + 0.5) / 64
+    g = texel_centres(64)
     try:
         d, d_u, d_v = (np.asarray(x) for x in bump.evaluate(g[None, :], g[:, None]))
     except expr_module.ExpressionDomainError:

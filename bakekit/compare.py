@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .encode import ZERO_LENGTH
 from .errors import InputError, OptionError
 from .progress import report
 from .parallel import available_cpus
@@ -36,8 +37,6 @@ from .parallel import available_cpus
 KINDS = ("auto", "normal", "image", "cube")
 SIDES = ("both", "a", "b")
 CHANNEL_MODES = ("auto", "rgb", "rg")
-ZERO_LENGTH = 1e-6
-"""A decoded vector shorter than this is "no vector" (a zero texel of a signed map, say)."""
 
 UNIT_TOLERANCE = 0.1
 UNIT_FRACTION = 0.9
@@ -128,85 +127,8 @@ def _parallel(fn, blocks, progress=None) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Normal maps: decoding and the angle between two vector fields
+# Normal maps: the angle between two vector fields (encode.decode_vectors and angular_error_deg, fused)
 # ---------------------------------------------------------------------------------------------------
-def decode_normals(pixels: np.ndarray, signed: bool = False, y_down: bool = False) -> np.ndarray:
-    """Pixel values ``(..., 2 or 3)`` in [0, 1] (or raw if ``signed``) to vectors ``(..., 3) float32`` (§2).
-
-    ``2 p - 1`` (or p); two channels get ``z = sqrt(max(0, 1 - x^2 - y^2))``; ``y_down`` negates y so
-    the result is in the Y+ (OpenGL) frame. The vectors are not normalised (angles do not need it).
-    """
-    p = np.asarray(pixels, dtype=np.float32)
-    if signed:
-        v = np.array(p, dtype=np.float32, copy=True)
-    else:
-        v = p * np.float32(2.0)
-        v -= np.float32(1.0)
-    if v.shape[-1] == 2:
-        z = np.float32(1.0) - v[..., 0] * v[..., 0] - v[..., 1] * v[..., 1]
-        np.maximum(z, 0, out=z)
-        np.sqrt(z, out=z)
-        v = np.concatenate([v, z[..., None]], axis=-1)
-    if y_down:
-        v[..., 1] *= np.float32(-1.0)
-    return v
-
-
-def angle_between_deg(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None,
-                      ordinary: bool = False) -> np.ndarray:
-    """Angle in degrees between vectors ``a`` and ``b`` ``(..., 3)``, any length: ``(...) float32``.
-
-    ``atan2(|a x b|, a . b)``, exact for tiny angles. Where exactly one of the two is shorter than
-    :data:`ZERO_LENGTH` or not finite the angle is 180°; where both are, 0°. Never NaN.
-    ``ordinary=True`` skips those checks, for vectors known finite and far from zero (decoded 8/16-bit
-    ``rgb``: ``2 q / max - 1`` is never 0 since max is odd, so each vector is at least 1/max long).
-    """
-    a = np.asarray(a, dtype=np.float32)
-    b = np.asarray(b, dtype=np.float32)
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    with np.errstate(invalid="ignore", over="ignore"):
-        cx = ay * bz
-        cx -= az * by
-        cy = az * bx
-        cy -= ax * bz
-        cz = ax * by
-        cz -= ay * bx
-        cx *= cx
-        cy *= cy
-        cz *= cz
-        cx += cy
-        cx += cz
-        np.sqrt(cx, out=cx)
-        dot = ax * bx
-        dot += ay * by
-        dot += az * bz
-        if out is None:
-            out = np.empty(dot.shape, dtype=np.float32)
-        np.arctan2(cx, dot, out=out)
-        out *= np.float32(180.0 / math.pi)
-        if ordinary:
-            return out
-        la = ax * ax
-        la += ay * ay
-        la += az * az
-        lb = bx * bx
-        lb += by * by
-        lb += bz * bz
-        z2 = ZERO_LENGTH**2
-        if out.size == 0:
-            return out
-        # fast check (NaN propagates through min, max and sum): is every texel an ordinary pair?
-        if (z2 <= float(la.min()) and float(la.max()) < math.inf and z2 <= float(lb.min())
-                and float(lb.max()) < math.inf and math.isfinite(float(out.sum()))):
-            return out
-        a_none = ~((la >= z2) & (la < np.inf))
-        b_none = ~((lb >= z2) & (lb < np.inf))
-        special = a_none | b_none | ~np.isfinite(out)
-        out[special] = np.where(a_none[special] & b_none[special], 0.0, 180.0)
-    return out
-
-
 class _Scratch(threading.local):
     """Per-thread work arrays, allocated once: fresh 100+ kB temporaries per block cost more in page
     faults than the arithmetic (measured: 80 us to convert a block channel into a new array, 19 us into
@@ -231,7 +153,7 @@ def _angles_into(a: Raster, b: Raster, r0: int, r1: int, ia: list[int], ib: list
     angle does not depend on length, and these are exact in float32), half/float files as ``2 p - 1``,
     or as stored when ``signed``; two-channel maps get ``z = sqrt(max(0, S^2 - x^2 - y^2))`` (S = M or
     1); ``y_down`` negates y. Then ``atan2(|a x b|, a . b)`` in degrees. The special cases of
-    :func:`angle_between_deg` (zero or non-finite vectors) are checked only where they can occur: a
+    :func:`bakekit.encode.angular_error_deg` (``checked``: zero or non-finite vectors) are checked only where they can occur: a
     decoded 8/16-bit rgb vector is never zero (M is odd) and always finite. ``negative[k]`` is set when
     an unsigned float file holds a value below -1e-3, which its encoding cannot hold.
     """
@@ -651,10 +573,8 @@ __all__ = [
     "KINDS",
     "THRESHOLDS",
     "Raster",
-    "angle_between_deg",
     "angle_stats",
     "check_thresholds",
-    "decode_normals",
     "heatmap_colours",
     "image_difference",
     "image_stats",

@@ -20,6 +20,15 @@ import numpy as np
 #     u = (c + 0.5) / W,   v = 1 - (r + 0.5) / H.
 
 
+def texel_centres(n: int) -> np.ndarray:
+    """``(i + 0.5) / n`` for ``i = 0 .. n-1``: ``(n,) float64``, the centres of n equal cells of [0, 1].
+
+    The one grid behind texel columns (u), rows (``1 - v``), cube-face s and t (§4), panorama fractions
+    (§6) and the strata of a texel's sub-samples.
+    """
+    return (np.arange(n, dtype=np.float64) + 0.5) / n
+
+
 def texel_centres_uv(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     """Texel-centre coordinates of an ``height x width`` texture (§1).
 
@@ -35,8 +44,8 @@ def texel_centre_axes(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
 
     For code that broadcasts a ``(1, W)`` row against an ``(H, 1)`` column: ``u[None, :]``, ``v[:, None]``.
     """
-    u = (np.arange(width, dtype=np.float64) + 0.5) / width
-    v = 1.0 - (np.arange(height, dtype=np.float64) + 0.5) / height
+    u = texel_centres(width)
+    v = 1.0 - texel_centres(height)
     return u, v
 
 
@@ -138,7 +147,7 @@ def face_directions(face: int, size: int, normalise: bool = True) -> np.ndarray:
     Returns ``(size, size, 3) float64``; element ``[j, i]`` is texel column i, row j, at
     ``s = (i + 0.5)/N``, ``t = (j + 0.5)/N``. Row 0 is t = 0 (uploaded first, no flip).
     """
-    st = (np.arange(size, dtype=np.float64) + 0.5) / size * 2.0 - 1.0
+    st = texel_centres(size) * 2.0 - 1.0
     d = cube_face_direction(face, st[None, :], st[:, None])
     if normalise:
         d /= np.linalg.norm(d, axis=-1, keepdims=True)

@@ -92,7 +92,7 @@ def exr_cube_face_direction(face: int, size: int) -> np.ndarray:
     From ImfEnvmap.cpp (``CubeMap::direction`` with ``pixelPosition``'s placement), with texel centres at
     (i + 0.5)/N rather than OpenEXR's edge-inclusive i/(N-1). Used by tests to check :data:`EXR_CUBE_FLIP`.
     """
-    st = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    st = conv.texel_centres(size) * 2.0 - 1.0
     S = np.broadcast_to(st[None, :], (size, size))
     T = np.broadcast_to(st[:, None], (size, size))
     one = np.ones((size, size))
@@ -481,7 +481,7 @@ class Environment:
             h, w = px.shape[:2]
             if h % 2 or w % 2 or h < 2 or w < 2:
                 return None
-            lat = np.pi * (0.5 - (np.arange(h) + 0.5) / h)
+            lat = np.pi * (0.5 - conv.texel_centres(h))
             wr = np.cos(lat).astype(np.float32)[:, None, None]
             pairs = (px * wr).reshape(h // 2, 2, w // 2, 2, -1).sum(axis=(1, 3))
             norm = (wr[:, 0, 0].reshape(h // 2, 2).sum(axis=1) * 2)[:, None, None]
@@ -490,7 +490,7 @@ class Environment:
             n = px.shape[1]
             if n % 2 or n < 2:
                 return None
-            st = (np.arange(n) + 0.5) / n * 2 - 1
+            st = conv.texel_centres(n) * 2 - 1
             r2 = 1 + st[None, :] ** 2 + st[:, None] ** 2
             wt = (1 / (r2 * np.sqrt(r2))).astype(np.float32)[None, :, :, None]
             pairs = (px * wt).reshape(6, n // 2, 2, n // 2, 2, -1).sum(axis=(2, 4))
@@ -592,7 +592,7 @@ def _sphere_grid(size: int, rows: slice, offsets: np.ndarray):
 
 
 def _subsample_offsets(k: int) -> np.ndarray:
-    a = (np.arange(k) + 0.5) / k
+    a = conv.texel_centres(k)
     ox, oy = np.meshgrid(a, a)
     return np.stack([ox.ravel(), oy.ravel()], axis=-1)
 

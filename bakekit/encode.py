@@ -7,6 +7,8 @@ only) store n as it is. Integer depths quantise by rounding, as OpenImageIO does
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import OptionError
@@ -15,6 +17,7 @@ DEPTHS = ("8", "16", "half", "float")
 INTEGER_MAX = {"8": 255, "16": 65535}
 INTEGER_DTYPE = {"8": np.uint8, "16": np.uint16}
 HALF_MAX = 65504.0  # the largest finite half
+ZERO_LENGTH = 1e-6  # a vector shorter than this has no direction (angular_error_deg(checked=True))
 
 
 def check_depth(depth: str) -> str:
@@ -43,17 +46,39 @@ def encode_into(values: np.ndarray) -> np.ndarray:
     return values
 
 
-def decode_vectors(pixels: np.ndarray, signed: bool = False, normalise: bool = True) -> np.ndarray:
-    """Pixel values ``(..., C)`` to vectors: ``2 rgb - 1`` (or as stored if ``signed``), ``float64``.
+def decode_vectors(pixels: np.ndarray, signed: bool = False, normalise: bool = True, y_down: bool = False,
+                   dtype=np.float64) -> np.ndarray:
+    """Pixel values ``(..., C)`` to vectors: ``2 rgb - 1`` (or as stored if ``signed``), in ``dtype``.
 
     With ``normalise`` and C = 3, the result has unit length; zero vectors stay zero (never NaN).
-    With C = 2 (an ``rg`` map), z is rebuilt as ``sqrt(max(0, 1 - x^2 - y^2))``.
+    With C = 2 (an ``rg`` map), z is rebuilt as ``sqrt(max(0, 1 - x^2 - y^2))``. ``y_down`` negates y, so
+    a Y- (DirectX) map comes back in the Y+ (OpenGL) frame (§2). ``dtype=np.float32`` computes in float32
+    throughout (``p * 2 - 1``, then z), as ``compare`` measures maps: angles do not need unit length, so
+    pass ``normalise=False`` there.
     """
+    if np.dtype(dtype) == np.float32:
+        p = np.asarray(pixels, dtype=np.float32)
+        if signed:
+            v = np.array(p, dtype=np.float32, copy=True)
+        else:
+            v = p * np.float32(2.0)
+            v -= np.float32(1.0)
+        if v.shape[-1] == 2:
+            z = np.float32(1.0) - v[..., 0] * v[..., 0] - v[..., 1] * v[..., 1]
+            np.maximum(z, 0, out=z)
+            np.sqrt(z, out=z)
+            v = np.concatenate([v, z[..., None]], axis=-1)
+        if y_down:
+            v[..., 1] *= np.float32(-1.0)
+        return normalise_vectors(v).astype(np.float32) if normalise else v
     p = np.asarray(pixels, dtype=np.float64)
     v = p if signed else 2.0 * p - 1.0
     if v.shape[-1] == 2:
         z = np.sqrt(np.maximum(0.0, 1.0 - v[..., 0] ** 2 - v[..., 1] ** 2))
         v = np.concatenate([v, z[..., None]], axis=-1)
+    if y_down:
+        v = np.array(v, copy=True)
+        v[..., 1] *= -1.0
     if normalise:
         v = normalise_vectors(v)
     return v
@@ -106,16 +131,84 @@ def dequantised_value(stored: np.ndarray, depth: str) -> np.ndarray:
     return np.asarray(stored, dtype=np.float64)
 
 
-def angular_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle in degrees between unit vectors ``a`` and ``b`` ``(..., 3)``, ``(...) float64``.
+def angular_error_deg(a: np.ndarray, b: np.ndarray, *, dtype=np.float64, out: np.ndarray | None = None,
+                      checked: bool = False) -> np.ndarray:
+    """Angle in degrees between vectors ``a`` and ``b`` ``(..., 3)``: ``(...)`` in ``dtype``.
 
-    Uses ``atan2(|a x b|, a . b)``, accurate for tiny angles where ``acos`` of the dot product is not.
+    Uses ``atan2(|a x b|, a . b)``, accurate for tiny angles where ``acos`` of the dot product is not, and
+    independent of the vectors' lengths. ``checked``: where exactly one of the two is shorter than
+    :data:`ZERO_LENGTH` or not finite the angle is 180 degrees, where both are, 0; never NaN (without it a
+    zero vector gives 0 and a NaN gives NaN). ``dtype=np.float32`` works in float32 in place (into ``out``
+    when given), the fast path of ``compare`` on whole maps.
     """
+    if np.dtype(dtype) == np.float32:
+        return _angle_float32(a, b, out, checked)
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    cross = np.linalg.norm(np.cross(a, b), axis=-1)
-    dot = np.sum(a * b, axis=-1)
-    return np.degrees(np.arctan2(cross, dot))
+    with np.errstate(**({"invalid": "ignore", "over": "ignore"} if checked else {})):
+        cross = np.linalg.norm(np.cross(a, b), axis=-1)
+        dot = np.sum(a * b, axis=-1)
+        angle = np.degrees(np.arctan2(cross, dot))
+        if checked:
+            _zero_or_nonfinite_pairs(angle, np.sum(a * a, axis=-1), np.sum(b * b, axis=-1))
+    if out is not None:
+        out[...] = angle
+        return out
+    return angle
+
+
+def _zero_or_nonfinite_pairs(out: np.ndarray, la: np.ndarray, lb: np.ndarray) -> np.ndarray:
+    """Set ``out`` to 180 where one of the squared lengths ``la``, ``lb`` is below ZERO_LENGTH^2 or not
+    finite (or the angle is not finite), 0 where both are."""
+    if out.size == 0:
+        return out
+    z2 = ZERO_LENGTH**2
+    # fast check (NaN propagates through min, max and sum): is every texel an ordinary pair?
+    if (z2 <= float(la.min()) and float(la.max()) < math.inf and z2 <= float(lb.min())
+            and float(lb.max()) < math.inf and math.isfinite(float(out.sum()))):
+        return out
+    a_none = ~((la >= z2) & (la < np.inf))
+    b_none = ~((lb >= z2) & (lb < np.inf))
+    special = a_none | b_none | ~np.isfinite(out)
+    out[special] = np.where(a_none[special] & b_none[special], 0.0, 180.0)
+    return out
+
+
+def _angle_float32(a, b, out, checked):
+    a = np.asarray(a, dtype=np.float32)
+    b = np.asarray(b, dtype=np.float32)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    with np.errstate(invalid="ignore", over="ignore"):
+        cx = ay * bz
+        cx -= az * by
+        cy = az * bx
+        cy -= ax * bz
+        cz = ax * by
+        cz -= ay * bx
+        cx *= cx
+        cy *= cy
+        cz *= cz
+        cx += cy
+        cx += cz
+        np.sqrt(cx, out=cx)
+        dot = ax * bx
+        dot += ay * by
+        dot += az * bz
+        if out is None:
+            out = np.empty(dot.shape, dtype=np.float32)
+        np.arctan2(cx, dot, out=out)
+        out *= np.float32(180.0 / math.pi)
+        if not checked:
+            return out
+        la = ax * ax
+        la += ay * ay
+        la += az * az
+        lb = bx * bx
+        lb += by * by
+        lb += bz * bz
+        _zero_or_nonfinite_pairs(out, la, lb)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import lightvec
+from .conventions import texel_centres
 from .encode import normalise_vectors
 from .errors import MeshError, OptionError
 from .raycast import interpolate
@@ -100,8 +101,8 @@ class Camera:
         right, up, back = self.basis()
         tan_half = np.tan(np.radians(self.fov) / 2.0)
         aspect = self.width / self.height
-        x = ((np.arange(self.width) + 0.5) / self.width * 2.0 - 1.0) * tan_half * aspect
-        y = (1.0 - (np.arange(self.height) + 0.5) / self.height * 2.0) * tan_half
+        x = (texel_centres(self.width) * 2.0 - 1.0) * tan_half * aspect
+        y = (1.0 - texel_centres(self.height) * 2.0) * tan_half
         d = (x[None, :, None] * right + y[:, None, None] * up - back).reshape(-1, 3)
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         return np.asarray(self.eye, dtype=np.float64), d

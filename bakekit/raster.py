@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import texel_centres
+
 SAMPLE_COUNTS = (1, 4, 16)
 
 
@@ -34,7 +36,7 @@ def sample_offsets(samples: int) -> np.ndarray:
         from .errors import OptionError
 
         raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    k = (np.arange(n) + 0.5) / n
+    k = texel_centres(n)
     oy, ox = np.meshgrid(k, k, indexing="ij")
     return np.column_stack([ox.ravel(), oy.ravel()])
 

@@ -135,7 +135,7 @@ def capture_faces(scene: Scene, at, size: int, samples: int = 1, yaw_deg: float 
     ``samples = 1``, the ray through the texel centre). ``yaw_deg`` turns the captured environment about +Y,
     as ``--yaw`` does for panoramas.
     """
-    from .conventions import cube_face_direction
+    from .conventions import cube_face_direction, texel_centres
     from .cubemap import yaw_matrix
     from .progress import report
 
@@ -147,7 +147,7 @@ def capture_faces(scene: Scene, at, size: int, samples: int = 1, yaw_deg: float 
         raise OptionError(f"{at!r} is not a finite point X,Y,Z", "--at")
     tracer = _Tracer(scene) if scene.meshes else None
     k = int(samples)
-    offsets = (np.arange(k) + 0.5) / k
+    offsets = texel_centres(k)
     faces = np.zeros((6, size, size, 3), dtype=np.float32)
     rot = yaw_matrix(yaw_deg) if yaw_deg else None
     idx = (np.arange(size, dtype=np.float64))

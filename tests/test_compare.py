@@ -12,12 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bakekit.compare import (
-    angle_between_deg,
-    decode_normals,
     heatmap_colours,
     percentile_linear,
 )
-from bakekit.encode import encode_vectors
+from bakekit.encode import angular_error_deg, decode_vectors, encode_vectors
 from bakekit.io.envmaps import cube_face_paths
 from bakekit.io.images import read_image, write_image
 
@@ -61,7 +59,8 @@ def run_json(invoke, *args):
 def test_angle_known_values():
     a = np.array([[1, 0, 0], [0, 0, 1], [1, 0, 0], [0, 0, 2]], dtype=np.float32)
     b = np.array([[0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, 3, 3]], dtype=np.float32)
-    np.testing.assert_allclose(angle_between_deg(a, b), [90, 0, 180, 45], atol=1e-4)
+    for dtype in (np.float32, np.float64):
+        np.testing.assert_allclose(angular_error_deg(a, b, dtype=dtype, checked=True), [90, 0, 180, 45], atol=1e-4)
 
 
 def test_angle_tiny_angles_accurate():
@@ -69,15 +68,16 @@ def test_angle_tiny_angles_accurate():
     for deg in (1e-3, 1e-2, 0.1):
         a = np.array([[0, 0, 1.0]], dtype=np.float32)
         b = rotate_x(a.astype(np.float64), deg).astype(np.float32)
-        assert angle_between_deg(a, b)[0] == pytest.approx(deg, rel=2e-2)
+        assert angular_error_deg(a, b, dtype=np.float32)[0] == pytest.approx(deg, rel=2e-2)
 
 
 def test_angle_degenerate_vectors_defined_never_nan():
     a = np.array([[0, 0, 0], [0, 0, 0], [np.nan, 0, 1], [np.inf, 0, 0], [0, 0, 1]], dtype=np.float32)
     b = np.array([[0, 0, 0], [0, 0, 1], [0, 0, 1], [np.nan, 1, 0], [0, 0, 1e-9]], dtype=np.float32)
-    out = angle_between_deg(a, b)
-    assert np.isfinite(out).all()
-    np.testing.assert_array_equal(out, [0, 180, 180, 0, 180])
+    for dtype in (np.float32, np.float64):
+        out = angular_error_deg(a, b, dtype=dtype, checked=True)
+        assert np.isfinite(out).all() and out.dtype == dtype
+        np.testing.assert_array_equal(out, [0, 180, 180, 0, 180])
 
 
 @settings(max_examples=40, deadline=None)
@@ -90,7 +90,8 @@ def test_percentile_matches_numpy(values, q):
 def test_decode_rg_rebuilds_z():
     n = bumpy_normals(8, 8)
     rg = encode_vectors(n)[..., :2]
-    np.testing.assert_allclose(decode_normals(rg), n, atol=1e-6)
+    np.testing.assert_allclose(decode_vectors(rg, normalise=False, dtype=np.float32), n, atol=1e-6)
+    np.testing.assert_allclose(decode_vectors(rg, normalise=False), n, atol=1e-6)
 
 
 def test_heatmap_ramp_ends():
@@ -406,7 +407,7 @@ def test_depfile_names_heatmap_and_inputs(tmp_path, invoke):
 @given(st.sampled_from(["8", "16", "half", "float"]), st.sampled_from(["8", "16", "half", "float"]),
        st.sampled_from([3, 2]), st.booleans(), st.booleans(), st.integers(0, 2**31 - 1))
 def test_fused_kernel_matches_reference(depth_a, depth_b, channels, y_down_b, signed_b, seed):
-    """normal_angle_map's fused per-block kernel equals decode_normals + angle_between_deg, for every
+    """normal_angle_map's fused per-block kernel equals decode_vectors + angular_error_deg, for every
     encoding pair, rg maps, y-down and signed float maps (zero vectors and NaN included)."""
     from pathlib import Path
 
@@ -439,9 +440,9 @@ def test_fused_kernel_matches_reference(depth_a, depth_b, channels, y_down_b, si
     ra, pa = raster(n[..., :channels], depth_a, False)
     rb, pb = raster(m[..., :channels], depth_b, signed_b)
     got, _ = normal_angle_map(ra, rb, signed=(False, signed_b), y_down=(False, y_down_b))
-    va = decode_normals(pa)
-    vb = decode_normals(pb, signed=signed_b, y_down=y_down_b)
-    want = angle_between_deg(va.astype(np.float32), vb.astype(np.float32))
+    va = decode_vectors(pa, normalise=False, dtype=np.float32)
+    vb = decode_vectors(pb, signed=signed_b, y_down=y_down_b, normalise=False, dtype=np.float32)
+    want = angular_error_deg(va, vb, dtype=np.float32, checked=True)
     assert np.isfinite(got).all()
     np.testing.assert_allclose(got, want, atol=2e-3)
 

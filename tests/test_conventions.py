@@ -101,3 +101,13 @@ def test_reflection_and_sphere_map():
     assert np.allclose([s, t], [0.5, 0.5])
     s, t = sphere_map_st(np.array([0.0, 0.0, -1.0]))  # the singular direction: defined, finite
     assert np.isfinite([s, t]).all()
+
+
+def test_texel_centres_is_the_one_grid():
+    from bakekit.conventions import texel_centre_axes, texel_centres
+
+    np.testing.assert_array_equal(texel_centres(4), [0.125, 0.375, 0.625, 0.875])
+    u, v = texel_centre_axes(3, 4)
+    np.testing.assert_array_equal(u, texel_centres(4))
+    np.testing.assert_allclose(v, [5 / 6, 0.5, 1 / 6], rtol=0, atol=1e-15)
+    assert texel_centres(0).shape == (0,) and texel_centres(1)[0] == 0.5

@@ -87,3 +87,19 @@ def test_srgb_transfer_known_values_round_trip_and_linear_segment():
     # outside [0, 1] clamps
     assert linear_to_srgb(np.float32(2.0)) == linear_to_srgb(np.float32(1.0))
     assert srgb_to_linear(np.float32(-0.5)) == 0.0
+
+
+def test_decode_vectors_y_down_leaves_the_input_and_float32_agrees():
+    rng = np.random.default_rng(7)
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    signed = n.copy()
+    flipped = decode_vectors(signed, signed=True, y_down=True)
+    np.testing.assert_array_equal(signed, n)  # the caller's array is untouched
+    np.testing.assert_allclose(flipped, n * [1, -1, 1], atol=1e-15)
+    pixels = encode_vectors(n).astype(np.float32)
+    v64 = decode_vectors(pixels, y_down=True)
+    v32 = decode_vectors(pixels, y_down=True, dtype=np.float32)
+    assert v32.dtype == np.float32 and v64.dtype == np.float64
+    np.testing.assert_allclose(v32, v64, atol=1e-6)
+    np.testing.assert_allclose(angular_error_deg(v32, n * [1, -1, 1], dtype=np.float32), 0, atol=2e-2)
