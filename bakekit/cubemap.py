@@ -1,4 +1,4 @@
-"""Cube maps for ``GL_TEXTURE_CUBE_MAP``: face tables, layouts, resampling, files (CONVENTIONS.md §4-§6).
+"""Cube maps for ``GL_TEXTURE_CUBE_MAP``: face tables, layouts, resampling (CONVENTIONS.md §4-§6; files: io.envmaps).
 
 In memory a cube map is ``faces``: ``(6, N, N, C) float32`` in the order +X, -X, +Y, -Y, +Z, -Z, each face
 laid out exactly as OpenGL's Table 8.19 wants it uploaded: ``faces[f, j, i]`` is column i, row j, at

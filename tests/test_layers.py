@@ -18,12 +18,14 @@ LIBRARY = Path(__file__).resolve().parent.parent / "bakekit"
 # below. A module is placed by its full dotted name, else by its first component (``io.images`` -> io).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("base", ("__init__", "errors", "conventions", "encode", "progress", "summary")),
-    ("kernels", ("sampling", "raster", "raycast", "geometry", "parallel", "teapot")),
+    ("kernels", ("sampling", "raster", "raycast", "geometry", "parallel", "teapot", "groups", "udim", "sh", "dfg",
+                 "blockcompress", "texformats")),
     ("io", ("io",)),
     ("models", ("surfaces", "expr", "tangents")),
     ("domain", ("height", "bump", "meshbake", "lightvec", "preview", "compare", "envmap", "cubemap", "scene",
                 "ibl", "mips")),
-    ("bakes", ("bakes", "recipe")),
+    # mipoutput writes mip chains to files (io.images, io.textures): a file-level module like the bakes
+    ("bakes", ("bakes", "recipe", "mipoutput")),
 )
 
 # Layers that may import bakekit.io: io itself and the file-to-file layer. The array layers above io take
@@ -36,10 +38,10 @@ OUTSIDE = ("bench",)
 # Known edges that break a rule, each with the reason it remains. Keep this short; an entry that is no
 # longer needed fails the test, so the list cannot go stale.
 EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("meshbake", "io.meshes"): "MeshData, face_normals, smooth_normals: mesh geometry still lives in "
-                               "io.meshes (being moved out of io by the io split)",
-    ("lightvec", "io.meshes"): "smooth_normals, split_vertices_by_corner: mesh geometry in io.meshes",
-    ("preview", "io.meshes"): "smooth_normals: mesh geometry in io.meshes",
+    ("meshbake", "io.meshes"): "MeshData (the mesh type lives with its readers) and, until the io split "
+                               "lands, face_normals and smooth_normals (moving to bakekit.geometry)",
+    ("lightvec", "io.meshes"): "smooth_normals, split_vertices_by_corner (moving to bakekit.geometry)",
+    ("preview", "io.meshes"): "smooth_normals (moving to bakekit.geometry)",
     ("scene", "io.scene"): "Scene, SceneMesh: the scene description lives with its file format (as MeshData "
                            "does with io.meshes); capture builds none from files",
 }
