@@ -8,6 +8,7 @@ hide in a function body. Imports under ``if TYPE_CHECKING:`` are annotations and
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -77,10 +78,10 @@ def _type_checking_nodes(tree: ast.AST) -> set[int]:
     return skip
 
 
-def imports_of(source: str, module: str, root: Path = LIBRARY) -> set[str]:
-    """The ``bakekit`` modules ``source`` (the text of ``module``, a dotted name under ``bakekit``) imports,
-    anywhere in the file, as dotted names under ``bakekit`` (``"io.images"``, ``"cubemap"``)."""
-    tree = ast.parse(source)
+def imports_of(source: str | ast.AST, module: str, root: Path = LIBRARY) -> set[str]:
+    """The ``bakekit`` modules ``source`` (the text of ``module``, a dotted name under ``bakekit``, or its
+    parsed tree) imports, anywhere in the file, as dotted names under ``bakekit`` (``"io.images"``)."""
+    tree = ast.parse(source) if isinstance(source, str) else source
     skip = _type_checking_nodes(tree)
     package = module if _is_package(module, root) else module.rpartition(".")[0]
     found: set[str] = set()
@@ -110,14 +111,24 @@ def imports_of(source: str, module: str, root: Path = LIBRARY) -> set[str]:
     return found
 
 
-def import_graph(root: Path = LIBRARY) -> dict[str, set[str]]:
-    graph = {}
+@functools.lru_cache(maxsize=None)
+def _sources(root: Path = LIBRARY) -> tuple[tuple[str, Path, ast.AST], ...]:
+    """``(module name, path, parsed tree)`` of every library module inside the contract, parsed once."""
+    out = []
     for path in sorted(root.rglob("*.py")):
         name = module_name(path)
-        if name.split(".")[0] in OUTSIDE:
-            continue
-        graph[name] = imports_of(path.read_text(encoding="utf-8"), name, root)
-    return graph
+        if name.split(".")[0] not in OUTSIDE:
+            out.append((name, path, ast.parse(path.read_text(encoding="utf-8"))))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=None)
+def _graph(root: Path) -> dict[str, frozenset[str]]:
+    return {name: frozenset(imports_of(tree, name, root)) for name, _, tree in _sources(root)}
+
+
+def import_graph(root: Path = LIBRARY) -> dict[str, set[str]]:
+    return {name: set(targets) for name, targets in _graph(root).items()}
 
 
 def layer_of(module: str) -> int | None:
@@ -206,10 +217,7 @@ def test_every_exception_is_still_needed():
 
 
 def test_the_library_never_imports_the_cli_or_click():
-    for path in LIBRARY.rglob("*.py"):
-        if module_name(path).split(".")[0] in OUTSIDE:
-            continue
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+    for _, path, tree in _sources(LIBRARY):
         for node in ast.walk(tree):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                      [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
@@ -220,11 +228,10 @@ def test_the_library_never_imports_the_cli_or_click():
 def test_only_the_bakes_build_summaries():
     """``BakeSummary(...)`` is called only in the bakes layer (the domain returns arrays and stats)."""
     callers = []
-    for path in LIBRARY.rglob("*.py"):
-        name = module_name(path)
-        if name.split(".")[0] in OUTSIDE or layer_of(name) == layer_of("bakes"):
+    for name, _, tree in _sources(LIBRARY):
+        if layer_of(name) == layer_of("bakes"):
             continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(tree):
             if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == "BakeSummary":
                 callers.append(name)
     assert callers == []
