@@ -20,7 +20,7 @@ import numpy as np
 
 from ..conventions import gl_uv_to_gltf, gltf_uv_to_gl
 from ..errors import MeshError
-from .meshes import MeshData, _Part
+from .meshdata import MeshData, _Part
 
 
 _GLTF_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32,

@@ -12,7 +12,8 @@ with ``v = 1 - v_gltf`` on load and the writer converts back on save, nowhere el
 
 Formats live one per module: :mod:`bakekit.io.gltf` (GLB/glTF, bakekit's own reader and writer),
 :mod:`bakekit.io.ply`, :mod:`bakekit.io.obj`; STL and OFF go through trimesh here. This module keeps
-:class:`MeshData`, the dispatch by extension (:func:`read_mesh`, :func:`write_mesh`) and validation.
+:class:`MeshData` (defined in :mod:`bakekit.io.meshdata`, so the format modules share it without an import
+cycle), the dispatch by extension (:func:`read_mesh`, :func:`write_mesh`) and validation.
 Mesh geometry (normals, vertex splitting) is :mod:`bakekit.geometry`, re-exported here.
 
 Scenes (several objects, glTF nodes) are concatenated into one mesh with each node's world transform
@@ -24,76 +25,18 @@ from __future__ import annotations
 
 import os
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MeshError
 from ..geometry import face_normals, smooth_normals, split_vertices_by_corner  # noqa: F401 (re-exported)
+from .meshdata import MeshData, _Part
 from .paths import atomic_path, check_readable_file
 
 READ_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 WRITE_EXTENSIONS = (".glb", ".gltf", ".ply", ".obj")
-
-
-@dataclass
-class MeshData:
-    """A triangle mesh as arrays.
-
-    ``positions``: ``(V, 3) float64``. ``faces``: ``(F, 3) int64``, counter-clockwise is the front.
-    ``normals``: ``(V, 3) float64`` or None. ``uvs``: ``(V, 2) float64`` or None, OpenGL v-up (§1).
-    ``tangents``: ``(V, 4) float64`` or None, xyz unit, w = +1 or -1 (§7). ``colors``: ``(V, 3|4) float64``
-    in [0, 1] or None. ``path``: the file it came from, if any. ``face_parts``: ``(F,) int64`` or None,
-    each face's index into ``part_names`` (a ``tuple[str, ...]``): the named objects of the file (glTF
-    nodes, OBJ ``o``/``g`` groups) the faces came from, for name-matched bakes. ``sources``: the other
-    files the mesh was read from (a glTF's external buffers), for depfiles.
-    """
-
-    positions: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray | None = None
-    uvs: np.ndarray | None = None
-    tangents: np.ndarray | None = None
-    colors: np.ndarray | None = None
-    path: Path | None = None
-    face_parts: np.ndarray | None = None
-    part_names: tuple[str, ...] | None = None
-    sources: tuple[Path, ...] = ()
-
-    def __post_init__(self):
-        self.positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
-        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
-        n = len(self.positions)
-        for name, width in (("normals", (3,)), ("uvs", (2,)), ("tangents", (4,)), ("colors", (3, 4))):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            value = np.ascontiguousarray(value, dtype=np.float64)
-            if value.ndim != 2 or value.shape[0] != n or value.shape[1] not in width:
-                raise MeshError(f"{self.path or 'mesh'}: {name} have shape {value.shape}, expected ({n}, "
-                                f"{'|'.join(map(str, width))})")
-            setattr(self, name, value)
-        if self.face_parts is not None:
-            self.face_parts = np.ascontiguousarray(self.face_parts, dtype=np.int64).reshape(-1)
-            names = tuple(self.part_names or ())
-            if len(self.face_parts) != len(self.faces) or (len(self.face_parts) and (
-                    self.face_parts.min() < 0 or self.face_parts.max() >= len(names))):
-                raise MeshError(f"{self.path or 'mesh'}: face_parts must give each of the {len(self.faces)} faces "
-                                f"one of the {len(names)} part names")
-            self.part_names = names
-
-    @property
-    def n_vertices(self) -> int:
-        return len(self.positions)
-
-    @property
-    def n_faces(self) -> int:
-        return len(self.faces)
-
-    def corner(self, name: str) -> np.ndarray:
-        """A per-vertex attribute gathered per corner: ``(F, 3, K)``."""
-        return getattr(self, name)[self.faces]
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -160,13 +103,6 @@ def validate_mesh(mesh: MeshData, where=None) -> MeshData:
         if value is not None and not np.isfinite(value).all():
             raise MeshError(f"{where}: non-finite {name[:-1]} values")
     return mesh
-
-
-@dataclass
-class _Part:
-    mesh: MeshData
-    matrix: np.ndarray  # (4, 4) world transform
-    name: str | None = None  # the object's name (glTF node or mesh); OBJ parts carry face_parts instead
 
 
 def _concatenate(parts: list[_Part], path: Path) -> MeshData:

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import MeshError
 from ..geometry import fan_triangles
-from .meshes import MeshData, _Part
+from .meshdata import MeshData, _Part
 
 _V, _VT, _VN, _F, _NAME = 1, 2, 3, 4, 5
 _SPACE, _TAB, _NL, _SLASH = 32, 9, 10, 47

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import MeshError
 from ..geometry import fan_triangles
-from .meshes import MeshData, _Part
+from .meshdata import MeshData, _Part
 from .obj import first_bad_line, parse_numbers
 
 _PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
