@@ -145,3 +145,25 @@ def test_readme_pipeline_command(invoke, tmp_path):
     assert summary["stats"]["misses"] == 0
     baked = read_mesh(tmp_path / "low-baked.glb")
     assert baked.tangents is not None and baked.n_faces == 6
+
+
+def test_compare_udim_tile_sets(invoke, tmp_path):
+    low = _two_tile_low()
+    write_mesh(tmp_path / "low.glb", low)
+    high = MeshData(low.positions + [0, 0, 0.01], low.faces, normals=np.tile([0.0, 0.6, 0.8], (8, 1)))
+    write_mesh(tmp_path / "high.ply", high)
+    for name, extra in (("a", []), ("b", []), ("c", ["--y-down"])):
+        result = invoke("mesh", tmp_path / "high.ply", tmp_path / "low.glb", "-o", tmp_path / f"{name}.<UDIM>.png",
+                        "--size", "16", "--front", "0.1", "--rear", "0.1", *extra)
+        assert result.exit_code == 0, result.stderr
+    same = invoke("compare", tmp_path / "a.<UDIM>.png", tmp_path / "b.<UDIM>.png", "--max-deg", "0.01", "--json")
+    assert same.exit_code == 0, same.stderr
+    summary = json.loads(same.stdout)
+    assert set(summary["stats"]["tiles"]) == {"1001", "1002"} and summary["stats"]["max_deg"] == 0
+    differ = invoke("compare", tmp_path / "a.<UDIM>.png", tmp_path / "c.<UDIM>.png", "--max-deg", "1")
+    assert differ.exit_code == 1 and "tile 1001" in differ.stderr
+    (tmp_path / "b.1002.png").unlink()
+    result = invoke("compare", tmp_path / "a.<UDIM>.png", tmp_path / "b.<UDIM>.png")
+    assert_one_line_error(result, 1, "only in", "1002")
+    result = invoke("compare", tmp_path / "a.<UDIM>.png", tmp_path / "a.1001.png")
+    assert_one_line_error(result, 2, "both arguments")

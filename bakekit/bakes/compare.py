@@ -101,6 +101,12 @@ def compare_paths(
     y_down_ab = _sides(y_down, "--y-down")
     if heatmap_scale is not None and not heatmap_scale > 0:
         raise OptionError("must be greater than 0", "--heatmap-scale")
+    from ..udim import has_token
+
+    if has_token(path_a) or has_token(path_b):
+        return _compare_udim(path_a, path_b, kind=kind, signed=signed, y_down=y_down, channels=channels, mask=mask,
+                             coverage=coverage, heatmap=heatmap, heatmap_scale=heatmap_scale, thresholds=thresholds,
+                             max_pixels=max_pixels, progress=progress)
     summary = BakeSummary("compare")
     a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
     if kind == "cube" or (kind == "auto" and a_dir and b_dir):
@@ -197,6 +203,63 @@ def _write_heatmap(summary, path, value_maps, keeps, kind, thresholds, scale) ->
     unit = "angular error, degrees" if measure == "deg" else "largest absolute channel difference"
     summary.stats["heatmap_scale"] = {"min": 0.0, "max": scale, "unit": unit,
                                       "ramp": "black-purple-red-orange-pale yellow; grey: not counted"}
+
+
+def _compare_udim(path_a, path_b, *, heatmap, mask, coverage, thresholds, **options) -> BakeSummary:
+    """UDIM tile sets (``normal.<UDIM>.png`` in both arguments): the same tiles on both sides, each pair
+    compared as :func:`compare_paths` does; ``mask``, ``coverage`` and ``heatmap`` take the token too (or
+    apply to every tile). Every figure in ``stats`` is the worst tile's (texel counts are summed);
+    ``stats["tiles"]`` has each tile's; the verdict fails when any tile fails, its failures prefixed with the
+    tile."""
+    from ..udim import TOKEN, has_token, tile_path, tiles_in
+
+    if not (has_token(path_a) and has_token(path_b)):
+        raise OptionError(f"compare UDIM tile sets with the {TOKEN} token in both arguments ({path_a}, {path_b})")
+    if heatmap is not None and not has_token(heatmap):
+        raise OptionError(f"{heatmap}: comparing UDIM tiles writes one heatmap per tile: put {TOKEN} in its name",
+                          "--heatmap")
+
+    def listed(pattern) -> dict[int, str]:
+        folder = Path(pattern).parent
+        names = [str(folder / n) for n in os.listdir(folder)] if folder.is_dir() else []
+        return tiles_in(names, pattern)
+
+    tiles_a, tiles_b = listed(path_a), listed(path_b)
+    if not tiles_a:
+        raise InputError(f"{path_a}: no UDIM tile matches")
+    if set(tiles_a) != set(tiles_b):
+        only_a = sorted(set(tiles_a) - set(tiles_b))
+        only_b = sorted(set(tiles_b) - set(tiles_a))
+        raise InputError(f"the tile sets differ: only in {path_a}: {only_a or 'none'}; only in {path_b}: "
+                         f"{only_b or 'none'}")
+    summary = BakeSummary("compare")
+    per_tile, failures = {}, []
+    for tile in tiles_a:
+        def at(path):
+            return None if path is None else tile_path(path, tile) if has_token(path) else path
+
+        one = compare_paths(tiles_a[tile], tiles_b[tile], heatmap=at(heatmap), mask=at(mask), coverage=at(coverage),
+                            thresholds=thresholds, **options)
+        per_tile[tile] = one.stats
+        failures += [f"tile {tile}: {f}" for f in one.stats.get("failures", [])]
+        for k in one.inputs:
+            summary.add_input(k)
+        summary.outputs += one.outputs
+        summary.choices.update(one.choices)
+        summary.warnings += [w for w in one.warnings if w not in summary.warnings]
+    for key in per_tile[next(iter(per_tile))]:  # counts add up; PSNR's worst is its least; the rest their most
+        values = [s.get(key) for s in per_tile.values()]
+        numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        if key == "psnr_db":
+            summary.stats[key] = min(numbers) if numbers else None
+        elif numbers and len(numbers) == len(values):
+            summary.stats[key] = sum(numbers) if key in ("texels", "pixels") else max(numbers)
+    summary.stats["tiles"] = {str(t): s for t, s in per_tile.items()}
+    if thresholds:
+        summary.stats["verdict"] = "fail" if failures else "pass"
+        summary.stats["failures"] = failures
+    summary.choices["udim_tiles"] = list(tiles_a)
+    return summary
 
 
 def _verdict(summary, kind, thresholds) -> None:
