@@ -110,3 +110,21 @@ def test_cli_refuses_an_escaping_buffer(invoke, tmp_path):
     result = invoke("mesh", tmp_path / "asset" / "high.gltf", tmp_path / "low.gltf", "-o", tmp_path / "n.png",
                     "--size", "8")
     assert_one_line_error(result, 1, "high.gltf", "--allow-external-uris")
+
+
+def test_lightvec_depfile_lists_external_buffers(invoke, tmp_path):
+    normals = np.array([[0, 0, 1]] * 3, "<f4").tobytes()
+    uvs = np.array([[0, 0], [1, 0], [0, 1]], "<f4").tobytes()
+    (tmp_path / "geo.bin").write_bytes(TRIANGLE + normals + uvs)
+    doc = gltf_doc("geo.bin")
+    doc["buffers"][0]["byteLength"] = len(TRIANGLE + normals + uvs)
+    doc["bufferViews"] += [{"buffer": 0, "byteOffset": 36, "byteLength": 36},
+                           {"buffer": 0, "byteOffset": 72, "byteLength": 24}]
+    doc["accessors"] += [{"bufferView": 1, "componentType": 5126, "count": 3, "type": "VEC3"},
+                         {"bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC2"}]
+    doc["meshes"][0]["primitives"][0]["attributes"].update(NORMAL=1, TEXCOORD_0=2)
+    write(tmp_path / "m.gltf", doc)
+    result = invoke("lightvec", tmp_path / "m.gltf", "--light", "1,2,3", "-o", tmp_path / "lv.glb",
+                    "--depfile", tmp_path / "lv.d")
+    assert result.exit_code == 0, result.stderr
+    assert "geo.bin" in (tmp_path / "lv.d").read_text()

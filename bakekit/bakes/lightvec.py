@@ -62,6 +62,8 @@ def bake_lightvec(
         mesh = load_source(source, segments, uv_scale)
     if source_is_file:
         summary.add_input(source)
+    for extra in getattr(mesh, "sources", ()):  # a glTF's external buffers: the depfile names them too
+        summary.add_input(extra)
     report(progress, 0.1)
     with summary.timer("compute"):
         mesh = with_tangent_frame(mesh, summary)

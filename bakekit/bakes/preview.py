@@ -82,6 +82,7 @@ def bake_preview(
         envmap_faces = None
         if envmap is not None:
             envmap_faces = read_cube(envmap)
+    inputs += list(getattr(mesh, "sources", ()))  # a glTF's external buffers: the depfile names them too
     for p in inputs:
         summary.add_input(p)
     if shading == "dot3":
