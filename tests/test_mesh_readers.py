@@ -192,3 +192,11 @@ def test_obj_numbering_matches_trimesh(tmp_path):
     np.testing.assert_array_equal(ours.positions, theirs["vertices"])
     np.testing.assert_array_equal(ours.uvs, theirs["visual"].uv)
     np.testing.assert_array_equal(ours.normals, theirs["vertex_normals"])
+
+
+def test_binary_ply_with_no_faces_is_a_mesh_without_triangles(tmp_path):
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+              b"property float z\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n")
+    (tmp_path / "e.ply").write_bytes(header + bytes(36))
+    with pytest.raises(MeshError, match="no triangles"):
+        read_mesh(tmp_path / "e.ply")

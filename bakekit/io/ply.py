@@ -147,6 +147,9 @@ def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order:
             return None, need
         records = np.frombuffer(data, dtype=dtype, count=n, offset=offset)
         return {q.name: records[q.name] for q in props}, need
+    if n == 0:
+        return ({q.name: np.zeros(0) if q.count_type is None else (np.zeros(0), np.zeros(0, np.int64))
+                 for q in props} if want else None), offset
     runs = []  # (offset, record count, list lengths) of records whose lists have equal lengths
     done = 0
     window = 64
