@@ -73,7 +73,6 @@ def test_obj_groups_with_g_and_faces_before_any_name(tmp_path):
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\n\nf 1 2 4\n", "line 5"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", "line 4"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", "line 4"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 1 2 3\n", "line 6"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 3/1\n", "vt index"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 a\n", "line 4"),
 ])
@@ -200,3 +199,22 @@ def test_binary_ply_with_no_faces_is_a_mesh_without_triangles(tmp_path):
     (tmp_path / "e.ply").write_bytes(header + bytes(36))
     with pytest.raises(MeshError, match="no triangles"):
         read_mesh(tmp_path / "e.ply")
+
+
+def test_obj_objects_with_different_corner_forms(tmp_path):
+    """Blender writes v//vn for an object without uvs beside v/vt/vn ones: both read, uvs dropped."""
+    text = ("o A\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\nf 1/1/1 2/2/1 3/3/1\n"
+            "o B\nv 0 0 1\nv 1 0 1\nv 0 1 1\nf 4//1 5//1 6//1\no C\nf 4 6 5\n")
+    (tmp_path / "m.obj").write_text(text)
+    m = read_mesh(tmp_path / "m.obj")
+    assert m.n_faces == 3 and m.uvs is None and m.normals is None
+    np.testing.assert_array_equal(m.positions[m.faces][1], [[0, 0, 1], [1, 0, 1], [0, 1, 1]])
+    np.testing.assert_array_equal(m.positions[m.faces][2], [[0, 0, 1], [0, 1, 1], [1, 0, 1]])
+    assert m.part_names == ("A", "B", "C")
+
+
+@pytest.mark.parametrize("face", ["f 1/1/1 2 3/3", "f 1/1/1 2/2/1/4 3/3/1", "f 1//1 2/1/1 3//1"])
+def test_obj_face_mixing_corner_forms_names_the_line(tmp_path, face):
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\n" + face + "\n")
+    with pytest.raises(MeshError, match="line 6"):
+        read_mesh(tmp_path / "bad.obj")

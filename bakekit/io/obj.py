@@ -5,7 +5,8 @@ classified by their first bytes (``v``, ``vt``, ``vn``, ``f``, ``o``, ``g``; eve
 ``mtllib``, ``s``, ``l``, comments, is ignored), each block of ``v``/``vt``/``vn`` lines is parsed at
 once by numpy's C float parser (``np.fromstring`` with a separator: correctly rounded, the same values
 trimesh's parser gave), and the ``f`` block as integers. Faces take ``v``, ``v/vt``, ``v//vn`` or
-``v/vt/vn`` corners, 1-based or negative (relative to the vertices read so far); quads and n-gons are
+``v/vt/vn`` corners, 1-based or negative (relative to the vertices read so far), one form within a face
+(faces may differ: an attribute some corners lack is dropped for the whole mesh); quads and n-gons are
 triangulated as a fan from their first corner, ``(0, i, i + 1)``, the way MikkTSpace consumers do. ``v``
 lines may carry ``w`` (ignored) and ``r g b`` colours. A vertex of the mesh is one distinct ``v/vt/vn``
 combination; they are numbered as trimesh 4/5 numbered them (``process=False``) for files it read (the
@@ -227,50 +228,77 @@ def _columns(values: np.ndarray, offset: np.ndarray, k: int) -> np.ndarray:
     return values[offset[:, None] + np.arange(k)]
 
 
+_FORMS = ((True, False, False), (True, True, False), (True, True, True), (True, False, True))  # v, v/vt, v/vt/vn, v//vn
+
+
 def _face_corners(arr, starts, ends, f_lines, fail):
-    """Corner indices of every ``f`` line: ``(corners (C, 3) int64, zero where a field is absent; which fields
-    the faces carry (v, vt, vn) as bools; corners per face (F,))``. Every corner of the file must have the
-    same form (``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``)."""
+    """Corner indices of every ``f`` line: ``(corners (C, 3) int64, zero where a field is absent; the fields
+    (v, vt, vn) every corner carries, as bools; corners per face (F,))``.
+
+    The corners of one face share one form (``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``); faces may differ
+    (an exporter writes ``v//vn`` for an object without uvs beside ``v/vt/vn`` ones): a field is kept only
+    when every corner has it, as :func:`bakekit.io.meshes.read_mesh` drops an attribute parts disagree on."""
     block = _block(arr, starts, ends, f_lines)
     counts = _tokens_per_line(block)
     n_corners = int(counts.sum())
-    raw = block.tobytes()
-    slashes, doubles = raw.count(b"/"), raw.count(b"//")
-    first_token = raw.split(None, 1)[0] if raw.strip() else b""
-    per = first_token.count(b"/")
-    form = {0: (True, False, False), 1: (True, True, False),
-            2: (True, "//" not in first_token.decode("ascii", "replace"), True)}.get(per)
-    uniform = form is not None and slashes == per * n_corners and doubles == (n_corners if per == 2 and not form[1]
-                                                                                else 0)
-    if not uniform:
-        bad = _first_odd_face(block, f_lines, first_token)
-        fail(bad, "faces mix corner forms (v, v/vt, v//vn, v/vt/vn); every corner must have the same form as "
-                  f"the first, {first_token.decode('ascii', 'replace')!r}")
-    k = 1 + sum(form[1:])
-    values = parse_numbers(raw.replace(b"/", b" "), np.int64)
+    code = _line_forms(block, counts, f_lines, fail)
+    if len(code) and np.all(code == code[0]):  # the usual file: one form throughout, parsed in one go
+        form = _FORMS[int(code[0])]
+        return _parse_form(block.tobytes(), n_corners, form, f_lines, fail), form, counts
+    corners = np.zeros((n_corners, 3), dtype=np.int64)
+    first = np.cumsum(counts) - counts
+    present = [True, True, True]
+    for c in np.unique(code).tolist():
+        mask = code == c
+        lines = f_lines[mask]
+        sub = _block(arr, starts, ends, lines)
+        n = int(counts[mask].sum())
+        where = np.repeat(first[mask] - (np.cumsum(counts[mask]) - counts[mask]), counts[mask]) + np.arange(n)
+        corners[where] = _parse_form(sub.tobytes(), n, _FORMS[c], lines, fail)
+        present = [p and f for p, f in zip(present, _FORMS[c])]
+    return corners, tuple(present), counts
+
+
+def _line_forms(block: np.ndarray, counts: np.ndarray, f_lines: np.ndarray, fail) -> np.ndarray:
+    """Each face line's corner form, an index into :data:`_FORMS` ``(F,)``, read per corner (its slashes,
+    and whether two are adjacent); a face whose corners differ in form, or a corner of another shape, fails."""
+    blank = block <= _SPACE
+    token_starts = np.flatnonzero(blank[:-1] > blank[1:]) + 1
+    bounds = np.r_[token_starts, len(block)]
+    slash = block == _SLASH
+    slashes = np.diff(np.searchsorted(np.flatnonzero(slash), bounds))
+    doubles = np.diff(np.searchsorted(np.flatnonzero(slash[:-1] & slash[1:]), bounds))
+    code = np.where(slashes == 2, np.where(doubles == 1, 3, 2), slashes)  # per corner
+    bad = (slashes > 2) | (doubles > 1)
+    if len(code) and not bad.any() and np.all(code == code[0]):
+        return np.full(len(counts), code[0])
+    first = np.cumsum(counts) - counts
+    line_of = np.repeat(np.arange(len(counts)), counts)
+    bad |= code != np.repeat(code[np.minimum(first, max(len(code) - 1, 0))], counts)
+    if bad.any():
+        fail(f_lines[line_of[np.flatnonzero(bad)[0]]],
+             "a face corner is not v, v/vt, v//vn or v/vt/vn like the face's others")
+    out = np.zeros(len(counts), dtype=np.int64)
+    has = counts > 0
+    out[has] = code[first[has]]
+    return out
+
+
+def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fail) -> np.ndarray:
+    """``(C, 3)`` corner indices of face lines ``raw`` whose corners all have ``form`` (zero: absent)."""
+    k = sum(form)
+    text = raw.replace(b"/", b" ")
+    values = parse_numbers(text, np.int64)
     if values is None or len(values) != n_corners * k:
-        fail(f_lines[first_bad_line(raw.replace(b"/", b" "), int)], "a face index is not a whole number")
+        fail(f_lines[min(first_bad_line(text, int), len(f_lines) - 1)], "a face index is not a whole number")
     values = values.reshape(-1, k)
     corners = np.zeros((n_corners, 3), dtype=np.int64)
-    corners[:, 0] = values[:, 0]
-    column = 1
-    for field in (1, 2):
+    column = 0
+    for field in (0, 1, 2):
         if form[field]:
             corners[:, field] = values[:, column]
             column += 1
-    return corners, form, counts
-
-
-def _first_odd_face(block: np.ndarray, f_lines: np.ndarray, first_token: bytes) -> int:
-    """The first face line whose corners differ in form from ``first_token`` (a message's line number)."""
-    def form(token: bytes) -> tuple[int, bool]:
-        return token.count(b"/"), b"//" in token
-
-    want = form(first_token)
-    for i, line in enumerate(block.tobytes().split(b"\n")):
-        if any(form(t) != want for t in line.split()):
-            return int(f_lines[min(i, len(f_lines) - 1)])
-    return int(f_lines[0])
+    return corners
 
 
 def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
