@@ -23,7 +23,11 @@ def test_options_that_do_not_apply_are_usage_errors(invoke, tmp_path, args, opti
     assert list(tmp_path.iterdir()) == []
 
 
-def test_an_option_at_its_default_value_is_not_refused(invoke, tmp_path):
-    # --reflect pixel is the default: naming it is refused only because it was given, so leaving it out passes
-    result = invoke("preview", "torus", "-o", tmp_path / "p.png", "--size", "8", "--light", "1,2,3")
+def test_an_option_left_at_its_default_is_not_refused_but_naming_it_is(invoke, tmp_path):
+    # --reflect pixel is the default: refused without --envmap because it was given, whatever its value
+    base = ("preview", "torus", "-o", tmp_path / "p.png", "--size", "8", "--light", "1,2,3")
+    result = invoke(*base)
     assert result.exit_code == 0, result.stderr
+    (tmp_path / "p.png").unlink()
+    assert_one_line_error(invoke(*base, "--reflect", "pixel"), 2, "--reflect", "applies only")
+    assert list(tmp_path.iterdir()) == []

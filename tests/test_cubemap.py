@@ -506,7 +506,17 @@ def test_cli_exr_cube_and_latlong_carry_envmap(invoke, tmp_path, pano_exr):
 def test_cli_sphere_output(invoke, tmp_path, pano_exr):
     out = tmp_path / "sphere.exr"
     assert invoke("cubemap", pano_exr, "--to", "sphere", "-o", out, "--size", "48").exit_code == 0
-    assert read_image(out).pixels.shape == (48, 48, 3)
+    pixels = read_image(out).pixels
+    assert pixels.shape == (48, 48, 3)
+    # each pixel inside the disc shows the environment in its mirror direction (row 0 is t = 1)
+    from bakekit.cubemap import sphere_map_direction
+
+    s, t = np.meshgrid((np.arange(48) + 0.5) / 48, 1 - (np.arange(48) + 0.5) / 48)
+    inside = (2 * s - 1) ** 2 + (2 * t - 1) ** 2 < 0.8 ** 2
+    truth = colour_env(sphere_map_direction(s, t))
+    # bilinear's error from the panorama, delta^2 / 8 (|f_xx| + |f_yy|) with delta = pi / 64 and second
+    # derivatives <= 2: 1.2e-3
+    assert np.abs(pixels - truth)[inside].max() < 1.3e-3
 
 
 def test_cli_hdr_policy_warns_and_output_is_finite(invoke, tmp_path):

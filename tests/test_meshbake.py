@@ -477,8 +477,18 @@ def test_non_manifold_and_disconnected_high():
     plane = grid_plane(2, z=0.1)
     fin_p = np.array([[0.0, 0.5, 0.1], [1.0, 0.5, 0.1], [0.5, 0.5, 0.3], [3, 3, 3], [4, 3, 3], [3, 4, 3]])
     high = MeshData(np.vstack([plane.positions, fin_p]), np.vstack([plane.faces, [[9, 10, 11], [12, 13, 14]]]))
+    # the rays (along z) run parallel to the fin and never meet the far triangle: every one hits the plane
+    result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5, high_normals="face")
+    assert result.stats["misses"] == 0 and result.stats["hits"] == 256
+    np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (256, 1)), atol=1e-6)
+    # smooth normals weld the fin's base into the plane's vertices on y = 0.5: there the vertex normal is the
+    # area-weighted sum of three plane triangles (0, 0, 0.25) each and the fin's (0, -0.2, 0)
     result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5)
     assert np.isfinite(result.normals).all() and result.stats["misses"] == 0
+    welded = np.array([0.0, -0.2, 0.75]) / np.hypot(0.2, 0.75)
+    n = result.normals.reshape(-1, 3)
+    assert np.all(n[:, 1] <= 1e-6) and np.all(n[:, 1] >= welded[1] - 1e-6) and np.all(n[:, 2] > 0.96)
+    assert n[:, 1].min() < 0.8 * welded[1]  # texels near the welded vertices lean towards the fin
 
 
 def test_cli_y_down_and_two_channels(invoke, tmp_path):

@@ -109,16 +109,29 @@ def test_linear_halfway_and_repeat():
 def test_unorm8_linear_filtering_stays_on_the_8bit_grid(rng):
     img = (rng.integers(0, 256, (8, 8, 3)) / 255.0).astype(np.float32)
     assert preview.is_unorm8(img)
-    out = sample_texture(img, rng.random((500, 2)), "linear")
+    uv = rng.random((500, 2))
+    out = sample_texture(img, uv, "linear")
     np.testing.assert_allclose(out * 255, np.round(out * 255), atol=1e-4)
-    ref = sample_texture(img, rng.random((500, 2)), "linear", unorm8=False)
-    assert np.all(np.isfinite(ref))
+    # the same texels as float bilinear: three 8-bit lerps, each within one step (weight and result rounding)
+    ref = sample_texture(img, uv, "linear", unorm8=False)
+    assert np.abs(out - ref).max() <= 2 / 255 + 1e-6
+    # worked by hand: halfway between texels 0 and 255 at a quarter: w = round(0.25 * 256) = 64,
+    # 0 + ((255 * 64 + 128) >> 8) = 64, where float bilinear gives 63.75
+    ramp = np.array([[[0.0], [1.0]]], dtype=np.float32)  # 1 x 2
+    quarter = np.array([[0.375, 0.5]])  # u W - 0.5 = 0.25: a quarter of the way from texel 0 to texel 1
+    assert sample_texture(ramp, quarter, "linear")[0, 0] * 255 == pytest.approx(64.0, abs=1e-4)
+    assert sample_texture(ramp, quarter, "linear", unorm8=False)[0, 0] * 255 == pytest.approx(63.75, abs=1e-4)
 
 
-def test_non_finite_uvs_do_not_crash():
-    img = np.ones((2, 2, 3), dtype=np.float32)
-    out = sample_texture(img, np.array([[np.nan, np.inf]]), "linear")
+def test_non_finite_uvs_sample_at_the_origin():
+    img = np.arange(2 * 3 * 3, dtype=np.float32).reshape(2, 3, 3) / 17.0  # every texel different
+    bad = np.array([[np.nan, np.inf], [-np.inf, np.nan], [np.nan, np.nan]])
+    origin = np.zeros((3, 2))
+    # nearest: texel (0, 0) of the upload, the file's bottom-left texel
+    np.testing.assert_array_equal(sample_texture(img, bad, "nearest"), np.tile(img[-1, 0], (3, 1)))
+    out = sample_texture(img, bad, "linear", unorm8=False)
     assert np.all(np.isfinite(out))
+    np.testing.assert_array_equal(out, sample_texture(img, origin, "linear", unorm8=False))
 
 
 # --- the teapot ---------------------------------------------------------------------------------------------
@@ -335,14 +348,25 @@ def test_preview_envmap_command(invoke, tmp_path):
 # --- built-in surfaces from bakekit.surfaces ---------------------------------------------------------------------
 
 def test_preview_and_lightvec_of_the_torus(invoke, tmp_path):
+    from bakekit.io.images import read_image
     from bakekit.io.meshes import read_mesh
 
     r = invoke("lightvec", "torus", "--tessellation", "24x12", "--light", "2,3,4", "-o", tmp_path / "torus.glb")
     assert r.exit_code == 0, r.stderr
     m = read_mesh(tmp_path / "torus.glb")
     assert m.n_faces == 2 * 24 * 12 and m.tangents is not None and m.colors is not None
-    r = invoke("preview", tmp_path / "torus.glb", "--size", "32", "-o", tmp_path / "torus.png")
+    # looking down the torus's axis (+y): a lit ring around the hole, the same picture as --light gives
+    view = ["--size", "32", "--eye", "0,4,0", "--target", "0,0,0", "--up", "0,0,1"]
+    r = invoke("preview", tmp_path / "torus.glb", *view, "-o", tmp_path / "torus.png")
     assert r.exit_code == 0, r.stderr
+    r = invoke("preview", "torus", "--tessellation", "24x12", "--light", "2,3,4", *view, "-o", tmp_path / "ref.png")
+    assert r.exit_code == 0, r.stderr
+    img, ref = read_image(tmp_path / "torus.png").pixels, read_image(tmp_path / "ref.png").pixels
+    assert np.abs(img - ref).max() <= 1 / 255 + 1e-6  # float32 COLOR_0 against float64 vectors
+    lit = img.max(axis=2) > 0
+    assert not lit[15:17, 15:17].any()  # the hole (radius 0.75 around the axis) shows the background
+    assert not lit[0, 0] and lit[16, 16 + 11]  # a corner is background; the ring (radius 1) is lit
+    assert 0.2 < lit.mean() < 0.8
 
 
 def test_baked_light_vectors_and_light_option_give_the_same_picture(invoke, tmp_path):
