@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, output_option, report_options
+from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 
 
+@recipe_roles(bump_map="input", mesh="output", height_out="output")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options
+from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options, recipe_roles
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -18,6 +18,7 @@ Examples:
   bakekit cubemap --scene room.scene --at 0,1.5,0 -o room_faces --samples 2"""
 
 
+@recipe_roles(source="input", output="output", scene="input")
 @click.command(cls=BakeCommand, epilog=EPILOG,
                short_help="Build six-face cube maps from panoramas, crosses, strips, faces or a scene.")
 @click.argument("source", required=False, type=click.Path(exists=False))

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options
+from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
+@recipe_roles(source="input", texture="output")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:

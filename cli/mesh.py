@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options
+from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
+@recipe_roles(high="input", low="input", cage="input", miss_mask="output", low_out="output")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:

@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options
+from .options import BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options, recipe_roles
 
 METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
 
+@recipe_roles(height="input")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:

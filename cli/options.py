@@ -125,10 +125,47 @@ def check_output_size(size, max_pixels: int, option: str = "--size", count: int 
                           option)
 
 
+RECIPE_ROLES = ("input", "output", "value")
+
+
+def _declare_roles(f, **roles):
+    """Record on a command function (before ``click.command`` wraps it) the roles of the options a shared
+    decorator adds, for :func:`recipe_roles` to collect."""
+    f.recipe_roles = {**getattr(f, "recipe_roles", {}), **roles}
+    return f
+
+
+def recipe_roles(**roles):
+    """Declare what each path parameter of a command is to ``bakekit run``: ``"input"`` (a file or folder
+    it reads), ``"output"`` (one it writes) or ``"value"`` (neither). Apply it above ``@click.command``::
+
+        @recipe_roles(height="input")
+        @click.command(cls=BakeCommand)
+        ...
+
+    The shared options declare their own (``--output`` and ``--depfile`` are outputs). Every path or
+    positional parameter needs a role; ``cli/run.py`` reads only these, never the help text.
+    """
+    for name, role in roles.items():
+        if role not in RECIPE_ROLES:
+            raise ValueError(f"recipe role of {name!r} is {role!r}; valid: {', '.join(RECIPE_ROLES)}")
+
+    def attach(cmd: click.Command) -> click.Command:
+        names = {p.name for p in cmd.params}
+        unknown = sorted(set(roles) - names)
+        if unknown:
+            raise ValueError(f"recipe_roles names no parameter of {cmd.name}: {', '.join(unknown)}")
+        cmd.recipe_roles = {**getattr(cmd.callback, "recipe_roles", {}), **roles}
+        return cmd
+
+    return attach
+
+
 def output_option(f):
-    return click.option(
+    f = click.option(
         "-o", "--output", required=True, type=click.Path(dir_okay=False), help="The file to write (format from its extension)."
     )(f)
+    return _declare_roles(f, output="output")
 
 
 def depth_options(f):
@@ -174,4 +211,4 @@ def report_options(f):
                           max_pixels=max_pixels)
         return f(*args, report=report, **kwargs)
 
-    return wrapper
+    return _declare_roles(wrapper, depfile="output")

@@ -28,7 +28,6 @@ EPILOG = """Examples:
 
 NOT_IN_RECIPES = ("run", "bench")
 RESERVED = ("as_json",)  # run collects each entry's --json summary itself
-OUTPUT_NAMES = ("output", "outputs", "depfile", "heatmap")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -45,7 +44,6 @@ def command_spec(name: str):
     cmd = cli.get_command(None, name)
     if cmd is None:
         return None
-    declared = getattr(cmd, "recipe_roles", None) or {}
     params, aliases = {}, {}
     positional = [p for p in cmd.params if isinstance(p, click.Argument)]
     order = 0
@@ -54,7 +52,7 @@ def command_spec(name: str):
             continue
         is_arg = isinstance(p, click.Argument)
         params[p.name] = ParamSpec(
-            name=p.name, convert=_converter(p), role=declared.get(p.name) or _role(p),
+            name=p.name, convert=_converter(p), role=_role(cmd, p),
             positional=is_arg, required=bool(p.required), order=order,
         )
         order += 1
@@ -70,24 +68,20 @@ def command_spec(name: str):
     return CommandSpec(name, params, aliases, reserved=tuple(r for r in RESERVED if r in params) + ("json",))
 
 
-def _role(p: click.Parameter) -> str:
-    """``output`` for the files a command writes, ``input`` for the other path parameters, else ``value``.
-
-    Writes: ``--output``, ``--depfile``, ``--heatmap``, a name ending in ``_out``/``_output``, a path
-    whose help starts with "Write" or "Also" (``--miss-mask FILE: Also write ...``), or
-    ``click.Path(writable=True)``. A positional string argument counts as an input (it may name a file).
-    A command can say it outright with a ``recipe_roles = {"param": "output"}`` attribute.
+def _role(cmd: click.Command, p: click.Parameter) -> str:
+    """``input``, ``output`` or ``value``: what the command declares for ``p`` with
+    :func:`cli.options.recipe_roles` (help text and names play no part). A parameter that names no file
+    needs no declaration (``value``); a path or positional one without a declaration is a programming error.
     """
-    if isinstance(p, click.Argument) and isinstance(p.type, click.types.StringParamType):
-        return "input"  # a positional such as SOURCE may be a file or a built-in name ("teapot")
-    if not isinstance(p.type, (click.Path, click.File)):
-        return "value"
-    help_text = (getattr(p, "help", None) or "").lstrip().lower()
-    if (p.name in OUTPUT_NAMES or p.name.endswith(("_out", "_output"))
-            or help_text.startswith(("write", "also ", "the file to write", "the folder to write"))
-            or getattr(p.type, "writable", False) and not getattr(p.type, "readable", True)):
-        return "output"
-    return "input"
+    declared = getattr(cmd, "recipe_roles", None)
+    if declared is None:
+        raise TypeError(f"bakekit {cmd.name} declares no recipe roles (cli.options.recipe_roles)")
+    if p.name in declared:
+        return declared[p.name]
+    if isinstance(p, click.Argument) or isinstance(p.type, (click.Path, click.File)):
+        raise TypeError(f"bakekit {cmd.name}: parameter {p.name!r} may name a file but declares no recipe role "
+                        "(cli.options.recipe_roles)")
+    return "value"
 
 
 def _scalar_words(p: click.Parameter, value) -> str:
