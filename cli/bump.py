@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, old_spelling, output_option, report_options, recipe_roles
 
 SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 
@@ -30,9 +30,10 @@ SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 @click.option("--size", type=SIZE, default="512", show_default=True, help="Map size N or WxH.")
 @click.option("--model", type=click.Choice(["exact", "blinn", "auto"]), default="exact", show_default=True,
               help="exact: every term of p'_u x p'_v; blinn: drops d n_u and d n_v; auto: blinn if its error "
-                   "stays within --tolerance over the whole map, else exact.")
-@click.option("--tolerance", type=FiniteFloat(lo=0.0), default=0.1, show_default=True,
-              help="Degrees: the largest blinn-versus-exact error --model auto accepts.")
+                   "stays within --max-deg over the whole map, else exact.")
+@click.option("--max-deg", type=FiniteFloat(lo=0.0), default=0.1, show_default=True,
+              help="--model auto: the largest blinn-versus-exact angular error accepted, in degrees.")
+@old_spelling("--tolerance", new="max_deg", type=FiniteFloat(lo=0.0))
 @click.option("--space", type=click.Choice(["tangent", "object"]), default="tangent", show_default=True,
               help="tangent: T = p_u/|p_u|, B = n x T, N = n (OpenGL Y+); object: world xyz.")
 @click.option("--on-fold", type=click.Choice(["clamp", "mirror", "keep", "error"]), default="clamp",
@@ -56,9 +57,9 @@ SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
               help="Also write d sampled on the same grid (EXR/TIFF: d itself; PNG: 16-bit, rescaled to [0, 1]).")
 @encoding_options
 @report_options
-def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, model, tolerance, space, on_fold,
+def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, model, max_deg, space, on_fold,
             width, plane_height, radius, length, major_radius, minor_radius, mesh, tessellation, height_out,
-            depth, compression, y_down, signed, channels, report):
+            depth, compression, y_down, signed, layout, report):
     """Bake the exact normals of a bump d(u, v) on a parametric surface into a normal map.
 
     The surface p(u, v) is displaced along its normal, p' = p + d n, and the map stores the normal of the
@@ -73,8 +74,8 @@ def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, mod
               "major_radius": major_radius, "minor_radius": minor_radius}
     summary = bake_bump(
         output, surface=surface, bump=bump, bump_map=bump_map, bump_scale=bump_scale, bump_channel=bump_channel,
-        surface_params=params, size=size, model=model, tolerance=tolerance, space=space, on_fold=on_fold,
-        y_down=y_down, signed=signed, channels=channels, depth=depth, compression=compression, mesh=mesh,
+        surface_params=params, size=size, model=model, tolerance=max_deg, space=space, on_fold=on_fold,
+        y_down=y_down, signed=signed, channels=layout, depth=depth, compression=compression, mesh=mesh,
         tessellation=tessellation, height_out=height_out, max_pixels=report.max_pixels, progress=report.progress,
     )
     report.finish(summary)

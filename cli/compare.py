@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, report_options, recipe_roles
+from .options import BakeCommand, FiniteFloat, old_spelling, recipe_roles, report_options
 
 EPILOG = """Examples:
   bakekit compare ref/normal.png out/normal.png --max-mean-deg 0.2
@@ -26,8 +26,10 @@ _NONNEG = FiniteFloat(lo=0.0)
 @click.option("--y-down", is_flag=True, help="Both maps are DirectX (green down); the angles do not change.")
 @click.option("--y-down-a", is_flag=True, help="Only A is DirectX: compare it with an OpenGL B.")
 @click.option("--y-down-b", is_flag=True, help="Only B is DirectX: compare it with an OpenGL A.")
-@click.option("--channels", type=click.Choice(["auto", "rgb", "rg"]), default="auto", show_default=True,
-              help="Normal maps: rg rebuilds z = sqrt(1 - x^2 - y^2); auto uses rg for two-channel files.")
+@click.option("--layout", type=click.Choice(["auto", "rgb", "rg"]), default="auto", show_default=True,
+              help="Normal maps' stored channels: rg rebuilds z = sqrt(1 - x^2 - y^2); auto uses rg for "
+                   "two-channel files.")
+@old_spelling("--channels", new="layout", type=click.Choice(["auto", "rgb", "rg"]))
 @click.option("--mask", type=click.Path(), default=None,
               help="Count only texels whose mask (first channel) is >= 0.5.")
 @click.option("--coverage", type=click.Path(), default=None,
@@ -44,7 +46,7 @@ _NONNEG = FiniteFloat(lo=0.0)
 @click.option("--max-rel", type=_NONNEG, default=None, help="Images: fail if sqrt(sum (a-b)^2 / sum a^2) exceeds this.")
 @click.option("--min-psnr", type=FiniteFloat(), default=None, help="Images: fail if the PSNR (dB) is below this.")
 @report_options
-def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, channels, mask, coverage, heatmap,
+def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, layout, mask, coverage, heatmap,
             heatmap_scale, report, **limits):
     """Compare A (the reference) with B: normal maps, images or cube-map folders.
 
@@ -59,7 +61,7 @@ def command(a, b, kind, signed, signed_a, signed_b, y_down, y_down_a, y_down_b, 
     if report.depfile and not heatmap:
         raise OptionError("compare writes no file without --heatmap, and a Make rule needs one", "--depfile")
     summary = compare_paths(
-        a, b, kind=kind, signed=_sides(signed, signed_a, signed_b), y_down=_sides(y_down, y_down_a, y_down_b), channels=channels, mask=mask, coverage=coverage,
+        a, b, kind=kind, signed=_sides(signed, signed_a, signed_b), y_down=_sides(y_down, y_down_a, y_down_b), channels=layout, mask=mask, coverage=coverage,
         heatmap=heatmap, heatmap_scale=heatmap_scale, thresholds=limits, max_pixels=report.max_pixels,
         progress=report.progress,
     )

@@ -1,6 +1,8 @@
 """``bakekit cubemap``: six-face cube maps for GL_TEXTURE_CUBE_MAP from panoramas, layouts, faces or a scene."""
 from __future__ import annotations
 
+import math
+
 import click
 
 from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options, recipe_roles
@@ -15,7 +17,7 @@ it first, no flip). Panoramas are OpenEXR's lat-long unless --pano-convention sa
 
 Examples:
   bakekit cubemap sky.exr -o sky_faces --size 512 --filter area
-  bakekit cubemap --scene room.scene --at 0,1.5,0 -o room_faces --samples 2"""
+  bakekit cubemap --scene room.scene --at 0,1.5,0 -o room_faces --samples 4"""
 
 
 @recipe_roles(source="input", output="output", scene="input")
@@ -50,8 +52,8 @@ Examples:
 @click.option("--scene", type=click.Path(), default=None,
               help="Capture this scene file (see bakekit/scene.py) instead of reading SOURCE.")
 @click.option("--at", type=VEC3, default="0,0,0", show_default=True, help="Where --scene is captured from.")
-@click.option("--samples", type=click.IntRange(1, 16), default=1, show_default=True,
-              help="--scene: N x N rays per texel, for antialiasing.")
+@click.option("--samples", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="--scene: N rays per texel, a square number (a sqrt(N) x sqrt(N) grid), for antialiasing.")
 @report_options
 def command(source, output, source_kind, to, size, filter_, face_format, depth, compression, names, pano_convention,
             yaw_deg, linear, scene, at, samples, report):
@@ -63,6 +65,10 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
             applies_only(option, scene is not None, "with --scene")
     if given("names"):
         applies_only("--names", to == "faces", "to --to faces (face files)")
+    grid = _grid_side(samples)
+    if grid > 1 and samples <= 16:
+        report.note(f"--samples {samples} is {grid} x {grid} rays per texel; it used to count the grid's side "
+                    f"(the former meaning, {samples} x {samples}, is --samples {samples * samples})")
     from bakekit.cubemap import bake_cubemap
 
     if size is not None and size[0] == size[1]:
@@ -72,7 +78,20 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
     summary = bake_cubemap(
         source, output, source_kind=source_kind, to=to, size=size_arg, filter=filter_, face_format=face_format,
         depth=depth, compression=compression, names=names, pano_convention=pano_convention, yaw_deg=yaw_deg,
-        linear=linear, scene=scene, at=at, samples=samples, max_pixels=report.max_pixels,
+        linear=linear, scene=scene, at=at, samples=grid, max_pixels=report.max_pixels,
         progress=report.progress,
     )
     report.finish(summary)
+
+
+def _grid_side(samples: int) -> int:
+    """The side k of the k x k grid of ``samples`` rays per texel; a count that is not a square is refused."""
+    side = math.isqrt(samples)
+    if side * side != samples:
+        from bakekit.errors import OptionError
+
+        below, above = side * side, (side + 1) ** 2
+        old = f"; it used to count the grid's side: the former --samples {samples} is --samples {samples ** 2}"
+        raise OptionError(f"{samples} rays per texel is not a square number (a k x k grid): take {below} or "
+                          f"{above}{old if samples <= 16 else ''}", "--samples")
+    return side

@@ -19,7 +19,7 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
 @output_option
 @click.option("--size", type=SIZE, default="1024", show_default=True, help="Map size: N or WxH texels.")
 @click.option("--samples", type=click.Choice(["1", "4", "16"]), default="1", show_default=True,
-              help="Stratified samples per texel, averaged in the output space.")
+              help="Samples per texel (a 1 x 1, 2 x 2 or 4 x 4 stratified grid), averaged in the output space.")
 @click.option("--front", type=FiniteFloat(lo=0.0), default=None,
               help="Rays start this far outside LOW along its normal [default: 5% of LOW's bounding-box diagonal].")
 @click.option("--rear", type=FiniteFloat(lo=0.0), default=None,
@@ -46,7 +46,7 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
 @encoding_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
-            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
+            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, layout, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -56,7 +56,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
     summary = bake_mesh(
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
-        padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=channels,
+        padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
         depth=depth, compression=compression, progress=report.progress,
     )
     report.finish(summary)

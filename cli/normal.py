@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options, recipe_roles
+from .options import (BakeCommand, FiniteFloat, applies_only, encoding_options, given, old_spelling, output_option,
+                      recipe_roles, report_options)
 
 METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
@@ -19,9 +20,10 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 @output_option
 @click.option("--method", type=click.Choice(METHODS), default="central", show_default=True,
               help="Derivative: central (2nd order), central4 (4th order), sobel, scharr, spectral (FFT), or auto "
-                   "(the cheapest within --tolerance on this map).")
-@click.option("--tolerance", type=FiniteFloat(lo=0), default=0.1, show_default=True,
-              help="--method auto: the mean angular error (degrees) allowed.")
+                   "(the cheapest within --max-mean-deg on this map).")
+@click.option("--max-mean-deg", type=FiniteFloat(lo=0), default=0.1, show_default=True,
+              help="--method auto: the mean angular error allowed, in degrees.")
+@old_spelling("--tolerance", new="max_mean_deg", type=FiniteFloat(lo=0))
 @click.option("--strength", type=FiniteFloat(), default=None,
               help="Slope multiplier S in n = normalize(-S dh/dx, -S dh/dy, 1), per texel [default: 1].")
 @click.option("--height-range", type=FiniteFloat(), default=None,
@@ -30,8 +32,9 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
               help="World units spanned by the image width (with --height-range).")
 @click.option("--edges", type=click.Choice(["clamp", "wrap", "mirror"]), default=None,
               help="Outside the image: clamp (default), wrap (tiles seamlessly), mirror. spectral implies wrap.")
-@click.option("--channel", type=click.Choice(["luma", "r", "g", "b", "a"]), default="luma", show_default=True,
-              help="Which channel of a multi-channel height image holds the heights.")
+@click.option("--height-channel", type=click.Choice(["luma", "r", "g", "b", "a"]), default="luma", show_default=True,
+              help="Which channel of a multi-channel HEIGHT image holds the heights.")
+@old_spelling("--channel", new="height_channel", type=click.Choice(["luma", "r", "g", "b", "a"]))
 @click.option("--invert", is_flag=True, help="Heights are depths: negate the slope.")
 @click.option("--dequantize", is_flag=True,
               help="Smooth 8-bit terracing away (within each height level) before differentiating.")
@@ -39,18 +42,18 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
               help="Non-finite heights: refuse, or fill from the nearest finite texel.")
 @encoding_options
 @report_options
-def command(height, output, method, tolerance, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
-            depth, compression, y_down, signed, channels, report):
+def command(height, output, method, max_mean_deg, strength, height_range, map_size, edges, height_channel, invert,
+            dequantize, nan, depth, compression, y_down, signed, layout, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
     from bakekit.height import bake_normal
 
-    if given("tolerance"):
-        applies_only("--tolerance", method == "auto", "with --method auto")
+    if given("max_mean_deg"):
+        applies_only("--max-mean-deg", method == "auto", "with --method auto")
 
     summary = bake_normal(
         height, output, method=method, strength=strength, height_range=height_range, map_size=map_size,
-        edges=edges, channel=channel, y_down=y_down, invert=invert, signed=signed, channels=channels,
-        depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=tolerance,
+        edges=edges, channel=height_channel, y_down=y_down, invert=invert, signed=signed, channels=layout,
+        depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=max_mean_deg,
         max_pixels=report.max_pixels,
         progress=report.progress,
     )

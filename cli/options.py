@@ -6,7 +6,7 @@ Use as decorators::
     @output_option
     @encoding_options
     @report_options
-    def command(output, depth, compression, signed, channels, y_down, report, ...): ...
+    def command(output, depth, compression, signed, layout, y_down, report, ...): ...
 
 ``report_options`` gathers ``--json``, ``--quiet``, ``--verbose``, ``--depfile`` and ``--max-pixels`` into
 one :class:`cli.report.Reporter` passed as ``report``.
@@ -96,6 +96,78 @@ class FiniteFloat(click.ParamType):
 VEC3 = Vec3()
 SIZE = Size()
 
+# ---------------------------------------------------------------------------------------------------
+# Old spellings: accepted for one release, with a warning on stderr (silenced by -q) naming the new one
+# ---------------------------------------------------------------------------------------------------
+_DEPRECATIONS = "bakekit.deprecations"  # ctx.meta key: the warnings to print once the Reporter exists
+
+
+class OldSpelling(click.Option):
+    """A former spelling of the option whose parameter is ``new``: parsed (and a recipe key), left out of
+    ``--help``. :func:`report_options` moves its value to ``new`` and warns; both given is a usage error."""
+
+    def __init__(self, *decls, new: str, **attrs):
+        self.new = new
+        super().__init__(*decls, **attrs)
+
+    def get_help_record(self, ctx):
+        return None
+
+
+def old_spelling(flag: str, new: str, **attrs):
+    """``@old_spelling("--tolerance", new="max_mean_deg", type=...)``: ``flag`` still works, as ``new``."""
+    return click.option(flag, "old_" + flag.lstrip("-").replace("-", "_"), cls=OldSpelling, new=new,
+                        default=None, **attrs)
+
+
+class ChoiceWithOld(click.Choice):
+    """A :class:`click.Choice` that still takes the former names in ``old`` (``{"linear": "bilinear"}``),
+    converted to the new name with a warning; ``--help`` lists only the current names."""
+
+    def __init__(self, choices, old: dict[str, str]):
+        super().__init__(choices)
+        self.old = dict(old)
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and value in self.old:
+            new = self.old[value]
+            if ctx is not None:
+                flag = _flag(param) if param is not None else "the value"
+                ctx.meta.setdefault(_DEPRECATIONS, []).append(
+                    f"{flag} {value} is an old spelling (it goes in the next release): use {flag} {new}")
+            return new
+        return super().convert(value, param, ctx)
+
+
+def _flag(param: click.Parameter) -> str:
+    """An option's long flag (``--max-mean-deg``), an argument's metavar."""
+    if isinstance(param, click.Option):
+        return next((o for o in param.opts if o.startswith("--")), param.opts[0])
+    return param.human_readable_name
+
+
+def _take_old_spellings(ctx: click.Context, kwargs: dict, report: "Reporter") -> None:
+    """Move each :class:`OldSpelling` given to its new parameter (refusing both), and print every
+    deprecation warning of this command line."""
+    params = {p.name: p for p in ctx.command.params}
+    for p in ctx.command.params:
+        if not isinstance(p, OldSpelling):
+            continue
+        value = kwargs.pop(p.name)
+        if not given(p.name):
+            continue
+        new = params[p.new]
+        if given(p.new):
+            from bakekit.errors import OptionError
+
+            raise OptionError(f"give it or its old spelling {_flag(p)}, not both", _flag(new))
+        ctx.meta.setdefault(_DEPRECATIONS, []).append(
+            f"{_flag(p)} is an old spelling (it goes in the next release): use {_flag(new)}")
+        kwargs[p.new] = value
+        ctx.set_parameter_source(p.new, ctx.get_parameter_source(p.name))
+    for message in ctx.meta.pop(_DEPRECATIONS, []):
+        report.warn(message)
+
 
 def given(name: str) -> bool:
     """Whether the parameter ``name`` was given (on the command line or by a recipe), not left at its default."""
@@ -181,9 +253,11 @@ def depth_options(f):
 
 
 def encoding_options(f):
-    """``--depth``, ``--compression``, ``--y-down``, ``--signed``, ``--channels``: every normal-map encoding."""
-    f = click.option("--channels", type=click.Choice(["rgb", "rg"]), default="rgb", show_default=True,
-                     help="rg: two channels, z rebuilt by the consumer as sqrt(1 - x^2 - y^2).")(f)
+    """``--depth``, ``--compression``, ``--y-down``, ``--signed``, ``--layout``: every normal-map encoding."""
+    f = old_spelling("--channels", new="layout", type=click.Choice(["rgb", "rg"]))(f)
+    f = click.option("--layout", type=click.Choice(["rgb", "rg"]), default="rgb", show_default=True,
+                     help="Stored channels: rgb, or rg (two channels, z rebuilt by the consumer as "
+                          "sqrt(1 - x^2 - y^2)).")(f)
     f = click.option("--signed", is_flag=True,
                      help="EXR only: store raw [-1, 1] vectors instead of the 0.5 n + 0.5 encoding.")(f)
     f = click.option("--y-down", is_flag=True, help="DirectX convention (green down): negate y.")(f)
@@ -209,6 +283,7 @@ def report_options(f):
             check_outputs([depfile], [])  # its folder exists and is writable, before any work is done
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
+        _take_old_spellings(ctx, kwargs, report)
         return f(*args, report=report, **kwargs)
 
     return _declare_roles(wrapper, depfile="output")

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import SIZE, VEC3, applies_only, BakeCommand, ChoiceWithOld, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
+
+FILTERS = ("nearest", "bilinear")  # of the project's nearest|bilinear|bicubic|area, the ones GL textures use here
+LIBRARY_FILTERS = {"nearest": "nearest", "bilinear": "linear"}  # bakekit.preview's names (GL_NEAREST, GL_LINEAR)
 
 
 @recipe_roles(source="input", normal_map="input", color="input", light_texture="input", envmap="input")
@@ -39,8 +42,9 @@ from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, F
 @click.option("--program", type=click.Choice(["fixed", "cg"]), default="fixed", show_default=True,
               help="fixed: the seed's texture stages (clamped DOT3); cg: its Cg program (unclamped N.L + ambient).")
 @click.option("--ambient", type=VEC3, default="0,0,0", show_default=True, help="Ambient colour added (R,G,B).")
-@click.option("--filter", "filter_", type=click.Choice(["nearest", "linear"]), default="linear", show_default=True,
-              help="Texture filter, as the GL consumer sets it (no mipmaps, GL_REPEAT).")
+@click.option("--filter", "filter_", type=ChoiceWithOld(FILTERS, old={"linear": "bilinear"}), default="bilinear",
+              show_default=True,
+              help="Texture filter, as the GL consumer sets it (GL_NEAREST, GL_LINEAR; no mipmaps, GL_REPEAT).")
 @click.option("--background", type=VEC3, default="0,0,0", show_default=True, help="Background colour (R,G,B).")
 @click.option("--envmap", type=click.Path(), default=None,
               help="A cube map (as 'bakekit cubemap' writes it) reflected by a mirror-like surface.")
@@ -74,7 +78,8 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
     summary = bake_preview(
         source, output, eye=eye, target=target, up=up, fov=fov, size=size, shading=shading, normal_map=normal_map,
         color=color, light=light, directional=directional, light_vectors=light_vectors, texenv=texenv,
-        program=program, ambient=ambient, filter=filter_, background=background, envmap=envmap,
+        program=program, ambient=ambient, filter=LIBRARY_FILTERS[filter_], background=background, envmap=envmap,
         envmap_space=envmap_space, reflect=reflect, segments=segments, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
     )
+    summary.choices["filter"] = filter_  # the library still calls bilinear "linear" (GL_LINEAR)
     report.finish(summary)

@@ -349,7 +349,7 @@ def test_cli_object_space_y_down_and_float(invoke, tmp_path):
                                                                            space="object"), atol=1e-6)
     out = tmp_path / "y.exr"
     r = invoke("bump", "--surface", "sphere", "--bump", "0.01*cos(6*pi*v)", "--size", "32x16", "--y-down",
-               "--signed", "-o", out, "--channels", "rg")
+               "--signed", "-o", out, "--layout", "rg")
     assert r.exit_code == 0, r.stderr
     px = read_image(out).pixels
     expected = B.perturbed_normals(make_surface("sphere"), "0.01*cos(6*pi*v)", u, v)
@@ -412,11 +412,11 @@ def test_cli_auto_reports_choice(invoke, tmp_path):
     (["--bump", "u", "--surface", "torus", "--minor-radius", "2"], 2, ["--minor-radius: must be less than"]),
     (["--bump", "u", "--surface", "cube"], 2, ["--surface"]),
     (["--bump", "u", "--signed"], 2, ["--signed: signed vectors need a half or float output"]),
-    (["--bump", "u", "--space", "object", "--channels", "rg"], 2, ["--channels: an object-space map"]),
+    (["--bump", "u", "--space", "object", "--layout", "rg"], 2, ["an object-space map"]),
     (["--bump", "u", "--depth", "half"], 2, ["PNG cannot store depth half"]),
     (["--bump", "u", "--mesh", "MESH.fbx"], 2, ["--mesh", "cannot write mesh format .fbx"]),
     (["--bump", "u", "--size", "0"], 2, ["--size"]),
-    (["--bump", "u", "--tolerance", "nan"], 2, ["--tolerance"]),
+    (["--bump", "u", "--max-deg", "nan"], 2, ["--max-deg"]),
     (["--bump", "0.3*sin(2*pi*v)", "--surface", "torus", "--on-fold", "error"], 1, ["folds the surface at"]),
     (["--bump-map", "MISSING.png"], 1, ["no such file"]),
 ])

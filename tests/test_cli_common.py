@@ -10,7 +10,7 @@ from conftest import assert_one_line_error
     (["preview", "torus", "--directional", "-o", "{d}/p.png", "--size", "16"], "--directional"),
     (["preview", "torus", "--reflect", "vertex", "-o", "{d}/p.png", "--size", "16"], "--reflect"),
     (["preview", "torus", "--envmap-space", "eye", "-o", "{d}/p.png", "--size", "16"], "--envmap-space"),
-    (["cubemap", "{d}/sky.exr", "-o", "{d}/faces", "--samples", "2"], "--samples"),
+    (["cubemap", "{d}/sky.exr", "-o", "{d}/faces", "--samples", "4"], "--samples"),
     (["cubemap", "{d}/sky.exr", "-o", "{d}/faces", "--at", "0,0,0"], "--at"),
     (["cubemap", "{d}/sky.exr", "--to", "hcross", "-o", "{d}/c.png", "--names", "px"], "--names"),
     (["mesh", "{d}/h.ply", "{d}/l.ply", "-o", "{d}/m.png", "--space", "object", "--bitangent", "per-vertex"],

@@ -34,7 +34,7 @@ def test_bakes_16_bit_height_to_8_bit_normal_map(invoke, height16, tmp_path):
 
 @pytest.mark.parametrize("out_name,args,depth,channels", [
     ("n.png", ["--depth", "16"], "16", 3), ("n.exr", [], "half", 3), ("n.exr", ["--depth", "float"], "float", 3),
-    ("n.exr", ["--signed"], "half", 3), ("n.png", ["--channels", "rg"], "8", 2), ("n.tif", [], "16", 3)])
+    ("n.exr", ["--signed"], "half", 3), ("n.png", ["--layout", "rg"], "8", 2), ("n.tif", [], "16", 3)])
 def test_encodings(invoke, height16, tmp_path, out_name, args, depth, channels):
     path, strength, n_true = height16
     out = tmp_path / out_name
@@ -223,5 +223,5 @@ def test_method_auto_reports_its_choice(invoke, height16, tmp_path):
     summary = json.loads(result.stdout)
     assert summary["choices"]["method"] in ("central", "central4")
     assert "method_estimated_error_deg" in summary["choices"] and summary["notes"]
-    assert_one_line_error(invoke("normal", path, "-o", tmp_path / "n.png", "--tolerance", "0.5"), 2,
-                          "--tolerance", "--method auto")
+    assert_one_line_error(invoke("normal", path, "-o", tmp_path / "n.png", "--max-mean-deg", "0.5"), 2,
+                          "--max-mean-deg", "--method auto")

@@ -19,7 +19,7 @@ from test_hostile import available_commands, make_height, make_mesh, make_normal
 RUNS = {
     "normal": (["height.png"], ["{d}/height.png", "-o", "{d}/out/n.png", "--strength", "3"]),
     "normal-exr": (["height.png"], ["{d}/height.png", "-o", "{d}/out/n.exr", "--method", "spectral",
-                                    "--depth", "float", "--channels", "rg"]),
+                                    "--depth", "float", "--layout", "rg"]),
     "bump": ([], ["--surface", "torus", "--bump", "0.02*sin(12*tau*u)*cos(3*tau*v)", "--size", "32", "-o",
                   "{d}/out/b.png", "--mesh", "{d}/out/b.glb", "--height-out", "{d}/out/h.exr"]),
     "compare": (["normalmap.png", "height.png"], ["{d}/normalmap.png", "{d}/other.png", "--heatmap",

@@ -98,16 +98,16 @@ def _agreement(a, a_cov, b, b_cov):
 CASES = [
     # (mesh, view, preview options, consumer options)
     ("quad_lv.glb", QUAD_VIEW, ("--filter", "nearest"), dict(filter="nearest")),
-    ("quad_lv.glb", QUAD_VIEW, ("--filter", "linear"), dict(filter="linear")),
-    ("quad_lv.ply", QUAD_VIEW, ("--filter", "linear"), dict(filter="linear")),
+    ("quad_lv.glb", QUAD_VIEW, ("--filter", "bilinear"), dict(filter="linear")),
+    ("quad_lv.ply", QUAD_VIEW, ("--filter", "bilinear"), dict(filter="linear")),
     ("quad_lv.glb", QUAD_VIEW, ("--texenv", "decal"), dict(filter="linear", texenv="decal")),
     ("quad_lv.glb", QUAD_VIEW, ("--program", "cg", "--ambient", "0.1,0.05,0.0"),
      dict(filter="linear", program="cg", ambient=(0.1, 0.05, 0.0))),
     ("quad_lv.glb", QUAD_VIEW, ("--light", "0.4,0.3,0.7", "--light-vectors", "pixel"),
      dict(filter="linear", per_pixel_light=True, light=(0.4, 0.3, 0.7))),
     ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "nearest"), dict(filter="nearest")),
-    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "linear", "--program", "cg"), dict(filter="linear", program="cg")),
-    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "linear", "--light-texture", "LIGHT_TEXTURE"),
+    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "bilinear", "--program", "cg"), dict(filter="linear", program="cg")),
+    ("teapot_lv.glb", TEAPOT_VIEW, ("--filter", "bilinear", "--light-texture", "LIGHT_TEXTURE"),
      dict(filter="linear", light_texture="teapot_light.png")),
 ]
 
@@ -133,7 +133,7 @@ def test_preview_matches_opengl(gl_context, files, mesh, view, preview_options, 
 def reference(files):
     """The preview of the quad with bricks, linear filtering: what a correct upload must show."""
     return _preview(files, files / "quad_lv.glb", QUAD_VIEW, "--normal-map", files / "bricks_normal.png",
-                    "--color", files / "bricks_color.png", "--filter", "linear")
+                    "--color", files / "bricks_color.png", "--filter", "bilinear")
 
 
 def _assert_caught(reference, gl_result):
@@ -185,7 +185,8 @@ def cube(files):
 @pytest.mark.parametrize("filter_, space, reflect", [("nearest", "world", "pixel"), ("linear", "world", "pixel"),
                                                      ("linear", "eye", "pixel"), ("linear", "eye", "vertex")])
 def test_mirror_teapot_matches_opengl(gl_context, files, cube, filter_, space, reflect):
-    cpu, cpu_cov = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", filter_,
+    cpu, cpu_cov = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube,
+                            "--filter", {"linear": "bilinear"}.get(filter_, filter_),
                             "--envmap-space", space, "--reflect", reflect)
     gl, gl_cov = consumer.render(gl_context, consumer.read_mesh(files / "teapot_lv.glb"), size=(SIZE, SIZE),
                                  envmap=consumer.read_cube_faces(cube), filter=filter_, envmap_space=space,
@@ -197,7 +198,7 @@ def test_mirror_teapot_matches_opengl(gl_context, files, cube, filter_, space, r
 
 @pytest.mark.parametrize("mistake", ["rows-flipped", "x-faces-swapped", "faces-transposed"])
 def test_mirror_controls_are_caught(gl_context, files, cube, mistake):
-    cpu = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", "linear")
+    cpu = _preview(files, files / "teapot_lv.glb", TEAPOT_VIEW, "--envmap", cube, "--filter", "bilinear")
     faces = consumer.read_cube_faces(cube)
     if mistake == "rows-flipped":
         faces = faces[:, ::-1]

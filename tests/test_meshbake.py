@@ -501,7 +501,7 @@ def test_cli_y_down_and_two_channels(invoke, tmp_path):
         assert result.exit_code == 0, result.stderr
         np.testing.assert_allclose(read_image(tmp_path / "n.exr").pixels[..., 1], expected_g, atol=1e-6)
     result = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.obj", "-o", tmp_path / "rg.png", "--size", "8",
-                    "--front", "0.5", "--rear", "0.5", "--channels", "rg", "--depth", "16")
+                    "--front", "0.5", "--rear", "0.5", "--layout", "rg", "--depth", "16")
     assert result.exit_code == 0, result.stderr
     px = read_image(tmp_path / "rg.png").pixels
     assert px.shape == (8, 8, 2)

@@ -207,7 +207,7 @@ def test_scene_errors_name_the_line(tmp_path, sphere_ply, text, fragment, invoke
 def test_cli_scene_capture(invoke, tmp_path, sphere_ply):
     path = _write(tmp_path, "# a lit sphere\nbackground 0.2 0.3 0.4\nlight towards=0,0,-1 ambient=0.1\n"
                             "mesh sphere.ply translate=0,0,4\n")
-    r = invoke("cubemap", "--scene", path, "--at", "0,0,0", "-o", tmp_path / "faces", "--size", "16", "--samples", "2")
+    r = invoke("cubemap", "--scene", path, "--at", "0,0,0", "-o", tmp_path / "faces", "--size", "16", "--samples", "4")
     assert r.exit_code == 0, r.stderr
     faces = cm.read_cube(tmp_path / "faces")
     assert faces.shape == (6, 16, 16, 3)
