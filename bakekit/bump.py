@@ -138,7 +138,7 @@ class BumpMap:
         return tuple(out)
 
 
-def as_bump(bump, option: str = "--bump"):
+def as_bump(bump, option: str = "bump"):
     """A bump source from an expression text, a :class:`~bakekit.expr.BumpExpression` or a :class:`BumpMap`."""
     if isinstance(bump, str):
         return expr_module.parse(bump, option)
@@ -152,7 +152,7 @@ def as_bump(bump, option: str = "--bump"):
 # ---------------------------------------------------------------------------------------------------
 def _check_model(model: str) -> str:
     if model not in ("exact", "blinn"):
-        raise OptionError(f"unknown model {model!r}; valid: exact, blinn (and auto for a bake)", "--model")
+        raise OptionError(f"unknown model {model!r}; valid: exact, blinn (and auto for a bake)", "model")
     return model
 
 
@@ -238,7 +238,7 @@ def to_space(surface: Surface, u, v, n_ts: np.ndarray, space: str) -> np.ndarray
     if space == "tangent":
         return n_ts
     if space != "object":
-        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "--space")
+        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "space")
     t_vec, b_vec, n_vec = surface.frame_vectors(u, v)
     return n_ts[..., 0:1] * t_vec + n_ts[..., 1:2] * b_vec + n_ts[..., 2:3] * n_vec
 
@@ -272,7 +272,7 @@ def apply_fold_policy(n_ts: np.ndarray, folded: np.ndarray, policy: str) -> np.n
     unchanged. (``error`` is handled by the caller.)
     """
     if policy not in FOLD_POLICIES:
-        raise OptionError(f"unknown fold policy {policy!r}; valid: {', '.join(FOLD_POLICIES)}", "--on-fold")
+        raise OptionError(f"unknown fold policy {policy!r}; valid: {', '.join(FOLD_POLICIES)}", "on_fold")
     if policy in ("keep", "error") or not folded.any():
         return n_ts
     sel = n_ts[folded]
@@ -311,17 +311,17 @@ def _check_finite(normals, u, v):
     if not ok.all():
         r, c = np.argwhere(~ok)[0]
         raise OptionError(f"the bump is too large to bake (its normal overflows) at (u, v) = "
-                          f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "--bump")
+                          f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "bump")
 
 
 def _check_choices(model: str, space: str, on_fold: str, tolerance: float) -> None:
     """The named choices of a bump bake, each an :class:`OptionError` naming its option and the valid names."""
-    for value, valid, option in ((model, MODELS, "--model"), (space, SPACES, "--space"),
-                                 (on_fold, FOLD_POLICIES, "--on-fold")):
+    for value, valid, option in ((model, MODELS, "model"), (space, SPACES, "space"),
+                                 (on_fold, FOLD_POLICIES, "on_fold")):
         if value not in valid:
-            raise OptionError(f"unknown {option[2:].replace('-', ' ')} {value!r}; valid: {', '.join(valid)}", option)
+            raise OptionError(f"unknown {option.replace('_', ' ')} {value!r}; valid: {', '.join(valid)}", option)
     if not (np.isfinite(tolerance) and tolerance >= 0):
-        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
 
 
 def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str = "exact",
@@ -415,7 +415,7 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
         if folded_total and on_fold == "error":
             raise BakeError(f"the bump folds the surface at {folded_total} texels (n'.n <= 0 or collapsed), the "
                             f"first at (u, v) = ({first[0]:.6g}, {first[1]:.6g}); reduce the amplitude or choose "
-                            "another --on-fold policy")
+                            "another `on_fold` policy")
         normals = exact
     else:
         stats["folded_texels"] = 0
@@ -493,7 +493,7 @@ def _height_out_format(path, depth):
 
     fmt = format_of(path)
     default = {"png": "16", "tiff": "float", "exr": "float", "hdr": "float"}[fmt]
-    return resolve_output_format(path, depth or default, None, option="--height-out")
+    return resolve_output_format(path, depth or default, None, option="height_out")
 
 
 def bake_bump(
@@ -535,44 +535,44 @@ def bake_bump(
 
     summary = BakeSummary("bump")
     if (bump is None) == (bump_map is None):
-        raise OptionError("give exactly one of --bump EXPR and --bump-map IMAGE", "--bump")
+        raise OptionError("give exactly one of `bump` EXPR and `bump_map` IMAGE", "bump")
     if not np.isfinite(bump_scale):
-        raise OptionError(f"must be finite, not {bump_scale!r}", "--bump-scale")
+        raise OptionError(f"must be finite, not {bump_scale!r}", "bump_scale")
     if bump_map is None and bump_scale != 1.0:
-        raise OptionError("applies only to --bump-map (write the factor into the expression)", "--bump-scale")
+        raise OptionError("applies only to `bump_map` (write the factor into the expression)", "bump_scale")
     surf = make_surface(surface, **(surface_params or {}))
     _check_choices(model, space, on_fold, tolerance)
     if channels not in ("rgb", "rg"):
-        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if space == "object" and channels == "rg":
-        raise OptionError("an object-space map needs all three channels (z is not implied)", "--channels")
+        raise OptionError("an object-space map needs all three channels (z is not implied)", "channels")
     if space == "object" and y_down:
-        raise OptionError("applies to tangent-space maps only", "--y-down")
+        raise OptionError("applies to tangent-space maps only", "y_down")
     width, height = (int(size[0]), int(size[1]))
     if width < 1 or height < 1:
-        raise OptionError(f"sizes run from 1 up, not {width}x{height}", "--size")
+        raise OptionError(f"sizes run from 1 up, not {width}x{height}", "size")
     limit = max_pixels or DEFAULT_MAX_PIXELS
     if width * height > limit:
         raise OptionError(f"{width}x{height} = {width * height} texels is over the limit of {limit} "
-                          "(--max-pixels)", "--size")
+                          "(`max_pixels`)", "size")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
         if h_fmt == "hdr":
             raise OptionError(f"{height_out}: Radiance HDR stores exactly 3 channels; write .exr, .tif or .png",
-                              "--height-out")
+                              "height_out")
     if mesh is not None:
         from .io.meshes import WRITE_EXTENSIONS
 
         ext = os.path.splitext(str(mesh))[1].lower()
         if ext not in WRITE_EXTENSIONS:
             raise OptionError(f"{mesh}: cannot write mesh format {ext or '(no extension)'}; valid: "
-                              f"{', '.join(WRITE_EXTENSIONS)}", "--mesh")
+                              f"{', '.join(WRITE_EXTENSIONS)}", "mesh")
         nu, nv = int(tessellation[0]), int(tessellation[1])
         if nu * nv > 4_000_000:
-            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "--tessellation")
+            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "tessellation")
     check_outputs([output, mesh, height_out], [bump_map])
 
     if bump_map is not None:
@@ -588,7 +588,7 @@ def bake_bump(
         if image.depth == "8":
             summary.warn(f"{bump_map}: 8-bit heights terrace; a 16-bit or float bump map gives smoother normals")
     else:
-        source = expr_module.parse(bump, "--bump")
+        source = expr_module.parse(bump, "bump")
         summary.choices["bump"] = bump
     summary.choices.update(surface=surf.name, surface_params=surf.params, model_requested=model, space=space,
                            on_fold=on_fold, depth=depth, channels=channels,
@@ -612,9 +612,9 @@ def bake_bump(
         first = result.stats["first_fold"]
         summary.warn(f"the bump folds the surface at {result.stats['folded_texels']} texels "
                      f"({100 * result.stats['folded_fraction']:.3g}%), the first at (u, v) = "
-                     f"({first['u']:.6g}, {first['v']:.6g}); --on-fold {on_fold} applied")
+                     f"({first['u']:.6g}, {first['v']:.6g}); `on_fold` {on_fold} applied")
     if model == "auto":
-        summary.note(f"--model auto chose {result.model}: blinn's largest error against exact is "
+        summary.note(f"`model` auto chose {result.model}: blinn's largest error against exact is "
                      f"{result.stats['blinn_max_error_deg']:.3g} deg (tolerance {tolerance:g} deg)")
 
     with summary.timer("encode"):

@@ -337,13 +337,13 @@ def _angles_into(a: Raster, b: Raster, r0: int, r1: int, ia: list[int], ib: list
 def _channels_for(r: Raster, mode: str, who: str) -> tuple[int, list[int]]:
     c = r.shape[2]
     if mode not in CHANNEL_MODES:
-        raise OptionError(f"unknown channel mode {mode!r}; valid: {', '.join(CHANNEL_MODES)}", "--channels")
+        raise OptionError(f"unknown channel mode {mode!r}; valid: {', '.join(CHANNEL_MODES)}", "channels")
     if c < 2:
         raise InputError(f"{r.path}: has {c} channel; a normal map has 3 (rgb) or 2 (rg) channels")
     if mode == "rg" or (mode == "auto" and c == 2):
         return 2, [0, 1]
     if c < 3:
-        raise InputError(f"{r.path}: has {c} channels; --channels rgb needs 3 ({who})")
+        raise InputError(f"{r.path}: has {c} channels; `channels` rgb needs 3 ({who})")
     return 3, [0, 1, 2]
 
 
@@ -351,7 +351,7 @@ def _check_signed(r: Raster, signed: bool, who: str) -> None:
     if signed and r.is_integer:
         raise InputError(
             f"{r.path}: is a {r.depth}-bit integer file, which cannot hold signed vectors; "
-            f"--signed is for half/float EXR ({who})"
+            f"`signed` is for half/float EXR ({who})"
         )
 
 
@@ -392,7 +392,7 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
         if negative[k]:
             raise InputError(
                 f"{r.path}: holds negative values, so it is not 0.5 n + 0.5 encoded; "
-                f"pass --signed-{'a' if k == 0 else 'b'} (or --signed) if it stores raw vectors"
+                f"pass `signed_{'a' if k == 0 else 'b'}` (or `signed`) if it stores raw vectors"
             )
     notes = {"channels_a": "rg" if ca == 2 else "rgb", "channels_b": "rg" if cb == 2 else "rgb",
              "_sums": sums.sum(axis=0)[[0, 1]].tolist() + [float(sums[:, 2].max()), int(sums[:, 3].sum())]}
@@ -577,7 +577,7 @@ def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_
     """
     keep = None
     inputs = []
-    for path, option, threshold in ((mask, "--mask", MASK_THRESHOLD), (coverage, "--coverage", COVERAGE_FULL)):
+    for path, option, threshold in ((mask, "mask", MASK_THRESHOLD), (coverage, "coverage", COVERAGE_FULL)):
         if path is None:
             continue
         r = read_raster(path, max_pixels)
@@ -671,7 +671,7 @@ def check_thresholds(stats: dict, thresholds: dict, kind: str) -> list[str]:
         if kind == "normal" and key not in NORMAL_THRESHOLDS or kind == "image" and key not in IMAGE_THRESHOLDS:
             raise OptionError(f"applies to {'normal maps' if key in NORMAL_THRESHOLDS else 'images'}, "
                               f"and these are compared as {'normal maps' if kind == 'normal' else 'images'}"
-                              f" (--kind)", option)
+                              f" (`kind`)", option)
         value = stats.get(stat)
         if stats.get("nonfinite_samples"):  # NaN or inf where the other file differs: no figure can pass
             failures.append(f"{stats['nonfinite_samples']} non-finite samples differ ({option} {limit:g})")
@@ -785,21 +785,21 @@ def compare_paths(
     as an 8-bit sRGB PNG; for cube maps a strip of the six faces +X -X +Y -Y +Z -Z.
     """
     if kind not in KINDS:
-        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "--kind")
+        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "kind")
     thresholds = {k: v for k, v in (thresholds or {}).items() if v is not None}
     for key in thresholds:
         if key not in THRESHOLDS:
             raise OptionError(f"unknown threshold {key!r}; valid: {', '.join(THRESHOLDS)}")
-    signed_ab = _sides(signed, "--signed")
-    y_down_ab = _sides(y_down, "--y-down")
+    signed_ab = _sides(signed, "signed")
+    y_down_ab = _sides(y_down, "y_down")
     if heatmap_scale is not None and not heatmap_scale > 0:
-        raise OptionError("must be greater than 0", "--heatmap-scale")
+        raise OptionError("must be greater than 0", "heatmap_scale")
     summary = BakeSummary("compare")
     a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
     if kind == "cube" or (kind == "auto" and a_dir and b_dir):
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
-            raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
+            raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
         return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                               thresholds, max_pixels, progress)
     if heatmap is not None:

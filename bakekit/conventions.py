@@ -239,7 +239,7 @@ def _check_convention(convention: str) -> None:
 
         raise OptionError(
             f"unknown panorama convention {convention!r}; valid: {', '.join(PANORAMA_CONVENTIONS)}",
-            "--pano-convention",
+            "pano_convention",
         )
 
 

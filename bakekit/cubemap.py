@@ -282,7 +282,7 @@ def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "biline
     faces = _check_faces(faces)
     filter = {"linear": "bilinear"}.get(filter, filter)  # GL's name for it
     if filter not in ("nearest", "bilinear", "bicubic"):
-        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "--filter")
+        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "filter")
     n, c = faces.shape[1], faces.shape[3]
     d = np.asarray(directions, dtype=np.float64)
     shape = d.shape[:-1]
@@ -717,7 +717,7 @@ def environment_to_sphere(env: Environment, size: int, filter: str = "bilinear",
 
 def _check_filter(filter: str) -> None:
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -835,9 +835,9 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
 
     max_pixels = max_pixels or DEFAULT_MAX_PIXELS
     if kind is not None and kind not in SOURCE_KINDS:
-        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "--from")
+        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "source_kind")
     if names is not None and names not in NAME_SCHEMES:
-        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "names")
     conv._check_convention(convention)
     p = Path(path)
     if p.name == MANIFEST and p.is_file():  # the manifest stands for its folder
@@ -845,9 +845,9 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
     guessed = False
     if p.is_dir() or kind == "faces":
         if kind not in (None, "faces"):
-            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "--from")
+            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "source_kind")
         if not p.is_dir():
-            raise InputError(f"{p}: --from faces takes a folder of six face files")
+            raise InputError(f"{p}: `source_kind` faces takes a folder of six face files")
         guessed = kind is None
         kind = "faces"
         paths, how = _face_paths_in(p, names)
@@ -872,7 +872,7 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
             if kind is None:
                 raise OptionError(
                     f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
-                    f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
+                    f"say `source_kind` latlong|hcross|vcross|hstrip|vstrip|exr-cube", "source_kind"
                 )
             # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
             guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
@@ -1039,36 +1039,36 @@ def bake_cubemap(
 
     summary = BakeSummary("cubemap")
     if to not in TARGET_KINDS:
-        raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "--to")
+        raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "to")
     _check_filter(filter)
     conv._check_convention(pano_convention)
     if names not in NAME_SCHEMES:
-        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
+        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "names")
     if face_format is not None and face_format not in FACE_FORMATS:
-        raise OptionError(f"unknown face format {face_format!r}; valid: {', '.join(FACE_FORMATS)}", "--format")
+        raise OptionError(f"unknown face format {face_format!r}; valid: {', '.join(FACE_FORMATS)}", "face_format")
     if face_format is not None and to != "faces":
-        raise OptionError("--format chooses the face files of --to faces; other outputs take the format of "
-                          "their file's extension", "--format")
+        raise OptionError("`face_format` chooses the face files of `to` faces; other outputs take the format of "
+                          "their file's extension", "face_format")
     if (source is None) == (scene is None):
-        raise OptionError("give either a SOURCE image or --scene, not both" if source is not None
-                          else "give a SOURCE image or folder, or --scene FILE", "--scene")
+        raise OptionError("give either a SOURCE image or `scene`, not both" if source is not None
+                          else "give a SOURCE image or folder, or `scene` FILE", "scene")
     if not (math.isfinite(yaw_deg)):
-        raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
+        raise OptionError(f"{yaw_deg!r} is not finite", "yaw_deg")
     if samples < 1:
-        raise OptionError(f"{samples} must be at least 1", "--samples")
+        raise OptionError(f"{samples} must be at least 1", "samples")
     out = Path(output)
 
     # Fail fast on the output side: format, depth and compression, before reading anything.
     if to == "faces":
         if out.exists() and not out.is_dir():
-            raise OptionError(f"{out}: exists and is not a folder; --to faces writes a folder of six faces", "-o")
+            raise OptionError(f"{out}: exists and is not a folder; `to` faces writes a folder of six faces", "-o")
         if out.suffix.lower() in READ_EXTENSIONS:
-            raise OptionError(f"{out}: --to faces writes a folder; name a folder, or say --to hcross/latlong/...",
-                              "--to")
+            raise OptionError(f"{out}: `to` faces writes a folder; name a folder, or say `to` hcross/latlong/...",
+                              "to")
     else:
         fmt, _, _ = resolve_output_format(out, depth, compression)
         if to == "exr-cube" and fmt != "exr":
-            raise OptionError(f"{out.name}: --to exr-cube writes an OpenEXR file (.exr)", "-o")
+            raise OptionError(f"{out.name}: `to` exr-cube writes an OpenEXR file (.exr)", "-o")
 
     # --- the source ---------------------------------------------------------------------------------
     with summary.timer("read"):
@@ -1089,7 +1089,7 @@ def bake_cubemap(
             is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
             kind_label = src.kind
             if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
-                summary.note(f"{source}: read as {src.kind}, guessed from its shape (say --from to choose)")
+                summary.note(f"{source}: read as {src.kind}, guessed from its shape (say `source_kind` to choose)")
     for what, count in counts.items():
         if count:
             label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
@@ -1106,7 +1106,7 @@ def bake_cubemap(
     if to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
         n = _single_size(size, default_n, "face size")
         if scene is None and n > default_n:
-            summary.warn(f"faces of {n} upsample a source that supports about {default_n} (--size)")
+            summary.warn(f"faces of {n} upsample a source that supports about {default_n} (`size`)")
         out_w = out_h = n
     elif to == "latlong":
         if size is None:
@@ -1116,7 +1116,7 @@ def bake_cubemap(
         else:
             out_w, out_h = int(size), max(1, int(size) // 2)
         if scene is None and out_w > 4 * default_n:
-            summary.warn(f"a {out_w}-wide panorama upsamples a source that supports about {4 * default_n} (--size)")
+            summary.warn(f"a {out_w}-wide panorama upsamples a source that supports about {4 * default_n} (`size`)")
         n = out_w
     else:  # sphere
         n = _single_size(size, 2 * default_n, "sphere-map size")
@@ -1138,7 +1138,7 @@ def bake_cubemap(
         paths = [out / f for f in files]
         _, d, comp = resolve_output_format(paths[0], d, compression)
         if ff == "hdr" and scene is None and src.env.channels != 3:
-            raise OptionError(f"Radiance HDR faces store 3 channels; the source has {src.env.channels}", "--format")
+            raise OptionError(f"Radiance HDR faces store 3 channels; the source has {src.env.channels}", "face_format")
         outputs = paths + [out / MANIFEST]
     else:
         ff, d, comp = resolve_output_format(out, depth if depth is not None else (
@@ -1252,9 +1252,9 @@ def _single_size(size, default: int, what: str) -> int:
         return default
     if isinstance(size, tuple):
         if size[0] != size[1]:
-            raise OptionError(f"a {what} is one number N (square), not {size[0]}x{size[1]}", "--size")
+            raise OptionError(f"a {what} is one number N (square), not {size[0]}x{size[1]}", "size")
         return int(size[0])
     n = int(size)
     if n < 1:
-        raise OptionError(f"a {what} must be at least 1, not {n}", "--size")
+        raise OptionError(f"a {what} must be at least 1, not {n}", "size")
     return n

@@ -20,7 +20,7 @@ def check_depth(depth: str) -> str:
     """Return ``depth`` if it is one of :data:`DEPTHS`, else raise :class:`OptionError` listing them."""
     depth = str(depth)
     if depth not in DEPTHS:
-        raise OptionError(f"unknown depth {depth!r}; valid: {', '.join(DEPTHS)}", "--depth")
+        raise OptionError(f"unknown depth {depth!r}; valid: {', '.join(DEPTHS)}", "depth")
     return depth
 
 

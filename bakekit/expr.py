@@ -75,7 +75,7 @@ LN10_TEXT = "2.30258509299404568401799145468436421"
 class ExpressionError(OptionError):
     """A bump expression that does not parse, with the 1-based ``column`` it points at."""
 
-    def __init__(self, message: str, column: int, option: str | None = "--bump"):
+    def __init__(self, message: str, column: int, option: str | None = "bump"):
         self.column = column
         self.detail = message
         super().__init__(f"column {column}: {message}", option)
@@ -84,7 +84,7 @@ class ExpressionError(OptionError):
 class ExpressionDomainError(OptionError):
     """A bump expression that is NaN or infinite somewhere in [0, 1]^2 (``log(0)``, ``sqrt(-1)``)."""
 
-    def __init__(self, message: str, column: int | None, u: float, v: float, option: str | None = "--bump"):
+    def __init__(self, message: str, column: int | None, u: float, v: float, option: str | None = "bump"):
         self.column, self.u, self.v = column, u, v
         where = f"column {column}: " if column else ""
         super().__init__(f"{where}{message} at (u, v) = ({u:.6g}, {v:.6g})", option)
@@ -328,7 +328,7 @@ class Token:
 _OPERATORS = ("**", "+", "-", "*", "/", "^", "(", ")", ",")
 
 
-def tokenize(text: str, option: str | None = "--bump") -> list[Token]:
+def tokenize(text: str, option: str | None = "bump") -> list[Token]:
     """Split ``text`` into tokens; anything outside the language is an :class:`ExpressionError` at its column."""
     tokens: list[Token] = []
     i, n = 0, len(text)
@@ -793,7 +793,7 @@ class BumpExpression:
     tree: Node
     d_u: Node
     d_v: Node
-    option: str | None = "--bump"
+    option: str | None = "bump"
 
     @property
     def depends_on(self) -> frozenset[str]:
@@ -856,7 +856,7 @@ class BumpExpression:
         raise ExpressionDomainError(f"{prefix}{label} {kind}", culprit.column or None, uu, vv, self.option)
 
 
-def parse(text: str, option: str | None = "--bump") -> BumpExpression:
+def parse(text: str, option: str | None = "bump") -> BumpExpression:
     """Parse ``text`` into a :class:`BumpExpression` (tree plus exact derivatives).
 
     Raises :class:`ExpressionError` (an OptionError, exit 2) with the 1-based column of the problem.

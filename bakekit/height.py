@@ -135,7 +135,7 @@ def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray,
     sign is ambiguous). ``edges`` must be ``wrap``.
     """
     if edges != "wrap":
-        raise OptionError(f"the spectral method is periodic and needs --edges wrap, not {edges}", "--edges")
+        raise OptionError(f"the spectral method is periodic and needs `edges` wrap, not {edges}", "edges")
     from scipy import fft
 
     rows, cols = h.shape
@@ -168,7 +168,7 @@ def get_method(name: str) -> DerivativeFn:
         return DERIVATIVE_METHODS[name]
     except KeyError:
         raise OptionError(
-            f"unknown method {name!r}; valid: {', '.join(DERIVATIVE_METHODS)}", "--method"
+            f"unknown method {name!r}; valid: {', '.join(DERIVATIVE_METHODS)}", "method"
         ) from None
 
 
@@ -186,7 +186,7 @@ def choose_method(height: np.ndarray, strength: float, edges: str, tolerance: fl
     within tolerance. Returns ``(method, estimated mean error in degrees)``.
     """
     if not (np.isfinite(tolerance) and tolerance >= 0):
-        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
     from .encode import angular_error_deg
 
     ladder = (*AUTO_METHODS, "central6")
@@ -216,9 +216,9 @@ def resolve_edges(method: str, edges: str | None) -> str:
     if edges is None:
         return "wrap" if method == "spectral" else "clamp"
     if edges not in EDGE_MODES:
-        raise OptionError(f"unknown edge mode {edges!r}; valid: {', '.join(EDGE_MODES)}", "--edges")
+        raise OptionError(f"unknown edge mode {edges!r}; valid: {', '.join(EDGE_MODES)}", "edges")
     if method == "spectral" and edges != "wrap":
-        raise OptionError(f"the spectral method is periodic and needs --edges wrap, not {edges}", "--edges")
+        raise OptionError(f"the spectral method is periodic and needs `edges` wrap, not {edges}", "edges")
     return edges
 
 
@@ -233,16 +233,16 @@ def slope_multiplier(
     """
     if height_range is not None or map_size is not None:
         if strength is not None:
-            raise OptionError("give --strength or --height-range with --map-size, not both", "--strength")
+            raise OptionError("give `strength` or `height_range` with `map_size`, not both", "strength")
         if height_range is None or map_size is None:
-            raise OptionError("--height-range and --map-size go together", "--height-range")
+            raise OptionError("`height_range` and `map_size` go together", "height_range")
         if not map_size > 0:
-            raise OptionError(f"must be greater than 0, not {map_size}", "--map-size")
+            raise OptionError(f"must be greater than 0, not {map_size}", "map_size")
         s = float(height_range) * width / float(map_size)
-        option = "--height-range"
+        option = "height_range"
     else:
         s = 1.0 if strength is None else float(strength)
-        option = "--strength"
+        option = "strength"
     if not abs(s) <= MAX_SLOPE_MULTIPLIER:
         raise OptionError(f"a slope multiplier of {s:g} per texel is beyond {MAX_SLOPE_MULTIPLIER:g}: every sloped "
                           "texel would lie flat on the surface", option)
@@ -256,7 +256,7 @@ def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "heigh
     non-finite texel takes the value of the nearest finite texel (a map with no finite texel is refused).
     """
     if nan not in NAN_POLICIES:
-        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
     bad = ~np.isfinite(h)
     count = int(np.count_nonzero(bad))
     if count == 0:
@@ -265,7 +265,7 @@ def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "heigh
         r, c = np.argwhere(bad)[0]
         raise InputError(
             f"{source}: {count} non-finite height texel{'s' if count > 1 else ''}, the first at row {r}, "
-            f"column {c} (--nan fill replaces them with the nearest finite height)"
+            f"column {c} (`nan` fill replaces them with the nearest finite height)"
         )
     if count == h.size:
         raise InputError(f"{source}: every height texel is non-finite: there is nothing to fill from")
@@ -441,11 +441,11 @@ def bake_normal(
     edges_used = resolve_edges(method, edges)
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if channels not in ("rgb", "rg"):
-        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if nan not in NAN_POLICIES:
-        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
     check_outputs([output], [height_path])
 
     with summary.timer("read"):
@@ -470,15 +470,15 @@ def bake_normal(
             else:
                 summary.warn(
                     f"{height_path}: {image.depth}-bit heights terrace (about 4 deg mean error on smooth fields); "
-                    "use --dequantize or a 16-bit source"
+                    "use `dequantize` or a 16-bit source"
                 )
         elif dequantize:
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
         if method == "auto":
             method, estimate = choose_method(h, s, edges_used, tolerance)
             summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
-            summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
-                         f"(--tolerance {tolerance:g})")
+            summary.note(f"`method` auto chose {method}: estimated mean error {estimate:.3g} deg "
+                         f"(`tolerance` {tolerance:g})")
         stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
                                    signed=signed, channels=channels,
                                    progress=(lambda f: progress(0.4 * f)) if progress else None)

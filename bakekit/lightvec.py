@@ -63,11 +63,11 @@ def light_directions(positions: np.ndarray, light, directional: bool = False) ->
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     light = np.asarray(light, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(light)):
-        raise OptionError(f"light {tuple(light)} is not finite", "--light")
+        raise OptionError(f"light {tuple(light)} is not finite", "light")
     if directional:
         length = float(np.linalg.norm(light))
         if length == 0.0:
-            raise OptionError("a directional light needs a non-zero direction", "--light")
+            raise OptionError("a directional light needs a non-zero direction", "light")
         return np.broadcast_to(light / length, p.shape).copy(), np.zeros(len(p), dtype=bool)
     d = light[None, :] - p
     length = np.linalg.norm(d, axis=1)
@@ -187,7 +187,7 @@ def texenv(previous: np.ndarray, texture: np.ndarray, mode: str = "modulate") ->
     if mode == "decal":
         texture = np.asarray(texture, dtype=np.float32)
         return np.broadcast_to(texture, np.broadcast_shapes(np.shape(previous), texture.shape)).copy()
-    raise OptionError(f"unknown texture environment {mode!r}; valid: {', '.join(TEXENV_MODES)}", "--texenv")
+    raise OptionError(f"unknown texture environment {mode!r}; valid: {', '.join(TEXENV_MODES)}", "texenv")
 
 
 def fixed_function_dot3(
@@ -245,7 +245,7 @@ def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = No
     if uv_scale is not None:
         su, sv = (float(x) for x in uv_scale)
         if not (su > 0 and sv > 0 and np.isfinite(su) and np.isfinite(sv)):
-            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "--uv-scale")
+            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "uv_scale")
         if mesh.uvs is not None:
             from dataclasses import replace
 
@@ -405,7 +405,7 @@ def bake_lightvec(
     out_ext = Path(output).suffix.lower()
     if out_ext not in MESH_OUTPUT_EXTENSIONS:
         raise OptionError(f"{output}: light vectors travel as vertex colours with their tangents; write "
-                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "--output")
+                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "output")
     source_is_file = str(source) != BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     check_outputs([output, texture], [source] if source_is_file else [])
     if texture is not None:

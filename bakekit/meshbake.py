@@ -85,7 +85,7 @@ class HighScene:
     """
 
     def __init__(self, high: MeshData, high_normals: str = "smooth"):
-        check_choice(high_normals, HIGH_NORMALS, "--high-normals")
+        check_choice(high_normals, HIGH_NORMALS, "high_normals")
         self.faces = high.faces
         self.positions = high.positions
         self.normals = None
@@ -153,7 +153,7 @@ def interpolated_frame(corner_normals: np.ndarray, corner_tangents: np.ndarray, 
     ct = corner_tangents[triangle]
     n = np.einsum("nk,nkc->nc", bary, cn)
     t = np.einsum("nk,nkc->nc", bary, ct[:, :, :3])
-    if check_choice(bitangent, BITANGENTS, "--bitangent") == "per-pixel":
+    if check_choice(bitangent, BITANGENTS, "bitangent") == "per-pixel":
         w = np.einsum("nk,nk->n", bary, ct[:, :, 3])
         b = w[:, None] * np.cross(n, t)
     else:
@@ -245,20 +245,20 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``).
     """
     if samples not in SAMPLE_COUNTS:
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    check_choice(space, SPACES, "--space")
-    check_choice(bitangent, BITANGENTS, "--bitangent")
-    check_choice(backfaces, BACKFACES, "--backfaces")
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
+    check_choice(space, SPACES, "space")
+    check_choice(bitangent, BITANGENTS, "bitangent")
+    check_choice(backfaces, BACKFACES, "backfaces")
     if low.uvs is None or low.normals is None:
         raise MeshError(f"{low.path or 'LOW'}: the bake needs LOW's uvs and normals (see prepare_low)")
     front = default_distance(low) if front is None else float(front)
     rear = default_distance(low) if rear is None else float(rear)
     if not (np.isfinite(front) and front >= 0):
-        raise OptionError(f"{front!r} must be a finite distance >= 0", "--front")
+        raise OptionError(f"{front!r} must be a finite distance >= 0", "front")
     if not (np.isfinite(rear) and rear >= 0):
-        raise OptionError(f"{rear!r} must be a finite distance >= 0", "--rear")
+        raise OptionError(f"{rear!r} must be a finite distance >= 0", "rear")
     if cage is None and front + rear <= 0:
-        raise OptionError("--front and --rear are both 0: the rays have no length", "--front")
+        raise OptionError("`front` and `rear` are both 0: the rays have no length", "front")
     scene = high if isinstance(high, HighScene) else HighScene(high, high_normals)
     if space == "tangent":
         if corner_tangents is None:
@@ -481,10 +481,10 @@ def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple
 
     Returns ``(mesh, vmapping)``; ``vmapping`` maps new vertices to the file's (None when not unwrapped).
     """
-    check_choice(unwrap_mode, UNWRAPS, "--unwrap")
+    check_choice(unwrap_mode, UNWRAPS, "unwrap")
     vmapping = None
     if low.uvs is None and unwrap_mode == "never":
-        raise MeshError(f"{low.path or 'LOW'}: has no uvs; use --unwrap auto to generate them")
+        raise MeshError(f"{low.path or 'LOW'}: has no uvs; use `unwrap` auto to generate them")
     if unwrap_mode == "always" or low.uvs is None:
         low, vmapping = unwrap(low)
         if summary is not None:
@@ -534,27 +534,27 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     summary = BakeSummary("mesh")
     width, height = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
     if samples not in SAMPLE_COUNTS:
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    for value, valid, option in ((space, SPACES, "--space"), (bitangent, BITANGENTS, "--bitangent"),
-                                 (high_normals, HIGH_NORMALS, "--high-normals"), (backfaces, BACKFACES, "--backfaces"),
-                                 (unwrap_mode, UNWRAPS, "--unwrap"), (channels, ("rgb", "rg"), "--channels")):
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
+    for value, valid, option in ((space, SPACES, "space"), (bitangent, BITANGENTS, "bitangent"),
+                                 (high_normals, HIGH_NORMALS, "high_normals"), (backfaces, BACKFACES, "backfaces"),
+                                 (unwrap_mode, UNWRAPS, "unwrap"), (channels, ("rgb", "rg"), "channels")):
         check_choice(value, valid, option)
     if not (isinstance(padding, int) and padding >= 0):
-        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
+        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "padding")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if space == "object" and y_down:
-        raise OptionError("--y-down flips the tangent-space green channel; it has no meaning with --space object",
-                          "--y-down")
+        raise OptionError("`y_down` flips the tangent-space green channel; it has no meaning with `space` object",
+                          "y_down")
     if space == "object" and channels == "rg":
-        raise OptionError("object-space normals need all three channels (z can be negative)", "--channels")
+        raise OptionError("object-space normals need all three channels (z can be negative)", "channels")
     mask_format = None
     if miss_mask is not None:
-        mask_format = resolve_output_format(miss_mask, None, None, option="--miss-mask")
+        mask_format = resolve_output_format(miss_mask, None, None, option="miss_mask")
     if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
         raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
-                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
+                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "low_out")
     check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
 
     with summary.timer("read"):
@@ -630,11 +630,11 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     if stats["misses"]:
         share = 100 * stats["misses"] / stats["samples"]
         summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.3g} %) "
-                     f"found no HIGH surface and are flat; increase --front/--rear or use --cage")
+                     f"found no HIGH surface and are flat; increase `front`/`rear` or use `cage`")
     hits_or_back = stats["hits"] + stats["backface_first_hits"]
     if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):
         summary.warn(f"{stats['backface_first_hits']} rays first hit the back of HIGH's faces: HIGH's faces may "
-                     "point inwards (try --backfaces accept) or --front is too small")
+                     "point inwards (try `backfaces` accept) or `front` is too small")
     if stats["overlapped_samples"]:
         summary.warn(f"{stats['overlapped_samples']} samples lie in overlapping uv islands; each keeps the bake of "
                      "its lowest-numbered triangle")

@@ -54,14 +54,14 @@ class Camera:
 
     def __post_init__(self):
         if not (0.0 < self.fov < 180.0):
-            raise OptionError(f"field of view must be between 0 and 180 degrees, not {self.fov}", "--fov")
+            raise OptionError(f"field of view must be between 0 and 180 degrees, not {self.fov}", "fov")
         if self.width < 1 or self.height < 1:
-            raise OptionError(f"image size must be positive, not {self.width}x{self.height}", "--size")
+            raise OptionError(f"image size must be positive, not {self.width}x{self.height}", "size")
         forward = np.subtract(self.target, self.eye, dtype=np.float64)
         if not np.linalg.norm(forward) > 0:
-            raise OptionError("eye and target are the same point", "--target")
+            raise OptionError("eye and target are the same point", "target")
         if np.linalg.norm(np.cross(forward, np.asarray(self.up, dtype=np.float64))) <= 1e-12 * np.linalg.norm(forward):
-            raise OptionError("the up vector is parallel to the viewing direction", "--up")
+            raise OptionError("the up vector is parallel to the viewing direction", "up")
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Eye-space axes in world coordinates: ``right (x), up (y), back (z)`` (GL's eye looks down -z)."""
@@ -180,7 +180,7 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, filter: str = "linear", un
     texel (0, 0) of the upload.
     """
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
     img = np.asarray(image, dtype=np.float32)
     if img.ndim == 2:
         img = img[:, :, None]
@@ -283,22 +283,22 @@ def render(
     triangle, looks up +X).
     """
     if shading not in SHADINGS:
-        raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "--shading")
+        raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "shading")
     if light_vectors not in LIGHT_VECTOR_MODES:
         raise OptionError(f"unknown light-vector mode {light_vectors!r}; valid: {', '.join(LIGHT_VECTOR_MODES)}",
-                          "--light-vectors")
+                          "light_vectors")
     if program not in lightvec.PROGRAMS:
-        raise OptionError(f"unknown program {program!r}; valid: {', '.join(lightvec.PROGRAMS)}", "--program")
+        raise OptionError(f"unknown program {program!r}; valid: {', '.join(lightvec.PROGRAMS)}", "program")
     if texenv not in lightvec.TEXENV_MODES:
         raise OptionError(f"unknown texture environment {texenv!r}; valid: {', '.join(lightvec.TEXENV_MODES)}",
-                          "--texenv")
+                          "texenv")
     if envmap_space not in ENVMAP_SPACES:
         raise OptionError(f"unknown environment space {envmap_space!r}; valid: {', '.join(ENVMAP_SPACES)}",
-                          "--envmap-space")
+                          "envmap_space")
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
     if reflect not in REFLECT_MODES:
-        raise OptionError(f"unknown reflection mode {reflect!r}; valid: {', '.join(REFLECT_MODES)}", "--reflect")
+        raise OptionError(f"unknown reflection mode {reflect!r}; valid: {', '.join(REFLECT_MODES)}", "reflect")
 
     positions = np.asarray(_get(mesh, "positions"), dtype=np.float64)
     faces = np.asarray(_get(mesh, "faces"), dtype=np.int64)
@@ -315,7 +315,7 @@ def render(
 
     needs_uv = shading == "dot3" and (normal_map is not None or color_map is not None or light_texture is not None)
     if needs_uv and uvs is None:
-        raise MeshError("mesh has no UVs, so --normal-map, --color and --light-texture cannot be applied")
+        raise MeshError("mesh has no UVs, so `normal_map`, `color` and `light_texture` cannot be applied")
 
     caster = raycaster or RayCaster(positions, faces)
     eye, directions = camera.rays()
@@ -339,7 +339,7 @@ def render(
             out[hit] = (0.5 * n + 0.5).astype(np.float32)
         else:
             if envmap is None:
-                raise OptionError("shading envmap needs a cube map", "--envmap")
+                raise OptionError("shading envmap needs a cube map", "envmap")
             from .conventions import reflect as reflect_about
 
             if reflect == "pixel":
@@ -390,7 +390,7 @@ def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, st
         lstats = {}
     elif light_vectors == "pixel":
         if light is None:
-            raise OptionError("per-pixel light vectors need --light", "--light-vectors")
+            raise OptionError("per-pixel light vectors need `light`", "light_vectors")
         p = interpolate(positions, faces, face, bary)
         n = interpolate(normals, faces, face, bary)
         t = interpolate(np.asarray(tangents, dtype=np.float64), faces, face, bary) if tangents is not None else None
@@ -407,7 +407,7 @@ def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, st
             vertex_colour = np.asarray(colors, dtype=np.float32)[:, :3]
             lstats = {}
         else:
-            raise OptionError("give --light, or a mesh whose vertex colours carry baked light vectors", "--light")
+            raise OptionError("give `light`, or a mesh whose vertex colours carry baked light vectors", "light")
         light_colour = interpolate(vertex_colour.astype(np.float64), faces, face, bary).astype(np.float32)
     stats.update({f"light_{key}": value for key, value in lstats.items() if key != "vertices"})
 
@@ -487,7 +487,7 @@ def bake_preview(
     if shading is None:
         shading = "envmap" if envmap is not None else "dot3"
     if shading == "envmap" and envmap is None:
-        raise OptionError("shading envmap needs a cube map", "--envmap")
+        raise OptionError("shading envmap needs a cube map", "envmap")
     source_is_file = str(source) != lightvec.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     inputs = [p for p in (source if source_is_file else None, normal_map, color, light_texture) if p is not None]
     if envmap is not None:

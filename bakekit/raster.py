@@ -33,7 +33,7 @@ def sample_offsets(samples: int) -> np.ndarray:
     if n * n != samples:  # the bake offers SAMPLE_COUNTS; tests and benches may use any square
         from .errors import OptionError
 
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
     k = (np.arange(n) + 0.5) / n
     oy, ox = np.meshgrid(k, k, indexing="ij")
     return np.column_stack([ox.ravel(), oy.ravel()])

@@ -358,7 +358,7 @@ def capture_faces(scene: Scene, at, size: int, samples: int = 1, yaw_deg: float 
     except (TypeError, ValueError):
         origin = None
     if origin is None or origin.shape != (3,) or not np.isfinite(origin).all():
-        raise OptionError(f"{at!r} is not a finite point X,Y,Z", "--at")
+        raise OptionError(f"{at!r} is not a finite point X,Y,Z", "at")
     tracer = _Tracer(scene) if scene.meshes else None
     k = int(samples)
     offsets = (np.arange(k) + 0.5) / k

@@ -149,10 +149,10 @@ class Surface:
         """
         nu, nv = int(nu), int(nv)
         if nu < 1 or nv < 1:
-            raise OptionError(f"needs at least 1 x 1 quads, not {nu} x {nv}", "--tessellation")
+            raise OptionError(f"needs at least 1 x 1 quads, not {nu} x {nv}", "tessellation")
         if self.periodic_u and nu < 3 or self.periodic_v and nv < 3:
             raise OptionError(f"a closed {self.name} needs at least 3 quads around, not {nu} x {nv}",
-                              "--tessellation")
+                              "tessellation")
         us = np.arange(nu + 1, dtype=np.float64) / nu
         vs = np.arange(nv + 1, dtype=np.float64) / nv
         u = np.broadcast_to(us[None, :], (nv + 1, nu + 1)).reshape(-1)
@@ -189,10 +189,10 @@ class Surface:
 
 class Plane(Surface):
     name = "plane"
-    PARAMS = {"width": ("--width", 1.0), "height": ("--height", 1.0)}
+    PARAMS = {"width": ("width", 1.0), "height": ("height", 1.0)}
 
     def __init__(self, width=1.0, height=1.0):
-        super().__init__(width=_positive(width, "--width"), height=_positive(height, "--height"))
+        super().__init__(width=_positive(width, "width"), height=_positive(height, "height"))
 
     def evaluate(self, u, v):
         u, v, shape = _uv(u, v)
@@ -226,12 +226,12 @@ class _AngularSurface(Surface):
 
 class Sphere(_AngularSurface):
     name = "sphere"
-    PARAMS = {"radius": ("--radius", 1.0)}
+    PARAMS = {"radius": ("radius", 1.0)}
     periodic_u = True
     pole_rows = (0.0, 1.0)
 
     def __init__(self, radius=1.0):
-        super().__init__(radius=_positive(radius, "--radius"))
+        super().__init__(radius=_positive(radius, "radius"))
 
     def _angles(self, u, v):
         u, v, shape = _uv(u, v)
@@ -257,11 +257,11 @@ class Sphere(_AngularSurface):
 
 class Cylinder(Surface):
     name = "cylinder"
-    PARAMS = {"radius": ("--radius", 1.0), "length": ("--length", 2.0)}
+    PARAMS = {"radius": ("radius", 1.0), "length": ("length", 2.0)}
     periodic_u = True
 
     def __init__(self, radius=1.0, length=2.0):
-        super().__init__(radius=_positive(radius, "--radius"), length=_positive(length, "--length"))
+        super().__init__(radius=_positive(radius, "radius"), length=_positive(length, "length"))
 
     def evaluate(self, u, v):
         u, v, shape = _uv(u, v)
@@ -292,16 +292,16 @@ class Cylinder(Surface):
 
 class Torus(_AngularSurface):
     name = "torus"
-    PARAMS = {"major_radius": ("--major-radius", 1.0), "minor_radius": ("--minor-radius", 0.25)}
+    PARAMS = {"major_radius": ("major_radius", 1.0), "minor_radius": ("minor_radius", 0.25)}
     periodic_u = True
     periodic_v = True
 
     def __init__(self, major_radius=1.0, minor_radius=0.25):
-        major = _positive(major_radius, "--major-radius")
-        minor = _positive(minor_radius, "--minor-radius")
+        major = _positive(major_radius, "major_radius")
+        minor = _positive(minor_radius, "minor_radius")
         if not minor < major:
-            raise OptionError(f"must be less than --major-radius ({major:g}) for a torus without a "
-                              f"self-intersection, not {minor:g}", "--minor-radius")
+            raise OptionError(f"must be less than `major_radius` ({major:g}) for a torus without a "
+                              f"self-intersection, not {minor:g}", "minor_radius")
         super().__init__(major_radius=major, minor_radius=minor)
 
     def _angles(self, u, v):
@@ -355,14 +355,13 @@ def make_surface(name: str, **params) -> Surface:
     Unknown names and parameters that do not apply are :class:`OptionError` (``--surface`` or the option).
     """
     if name not in SURFACES:
-        raise OptionError(f"unknown surface {name!r}; valid: {', '.join(SURFACES)}", "--surface")
+        raise OptionError(f"unknown surface {name!r}; valid: {', '.join(SURFACES)}", "surface")
     cls = SURFACES[name]
     given = {k: v for k, v in params.items() if v is not None}
     for key in given:
         if key not in cls.PARAMS:
-            option = "--" + key.replace("_", "-")
-            valid = ", ".join(opt for opt, _ in cls.PARAMS.values())
-            raise OptionError(f"does not apply to the {name} (its parameters: {valid})", option)
+            valid = ", ".join(f"`{opt}`" for opt, _ in cls.PARAMS.values())
+            raise OptionError(f"does not apply to the {name} (its parameters: {valid})", key)
     return cls(**given)
 
 

@@ -203,7 +203,7 @@ def teapot(segments: int = 8) -> dict:
     if n < 1:
         from .errors import OptionError
 
-        raise OptionError(f"teapot segments must be at least 1, not {segments}", "--segments")
+        raise OptionError(f"teapot segments must be at least 1, not {segments}", "segments")
     control = control_points()
     grid = np.linspace(0.0, 1.0, n + 1)
     s = np.tile(grid, n + 1)  # column index fastest

@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, old_spelling, output_option, report_options, recipe_roles
+from .options import library_params, SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, old_spelling, output_option, report_options, recipe_roles
 
 SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 
 
+@library_params(tolerance="max_deg", channel="bump_channel", channels="layout", height="plane_height")
 @recipe_roles(bump_map="input", mesh="output", height_out="output")
 @click.command(
     cls=BakeCommand,

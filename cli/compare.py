@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, old_spelling, recipe_roles, report_options
+from .options import library_params, BakeCommand, FiniteFloat, old_spelling, recipe_roles, report_options
 
 EPILOG = """Examples:
   bakekit compare ref/normal.png out/normal.png --max-mean-deg 0.2
@@ -13,6 +13,7 @@ EPILOG = """Examples:
 _NONNEG = FiniteFloat(lo=0.0)
 
 
+@library_params(channels="layout")
 @recipe_roles(a="input", b="input", mask="input", coverage="input", heatmap="output")
 @click.command(cls=BakeCommand, epilog=EPILOG, short_help="Compare two normal maps, images or cube maps.")
 @click.argument("a", metavar="A", type=click.Path())

@@ -5,7 +5,7 @@ import math
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options, recipe_roles
+from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options, recipe_roles
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -20,6 +20,7 @@ Examples:
   bakekit cubemap --scene room.scene --at 0,1.5,0 -o room_faces --samples 4"""
 
 
+@library_params(filter="filter_")
 @recipe_roles(source="input", output="output", scene="input")
 @click.command(cls=BakeCommand, epilog=EPILOG,
                short_help="Build six-face cube maps from panoramas, crosses, strips, faces or a scene.")

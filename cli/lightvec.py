@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
+@library_params(tessellation="segments")
 @recipe_roles(source="input", texture="output")
 @click.command(
     cls=BakeCommand,

@@ -86,10 +86,12 @@ class BakekitGroup(click.Group):
             _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
         except click.ClickException as exc:
             _fail(self._where(prefix), exc.format_message(), exc.exit_code)
-        except OptionError as exc:
-            _fail(self._where(prefix), str(exc), EXIT_USAGE)
-        except BakeError as exc:
-            _fail(self._where(prefix), str(exc), EXIT_FAILED)
+        except BakeError as exc:  # the library names parameters (OptionError.param, `name`): say the flags
+            from .options import option_message
+
+            command = self.get_command(None, self._invoked) if getattr(self, "_invoked", None) else None
+            _fail(self._where(prefix), option_message(exc, command), EXIT_USAGE if isinstance(exc, OptionError)
+                  else EXIT_FAILED)
         except KeyboardInterrupt:
             _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
         except MemoryError:

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import library_params, SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
+@library_params(channels="layout", cage_path="cage")
 @recipe_roles(high="input", low="input", cage="input", miss_mask="output", low_out="output")
 @click.command(
     cls=BakeCommand,

@@ -4,11 +4,12 @@ from __future__ import annotations
 import click
 
 from .options import (BakeCommand, FiniteFloat, applies_only, encoding_options, given, old_spelling, output_option,
-                      recipe_roles, report_options)
+                      library_params, recipe_roles, report_options)
 
 METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
 
+@library_params(tolerance="max_mean_deg", channel="height_channel", channels="layout")
 @recipe_roles(height="input")
 @click.command(
     cls=BakeCommand,

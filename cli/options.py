@@ -146,6 +146,56 @@ def _flag(param: click.Parameter) -> str:
     return param.human_readable_name
 
 
+# ---------------------------------------------------------------------------------------------------
+# Library parameters, as this command line spells them
+# ---------------------------------------------------------------------------------------------------
+def library_params(**names):
+    """Declare the command parameter that carries each library parameter whose name differs
+    (``@library_params(tolerance="max_mean_deg")``: bake_normal's ``tolerance`` is ``--max-mean-deg``).
+    Apply it above ``@click.command``; a library parameter named like a command parameter needs nothing."""
+
+    def attach(cmd: click.Command) -> click.Command:
+        own = {p.name for p in cmd.params}
+        unknown = sorted(set(names.values()) - own)
+        if unknown:
+            raise ValueError(f"library_params names no parameter of {cmd.name}: {', '.join(unknown)}")
+        cmd.library_params = {**getattr(cmd, "library_params", {}), **names}
+        return cmd
+
+    return attach
+
+
+def flag_for(command: click.Command | None, name: str) -> str:
+    """How the command line spells the library parameter ``name``: the flag of the command parameter
+    carrying it (``--max-mean-deg`` for ``tolerance`` in ``normal``), else ``--name-with-dashes``. A flag
+    (``--bump``) or a placeholder (``SUITES``) is returned as it is."""
+    if not name or name.startswith("-") or not name[0].islower():
+        return name
+    if command is not None:
+        target = getattr(command, "library_params", {}).get(name, name)
+        for p in command.params:
+            if p.name == target and isinstance(p, click.Option):
+                return _flag(p)
+            if p.name == target:
+                return p.human_readable_name
+    return "--" + name.replace("_", "-")
+
+
+def option_message(exc, command: click.Command | None = None) -> str:
+    """A :class:`~bakekit.errors.BakeError`'s message with the parameters it names (an OptionError's
+    ``param``, ```name``` mentions) spelled as ``command``'s flags."""
+    if hasattr(exc, "render"):
+        return exc.render(lambda name: flag_for(command, name))
+    return spell_mentions(str(exc), command)
+
+
+def spell_mentions(message: str, command: click.Command | None = None) -> str:
+    """A library warning or note with each ```param``` mention spelled as ``command``'s flag."""
+    from bakekit.errors import OptionError
+
+    return OptionError(message).render(lambda name: flag_for(command, name))
+
+
 def _take_old_spellings(ctx: click.Context, kwargs: dict, report: "Reporter") -> None:
     """Move each :class:`OldSpelling` given to its new parameter (refusing both), and print every
     deprecation warning of this command line."""
@@ -283,6 +333,7 @@ def report_options(f):
             check_outputs([depfile], [])  # its folder exists and is writable, before any work is done
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
+        report.spell = lambda message: spell_mentions(message, ctx.command)
         _take_old_spellings(ctx, kwargs, report)
         return f(*args, report=report, **kwargs)
 

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, VEC3, applies_only, BakeCommand, ChoiceWithOld, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, ChoiceWithOld, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
 
 FILTERS = ("nearest", "bilinear")  # of the project's nearest|bilinear|bicubic|area, the ones GL textures use here
 LIBRARY_FILTERS = {"nearest": "nearest", "bilinear": "linear"}  # bakekit.preview's names (GL_NEAREST, GL_LINEAR)
 
 
+@library_params(filter="filter_", tessellation="segments")
 @recipe_roles(source="input", normal_map="input", color="input", light_texture="input", envmap="input")
 @click.command(
     cls=BakeCommand,

@@ -26,15 +26,16 @@ class Reporter:
         self.max_pixels = max_pixels
         self._bar_start = None
         self._bar_drawn = False
+        self.spell = lambda message: message  # library mentions of parameters, as flags (cli.options)
 
     # -- messages ----------------------------------------------------------------------------------
     def warn(self, message: str) -> None:
         if not self.quiet:
-            click.echo(f"{self.command_path}: warning: {message}", err=True)
+            click.echo(f"{self.command_path}: warning: {self.spell(message)}", err=True)
 
     def note(self, message: str) -> None:
         if not self.quiet:
-            click.echo(f"{self.command_path}: note: {message}", err=True)
+            click.echo(f"{self.command_path}: note: {self.spell(message)}", err=True)
 
     def info(self, message: str) -> None:
         if self.verbose:
@@ -67,6 +68,9 @@ class Reporter:
     def finish(self, summary: BakeSummary) -> None:
         """Show warnings, write the depfile, print the JSON summary or (``--verbose``) what was written."""
         self.end_progress()
+        summary.warnings[:] = [self.spell(w) for w in summary.warnings]
+        if hasattr(summary, "notes"):
+            summary.notes[:] = [self.spell(n) for n in summary.notes]
         if self.depfile:
             # the depfile must not land on a file the bake read or wrote (it would replace it)
             check_depfile(self.depfile, [o["path"] for o in summary.outputs], summary.inputs)

@@ -268,19 +268,19 @@ def test_blinn_error_grows_with_amplitude_squared():
 
 def test_bad_options():
     s = make_surface("plane")
-    with pytest.raises(OptionError, match="^--model"):
+    with pytest.raises(OptionError, match="^model:"):
         B.bake_bump_arrays(s, "u", 4, 4, model="phong")
-    with pytest.raises(OptionError, match="^--on-fold"):
+    with pytest.raises(OptionError, match="^on_fold:"):
         B.bake_bump_arrays(s, "u", 4, 4, on_fold="ignore")
-    with pytest.raises(OptionError, match="^--space"):
+    with pytest.raises(OptionError, match="^space:"):
         B.bake_bump_arrays(s, "u", 4, 4, space="world")
-    with pytest.raises(OptionError, match="^--tolerance"):
+    with pytest.raises(OptionError, match="^tolerance:"):
         B.bake_bump_arrays(s, "u", 4, 4, tolerance=-1)
 
 
 def test_nan_bump_reports_uv():
     s = make_surface("sphere")
-    with pytest.raises(E.ExpressionDomainError, match=r"^--bump: column 6: log\(\(v - 0.5\)\) is NaN at \(u, v\)"):
+    with pytest.raises(E.ExpressionDomainError, match=r"^bump: column 6: log\(\(v - 0.5\)\) is NaN at \(u, v\)"):
         B.bake_bump_arrays(s, "0.01*log(v - 0.5)", 16, 16)
 
 
@@ -412,7 +412,7 @@ def test_cli_auto_reports_choice(invoke, tmp_path):
     (["--bump", "u", "--surface", "torus", "--minor-radius", "2"], 2, ["--minor-radius: must be less than"]),
     (["--bump", "u", "--surface", "cube"], 2, ["--surface"]),
     (["--bump", "u", "--signed"], 2, ["--signed: signed vectors need a half or float output"]),
-    (["--bump", "u", "--space", "object", "--layout", "rg"], 2, ["an object-space map"]),
+    (["--bump", "u", "--space", "object", "--layout", "rg"], 2, ["--layout: an object-space map"]),
     (["--bump", "u", "--depth", "half"], 2, ["PNG cannot store depth half"]),
     (["--bump", "u", "--mesh", "MESH.fbx"], 2, ["--mesh", "cannot write mesh format .fbx"]),
     (["--bump", "u", "--size", "0"], 2, ["--size"]),

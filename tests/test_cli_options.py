@@ -150,3 +150,40 @@ def test_cubemap_samples_not_a_square_is_refused(invoke, tmp_path, scene, sample
     assert not (tmp_path / "faces").exists()
     if samples == "17":
         assert "former" not in r.stderr
+
+
+# --- library errors name parameters; the command line spells them as its flags ---------------------------------
+
+def test_option_errors_name_parameters_and_render_as_flags():
+    from bakekit.errors import OptionError
+
+    from bakekit_cli.main import cli
+    from bakekit_cli.options import flag_for, option_message
+
+    exc = OptionError("`front` and `rear` are both 0: the rays have no length", "front")
+    assert exc.param == "front" and str(exc) == "front: front and rear are both 0: the rays have no length"
+    mesh = cli.get_command(None, "mesh")
+    assert option_message(exc, mesh) == "--front: --front and --rear are both 0: the rays have no length"
+    assert str(OptionError("bad", "--bump")) == "--bump: bad"  # a flag stays as it is
+    normal, bump = cli.get_command(None, "normal"), cli.get_command(None, "bump")
+    assert flag_for(normal, "tolerance") == "--max-mean-deg" and flag_for(bump, "tolerance") == "--max-deg"
+    assert flag_for(normal, "channel") == "--height-channel" and flag_for(bump, "channel") == "--bump-channel"
+    assert flag_for(normal, "channels") == "--layout" and flag_for(mesh, "cage_path") == "--cage"
+    assert flag_for(cli.get_command(None, "preview"), "tessellation") == "--tessellation"
+    assert flag_for(normal, "map_size") == "--map-size" and flag_for(None, "y_down") == "--y-down"
+    assert flag_for(normal, "SUITES") == "SUITES"
+
+
+def test_messages_from_the_library_name_the_current_flags(invoke, tmp_path, height_png):
+    # a note (bake_normal's tolerance is normal's --max-mean-deg) ...
+    r = invoke("normal", height_png, "-o", tmp_path / "n.png", "--method", "auto", "--max-mean-deg", "0.3")
+    assert r.exit_code == 0 and "(--max-mean-deg 0.3)" in r.stderr and "tolerance" not in r.stderr, r.stderr
+    # ... a failed bake (exit 1) and a usage error (exit 2)
+    assert invoke("normal", height_png, "-o", tmp_path / "rg.png", "--layout", "rg").exit_code == 0
+    r = invoke("compare", tmp_path / "rg.png", tmp_path / "rg.png", "--layout", "rgb", "--kind", "normal")
+    assert_one_line_error(r, 1, "--layout rgb needs 3")
+    r = invoke("bump", "--bump", "u", "--size", "8", "--space", "object", "--layout", "rg", "-o", tmp_path / "b.png")
+    assert_one_line_error(r, 2, "--layout: an object-space map needs all three channels")
+    r = invoke("bump", "--bump", "u", "--size", "8", "--model", "auto", "--max-deg", "0.5", "-o", tmp_path / "b.png",
+               "--json")
+    assert r.exit_code == 0 and "--model auto chose" in r.stdout  # the JSON's notes say the flags too

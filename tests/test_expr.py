@@ -166,7 +166,7 @@ def test_parse_errors_name_the_column(text, column, fragment):
     err = info.value
     assert isinstance(err, OptionError) and err.exit_code == 2
     assert err.column == column, (str(err), column)
-    assert str(err).startswith(f"--bump: column {column}: "), str(err)
+    assert str(err).startswith(f"bump: column {column}: "), str(err)
     assert fragment in str(err)
     assert "\n" not in str(err)
 

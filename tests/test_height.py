@@ -165,9 +165,9 @@ def test_strength_and_physical_units():
         slope_multiplier(height_range=0.05, width=10)
     with pytest.raises(OptionError, match="not both"):
         slope_multiplier(2.0, 0.05, 2.0, width=10)
-    with pytest.raises(OptionError, match="--strength.*beyond"):
+    with pytest.raises(OptionError, match="strength.*beyond"):
         slope_multiplier(1e300)
-    with pytest.raises(OptionError, match="--height-range.*beyond"):
+    with pytest.raises(OptionError, match="height_range.*beyond"):
         slope_multiplier(height_range=1e9, map_size=1e-3, width=1024)
     assert slope_multiplier(-1e6) == -1e6
 
@@ -175,7 +175,7 @@ def test_strength_and_physical_units():
 def test_unknown_method_lists_valid_names():
     with pytest.raises(OptionError, match="valid: central, central4, sobel, scharr, spectral"):
         get_method("prewitt")
-    with pytest.raises(OptionError, match="needs --edges wrap"):
+    with pytest.raises(OptionError, match="^edges: .*needs edges wrap"):
         height_to_normals(np.zeros((4, 4)), method="spectral", edges="clamp")
 
 
@@ -233,5 +233,5 @@ def test_auto_method_takes_the_cheapest_within_tolerance():
     method, estimate = choose_method(busy, 1.0, "wrap", tolerance=0.1)
     assert method == "central4"  # central's error here (0.6 deg) is far over 0.1
     assert interior_error(height_to_normals(busy, method="central4", edges="wrap"), n_busy).mean() <= 2 * estimate
-    with pytest.raises(OptionError, match="--tolerance"):
+    with pytest.raises(OptionError, match="tolerance"):
         choose_method(smooth, 1.0, "clamp", tolerance=float("nan"))

@@ -147,7 +147,7 @@ def test_zero_normals_are_rebuilt_from_faces_or_defined():
 
 
 def test_zero_directional_light_is_an_option_error():
-    with pytest.raises(OptionError, match="--light"):
+    with pytest.raises(OptionError, match="light"):
         lightvec.light_directions(np.zeros((1, 3)), (0.0, 0.0, 0.0), directional=True)
 
 
@@ -199,7 +199,7 @@ def test_modulate_and_decal():
     tex = np.array([[0.2, 0.4, 1.0]])
     np.testing.assert_allclose(lightvec.texenv(prev, tex, "modulate"), [[0.1, 0.2, 0.5]], atol=1e-7)
     np.testing.assert_allclose(lightvec.texenv(prev, tex, "decal"), tex, atol=1e-7)
-    with pytest.raises(OptionError, match="--texenv"):
+    with pytest.raises(OptionError, match="texenv"):
         lightvec.texenv(prev, tex, "blend")
 
 

@@ -305,11 +305,12 @@ def test_degenerate_and_zero_uv_area_triangles_give_no_nan():
 
 def test_options_are_checked():
     low, high = grid_plane(1), grid_plane(1, z=0.1)
-    for kwargs, option in (({"samples": 2}, "--samples"), ({"space": "world"}, "--space"),
-                           ({"bitangent": "x"}, "--bitangent"), ({"backfaces": "x"}, "--backfaces"),
-                           ({"front": -1.0}, "--front"), ({"front": 0.0, "rear": 0.0}, "--front")):
-        with pytest.raises(OptionError, match=option):
+    for kwargs, param in (({"samples": 2}, "samples"), ({"space": "world"}, "space"),
+                          ({"bitangent": "x"}, "bitangent"), ({"backfaces": "x"}, "backfaces"),
+                          ({"front": -1.0}, "front"), ({"front": 0.0, "rear": 0.0}, "front")):
+        with pytest.raises(OptionError, match=f"^{param}: ") as info:
             bake_normals(low, high, 8, 8, **kwargs)
+        assert info.value.param == param
     with pytest.raises(MeshError, match="uvs"):
         bake_normals(MeshData(low.positions, low.faces, normals=low.normals), high, 8, 8)
 

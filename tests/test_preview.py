@@ -45,11 +45,11 @@ def test_camera_centre_ray_looks_at_the_target():
 
 
 @pytest.mark.parametrize("kwargs, option", [
-    ({"fov": 0.0}, "--fov"), ({"fov": 180.0}, "--fov"), ({"target": (0.0, 0.0, 5.0)}, "--target"),
-    ({"up": (0.0, 0.0, 1.0)}, "--up"), ({"width": 0}, "--size"),
+    ({"fov": 0.0}, "fov"), ({"fov": 180.0}, "fov"), ({"target": (0.0, 0.0, 5.0)}, "target"),
+    ({"up": (0.0, 0.0, 1.0)}, "up"), ({"width": 0}, "size"),
 ])
 def test_camera_rejects_impossible_views(kwargs, option):
-    with pytest.raises(OptionError, match=option):
+    with pytest.raises(OptionError, match=f"^{option}: "):
         Camera(eye=(0.0, 0.0, 5.0), **kwargs)
 
 
@@ -233,7 +233,7 @@ def test_mesh_without_uvs_renders_without_maps_and_refuses_them():
 
 
 def test_no_light_and_no_vertex_colours_is_an_option_error():
-    with pytest.raises(OptionError, match="--light"):
+    with pytest.raises(OptionError, match="light"):
         render(_quad(), Camera(width=8, height=8))
 
 

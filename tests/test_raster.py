@@ -45,7 +45,7 @@ def test_offsets_are_stratum_centres():
     np.testing.assert_allclose(sample_offsets(1), [[0.5, 0.5]])
     np.testing.assert_allclose(sample_offsets(4), [[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75]])
     assert sample_offsets(16).min() == 0.125 and sample_offsets(16).max() == 0.875
-    with pytest.raises(OptionError, match="--samples"):
+    with pytest.raises(OptionError, match="samples"):
         sample_offsets(3)
 
 

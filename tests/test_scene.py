@@ -224,7 +224,7 @@ def test_bad_at_is_an_option_error(tmp_path, invoke, at):
     s = sc.parse_scene("background 0.1 0.2 0.3\n")
     with pytest.raises(OptionError) as info:
         sc.capture_faces(s, at, 4)
-    assert info.value.option == "--at" and info.value.exit_code == 2 and str(info.value).startswith("--at: ")
+    assert info.value.param == "at" and info.value.exit_code == 2 and str(info.value).startswith("at: ")
     path = _write(tmp_path, "background 0.1 0.2 0.3\n")
     result = invoke("cubemap", "--scene", path, "--at", "nan,0,0", "-o", tmp_path / "out", "--size", "4")
     assert_one_line_error(result, 2, "--at")

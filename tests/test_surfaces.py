@@ -165,16 +165,16 @@ def test_tessellation_duplicates_seams(name):
 
 
 def test_make_surface_errors():
-    with pytest.raises(OptionError, match=r"^--surface: unknown surface 'cube'; valid: plane, sphere"):
+    with pytest.raises(OptionError, match=r"^surface: unknown surface 'cube'; valid: plane, sphere"):
         make_surface("cube")
-    with pytest.raises(OptionError, match=r"^--radius: does not apply to the plane"):
+    with pytest.raises(OptionError, match=r"^radius: does not apply to the plane"):
         make_surface("plane", radius=2)
-    with pytest.raises(OptionError, match=r"^--minor-radius: must be less than --major-radius"):
+    with pytest.raises(OptionError, match=r"^minor_radius: must be less than major_radius"):
         make_surface("torus", major_radius=1, minor_radius=1)
     for bad in (0, -1, float("nan"), float("inf")):
-        with pytest.raises(OptionError, match=r"^--radius: must be a finite number greater than 0"):
+        with pytest.raises(OptionError, match=r"^radius: must be a finite number greater than 0"):
             make_surface("sphere", radius=bad)
-    with pytest.raises(OptionError, match="--tessellation"):
+    with pytest.raises(OptionError, match="tessellation"):
         make_surface("torus").tessellate(2, 8)
     assert make_surface("cylinder", radius=None).radius == 1.0  # None takes the default
 

@@ -106,7 +106,7 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     declared = _declared_png_size(path)
     if declared is not None and declared[0] * declared[1] > max_pixels:
         w, h = declared
-        raise ImageIOError(f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)")
+        raise ImageIOError(f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (`max_pixels`)")
     oiio = _oiio()
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
@@ -120,7 +120,7 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
             raise ImageIOError(f"{path}: image has no pixels ({w}x{h}, {c} channels)")
         if w * h > max_pixels:
             raise ImageIOError(
-                f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (--max-pixels)"
+                f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (`max_pixels`)"
             )
         depth = _depth_of(spec)
         fmt = "float"
@@ -213,7 +213,7 @@ def select_channel(image: Image, channel: str = "luma") -> np.ndarray:
     :class:`OptionError` naming the channels it has.
     """
     if channel not in CHANNELS:
-        raise OptionError(f"unknown channel {channel!r}; valid: {', '.join(CHANNELS)}", "--channel")
+        raise OptionError(f"unknown channel {channel!r}; valid: {', '.join(CHANNELS)}", "channel")
     px = image.pixels
     c = px.shape[2]
     names = [n.upper().split(".")[-1] for n in image.channel_names]
@@ -228,7 +228,7 @@ def select_channel(image: Image, channel: str = "luma") -> np.ndarray:
     if want != "A" and position < c and c >= 3:
         return np.ascontiguousarray(px[..., position])
     raise OptionError(
-        f"{image.path}: has no {channel!r} channel (it has {', '.join(image.channel_names) or c})", "--channel"
+        f"{image.path}: has no {channel!r} channel (it has {', '.join(image.channel_names) or c})", "channel"
     )
 
 
@@ -243,7 +243,7 @@ def format_of(path: str | os.PathLike) -> str:
 
 
 def resolve_output_format(
-    path: str | os.PathLike, depth: str | None = None, compression: str | None = None, option: str = "--depth"
+    path: str | os.PathLike, depth: str | None = None, compression: str | None = None, option: str = "depth"
 ) -> tuple[str, str, str | None]:
     """Check that ``path``'s format can store ``depth`` with ``compression``; fill in the defaults.
 
@@ -261,14 +261,14 @@ def resolve_output_format(
         compression = "zip" if compression is None else compression
         if compression not in EXR_COMPRESSIONS:
             raise OptionError(
-                f"unknown EXR compression {compression!r}; valid: {', '.join(EXR_COMPRESSIONS)}", "--compression"
+                f"unknown EXR compression {compression!r}; valid: {', '.join(EXR_COMPRESSIONS)}", "compression"
             )
     elif fmt == "png":
         compression = DEFAULT_PNG_LEVEL if compression is None else compression
         if compression not in PNG_COMPRESSIONS:
-            raise OptionError(f"PNG compression is a zlib level 0-9, not {compression!r}", "--compression")
+            raise OptionError(f"PNG compression is a zlib level 0-9, not {compression!r}", "compression")
     elif compression is not None:
-        raise OptionError(f"{fmt.upper()} output takes no --compression", "--compression")
+        raise OptionError(f"{fmt.upper()} output takes no `compression`", "compression")
     return fmt, depth, compression
 
 

@@ -126,5 +126,5 @@ def check_depfile(depfile: str | os.PathLike | None, outputs, inputs) -> None:
         return
     taken = {_key(p): str(p) for p in list(inputs) + list(outputs) if p is not None}
     if _key(depfile) in taken:
-        raise OptionError(f"{depfile}: is also a file this bake reads or writes ({taken[_key(depfile)]})", "--depfile")
+        raise OptionError(f"{depfile}: is also a file this bake reads or writes ({taken[_key(depfile)]})", "depfile")
     check_outputs([depfile], [])
