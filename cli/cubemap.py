@@ -70,7 +70,7 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
     if grid > 1 and samples <= 16:
         report.note(f"--samples {samples} is {grid} x {grid} rays per texel; it used to count the grid's side "
                     f"(the former meaning, {samples} x {samples}, is --samples {samples * samples})")
-    from bakekit.cubemap import bake_cubemap
+    from bakekit.bakes.cubemap import bake_cubemap
 
     if size is not None and size[0] == size[1]:
         size_arg = size[0]

@@ -124,8 +124,9 @@ def scene(tmp_path):
 
 
 def test_cubemap_samples_counts_rays_per_texel(invoke, tmp_path, scene):
-    from bakekit.cubemap import read_cube
-    from bakekit.scene import capture_faces, load_scene
+    from bakekit.bakes.cubemap import read_cube
+    from bakekit.io.scene import load_scene
+    from bakekit.scene import capture_faces
 
     out = tmp_path / "faces"
     r = invoke("cubemap", "--scene", scene, "-o", out, "--size", "8", "--samples", "4", "--format", "exr",
