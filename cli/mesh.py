@@ -7,7 +7,7 @@ from .options import library_params, SIZE, applies_only, BakeCommand, check_outp
 
 
 @library_params(channels="layout", cage_path="cage")
-@recipe_roles(high="input", low="input", cage="input", miss_mask="output", low_out="output")
+@recipe_roles(high="input", low="input", cage="input", miss_mask="output", coverage_out="output", low_out="output")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:
@@ -40,14 +40,17 @@ from .options import library_params, SIZE, applies_only, BakeCommand, check_outp
 @click.option("--padding", type=click.IntRange(min=0), default=16, show_default=True,
               help="Extend each uv island outward by this many texels.")
 @click.option("--miss-mask", type=click.Path(dir_okay=False), default=None,
-              help="Also write the fraction of each texel's rays that found no HIGH surface.")
+              help="Also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).")
+@click.option("--coverage-out", type=click.Path(dir_okay=False), default=None,
+              help="Also write the fraction of each texel inside LOW's uv triangles, before padding (1 = covered; "
+                   "'bakekit compare --mask' and '--coverage' read it as is).")
 @click.option("--low-out", type=click.Path(dir_okay=False), default=None,
               help="Also write LOW with the uvs, normals and tangents the bake used "
                    "(.glb keeps tangents; .obj cannot).")
 @encoding_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
-            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, layout, report):
+            unwrap_mode, padding, miss_mask, coverage_out, low_out, depth, compression, y_down, signed, layout, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -57,7 +60,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
     summary = bake_mesh(
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
-        padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
+        padding=padding, miss_mask=miss_mask, coverage_out=coverage_out, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
         depth=depth, compression=compression, progress=report.progress,
     )
     report.finish(summary)

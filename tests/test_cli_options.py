@@ -5,6 +5,8 @@ nearest|bilinear|bicubic|area (each command the ones it supports); an angular li
 and unit (``--max-mean-deg``, ``--max-deg``, as compare's thresholds); ``--layout rgb|rg`` is the stored
 channels of a normal map, ``--height-channel`` / ``--bump-channel`` the input channel holding heights.
 """
+import json
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,36 @@ def test_messages_from_the_library_name_the_current_flags(invoke, tmp_path, heig
     r = invoke("bump", "--bump", "u", "--size", "8", "--model", "auto", "--max-deg", "0.5", "-o", tmp_path / "b.png",
                "--json")
     assert r.exit_code == 0 and "--model auto chose" in r.stdout  # the JSON's notes say the flags too
+
+
+# --- one mask polarity: 1 where a texel counts ---------------------------------------------------------------------
+
+def test_mesh_coverage_out_is_what_compare_mask_reads(invoke, tmp_path):
+    from test_meshbake import grid_plane
+
+    from bakekit.io.images import read_image
+    from bakekit.io.meshes import MeshData, write_mesh
+
+    plane = grid_plane(2)
+    # LOW's uvs cover the left half of the map (u < 0.5); HIGH is tilted, so the covered texels are not flat
+    write_mesh(tmp_path / "low.ply", MeshData(plane.positions, plane.faces, normals=plane.normals,
+                                              uvs=plane.uvs * [0.5, 1.0]))
+    write_mesh(tmp_path / "high.ply", grid_plane(2, z=0.1, tilt=(0.3, 0.0)))
+    common = ["mesh", tmp_path / "high.ply", tmp_path / "low.ply", "--size", "16", "--front", "0.5", "--rear",
+              "0.5", "--depth", "16"]
+    r = invoke(*common, "-o", tmp_path / "a.png", "--padding", "0", "--coverage-out", tmp_path / "cov.png",
+               "--miss-mask", tmp_path / "miss.png")
+    assert r.exit_code == 0, r.stderr
+    coverage = read_image(tmp_path / "cov.png").pixels[..., 0]
+    np.testing.assert_array_equal(coverage, np.tile(np.arange(16) < 8, (16, 1)).astype(np.float32))  # 1 = covered
+    assert np.all(read_image(tmp_path / "miss.png").pixels == 0)  # every covered ray found HIGH
+    # B: the same bake with padding, so only the uncovered half differs from A
+    assert invoke(*common, "-o", tmp_path / "b.png", "--padding", "16").exit_code == 0
+    everywhere = invoke("compare", tmp_path / "a.png", tmp_path / "b.png", "--kind", "normal", "--json")
+    assert everywhere.exit_code == 0 and json.loads(everywhere.stdout)["stats"]["max_deg"] > 10
+    for option in ("--mask", "--coverage"):
+        r = invoke("compare", tmp_path / "a.png", tmp_path / "b.png", "--kind", "normal", option, tmp_path / "cov.png",
+                   "--max-deg", "0", "--json")
+        assert r.exit_code == 0, r.stderr
+        stats = json.loads(r.stdout)["stats"]
+        assert stats["texels"] == 16 * 8 and stats["max_deg"] == 0.0, (option, stats)

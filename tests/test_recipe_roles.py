@@ -26,7 +26,7 @@ def test_every_path_and_positional_parameter_has_a_declared_role(name):
 def test_the_declared_roles():
     files = {c: {k: r for k, r in _roles(c).items() if r != "value"} for c in RECIPE_COMMANDS}
     assert files["mesh"] == {"high": "input", "low": "input", "output": "output", "cage": "input",
-                             "miss_mask": "output", "low_out": "output",
+                             "miss_mask": "output", "coverage_out": "output", "low_out": "output",
                              "depfile": "output"}
     assert files["compare"] == {"a": "input", "b": "input", "mask": "input", "coverage": "input",
                                 "heatmap": "output", "depfile": "output"}

@@ -20,8 +20,12 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
-              progress: ProgressFn | None = None):
+              progress: ProgressFn | None = None, coverage_out=None):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``miss_mask``: also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).
+    ``coverage_out``: also write the fraction of each texel's samples inside LOW's triangles, before padding
+    (1 = covered, the polarity ``bakekit compare --mask`` / ``--coverage`` read).
 
     ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
     samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
@@ -53,10 +57,13 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     mask_format = None
     if miss_mask is not None:
         mask_format = resolve_output_format(miss_mask, None, None, option="miss_mask")
+    coverage_format = None
+    if coverage_out is not None:
+        coverage_format = resolve_output_format(coverage_out, None, None, option="coverage_out")
     if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
         raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
                           f"expected one of {', '.join(WRITE_EXTENSIONS)}", "low_out")
-    check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
+    check_outputs([output, miss_mask, coverage_out, low_out], [high_path, low_path, cage_path])
 
     with summary.timer("read"):
         low_file = read_mesh(low_path)
@@ -107,6 +114,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         if miss_mask is not None:
             summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
                                                compression=mask_format[2]))
+        if coverage_out is not None:
+            summary.outputs.append(write_image(coverage_out, result.coverage, depth=coverage_format[1],
+                                               compression=coverage_format[2]))
         if low_out is not None:
             exported = split_vertices_by_corner(low, corner_tangents)
             summary.outputs.append(write_mesh(low_out, exported))
