@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import click
 
-from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import library_params, old_spelling, SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
-@library_params(tessellation="segments")
+@library_params(segments="tessellation")
 @recipe_roles(source="input", texture="output")
 @click.command(
     cls=BakeCommand,
@@ -24,11 +24,12 @@ from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, chec
 @click.option("--size", type=SIZE, default="256", show_default=True, help="Size N or WxH of the --texture image.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
-@click.option("--tessellation", "--segments", "segments", type=SIZE, default=None,
+@old_spelling("--segments", new="tessellation", type=SIZE)
+@click.option("--tessellation", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @depth_options
 @report_options
-def command(source, light, directional, output, texture, size, uv_scale, segments, depth, compression, report):
+def command(source, light, directional, output, texture, size, uv_scale, tessellation, depth, compression, report):
     """Bake tangent-space light vectors 0.5 L + 0.5 per vertex into the vertex colours of a GLB or PLY.
 
     SOURCE is a mesh file (GLB, glTF, PLY, OBJ, ...) or a built-in surface (teapot, and the surfaces of
@@ -41,10 +42,10 @@ def command(source, light, directional, output, texture, size, uv_scale, segment
 
     if given("size"):
         applies_only("--size", texture is not None, "with --texture")
-    if given("segments"):
+    if given("tessellation"):
         applies_only("--tessellation", str(source) in builtin_names(), "to a built-in surface")
     from bakekit.bakes.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
-                            depth=depth, compression=compression, segments=segments, uv_scale=uv_scale or None, progress=report.progress)
+                            depth=depth, compression=compression, segments=tessellation, uv_scale=uv_scale or None, progress=report.progress)
     report.finish(summary)

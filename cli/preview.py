@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import click
 
-from .options import library_params, SIZE, VEC3, applies_only, BakeCommand, ChoiceWithOld, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import library_params, old_spelling, SIZE, VEC3, applies_only, BakeCommand, ChoiceWithOld, check_output_size, FiniteFloat, given, output_option, report_options, recipe_roles
 
 FILTERS = ("nearest", "bilinear")  # of the project's nearest|bilinear|bicubic|area, the ones GL textures use here
 LIBRARY_FILTERS = {"nearest": "nearest", "bilinear": "linear"}  # bakekit.preview's names (GL_NEAREST, GL_LINEAR)
 
 
-@library_params(filter="filter_", tessellation="segments")
+@library_params(filter="filter_", segments="tessellation")
 @recipe_roles(source="input", normal_map="input", color="input", light_texture="input", envmap="input")
 @click.command(
     cls=BakeCommand,
@@ -55,13 +55,14 @@ LIBRARY_FILTERS = {"nearest": "nearest", "bilinear": "linear"}  # bakekit.previe
               help="pixel: reflect about the renormalised normal per pixel; vertex: the seed's per-vertex texgen, interpolated.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
-@click.option("--tessellation", "--segments", "segments", type=SIZE, default=None,
+@old_spelling("--segments", new="tessellation", type=SIZE)
+@click.option("--tessellation", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @click.option("--alpha", is_flag=True, help="Write RGBA: alpha 1 where a surface covers the pixel, 0 elsewhere.")
 @report_options
 def command(source, output, eye, target, up, fov, size, shading, normal_map, color, light, directional, light_vectors,
             light_texture, texenv, program, ambient, filter_, background, envmap, envmap_space, reflect, uv_scale,
-            segments, alpha, report):
+            tessellation, alpha, report):
     """Render on the CPU what an OpenGL consumer shows: the seed's DOT3 bump mapping or a mirror.
 
     SOURCE is a mesh file (a GLB or PLY from 'bakekit lightvec' carries its light vectors as vertex
@@ -80,7 +81,7 @@ def command(source, output, eye, target, up, fov, size, shading, normal_map, col
         source, output, eye=eye, target=target, up=up, fov=fov, size=size, shading=shading, normal_map=normal_map,
         color=color, light=light, directional=directional, light_vectors=light_vectors, texenv=texenv,
         program=program, ambient=ambient, filter=LIBRARY_FILTERS[filter_], background=background, envmap=envmap,
-        envmap_space=envmap_space, reflect=reflect, segments=segments, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
+        envmap_space=envmap_space, reflect=reflect, segments=tessellation, uv_scale=uv_scale or None, light_texture=light_texture, alpha=alpha, max_pixels=report.max_pixels, progress=report.progress,
     )
     summary.choices["filter"] = filter_  # the library still calls bilinear "linear" (GL_LINEAR)
     report.finish(summary)

@@ -34,10 +34,11 @@ def _cases(d, h):
         (normal, "n.png", ["--layout", "rg"], ["--channels", "rg"]),
         (bump, "b.png", ["--max-deg", "0.3"], ["--tolerance", "0.3"]),
         (preview, "p.png", ["--filter", "bilinear"], ["--filter", "linear"]),
+        (["lightvec", "teapot", "--light", "1,2,3", "-o"], "l.glb", ["--tessellation", "2"], ["--segments", "2"]),
     ]
 
 
-@pytest.mark.parametrize("case", range(5), ids=["height-channel", "max-mean-deg", "layout", "max-deg", "filter"])
+@pytest.mark.parametrize("case", range(6), ids=["height-channel", "max-mean-deg", "layout", "max-deg", "filter", "segments"])
 def test_old_spellings_give_the_same_bytes_with_one_warning(invoke, tmp_path, height_png, case):
     assert invoke("normal", height_png, "-o", tmp_path / "n.png").exit_code == 0  # preview's normal map
     argv, name, new, old = _cases(tmp_path, height_png)[case]

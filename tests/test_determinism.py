@@ -29,7 +29,7 @@ RUNS = {
                                      "{d}/out/cross.exr", "--size", "8", "--filter", "area"]),
     "lightvec": (["mesh.glb"], ["{d}/mesh.glb", "--light", "1,2,3", "-o", "{d}/out/lv.glb", "--texture",
                                 "{d}/out/lv.png", "--size", "32"]),
-    "preview": (["normalmap.png"], ["teapot", "--segments", "2", "--normal-map", "{d}/normalmap.png", "--light",
+    "preview": (["normalmap.png"], ["teapot", "--tessellation", "2", "--normal-map", "{d}/normalmap.png", "--light",
                                     "1,2,3", "--size", "24", "-o", "{d}/out/p.png"]),
     "mesh": (["mesh.glb"], ["{d}/mesh.glb", "{d}/mesh.glb", "-o", "{d}/out/m.png", "--size", "32",
                             "--miss-mask", "{d}/out/miss.png", "--low-out", "{d}/out/low.glb"]),

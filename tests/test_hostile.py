@@ -64,7 +64,7 @@ def make_mesh(path: Path):
         from bakekit_cli.main import cli
 
         tmp = path.parent / "made-mesh.glb"
-        r = CliRunner().invoke(cli, ["lightvec", "teapot", "--segments", "2", "--light", "1,2,3", "-o", str(tmp)])
+        r = CliRunner().invoke(cli, ["lightvec", "teapot", "--tessellation", "2", "--light", "1,2,3", "-o", str(tmp)])
         assert r.exit_code == 0, r.output
         _MESH_CACHE["glb"] = tmp.read_bytes()
         tmp.unlink()
@@ -103,7 +103,7 @@ CASES = [
     Case("cubemap", "pano.png", make_panorama, lambda d, i, o: [i, "--from", "latlong", "--to", "hcross", "-o", o],
          "cross.png"),
     Case("preview", "normalmap.png", make_normal_map,
-         lambda d, i, o: ["teapot", "--segments", "2", "--normal-map", i, "--light", "1,2,3", "--size", "16", "-o", o],
+         lambda d, i, o: ["teapot", "--tessellation", "2", "--normal-map", i, "--light", "1,2,3", "--size", "16", "-o", o],
          "preview.png"),
     Case("lightvec", "mesh.glb", make_mesh, lambda d, i, o: [i, "--light", "0,0,2", "-o", o], "lv.ply", image=False),
     Case("mesh", "high.glb", make_mesh, lambda d, i, o: [i, d / "low.glb", "-o", o, "--size", "16"], "baked.png",

@@ -303,7 +303,7 @@ output = "o/p.png"
 [[bake]]
 command = "lightvec"
 source = "teapot"
-segments = 2
+tessellation = 2
 light = [1, 2, 3]
 output = "o/lv.glb"
 """
