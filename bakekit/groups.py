@@ -42,7 +42,7 @@ def parse_suffixes(text: str) -> tuple[str, str]:
     """``"LOW,HIGH"`` -> ``("LOW", "HIGH")``; both non-empty and different."""
     parts = [s.strip() for s in str(text).split(",")]
     if len(parts) != 2 or not all(parts) or parts[0].lower() == parts[1].lower():
-        raise OptionError(f"{text!r} must be two different suffixes LOW,HIGH (e.g. _low,_high)", "--match-suffix")
+        raise OptionError(f"{text!r} must be two different suffixes LOW,HIGH (e.g. _low,_high)", "match_suffix")
     return parts[0], parts[1]
 
 
@@ -59,11 +59,11 @@ def match_parts(low_names, low_face_parts, high_names, high_face_parts, mode: st
     ``low_face_parts (F_low,)``, ``high_face_parts (F_high,)``: each face's part index (None with no names).
     """
     if mode not in MODES:
-        raise OptionError(f"unknown value {mode!r}; valid: {', '.join(MODES)}", "--match-names")
+        raise OptionError(f"unknown value {mode!r}; valid: {', '.join(MODES)}", "match_names")
     low_suffix, high_suffix = suffixes
     if low_names is None or high_names is None:
         which = "LOW" if low_names is None else "HIGH"
-        raise OptionError(f"{which} has no named objects (glTF nodes or OBJ o/g groups) to match", "--match-names")
+        raise OptionError(f"{which} has no named objects (glTF nodes or OBJ o/g groups) to match", "match_names")
     low_face_parts = np.asarray(low_face_parts, dtype=np.int64)
     high_face_parts = np.asarray(high_face_parts, dtype=np.int64)
     low_base = [_base(n, low_suffix) for n in low_names]
@@ -81,8 +81,8 @@ def match_parts(low_names, low_face_parts, high_names, high_face_parts, mode: st
             said.append(f"LOW {', '.join(map(repr, unmatched_low))} (no HIGH '<name>{high_suffix}')")
         if unmatched_high:
             said.append(f"HIGH {', '.join(map(repr, unmatched_high))} (no LOW '<name>{low_suffix}')")
-        raise OptionError(f"unmatched objects: {'; '.join(said)}; rename them or use --match-names loose",
-                          "--match-names")
+        raise OptionError(f"unmatched objects: {'; '.join(said)}; rename them or use `match_names` loose",
+                          "match_names")
     low_lookup = np.array([group_of.get(b, EVERYTHING) if b is not None else EVERYTHING for b in low_base],
                           dtype=np.int64)
     high_lookup = np.array([group_of.get(b, EVERYTHING) if b is not None else EVERYTHING for b in high_base],

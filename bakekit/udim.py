@@ -60,10 +60,10 @@ def tile_offset(tile: int) -> np.ndarray:
     return np.array([index % TILES_PER_ROW, index // TILES_PER_ROW], dtype=np.float64)
 
 
-def check_pattern(output, udim: bool, option: str = "--output") -> bool:
+def check_pattern(output, udim: bool, option: str = "output") -> bool:
     """Whether ``output`` asks for UDIM tiles; ``udim=True`` without the token is a usage error."""
     if udim and not has_token(output):
-        raise OptionError(f"{output}: --udim needs the {TOKEN} token in the file name (e.g. normal.{TOKEN}.png)",
+        raise OptionError(f"{output}: `udim` needs the {TOKEN} token in the file name (e.g. normal.{TOKEN}.png)",
                           option)
     return has_token(output)
 

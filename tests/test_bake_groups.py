@@ -85,7 +85,7 @@ def test_grouped_bake_is_the_same_on_any_thread_count(interpenetrating):
 def test_strict_names_every_unmatched_object():
     with pytest.raises(OptionError, match="'Bolt_low'.*'Nut_high'") as info:
         match_parts(("A_low", "Bolt_low"), [0, 1], ("A_high", "Nut_high"), [0, 1])
-    assert info.value.option == "--match-names"
+    assert info.value.param == "match_names"
 
 
 def test_loose_bakes_unmatched_low_against_everything():
@@ -101,7 +101,7 @@ def test_custom_suffixes_and_bad_ones():
     g = match_parts(("wheelLP",), [0], ("wheelHP",), [0], suffixes=parse_suffixes("LP,HP"))
     assert g.names == ("wheel",)
     for bad in ("_low", "_low,", "_a,_A"):
-        with pytest.raises(OptionError, match="--match-suffix|two different"):
+        with pytest.raises(OptionError, match="match_suffix|two different"):
             parse_suffixes(bad)
 
 

@@ -46,7 +46,7 @@ def test_buffers_outside_the_folder_are_refused(tmp_path, uri):
     (asset / "link.bin").symlink_to(tmp_path / "secret.bin")
     uri = uri.format(abs=tmp_path / "secret.bin")
     path = write(asset / "a.gltf", gltf_doc(uri))
-    with pytest.raises(MeshError, match="outside the asset's folder; pass --allow-external-uris") as info:
+    with pytest.raises(MeshError, match="outside the asset's folder; pass `allow_external_uris`") as info:
         read_mesh(path)
     assert "a.gltf" in str(info.value)
     m = read_mesh(path, allow_external_uris=True)

@@ -49,11 +49,11 @@ def bake_normal(
     edges_used = resolve_edges(method, edges)
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if channels not in ("rgb", "rg"):
-        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if nan not in NAN_POLICIES:
-        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
     check_outputs([output], [height_path])
 
     with summary.timer("read"):
@@ -78,15 +78,15 @@ def bake_normal(
             else:
                 summary.warn(
                     f"{height_path}: {image.depth}-bit heights terrace (about 4 deg mean error on smooth fields); "
-                    "use --dequantize or a 16-bit source"
+                    "use `dequantize` or a 16-bit source"
                 )
         elif dequantize:
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
         if method == "auto":
             method, estimate = choose_method(h, s, edges_used, tolerance)
             summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
-            summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
-                         f"(--tolerance {tolerance:g})")
+            summary.note(f"`method` auto chose {method}: estimated mean error {estimate:.3g} deg "
+                         f"(`tolerance` {tolerance:g})")
         stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
                                    signed=signed, channels=channels,
                                    progress=(lambda f: progress(0.4 * f)) if progress else None)

@@ -37,7 +37,7 @@ def load_source(source: str | os.PathLike, segments: tuple[int, int] | None = No
     if uv_scale is not None:
         su, sv = (float(x) for x in uv_scale)
         if not (su > 0 and sv > 0 and np.isfinite(su) and np.isfinite(sv)):
-            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "--uv-scale")
+            raise OptionError(f"UV scales must be positive and finite, not {su:g},{sv:g}", "uv_scale")
         if mesh.uvs is not None:
             from dataclasses import replace
 

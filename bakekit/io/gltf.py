@@ -119,7 +119,7 @@ def _read_parts(p: Path, allow_external_uris: bool, sources: list | None) -> lis
                 raise MeshError(f"{p}: glTF buffer {i} has uri {uri[:80]!r}: only files can be read")
             if not inside and not allow_external_uris:
                 raise MeshError(f"{p}: glTF buffer {i} uri {uri[:80]!r} lies outside the asset's folder; "
-                                "pass --allow-external-uris to read it")
+                                "pass `allow_external_uris` to read it")
             try:
                 buffers.append(target.read_bytes())
             except OSError as exc:
@@ -132,7 +132,7 @@ def _read_parts(p: Path, allow_external_uris: bool, sources: list | None) -> lis
             target, inside = _inside(p.parent, uri)
             if (target is None or not inside) and not allow_external_uris:
                 raise MeshError(f"{p}: glTF image {i} uri {uri[:80]!r} lies outside the asset's folder; "
-                                "pass --allow-external-uris to accept it")
+                                "pass `allow_external_uris` to accept it")
 
     cache: dict[int, np.ndarray] = {}
 
