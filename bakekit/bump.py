@@ -54,6 +54,7 @@ from .conventions import texel_centre_axes
 from .encode import angular_error_deg
 from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
+from .sampling import sample_image
 from .surfaces import Surface, make_surface
 from .parallel import available_cpus
 
@@ -98,44 +99,23 @@ class BumpMap:
         self.h = h * self.scale
         self.h_u = (px[:, 2:] - px[:, :-2]) * (0.5 * cols * self.scale)   # d/du, u = (c + 0.5)/W
         self.h_v = (py[:-2, :] - py[2:, :]) * (0.5 * rows * self.scale)   # d/dv, v grows towards row 0
+        self._stack = np.stack([self.h, self.h_u, self.h_v], axis=-1)  # (H, W, 3) float64, one lookup for all
 
     @property
     def depends_on(self) -> frozenset[str]:
         return frozenset({"u", "v"})
 
-    def _index(self, coord: np.ndarray, n: int, wrap: bool):
-        i0 = np.floor(coord)
-        frac = coord - i0
-        i0 = i0.astype(np.int64)
-        i1 = i0 + 1
-        if wrap:
-            i0 %= n
-            i1 %= n
-        else:
-            below = i0 < 0
-            above = i1 > n - 1
-            frac = np.where(below, 0.0, np.where(above, 1.0, frac)) if n > 1 else np.zeros_like(frac)
-            i0 = np.clip(i0, 0, n - 1)
-            i1 = np.clip(i1, 0, n - 1)
-        return i0, i1, frac
-
     def evaluate(self, u, v, check: bool = True):
+        """``(d, d_u, d_v)`` at ``(u, v)`` (broadcastable), each of their broadcast shape, float64."""
         u = np.asarray(u, dtype=np.float64)
         v = np.asarray(v, dtype=np.float64)
         shape = np.broadcast_shapes(u.shape, v.shape)
         rows, cols = self.h.shape
-        x = u * cols - 0.5                # continuous column, texel centres at integers
-        y = (1.0 - v) * rows - 0.5        # continuous row
-        c0, c1, fx = self._index(x, cols, self.wrap_u)
-        r0, r1, fy = self._index(y, rows, self.wrap_v)
-        c0, c1, fx = (np.broadcast_to(a, shape) for a in (c0, c1, fx))
-        r0, r1, fy = (np.broadcast_to(a, shape) for a in (r0, r1, fy))
-        out = []
-        for img in (self.h, self.h_u, self.h_v):
-            top = img[r0, c0] * (1.0 - fx) + img[r0, c1] * fx
-            bottom = img[r1, c0] * (1.0 - fx) + img[r1, c1] * fx
-            out.append(top * (1.0 - fy) + bottom * fy)
-        return tuple(out)
+        # continuous column u W and row (1 - v) H: texel centres at (c + 0.5, r + 0.5)
+        out = sample_image(self._stack, u * cols, (1.0 - v) * rows, "bilinear",
+                           ("wrap" if self.wrap_u else "clamp", "wrap" if self.wrap_v else "clamp"))
+        out = out.reshape(shape + (3,))
+        return out[..., 0], out[..., 1], out[..., 2]
 
 
 def as_bump(bump, option: str = "--bump"):

@@ -27,10 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from . import conventions as conv
-from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction, direction_to_cube_face
+from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction
 from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported for callers of cubemap)
 from .errors import BakeError, InputError, OptionError
 from .progress import report
+from .sampling import (check_faces, pad_panorama, sample_cube, sample_latlong,  # noqa: F401 (re-exported)
+                       sample_latlong_frac)
 from .summary import BakeSummary
 
 HALF_MAX = 65504.0
@@ -159,297 +161,9 @@ def sanitise_radiance(pixels: np.ndarray) -> tuple[np.ndarray, dict]:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Sampling a cube map (Table 8.19), as GL does
+# Lookups live in bakekit.sampling (one copy each); the names below stay importable from here
 # ---------------------------------------------------------------------------------------------------
-
-
-def _check_faces(faces: np.ndarray) -> np.ndarray:
-    faces = np.asarray(faces, dtype=np.float32)
-    if faces.ndim == 3:
-        faces = faces[..., None]
-    if faces.ndim != 4 or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2] or faces.shape[1] < 1:
-        raise InputError(f"a cube map is (6, N, N, C) square faces, not {faces.shape}")
-    return faces
-
-
-def _extended_texel(face: np.ndarray, i: np.ndarray, j: np.ndarray, n: int) -> tuple:
-    """Texel (face, i, j) with i or j up to a few texels outside the face, moved onto the face that holds it.
-
-    The centre of the extended texel, on the plane of ``face``, is projected back onto the cube (§4): this is
-    how seamless filtering reaches across an edge. At a corner (both outside) the tap lands on whichever of
-    the two other faces the projected direction selects.
-    """
-    outside = (i < 0) | (i >= n) | (j < 0) | (j >= n)
-    if not np.any(outside):
-        return face, i, j
-    face = face.copy()
-    i = i.copy()
-    j = j.copy()
-    fo, io, jo = face[outside], i[outside], j[outside]
-    sc = (io + 0.5) / n * 2.0 - 1.0
-    tc = (jo + 0.5) / n * 2.0 - 1.0
-    d = np.empty(sc.shape + (3,))
-    for k, f in enumerate(CUBE_FACES):
-        m = fo == k
-        if np.any(m):
-            d[m] = cube_face_direction(k, sc[m], tc[m])
-    # a tap on the extended plane beyond the edge projects just inside the neighbour face
-    f2, s2, t2 = direction_to_cube_face(d)
-    face[outside] = f2
-    i[outside] = np.clip(np.floor(s2 * n), 0, n - 1).astype(i.dtype)
-    j[outside] = np.clip(np.floor(t2 * n), 0, n - 1).astype(j.dtype)
-    return face, i, j
-
-
-def _fetch_cube(flat: np.ndarray, n: int, face, i, j, seamless: bool) -> np.ndarray:
-    """Texels ``(M, C)`` at (face, column i, row j); off the face: clamped to its edge, or (``seamless``)
-    taken from the neighbour face, and at a corner the mean of the three texels that meet there."""
-    if not seamless:
-        i = np.clip(i, 0, n - 1)
-        j = np.clip(j, 0, n - 1)
-        return np.take(flat, (face.astype(np.int64) * n + j) * n + i, axis=0)
-    ic = np.clip(i, 0, n - 1)
-    jc = np.clip(j, 0, n - 1)
-    corner = (i != ic) & (j != jc)
-    f1, i1, j1 = _extended_texel(face, np.where(corner, ic, i), j, n)  # off in j only (or on the face)
-    out = np.take(flat, (f1.astype(np.int64) * n + j1) * n + i1, axis=0)
-    if np.any(corner):
-        m = np.flatnonzero(corner)
-        f2, i2, j2 = _extended_texel(face[m], i[m], jc[m], n)  # off in i only
-        own = np.take(flat, (face[m].astype(np.int64) * n + jc[m]) * n + ic[m], axis=0)
-        other = np.take(flat, (f2.astype(np.int64) * n + j2) * n + i2, axis=0)
-        out[m] = (out[m] + own + other) * np.float32(1.0 / 3.0)
-    return out
-
-
-def _keys_weights(f: np.ndarray) -> np.ndarray:
-    """Keys' cubic convolution (a = -1/2, Catmull-Rom) weights of the taps at -1, 0, 1, 2; ``(..., 4)``."""
-    f2, f3 = f * f, f * f * f
-    return np.stack([(-f3 + 2 * f2 - f) * 0.5, (3 * f3 - 5 * f2 + 2) * 0.5,
-                     (-3 * f3 + 4 * f2 + f) * 0.5, (f3 - f2) * 0.5], axis=-1)
-
-
-def _lerp2(top, right, bottom, corner, fx, fy):
-    """Bilinear blend of four fetched taps ``(N, C) float32`` with weights ``fx, fy (N, 1)``, in place:
-    ``top + fx (right - top)`` along each row, then ``fy`` between the rows. Returns the first array."""
-    right -= top
-    right *= fx
-    top += right
-    corner -= bottom
-    corner *= fx
-    bottom += corner
-    bottom -= top
-    bottom *= fy
-    top += bottom
-    return top
-
-
-def _keys_sum_clamped(fetch, wx: np.ndarray, wy: np.ndarray, c: int) -> np.ndarray:
-    """Bicubic (Keys) lookup ``(M, C) float32`` from its 4 x 4 taps, clamped to the taps' range per channel.
-
-    ``fetch(da, db)`` gives the taps ``(M, C) float32`` at column offset ``da`` and row offset ``db`` (each in
-    -1..2) from the texel before the sample; ``wx``, ``wy``: ``(M, 4)`` :func:`_keys_weights` along a row and
-    down a column. Each row is summed with ``wx``, then the rows with ``wy``. The clamp keeps Catmull-Rom's
-    overshoot inside the data (no negative radiance next to a bright texel).
-    """
-    m = wx.shape[0]
-    out = np.zeros((m, c), dtype=np.float32)
-    lo = np.full((m, c), np.inf, dtype=np.float32)
-    hi = np.full((m, c), -np.inf, dtype=np.float32)
-    for b in range(4):
-        row = np.zeros((m, c), dtype=np.float32)
-        for a in range(4):
-            p = fetch(a - 1, b - 1)
-            row += p * wx[:, a, None]
-            np.minimum(lo, p, out=lo)
-            np.maximum(hi, p, out=hi)
-        out += row * wy[:, b, None]
-    np.clip(out, lo, hi, out=out)
-    return out
-
-
-def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "bilinear",
-                seamless: bool = False) -> np.ndarray:
-    """Look up a cube map along ``directions`` as OpenGL does (§4, Table 8.19).
-
-    ``faces``: ``(6, N, N, C)``; ``directions``: ``(..., 3)``, any non-zero length. Returns ``(..., C) float32``.
-    ``filter``: ``nearest`` (the texel containing (s, t)), ``bilinear`` (GL_LINEAR: the four texels around
-    ``(s N - 0.5, t N - 0.5)``) or ``bicubic`` (Keys, clamped to its taps). Without ``seamless`` taps beyond
-    a face's edge clamp to that edge (GL_CLAMP_TO_EDGE, GL's default); with ``seamless=True`` they come from
-    the adjacent face, corners averaging their three texels (as GL_TEXTURE_CUBE_MAP_SEAMLESS does in Mesa).
-    Ties on edges and corners pick z, then y, then x, as Mesa does (§4).
-    """
-    faces = _check_faces(faces)
-    filter = {"linear": "bilinear"}.get(filter, filter)  # GL's name for it
-    if filter not in ("nearest", "bilinear", "bicubic"):
-        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "--filter")
-    n, c = faces.shape[1], faces.shape[3]
-    d = np.asarray(directions, dtype=np.float64)
-    shape = d.shape[:-1]
-    d = d.reshape(-1, 3)
-    flat = faces.reshape(-1, c)
-    face, s, t = direction_to_cube_face(d)
-    face = face.astype(np.int64)
-    if filter == "nearest":
-        i = np.clip(np.floor(s * n), 0, n - 1).astype(np.int64)
-        j = np.clip(np.floor(t * n), 0, n - 1).astype(np.int64)
-        out = np.take(flat, (face * n + j) * n + i, axis=0)
-        return out.reshape(shape + (c,))
-    u = s * n - 0.5
-    v = t * n - 0.5
-    i0 = np.floor(u).astype(np.int64)
-    j0 = np.floor(v).astype(np.int64)
-    fu = (u - i0).astype(np.float32)[:, None]
-    fv = (v - j0).astype(np.float32)[:, None]
-    if filter == "bilinear":
-        p00 = _fetch_cube(flat, n, face, i0, j0, seamless)
-        p10 = _fetch_cube(flat, n, face, i0 + 1, j0, seamless)
-        p01 = _fetch_cube(flat, n, face, i0, j0 + 1, seamless)
-        p11 = _fetch_cube(flat, n, face, i0 + 1, j0 + 1, seamless)
-        top = p00 + (p10 - p00) * fu
-        bottom = p01 + (p11 - p01) * fu
-        out = top + (bottom - top) * fv
-        return out.reshape(shape + (c,))
-    out = _keys_sum_clamped(lambda da, db: _fetch_cube(flat, n, face, i0 + da, j0 + db, seamless),
-                            _keys_weights(fu[:, 0]), _keys_weights(fv[:, 0]), c)
-    return out.reshape(shape + (c,))
-
-
-# ---------------------------------------------------------------------------------------------------
-# Sampling a lat-long panorama (§6): wraps across the meridian, crosses the poles
-# ---------------------------------------------------------------------------------------------------
-
-
-def _row_taps(rows: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row index and half-turn flag of taps above row 0 or below row H-1: across a pole, row -1 is row 0
-    seen from the opposite longitude (x + W/2), row -2 is row 1, and so on."""
-    above = rows < 0
-    below = rows >= h
-    r = np.where(above, -1 - rows, np.where(below, 2 * h - 1 - rows, rows))
-    return np.clip(r, 0, h - 1), above | below
-
-
-def sample_latlong_frac(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray,
-                        filter: str = "bilinear") -> np.ndarray:
-    """Sample a panorama ``(H, W, C)`` at continuous ``(x/W, y/H)`` (pixel centres at (i + 0.5)/W).
-
-    Columns wrap (x/W and x/W + 1 are one place); rows beyond the first or last row centre continue over
-    the pole at the opposite longitude, so the poles are filtered like any other point. Returns
-    ``(..., C) float32``.
-    """
-    pano = np.asarray(pano, dtype=np.float32)
-    h, w, c = pano.shape
-    shape = np.broadcast(x_frac, y_frac).shape
-    x = np.broadcast_to(np.asarray(x_frac, dtype=np.float64), shape).reshape(-1) * w
-    y = np.broadcast_to(np.asarray(y_frac, dtype=np.float64), shape).reshape(-1) * h
-    flat = pano.reshape(-1, c)
-    if filter == "nearest":
-        col = np.mod(np.floor(x), w).astype(np.int64)
-        row = np.clip(np.floor(y), 0, h - 1).astype(np.int64)
-        return np.take(flat, row * w + col, axis=0).reshape(shape + (c,))
-    x -= 0.5
-    y -= 0.5
-    y0 = np.floor(y).astype(np.int64)
-    fy = (y - y0).astype(np.float32)
-    ntaps = 2 if filter == "bilinear" else 4
-    first = 0 if ntaps == 2 else -1
-    wy = np.stack([1 - fy, fy], axis=-1) if ntaps == 2 else _keys_weights(fy)
-    out = np.zeros((x.shape[0], c), dtype=np.float32)
-    lo = hi = None
-    if ntaps == 4:
-        lo = np.full((x.shape[0], c), np.inf, dtype=np.float32)
-        hi = np.full((x.shape[0], c), -np.inf, dtype=np.float32)
-    for b in range(ntaps):
-        row, turned = _row_taps(y0 + first + b, h)
-        xr = np.where(turned, x + 0.5 * w, x) if np.any(turned) else x
-        x0 = np.floor(xr).astype(np.int64)
-        fx = (xr - x0).astype(np.float32)
-        wx = np.stack([1 - fx, fx], axis=-1) if ntaps == 2 else _keys_weights(fx)
-        base = row * w
-        acc = np.zeros((x.shape[0], c), dtype=np.float32)
-        for a in range(ntaps):
-            p = np.take(flat, base + np.mod(x0 + first + a, w), axis=0)
-            acc += p * wx[:, a, None]
-            if lo is not None:
-                np.minimum(lo, p, out=lo)
-                np.maximum(hi, p, out=hi)
-        out += acc * wy[:, b, None]
-    if lo is not None:
-        np.clip(out, lo, hi, out=out)
-    return out.reshape(shape + (c,))
-
-
-def pad_panorama(pano: np.ndarray, pad: int) -> np.ndarray:
-    """The panorama ``(H, W, C)`` with ``pad`` texels added on every side: ``(H + 2p, W + 2p, C) float32``.
-
-    Columns wrap round the meridian; a row beyond a pole is the row as far on the other side of the pole,
-    half a turn round (row -1 is row 0 at x + W/2). ``W`` must be even, so half a turn is whole columns.
-    With this border every filter tap is an ordinary array index.
-    """
-    h, w, c = pano.shape
-    half = w // 2
-    out = np.empty((h + 2 * pad, w + 2 * pad, c), dtype=np.float32)
-    core = out[:, pad:pad + w]
-    core[pad:pad + h] = pano
-    core[:pad] = np.roll(pano[:pad][::-1], half, axis=1)  # over the north pole
-    core[pad + h:] = np.roll(pano[h - pad:][::-1], half, axis=1)  # over the south pole
-    out[:, :pad] = out[:, w:w + pad]  # round the meridian
-    out[:, pad + w:] = out[:, pad:2 * pad]
-    return out
-
-
-def _sample_padded(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_frac: np.ndarray, filter: str) -> np.ndarray:
-    """Bilinear or bicubic lookup ``(M, C) float32`` in a :func:`pad_panorama` border, at ``(M,)`` fractions."""
-    hp, wp, c = padded.shape
-    h, w = hp - 2 * pad, wp - 2 * pad
-    flat = padded.reshape(-1, c)
-    x = x_frac * w
-    x += pad - 0.5  # >= pad - 0.5 > 0: truncation is floor; x_frac in [0, 1) keeps x0 + 1 inside the border
-    y = np.clip(y_frac, 0.0, 1.0) * h
-    y += pad - 0.5
-    x0 = x.astype(np.intp)
-    y0 = y.astype(np.intp)
-    fx = (x - x0).astype(np.float32)[:, None]
-    fy = (y - y0).astype(np.float32)[:, None]
-    base = y0 * wp
-    base += x0
-    if filter == "bilinear":
-        return _lerp2(np.take(flat, base, axis=0), np.take(flat, base + 1, axis=0),
-                      np.take(flat, base + wp, axis=0), np.take(flat, base + wp + 1, axis=0), fx, fy)
-    return _keys_sum_clamped(lambda da, db: np.take(flat, base + (db * wp + da), axis=0),
-                             _keys_weights(fx[:, 0]), _keys_weights(fy[:, 0]), c)
-
-
-def _bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:
-    """Bilinear lookup ``(M, C) float32`` in a panorama ``(H, W, C)`` at ``(M,)`` fractions, x/W in [0, 1).
-
-    The same values as :func:`sample_latlong_frac`, without a padded copy of the panorama: columns wrap by
-    index, and the few samples within half a texel of a pole (whose taps cross it) take the general path.
-    """
-    h, w, c = pano.shape
-    flat = pano.reshape(-1, c)
-    x = x_frac * w
-    x -= 0.5
-    x[x < 0] += w  # the half texel left of column 0's centre blends column W-1 with column 0
-    x[x >= w] -= w  # (-tiny + W rounds to W in float32)
-    y = y_frac * h
-    y -= 0.5
-    polar = (y < 0) | (y > h - 1)
-    np.clip(y, 0, h - 1, out=y)
-    x0 = x.astype(np.intp)
-    y0 = y.astype(np.intp)
-    fx = (x - x0).astype(np.float32)[:, None]
-    fy = (y - y0).astype(np.float32)[:, None]
-    x1 = x0 + 1
-    x1[x1 == w] = 0
-    row0 = y0 * w
-    row1 = np.minimum(y0 + 1, h - 1) * w
-    top = _lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
-                 np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
-    if np.any(polar):
-        top[polar] = sample_latlong_frac(pano, x_frac[polar].astype(np.float64), y_frac[polar].astype(np.float64),
-                                         "bilinear")
-    return top
+_check_faces = check_faces
 
 
 def yaw_matrix(yaw_deg: float) -> np.ndarray:
@@ -457,13 +171,6 @@ def yaw_matrix(yaw_deg: float) -> np.ndarray:
     a = math.radians(yaw_deg)
     ca, sa = math.cos(a), math.sin(a)
     return np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
-
-
-def sample_latlong(pano: np.ndarray, directions: np.ndarray, filter: str = "bilinear",
-                   convention: str = "openexr") -> np.ndarray:
-    """Sample a panorama ``(H, W, C)`` along ``directions`` ``(..., 3)`` by its ``convention`` (§6)."""
-    x_frac, y_frac = conv.direction_to_latlong(directions, convention)
-    return sample_latlong_frac(pano, x_frac, y_frac, filter)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -544,21 +251,8 @@ class Environment:
         if self.yaw_deg:
             d = d @ yaw_matrix(self.yaw_deg)  # out(d) = src(R^-1 d): R^-1 d = R^T d, as rows d @ R
         f = "bilinear" if filter == "area" else filter
-        if self.kind == "latlong" and f == "bilinear":
-            # texture coordinates in float32, as GL computes them: the hot path of every resampling
-            x_frac, y_frac = conv.direction_to_latlong(d, self.convention, dtype=np.float32)
-            shape = x_frac.shape
-            out = _bilinear_latlong(self.pixels, x_frac.reshape(-1), y_frac.reshape(-1))
-            return out.reshape(shape + (self.channels,))
         if self.kind == "latlong":
-            padded = self.padded() if f == "bicubic" else None
-            if padded is None:
-                return sample_latlong(self.pixels, d, f, self.convention)
-            # texture coordinates in float32, as GL computes them: the hot path of every resampling
-            x_frac, y_frac = conv.direction_to_latlong(d, self.convention, dtype=np.float32)
-            shape = x_frac.shape
-            out = _sample_padded(padded, 2, x_frac.reshape(-1), y_frac.reshape(-1), f)
-            return out.reshape(shape + (self.channels,))
+            return sample_latlong(self.pixels, d, f, self.convention, self.padded() if f == "bicubic" else None)
         return sample_cube(self.pixels, d, f, seamless=True)
 
 

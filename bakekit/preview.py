@@ -28,6 +28,7 @@ import numpy as np
 from . import lightvec
 from .encode import normalise_vectors
 from .errors import InputError, MeshError, OptionError
+from .sampling import bilinear_taps, sample_cube, sample_image
 
 FILTERS = ("nearest", "linear")
 SHADINGS = ("dot3", "envmap", "normals")
@@ -190,35 +191,22 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, filter: str = "linear", un
     x = uv[:, 0] * w
     y = uv[:, 1] * h
     if filter == "nearest":
-        i = np.mod(np.floor(x).astype(np.int64), w)
-        j = np.mod(np.floor(y).astype(np.int64), h)
-        return uploaded[j, i]
-    x -= 0.5
-    y -= 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    i0 = np.mod(x0.astype(np.int64), w)
-    j0 = np.mod(y0.astype(np.int64), h)
-    i1 = np.mod(i0 + 1, w)
-    j1 = np.mod(j0 + 1, h)
+        return sample_image(uploaded, x, y, "nearest", "wrap")
     if unorm8 is None:
         unorm8 = is_unorm8(img)
-    if unorm8:
-        q = np.round(uploaded * 255.0).astype(np.int32)
-        a = np.round((x - x0) * 256.0).astype(np.int32)[:, None]
-        b = np.round((y - y0) * 256.0).astype(np.int32)[:, None]
+    if not unorm8:
+        return sample_image(uploaded, x, y, "bilinear", "wrap")
+    i0, i1, j0, j1, fx, fy = bilinear_taps(x, y, w, h, "wrap", "wrap")
+    q = np.round(uploaded * 255.0).astype(np.int32)
+    a = np.round(fx * 256.0).astype(np.int32)[:, None]
+    b = np.round(fy * 256.0).astype(np.int32)[:, None]
 
-        def lerp(v0, v1, weight):
-            return v0 + (((v1 - v0) * weight + 128) >> 8)
+    def lerp(v0, v1, weight):
+        return v0 + (((v1 - v0) * weight + 128) >> 8)
 
-        top = lerp(q[j0, i0], q[j0, i1], a)
-        bottom = lerp(q[j1, i0], q[j1, i1], a)
-        return (lerp(top, bottom, b).astype(np.float32) / np.float32(255.0))
-    a = (x - x0).astype(np.float32)[:, None]
-    b = (y - y0).astype(np.float32)[:, None]
-    top = uploaded[j0, i0] * (1 - a) + uploaded[j0, i1] * a
-    bottom = uploaded[j1, i0] * (1 - a) + uploaded[j1, i1] * a
-    return top * (1 - b) + bottom * b
+    top = lerp(q[j0, i0], q[j0, i1], a)
+    bottom = lerp(q[j1, i0], q[j1, i1], a)
+    return (lerp(top, bottom, b).astype(np.float32) / np.float32(255.0))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -359,8 +347,6 @@ def render(
 
 
 def _sample_envmap(envmap, directions, envmap_filter):
-    from .cubemap import sample_cube
-
     values = np.asarray(sample_cube(envmap, directions, filter=envmap_filter), dtype=np.float32)
     if values.ndim == 1:
         values = values[:, None]

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BakeError, InputError, OptionError
+from .sampling import sample_image, sample_latlong
 
 STATEMENTS = ("background", "light", "mesh")
 
@@ -262,26 +263,11 @@ class _Tracer:
 def _sample_texture(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear, repeating, v up (CONVENTIONS.md §1): texel (r, c) centre at u = (c+.5)/W, v = 1-(r+.5)/H."""
     h, w = texture.shape[:2]
-    x = np.mod(uv[:, 0], 1.0) * w - 0.5
-    y = np.mod(1.0 - uv[:, 1], 1.0) * h - 0.5
-    x0 = np.floor(x).astype(np.int64)
-    y0 = np.floor(y).astype(np.int64)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    flat = texture.reshape(-1, texture.shape[2])
-
-    def at(r, c):
-        return flat[np.mod(r, h) * w + np.mod(c, w)]
-
-    top = at(y0, x0) * (1 - fx) + at(y0, x0 + 1) * fx
-    bottom = at(y0 + 1, x0) * (1 - fx) + at(y0 + 1, x0 + 1) * fx
-    return top * (1 - fy) + bottom * fy
+    return sample_image(texture, np.mod(uv[:, 0], 1.0) * w, np.mod(1.0 - uv[:, 1], 1.0) * h, "bilinear", "wrap")
 
 
 def shade_rays(scene: Scene, tracer: _Tracer | None, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Linear radiance ``(M, 3) float32`` seen along unit ``directions (M, 3)`` from ``origin``."""
-    from .cubemap import sample_latlong
-
     m = len(directions)
     out = np.empty((m, 3), dtype=np.float64)
     if tracer is not None:

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from bakekit import conventions as cv
 from bakekit import cubemap as cm
+from bakekit import sampling
 from bakekit.errors import InputError, OptionError
 from bakekit.io.images import read_image, write_image
 
@@ -86,7 +87,7 @@ def test_ties_on_edges_and_corners_go_z_then_y_then_x():
 
 def _edge_partner(k, i, j, n):
     """Where the texel one step off face k's edge lands: the neighbour's (face, i, j)."""
-    f2, i2, j2 = cm._extended_texel(np.array([k]), np.array([i]), np.array([j]), n)
+    f2, i2, j2 = sampling.extended_texel(np.array([k]), np.array([i]), np.array([j]), n)
     return int(f2[0]), int(i2[0]), int(j2[0])
 
 
@@ -386,7 +387,7 @@ def test_bicubic_cube_and_panorama_lookups_reproduce_quadratics_and_never_oversh
     ii, jj = np.meshgrid(np.arange(2 * n), np.arange(n))
     pano[..., 0] = quadratic(ii, jj)
     x, y = rng.uniform(1.5, 2 * n - 2.5, 500) / (2 * n), rng.uniform(1.5, n - 2.5, 500) / n  # taps off the border
-    got = cm._sample_padded(cm.pad_panorama(pano, pad), pad, x, y, "bicubic")[:, 0]
+    got = sampling.sample_padded_latlong(cm.pad_panorama(pano, pad), pad, x, y, "bicubic")[:, 0]
     np.testing.assert_allclose(got, quadratic(x * 2 * n - 0.5, y * n - 0.5), atol=2e-6)
     step_faces = np.zeros((6, n, n, 1), np.float32)
     step_faces[0, :, n // 2:] = 1.0
@@ -396,7 +397,7 @@ def test_bicubic_cube_and_panorama_lookups_reproduce_quadratics_and_never_oversh
     step_pano = np.zeros((n, 2 * n, 1), np.float32)
     step_pano[:, n:] = 1.0
     x = np.linspace(0.3, 0.7, 201)
-    got = cm._sample_padded(cm.pad_panorama(step_pano, pad), pad, x, np.full_like(x, 0.5), "bicubic")
+    got = sampling.sample_padded_latlong(cm.pad_panorama(step_pano, pad), pad, x, np.full_like(x, 0.5), "bicubic")
     assert got.min() == 0.0 and got.max() == 1.0 and np.any((got > 0.1) & (got < 0.9))
 
 
@@ -708,6 +709,6 @@ def test_fast_bilinear_equals_the_general_lookup(h, w, rng):
     xf[:50], yf[:50] = 0, 0
     yf[50:100] = 1
     xf[100:150] = np.nextafter(np.float32(1), np.float32(0))
-    a = cm._bilinear_latlong(p, xf, yf)
+    a = sampling.bilinear_latlong(p, xf, yf)
     b = cm.sample_latlong_frac(p, xf.astype(np.float64), yf.astype(np.float64), "bilinear")
     assert np.abs(a - b).max() < 1e-5
