@@ -44,7 +44,6 @@ where the surface is periodic (u on sphere, cylinder and torus, v on the torus) 
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,7 +55,7 @@ from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
 from .sampling import sample_image
 from .surfaces import Surface, make_surface
-from .parallel import available_cpus
+from .parallel import map_blocks
 
 MODELS = ("exact", "blinn", "auto")
 SPACES = ("tangent", "object")
@@ -327,10 +326,8 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
     blinn = np.empty((height, width, 3), dtype=np.float32) if want_blinn else None
     heights = np.empty((height, width), dtype=np.float64) if keep_heights else None
     blocks = [(r0, min(height, r0 + BLOCK_ROWS)) for r0 in range(0, height, BLOCK_ROWS)]
-    done = [0]
 
-    def block(rows):
-        r0, r1 = rows
+    def block(r0, r1):
         v = v_all[r0:r1]
         d, d_u, d_v = bump.evaluate(u_all, v)
         co = surface.coefficients(u_all, v)
@@ -366,16 +363,9 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
             if count and on_fold in ("clamp", "mirror"):
                 n_exact = apply_fold_policy(n_exact, np.ascontiguousarray(folded), on_fold)
             exact[r0:r1] = n_exact
-        done[0] += r1 - r0
-        report(progress, 0.9 * done[0] / height)
         return result
 
-    threads = threads or min(len(blocks), available_cpus(), 4)
-    if threads <= 1:
-        results = [block(b) for b in blocks]
-    else:
-        with ThreadPoolExecutor(threads) as pool:
-            results = list(pool.map(block, blocks))
+    results = map_blocks(block, blocks, threads=threads, progress=lambda f: report(progress, 0.9 * f))
 
     blinn_err = max((r["blinn_err"] for r in results), default=0.0)
     folded_total = sum(r["folded"] for r in results)

@@ -37,7 +37,7 @@ from .io.images import DEFAULT_MAX_PIXELS, read_image, write_image
 from .io.paths import check_outputs, check_readable_file
 from .progress import report
 from .summary import BakeSummary
-from .parallel import available_cpus
+from .parallel import map_blocks
 
 KINDS = ("auto", "normal", "image", "cube")
 SIDES = ("both", "a", "b")
@@ -127,21 +127,6 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
 
 def _row_blocks(height: int, rows: int = _BLOCK_ROWS) -> list[tuple[int, int]]:
     return [(r0, min(height, r0 + rows)) for r0 in range(0, height, rows)]
-
-
-def _parallel(fn, blocks, progress=None) -> None:
-    """Run ``fn(r0, r1)`` over row blocks on every core (numpy releases the GIL)."""
-    workers = max(1, min(len(blocks), available_cpus()))
-    if workers == 1:
-        for i, (r0, r1) in enumerate(blocks):
-            fn(r0, r1)
-            report(progress, (i + 1) / len(blocks))
-        return
-    with ThreadPoolExecutor(workers) as pool:
-        for i, _ in enumerate(pool.map(lambda b: fn(*b), blocks)):
-            if i % 16 == 15:
-                report(progress, (i + 1) / len(blocks))
-    report(progress, 1.0)
 
 
 def _read_pair(path_a, path_b, max_pixels) -> tuple[Raster, Raster]:
@@ -387,7 +372,7 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
         sums[index[(r0, r1)]] = (e.sum(dtype=np.float64), sq.sum(dtype=np.float64), e.max(),
                                  np.count_nonzero(e >= 180.0))
 
-    _parallel(block_and_sums, blocks, progress)
+    map_blocks(block_and_sums, blocks, progress=progress)
     for k, r in enumerate((a, b)):
         if negative[k]:
             raise InputError(
@@ -513,7 +498,7 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
         sums[i, 3] = nbad
         _channel_max(d, diff[r0:r1])
 
-    _parallel(block, blocks, progress)
+    map_blocks(block, blocks, progress=progress)
     return diff, {"sum_d2": sums[:, 0], "sum_a2": sums[:, 1], "max_a": float(sums[:, 2].max()),
                   "nonfinite": int(sums[:, 3].sum()), "channels": c}
 

@@ -30,6 +30,7 @@ from . import conventions as conv
 from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction
 from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported for callers of cubemap)
 from .errors import BakeError, InputError, OptionError
+from .parallel import map_blocks, row_blocks
 from .progress import report
 from .sampling import (check_faces, pad_panorama, sample_cube, sample_latlong,  # noqa: F401 (re-exported)
                        sample_latlong_frac)
@@ -329,9 +330,10 @@ def _subsample_offsets(k: int) -> np.ndarray:
     return np.stack([ox.ravel(), oy.ravel()], axis=-1)
 
 
-def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
-              progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
-    """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows.
+def _resample_plan(env: Environment, out_angle: float, filter: str) -> tuple[Environment, np.ndarray]:
+    """The environment to read (a coarser level for ``area`` when needed) and the sub-sample offsets
+    ``(K, 2)`` of each output texel. Builds the environment's cached levels here, in one thread, before
+    row blocks on the pool share it.
 
     ``area`` supersamples each output texel k x k times, k = ceil(output texel angle / source texel angle)
     (at most 16), weighting by solid angle; the other filters take one sample at the texel centre.
@@ -346,56 +348,75 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
         while math.ceil(out_angle / env.texel_angle - 1e-9) > 32 and env.coarser() is not None:
             env = env.coarser()
         k = int(min(16, max(1, math.ceil(out_angle / env.texel_angle - 1e-9))))
-    offsets = _subsample_offsets(k)
-    # rows per block: about _BLOCK samples at a time
-    width_guess = max(1, height)
-    block = max(1, int(_BLOCK // max(1, width_guess * k * k)))
-    for start in range(0, height, block):
-        stop = min(height, start + block)
-        d, wgt = grid(slice(start, stop), offsets)
-        vals = env.sample(d, filter)  # (R, W, K, C)
-        if k == 1:
-            block_out = vals.reshape(vals.shape[0], vals.shape[1], vals.shape[3])
-        else:
-            wgt = wgt.astype(np.float32)
-            block_out = np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
+    if filter == "bicubic":
+        env.padded()
+    return env, _subsample_offsets(k)
+
+
+def _block_rows(height: int, k2: int) -> int:
+    """Rows per block of a resampling: about :data:`_BLOCK` samples (rows of ``height`` texels, ``k2``
+    sub-samples each)."""
+    return max(1, int(_BLOCK // max(1, max(1, height) * k2)))
+
+
+def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, filter: str) -> np.ndarray:
+    """``env`` on output rows ``rows`` of ``grid(rows, offsets) -> (dirs, weights)``: ``(R, W, C) float32``."""
+    d, wgt = grid(rows, offsets)
+    vals = env.sample(d, filter)  # (R, W, K, C)
+    if offsets.shape[0] == 1:
+        return vals.reshape(vals.shape[0], vals.shape[1], vals.shape[3])
+    wgt = wgt.astype(np.float32)
+    return np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
+
+
+def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
+              progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
+    """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows, in this
+    thread (a caller that runs one of these per thread: the pipelined face writer)."""
+    env, offsets = _resample_plan(env, out_angle, filter)
+    blocks = row_blocks(height, _block_rows(height, offsets.shape[0]))
+    for r0, r1 in blocks:
+        block_out = _resample_rows(env, grid, slice(r0, r1), offsets, filter)
         if out is None:
             out = np.empty((height,) + block_out.shape[1:], dtype=np.float32)
-        out[start:stop] = block_out
+        out[r0:r1] = block_out
         lo, hi = progress_range
-        report(progress, lo + (hi - lo) * stop / height)
+        report(progress, lo + (hi - lo) * r1 / height)
+    return out
+
+
+def _resample_pooled(env: Environment, grids, height: int, width: int, out_angle: float, filter: str,
+                     progress=None, threads: int | None = None) -> np.ndarray:
+    """Evaluate ``env`` on ``len(grids)`` output images of ``height x width`` texels, ``(G, H, W, C)
+    float32``: ``grids[g](rows, offsets) -> (dirs, weights)``; row blocks of every image on the one pool
+    (:func:`bakekit.parallel.map_blocks`). The blocks are those of :func:`_resample`, so are the values."""
+    env, offsets = _resample_plan(env, out_angle, filter)
+    out = np.empty((len(grids), height, width, env.channels), dtype=np.float32)
+    step = _block_rows(height, offsets.shape[0])
+    blocks = [(g, r0, r1) for g in range(len(grids)) for r0, r1 in row_blocks(height, step)]
+
+    def block(g, r0, r1):
+        out[g, r0:r1] = _resample_rows(env, grids[g], slice(r0, r1), offsets, filter)
+
+    map_blocks(block, blocks, threads=threads, progress=progress)
     return out
 
 
 def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", progress=None,
-                         threads: int = 2) -> np.ndarray:
-    """Six ``size x size`` faces ``(6, N, N, C) float32`` of ``env`` (§4), the faces in parallel threads."""
+                         threads: int | None = None) -> np.ndarray:
+    """Six ``size x size`` faces ``(6, N, N, C) float32`` of ``env`` (§4): row blocks of all six faces on
+    the one pool (``threads``: its size, default every available CPU)."""
     _check_filter(filter)
-    angle = 2.0 / size
-
-    faces = np.empty((6, size, size, env.channels), dtype=np.float32)
-    done = [0]
-
-    def one(face):
-        _resample(env, lambda rows, off: _face_grid(face, size, rows, off), size, angle, filter, out=faces[face])
-        done[0] += 1
-        report(progress, done[0] / 6.0)
-
-    if threads > 1:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            list(pool.map(one, range(6)))
-    else:
-        for f in range(6):
-            one(f)
-    return faces
+    grids = [lambda rows, off, face=face: _face_grid(face, size, rows, off) for face in range(6)]
+    return _resample_pooled(env, grids, size, size, 2.0 / size, filter, progress, threads)
 
 
 def environment_to_latlong(env: Environment, width: int, height: int, filter: str = "bilinear",
                            convention: str = "openexr", progress=None) -> np.ndarray:
     """A ``height x width`` panorama ``(H, W, C) float32`` of ``env`` in ``convention`` (§6)."""
     _check_filter(filter)
-    return _resample(env, lambda rows, off: _latlong_grid(height, width, rows, off, convention), height,
-                     2.0 * math.pi / width, filter, progress)
+    grid = [lambda rows, off: _latlong_grid(height, width, rows, off, convention)]
+    return _resample_pooled(env, grid, height, width, 2.0 * math.pi / width, filter, progress)[0]
 
 
 def environment_to_sphere(env: Environment, size: int, filter: str = "bilinear", progress=None) -> np.ndarray:
@@ -405,8 +426,8 @@ def environment_to_sphere(env: Environment, size: int, filter: str = "bilinear",
     2D texture with v up (§1).
     """
     _check_filter(filter)
-    return _resample(env, lambda rows, off: _sphere_grid(size, rows, off), size, 2.0 * math.pi / size, filter,
-                     progress)
+    grid = [lambda rows, off: _sphere_grid(size, rows, off)]
+    return _resample_pooled(env, grid, size, size, 2.0 * math.pi / size, filter, progress)[0]
 
 
 def _check_filter(filter: str) -> None:

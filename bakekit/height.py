@@ -28,14 +28,13 @@ is periodic by nature: it implies ``wrap`` and refuses the others.
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from . import encode
 from .errors import InputError, OptionError
 from .progress import ProgressFn, report
-from .parallel import available_cpus
+from .parallel import available_cpus, map_blocks
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
 NAN_POLICIES = ("error", "fill")
@@ -362,16 +361,8 @@ def _gradient_source(h: np.ndarray, method: str, edges: str):
 
 
 def _run_row_blocks(rows: int, fn, threads: int | None = None, block_rows: int = 128) -> None:
-    """Call ``fn(r0, r1)`` over row blocks, on a thread per core (numpy releases the GIL)."""
-    blocks = [(r0, min(rows, r0 + block_rows)) for r0 in range(0, rows, block_rows)]
-    threads = threads or min(len(blocks), available_cpus(), 4)
-    if threads <= 1 or len(blocks) == 1:
-        for r0, r1 in blocks:
-            fn(r0, r1)
-        return
-    with ThreadPoolExecutor(threads) as pool:
-        for result in pool.map(lambda b: fn(*b), blocks):
-            del result
+    """Call ``fn(r0, r1)`` over row blocks on the one pool (:func:`bakekit.parallel.map_blocks`)."""
+    map_blocks(fn, rows, block_rows, threads=threads)
 
 
 def encode_normal_map(

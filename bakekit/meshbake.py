@@ -45,7 +45,6 @@ Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
 """
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +53,7 @@ import numpy as np
 
 from .errors import MeshError, OptionError
 from .io.meshes import MeshData, face_normals, smooth_normals
+from .parallel import map_blocks
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, dilate
 from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
@@ -298,20 +298,8 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
         return _shade_band(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
                            normals, covered, missed)
 
-    threads = threads or min(len(bands), os.cpu_count() or 1, 8)
-    results = []
-    if threads <= 1:
-        for i, b in enumerate(bands):
-            results.append(band(b))
-            report(progress, (i + 1) / len(bands))
-    else:
-        pool = ThreadPoolExecutor(threads)
-        try:
-            for i, res in enumerate(pool.map(band, bands)):
-                results.append(res)
-                report(progress, (i + 1) / len(bands))
-        finally:  # on an interrupt, drop the bands not yet started instead of finishing the bake
-            pool.shutdown(wait=True, cancel_futures=True)
+    # the one pool: bands not yet started are dropped on an interrupt instead of finishing the bake
+    results = map_blocks(lambda r0, r1: band((r0, r1)), bands, threads=threads, progress=progress)
     for res in results:
         for k in counters:
             counters[k] += res[k]

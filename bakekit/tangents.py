@@ -68,7 +68,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import MeshError
-from .parallel import available_cpus
+from .parallel import map_blocks
 
 FLT_MIN = np.float32(np.finfo(np.float32).tiny)  # the reference's NotZero threshold
 _F32 = np.float32
@@ -380,19 +380,9 @@ _CHUNK = 1 << 15  # triangles per block of the element-wise kernels (their tempo
 
 
 def _run_blocks(n: int, kernel) -> None:
-    """Call ``kernel(start, stop)`` over blocks of ``range(n)`` on a small thread pool (numpy releases
-    the GIL in the element-wise work, so both cores of the target machine are used)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    blocks = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
-    workers = min(len(blocks), available_cpus(), 4)
-    if workers <= 1:
-        for a, b in blocks:
-            kernel(a, b)
-        return
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        for future in [pool.submit(kernel, a, b) for a, b in blocks]:
-            future.result()
+    """Call ``kernel(start, stop)`` over blocks of ``range(n)`` on the one pool (numpy releases the GIL in
+    the element-wise work, so every core is used)."""
+    map_blocks(kernel, n, _CHUNK)
 
 
 def _triangle_kernel(pT, uT, faces_t, v_os, v_ot, healthy, preserving, degenerate):

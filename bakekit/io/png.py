@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import struct
 import zlib
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from ..parallel import available_cpus
+
+from ..parallel import imap_blocks
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 COLOUR_TYPE = {1: 0, 2: 4, 3: 2, 4: 6}  # channels -> grey, grey+alpha, RGB, RGBA
@@ -95,17 +95,18 @@ def write_png(fh, stored: np.ndarray, srgb: bool = False, level: int = 6, thread
         header.append(_chunk(b"tEXt", keyword + b"\x00" + str(value).encode("latin-1", "replace")))
     written = fh.write(b"".join(header))
     adler = 1
-    threads = threads or min(len(blocks), available_cpus())
-    with ThreadPoolExecutor(max(1, threads)) as pool:
-        for index, (data, part_adler, length) in enumerate(pool.map(deflate_block, range(len(blocks)))):
-            adler = _adler32_combine(adler, part_adler, length)
-            if index == 0:
-                data = b"\x78\x9c" + data
-            if index == len(blocks) - 1:
-                data = data + struct.pack(">I", adler)
-            written += fh.write(_chunk(b"IDAT", data))
-            if progress is not None:
-                progress((index + 1) / len(blocks))
+    # blocks compress in parallel on the one pool and are written in order as they arrive: the bytes do not
+    # depend on the thread count (each block's deflate stream is independent, joined by full flushes)
+    for index, (data, part_adler, length) in enumerate(imap_blocks(deflate_block, [(i,) for i in range(len(blocks))],
+                                                                   threads=threads)):
+        adler = _adler32_combine(adler, part_adler, length)
+        if index == 0:
+            data = b"\x78\x9c" + data
+        if index == len(blocks) - 1:
+            data = data + struct.pack(">I", adler)
+        written += fh.write(_chunk(b"IDAT", data))
+        if progress is not None:
+            progress((index + 1) / len(blocks))
     written += fh.write(_chunk(b"IEND", b""))
     return written
 
