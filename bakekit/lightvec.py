@@ -40,6 +40,7 @@ from .encode import encode_vectors, normalise_vectors
 from .errors import InputError, MeshError, OptionError
 from .io.meshes import smooth_normals
 from .progress import ProgressFn, report
+from .raster import pad_texels, texel_coverage
 from .summary import BakeSummary
 from .tangents import fallback_tangents
 
@@ -318,32 +319,23 @@ def with_tangent_frame(mesh, summary: BakeSummary | None = None):
 
 
 def uv_coverage(uvs: np.ndarray, faces: np.ndarray, width: int, height: int):
-    """Which triangle covers each texel centre in UV space, and where (§1 texel centres).
+    """Which triangle covers each texel centre in UV space, and where: :func:`bakekit.raster.texel_coverage`
+    (edges inclusive; on a shared edge or where islands overlap, the lowest-index triangle).
 
-    Casts one ray per texel centre through the mesh laid flat in UV space (Embree), so no Python loop runs
-    per texel. Returns ``(face (H, W) int64, -1 where uncovered; bary (H, W, 3) float64)``, row 0 the top
-    row (v near 1). Where UV islands overlap, one of them wins.
+    Returns ``(face (H, W) int64, -1 where uncovered; bary (H, W, 3) float64)``, row 0 the top row (v near 1).
     """
-    from .conventions import texel_centres_uv
-    from .preview import RayCaster
-
-    flat = np.column_stack([np.asarray(uvs, dtype=np.float64), np.zeros(len(uvs))])
-    u, v = texel_centres_uv(height, width)
-    origins = np.column_stack([u.ravel(), v.ravel(), np.ones(u.size)])
-    directions = np.broadcast_to([0.0, 0.0, -1.0], origins.shape)
-    hits = RayCaster(flat, faces).first_hits(origins, directions)
-    return hits.face.reshape(height, width), hits.bary.reshape(height, width, 3)
+    return texel_coverage(uvs, faces, width, height)
 
 
 def bake_light_texture(mesh, light, directional: bool, width: int, height: int) -> tuple[np.ndarray, np.ndarray, dict]:
     """Per-texel light vectors in UV space: ``(encoded (H, W, 3) float32, covered (H, W) bool, stats)``.
 
-    At each covered texel centre the position, normal and tangent are interpolated and L_ts is computed
-    exactly (:func:`pixel_light_vectors`). Uncovered texels take the value of the nearest covered texel
-    (edge padding), so bilinear filtering at island borders does not pull in garbage.
+    At each covered texel centre (:func:`uv_coverage`) the position, normal and tangent are interpolated and
+    L_ts is computed exactly (:func:`pixel_light_vectors`). Uncovered texels are edge-padded by the rule of
+    every UV-space bake (:func:`bakekit.raster.pad_texels`: ring by ring, each the renormalised mean of its
+    filled neighbours, over the whole texture), so bilinear filtering at island borders does not pull in
+    garbage.
     """
-    from scipy import ndimage
-
     from .preview import interpolate
 
     if mesh.uvs is None:
@@ -359,12 +351,12 @@ def bake_light_texture(mesh, light, directional: bool, width: int, height: int) 
     t = interpolate(mesh.tangents, mesh.faces, f, b)
     t[:, 3] = np.where(t[:, 3] < 0, -1.0, 1.0)
     L_ts, stats = tangent_light_vectors(p, n, t, light, directional)
-    encoded = np.zeros((height * width, 3), dtype=np.float32)
-    encoded[idx] = encode_light_vectors(L_ts)
-    encoded = encoded.reshape(height, width, 3)
+    field = np.zeros((height * width, 3), dtype=np.float64)
+    field[idx] = L_ts
+    field = field.reshape(height, width, 3)
     if not covered.all():
-        _, nearest = ndimage.distance_transform_edt(~covered, return_indices=True)
-        encoded = encoded[nearest[0], nearest[1]]
+        field, _ = pad_texels(field, covered, None, renormalise=True, background=(0.0, 0.0, 1.0), inplace=True)
+    encoded = encode_light_vectors(field.reshape(-1, 3)).astype(np.float32).reshape(height, width, 3)
     stats = {"texels_covered": int(covered.sum()), **{k: v for k, v in stats.items() if k != "vertices"}}
     return encoded, covered, stats
 

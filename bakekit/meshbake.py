@@ -38,8 +38,8 @@ The pipeline (``bakekit mesh``), one concept per step:
    and renormalises: deterministic stratified positions, no jitter, so more samples only filter.
 8. **Misses** (no hit within the ray's length): the sample is flat, (0, 0, 1) in tangent space, LOW's
    own normal in object space; counted, and the miss fraction per texel can be written as a mask.
-9. **Padding** (:func:`bakekit.raster.dilate`) extends every island outward by ``padding`` texels;
-   texels beyond it are flat (0, 0, 1) in either space. Never NaN anywhere.
+9. **Padding** (:func:`bakekit.raster.pad_texels`, the rule of every UV-space bake) extends every island
+   outward by ``padding`` texels; texels beyond it are flat (0, 0, 1) in either space. Never NaN anywhere.
 
 Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
 """
@@ -55,7 +55,7 @@ from .errors import MeshError, OptionError
 from .io.meshes import MeshData, face_normals, smooth_normals
 from .parallel import map_blocks
 from .progress import ProgressFn, report
-from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, dilate
+from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, pad_texels
 from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
 
 SPACES = ("tangent", "object")
@@ -424,18 +424,8 @@ def pad_normals(normals: np.ndarray, coverage: np.ndarray, padding: int, inplace
     ``normals (H, W, 3) float32`` unit where ``coverage (H, W) > 0``; texels neither covered nor reached
     by the padding become (0, 0, 1). Returns a ``(H, W, 3) float32`` array (``normals`` itself if ``inplace``).
     """
-    out = normals if inplace else normals.copy()
-    filled = coverage > 0
-    out[~filled] = (0.0, 0.0, 1.0)
-    if padding > 0:
-        out, grown = dilate(out, filled, padding, inplace=True)
-        new = grown & ~filled
-        v = out[new]
-        length = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
-        ok = length > 1e-12
-        out[new] = np.where(ok, v / np.where(ok, length, 1.0), np.array([0.0, 0.0, 1.0], dtype=np.float32))
-        out[~grown] = (0.0, 0.0, 1.0)
-    return out
+    return pad_texels(normals, coverage > 0, padding, renormalise=True, background=(0.0, 0.0, 1.0),
+                      inplace=inplace)[0]
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -6,14 +6,22 @@ With ``samples`` = S = n^2 in {1, 4, 16}, each texel carries an n x n stratified
 centres of its n x n strata, ``(c + (i + 0.5)/n, r + (j + 0.5)/n)``: deterministic (no jitter, so no noise
 to average away) and, for S = 1, the texel centre itself.
 
-Coverage is the barycentric test ``lambda_k >= 0`` (edges inclusive). A sample inside several triangles
-(overlapping UV islands, or exactly on a shared edge) belongs to the one with the lowest index, so the
-result is deterministic; samples strictly inside two or more triangles are counted as *overlapped*.
-Triangles with zero UV area cover nothing.
+This module is the one home of the coverage and padding rules of every UV-space bake (``bakekit mesh``,
+``bakekit lightvec --texture``):
+
+- **Coverage**: the barycentric test ``lambda_k >= 0`` at the sample (edges inclusive). A sample inside
+  several triangles (overlapping UV islands, or exactly on a shared edge or vertex) belongs to the one
+  with the **lowest index**, so the result is deterministic and independent of any ray caster; samples
+  strictly inside two or more triangles are counted as *overlapped*. Triangles with zero UV area cover
+  nothing. :func:`texel_coverage` gives the owner and weights at each texel centre.
+- **Edge padding** (:func:`pad_texels`, built on :func:`dilate`): uncovered texels are filled ring by ring
+  outward from the islands; each new texel is the mean of its already-filled 8-neighbours (the rings are
+  synchronous, so where two islands meet the texel between them averages both); vectors are renormalised
+  when asked; texels the rings do not reach get a background value. So bilinear filtering and mipmaps
+  never pull in background across an island's border.
 
 The work is vectorised over (triangle, sample row) spans inside the triangles' bounding boxes, never a
-loop over texels or triangles. :func:`dilate` extends islands outward
-(edge padding) so that bilinear filtering and mipmaps never pull in background.
+loop over texels or triangles.
 """
 from __future__ import annotations
 
@@ -22,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 SAMPLE_COUNTS = (1, 4, 16)
+EDGE_SLACK = 1e-7
+"""Pixels (or barycentric units) by which the inclusive edge test is widened so shared edges leave no crack."""
 
 
 def sample_offsets(samples: int) -> np.ndarray:
@@ -149,9 +159,12 @@ class Rasteriser:
         rest = self.b[t_of] * y[:, None] + self.g[t_of]
         with np.errstate(divide="ignore", invalid="ignore"):
             bound = -rest / at
-        lo = np.maximum(np.where(at > 0, bound, -np.inf).max(axis=1), self.x_lo[t_of])
-        hi = np.minimum(np.where(at < 0, bound, np.inf).min(axis=1), self.x_hi[t_of])
-        flat_ok = np.where(at == 0, rest >= 0, True).all(axis=1)
+        # edges inclusive, watertight: each triangle evaluates a shared edge with its own rounding, so a
+        # sample exactly on it could fall outside both; EDGE_SLACK (far below any texel, far above the
+        # rounding) lets both claim it and the lowest index owns it, as the rule says
+        lo = np.maximum(np.where(at > 0, bound, -np.inf).max(axis=1), self.x_lo[t_of]) - EDGE_SLACK
+        hi = np.minimum(np.where(at < 0, bound, np.inf).min(axis=1), self.x_hi[t_of]) + EDGE_SLACK
+        flat_ok = np.where(at == 0, rest >= -EDGE_SLACK, True).all(axis=1)
         # per sub-column i: columns c with lo <= c + sub[i] <= hi
         c_first = np.clip(np.ceil(lo[:, None] - sub[None, :]), 0, width).astype(np.int64)  # (P, n)
         c_last = np.clip(np.floor(hi[:, None] - sub[None, :]), -1, width - 1).astype(np.int64)
@@ -226,6 +239,51 @@ def rasterise(uvs: np.ndarray, faces: np.ndarray, width: int, height: int, sampl
     row0, row1 = (0, height) if rows is None else (int(rows[0]), int(rows[1]))
     r = Rasteriser(uvs, faces, width, height, samples, band_rows=height)
     return r.band(row0, row1) if row1 > row0 else _empty(r, row0, row1)
+
+
+def texel_coverage(uvs: np.ndarray, faces: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which triangle owns each texel centre of a ``width x height`` map, and where (the module's rule).
+
+    ``uvs (V, 2)`` v up (§1), ``faces (F, 3)``. Returns ``(face (H, W) int64, -1 where uncovered;
+    bary (H, W, 3) float64)``, row 0 the top row (v near 1); the weights of a covered texel are >= 0 and
+    sum to 1. A centre on a shared edge, or inside overlapping islands, belongs to the lowest-index face.
+    """
+    r = rasterise(uvs, faces, width, height, samples=1)
+    face = np.full(height * width, -1, dtype=np.int64)
+    bary = np.zeros((height * width, 3), dtype=np.float64)
+    face[r.texel] = r.triangle
+    bary[r.texel] = r.bary
+    return face.reshape(height, width), bary.reshape(height, width, 3)
+
+
+def pad_texels(values: np.ndarray, filled: np.ndarray, padding: int | None = None, *, renormalise: bool = False,
+               background=None, inplace: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Edge padding by the module's rule: ``values (H, W, C)`` extended from the ``filled (H, W) bool`` texels.
+
+    ``padding``: rings of texels to add (``None``: until every texel an island can reach is filled).
+    ``renormalise``: the new texels are vectors, rescaled to unit length (a zero mean gets ``background``).
+    ``background`` (``(C,)``, optional): the value of texels neither filled nor reached, set before the
+    padding too. Returns ``(values, reached)`` (``values`` itself when ``inplace``); ``reached`` marks the
+    filled and the padded texels.
+    """
+    out = values if inplace else values.copy()
+    if background is not None:
+        out[~filled] = background
+    rings = max(filled.shape) if padding is None else int(padding)
+    if rings <= 0:
+        return out, filled.copy()
+    out, grown = dilate(out, filled, rings, inplace=True)
+    if renormalise:
+        new = grown & ~filled
+        v = out[new]
+        length = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+        ok = length > 1e-12
+        fallback = np.zeros(out.shape[-1], dtype=out.dtype) if background is None else \
+            np.asarray(background, dtype=out.dtype)
+        out[new] = np.where(ok, v / np.where(ok, length, 1.0), fallback)
+    if background is not None:
+        out[~grown] = background
+    return out, grown
 
 
 def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,

@@ -340,3 +340,23 @@ def test_zero_normals_are_repaired_alike_on_both_sides_of_a_uv_seam():
     np.testing.assert_allclose(L_ts[[0, 1, 3, 4], 2], light @ n_seam, atol=1e-12)  # L_ts.z = L.N
     np.testing.assert_allclose(L_ts[2, 2], light[2], atol=1e-12)  # off the seam, each face's own normal
     np.testing.assert_allclose(L_ts[5, 2], light @ [-s, 0.0, c], atol=1e-12)
+
+
+def test_uv_texture_padding_follows_the_raster_rule():
+    """Uncovered texels: ring by ring, the renormalised mean of the filled 8-neighbours (bakekit.raster),
+    the same rule as ``bakekit mesh``'s padding; covered texels: the lowest-index owner's exact vectors."""
+    from dataclasses import replace
+
+    from bakekit.encode import decode_vectors
+
+    m = _plane(5)
+    m = replace(m, uvs=m.uvs * 0.5)  # the island covers u, v in [0, 0.5]: columns 0-7, rows 8-15 of 16 x 16
+    light = np.array([0.2, 0.1, 0.5])
+    encoded, covered, stats = lightvec.bake_light_texture(m, light, False, 16, 16)
+    assert covered[8:, :8].all() and not covered[:8].any() and not covered[:, 8:].any()
+    L = decode_vectors(encoded)
+    expected = L[8, 2:5].mean(axis=0)  # texel (7, 3), the first ring above the island
+    np.testing.assert_allclose(L[7, 3], expected / np.linalg.norm(expected), atol=3e-7)
+    np.testing.assert_allclose(L[7, 8], L[8, 7], atol=3e-7)  # first ring, (8, 7) its only filled neighbour
+    assert np.abs(L[7, 3] - L[8, 3]).max() > 1e-4  # not the nearest texel's value (the old rule)
+    np.testing.assert_allclose(np.linalg.norm(L, axis=-1), 1.0, atol=1e-6)

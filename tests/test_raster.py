@@ -133,3 +133,70 @@ def test_dilate_is_sparse_and_fast_enough():
     values[filled] = (0, 0, 1)
     out, grown = dilate(values, filled, 16)
     assert grown[84:916, 84:916].all() and not grown[:83].any()
+
+
+# --- the one coverage and padding rule (texel_coverage, pad_texels) ------------------------------------
+
+def _grid_mesh(n, scale=1.0):
+    """An n x n grid of quads over [0, scale]^2 in UV, each split along its diagonal: (F, 3), (V, 2)."""
+    k = np.linspace(0.0, scale, n + 1)
+    u, v = np.meshgrid(k, k)
+    uvs = np.column_stack([u.ravel(), v.ravel()])
+    i = np.arange(n)
+    a = (i[:, None] * (n + 1) + i[None, :]).ravel()
+    faces = np.concatenate([np.column_stack([a, a + 1, a + n + 2]), np.column_stack([a, a + n + 2, a + n + 1])])
+    return uvs, faces
+
+
+@pytest.mark.parametrize("n, size, scale", [(64, 40, 1.3), (10, 20, 1.0), (7, 33, 1.0), (16, 64, 1.0)])
+def test_coverage_is_watertight_on_shared_edges(n, size, scale):
+    """Texel centres exactly on shared edges and vertices (they are, for these grids) are covered once."""
+    from bakekit.raster import texel_coverage
+
+    uvs, faces = _grid_mesh(n, scale)
+    face, bary = texel_coverage(uvs, faces, size, size)
+    assert (face >= 0).all()
+    np.testing.assert_allclose(bary.sum(axis=-1), 1.0, atol=1e-12)
+    assert bary.min() >= 0.0
+
+
+def test_coverage_has_no_crack_where_rounding_put_a_centre_outside_both_triangles():
+    """The built-in plane at 64 x 32, UVs scaled by 1.3 x 1.1, on a 40 x 40 map: 8 texel centres lie on shared
+    diagonals where each triangle's own rounding put them outside (found by the lightvec texture bake)."""
+    from bakekit.raster import texel_coverage
+    from bakekit.surfaces import make_surface
+
+    mesh = make_surface("plane").tessellate(64, 32)
+    face, _ = texel_coverage(mesh["uvs"] * [1.3, 1.1], mesh["faces"], 40, 40)
+    assert (face >= 0).all()
+
+
+def test_a_texel_centre_on_a_shared_edge_belongs_to_the_lowest_index():
+    from bakekit.raster import texel_coverage
+
+    uvs = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    lower_right, upper_left = [0, 1, 2], [0, 2, 3]  # the diagonal u = 1 - v... through texel centres
+    for order in ([lower_right, upper_left], [upper_left, lower_right]):
+        face, _ = texel_coverage(uvs, np.array(order), 4, 4)
+        # texel (r, c) centre: u = (c + .5)/4, v = 1 - (r + .5)/4; on the diagonal u = v when c = 3 - r
+        diagonal = face[np.arange(4), 3 - np.arange(4)]
+        assert (diagonal == 0).all()  # whichever triangle is listed first
+        assert face[0, 0] == order.index(upper_left) and face[3, 3] == order.index(lower_right)
+
+
+def test_pad_texels_fills_ring_by_ring_with_the_renormalised_mean():
+    from bakekit.raster import pad_texels
+
+    values = np.zeros((5, 7, 3))
+    filled = np.zeros((5, 7), bool)
+    values[2, 1], filled[2, 1] = (1, 0, 0), True
+    values[2, 5], filled[2, 5] = (0, 1, 0), True
+    out, reached = pad_texels(values, filled, None, renormalise=True, background=(0, 0, 1))
+    assert reached.all()
+    np.testing.assert_allclose(out[2, 3], [np.sqrt(0.5), np.sqrt(0.5), 0])  # islands meet: both, renormalised
+    np.testing.assert_allclose(out[0, 0], [1, 0, 0])  # two rings from the left island only
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), 1.0)
+    one, reached1 = pad_texels(values, filled, 1, renormalise=True, background=(0, 0, 1))
+    assert reached1.sum() == 18 and (one[~reached1] == (0, 0, 1)).all()  # two 3 x 3 rings; the rest background
+    same, _ = pad_texels(values, filled, 0, background=(0, 0, 1))
+    assert (same[~filled] == (0, 0, 1)).all() and (same[filled] == values[filled]).all()
