@@ -32,8 +32,8 @@ from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported fo
 from .errors import BakeError, InputError, OptionError
 from .parallel import map_blocks, row_blocks
 from .progress import report
-from .sampling import (check_faces, pad_panorama, sample_cube, sample_latlong,  # noqa: F401 (re-exported)
-                       sample_latlong_frac)
+from .sampling import (bilinear_latlong_grid, check_faces, latlong_side_face_coordinates,  # noqa: F401
+                       pad_panorama, sample_cube, sample_latlong, sample_latlong_frac)
 from .summary import BakeSummary
 
 HALF_MAX = 65504.0
@@ -287,6 +287,19 @@ def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.
     return d, weight
 
 
+class FaceGrid:
+    """The output grid of cube face ``face`` at ``size`` per side: ``grid(rows, offsets)`` is
+    :func:`_face_grid`; ``side_face`` (the face, or None for the caps ±Y) lets a resampling take the
+    per-column path (:func:`_side_face_bilinear`) where it gives the same values."""
+
+    def __init__(self, face: int, size: int):
+        self.face, self.size = int(face), int(size)
+        self.side_face = None if CUBE_FACES[self.face].major_axis == 1 else self.face
+
+    def __call__(self, rows: slice, offsets: np.ndarray):
+        return _face_grid(self.face, self.size, rows, offsets)
+
+
 def _latlong_grid(height: int, width: int, rows: slice, offsets: np.ndarray, convention: str):
     j = np.arange(height)[rows].astype(np.float64)
     i = np.arange(width, dtype=np.float64)
@@ -359,8 +372,25 @@ def _block_rows(height: int, k2: int) -> int:
     return max(1, int(_BLOCK // max(1, max(1, height) * k2)))
 
 
+def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
+    """The hot path of panorama -> faces: bilinear, one sample per texel, no yaw, a side face (±X, ±Z).
+    The same values as ``env.sample`` on :func:`_face_grid`'s directions (the same float32 operations per
+    texel), with the longitude and ``hypot`` computed once per column instead of once per texel."""
+    f = CUBE_FACES[face]
+    sc = (np.arange(n, dtype=np.float64) + 0.5) / n * 2.0 - 1.0
+    tc = (np.arange(n)[rows].astype(np.float64) + 0.5) / n * 2.0 - 1.0
+    x_frac, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
+                                                   (f.sc_sign * sc).astype(np.float32),
+                                                   (f.tc_sign * tc).astype(np.float32), env.convention)
+    return bilinear_latlong_grid(env.pixels, x_frac, y_frac)
+
+
 def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, filter: str) -> np.ndarray:
     """``env`` on output rows ``rows`` of ``grid(rows, offsets) -> (dirs, weights)``: ``(R, W, C) float32``."""
+    face = getattr(grid, "side_face", None)
+    if (face is not None and offsets.shape[0] == 1 and filter in ("bilinear", "area") and env.kind == "latlong"
+            and not env.yaw_deg):
+        return _side_face_bilinear(env, face, grid.size, rows)
     d, wgt = grid(rows, offsets)
     vals = env.sample(d, filter)  # (R, W, K, C)
     if offsets.shape[0] == 1:
@@ -407,7 +437,7 @@ def environment_to_faces(env: Environment, size: int, filter: str = "bilinear", 
     """Six ``size x size`` faces ``(6, N, N, C) float32`` of ``env`` (§4): row blocks of all six faces on
     the one pool (``threads``: its size, default every available CPU)."""
     _check_filter(filter)
-    grids = [lambda rows, off, face=face: _face_grid(face, size, rows, off) for face in range(6)]
+    grids = [FaceGrid(face, size) for face in range(6)]
     return _resample_pooled(env, grids, size, size, 2.0 / size, filter, progress, threads)
 
 

@@ -474,3 +474,57 @@ def sample_latlong(pano: np.ndarray, directions: np.ndarray, filter: str = "bili
     else:
         out = sample_latlong_frac(pano, x_frac, y_frac, filter)
     return out.reshape(shape + (pano.shape[-1],))
+
+
+def latlong_side_face_coordinates(major_axis: int, major_sign: int, s_axis: int, s_values: np.ndarray,
+                                  t_values: np.ndarray, convention: str = "openexr") -> tuple[np.ndarray, np.ndarray]:
+    """Panorama coordinates of a cube face's texel grid whose ``y`` component varies by row only: the side
+    faces ±X, ±Z (directions ``(R, W)`` with ``d[major_axis] = major_sign``, ``d[s_axis] = s_values (W,)``,
+    ``d[1] = t_values (R,)``, all float32).
+
+    Returns ``(x_frac (W,), y_frac (R, W))`` float32, bit for bit what :func:`~bakekit.conventions.direction_to_latlong`
+    gives for the full grid in float32 (the same operations on the same values, element by element): the
+    longitude of a side-face texel depends on its column only, so it is computed once per column, and the
+    latitude ``atan2(y, hypot(x, z))`` reuses one ``hypot`` per column.
+    """
+    if major_axis == 1 or s_axis == 1:
+        raise ValueError("latlong_side_face_coordinates: the caps ±Y vary in y across a row")
+    row0 = np.zeros((len(s_values), 3), dtype=np.float32)
+    row0[:, major_axis] = major_sign
+    row0[:, s_axis] = s_values
+    x_frac, _ = conv.direction_to_latlong(row0, convention, dtype=np.float32)
+    horizontal = np.hypot(row0[:, 0], row0[:, 2])  # |hypot(x, -z)| for z-up is the same value
+    lat = np.arctan2(np.asarray(t_values, dtype=np.float32)[:, None], horizontal[None, :])
+    y_frac = 0.5 - lat * (1.0 / np.pi)
+    return x_frac, y_frac
+
+
+def bilinear_latlong_grid(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:
+    """:func:`bilinear_latlong` on a grid whose ``x/W`` depends on the column only: ``x_frac (W,)``, ``y_frac
+    (R, W)`` float32; returns ``(R, W, C) float32``, the same values as :func:`bilinear_latlong` on the
+    broadcast grid (every per-column quantity is computed once, by the same operations)."""
+    h, w, c = pano.shape
+    flat = pano.reshape(-1, c)
+    x = x_frac * w
+    x -= 0.5
+    x[x < 0] += w
+    x[x >= w] -= w
+    y = y_frac * h
+    y -= 0.5
+    polar = (y < 0) | (y > h - 1)
+    np.clip(y, 0, h - 1, out=y)
+    x0 = x.astype(np.intp)
+    y0 = y.astype(np.intp)
+    fx = (x - x0).astype(np.float32)[None, :, None]
+    fy = (y - y0).astype(np.float32)[..., None]
+    x1 = x0 + 1
+    x1[x1 == w] = 0
+    row0 = y0 * w
+    row1 = np.minimum(y0 + 1, h - 1) * w
+    top = lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
+                np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
+    if np.any(polar):
+        xb = np.broadcast_to(x_frac, y_frac.shape)
+        top[polar] = sample_latlong_frac(pano, xb[polar].astype(np.float64), y_frac[polar].astype(np.float64),
+                                         "bilinear")
+    return top
