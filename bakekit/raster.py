@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .conventions import texel_centres
+
 SAMPLE_COUNTS = (1, 4, 16)
 EDGE_SLACK = 1e-7
 """Pixels (or barycentric units) by which the inclusive edge test is widened so shared edges leave no crack."""
@@ -44,7 +46,7 @@ def sample_offsets(samples: int) -> np.ndarray:
         from .errors import OptionError
 
         raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    k = (np.arange(n) + 0.5) / n
+    k = texel_centres(n)
     oy, ox = np.meshgrid(k, k, indexing="ij")
     return np.column_stack([ox.ravel(), oy.ravel()])
 
