@@ -6,14 +6,13 @@ import math
 import os
 import time
 from dataclasses import dataclass
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from .. import conventions as conv
 from ..cubemap import (
-    SOURCE_KINDS, TARGET_KINDS, Environment, _apply_transfer, _check_filter, _face_grid, _resample,
+    SOURCE_KINDS, TARGET_KINDS, Environment, FaceGrid, _apply_transfer, _check_filter, _resample,
     environment_to_faces, environment_to_latlong, environment_to_sphere, exr_cube_to_faces, faces_to_exr_cube,
     faces_to_layout, guess_kind, layout_to_faces,
 )
@@ -24,6 +23,7 @@ from ..io.envmaps import (
     write_manifest,
 )
 from ..io.images import DEFAULT_MAX_PIXELS, read_image
+from ..parallel import map_blocks
 from ..progress import report
 from ..summary import BakeSummary
 
@@ -147,7 +147,7 @@ def bake_cubemap(
     at: tuple[float, float, float] = (0.0, 0.0, 0.0),
     samples: int = 1,
     max_pixels: int | None = None,
-    threads: int = 2,
+    threads: int | None = None,
     progress=None,
 ) -> BakeSummary:
     """Read ``source`` (or capture ``scene`` from ``at``), build the cube map, write ``output``.
@@ -330,7 +330,7 @@ def bake_cubemap(
                 if result is None:
                     start = time.perf_counter()
                     face = np.empty((n, n, env.channels), dtype=np.float32)
-                    _resample(env, lambda rows, off: _face_grid(k, n, rows, off), n, 2.0 / n, filter, out=face)
+                    _resample(env, FaceGrid(k, n), n, 2.0 / n, filter, out=face)
                     face_seconds[k] = time.perf_counter() - start
                 else:
                     face = result[k]
@@ -340,8 +340,8 @@ def bake_cubemap(
                 report(progress, done[0] / 6.0)
                 return written
 
-            with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-                written = list(pool.map(write_one, range(6)))
+            # one task per face on the one pool (a failure or Ctrl-C drops the faces not yet started)
+            written = map_blocks(write_one, [(k,) for k in range(6)], threads=threads)
             summary.outputs.extend(written)
             if result is None:
                 # thread-seconds spent resampling, inside the (overlapped) write step
