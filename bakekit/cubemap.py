@@ -209,9 +209,10 @@ class Environment:
     def sample(self, directions: np.ndarray, filter: str) -> np.ndarray:
         """Radiance ``(..., C) float32`` along world ``directions`` ``(..., 3)``; ``area`` samples bilinearly
         (the caller supersamples)."""
-        d = np.asarray(directions, dtype=np.float64)
+        d = np.asarray(directions)
         if self.yaw_deg:
-            d = d @ yaw_matrix(self.yaw_deg)  # out(d) = src(R^-1 d): R^-1 d = R^T d, as rows d @ R
+            d = np.asarray(d, dtype=np.float64) @ yaw_matrix(self.yaw_deg)  # out(d) = src(R^-1 d) = R^T d: d @ R
+        # else the lookups convert d themselves (float32 directions -> float32 coordinates: no round trip)
         f = "bilinear" if filter == "area" else filter
         if self.kind == "latlong":
             return sample_latlong(self.pixels, d, f, self.convention, self.padded() if f == "bicubic" else None)
