@@ -10,7 +10,11 @@ import re
 
 
 class BakeError(Exception):
-    """A bake that could not be done: an unreadable input, a failed write, a degenerate mesh. Exit 1."""
+    """A bake that could not be done: an unreadable input, a failed write, a degenerate mesh. Exit 1.
+
+    A message (and a :class:`~bakekit.summary.BakeSummary` warning or note) that mentions a parameter
+    writes its name between backquotes, ```signed```, for a front end to spell its own way (see
+    :class:`OptionError`)."""
 
     exit_code = 1
 
