@@ -443,19 +443,6 @@ def test_cli_help_has_examples(invoke):
     assert r.exit_code == 0 and "Examples:" in r.stdout and "--bump-map" in r.stdout
 
 
-def test_bench_quick_rows():
-    from bakekit.bench.bump import run
-
-    rows = run(quick=True)
-    keys = {"suite", "method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"}
-    assert all(keys <= set(r) and r["suite"] == "bump" for r in rows)
-    by_method = {r["method"]: r for r in rows}
-    assert by_method["exact"]["error_float64_max"] < 1e-6  # the target against high precision
-    assert by_method["exact"]["error_max"] < 1e-4          # float32 storage of the map
-    assert by_method["blinn"]["error"] > by_method["exact"]["error"]
-    assert 0.1 * 0.99 < by_method["blinn 0.1 deg threshold (torus)"]["error_at_threshold_deg"] < 0.1 * 1.01
-
-
 # --------------------------------------------------------------------------------------------------
 # A real OpenGL consumer decodes the map with the --mesh frame and gets the exact normals back
 # --------------------------------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from bakekit.bench.normal import sinusoid_field
+from bakekit_cli.bench.normal import sinusoid_field
 from bakekit.encode import angular_error_deg, decode_vectors
 from bakekit.io.images import read_image, write_image
 from conftest import assert_one_line_error

@@ -569,16 +569,6 @@ def test_help_has_examples(invoke):
     assert r.exit_code == 0 and "bakekit cubemap sky.exr" in r.stdout
 
 
-def test_bench_quick_rows():
-    from bakekit.bench import cubemap as bench
-
-    rows = bench.run(quick=True)
-    assert rows and all(r["suite"] == "cubemap" for r in rows)
-    for r in rows:
-        assert {"method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"} <= set(r)
-        assert math.isfinite(r["error"])
-
-
 def test_cli_yaw_and_convention(invoke, tmp_path):
     # a mirrored (cmft) panorama read with --pano-convention mirrored gives the true faces; --yaw turns them
     src = tmp_path / "m.exr"

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from bakekit.bench.normal import interior_error, sinusoid_field, smooth_unit_field
+from bakekit_cli.bench.normal import interior_error, sinusoid_field, smooth_unit_field
 from bakekit.encode import angular_error_deg, encode_vectors, quantise
 from bakekit.errors import InputError, OptionError
 from bakekit.height import (DERIVATIVE_METHODS, check_finite_heights, dequantise_heights, encode_normal_map,

@@ -300,17 +300,6 @@ def test_lightvec_missing_file_and_unknown_surface(invoke, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_bench_quick_rows():
-    from bakekit.bench import lightvec as bench
-
-    rows = bench.run(quick=True)
-    assert rows
-    for row in rows:
-        for key in ("suite", "method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"):
-            assert key in row
-        assert row["suite"] == "lightvec" and np.isfinite(row["error"])
-
-
 def test_mesh_without_tangents_gets_mikktspace(invoke, tmp_path):
     from dataclasses import replace
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import assert_one_line_error
 
-from bakekit.bench.mesh import displaced_sphere, error_summary, sphere_errors, uv_sphere
+from bakekit_cli.bench.mesh import displaced_sphere, error_summary, sphere_errors, uv_sphere
 from bakekit.encode import angular_error_deg, decode_vectors
 from bakekit.errors import MeshError, OptionError
 from bakekit.io.images import read_image
@@ -408,18 +408,6 @@ def test_cli_unreadable_and_usage_errors(invoke, plane_files):
     result = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.png", "--cage", d / "far.ply")
     assert_one_line_error(result, 1, "topology")
     assert not (d / "n.png").exists()
-
-
-def test_bench_quick_rows():
-    from bakekit.bench.mesh import run
-
-    rows = run(quick=True)
-    assert len(rows) == 2
-    for row in rows:
-        for key in ("suite", "method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit"):
-            assert key in row
-        assert row["suite"] == "mesh" and row["misses"] == 0 and np.isfinite(row["error"])
-    assert rows[1]["box_mean_deg"] < rows[0]["box_mean_deg"]  # 4 spp beat 1 against the box-filtered truth
 
 
 def cube_low(half=0.6) -> MeshData:

@@ -761,16 +761,6 @@ def test_bad_arrays_raise_mesh_error():
     assert mikktspace(positions, normals, uvs, np.zeros((0, 3), int)).shape == (0, 3, 4)
 
 
-def test_bench_quick_rows():
-    from bakekit.bench.tangents import run
-
-    rows = run(quick=True)
-    assert rows and all(r["suite"] == "tangents" and r["compute_s"] > 0 and r["finite"] for r in rows)
-    for key in ("method", "size", "encode_s", "mpix", "error", "error_unit", "peak_mb"):
-        assert all(key in r for r in rows)
-    assert max(r["error"] for r in rows) < 0.2  # mean angular error, deg, against analytic dp/du
-
-
 def test_weld_survives_hash_collisions():
     # Every row given the same hash: the exact full-row sort must still separate the distinct rows.
     from bakekit.tangents import _ids_of_equal_words

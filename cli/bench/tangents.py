@@ -55,7 +55,7 @@ def _angular_error_deg(tangents, positions, faces, mirrored: bool):
 
 def run(quick: bool = False) -> list[dict]:
     """Rows: one per mesh size (and the mirrored case), see the module docstring."""
-    from ..tangents import mikktspace, mikktspace_corners
+    from bakekit.tangents import mikktspace, mikktspace_corners
 
     cases = [(32, 16, False), (100, 50, False)] if quick else \
         [(100, 50, False), (316, 158, False), (1000, 500, False), (1000, 500, True)]

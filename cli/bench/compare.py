@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..encode import encode_vectors
-from ..io.images import read_image, write_image
-from . import whole_process  # wall time and the child's own peak memory (VmHWM)
-from ..errors import BakeError
+from bakekit.encode import encode_vectors
+from bakekit.io.images import read_image, write_image
+from .harness import whole_process  # wall time and the child's own peak memory (VmHWM)
+from bakekit.errors import BakeError
 
 def _normals(size: int, seed: int, noise: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
     """A smooth tangent-space normal field ``(size, size, 3) float32`` (a sum of sinusoid bumps), optionally

@@ -1,32 +1,17 @@
-"""The benchmark harness: every suite's rows in one table (CSV and JSON) and one speed-versus-accuracy chart.
-
-A suite is a module ``bakekit.bench.<name>`` with ``run(quick: bool = False) -> list[dict]``; each row has
-``suite``, ``method``, ``size``, ``compute_s`` (seconds, or None), ``encode_s``, ``mpix`` (megapixels or
-mega-items processed), ``error`` and ``error_unit``, plus any extra keys. Speed targets are checked here,
-never by timed tests.
-"""
+"""What every suite shares: timing, whole-process runs with their own peak memory, the machine described."""
 from __future__ import annotations
 
-import importlib
 import os
 import platform
 import sys
 import time
 
-from ..errors import BakeError
-
-SUITES = ("normal", "bump", "tangents", "mesh", "lightvec", "cubemap", "compare")
-
-
-def available_suites() -> list[str]:
-    import importlib.util
-
-    return [s for s in SUITES if importlib.util.find_spec(f"{__name__}.{s}") is not None]
+from bakekit.errors import BakeError
 
 
 # The child records the high-water mark of its own address space (VmHWM) at exit. getrusage's ru_maxrss
 # would not do: Linux carries the parent's high-water mark across fork/vfork and exec into the child.
-_CHILD = """
+CHILD_SCRIPT = """
 import atexit, os
 def _record_peak():
     with open('/proc/self/status') as status:
@@ -48,7 +33,7 @@ def whole_process(args: list[str]) -> tuple[float, int]:
         peak_file = os.path.join(tmp, "peak")
         env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", _CHILD, *map(str, args)], env=env,
+        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, *map(str, args)], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
@@ -90,15 +75,3 @@ def machine_description() -> dict:
     except OSError:
         pass
     return info
-
-
-def run_suites(names=None, quick: bool = False, progress=None) -> list[dict]:
-    """Run the named suites (default: all available) and return their rows."""
-    names = list(names or available_suites())
-    rows: list[dict] = []
-    for i, name in enumerate(names):
-        module = importlib.import_module(f"{__name__}.{name}")
-        rows.extend(module.run(quick=quick))
-        if progress:
-            progress((i + 1) / len(names))
-    return rows

@@ -22,40 +22,44 @@ import tempfile
 import time
 
 import numpy as np
-from ..errors import BakeError
+from bakekit.errors import BakeError
 
 SUITE = "cubemap"
 
 
-def _env(d):
+def analytic_environment(d):
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
     return np.stack([1 + 0.5 * np.sin(3 * d[..., 0]) * d[..., 1], 1 + 0.5 * d[..., 1] ** 3 + 0.2 * d[..., 2],
                      1 + 0.4 * np.cos(4 * d[..., 2]) + 0.2 * d[..., 0] ** 2], -1).astype(np.float32)
 
 
-def _pano(h, w):
-    from ..conventions import latlong_to_direction
+def analytic_panorama(h, w):
+    from bakekit.conventions import latlong_to_direction
 
     xf = (np.arange(w) + 0.5) / w
     yf = (np.arange(h) + 0.5) / h
-    return _env(latlong_to_direction(xf[None, :], yf[:, None]))
+    return analytic_environment(latlong_to_direction(xf[None, :], yf[:, None]))
 
 
-def _truth(n):
-    from ..conventions import face_directions
+def analytic_faces(n):
+    from bakekit.conventions import face_directions
 
-    return np.stack([_env(face_directions(k, n)) for k in range(6)])
+    return np.stack([analytic_environment(face_directions(k, n)) for k in range(6)])
 
 
 def _texel_means(n, k=8):
-    """The solid-angle mean of the environment over each face texel (k x k weighted samples)."""
-    from ..cubemap import _face_grid, _subsample_offsets
+    """The solid-angle mean of the environment over each face texel: a k x k grid of sub-texel points, each
+    weighted by the solid angle its patch subtends, ``dA / (1 + s^2 + t^2)^(3/2)`` on the unit-distance face."""
+    from bakekit.conventions import cube_face_direction
 
-    off = _subsample_offsets(k)
+    sub = (np.arange(n * k, dtype=np.float64) + 0.5) / (n * k) * 2.0 - 1.0  # sub-texel centres in [-1, 1]
+    s, t = sub[None, :], sub[:, None]
+    weight = (1.0 + s * s + t * t) ** -1.5
     means = []
     for face in range(6):
-        d, wgt = _face_grid(face, n, slice(0, n), off)
-        means.append(np.einsum("rwkc,rwk->rwc", _env(d), wgt) / wgt.sum(-1)[..., None])
+        values = analytic_environment(cube_face_direction(face, s + 0 * t, t + 0 * s)).astype(np.float64) * weight[..., None]
+        total = values.reshape(n, k, n, k, 3).sum(axis=(1, 3))
+        means.append(total / weight.reshape(n, k, n, k).sum(axis=(1, 3))[..., None])
     return np.stack(means).astype(np.float32)
 
 
@@ -65,12 +69,12 @@ def _row(method, size, compute_s, encode_s, mpix, error, unit="max abs error (ra
 
 
 def _filter_rows(h, w, n):
-    from ..cubemap import Environment, environment_to_faces
+    from bakekit.cubemap import Environment, environment_to_faces
 
-    pano = _pano(h, w)
+    pano = analytic_panorama(h, w)
     env = Environment("latlong", pano)
     env.padded()
-    truth = _truth(n)
+    truth = analytic_faces(n)
     mean = _texel_means(n)
     rows = []
     for f in ("nearest", "bilinear", "bicubic", "area"):
@@ -81,7 +85,7 @@ def _filter_rows(h, w, n):
                          np.abs(faces - (mean if f == "area" else truth)).max(), source=f"{w}x{h}",
                          truth="texel solid-angle mean" if f == "area" else "texel-centre value"))
     # the grids other tools sample on, resampled bilinearly, against the texel-centre truth
-    from ..conventions import cube_face_direction
+    from bakekit.conventions import cube_face_direction
 
     for name, grid in (("grid:cmft-i/N", lambda i: i / n), ("grid:py360-i/(N-1)", lambda i: i / max(1, n - 1))):
         t = time.perf_counter()
@@ -93,12 +97,12 @@ def _filter_rows(h, w, n):
 
 
 def _target_latlong(quick):
-    from ..io.images import write_image
+    from bakekit.io.images import write_image
 
     h, w, n = (256, 512, 128) if quick else (2048, 4096, 1024)
     with tempfile.TemporaryDirectory(prefix="bakekit-bench-cube-") as tmp:
         src = os.path.join(tmp, "pano.exr")
-        write_image(src, _pano(h, w), depth="float")
+        write_image(src, analytic_panorama(h, w), depth="float")
         out = os.path.join(tmp, "faces")
         exe = os.path.join(os.path.dirname(sys.executable), "bakekit")
         cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "bakekit_cli.main"]
@@ -111,9 +115,9 @@ def _target_latlong(quick):
         import json
 
         timings = json.loads(proc.stdout)["timings"]
-        from ..cubemap import read_cube
+        from bakekit.cubemap import read_cube
 
-        err = np.abs(read_cube(out) - _truth(n)).max()
+        err = np.abs(read_cube(out) - analytic_faces(n)).max()
     # the faces are resampled and written by the same tasks (two threads), so "write" holds the resampling
     # too: compute_s is the thread-seconds of resampling, encode_s the wall time of the overlapped step
     return _row("target:latlong4096-faces1024" if not quick else "target:latlong512-faces128", n,
@@ -124,7 +128,7 @@ def _target_latlong(quick):
 
 
 def _target_scene(quick):
-    from ..scene import benchmark_scene, capture_faces
+    from bakekit.scene import benchmark_scene, capture_faces
 
     n = 64 if quick else 512
     scene = benchmark_scene(20_000 if quick else 100_000)

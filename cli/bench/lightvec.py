@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from ..encode import angular_error_deg
-from . import whole_process
+from bakekit.encode import angular_error_deg
+from .harness import whole_process
 
 RATIOS = (0.01, 0.03, 0.1, 0.3, 1.0, 2.0, 4.0)
 
@@ -64,10 +64,10 @@ def interpolation_error(ratio: float, placement: str = "over-corner", samples: i
 
 
 def _scene(segments: int, texture_size: int, folder: str) -> tuple[str, str, str]:
-    from ..io.images import write_image
-    from ..io.meshes import MeshData, write_mesh
-    from ..teapot import teapot
-    from .. import lightvec
+    from bakekit.io.images import write_image
+    from bakekit.io.meshes import MeshData, write_mesh
+    from bakekit.teapot import teapot
+    from bakekit import lightvec
 
     mesh = MeshData(**teapot(segments))
     L_ts, _ = lightvec.tangent_light_vectors(mesh.positions, mesh.normals, mesh.tangents, (4.0, 6.0, 5.0))
@@ -86,16 +86,16 @@ def _scene(segments: int, texture_size: int, folder: str) -> tuple[str, str, str
 
 
 def preview_rows(quick: bool) -> list[dict]:
-    from ..io.images import write_image
-    from ..io.meshes import read_mesh
-    from ..preview import Camera, RayCaster, render
+    from bakekit.io.images import write_image
+    from bakekit.io.meshes import read_mesh
+    from bakekit.preview import Camera, RayCaster, render
 
     segments, size = (8, 128) if quick else (40, 1024)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         mesh_path, normal_path, colour_path = _scene(segments, 256, folder)
         mesh = read_mesh(mesh_path)
-        from ..io.images import read_image
+        from bakekit.io.images import read_image
 
         nm = read_image(normal_path).pixels
         cm = read_image(colour_path).pixels

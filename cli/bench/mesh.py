@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.meshes import MeshData
-from ..errors import BakeError
+from bakekit.io.meshes import MeshData
+from bakekit.errors import BakeError
 
 AMPLITUDE, FREQUENCY = 0.05, 8
 
@@ -129,8 +129,8 @@ def sphere_errors(low: MeshData, baked: np.ndarray, corner_tangents: np.ndarray,
     what supersampling converges to (positions on LOW follow the rasteriser's rules, extrapolated at island
     edges).
     """
-    from ..encode import angular_error_deg, normalise_vectors
-    from ..raster import Rasteriser
+    from bakekit.encode import angular_error_deg, normalise_vectors
+    from bakekit.raster import Rasteriser
 
     h, w, _ = baked.shape
     r = Rasteriser(low.uvs, low.faces, w, h, 1).band(0, h)
@@ -178,7 +178,7 @@ def error_summary(errors: np.ndarray) -> dict:
 # The benchmark
 # ---------------------------------------------------------------------------------------------------
 def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) -> tuple[Path, Path]:
-    from ..io.meshes import write_mesh
+    from bakekit.io.meshes import write_mesh
 
     high_path, low_path = folder / "high.ply", folder / "low.ply"
     write_mesh(high_path, displaced_sphere(*high_segments))
@@ -189,16 +189,16 @@ def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) ->
 def _cli_run(args: list[str]) -> tuple[float, float, dict]:
     """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary).
 
-    Peak memory is the child's own VmHWM at exit (the harness's recipe, :data:`bakekit.bench._CHILD`):
+    Peak memory is the child's own VmHWM at exit (the harness's recipe, :data:`bakekit_cli.bench.harness.CHILD_SCRIPT`):
     ``ru_maxrss`` would carry this parent's high-water mark into the child.
     """
-    from . import _CHILD
+    from .harness import CHILD_SCRIPT
 
     with tempfile.TemporaryDirectory() as tmp:
         peak_file = os.path.join(tmp, "peak")
         env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
         start = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", _CHILD, "mesh", *args, "--json"], env=env,
+        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, "mesh", *args, "--json"], env=env,
                               capture_output=True, text=True)
         elapsed = time.perf_counter() - start
         if proc.returncode != 0:
@@ -216,8 +216,8 @@ def run(quick: bool = False) -> list[dict]:
     box-filtered analytic normal (what supersampling estimates). Speed rows ("bakekit mesh, whole
     process"): the CLI on the binary PLY case, 1 sample, PNG 8-bit output, wall time from start to exit.
     """
-    from ..meshbake import HighScene, bake_normals
-    from ..tangents import mikktspace
+    from bakekit.meshbake import HighScene, bake_normals
+    from bakekit.tangents import mikktspace
 
     rows = []
     high_segments = (180, 90) if quick else (720, 360)

@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
-from ..encode import angular_error_deg, decode_vectors, dequantised_value, quantise
-from . import best_time, whole_process
-from ..height import DERIVATIVE_METHODS, dequantise_heights, encode_normal_map, height_to_normals
+from bakekit.encode import angular_error_deg, decode_vectors, dequantised_value, quantise
+from .harness import best_time, whole_process
+from bakekit.height import DERIVATIVE_METHODS, dequantise_heights, encode_normal_map, height_to_normals
 
 MARGIN = 4
 
@@ -94,11 +94,13 @@ def method_error(method: str, size: int, cycles_per_texel: float, slope_deg: flo
 def run(quick: bool = False) -> list[dict]:
     """Rows for the report: every method at each size (error at 1/32 cycles per texel, 45 deg), plus
     output quantisation, 8-bit input terracing with and without ``--dequantize``, and whole-process runs."""
-    from ..io.images import write_image
+    from bakekit.io.images import write_image
 
     sizes = (128,) if quick else (1024, 2048, 4096)
     rows: list[dict] = []
     cases = [(size, "x") for size in sizes] + [(sizes[0], "product")]
+    for method in DERIVATIVE_METHODS:  # warm-up: a method's first call imports its modules (scipy.fft)
+        height_to_normals(np.zeros((16, 16), np.float32), method=method, edges="wrap")
     for size, kind in cases:
         h, n_true = sinusoid_field(size, 1 / 32, kind=kind)
         h32 = h.astype(np.float32)
@@ -167,7 +169,7 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def _whole_process_rows() -> list[dict]:
-    from ..io.images import write_image
+    from bakekit.io.images import write_image
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -188,3 +190,69 @@ def _whole_process_rows() -> list[dict]:
                                  error_unit="", peak_rss_mb=peak / 2**20, whole_process=True,
                                  note="16-bit PNG height in, bakekit normal in a fresh process"))
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: where each derivative method fails
+# --------------------------------------------------------------------------------------------------
+def _field_error(h: np.ndarray, n_true: np.ndarray, method: str, strength: float = 1.0, edges: str = "wrap",
+                 margin: int = MARGIN) -> float:
+    return float(interior_error(height_to_normals(h, method=method, strength=strength, edges=edges), n_true,
+                                margin).mean())
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """Curves: every method against frequency up to Nyquist; spectral on tileable against non-tileable input;
+    every method against input noise; 8-bit input with and without ``--dequantize`` against slope."""
+    from bakekit.height import DEFAULT_TOLERANCE_DEG
+
+    from .atlas import curve
+
+    tol = DEFAULT_TOLERANCE_DEG
+    unit = "mean angular error, deg"
+    curves = []
+    # 1. frequency: the x sinusoid at 45 deg, a whole number of cycles across (so wrap edges are exact)
+    width = 256 if quick else 1024
+    freqs = np.geomspace(1 / 128, 0.45, 9 if quick else 17)  # at exactly 0.5 the samples miss the slope
+    for method in DERIVATIVE_METHODS:
+        errs = []
+        for k in freqs:
+            h, n_true = sinusoid_field(width, k, 45.0, tileable=True, kind="x", height=16)
+            errs.append(_field_error(h, n_true, method, margin=0))
+        curves.append(curve("height methods vs frequency", "normal", method, "cycles per texel", freqs, errs, unit,
+                            tol, note="h = A sin(2 pi k x), steepest slope 45 deg, wrap edges, every texel"))
+    # 2. spectral at the borders: whole cycles (tileable) against a fraction of a cycle left over
+    for tileable, label in ((True, "spectral, tileable input"), (False, "spectral, non-tileable input")):
+        errs = []
+        for k in freqs:
+            h, n_true = sinusoid_field(width, k, 45.0, tileable=tileable, kind="x", height=16)
+            errs.append(_field_error(h, n_true, "spectral", margin=0))
+        curves.append(curve("spectral: tileable vs non-tileable input", "normal", "spectral", "cycles per texel",
+                            freqs, errs, unit, tol, label=label,
+                            note="non-tileable: k not rounded, so the periodic extension jumps at the border"))
+    # 3. input noise: white noise on a 1/128 product sinusoid (45 deg; every method within tolerance without
+    # noise); sigma in height units at strength 1
+    size = 128 if quick else 256
+    h, n_true = sinusoid_field(size, 1 / 128, 45.0, kind="product")
+    noise = np.random.default_rng(13).standard_normal(h.shape)
+    sigmas = np.geomspace(1e-5, 3e-2, 7 if quick else 13)
+    for method in DERIVATIVE_METHODS:
+        errs = [_field_error(h + s * noise, n_true, method) for s in sigmas]
+        curves.append(curve("height methods vs input noise", "normal", method, "noise sigma (texel height units)",
+                            sigmas, errs, unit, tol,
+                            note="1/128-cycle product sinusoid at 45 deg plus white noise; Sobel/Scharr smooth"))
+    # 4. 8-bit input: terracing against slope, without and with --dequantize
+    size = 128 if quick else 256
+    slopes = (2.0, 5.0, 10.0, 20.0, 30.0, 45.0, 60.0) if not quick else (2.0, 10.0, 30.0, 60.0)
+    plain, dequantised = [], []
+    for slope in slopes:
+        h, strength, n_true = smooth_unit_field(size, cycles=2, slope_deg=slope)
+        hq = (np.floor(h * 255 + 0.5) / 255).astype(np.float32)
+        plain.append(_field_error(hq, n_true, "central", strength, edges="clamp"))
+        hd = dequantise_heights(hq, levels=255, edges="clamp", iterations=16 if quick else 48)
+        dequantised.append(_field_error(hd, n_true, "central", strength, edges="clamp"))
+    for method, errs in (("central, 8-bit input", plain), ("central + dequantize, 8-bit input", dequantised)):
+        curves.append(curve("8-bit input vs slope", "normal", method, "steepest slope (deg)", slopes, errs, unit, tol,
+                            log_x=False,
+                            note="smooth 2-cycle field in [0, 1] quantised to 8 bits, strength for the slope"))
+    return curves

@@ -9,8 +9,8 @@ Methods (torus R = 1, r = 0.25, the three-term expression :data:`THREE_TERMS`):
 
 * ``exact``: :func:`bakekit.bump.bake_bump_arrays`, every term of p'_u x p'_v.
 * ``blinn``: the same without d n_u, d n_v (its own error against exact is the model's error).
-* ``height map + exact frame``: d sampled on the map grid, d_u and d_v by wrap-around central differences
-  over one texel, then the exact formula: what a height-map pipeline with a correct frame achieves.
+* ``height map + exact frame``: d sampled on the map grid, then :class:`bakekit.bump.BumpMap` (d_u, d_v by
+  wrap-around central differences over one texel) through the exact formula: what a height-map pipeline with a correct frame achieves.
 * ``height map + bakekit normal``: d sampled on the grid, then :func:`bakekit.height.height_to_normals`
   (central differences, one scalar strength ``S = W / (2 pi R)``): the flat height-field formula ignores the
   surface's metric and curvature, as a generic pipeline does.
@@ -26,13 +26,13 @@ import time
 
 import numpy as np
 
-from .. import expr as E
-from ..conventions import texel_centre_axes
-from ..bump import bake_bump_arrays, perturbed_components, perturbed_normals_vector, _normalise_components
-from ..encode import angular_error_deg
-from . import best_time
-from ..surfaces import make_surface
-from ..parallel import available_cpus
+from bakekit import expr as E
+from bakekit.conventions import texel_centre_axes
+from bakekit.bump import BumpMap, bake_bump_arrays, perturbed_normals_vector
+from bakekit.encode import angular_error_deg
+from .harness import best_time
+from bakekit.surfaces import make_surface
+from bakekit.parallel import available_cpus
 
 THREE_TERMS = "0.02*sin(16*pi*u)*sin(8*pi*v) + 0.01*cos(12*pi*u)*cos(6*pi*v) + 0.005*sin(40*pi*(u+v))"
 SUBSAMPLE = 96  # reference texels per side (the long-double evaluation is slow)
@@ -63,16 +63,15 @@ def _texel_centres(size: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _height_map_exact_frame(surface, expression, size):
+    """d sampled at the texel centres, then bakekit's own height-map bump (:class:`bakekit.bump.BumpMap`:
+    wrap-around central differences over one texel) through the exact formula."""
     u, v = _texel_centres(size)
     d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)))
-    d_u = (np.roll(d, -1, axis=1) - np.roll(d, 1, axis=1)) * (0.5 * size)
-    d_v = (np.roll(d, 1, axis=0) - np.roll(d, -1, axis=0)) * (0.5 * size)  # v grows towards row 0
-    x, y, z, _, big_b = perturbed_components(surface.coefficients(u, v), d, d_u, d_v, "exact")
-    return _normalise_components(x, y, z, d_v, big_b).astype(np.float32)
+    return bake_bump_arrays(surface, BumpMap(d, wrap_u=True, wrap_v=True), size, size, model="exact").normals
 
 
 def _height_map_flat(expression, size, major_radius):
-    from ..height import height_to_normals
+    from bakekit.height import height_to_normals
 
     u, v = _texel_centres(size)
     d = np.ascontiguousarray(np.broadcast_to(expression.value(u, v), (size, size)), dtype=np.float32)
@@ -110,7 +109,7 @@ def blinn_threshold(surface_name: str, size: int = 256, target_deg: float = 0.1,
 
 def run(quick: bool = False) -> list[dict]:
     """Rows: each method at each size (torus, three-term expression), blinn thresholds, a whole-process run."""
-    from ..io.images import write_image
+    from bakekit.io.images import write_image
 
     surface = make_surface("torus", major_radius=1.0, minor_radius=0.25)
     expression = E.parse(THREE_TERMS)
@@ -137,7 +136,7 @@ def run(quick: bool = False) -> list[dict]:
             # float32 storage of the map rounds to ~1e-5 deg; the float64 arrays are the method's own error
             err64 = None
             if method == "exact":
-                from ..bump import perturbed_normals
+                from bakekit.bump import perturbed_normals
 
                 n64 = perturbed_normals(surface, expression, u_ref, v_ref)
                 err64 = angular_error_deg(n64, reference)
@@ -162,7 +161,7 @@ def run(quick: bool = False) -> list[dict]:
                          relative_amplitude=amplitude / (params.get("minor_radius") or params["radius"]),
                          note=f"A sin(16 pi u) sin(8 pi v) on the {name}; blinn's max error over the map = 0.1 deg"))
     if not quick:
-        from . import whole_process
+        from .harness import whole_process
 
         with tempfile.TemporaryDirectory() as tmp:
             wall, rss = whole_process(["bump", "--surface", "torus", "--bump", THREE_TERMS, "--size", "2048",
