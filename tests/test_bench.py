@@ -104,7 +104,7 @@ def test_atlas_crossing_of_a_power_law_is_exact_in_log_space():
     # failing when the condition is too small, then holding (a ray distance too short)
     assert fails_text([1, 2, 4], [1.0, 0.01, 0.01], 0.1, "units").startswith("below ")
     assert [w for _, w in crossings([1, 2, 3, 4], [1, 0.01, 0.01, 1], 0.1)] == ["down", "up"]
-    assert fails_text([1, 2], [0.01, 0.02], 0.1, "units").startswith("nowhere tested")
+    assert fails_text([1, 2], [0.01, 0.02], 0.1, "units").startswith("nowhere up to 2 units")
     assert fails_text([1, 2], [1.0, 2.0], 0.1, "units").startswith("everywhere tested")
 
 

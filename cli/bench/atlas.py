@@ -8,6 +8,7 @@ analytic truth (no CLI is spawned). A curve holds:
 ``suite``        the suite, ``method`` the method (matched with the suite's rows for bench.md's lines)
 ``condition``    the x axis, e.g. "cycles per texel"; ``x`` and ``error`` the measured points
 ``error_unit``   the y axis; ``tolerance`` the default tolerance the crossing is taken against
+``tolerance_source``  where the tolerance comes from (the library's default, or the bench's choice)
 ``fails``        where the error crosses the tolerance, in words ("beyond 0.19 cycles per texel"),
                  interpolated between the bracketing points (linearly in log x and log error)
 """
@@ -50,7 +51,7 @@ def fails_text(x, error, tolerance, condition: str, log_x=True) -> str:
     if not cross:
         if error[0] > tolerance:
             return f"everywhere tested ({_g(x[0])} to {_g(x[-1])} {condition}; least error {_g(min(error))})"
-        return f"nowhere tested (up to {_g(x[-1])} {condition}; largest error {_g(max(error))})"
+        return f"nowhere up to {_g(x[-1])} {condition} (largest error {_g(max(error))})"
     parts = []
     if error[0] > tolerance:
         parts.append(f"below {_g(cross[0][0])}")
@@ -80,8 +81,11 @@ def atlas_markdown(curves: list[dict]) -> list[str]:
              "where its error exceeds the default tolerance.", ""]
     for family in dict.fromkeys(c["family"] for c in curves):
         sel = [c for c in curves if c["family"] == family]
+        source = sel[0].get("tolerance_source")
         lines += [f"### {family}", "", f"{sel[0]['error_unit']} against {sel[0]['condition']}; "
-                  f"tolerance {_g(sel[0]['tolerance'])}", ""]
+                  f"tolerance {_g(sel[0]['tolerance'])}" + (f" ({source})" if source else ""), ""]
+        notes = list(dict.fromkeys(c["note"] for c in sel if c.get("note")))
+        lines += [f"_{n}_" for n in notes] + ([""] if notes else [])
         lines += [f"- {c.get('label', c['method'])}: fails {c['fails']}" for c in sel]
         lines.append("")
     lines += ["![stability atlas](atlas.png)", ""]

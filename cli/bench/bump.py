@@ -170,3 +170,55 @@ def run(quick: bool = False) -> list[dict]:
                          compute_s=wall, encode_s=None, mpix=2048 * 2048 / 1e6, error=None, error_unit=None,
                          peak_rss_mb=rss / 2**20, note="wall time of the command including imports and writing"))
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: where Blinn's model (d n_u, d n_v dropped) fails
+# --------------------------------------------------------------------------------------------------
+BLINN_BUMP = "{a!r}*sin(16*pi*u)*sin(8*pi*v)"
+
+
+def blinn_max_error_deg(surface, amplitude: float, size: int) -> float:
+    """Largest angle (deg) between Blinn's and the exact normals of ``A sin(16 pi u) sin(8 pi v)`` over the
+    texel centres of a ``size``^2 map, both from :func:`bakekit.bump.perturbed_normals` in float64."""
+    from bakekit.bump import perturbed_normals
+
+    u, v = _texel_centres(size)
+    bump = E.parse(BLINN_BUMP.format(a=float(amplitude)))
+    exact = perturbed_normals(surface, bump, u, v, model="exact")
+    blinn = perturbed_normals(surface, bump, u, v, model="blinn")
+    return float(angular_error_deg(blinn, exact).max())
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """Blinn's error against the bump's amplitude on plane, sphere and torus, and against the surface's
+    curvature at a fixed amplitude (sphere radius, torus tube radius)."""
+    from bakekit.bump import DEFAULT_TOLERANCE_DEG
+
+    from .atlas import curve
+
+    size = 48 if quick else 128
+    SOURCE = "bakekit.bump.DEFAULT_TOLERANCE_DEG, bump --tolerance"  # noqa: N806
+    unit = "max angle Blinn vs exact, deg"
+    curves = []
+    amplitudes = np.geomspace(1e-4, 0.1, 7 if quick else 13)
+    for name, params, label in (("plane", {}, "plane"), ("sphere", {"radius": 1.0}, "sphere R = 1"),
+                                ("torus", {"major_radius": 1.0, "minor_radius": 0.25}, "torus R = 1, r = 0.25")):
+        surface = make_surface(name, **params)
+        errs = [blinn_max_error_deg(surface, a, size) for a in amplitudes]
+        curves.append(curve("Blinn vs amplitude", "bump", "blinn", "bump amplitude A (world units)", amplitudes,
+                            errs, unit, DEFAULT_TOLERANCE_DEG, label=label, tolerance_source=SOURCE,
+                            note="A sin(16 pi u) sin(8 pi v); on the plane n_u = n_v = 0, so Blinn is exact"))
+    radii = np.geomspace(0.05, 20.0, 7 if quick else 13)
+    amplitude = 0.005
+    for name, label in (("sphere", "sphere of radius R"), ("torus", "torus, tube r = R, major 4 R")):
+        errs = []
+        for r in radii:
+            surface = (make_surface("sphere", radius=float(r)) if name == "sphere" else
+                       make_surface("torus", major_radius=float(4 * r), minor_radius=float(r)))
+            errs.append(blinn_max_error_deg(surface, amplitude, size))
+        curves.append(curve("Blinn vs curvature", "bump", "blinn", "curvature 1 / R (per world unit), A = 0.005",
+                            1.0 / radii[::-1], errs[::-1], unit, DEFAULT_TOLERANCE_DEG, label=label,
+                            tolerance_source=SOURCE,
+                            note="A = 0.005 fixed; the dropped terms grow as A times the curvature"))
+    return curves

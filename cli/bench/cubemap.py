@@ -148,3 +148,58 @@ def run(quick: bool = False) -> list[dict]:
     except ImportError:  # scene capture not available
         pass
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: each filter against the output/source resolution ratio
+# --------------------------------------------------------------------------------------------------
+# cubemap has no radiance tolerance yet: 1 % of a radiance of about 1 is the bench's choice
+ATLAS_TOLERANCE = 0.01
+DETAIL = 20.0  # radians^-1: the detail's frequency, resolved by the source panorama (~8 texels a period)
+
+
+def detailed_environment(d):
+    """:func:`analytic_environment` plus detail, ``0.25 sin(20 x) cos(20 z)``: what a minifying filter
+    must average away rather than alias."""
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    detail = 0.25 * np.sin(DETAIL * d[..., 0]) * np.cos(DETAIL * d[..., 2])
+    return (analytic_environment(d) + detail[..., None]).astype(np.float32)
+
+
+def face_texel_means(env, n, k):
+    """The solid-angle mean of ``env`` over each face texel, from k x k weighted sub-texel points."""
+    from bakekit.conventions import cube_face_direction
+
+    sub = (np.arange(n * k, dtype=np.float64) + 0.5) / (n * k) * 2.0 - 1.0
+    s, t = np.broadcast_arrays(sub[None, :], sub[:, None])
+    weight = (1.0 + s * s + t * t) ** -1.5
+    wsum = weight.reshape(n, k, n, k).sum(axis=(1, 3))[..., None]
+    return np.stack([(env(cube_face_direction(face, s, t)).astype(np.float64) * weight[..., None])
+                     .reshape(n, k, n, k, 3).sum(axis=(1, 3)) / wsum for face in range(6)])
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """Mean abs error of each filter against the face texels' solid-angle means, against the ratio of the
+    output's resolution to the source's (face size over a quarter of the panorama's width)."""
+    from bakekit.conventions import latlong_to_direction
+    from bakekit.cubemap import FILTERS, Environment, environment_to_faces
+
+    from .atlas import curve
+
+    h, w = (128, 256) if quick else (512, 1024)
+    xf, yf = (np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h
+    env = Environment("latlong", detailed_environment(latlong_to_direction(xf[None, :], yf[:, None])))
+    native = w // 4
+    ratios = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1, 2) if quick else (1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1, 2, 4)
+    sizes = [max(2, int(round(native * r))) for r in ratios]
+    truths = [face_texel_means(detailed_environment, n, max(4, int(np.ceil(2 * native / n)))) for n in sizes]
+    curves = []
+    for f in FILTERS:
+        errs = [float(np.abs(environment_to_faces(env, n, f) - truth).mean()) for n, truth in zip(sizes, truths)]
+        curves.append(curve("cube-map filters vs output/source resolution", "cubemap", f"filter:{f}",
+                            "face size / (panorama width / 4)", [n / native for n in sizes], errs,
+                            "mean abs error vs texel solid-angle mean", ATLAS_TOLERANCE,
+                            tolerance_source="bench choice (cubemap has no radiance tolerance yet)",
+                            note=f"{w}x{h} panorama of a smooth environment with detail at {DETAIL:g} rad^-1; "
+                                 "below 1 the faces minify (point filters alias), above 1 they magnify"))
+    return curves

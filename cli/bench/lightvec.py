@@ -144,3 +144,29 @@ def interpolation_rows(quick: bool) -> list[dict]:
 def run(quick: bool = False) -> list[dict]:
     """All rows; ``quick`` uses a small teapot at 128^2 and fewer ratios (a few seconds)."""
     return interpolation_rows(quick) + preview_rows(quick)
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: per-vertex light vectors against triangle size over light distance
+# --------------------------------------------------------------------------------------------------
+# lightvec has no tolerance of its own yet (`--per auto` will bring one): one degree is the bench's choice
+ATLAS_TOLERANCE_DEG = 1.0
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """The interpolated per-vertex light vector's error against the exact per-texel one, against the
+    triangle's edge over the light's distance, for both light placements."""
+    from .atlas import curve
+
+    ratios = np.geomspace(0.003, 4.0, 8 if quick else 16)
+    samples = 1000 if quick else 4000
+    curves = []
+    for placement in PLACEMENTS:
+        errs = [interpolation_error(r, placement, samples=samples)["mean_deg"] for r in ratios]
+        curves.append(curve("light vectors vs triangle size / light distance", "lightvec",
+                            f"per-vertex vs per-texel light vectors, light {placement}",
+                            "triangle edge / light distance", ratios, errs, "mean angular error, deg",
+                            ATLAS_TOLERANCE_DEG, label=f"per-vertex, light {placement}",
+                            tolerance_source="bench choice (lightvec has no default tolerance yet)",
+                            note="fixed-function interpolation of the three vertex vectors, not renormalised"))
+    return curves

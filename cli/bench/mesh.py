@@ -263,3 +263,68 @@ def run(quick: bool = False) -> list[dict]:
                          "samples": samples, "high_faces": stats.get("high_faces"),
                          "target": {1024: "<= 1.5 s", 2048: "<= 4 s, <= 800 MB"}.get(size) if samples == 1 else None})
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: ray distance (misses when too short, another surface when too long) and samples
+# --------------------------------------------------------------------------------------------------
+# mesh has no tolerance of its own yet: half a degree (about three 8-bit steps of a normal map) is the
+# bench's choice until `mesh --samples auto` brings one
+ATLAS_TOLERANCE_DEG = 0.5
+SHELL_RADIUS = 1.25
+
+
+def with_shell(high: MeshData, radius: float = SHELL_RADIUS, segments=(64, 32)) -> MeshData:
+    """HIGH plus a concentric outward-facing sphere of ``radius`` around it (a coat over a body: geometry a
+    too-long ray reaches before the surface it was meant for)."""
+    shell = uv_sphere(*segments, radius=radius)
+    return MeshData(np.concatenate([high.positions, shell.positions]),
+                    np.concatenate([high.faces, shell.faces + len(high.positions)]),
+                    normals=np.concatenate([high.normals, shell.normals]))
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """The displaced sphere's bake error against the ray distance (front = rear = d, a shell at 1.25 around
+    HIGH) and against the samples per texel (against the texel's box-filtered truth)."""
+    from bakekit.meshbake import HighScene, bake_normals
+    from bakekit.tangents import mikktspace
+
+    from .atlas import curve
+
+    size = 128 if quick else 512
+    low = uv_sphere(32, 16)
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    high = displaced_sphere(*((180, 90) if quick else (720, 360)))
+    unit = "mean angular error, deg"
+    scene = HighScene(with_shell(high))
+    distances = np.geomspace(0.005, 1.0, 8 if quick else 15)
+    errs, misses = [], []
+    for d in distances:
+        result = bake_normals(low, scene, size, size, samples=1, front=float(d), rear=float(d),
+                              corner_tangents=tangents)
+        errs.append(float(sphere_errors(low, result.normals, tangents).mean()))
+        misses.append(result.stats["misses"] / max(1, result.stats["rays"]))
+    curves = [curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance front = rear",
+                    distances, errs, unit, ATLAS_TOLERANCE_DEG, miss_fraction=misses,
+                    tolerance_source="bench choice (mesh has no default tolerance yet)",
+                    note=f"HIGH displaced by up to {AMPLITUDE}: shorter rays miss; a shell at {SHELL_RADIUS} "
+                         "is hit first by rays starting beyond it")]
+    scene = HighScene(high)
+    counts = (1, 4) if quick else (1, 4, 16, 64)
+    box_samples = 16 if quick else 256
+    from bakekit.raster import SAMPLE_COUNTS
+
+    counts = [c for c in counts if c in SAMPLE_COUNTS]
+    box, point = [], []
+    for samples in counts:
+        result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1, corner_tangents=tangents)
+        box.append(float(sphere_errors(low, result.normals, tangents, reference="box",
+                                                box_samples=box_samples).mean()))
+        point.append(float(sphere_errors(low, result.normals, tangents).mean()))
+    for method, errs, truth in (("raycast, against the texel's mean normal", box, "box"),
+                                ("raycast, against the centre's normal", point, "point")):
+        curves.append(curve("mesh bake vs samples per texel", "mesh", method, "samples per texel", counts, errs,
+                            unit, ATLAS_TOLERANCE_DEG, tolerance_source="bench choice (mesh has no default yet)",
+                            note=f"{size}^2 map; supersampling converges to the box-filtered truth; the "
+                                 "error left is HIGH's tessellation"))
+    return curves

@@ -209,27 +209,32 @@ def atlas(quick: bool = False) -> list[dict]:
     from .atlas import curve
 
     tol = DEFAULT_TOLERANCE_DEG
+    SOURCE = "bakekit.height.DEFAULT_TOLERANCE_DEG, normal --tolerance"  # noqa: N806
     unit = "mean angular error, deg"
     curves = []
-    # 1. frequency: the x sinusoid at 45 deg, a whole number of cycles across (so wrap edges are exact)
-    width = 256 if quick else 1024
+    # 1. frequency: the product sinusoid at 45 deg (two axes, so Sobel's and Scharr's cross-smoothing shows),
+    # a whole number of cycles across (so wrap edges are exact), every texel
+    width = 128 if quick else 512
     freqs = np.geomspace(1 / 128, 0.45, 9 if quick else 17)  # at exactly 0.5 the samples miss the slope
     for method in DERIVATIVE_METHODS:
         errs = []
         for k in freqs:
-            h, n_true = sinusoid_field(width, k, 45.0, tileable=True, kind="x", height=16)
+            h, n_true = sinusoid_field(width, k, 45.0, tileable=True, kind="product")
             errs.append(_field_error(h, n_true, method, margin=0))
         curves.append(curve("height methods vs frequency", "normal", method, "cycles per texel", freqs, errs, unit,
-                            tol, note="h = A sin(2 pi k x), steepest slope 45 deg, wrap edges, every texel"))
-    # 2. spectral at the borders: whole cycles (tileable) against a fraction of a cycle left over
+                            tol, tolerance_source=SOURCE, note="h = A sin(2 pi k x) sin(2 pi k y), steepest slope 45 deg, wrap edges"))
+    # 2. spectral at the borders: whole cycles (tileable) against half a cycle left over (the periodic
+    # extension jumps at the border, and the ringing spreads inwards)
     for tileable, label in ((True, "spectral, tileable input"), (False, "spectral, non-tileable input")):
         errs = []
         for k in freqs:
-            h, n_true = sinusoid_field(width, k, 45.0, tileable=tileable, kind="x", height=16)
+            whole = max(1, round(k * width))
+            k_used = whole / width if tileable else (whole + 0.5) / width
+            h, n_true = sinusoid_field(width, k_used, 45.0, tileable=False, kind="x", height=16)
             errs.append(_field_error(h, n_true, "spectral", margin=0))
         curves.append(curve("spectral: tileable vs non-tileable input", "normal", "spectral", "cycles per texel",
-                            freqs, errs, unit, tol, label=label,
-                            note="non-tileable: k not rounded, so the periodic extension jumps at the border"))
+                            freqs, errs, unit, tol, label=label, tolerance_source=SOURCE,
+                            note="x sinusoid, whole cycles across the map or half a cycle over; every texel"))
     # 3. input noise: white noise on a 1/128 product sinusoid (45 deg; every method within tolerance without
     # noise); sigma in height units at strength 1
     size = 128 if quick else 256
@@ -239,7 +244,7 @@ def atlas(quick: bool = False) -> list[dict]:
     for method in DERIVATIVE_METHODS:
         errs = [_field_error(h + s * noise, n_true, method) for s in sigmas]
         curves.append(curve("height methods vs input noise", "normal", method, "noise sigma (texel height units)",
-                            sigmas, errs, unit, tol,
+                            sigmas, errs, unit, tol, tolerance_source=SOURCE,
                             note="1/128-cycle product sinusoid at 45 deg plus white noise; Sobel/Scharr smooth"))
     # 4. 8-bit input: terracing against slope, without and with --dequantize
     size = 128 if quick else 256
@@ -253,6 +258,6 @@ def atlas(quick: bool = False) -> list[dict]:
         dequantised.append(_field_error(hd, n_true, "central", strength, edges="clamp"))
     for method, errs in (("central, 8-bit input", plain), ("central + dequantize, 8-bit input", dequantised)):
         curves.append(curve("8-bit input vs slope", "normal", method, "steepest slope (deg)", slopes, errs, unit, tol,
-                            log_x=False,
+                            log_x=False, tolerance_source=SOURCE,
                             note="smooth 2-cycle field in [0, 1] quantised to 8 bits, strength for the slope"))
     return curves

@@ -103,3 +103,37 @@ def run(quick: bool = False) -> list[dict]:
                 "target": "<= 1 s at 1M triangles",
             })
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: MikkTSpace against the fraction of zero-area UV triangles
+# --------------------------------------------------------------------------------------------------
+# tangents have no tolerance of their own: one degree is the bench's choice
+ATLAS_TOLERANCE_DEG = 1.0
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """MikkTSpace's error against the fraction of triangles whose UVs collapse to a point (zero UV area):
+    such a triangle has no tangent of its own and takes its corners' from the neighbours sharing them."""
+    from bakekit.tangents import mikktspace_corners
+
+    from .atlas import curve
+
+    positions, normals, uvs, faces = uv_sphere(*((64, 32) if quick else (200, 100)))
+    corner_p, corner_n, corner_uv = positions[faces], normals[faces], uvs[faces]
+    rng = np.random.default_rng(7)
+    order = rng.permutation(len(faces))
+    fractions = np.geomspace(1e-3, 0.5, 7 if quick else 12)
+    errs, worst = [], []
+    for f in fractions:
+        uv = corner_uv.copy()
+        collapsed = order[: max(1, int(round(f * len(faces))))]
+        uv[collapsed] = uv[collapsed].mean(axis=1, keepdims=True)
+        tangents = mikktspace_corners(corner_p, corner_n, uv)
+        e = _angular_error_deg(tangents, positions, faces, False)
+        errs.append(float(e.mean()))
+        worst.append(float(e.max()))
+    return [curve("MikkTSpace vs degenerate UV triangles", "tangents", "mikktspace corners",
+                  "fraction of triangles with zero UV area", fractions, errs, "mean angular error vs dp/du, deg",
+                  ATLAS_TOLERANCE_DEG, max_error_deg=worst, tolerance_source="bench choice (no library default)",
+                  note="UV sphere, random triangles' three corner uvs collapsed to their centroid")]
