@@ -69,7 +69,7 @@ def sky_latlong(width: int = 512) -> np.ndarray:
 def sphere_meshes(folder: Path) -> None:
     """The mesh bake's demo pair: a 360x180-segment displaced sphere (HIGH, binary PLY) and a 32x16 UV sphere
     (LOW, GLB), made by the same code the benchmark uses. Written where asked (the demo's out/), not committed."""
-    from bakekit.bench.mesh import write_case
+    from bakekit_cli.bench.mesh import write_case
 
     high, low = write_case(Path(folder), high_segments=(360, 180), low_segments=(32, 16))
     print(f"wrote {high} and {low}")

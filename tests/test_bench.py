@@ -26,7 +26,12 @@ def central_mean_error_deg(cycles_per_texel: float, slope_deg: float, texels: in
 
 
 def test_quick_bench_of_normal_measures_the_known_errors(invoke, tmp_path):
-    result = invoke("bench", "normal", "--quick", "-o", tmp_path / "b", "--json")
+    # an earlier run in which central took 100 s and erred by 1 deg: --compare must call it faster and changed
+    note = "float heights, x sinusoid, 1/32 cycles per texel, steepest slope 45 deg"
+    old = {"machine": {}, "rows": [{"suite": "normal", "method": "central", "size": 128, "field": "x", "note": note,
+                                    "compute_s": 100.0, "mpix": 0.016384, "error": 1.0}]}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    result = invoke("bench", "normal", "--quick", "-o", tmp_path / "b", "--json", "--compare", tmp_path / "old.json")
     assert result.exit_code == 0, result.stderr
     summary = json.loads(result.stdout)
     names = sorted(o["path"].rsplit("/", 1)[1] for o in summary["outputs"])
@@ -45,6 +50,10 @@ def test_quick_bench_of_normal_measures_the_known_errors(invoke, tmp_path):
     assert central_mean_error_deg(freq["crossing"] * 0.8, 45.0) < 0.1 < central_mean_error_deg(freq["crossing"] * 1.25, 45.0)
     text = (tmp_path / "b" / "bench.md").read_text()
     assert "## normal" in text and "## Stability atlas" in text and "fails" in text
+    changes = summary["stats"]["compare"]
+    assert changes["matched"] == 1 and [c["key"].split(" | ")[1] for c in changes["faster"]] == ["central"]
+    assert changes["faster"][0]["ratio"] < 0.01 and changes["error_changed"][0]["new"] == pytest.approx(expected, rel=2e-3)
+    assert "## Changes since the previous run" in text
     assert (tmp_path / "b" / "atlas.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -79,16 +88,19 @@ def _row(method, seconds, error=0.5, size=256):
 
 
 def test_compare_flags_only_changes_beyond_the_noise_band():
-    old = {"rows": [_row("a", 1.0), _row("b", 1.0), _row("c", 1.0), _row("d", 1.0, error=0.5), _row("gone", 1.0)],
+    old = {"rows": [_row("a", 1.0), _row("b", 1.0), _row("c", 1.0), _row("d", 1.0, error=0.5), _row("gone", 1.0),
+                    _row("tiny", 0.001), dict(_row("other suite", 1.0), suite="cubemap")],
            "path": "old.json"}
     new = [_row("a", 1.0 * NOISE_BAND * 1.1), _row("b", 1.0 / (NOISE_BAND * 1.1)), _row("c", 1.2),
-           _row("d", 1.0, error=0.6), _row("added", 1.0)]
+           _row("d", 1.0, error=0.6), _row("added", 1.0), _row("tiny", 0.005)]
     changes = compare_runs(old, new)
     assert [c["key"].split(" | ")[1] for c in changes["slower"]] == ["a"]
     assert [c["key"].split(" | ")[1] for c in changes["faster"]] == ["b"]
     assert changes["slower"][0]["ratio"] == pytest.approx(NOISE_BAND * 1.1, rel=1e-3)
     assert [c["key"].split(" | ")[1] for c in changes["error_changed"]] == ["d"]
-    assert changes["matched"] == 4 and changes["only_new"] == 1 and changes["only_old"] == 1
+    assert changes["too_short_to_judge"] == 1  # 1 ms -> 5 ms: timer noise, not a change
+    # only the suites this run measured are compared (cubemap was not run)
+    assert changes["matched"] == 5 and changes["only_new"] == 1 and changes["only_old"] == 1
 
 
 def test_pareto_front_keeps_only_points_nothing_beats():

@@ -1,6 +1,6 @@
 """Benchmark rows for ``bakekit cubemap``: each filter's error against an analytic environment, and its time.
 
-Rows (see ``bakekit/bench/__init__.py`` for the shared keys):
+Rows (see ``cli/bench/__init__.py`` for the shared keys):
 
 * ``filter:<name>``: a panorama of an analytic environment resampled to six faces; ``error`` is the largest
   absolute difference from the environment evaluated at each face texel's centre direction (or, for

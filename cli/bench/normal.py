@@ -106,7 +106,7 @@ def run(quick: bool = False) -> list[dict]:
         h32 = h.astype(np.float32)
         for method in DERIVATIVE_METHODS:
             compute = best_time(lambda: encode_normal_map(h32, method=method, edges="wrap", depth="16"),
-                            repeat=1 if quick else 3)
+                                repeat=3)
             n = height_to_normals(h32, method=method, edges="wrap")
             err = interior_error(n, n_true)
             stored = encode_normal_map(h32, method=method, edges="wrap", depth="16")

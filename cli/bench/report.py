@@ -26,6 +26,7 @@ ERROR_FLOOR = 1e-7
 # a shared 2-core machine: the same run differs by up to this factor either way, so only changes
 # beyond it are flagged by --compare
 NOISE_BAND = 1.3
+SHORTEST_JUDGED_S = 0.01  # below this a single timing is mostly scheduler noise: listed, never flagged
 SHARED = ("suite", "method", "size", "compute_s", "encode_s", "mpix", "error", "error_unit")
 NEVER_IN_TABLES = {"suite", "note", "timings", "error_unit", "whole_process", "skipped", "load_average",
                    "maxrss_mb", "summary"}
@@ -268,8 +269,9 @@ def read_previous(path) -> dict:
 
 def compare_runs(previous: dict, rows: list[dict]) -> dict:
     """Match rows by (suite, method, size, field, note); time ratios new/old, flagged beyond the noise band."""
-    old = {row_key(r): r for r in previous["rows"] if isinstance(r, dict)}
-    matched, faster, slower, error_changed = 0, [], [], []
+    suites = {r["suite"] for r in rows}
+    old = {row_key(r): r for r in previous["rows"] if isinstance(r, dict) and r.get("suite") in suites}
+    matched, faster, slower, error_changed, too_short = 0, [], [], [], 0
     for r in rows:
         o = old.get(row_key(r))
         if o is None:
@@ -279,7 +281,9 @@ def compare_runs(previous: dict, rows: list[dict]) -> dict:
         if t_new and t_old:
             ratio = t_new / t_old
             item = {"key": row_key(r), "old_s": t_old, "new_s": t_new, "ratio": round(ratio, 3)}
-            if ratio > NOISE_BAND:
+            if max(t_new, t_old) < SHORTEST_JUDGED_S:
+                too_short += 1
+            elif ratio > NOISE_BAND:
                 slower.append(item)
             elif ratio < 1 / NOISE_BAND:
                 faster.append(item)
@@ -290,7 +294,7 @@ def compare_runs(previous: dict, rows: list[dict]) -> dict:
     new_keys = {row_key(r) for r in rows}
     return {"previous": previous.get("path", ""), "matched": matched, "noise_band": NOISE_BAND,
             "faster": sorted(faster, key=lambda c: c["ratio"]), "slower": sorted(slower, key=lambda c: -c["ratio"]),
-            "error_changed": error_changed, "only_new": len(new_keys - set(old)),
+            "error_changed": error_changed, "too_short_to_judge": too_short, "only_new": len(new_keys - set(old)),
             "only_old": len(set(old) - new_keys),
             "previous_load": previous.get("machine", {}).get("load_average")}
 
@@ -299,9 +303,10 @@ def compare_text(changes: dict, old_path) -> str:
     band = changes["noise_band"]
     lines = [f"compared with {old_path}: {changes['matched']} rows matched "
              f"({changes['only_new']} new, {changes['only_old']} gone); times new/old, noise band "
-             f"{1 / band:.2f}-{band:.2f}x (a shared machine: only changes beyond it are listed)"]
+             f"{1 / band:.2f}-{band:.2f}x (a shared machine: only changes beyond it are listed; "
+             f"{changes.get('too_short_to_judge', 0)} rows under {SHORTEST_JUDGED_S * 1000:g} ms not judged)"]
     for title, items in (("faster", changes["faster"]), ("slower", changes["slower"])):
-        lines.append(f"{title}: " + ("none beyond the noise band" if not items else ""))
+        lines.append(f"{title}:" + (" none beyond the noise band" if not items else ""))
         lines += [f"  {c['ratio']:.2f}x  {c['old_s']:.4g} s -> {c['new_s']:.4g} s  {c['key']}" for c in items]
     if changes["error_changed"]:
         lines.append("error changed (beyond 1 %):")
