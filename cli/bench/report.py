@@ -125,6 +125,25 @@ def method_lines(suite: str, rows: list[dict], curves: list[dict]) -> list[str]:
     return lines
 
 
+def table_groups(rows: list[dict]) -> list[list[dict]]:
+    """A suite's rows split into tables of rows that share their columns: rows whose own keys are a subset
+    of another group's join it, so a study's rows stay together and a second study gets its own table."""
+    def own(r):
+        return frozenset(k for k, v in r.items() if v not in (None, "") and k not in SHARED and k not in NEVER_IN_TABLES)
+
+    groups: list[tuple[set, list[dict]]] = []
+    for r in rows:
+        keys = own(r)
+        for g_keys, g_rows in groups:
+            if keys <= g_keys or g_keys <= keys:
+                g_keys |= keys
+                g_rows.append(r)
+                break
+        else:
+            groups.append((set(keys), [r]))
+    return [g for _, g in groups]
+
+
 def _table(rows: list[dict], cols: list[str]) -> list[str]:
     heads = {"compute_s": "compute s", "encode_s": "encode s", "s_per_mpix": "s per Mpix"}
     out = ["| " + " | ".join(heads.get(c, c.replace("_", " ")) for c in cols) + " |",
@@ -142,23 +161,25 @@ def markdown(rows: list[dict], curves: list[dict], machine: dict, changes: dict 
              f"{NOISE_BAND:.1f}x are noise. Errors are against analytic truth.", ""]
     for suite in suites:
         sel = [r for r in rows if r["suite"] == suite]
-        units = list(dict.fromkeys(r.get("error_unit") for r in sel if r.get("error_unit")))
         lines += [f"## {suite}", ""]
         lines += method_lines(suite, sel, curves) + [""]
-        if not all(r.get("skipped") for r in sel):
+        measured = [r for r in sel if not r.get("skipped")]
+        for group in table_groups(measured):
+            units = list(dict.fromkeys(r.get("error_unit") for r in group if r.get("error_unit")))
             if len(units) == 1:
                 lines += [f"error: {units[0]}", ""]
-            lines += _table([r for r in sel if not r.get("skipped")], suite_columns(suite, sel)) + [""]
-            notes = list(dict.fromkeys(r["note"] for r in sel if r.get("note")))
-            lines += [f"- {n}" for n in notes] + ([""] if notes else [])
-            if chart_points(sel) and _charted(suite):
-                lines += [f"![{suite}: time against error](bench-{suite}.png)", ""]
+            lines += _table(group, suite_columns(suite, group)) + [""]
+        notes = list(dict.fromkeys(r["note"] for r in measured if r.get("note")))
+        lines += [f"- {n}" for n in notes] + ([""] if notes else [])
+        if chart_points(sel) and _charted(suite):
+            lines += [f"![{suite}: time against error](bench-{suite}.png)", ""]
     if curves:
         from .atlas import atlas_markdown
 
         lines += atlas_markdown(curves)
     if changes is not None:
-        lines += ["## Changes since the previous run", "", compare_text(changes, changes.get("previous", "")), ""]
+        lines += ["## Changes since the previous run", "", "```", compare_text(changes, changes.get("previous", "")),
+                  "```", ""]
     return "\n".join(lines).rstrip() + "\n"
 
 
