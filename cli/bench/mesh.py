@@ -285,7 +285,8 @@ def with_shell(high: MeshData, radius: float = SHELL_RADIUS, segments=(64, 32)) 
 
 def atlas(quick: bool = False) -> list[dict]:
     """The displaced sphere's bake error against the ray distance (front = rear = d, a shell at 1.25 around
-    HIGH) and against the samples per texel (against the texel's box-filtered truth)."""
+    HIGH), against a cage's offset, and against the samples per texel (against the texel's box-filtered
+    truth)."""
     from bakekit.meshbake import HighScene, bake_normals
     from bakekit.tangents import mikktspace
 
@@ -304,11 +305,22 @@ def atlas(quick: bool = False) -> list[dict]:
                               corner_tangents=tangents)
         errs.append(float(sphere_errors(low, result.normals, tangents).mean()))
         misses.append(result.stats["misses"] / max(1, result.stats["rays"]))
-    curves = [curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance front = rear",
-                    distances, errs, unit, ATLAS_TOLERANCE_DEG, miss_fraction=misses,
+    curves = [curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance (front = rear, or the cage offset)",
+                    distances, errs, unit, ATLAS_TOLERANCE_DEG, miss_fraction=misses, label="raycast 1 spp, front = rear",
                     tolerance_source="bench choice (mesh has no default tolerance yet)",
                     note=f"HIGH displaced by up to {AMPLITUDE}: shorter rays miss; a shell at {SHELL_RADIUS} "
                          "is hit first by rays starting beyond it")]
+    # the cage: LOW pushed out radially by c, rays from the cage through LOW and 0.1 beyond
+    offsets = np.geomspace(0.005, 1.0, 8 if quick else 15)
+    errs = []
+    for c in offsets:
+        result = bake_normals(low, scene, size, size, samples=1, rear=0.1, cage=low.positions * (1.0 + float(c)),
+                              corner_tangents=tangents)
+        errs.append(float(sphere_errors(low, result.normals, tangents).mean()))
+    curves.append(curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance (front = rear, or the cage offset)",
+                        offsets, errs, unit, ATLAS_TOLERANCE_DEG, label="raycast 1 spp, cage offset c (rear 0.1)",
+                        tolerance_source="bench choice (mesh has no default tolerance yet)",
+                        note="the cage: LOW scaled by 1 + c, so rays start at the cage instead of front along n"))
     scene = HighScene(high)
     counts = (1, 4) if quick else (1, 4, 16, 64)
     box_samples = 16 if quick else 256
