@@ -128,3 +128,17 @@ def test_each_suite_table_holds_only_its_own_columns():
     text = markdown(rows, [], {"cpus": 2})
     normal_part = text.split("## cubemap")[0]
     assert "p99 deg" in normal_part and "source" not in normal_part
+
+
+def test_absent_peers_are_skipped_with_the_install_line(monkeypatch):
+    from bakekit_cli.bench import peers
+
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    monkeypatch.setitem(sys.modules, "py360convert", None)
+    monkeypatch.setattr(peers.shutil, "which", lambda name: None)
+    rows = peers.run(quick=True)
+    assert [r["method"].rsplit("(", 1)[1] for r in rows] == ["OpenCV)", "py360convert)", "Filament cmgen)"]
+    assert all(r["skipped"] for r in rows)
+    assert "pip install 'bakekit[bench-peers]'" in rows[0]["skipped"] and "libfilament-tools" in rows[2]["skipped"]
+    text = markdown(rows, [], {"cpus": 2})
+    assert text.count("pip install 'bakekit[bench-peers]'") == 2 and "| peer" not in text
