@@ -12,7 +12,6 @@ differ from the one-by-one bakes (0 expected), ``ratio`` the run time over the o
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import subprocess
@@ -26,7 +25,6 @@ import numpy as np
 from bakekit.encode import encode_vectors
 from bakekit.io.images import read_image, write_image
 from .harness import whole_process  # wall time and the child's own peak memory (VmHWM)
-from bakekit.errors import BakeError
 
 def _normals(size: int, seed: int, noise: float = 0.0, tilt_deg: float = 0.0) -> np.ndarray:
     """A smooth tangent-space normal field ``(size, size, 3) float32`` (a sum of sinusoid bumps), optionally
@@ -63,14 +61,6 @@ def _reference_angles(path_a, path_b) -> np.ndarray:
     return out
 
 
-def _compare_json(a, b, *extra) -> dict:
-    cmd = [sys.executable, "-m", "bakekit_cli", "compare", str(a), str(b), "--json", *map(str, extra)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode not in (0, 1):
-        raise BakeError(proc.stderr.strip())
-    return json.loads(proc.stdout)
-
-
 def _compare_rows(size: int, folder: Path, repeats: int) -> list[dict]:
     rows = []
     cases = [("normal 8-bit PNG", "png", "8"), ("normal 16-bit PNG", "png", "16"), ("normal half EXR", "exr", "half")]
@@ -80,9 +70,8 @@ def _compare_rows(size: int, folder: Path, repeats: int) -> list[dict]:
         write_image(b, encode_vectors(_normals(size, 2, noise=0.004, tilt_deg=0.3)), depth=depth)
         best, rss = math.inf, 0
         for _ in range(repeats):
-            t, peak = whole_process(["compare", a, b, "--kind", "normal"])
+            t, peak, summary = whole_process(["compare", a, b, "--kind", "normal"], summary=True)
             best, rss = min(best, t), max(rss, peak)
-        summary = _compare_json(a, b, "--kind", "normal")
         ref = _reference_angles(a, b)
         rows.append({
             "suite": "compare", "method": method, "size": size, "note": "encode_s: decoding both files",
@@ -103,8 +92,7 @@ def _compare_rows(size: int, folder: Path, repeats: int) -> list[dict]:
     base = (0.5 + 0.4 * _normals(size, 3)[..., [2, 0, 1]]).clip(0, 1)
     write_image(a, base)
     write_image(b, (base + rng.normal(0, 0.01, base.shape).astype(np.float32)).clip(0, 1))
-    t, peak = whole_process(["compare", a, b, "--kind", "image"])
-    summary = _compare_json(a, b, "--kind", "image")
+    t, peak, summary = whole_process(["compare", a, b, "--kind", "image"], summary=True)
     pa = read_image(a, max_pixels=1 << 31).pixels.astype(np.float64)
     pb = read_image(b, max_pixels=1 << 31).pixels.astype(np.float64)
     rmse = math.sqrt(float(np.mean((pa - pb) ** 2)))
@@ -166,11 +154,11 @@ def _run_rows(n: int, size: int, folder: Path) -> list[dict]:
 
 
 def run(quick: bool = False) -> list[dict]:
-    """Rows for compare (4096^2, or 256^2 when ``quick``) and for run (20 bakes of 128^2, or 4 when quick)."""
+    """Rows for compare (4096^2, or 256^2 when ``quick``) and for run (20 bakes of 128^2, or 2 when quick)."""
     with tempfile.TemporaryDirectory(prefix="bakekit-bench-compare-") as tmp:
         folder = Path(tmp)
         rows = _compare_rows(256 if quick else 4096, folder, 1 if quick else 3)
         run_folder = folder / "run"
         run_folder.mkdir()
-        rows += _run_rows(4 if quick else 20, 64 if quick else 128, run_folder)
+        rows += _run_rows(2 if quick else 20, 64 if quick else 128, run_folder)
     return rows

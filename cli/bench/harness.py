@@ -24,22 +24,27 @@ main()
 """
 
 
-def whole_process(args: list[str]) -> tuple[float, int]:
-    """Run ``bakekit ARGS`` in a fresh process; return (wall seconds, peak RSS bytes of that process)."""
+def whole_process(args: list[str], summary: bool = False):
+    """Run ``bakekit ARGS`` in a fresh process; return (wall seconds, peak RSS bytes of that process), and
+    with ``summary`` its ``--json`` summary as a third item (one run for both the timing and the figures)."""
+    import json
     import subprocess
     import tempfile
 
+    args = [*map(str, args), *(["--json"] if summary else [])]
     with tempfile.TemporaryDirectory() as tmp:
         peak_file = os.path.join(tmp, "peak")
         env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, *map(str, args)], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, *args], env=env,
+                              stdout=subprocess.PIPE if summary else subprocess.DEVNULL, stderr=subprocess.PIPE)
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
-            raise BakeError(f"bakekit {' '.join(map(str, args))} failed: {proc.stderr.decode(errors='replace').strip()}")
+            raise BakeError(f"bakekit {' '.join(args)} failed: {proc.stderr.decode(errors='replace').strip()}")
         with open(peak_file) as fh:
             peak = int(fh.read()) * 1024
+    if summary:
+        return elapsed, peak, json.loads(proc.stdout)
     return elapsed, peak
 
 

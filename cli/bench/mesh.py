@@ -19,10 +19,6 @@ harness's schema (``suite``, ``method``, ``size``, ``compute_s``, ``encode_s``, 
 """
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 from bakekit.io.meshes import MeshData
-from bakekit.errors import BakeError
 
 AMPLITUDE, FREQUENCY = 0.05, 8
 
@@ -187,25 +182,12 @@ def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) ->
 
 
 def _cli_run(args: list[str]) -> tuple[float, float, dict]:
-    """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary).
+    """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary);
+    peak memory is the child's own (:func:`bakekit_cli.bench.harness.whole_process`)."""
+    from .harness import whole_process
 
-    Peak memory is the child's own VmHWM at exit (the harness's recipe, :data:`bakekit_cli.bench.harness.CHILD_SCRIPT`):
-    ``ru_maxrss`` would carry this parent's high-water mark into the child.
-    """
-    from .harness import CHILD_SCRIPT
-
-    with tempfile.TemporaryDirectory() as tmp:
-        peak_file = os.path.join(tmp, "peak")
-        env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
-        start = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, "mesh", *args, "--json"], env=env,
-                              capture_output=True, text=True)
-        elapsed = time.perf_counter() - start
-        if proc.returncode != 0:
-            raise BakeError(f"bakekit mesh failed: {proc.stderr.strip()}")
-        with open(peak_file) as fh:
-            peak_mb = int(fh.read()) / 1024.0
-    return elapsed, peak_mb, json.loads(proc.stdout)
+    elapsed, peak, summary = whole_process(["mesh", *args], summary=True)
+    return elapsed, peak / 2**20, summary
 
 
 def run(quick: bool = False) -> list[dict]:

@@ -19,8 +19,6 @@ import time
 
 import numpy as np
 
-from bakekit.encode import angular_error_deg
-
 from .harness import best_time
 
 INSTALL_PEERS = "pip install 'bakekit[bench-peers]'"

@@ -16,7 +16,6 @@ import csv
 import io
 import json
 import math
-import os
 from pathlib import Path
 
 from bakekit.errors import OptionError
