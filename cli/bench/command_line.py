@@ -6,6 +6,8 @@ import click
 from ..options import BakeCommand
 from ..report import Reporter
 
+from . import SUITES
+
 INSTALL_BENCH = "pip install 'bakekit[bench]'"
 
 
@@ -27,7 +29,7 @@ INSTALL_BENCH = "pip install 'bakekit[bench]'"
 def command(suites, folder, quick, old_json, verbose, quiet, as_json):
     """Measure every method of every command against analytic truth and time it.
 
-    SUITES defaults to all of them. Timings are best of a few runs on this machine; the report names the
+    SUITES defaults to all of them: {suites}. Timings are best of a few runs on this machine; the report names the
     machine and its load, since a busy machine inflates them. Each suite's failure conditions are
     charted in the stability atlas (atlas.png, and its section of bench.md).
     """
@@ -42,7 +44,7 @@ def command(suites, folder, quick, old_json, verbose, quiet, as_json):
 
     from bakekit.summary import BakeSummary
 
-    from . import SUITES, run_suites
+    from . import run_suites
     from .harness import machine_description
     from .report import compare_runs, compare_text, read_previous, write_report
 
@@ -73,3 +75,6 @@ def command(suites, folder, quick, old_json, verbose, quiet, as_json):
         click.echo(compare_text(changes, old_json))
     report.info(f"wrote {len(rows)} rows and {len(curves)} atlas curves to {folder}/bench.md")
     report.finish(summary)
+
+
+command.help = command.help.format(suites=", ".join(SUITES))
