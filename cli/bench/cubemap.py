@@ -115,7 +115,7 @@ def _target_latlong(quick):
         import json
 
         timings = json.loads(proc.stdout)["timings"]
-        from bakekit.cubemap import read_cube
+        from bakekit.bakes.cubemap import read_cube
 
         err = np.abs(read_cube(out) - analytic_faces(n)).max()
     # the faces are resampled and written by the same tasks (two threads), so "write" holds the resampling
