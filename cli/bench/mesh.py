@@ -19,18 +19,13 @@ harness's schema (``suite``, ``method``, ``size``, ``compute_s``, ``encode_s``, 
 """
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..io.meshes import MeshData
-from ..errors import BakeError
+from bakekit.io.meshes import MeshData
 
 AMPLITUDE, FREQUENCY = 0.05, 8
 
@@ -129,8 +124,8 @@ def sphere_errors(low: MeshData, baked: np.ndarray, corner_tangents: np.ndarray,
     what supersampling converges to (positions on LOW follow the rasteriser's rules, extrapolated at island
     edges).
     """
-    from ..encode import angular_error_deg, normalise_vectors
-    from ..raster import Rasteriser
+    from bakekit.encode import angular_error_deg, normalise_vectors
+    from bakekit.raster import Rasteriser
 
     h, w, _ = baked.shape
     r = Rasteriser(low.uvs, low.faces, w, h, 1).band(0, h)
@@ -178,7 +173,7 @@ def error_summary(errors: np.ndarray) -> dict:
 # The benchmark
 # ---------------------------------------------------------------------------------------------------
 def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) -> tuple[Path, Path]:
-    from ..io.meshes import write_mesh
+    from bakekit.io.meshes import write_mesh
 
     high_path, low_path = folder / "high.ply", folder / "low.ply"
     write_mesh(high_path, displaced_sphere(*high_segments))
@@ -187,25 +182,12 @@ def write_case(folder: Path, high_segments=(720, 360), low_segments=(32, 16)) ->
 
 
 def _cli_run(args: list[str]) -> tuple[float, float, dict]:
-    """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary).
+    """Run ``bakekit mesh ARGS --json`` in a fresh interpreter: (wall seconds, peak MB, its JSON summary);
+    peak memory is the child's own (:func:`bakekit_cli.bench.harness.whole_process`)."""
+    from .harness import whole_process
 
-    Peak memory is the child's own VmHWM at exit (the harness's recipe, :data:`bakekit.bench._CHILD`):
-    ``ru_maxrss`` would carry this parent's high-water mark into the child.
-    """
-    from . import _CHILD
-
-    with tempfile.TemporaryDirectory() as tmp:
-        peak_file = os.path.join(tmp, "peak")
-        env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
-        start = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", _CHILD, "mesh", *args, "--json"], env=env,
-                              capture_output=True, text=True)
-        elapsed = time.perf_counter() - start
-        if proc.returncode != 0:
-            raise BakeError(f"bakekit mesh failed: {proc.stderr.strip()}")
-        with open(peak_file) as fh:
-            peak_mb = int(fh.read()) / 1024.0
-    return elapsed, peak_mb, json.loads(proc.stdout)
+    elapsed, peak, summary = whole_process(["mesh", *args], summary=True)
+    return elapsed, peak / 2**20, summary
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -216,8 +198,8 @@ def run(quick: bool = False) -> list[dict]:
     box-filtered analytic normal (what supersampling estimates). Speed rows ("bakekit mesh, whole
     process"): the CLI on the binary PLY case, 1 sample, PNG 8-bit output, wall time from start to exit.
     """
-    from ..meshbake import HighScene, bake_normals
-    from ..tangents import mikktspace
+    from bakekit.meshbake import HighScene, bake_normals
+    from bakekit.tangents import mikktspace
 
     rows = []
     high_segments = (180, 90) if quick else (720, 360)
@@ -263,3 +245,80 @@ def run(quick: bool = False) -> list[dict]:
                          "samples": samples, "high_faces": stats.get("high_faces"),
                          "target": {1024: "<= 1.5 s", 2048: "<= 4 s, <= 800 MB"}.get(size) if samples == 1 else None})
     return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: ray distance (misses when too short, another surface when too long) and samples
+# --------------------------------------------------------------------------------------------------
+# mesh has no tolerance of its own yet: half a degree (about three 8-bit steps of a normal map) is the
+# bench's choice until `mesh --samples auto` brings one
+ATLAS_TOLERANCE_DEG = 0.5
+SHELL_RADIUS = 1.25
+
+
+def with_shell(high: MeshData, radius: float = SHELL_RADIUS, segments=(64, 32)) -> MeshData:
+    """HIGH plus a concentric outward-facing sphere of ``radius`` around it (a coat over a body: geometry a
+    too-long ray reaches before the surface it was meant for)."""
+    shell = uv_sphere(*segments, radius=radius)
+    return MeshData(np.concatenate([high.positions, shell.positions]),
+                    np.concatenate([high.faces, shell.faces + len(high.positions)]),
+                    normals=np.concatenate([high.normals, shell.normals]))
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """The displaced sphere's bake error against the ray distance (front = rear = d, a shell at 1.25 around
+    HIGH), against a cage's offset, and against the samples per texel (against the texel's box-filtered
+    truth)."""
+    from bakekit.meshbake import HighScene, bake_normals
+    from bakekit.tangents import mikktspace
+
+    from .atlas import curve
+
+    size = 128 if quick else 512
+    low = uv_sphere(32, 16)
+    tangents = mikktspace(low.positions, low.normals, low.uvs, low.faces)
+    high = displaced_sphere(*((180, 90) if quick else (720, 360)))
+    unit = "mean angular error, deg"
+    scene = HighScene(with_shell(high))
+    distances = np.geomspace(0.005, 1.0, 8 if quick else 15)
+    errs, misses = [], []
+    for d in distances:
+        result = bake_normals(low, scene, size, size, samples=1, front=float(d), rear=float(d),
+                              corner_tangents=tangents)
+        errs.append(float(sphere_errors(low, result.normals, tangents).mean()))
+        misses.append(result.stats["misses"] / max(1, result.stats["rays"]))
+    curves = [curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance (front = rear, or the cage offset)",
+                    distances, errs, unit, ATLAS_TOLERANCE_DEG, miss_fraction=misses, label="raycast 1 spp, front = rear",
+                    tolerance_source="bench choice (mesh has no default tolerance yet)",
+                    note=f"HIGH displaced by up to {AMPLITUDE}: shorter rays miss; a shell at {SHELL_RADIUS} "
+                         "is hit first by rays starting beyond it")]
+    # the cage: LOW pushed out radially by c, rays from the cage through LOW and 0.1 beyond
+    offsets = np.geomspace(0.005, 1.0, 8 if quick else 15)
+    errs = []
+    for c in offsets:
+        result = bake_normals(low, scene, size, size, samples=1, rear=0.1, cage=low.positions * (1.0 + float(c)),
+                              corner_tangents=tangents)
+        errs.append(float(sphere_errors(low, result.normals, tangents).mean()))
+    curves.append(curve("mesh bake vs ray distance", "mesh", "raycast 1 spp", "ray distance (front = rear, or the cage offset)",
+                        offsets, errs, unit, ATLAS_TOLERANCE_DEG, label="raycast 1 spp, cage offset c (rear 0.1)",
+                        tolerance_source="bench choice (mesh has no default tolerance yet)",
+                        note="the cage: LOW scaled by 1 + c, so rays start at the cage instead of front along n"))
+    scene = HighScene(high)
+    counts = (1, 4) if quick else (1, 4, 16, 64)
+    box_samples = 16 if quick else 256
+    from bakekit.raster import SAMPLE_COUNTS
+
+    counts = [c for c in counts if c in SAMPLE_COUNTS]
+    box, point = [], []
+    for samples in counts:
+        result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1, corner_tangents=tangents)
+        box.append(float(sphere_errors(low, result.normals, tangents, reference="box",
+                                                box_samples=box_samples).mean()))
+        point.append(float(sphere_errors(low, result.normals, tangents).mean()))
+    for method, errs, truth in (("raycast, against the texel's mean normal", box, "box"),
+                                ("raycast, against the centre's normal", point, "point")):
+        curves.append(curve("mesh bake vs samples per texel", "mesh", method, "samples per texel", counts, errs,
+                            unit, ATLAS_TOLERANCE_DEG, tolerance_source="bench choice (mesh has no default yet)",
+                            note=f"{size}^2 map; supersampling converges to the box-filtered truth; the "
+                                 "error left is HIGH's tessellation"))
+    return curves
