@@ -227,11 +227,14 @@ def run(quick: bool = False) -> list[dict]:
                          "box_max_deg": box["max_deg"], "samples": samples, "rays": result.stats["rays"],
                          "rays_per_s": result.stats["rays"] / compute, "misses": result.stats["misses"],
                          "high_faces": high.n_faces, "build_s": build})
+    with tempfile.TemporaryDirectory() as tmp:
+        rows += _reader_rows(Path(tmp), high)
     if quick:
         return rows
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         high_path, low_path = write_case(folder, high_segments)
+        rows += _artist_format_rows(folder, high_path)
         for size, samples in ((1024, 1), (2048, 1), (1024, 4)):
             out = folder / f"n{size}.png"
             elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_path), "-o", str(out), "--size", str(size),
@@ -249,6 +252,50 @@ def run(quick: bool = False) -> list[dict]:
 
 # --------------------------------------------------------------------------------------------------
 # The stability atlas: ray distance (misses when too short, another surface when too long) and samples
+def _reader_rows(folder: Path, high) -> list[dict]:
+    """Read time of HIGH (the displaced sphere) as OBJ, binary PLY and GLB, in process (best of 2):
+    bakekit's own readers (issue 12: a 517k-triangle OBJ in <= 0.4 s, no trimesh)."""
+    from bakekit.io.meshes import read_mesh, write_mesh
+
+    rows = []
+    for ext in ("obj", "ply", "glb"):
+        path = folder / f"high.{ext}"
+        write_mesh(path, high)
+        best = min(_timed(read_mesh, path) for _ in range(2))
+        rows.append({"suite": "mesh", "method": f"read {ext.upper()}", "size": high.n_faces, "compute_s": best,
+                     "encode_s": None, "mpix": high.n_faces / 1e6, "error": None, "error_unit": None,
+                     "bytes": path.stat().st_size, "target": "<= 0.4 s" if ext == "obj" else None})
+    return rows
+
+
+def _timed(fn, *args) -> float:
+    start = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - start
+
+
+def _artist_format_rows(folder: Path, high_ply: Path) -> list[dict]:
+    """Whole process with the formats artists export (issue 12): HIGH as binary PLY or OBJ, LOW as OBJ."""
+    from bakekit.io.meshes import read_mesh, write_mesh
+
+    low_obj, high_obj = folder / "low.obj", folder / "high.obj"
+    write_mesh(low_obj, uv_sphere(32, 16))
+    write_mesh(high_obj, read_mesh(high_ply))
+    rows = []
+    for high_path, size in ((high_ply, 1024), (high_ply, 2048), (high_obj, 1024)):
+        out = folder / f"a{size}.png"
+        elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_obj), "-o", str(out), "--size", str(size),
+                                              "--front", "0.1", "--rear", "0.1"])
+        stats, timings = summary["stats"], summary["timings"]
+        rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, HIGH {high_path.suffix[1:].upper()}, "
+                                                "LOW OBJ", "size": size, "compute_s": timings.get("compute"),
+                     "encode_s": timings.get("write"), "mpix": size * size / 1e6, "error": None,
+                     "error_unit": "mean angular error, deg", "whole_process_s": elapsed, "peak_mb": peak_mb,
+                     "rays_per_s": stats.get("rays_per_s"), "timings": timings, "samples": 1,
+                     "target": {1024: "<= 0.8 s", 2048: "<= 2.0 s, <= 600 MB"}[size]})
+    return rows
+
+
 # --------------------------------------------------------------------------------------------------
 # mesh has no tolerance of its own yet: half a degree (about three 8-bit steps of a normal map) is the
 # bench's choice until `mesh --samples auto` brings one
