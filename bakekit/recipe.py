@@ -308,7 +308,8 @@ def _show(value) -> str:
 # Running
 # ---------------------------------------------------------------------------------------------------
 def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_factory=None,
-                on_result: Callable[[Entry, EntryResult], None] | None = None) -> list[EntryResult]:
+                on_result: Callable[[Entry, EntryResult], None] | None = None,
+                always_pool: bool = False) -> list[EntryResult]:
     """Run the entries, at most ``jobs`` at a time, each after the entries it reads from.
 
     ``execute(command, argv, cwd) -> (exit_code, stdout, stderr)`` runs one entry; with ``jobs`` > 1
@@ -316,7 +317,7 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
     picklable. An entry that fails does not stop the others, but the entries that read its outputs are
     not run (``exit_code`` -1). A ``KeyboardInterrupt`` (or an entry that exits 130, interrupted) stops
     scheduling, lets the running entries end and re-raises ``KeyboardInterrupt`` with the results
-    so far in its ``results`` attribute.
+    so far in its ``results`` attribute. ``always_pool`` runs even one entry in the pool (a cluster).
     """
     by_index = {e.index: e for e in entries}
     results: dict[int, EntryResult] = {}
@@ -334,7 +335,7 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
         return next((i for i in sorted(e.after) if i in failed), None)
 
     interrupted = False
-    if jobs <= 1 or len(entries) == 1:
+    if not always_pool and (jobs <= 1 or len(entries) == 1):
         for i in order:
             e = by_index[i]
             if interrupted:
@@ -401,7 +402,11 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
 
 
 def _interrupt_workers(pool) -> None:
-    """Pass SIGINT on to the worker processes (the signal may have reached only this process)."""
+    """Pass SIGINT on to the worker processes (the signal may have reached only this process); a cluster
+    pool cancels its tasks."""
+    if hasattr(pool, "interrupt"):
+        pool.interrupt()
+        return
     for pid in list(getattr(pool, "_processes", {}) or {}):
         try:
             os.kill(pid, signal.SIGINT)

@@ -21,6 +21,7 @@ class BakeSummary:
     timings: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    cache: str | None = None  # "hit" or "miss" under --cache; None (and absent from to_dict) otherwise
 
     @contextlib.contextmanager
     def timer(self, name: str):
@@ -53,4 +54,4 @@ class BakeSummary:
             "timings": dict(self.timings),
             "warnings": list(self.warnings),
             "notes": list(self.notes),
-        }
+        } | ({"cache": self.cache} if self.cache is not None else {})

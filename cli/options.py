@@ -156,6 +156,9 @@ def encoding_options(f):
 def report_options(f):
     """``--json``, ``--quiet``, ``--verbose``, ``--depfile``, ``--max-pixels`` as one ``report`` argument."""
 
+    @click.option("--cache", "cache", type=click.Path(file_okay=False), default=None, metavar="DIR",
+                  help="Restore the outputs from this content-addressed cache when nothing the bake reads has "
+                       "changed; store them after a bake.")
     @click.option("--max-pixels", type=click.IntRange(min=1), default=DEFAULT_MAX_PIXELS, show_default=True,
                   help="Refuse images (read or baked) with more pixels than this, before allocating them.")
     @click.option("--depfile", type=click.Path(dir_okay=False), default=None,
@@ -164,7 +167,7 @@ def report_options(f):
     @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
     @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
     @functools.wraps(f)
-    def wrapper(*args, as_json, quiet, verbose, depfile, max_pixels, **kwargs):
+    def wrapper(*args, as_json, quiet, verbose, depfile, max_pixels, cache, **kwargs):
         ctx = click.get_current_context()
         if depfile is not None:
             from bakekit.io.paths import check_outputs
@@ -172,6 +175,15 @@ def report_options(f):
             check_outputs([depfile], [])  # its folder exists and is writable, before any work is done
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
+        report.cache_dir = cache
+        if cache is not None and ctx.command.name == "bench":
+            from bakekit.errors import OptionError
+
+            raise OptionError("applies only to bakes, not to bench", "--cache")
+        if cache is not None and ctx.command.name != "run":
+            from .cache import run_cached
+
+            return run_cached(cache, report, lambda: f(*args, report=report, **kwargs))
         return f(*args, report=report, **kwargs)
 
     return wrapper

@@ -278,8 +278,16 @@ def _pool_factory(commands: list[str]):
 @click.argument("recipe", type=click.Path())
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
               help="Entries run at the same time, each in its own worker process [default: the CPU count].")
+@click.option("--cluster", "cluster", default=None, metavar="ADDRESS",
+              help="Run the entries as tasks on a Dask cluster: a scheduler address tcp://HOST:PORT, or local[:N] "
+                   "for a LocalCluster of N worker processes started for this run.")
+@click.option("--cluster-timeout", type=click.FloatRange(min=0.1), default=10.0, show_default=True, metavar="SECONDS",
+              help="With --cluster: how long to wait for the scheduler.")
+@click.option("--ship", is_flag=True,
+              help="With --cluster: send each entry's input bytes with its task and write the returned outputs "
+                   "here (for workers without the shared filesystem).")
 @report_options
-def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
+def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901 - one flow: plan, run, report
     """Run the [[bake]] entries of RECIPE: each names a command and gives its options as keys.
 
     \b
@@ -303,12 +311,28 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
-    jobs = jobs or available_cpus()
+    from .options import applies_only
+
+    applies_only("--ship", not ship or cluster is not None, "with --cluster")
+    applies_only("--cluster-timeout", cluster is not None or not _given("cluster_timeout"), "with --cluster")
     _pass_max_pixels(entries, tables, report.max_pixels)
+    if report.cache_dir is not None:
+        for e in entries:
+            if "cache" in command_spec(e.command).params:
+                e.argv += ["--cache", os.path.abspath(report.cache_dir)]
+    pool_factory = _pool_factory(sorted({e.command for e in entries}))
+    cluster_pool = None
+    if cluster is not None:
+        cluster_pool = _cluster_pool(cluster, cluster_timeout, ship, entries, recipe)
+        pool_factory = lambda workers: cluster_pool  # noqa: E731
+        jobs = jobs or max(2, len(entries))
+    jobs = jobs or available_cpus()
     base = os.path.dirname(os.path.abspath(recipe))
     summary = RunSummary("run")
     summary.add_input(recipe)
     summary.choices.update({"jobs": jobs, "entries": len(entries), "order": [e.index for e in entries]})
+    if cluster is not None:
+        summary.choices.update({"cluster": cluster, "files": "ship" if ship else "shared"})
     done = [0]
 
     def on_result(entry, res):
@@ -322,8 +346,8 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
 
     t0 = time.perf_counter()
     try:
-        results = run_entries(entries, base, execute_entry, jobs=jobs,
-                              pool_factory=_pool_factory(sorted({e.command for e in entries})), on_result=on_result)
+        results = run_entries(entries, base, execute_entry, jobs=jobs, pool_factory=pool_factory,
+                              on_result=on_result, always_pool=cluster_pool is not None)
     except KeyboardInterrupt as exc:
         results = getattr(exc, "results", [])
         ok = [r.index for r in results if r.exit_code == 0]
@@ -339,10 +363,14 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
         entry_summary = _parse_json(res.stdout)
         detail = {"index": e.index, "name": e.name, "command": e.command, "argv": e.argv,
                   "exit_code": res.exit_code, "seconds": res.seconds}
+        if cluster_pool is not None and (e.command, tuple(e.argv)) in cluster_pool.details:
+            detail.update(cluster_pool.details[(e.command, tuple(e.argv))])
         if res.skipped_because is not None:
             detail["skipped_because"] = by_index[res.skipped_because].label
         if entry_summary is not None:
             detail["summary"] = entry_summary
+            if entry_summary.get("cache") is not None:
+                detail["cache"] = entry_summary["cache"]
             for out in entry_summary.get("outputs", []):
                 summary.outputs.append({**out, "path": _rel(base, out["path"])})
             for path in entry_summary.get("inputs", []):
@@ -360,6 +388,9 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     skipped = [r for r in results if r.exit_code == -1]
     summary.stats["failed"] = len(failed)
     summary.stats["skipped"] = len(skipped)
+    if report.cache_dir is not None:
+        summary.stats["cache_hits"] = sum(1 for d in details if d.get("cache") == "hit")
+        summary.stats["cache_misses"] = sum(1 for d in details if d.get("cache") == "miss")
     report.finish(summary)
     if failed:
         names = ", ".join(by_index[r.index].label for r in failed)
@@ -369,6 +400,51 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
         # every failure a usage error (a bad option value an entry's command refused): the recipe is wrong
         click.get_current_context().exit(2 if all(r.exit_code == 2 for r in failed) else 1)
+
+
+def _given(name: str) -> bool:
+    source = click.get_current_context().get_parameter_source(name)
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
+
+
+def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe: str):
+    """Connect to (or start) the cluster and, on a shared filesystem, probe that every worker sees the
+    recipe's paths. Usage problems raise OptionError (exit 2); an unreachable scheduler a BakeError."""
+    from bakekit.errors import BakeError, OptionError
+    from bakekit.io.paths import write_bytes_atomic
+
+    from . import cluster as cl
+
+    try:
+        address = cl.ClusterAddress.parse(address_text)
+    except ValueError as exc:
+        raise OptionError(str(exc), "--cluster") from None
+    try:
+        client, local = cl.connect(address, timeout)
+    except cl.ClusterUnavailable as exc:
+        raise OptionError(str(exc), "--cluster") from None
+    except ConnectionError as exc:
+        raise BakeError(str(exc)) from None
+    base = os.path.dirname(os.path.abspath(recipe))
+
+    def write_output(cwd, produced):
+        for rel, data in produced.items():
+            write_bytes_atomic(os.path.join(cwd, rel), data)
+
+    pool = cl.ClusterPool(client, local, ship=ship, write_output=write_output,
+                          entries_by_argv={(e.command, tuple(e.argv)): (e.inputs, e.outputs) for e in entries})
+    if not ship:
+        written = {os.path.normpath(os.path.join(base, o)) for e in entries for o in e.outputs}
+        inputs = sorted({os.path.normpath(os.path.join(base, i)) for e in entries for i in e.inputs} - written)
+        inputs = [i for i in inputs if os.path.exists(i)]  # built-in names (teapot) are not paths
+        folders = sorted({os.path.dirname(o) or base for o in written})
+        problems = pool.probe(inputs, folders)
+        if problems:
+            pool.shutdown()
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise BakeError(f"{problems[0]}{more}: on a cluster every path must resolve the same on every "
+                            "worker; use --ship for workers without the shared filesystem")
+    return pool
 
 
 def _pass_max_pixels(entries, tables, max_pixels) -> None:

@@ -1,0 +1,172 @@
+"""``bakekit run --cluster``: entries as Dask tasks, the same bytes as ``--jobs 1``, files shared or shipped,
+a worker killed mid-recipe costing a retry, and one-line errors for what cannot work."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import assert_one_line_error
+
+from bakekit.io.images import write_image
+
+distributed = pytest.importorskip("distributed") if os.environ.get("BAKEKIT_REQUIRE_CLUSTER") != "1" else None
+if distributed is None:
+    import distributed  # noqa: F811 - CI installs the cluster extra: a missing one is a failure, not a skip
+
+
+def _heights(folder, n):
+    y, x = np.mgrid[0:48, 0:40] / 40.0
+    for i in range(n):
+        write_image(folder / f"h{i}.png", (0.5 + 0.4 * np.sin(6.0 * x + i) * np.cos(5.0 * y)).astype(np.float32),
+                    depth="16")
+
+
+def _recipe(folder, n, extra=""):
+    text = "".join(f'[[bake]]\ncommand = "normal"\ninput = "h{i}.png"\noutput = "out/n{i}.png"\n'
+                   f'strength = {1 + i % 3}\n{extra}\n' for i in range(n))
+    (folder / "out").mkdir(exist_ok=True)
+    (folder / "r.toml").write_text(text)
+    return folder / "r.toml"
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """One process LocalCluster for the module; the CLI reaches it by its tcp:// address."""
+    import logging
+
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
+    yield cluster
+    cluster.close()
+
+
+def _outputs(folder, n):
+    return [(folder / "out" / f"n{i}.png").read_bytes() for i in range(n)]
+
+
+def test_cluster_bytes_equal_jobs_1_shared_and_shipped(tmp_path, invoke, scheduler):
+    _heights(tmp_path, 4)
+    r = _recipe(tmp_path, 4)
+    assert invoke("run", r, "--jobs", "1").exit_code == 0
+    reference = _outputs(tmp_path, 4)
+    for extra in ([], ["--ship"]):
+        for p in (tmp_path / "out").iterdir():
+            p.unlink()
+        result = invoke("run", r, "--cluster", scheduler.scheduler_address, "--json", *extra)
+        assert result.exit_code == 0, result.stderr
+        assert _outputs(tmp_path, 4) == reference
+        summary = json.loads(result.stdout)
+        workers = {w.address for w in scheduler.workers.values()} if hasattr(scheduler, "workers") else set()
+        for entry in summary["entries"]:
+            assert entry["exit_code"] == 0
+            assert entry["worker"].startswith("tcp://")
+            assert entry["queued_seconds"] >= 0 and entry["run_seconds"] > 0
+        assert summary["choices"]["files"] == ("ship" if extra else "shared")
+        assert len(workers) in (0, 2)
+        assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]  # no temporaries
+
+
+def test_local_cluster_and_a_failing_entry_is_not_retried(tmp_path, invoke):
+    _heights(tmp_path, 2)
+    (tmp_path / "h1.png").write_bytes(b"not a png")  # bad input: fails once, reported, the rest go on
+    r = _recipe(tmp_path, 2)
+    result = invoke("run", r, "--cluster", "local:2", "--json")
+    assert result.exit_code == 1
+    entries = {e["index"]: e for e in json.loads(result.stdout)["entries"]}
+    assert entries[1]["exit_code"] == 0 and entries[2]["exit_code"] == 1
+    assert "h1.png" in entries[2]["error"]
+    assert (tmp_path / "out" / "n0.png").exists() and not (tmp_path / "out" / "n1.png").exists()
+
+
+def test_unreachable_scheduler_is_one_line_naming_it(tmp_path, invoke):
+    _heights(tmp_path, 1)
+    r = _recipe(tmp_path, 1)
+    t0 = time.monotonic()
+    result = invoke("run", r, "--cluster", "tcp://127.0.0.1:9", "--cluster-timeout", "1")
+    assert_one_line_error(result, 1, "tcp://127.0.0.1:9")
+    assert time.monotonic() - t0 < 20
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--ship"], "--ship"),
+    (["--cluster", "local:0"], "--cluster"),
+    (["--cluster", "somewhere"], "--cluster"),
+])
+def test_usage_errors(tmp_path, invoke, args, fragment):
+    _heights(tmp_path, 1)
+    assert_one_line_error(invoke("run", _recipe(tmp_path, 1), *args), 2, fragment)
+
+
+def test_missing_dask_says_the_install_command(tmp_path, invoke, monkeypatch):
+    _heights(tmp_path, 1)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    result = invoke("run", _recipe(tmp_path, 1), "--cluster", "local:1")
+    assert_one_line_error(result, 2, "pip install 'bakekit[cluster]'")
+
+
+def test_probe_names_the_worker_and_path(tmp_path, invoke, scheduler, monkeypatch):
+    """Shared-filesystem mode checks up front that every worker sees every path."""
+    from bakekit_cli import cluster
+
+    _heights(tmp_path, 1)
+    r = _recipe(tmp_path, 1)
+    monkeypatch.setattr(cluster.ClusterPool, "probe", lambda self, inputs, folders: [
+        f"worker tcp://10.0.0.9:1234: cannot read {inputs[0]}"])
+    result = invoke("run", r, "--cluster", scheduler.scheduler_address)
+    assert_one_line_error(result, 1, "tcp://10.0.0.9:1234", "h0.png", "--ship")
+
+
+def test_probe_finds_a_folder_workers_cannot_write(tmp_path):
+    from bakekit_cli.cluster import probe_paths
+
+    (tmp_path / "h.png").write_bytes(b"x")
+    assert probe_paths([str(tmp_path / "h.png")], [str(tmp_path)]) == []
+    assert probe_paths([str(tmp_path / "gone.png")], [str(tmp_path / "nope")]) == [
+        f"cannot read {tmp_path / 'gone.png'}", f"cannot write into {tmp_path / 'nope'}"]
+
+
+def test_killed_worker_costs_a_retry_not_the_run(tmp_path, invoke, scheduler):
+    """Kill one worker process while it bakes an entry: the entry is rescheduled, every output is
+    complete and the same bytes as --jobs 1, and no temporary is left."""
+    import threading
+
+    n = 6
+    y, x = np.mgrid[0:384, 0:384] / 384.0
+    for i in range(n):
+        write_image(tmp_path / f"h{i}.png", (0.5 + 0.4 * np.sin(9.0 * x + i) * np.cos(7.0 * y)).astype(np.float32),
+                    depth="16")
+    r = _recipe(tmp_path, n, extra='method = "spectral"\n')
+    assert invoke("run", r, "--jobs", "1").exit_code == 0
+    reference = _outputs(tmp_path, n)
+    for p in (tmp_path / "out").iterdir():
+        p.unlink()
+    client = distributed.Client(scheduler.scheduler_address, set_as_default=False)
+    pids = client.run(os.getpid)  # worker address -> pid
+    killed = []
+
+    def kill_one_while_it_bakes():
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not killed:
+            for address, tasks in client.processing().items():
+                if tasks and address in pids:
+                    os.kill(pids[address], signal.SIGKILL)
+                    killed.append(address)
+                    break
+            time.sleep(0.005)
+
+    killer = threading.Thread(target=kill_one_while_it_bakes)
+    killer.start()
+    result = invoke("run", r, "--cluster", scheduler.scheduler_address, "--json")
+    killer.join()
+    client.close()
+    assert killed, "no worker was seen baking"
+    assert result.exit_code == 0, result.stderr
+    assert _outputs(tmp_path, n) == reference
+    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
+    workers = {e["worker"] for e in json.loads(result.stdout)["entries"]}
+    assert killed[0] not in workers or len(workers) > 1  # its entry finished elsewhere (or after a restart)
