@@ -22,13 +22,17 @@ def _roles(command_name: str) -> dict[str, str]:
     return {} if spec is None else {name: p.role for name, p in spec.params.items()}
 
 
-def _norm_path(value: str) -> str:
-    return os.path.normpath(os.path.relpath(os.path.abspath(value)))
+def _norm_path(value: str, cwd: str | None = None) -> str:
+    """``value`` relative to ``cwd`` (default: the current folder), normalised."""
+    cwd = cwd or os.getcwd()
+    return os.path.normpath(os.path.relpath(os.path.abspath(os.path.join(cwd, value)), cwd))
 
 
-def key_words(params: dict, roles: dict[str, str]) -> tuple[list[str], list[str], list[str]]:
+def key_words(params: dict, roles: dict[str, str], cwd: str | None = None) -> tuple[list[str], list[str], list[str]]:
     """``(words, inputs, outputs)``: the normalised words of one invocation (see :mod:`bakekit.io.cache`),
-    and the input and output paths it names."""
+    and the input and output paths it names (relative paths are relative to ``cwd``, default the current
+    folder; no ``chdir``, so threads may key entries of different folders at once)."""
+    cwd = cwd or os.getcwd()
     from bakekit.io.cache import path_sha256
 
     words, inputs, outputs = [], [], []
@@ -44,7 +48,8 @@ def key_words(params: dict, roles: dict[str, str]) -> tuple[list[str], list[str]
                 if v is None:
                     shown.append("None")
                     continue
-                digest = path_sha256(v) if os.path.exists(str(v)) else None
+                full = os.path.join(cwd, str(v))
+                digest = path_sha256(full) if os.path.exists(full) else None
                 if digest is None:
                     shown.append(f"name:{v}")  # a built-in name (teapot) or a file that is not there
                 else:
@@ -52,7 +57,7 @@ def key_words(params: dict, roles: dict[str, str]) -> tuple[list[str], list[str]
                     inputs.append(str(v))
             words.append(f"{name}={shown!r}")
         elif role == "output":
-            shown = [None if v is None else _norm_path(str(v)) for v in values]
+            shown = [None if v is None else _norm_path(str(v), cwd) for v in values]
             outputs.extend(s for s in shown if s is not None)
             words.append(f"{name}={shown!r}")
         else:
@@ -81,8 +86,8 @@ def run_cached(cache_dir: str, report, call):
 
     ctx = click.get_current_context()
     cache = BakeCache(cache_dir)
-    words, declared, _ = key_words(ctx.params, _roles(ctx.command.name))
-    key = command_key(__version__, ctx.command.name, words)
+    words, declared, _ = key_words(ctx.params, _roles(ctx.info_name))
+    key = command_key(__version__, ctx.info_name, words)
     hit = cache.lookup(key)
     if hit is not None:
         restore_outputs(cache, hit)
@@ -125,15 +130,16 @@ def run_cached(cache_dir: str, report, call):
     return result
 
 
-def restore_outputs(cache, hit) -> None:
-    """Write a hit's outputs: each file atomically, each folder as a whole (built aside, then swapped)."""
+def restore_outputs(cache, hit, cwd: str | None = None) -> None:
+    """Write a hit's outputs (relative to ``cwd``): each file atomically, each folder as a whole (built
+    aside, then swapped)."""
     from bakekit.io.paths import write_bytes_atomic
 
     for out in hit.outputs:
+        target = Path(cwd or ".", out.path)
         if out.kind == "file":
-            write_bytes_atomic(out.path, cache.blob_bytes(out.files[""]))
+            write_bytes_atomic(target, cache.blob_bytes(out.files[""]))
             continue
-        target = Path(out.path)
         staging = target.with_name(f".{target.name}.bkc-{os.getpid()}")
         try:
             for rel, digest in out.files.items():
@@ -162,3 +168,69 @@ def _swap_folder(staging: Path, target: Path) -> None:
         os.rename(aside, target)
         raise
     shutil.rmtree(aside, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The client's cache in `run --cluster --ship` mode: looked up before an entry is sent, filled after
+# ---------------------------------------------------------------------------------------------------
+class ClientCache:
+    """``lookup(command, argv, cwd)`` and ``store(command, argv, cwd, stdout)`` for entries baked elsewhere.
+
+    The words are parsed by the command's own click parameters (as the command would parse them), in
+    ``cwd``, so the key is the one the command itself would compute."""
+
+    def __init__(self, cache_dir: str):
+        import threading
+
+        from bakekit.io.cache import BakeCache
+
+        self.cache = BakeCache(cache_dir)
+        self.lock = threading.Lock()  # looked up from the submitting thread, filled from Dask's
+
+    def _key(self, command: str, argv: list[str], cwd: str):
+        from bakekit import __version__
+        from bakekit.io.cache import command_key
+
+        from .main import cli
+
+        cmd = cli.get_command(None, command)
+        ctx = cmd.make_context(command, list(argv), resilient_parsing=False)
+        words, declared, _ = key_words(ctx.params, _roles(command), cwd)
+        return command_key(__version__, command, words), declared, ctx.params
+
+    def lookup(self, command: str, argv: list[str], cwd: str):
+        """``(0, summary JSON, "")`` after restoring a hit's outputs into ``cwd``, else ``None``."""
+        import json
+
+        with self.lock:
+            key, _, params = self._key(command, argv, cwd)
+            hit = self.cache.lookup(key, cwd=cwd)
+            if hit is None:
+                return None
+            restore_outputs(self.cache, hit, cwd)
+        summary = dict(hit.summary)
+        summary["cache"] = "hit"
+        return 0, json.dumps(summary, indent=2), ""
+
+    def store(self, command: str, argv: list[str], cwd: str, stdout: str) -> None:
+        """Store an entry the worker baked and whose outputs are now written in ``cwd``."""
+        import json
+
+        from bakekit.io.cache import path_sha256
+
+        try:
+            summary = json.loads(stdout)
+        except ValueError:
+            return
+        with self.lock:
+            key, declared, _ = self._key(command, argv, cwd)
+            reads = {}
+            for p in dict.fromkeys([*declared, *summary.get("inputs", [])]):
+                digest = path_sha256(os.path.join(cwd, p))
+                if digest is None:
+                    return
+                reads[_norm_path(p, cwd)] = digest
+            outputs = [(_norm_path(o["path"], cwd), "folder" if os.path.isdir(os.path.join(cwd, o["path"])) else "file")
+                       for o in summary.get("outputs", []) if os.path.exists(os.path.join(cwd, o["path"]))]
+            summary.pop("cache", None)
+            self.cache.store(key, reads, outputs, summary, cwd=cwd)

@@ -170,7 +170,9 @@ class ClusterPool:
     ``details`` collects, per entry, the worker and the queue and run times for the run's ``--json``.
     """
 
-    def __init__(self, client, cluster=None, ship: bool = False, entries_by_argv=None, write_output=None):
+    def __init__(self, client, cluster=None, ship: bool = False, entries_by_argv=None, write_output=None,
+                 client_cache=None):
+        self.client_cache = client_cache  # --ship with --cache: looked up here before anything is sent
         self.client = client
         self.cluster = cluster
         self.ship = ship
@@ -186,6 +188,12 @@ class ClusterPool:
         submitted = time.time()
         if self.ship:
             inputs, outputs = self.entries_by_argv[key]
+            if self.client_cache is not None:
+                restored = self.client_cache.lookup(command, list(argv), cwd)
+                if restored is not None:
+                    self.details[key] = {"worker": "cache", "queued_seconds": 0.0, "run_seconds": 0.0}
+                    result.set_result(restored)
+                    return result
             files = {}
             for rel in inputs:
                 p = Path(cwd, rel)
@@ -206,6 +214,8 @@ class ClusterPool:
                 value = task_future.result()
                 if self.ship and value["result"][0] == 0:
                     self.write_output(cwd, value["outputs"])
+                    if self.client_cache is not None:
+                        self.client_cache.store(command, list(argv), cwd, value["result"][1])
                 self.details[key] = {"worker": value["worker"], "queued_seconds": round(value["queued"], 6),
                                      "run_seconds": round(value["ran"], 6)}
                 result.set_result(value["result"])

@@ -176,11 +176,11 @@ def report_options(f):
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
         report.cache_dir = cache
-        if cache is not None and ctx.command.name == "bench":
+        if cache is not None and ctx.info_name == "bench":
             from bakekit.errors import OptionError
 
             raise OptionError("applies only to bakes, not to bench", "--cache")
-        if cache is not None and ctx.command.name != "run":
+        if cache is not None and ctx.info_name != "run":
             from .cache import run_cached
 
             return run_cached(cache, report, lambda: f(*args, report=report, **kwargs))

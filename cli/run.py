@@ -316,7 +316,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     applies_only("--ship", not ship or cluster is not None, "with --cluster")
     applies_only("--cluster-timeout", cluster is not None or not _given("cluster_timeout"), "with --cluster")
     _pass_max_pixels(entries, tables, report.max_pixels)
-    if report.cache_dir is not None:
+    if report.cache_dir is not None and not ship:  # --ship: the client's cache, looked up before sending
         for e in entries:
             if "cache" in command_spec(e.command).params:
                 e.argv += ["--cache", os.path.abspath(report.cache_dir)]
@@ -390,7 +390,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     summary.stats["skipped"] = len(skipped)
     if report.cache_dir is not None:
         summary.stats["cache_hits"] = sum(1 for d in details if d.get("cache") == "hit")
-        summary.stats["cache_misses"] = sum(1 for d in details if d.get("cache") == "miss")
+        summary.stats["cache_misses"] = sum(1 for d in details if d["exit_code"] != -1 and d.get("cache") != "hit")
     report.finish(summary)
     if failed:
         names = ", ".join(by_index[r.index].label for r in failed)
@@ -431,7 +431,12 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
         for rel, data in produced.items():
             write_bytes_atomic(os.path.join(cwd, rel), data)
 
-    pool = cl.ClusterPool(client, local, ship=ship, write_output=write_output,
+    client_cache = None
+    if ship and click.get_current_context().params.get("cache") is not None:
+        from .cache import ClientCache
+
+        client_cache = ClientCache(click.get_current_context().params["cache"])
+    pool = cl.ClusterPool(client, local, ship=ship, write_output=write_output, client_cache=client_cache,
                           entries_by_argv={(e.command, tuple(e.argv)): (e.inputs, e.outputs) for e in entries})
     if not ship:
         written = {os.path.normpath(os.path.join(base, o)) for e in entries for o in e.outputs}

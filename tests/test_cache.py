@@ -106,6 +106,20 @@ def test_cache_not_a_folder_is_one_line_error(height, invoke, tmp_path):
     assert_one_line_error(result, 2, "--cache")
 
 
+def test_key_hashes_input_bytes_not_names(height, tmp_path, monkeypatch):
+    """The command key holds the input's hash (its role read from the command's declaration), not its name."""
+    from bakekit_cli.cache import _roles, key_words
+
+    roles = _roles("normal")
+    assert "input" in roles.values() and "output" in roles.values()
+    words, inputs, outputs = key_words({"height": str(height), "output": str(tmp_path / "n.png"), "strength": 2.0},
+                                       {k: roles.get(k, "value") for k in ("height", "output", "strength")},
+                                       cwd=str(tmp_path))
+    assert inputs == [str(height)] and outputs == ["n.png"]
+    assert any(f"sha256:{path_sha256(height)}" in w for w in words)
+    assert not any(str(height) in w for w in words)
+
+
 def test_store_lookup_reads_list(tmp_path):
     """An entry is found only while every file it read hashes as it did (the second-level key)."""
     (tmp_path / "a").write_bytes(b"1")

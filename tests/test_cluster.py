@@ -71,6 +71,23 @@ def test_cluster_bytes_equal_jobs_1_shared_and_shipped(tmp_path, invoke, schedul
         assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]  # no temporaries
 
 
+def test_ship_uses_the_clients_cache(tmp_path, invoke, scheduler):
+    _heights(tmp_path, 3)
+    r = _recipe(tmp_path, 3)
+    args = ("run", r, "--cluster", scheduler.scheduler_address, "--ship", "--cache", tmp_path / "c", "--json")
+    first = invoke(*args)
+    assert first.exit_code == 0, first.stderr
+    assert json.loads(first.stdout)["stats"]["cache_misses"] == 3
+    baked = _outputs(tmp_path, 3)
+    assert len(list((tmp_path / "c" / "v1" / "entries").iterdir())) == 3
+    for p in (tmp_path / "out").iterdir():
+        p.unlink()
+    second = json.loads(invoke(*args).stdout)
+    assert second["stats"]["cache_hits"] == 3 and second["stats"]["cache_misses"] == 0
+    assert {e["worker"] for e in second["entries"]} == {"cache"}  # nothing was sent
+    assert _outputs(tmp_path, 3) == baked
+
+
 def test_local_cluster_and_a_failing_entry_is_not_retried(tmp_path, invoke):
     _heights(tmp_path, 2)
     (tmp_path / "h1.png").write_bytes(b"not a png")  # bad input: fails once, reported, the rest go on
