@@ -41,8 +41,9 @@ class Reporter:
             click.echo(f"{self.command_path}: {message}", err=True)
 
     # -- progress ----------------------------------------------------------------------------------
-    def progress(self, fraction: float) -> None:
-        """A ``progress`` callback for library functions."""
+    def progress(self, fraction: float, detail: str | None = None) -> None:
+        """A ``progress`` callback for library functions; ``detail`` (``9/20 entries, 3 cached``) follows
+        the percentage."""
         if self.quiet or self.as_json or not _stderr_is_tty():
             return
         now = time.monotonic()
@@ -52,9 +53,10 @@ class Reporter:
             return
         width = 30
         filled = int(round(width * fraction))
-        sys.stderr.write(f"\r{self.command_path} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}%")
+        tail = f" {detail}" if detail else ""
+        sys.stderr.write(f"\r{self.command_path} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}%{tail}\x1b[K")
         if fraction >= 1.0:
-            sys.stderr.write("\r" + " " * (len(self.command_path) + width + 12) + "\r")
+            sys.stderr.write("\r\x1b[K")
         sys.stderr.flush()
         self._bar_drawn = fraction < 1.0
 

@@ -8,6 +8,7 @@ with ``--jobs 1`` they run one after another in this process.
 """
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
@@ -34,8 +35,10 @@ OUTPUT_NAMES = ("output", "outputs", "depfile", "heatmap")
 # ---------------------------------------------------------------------------------------------------
 # Reading a click command as a recipe schema
 # ---------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
 def command_spec(name: str):
-    """A :class:`bakekit.recipe.CommandSpec` for the ``bakekit NAME`` command, or None if there is none."""
+    """A :class:`bakekit.recipe.CommandSpec` for the ``bakekit NAME`` command, or None if there is none
+    (read once per command: the commands do not change while the program runs)."""
     from bakekit.recipe import CommandSpec, ParamSpec
 
     from .main import COMMANDS, cli
@@ -321,6 +324,14 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
             if "cache" in command_spec(e.command).params:
                 e.argv += ["--cache", os.path.abspath(report.cache_dir)]
     pool_factory = _pool_factory(sorted({e.command for e in entries}))
+    execute = execute_entry
+    if report.cache_dir is not None and cluster is None:
+        # hits are restored here, before any worker starts (a recipe of hits starts none)
+        from .cache import ClientCache
+
+        client_cache = ClientCache(report.cache_dir)
+        pool_factory = _cache_first(pool_factory, client_cache)
+        execute = functools.partial(_cached_execute, client_cache)
     cluster_pool = None
     if cluster is not None:
         cluster_pool = _cluster_pool(cluster, cluster_timeout, ship, entries, recipe)
@@ -333,11 +344,13 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     summary.choices.update({"jobs": jobs, "entries": len(entries), "order": [e.index for e in entries]})
     if cluster is not None:
         summary.choices.update({"cluster": cluster, "files": "ship" if ship else "shared"})
-    done = [0]
+    done = [0, 0]  # entries finished, of which restored from the cache
 
     def on_result(entry, res):
         done[0] += 1
-        report.progress(done[0] / len(entries))
+        done[1] += '"cache": "hit"' in res.stdout
+        cached = f", {done[1]} cached" if report.cache_dir is not None else ""
+        report.progress(done[0] / len(entries), f"{done[0]}/{len(entries)} entries{cached}")
         for line in res.stderr.splitlines():
             if line.strip() and (res.exit_code == 0 or report.verbose):
                 report.warn(f"{entry.label}: {line}") if ": warning: " in line else report.info(f"{entry.label}: {line}")
@@ -346,7 +359,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
 
     t0 = time.perf_counter()
     try:
-        results = run_entries(entries, base, execute_entry, jobs=jobs, pool_factory=pool_factory,
+        results = run_entries(entries, base, execute, jobs=jobs, pool_factory=pool_factory,
                               on_result=on_result, always_pool=cluster_pool is not None)
     except KeyboardInterrupt as exc:
         results = getattr(exc, "results", [])
@@ -400,6 +413,43 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
         # every failure a usage error (a bad option value an entry's command refused): the recipe is wrong
         click.get_current_context().exit(2 if all(r.exit_code == 2 for r in failed) else 1)
+
+
+def _cached_execute(client_cache, command: str, argv: list[str], cwd: str):
+    """``execute_entry`` after a look in the cache (``--jobs 1``: both in this process)."""
+    return client_cache.lookup(command, argv, cwd) or execute_entry(command, argv, cwd)
+
+
+def _cache_first(pool_factory, client_cache):
+    """A pool factory whose pools restore cache hits here and start their worker processes only for the
+    first miss."""
+    from concurrent.futures import Future
+
+    class CacheFirstPool:
+        def __init__(self, workers):
+            self.workers, self.pool = workers, None
+
+        def submit(self, fn, command, argv, cwd):
+            restored = client_cache.lookup(command, argv, cwd)
+            if restored is not None:
+                done = Future()
+                done.set_result(restored)
+                return done
+            if self.pool is None:
+                self.pool = pool_factory(self.workers)
+            return self.pool.submit(execute_entry, command, argv, cwd)
+
+        def interrupt(self):
+            if self.pool is not None:
+                from bakekit.recipe import _interrupt_workers
+
+                _interrupt_workers(self.pool)
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            if self.pool is not None:
+                self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+    return CacheFirstPool
 
 
 def _given(name: str) -> bool:
