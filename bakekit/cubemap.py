@@ -1,4 +1,4 @@
-"""Cube maps for ``GL_TEXTURE_CUBE_MAP``: face tables, layouts, resampling, files (CONVENTIONS.md §4-§6).
+"""Cube maps for ``GL_TEXTURE_CUBE_MAP``: face tables, layouts, resampling (CONVENTIONS.md §4-§6; files: io.envmaps).
 
 In memory a cube map is ``faces``: ``(6, N, N, C) float32`` in the order +X, -X, +Y, -Y, +Z, -Z, each face
 laid out exactly as OpenGL's Table 8.19 wants it uploaded: ``faces[f, j, i]`` is column i, row j, at
@@ -16,39 +16,21 @@ extremes (no ringing below 0 next to a bright sun).
 """
 from __future__ import annotations
 
-import json
 import math
-import os
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from . import conventions as conv
-from .conventions import CUBE_FACES, CUBE_FACE_NAMES, cube_face_direction, direction_to_cube_face
-from .encode import linear_to_srgb, srgb_to_linear  # noqa: F401 (re-exported for callers of cubemap)
-from .errors import BakeError, InputError, OptionError
+from .conventions import CUBE_FACES, cube_face_direction, direction_to_cube_face
+from .errors import InputError, OptionError
 from .progress import report
-from .summary import BakeSummary
 
-HALF_MAX = 65504.0
 _BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
 FILTERS = ("nearest", "bilinear", "bicubic", "area")
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
-FACE_FORMATS = ("exr", "png", "hdr")
-FACE_EXTENSIONS = {"exr": ".exr", "png": ".png", "hdr": ".hdr"}
-READ_EXTENSIONS = (".exr", ".png", ".hdr", ".tif", ".tiff", ".tga", ".jpg", ".jpeg")
-MANIFEST = "cubemap.json"
-
-# File stems of the six faces, in the GL order +X, -X, +Y, -Y, +Z, -Z (``--names``).
-NAME_SCHEMES: dict[str, tuple[str, ...]] = {
-    "posx": CUBE_FACE_NAMES,  # posx negx posy negy posz negz (bakekit's default)
-    "px": ("px", "nx", "py", "ny", "pz", "nz"),  # three.js examples
-    "right": ("right", "left", "top", "bottom", "front", "back"),  # skybox tutorials: front = +Z
-}
 
 # ---------------------------------------------------------------------------------------------------
 # Layouts: crosses and strips, as data. Each cell is (face, column, row, turn) on a grid of N x N cells;
@@ -110,7 +92,7 @@ def exr_cube_face_direction(face: int, size: int) -> np.ndarray:
     From ImfEnvmap.cpp (``CubeMap::direction`` with ``pixelPosition``'s placement), with texel centres at
     (i + 0.5)/N rather than OpenEXR's edge-inclusive i/(N-1). Used by tests to check :data:`EXR_CUBE_FLIP`.
     """
-    st = (np.arange(size) + 0.5) / size * 2.0 - 1.0
+    st = conv.texel_centres(size) * 2.0 - 1.0
     S = np.broadcast_to(st[None, :], (size, size))
     T = np.broadcast_to(st[:, None], (size, size))
     one = np.ones((size, size))
@@ -136,26 +118,6 @@ def _apply_transfer(pixels: np.ndarray, fn) -> np.ndarray:
     sl = _colour_channels(out.shape[-1])
     out[..., sl] = fn(out[..., sl])
     return out
-
-
-def sanitise_radiance(pixels: np.ndarray) -> tuple[np.ndarray, dict]:
-    """Apply the module's value policy; return ``(pixels float32, counts)``.
-
-    NaN -> 0, +inf and values > 65504 -> 65504, negatives and -inf -> 0. ``counts`` has the number of
-    values changed per kind (``nan``, ``inf``, ``over_half``, ``negative``); all zero for clean input.
-    """
-    px = np.asarray(pixels, dtype=np.float32)
-    counts = {"nan": 0, "inf": 0, "over_half": 0, "negative": 0}
-    lo, hi = (px.min(), px.max()) if px.size else (0.0, 0.0)
-    if lo >= 0.0 and hi <= HALF_MAX:  # NaN fails both comparisons: clean input costs two passes
-        return np.ascontiguousarray(px), counts
-    nan = np.isnan(px)
-    posinf = np.isposinf(px)
-    counts = {"nan": int(nan.sum()), "inf": int(posinf.sum() + np.isneginf(px).sum()),
-              "over_half": int(((px > HALF_MAX) & ~posinf).sum()), "negative": int((px < 0).sum())}
-    px = np.nan_to_num(px, nan=0.0, posinf=HALF_MAX, neginf=0.0)
-    np.clip(px, 0.0, HALF_MAX, out=px)
-    return np.ascontiguousarray(px), counts
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -519,7 +481,7 @@ class Environment:
             h, w = px.shape[:2]
             if h % 2 or w % 2 or h < 2 or w < 2:
                 return None
-            lat = np.pi * (0.5 - (np.arange(h) + 0.5) / h)
+            lat = np.pi * (0.5 - conv.texel_centres(h))
             wr = np.cos(lat).astype(np.float32)[:, None, None]
             pairs = (px * wr).reshape(h // 2, 2, w // 2, 2, -1).sum(axis=(1, 3))
             norm = (wr[:, 0, 0].reshape(h // 2, 2).sum(axis=1) * 2)[:, None, None]
@@ -528,7 +490,7 @@ class Environment:
             n = px.shape[1]
             if n % 2 or n < 2:
                 return None
-            st = (np.arange(n) + 0.5) / n * 2 - 1
+            st = conv.texel_centres(n) * 2 - 1
             r2 = 1 + st[None, :] ** 2 + st[:, None] ** 2
             wt = (1 / (r2 * np.sqrt(r2))).astype(np.float32)[None, :, :, None]
             pairs = (px * wt).reshape(6, n // 2, 2, n // 2, 2, -1).sum(axis=(2, 4))
@@ -630,7 +592,7 @@ def _sphere_grid(size: int, rows: slice, offsets: np.ndarray):
 
 
 def _subsample_offsets(k: int) -> np.ndarray:
-    a = (np.arange(k) + 0.5) / k
+    a = conv.texel_centres(k)
     ox, oy = np.meshgrid(a, a)
     return np.stack([ox.ravel(), oy.ravel()], axis=-1)
 
@@ -767,21 +729,8 @@ def exr_cube_to_faces(image: np.ndarray, name: str = "image") -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------
-# Reading sources
+# Guessing a source's layout
 # ---------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class Source:
-    """What a reader found: the environment (linear), where it came from, and what was guessed."""
-
-    env: Environment
-    kind: str  # one of SOURCE_KINDS
-    guessed: bool
-    inputs: list[str]
-    is_integer: bool  # all inputs 8/16-bit (then faces default to PNG)
-    depth: str
-    counts: dict
 
 
 def guess_kind(width: int, height: int, attributes: dict | None = None) -> str | None:
@@ -796,465 +745,3 @@ def guess_kind(width: int, height: int, attributes: dict | None = None) -> str |
         if width * b == height * a:
             return kind
     return None
-
-
-def _face_paths_in(folder: Path, names: str | None) -> tuple[list[Path], str]:
-    manifest = folder / MANIFEST
-    if manifest.is_file():
-        try:
-            data = json.loads(manifest.read_text())
-            files = [folder / f["file"] for f in data["faces"]]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise InputError(f"{manifest}: not a bakekit cube-map manifest ({exc})") from None
-        if len(files) != 6:
-            raise InputError(f"{manifest}: lists {len(files)} faces, not 6")
-        return files, "manifest"
-    schemes = [names] if names else list(NAME_SCHEMES)
-    for scheme in schemes:
-        for ext in READ_EXTENSIONS:
-            paths = [folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]]
-            if all(p.is_file() for p in paths):
-                return paths, scheme
-        for ext in READ_EXTENSIONS:
-            present = [p for p in (folder / f"{stem}{ext}" for stem in NAME_SCHEMES[scheme]) if p.is_file()]
-            if present:
-                missing = [p.name for p in (folder / f"{s}{ext}" for s in NAME_SCHEMES[scheme]) if not p.is_file()]
-                raise InputError(f"{folder}: face files missing: {', '.join(missing)}")
-    valid = "; ".join(" ".join(v) for v in NAME_SCHEMES.values())
-    raise InputError(f"{folder}: no {MANIFEST} and no six face files named {valid}")
-
-
-def load_source(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = False,
-                convention: str = "openexr", yaw_deg: float = 0.0, max_pixels: int | None = None) -> Source:
-    """Read a panorama, a cross or strip, an OpenEXR cube or a folder of six faces into a linear :class:`Source`.
-
-    ``kind`` (``--from``) is guessed when None: a folder is ``faces``; a file by its envmap attribute, then
-    its aspect ratio (2:1 latlong, 4:3 hcross, 3:4 vcross, 6:1 hstrip, 1:6 vstrip).
-    """
-    from .io.images import DEFAULT_MAX_PIXELS, read_image
-
-    max_pixels = max_pixels or DEFAULT_MAX_PIXELS
-    if kind is not None and kind not in SOURCE_KINDS:
-        raise OptionError(f"unknown source layout {kind!r}; valid: {', '.join(SOURCE_KINDS)}", "--from")
-    if names is not None and names not in NAME_SCHEMES:
-        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
-    conv._check_convention(convention)
-    p = Path(path)
-    if p.name == MANIFEST and p.is_file():  # the manifest stands for its folder
-        p = p.parent
-    guessed = False
-    if p.is_dir() or kind == "faces":
-        if kind not in (None, "faces"):
-            raise OptionError(f"{p}: is a folder, which holds faces, not a {kind}", "--from")
-        if not p.is_dir():
-            raise InputError(f"{p}: --from faces takes a folder of six face files")
-        guessed = kind is None
-        kind = "faces"
-        paths, how = _face_paths_in(p, names)
-        images = [read_image(q, max_pixels=max_pixels) for q in paths]
-        first = images[0]
-        for q, im in zip(paths, images):
-            if im.width != im.height:
-                raise InputError(f"{q}: a cube face must be square, not {im.width}x{im.height}")
-            if (im.width, im.pixels.shape[2]) != (first.width, first.pixels.shape[2]):
-                raise InputError(
-                    f"{q}: is {im.width}x{im.height} with {im.pixels.shape[2]} channels, but {paths[0].name} is "
-                    f"{first.width}x{first.height} with {first.pixels.shape[2]}: faces must match"
-                )
-        pixels = np.stack([im.pixels for im in images])
-        is_integer = all(im.is_integer for im in images)
-        depth = first.depth
-        inputs = [str(q) for q in paths] + ([str(p / MANIFEST)] if how == "manifest" else [])
-    else:
-        image = read_image(p, max_pixels=max_pixels)
-        if kind is None:
-            kind = guess_kind(image.width, image.height, image.attributes)
-            if kind is None:
-                raise OptionError(
-                    f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
-                    f"say --from latlong|hcross|vcross|hstrip|vstrip|exr-cube", "--from"
-                )
-            # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
-            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
-        px = image.pixels
-        if kind == "latlong":
-            pixels = px
-        elif kind == "exr-cube":
-            pixels = exr_cube_to_faces(px, str(p))
-        else:
-            pixels = layout_to_faces(px, kind, str(p))
-        is_integer = image.is_integer
-        depth = image.depth
-        inputs = [str(p)]
-    if is_integer and not linear:
-        pixels = _apply_transfer(pixels, srgb_to_linear)
-    pixels, counts = sanitise_radiance(pixels)
-    env = Environment("latlong" if kind == "latlong" else "cube", pixels, convention, yaw_deg)
-    return Source(env, kind, guessed, inputs, is_integer, depth, counts)
-
-
-def cube_source_files(path: str | os.PathLike, names: str | None = None) -> list[Path]:
-    """The files :func:`read_cube` reads for ``path``: a folder's six faces (and its manifest), else the file."""
-    p = Path(path)
-    if p.name == MANIFEST and p.is_file():
-        p = p.parent
-    if not p.is_dir():
-        return [p]
-    paths, how = _face_paths_in(p, names)
-    return list(paths) + ([p / MANIFEST] if how == "manifest" else [])
-
-
-def read_cube(path: str | os.PathLike, kind: str | None = None, names: str | None = None, linear: bool = True,
-              max_pixels: int | None = None) -> np.ndarray:
-    """A cube map from files, as ``(6, N, N, C) float32`` faces in GL order and orientation (§4).
-
-    ``path``: a folder of faces (with or without ``cubemap.json``), a cross, a strip or an OpenEXR cube.
-    Values are as stored (``linear=True``: no sRGB decoding; integers scaled to [0, 1]); pass
-    ``linear=False`` to decode 8/16-bit colour files to linear light. A panorama is not a cube:
-    :class:`InputError`.
-    """
-    src = load_source(path, kind=kind, names=names, linear=linear, max_pixels=max_pixels)
-    if src.env.kind != "cube":
-        raise InputError(f"{path}: is a lat-long panorama, not a cube map (convert it with bakekit cubemap)")
-    return src.env.pixels
-
-
-# ---------------------------------------------------------------------------------------------------
-# Writing
-# ---------------------------------------------------------------------------------------------------
-
-
-def _encode_for(pixels: np.ndarray, fmt: str, depth: str, linear: bool) -> tuple[np.ndarray, str]:
-    """Pixels ready for ``write_image`` and their colour space: sRGB-encoded for integer files unless linear."""
-    if depth in ("8", "16"):
-        if linear:
-            return np.clip(pixels, 0.0, 1.0), "linear"
-        return _apply_transfer(pixels, linear_to_srgb), "srgb"
-    if depth == "half" and pixels.size and (pixels.max() > HALF_MAX or pixels.min() < 0):
-        return np.clip(pixels, 0.0, HALF_MAX), "linear"  # half has no room above 65504: clamp, never inf
-    return pixels, "linear"
-
-
-def write_exr_envmap(path: str | os.PathLike, pixels: np.ndarray, envmap: str, depth: str = "half",
-                     compression: str = "zip") -> dict:
-    """Write an OpenEXR environment map (``envmap`` = ``latlong`` or ``cube``) through the OpenEXR module.
-
-    OpenImageIO writes no file at all when asked for ``textureformat`` on a scanline EXR (seen here), so
-    this writer sets OpenEXR's own ``envmap`` attribute. Atomic, no time stamp.
-    """
-    import OpenEXR
-
-    from .io.paths import atomic_path
-
-    px = np.asarray(pixels, dtype=np.float32)
-    h, w, c = px.shape
-    dtype = np.float16 if depth == "half" else np.float32
-    comp = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION", "zip": "ZIP_COMPRESSION",
-            "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION", "b44": "B44_COMPRESSION",
-            "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION", "dwab": "DWAB_COMPRESSION"}[compression]
-    header = {"compression": getattr(OpenEXR, comp), "type": OpenEXR.scanlineimage,
-              "envmap": OpenEXR.ENVMAP_CUBE if envmap == "cube" else OpenEXR.ENVMAP_LATLONG}
-    names = {1: "Y", 2: "YA", 3: "RGB", 4: "RGBA"}.get(c)
-    if names is None:
-        raise BakeError(f"{path}: cannot write {c} channels as an OpenEXR environment map")
-    data = np.ascontiguousarray(px.astype(dtype))
-    channels = {"RGB" if c == 3 else "RGBA": data} if c in (3, 4) else {n: np.ascontiguousarray(data[..., k])
-                                                                        for k, n in enumerate(names)}
-    with atomic_path(path) as tmp:
-        try:
-            with OpenEXR.File(header, channels) as f:
-                f.write(str(tmp))
-        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
-            raise BakeError(f"{path}: cannot write OpenEXR: {exc}") from None
-        size = tmp.stat().st_size
-    return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size,
-            "envmap": envmap}
-
-
-def manifest_dict(files: list[str], size: int, depth: str, choices: dict) -> dict:
-    """The ``cubemap.json`` manifest: each face's file and GL target, and the conventions used (§4)."""
-    faces = []
-    for f, file in zip(CUBE_FACES, files):
-        axis = "xyz"
-        faces.append({
-            "file": file,
-            "target": f.target,
-            "gl_enum": f.gl_enum,
-            "major_axis": f"{'+' if f.major_sign > 0 else '-'}r{axis[f.major_axis]}",
-            "sc": f"{'+' if f.sc_sign > 0 else '-'}r{axis[f.sc_axis]}",
-            "tc": f"{'+' if f.tc_sign > 0 else '-'}r{axis[f.tc_axis]}",
-        })
-    return {
-        "format": "bakekit-cubemap",
-        "version": 1,
-        "size": size,
-        "depth": depth,
-        "faces": faces,
-        "conventions": {
-            "table": "OpenGL 4.6 core, section 8.13, Table 8.19; face order +X -X +Y -Y +Z -Z",
-            "texel_centres": "s = (i + 0.5)/N, t = (j + 0.5)/N",
-            "rows": "row 0 of each file is t = 0: upload it first, no flip",
-            "world": "y up, right-handed",
-            **choices,
-        },
-    }
-
-
-def _clamp_half_warning(pixels: np.ndarray) -> bool:
-    return bool(np.any(pixels > HALF_MAX))
-
-
-def bake_cubemap(
-    source: str | os.PathLike | None,
-    output: str | os.PathLike,
-    *,
-    source_kind: str | None = None,
-    to: str = "faces",
-    size: int | tuple[int, int] | None = None,
-    filter: str = "bilinear",
-    face_format: str | None = None,
-    depth: str | None = None,
-    compression: str | None = None,
-    names: str = "posx",
-    pano_convention: str = "openexr",
-    yaw_deg: float = 0.0,
-    linear: bool = False,
-    scene: str | os.PathLike | None = None,
-    at: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    samples: int = 1,
-    max_pixels: int | None = None,
-    threads: int = 2,
-    progress=None,
-) -> BakeSummary:
-    """Read ``source`` (or capture ``scene`` from ``at``), build the cube map, write ``output``.
-
-    ``to``: ``faces`` (a folder ``output`` of six files plus ``cubemap.json``), ``hcross`` ``vcross`` ``hstrip``
-    ``vstrip`` (one image), ``latlong`` (a panorama; EXR carries ``envmap = latlong``), ``sphere`` (a
-    GL_SPHERE_MAP image) or ``exr-cube`` (OpenEXR's cube, ``envmap = cube``). ``size``: face size N (for
-    ``latlong`` the width, or ``(W, H)``; for ``sphere`` the side); default from the source. Returns a
-    :class:`BakeSummary`; raises :class:`OptionError` for bad options before any work is done.
-    """
-    from .io.images import resolve_output_format, write_image
-    from .io.paths import check_outputs
-
-    summary = BakeSummary("cubemap")
-    if to not in TARGET_KINDS:
-        raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "--to")
-    _check_filter(filter)
-    conv._check_convention(pano_convention)
-    if names not in NAME_SCHEMES:
-        raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "--names")
-    if face_format is not None and face_format not in FACE_FORMATS:
-        raise OptionError(f"unknown face format {face_format!r}; valid: {', '.join(FACE_FORMATS)}", "--format")
-    if face_format is not None and to != "faces":
-        raise OptionError("--format chooses the face files of --to faces; other outputs take the format of "
-                          "their file's extension", "--format")
-    if (source is None) == (scene is None):
-        raise OptionError("give either a SOURCE image or --scene, not both" if source is not None
-                          else "give a SOURCE image or folder, or --scene FILE", "--scene")
-    if not (math.isfinite(yaw_deg)):
-        raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
-    if samples < 1:
-        raise OptionError(f"{samples} must be at least 1", "--samples")
-    out = Path(output)
-
-    # Fail fast on the output side: format, depth and compression, before reading anything.
-    if to == "faces":
-        if out.exists() and not out.is_dir():
-            raise OptionError(f"{out}: exists and is not a folder; --to faces writes a folder of six faces", "-o")
-        if out.suffix.lower() in READ_EXTENSIONS:
-            raise OptionError(f"{out}: --to faces writes a folder; name a folder, or say --to hcross/latlong/...",
-                              "--to")
-    else:
-        fmt, _, _ = resolve_output_format(out, depth, compression)
-        if to == "exr-cube" and fmt != "exr":
-            raise OptionError(f"{out.name}: --to exr-cube writes an OpenEXR file (.exr)", "-o")
-
-    # --- the source ---------------------------------------------------------------------------------
-    with summary.timer("read"):
-        if scene is not None:
-            from .scene import load_scene
-
-            sc = load_scene(scene, max_pixels=max_pixels)
-            for q in sc.inputs:
-                summary.add_input(q)
-            src = None
-            is_integer, src_depth, counts = False, "float", {}
-            kind_label = "scene"
-        else:
-            src = load_source(source, kind=source_kind, names=None, linear=linear, convention=pano_convention,
-                              yaw_deg=yaw_deg, max_pixels=max_pixels)
-            for q in src.inputs:
-                summary.add_input(q)
-            is_integer, src_depth, counts = src.is_integer, src.depth, src.counts
-            kind_label = src.kind
-            if src.guessed and src.kind != "faces":  # a folder can only be faces: nothing to say
-                summary.note(f"{source}: read as {src.kind}, guessed from its shape (say --from to choose)")
-    for what, count in counts.items():
-        if count:
-            label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
-                     "over_half": "values above 65504 (the largest half) set to 65504",
-                     "negative": "negative values set to 0"}[what]
-            summary.warn(f"{source}: {count} {label}")
-    summary.stats["source_fixes"] = counts
-
-    # --- sizes --------------------------------------------------------------------------------------
-    if scene is not None:
-        default_n = 256
-    else:
-        default_n = src.env.default_face_size()
-    if to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
-        n = _single_size(size, default_n, "face size")
-        if scene is None and n > default_n:
-            summary.warn(f"faces of {n} upsample a source that supports about {default_n} (--size)")
-        out_w = out_h = n
-    elif to == "latlong":
-        if size is None:
-            out_w, out_h = 4 * default_n, 2 * default_n
-        elif isinstance(size, tuple):
-            out_w, out_h = int(size[0]), int(size[1])
-        else:
-            out_w, out_h = int(size), max(1, int(size) // 2)
-        if scene is None and out_w > 4 * default_n:
-            summary.warn(f"a {out_w}-wide panorama upsamples a source that supports about {4 * default_n} (--size)")
-        n = out_w
-    else:  # sphere
-        n = _single_size(size, 2 * default_n, "sphere-map size")
-        out_w = out_h = n
-    summary.choices.update({"from": kind_label, "to": to, "filter": filter, "pano_convention": pano_convention,
-                            "yaw_deg": yaw_deg})
-
-    # --- output format ------------------------------------------------------------------------------
-    if to == "faces":
-        ff = face_format or ("png" if is_integer else "exr")
-        if ff == "png":
-            d = depth or (src_depth if src_depth in ("8", "16") else "8")
-        elif ff == "exr":
-            d = depth or "half"
-        else:
-            d = depth or "float"
-        ext = FACE_EXTENSIONS[ff]
-        files = [f"{stem}{ext}" for stem in NAME_SCHEMES[names]]
-        paths = [out / f for f in files]
-        _, d, comp = resolve_output_format(paths[0], d, compression)
-        if ff == "hdr" and scene is None and src.env.channels != 3:
-            raise OptionError(f"Radiance HDR faces store 3 channels; the source has {src.env.channels}", "--format")
-        outputs = paths + [out / MANIFEST]
-    else:
-        ff, d, comp = resolve_output_format(out, depth if depth is not None else (
-            (src_depth if src_depth in ("8", "16") else "8") if out.suffix.lower() == ".png" and is_integer else None),
-            compression)
-        outputs = [out]
-    summary.choices["depth"] = d
-    summary.choices["transfer"] = "srgb" if d in ("8", "16") and not linear else "linear"
-    check_outputs([o for o in outputs] if to != "faces" else [], summary.inputs)
-    if to == "faces":
-        if not out.exists():
-            parent = out.parent if str(out.parent) else Path(".")
-            if not parent.is_dir():
-                raise BakeError(f"{out}: folder {parent} does not exist")
-        input_keys = {os.path.realpath(i) for i in summary.inputs}
-        for o in outputs:
-            if os.path.realpath(o) in input_keys:
-                raise OptionError(f"{o}: output would overwrite the input {o}")
-
-    # --- compute ------------------------------------------------------------------------------------
-    with summary.timer("compute"):
-        if scene is not None:
-            from .scene import capture_faces
-
-            capture_n = {"latlong": max(1, out_w // 4), "sphere": max(1, n // 2)}.get(to, n)
-            faces = capture_faces(sc, at, capture_n, samples=samples, yaw_deg=yaw_deg, progress=progress)
-            env = Environment("cube", faces, pano_convention, 0.0)
-            summary.stats.update(sc.stats)
-        else:
-            env = src.env
-        exact_copy = (scene is None and env.kind == "cube" and env.yaw_deg == 0.0
-                      and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube")
-                      and n == env.pixels.shape[1])
-        # faces resampled from a source: each face is computed and written by one task, so the writing of
-        # one face overlaps the computing of the next (done in the write step below)
-        pipelined = scene is None and to == "faces" and not exact_copy
-        if pipelined:
-            result = None
-            if env.kind == "latlong" and filter == "bicubic":
-                env.padded()  # made once, before the threads share it
-        elif scene is not None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
-            result = env.pixels
-        elif exact_copy:
-            result = env.pixels
-            summary.choices["filter"] = "none (same size: faces copied exactly)"
-        elif to == "latlong":
-            result = environment_to_latlong(env, out_w, out_h, filter, pano_convention, progress)
-        elif to == "sphere":
-            result = environment_to_sphere(env, n, filter, progress)
-        else:
-            result = environment_to_faces(env, n, filter, progress, threads=threads)
-    summary.stats["size"] = n if to != "latlong" else [out_w, out_h]
-    summary.stats["channels"] = int(env.channels if result is None else result.shape[-1])
-    if result is not None and d == "half" and _clamp_half_warning(result):
-        summary.warn("values above 65504 clamped to the largest half")
-
-    # --- write --------------------------------------------------------------------------------------
-    with summary.timer("write"):
-        if to == "faces":
-            out.mkdir(exist_ok=True)
-            face_seconds = [0.0] * 6
-            done = [0]
-
-            def write_one(k):
-                if result is None:
-                    start = time.perf_counter()
-                    face = np.empty((n, n, env.channels), dtype=np.float32)
-                    _resample(env, lambda rows, off: _face_grid(k, n, rows, off), n, 2.0 / n, filter, out=face)
-                    face_seconds[k] = time.perf_counter() - start
-                else:
-                    face = result[k]
-                px, cs = _encode_for(face, ff, d, linear)
-                written = write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
-                done[0] += 1
-                report(progress, done[0] / 6.0)
-                return written
-
-            with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-                written = list(pool.map(write_one, range(6)))
-            summary.outputs.extend(written)
-            if result is None:
-                # thread-seconds spent resampling, inside the (overlapped) write step
-                summary.timings["compute_in_write"] = round(sum(face_seconds), 6)
-            choices = {"source": kind_label, "filter": summary.choices["filter"], "pano_convention": pano_convention,
-                       "yaw_deg": yaw_deg, "transfer": summary.choices["transfer"], "names": names}
-            from .io.paths import write_bytes_atomic
-
-            manifest = manifest_dict(files, n, d, choices)
-            data = (json.dumps(manifest, indent=2) + "\n").encode()
-            write_bytes_atomic(out / MANIFEST, data)
-            summary.outputs.append({"path": str(out / MANIFEST), "bytes": len(data)})
-        elif to == "exr-cube":
-            px, _ = _encode_for(faces_to_exr_cube(result), "exr", d, linear)
-            summary.outputs.append(write_exr_envmap(out, px, "cube", d, comp))
-        else:
-            if to == "latlong" or to == "sphere":
-                img = result
-            else:
-                img = faces_to_layout(result, to)
-            if to == "latlong" and ff == "exr":
-                px, _ = _encode_for(img, ff, d, linear)
-                summary.outputs.append(write_exr_envmap(out, px, "latlong", d, comp))
-            else:
-                px, cs = _encode_for(img, ff, d, linear)
-                summary.outputs.append(write_image(out, px, depth=d, compression=comp, colorspace=cs))
-    return summary
-
-
-def _single_size(size, default: int, what: str) -> int:
-    if size is None:
-        return default
-    if isinstance(size, tuple):
-        if size[0] != size[1]:
-            raise OptionError(f"a {what} is one number N (square), not {size[0]}x{size[1]}", "--size")
-        return int(size[0])
-    n = int(size)
-    if n < 1:
-        raise OptionError(f"a {what} must be at least 1, not {n}", "--size")
-    return n
