@@ -61,11 +61,11 @@ def light_directions(positions: np.ndarray, light, directional: bool = False) ->
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     light = np.asarray(light, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(light)):
-        raise OptionError(f"light {tuple(light)} is not finite", "--light")
+        raise OptionError(f"light {tuple(light)} is not finite", "light")
     if directional:
         length = float(np.linalg.norm(light))
         if length == 0.0:
-            raise OptionError("a directional light needs a non-zero direction", "--light")
+            raise OptionError("a directional light needs a non-zero direction", "light")
         return np.broadcast_to(light / length, p.shape).copy(), np.zeros(len(p), dtype=bool)
     d = light[None, :] - p
     length = np.linalg.norm(d, axis=1)
@@ -185,7 +185,7 @@ def texenv(previous: np.ndarray, texture: np.ndarray, mode: str = "modulate") ->
     if mode == "decal":
         texture = np.asarray(texture, dtype=np.float32)
         return np.broadcast_to(texture, np.broadcast_shapes(np.shape(previous), texture.shape)).copy()
-    raise OptionError(f"unknown texture environment {mode!r}; valid: {', '.join(TEXENV_MODES)}", "--texenv")
+    raise OptionError(f"unknown texture environment {mode!r}; valid: {', '.join(TEXENV_MODES)}", "texenv")
 
 
 def fixed_function_dot3(

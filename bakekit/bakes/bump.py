@@ -18,7 +18,7 @@ def _height_out_format(path, depth):
 
     fmt = format_of(path)
     default = {"png": "16", "tiff": "float", "exr": "float", "hdr": "float"}[fmt]
-    return resolve_output_format(path, depth or default, None, option="--height-out")
+    return resolve_output_format(path, depth or default, None, option="height_out")
 
 
 def bake_bump(
@@ -60,44 +60,44 @@ def bake_bump(
 
     summary = BakeSummary("bump")
     if (bump is None) == (bump_map is None):
-        raise OptionError("give exactly one of --bump EXPR and --bump-map IMAGE", "--bump")
+        raise OptionError("give exactly one of `bump` EXPR and `bump_map` IMAGE", "bump")
     if not np.isfinite(bump_scale):
-        raise OptionError(f"must be finite, not {bump_scale!r}", "--bump-scale")
+        raise OptionError(f"must be finite, not {bump_scale!r}", "bump_scale")
     if bump_map is None and bump_scale != 1.0:
-        raise OptionError("applies only to --bump-map (write the factor into the expression)", "--bump-scale")
+        raise OptionError("applies only to `bump_map` (write the factor into the expression)", "bump_scale")
     surf = make_surface(surface, **(surface_params or {}))
     _check_choices(model, space, on_fold, tolerance)
     if channels not in ("rgb", "rg"):
-        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if space == "object" and channels == "rg":
-        raise OptionError("an object-space map needs all three channels (z is not implied)", "--channels")
+        raise OptionError("an object-space map needs all three channels (z is not implied)", "channels")
     if space == "object" and y_down:
-        raise OptionError("applies to tangent-space maps only", "--y-down")
+        raise OptionError("applies to tangent-space maps only", "y_down")
     width, height = (int(size[0]), int(size[1]))
     if width < 1 or height < 1:
-        raise OptionError(f"sizes run from 1 up, not {width}x{height}", "--size")
+        raise OptionError(f"sizes run from 1 up, not {width}x{height}", "size")
     limit = max_pixels or DEFAULT_MAX_PIXELS
     if width * height > limit:
         raise OptionError(f"{width}x{height} = {width * height} texels is over the limit of {limit} "
-                          "(--max-pixels)", "--size")
+                          "(`max_pixels`)", "size")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
         if h_fmt == "hdr":
             raise OptionError(f"{height_out}: Radiance HDR stores exactly 3 channels; write .exr, .tif or .png",
-                              "--height-out")
+                              "height_out")
     if mesh is not None:
         from ..io.meshes import WRITE_EXTENSIONS
 
         ext = os.path.splitext(str(mesh))[1].lower()
         if ext not in WRITE_EXTENSIONS:
             raise OptionError(f"{mesh}: cannot write mesh format {ext or '(no extension)'}; valid: "
-                              f"{', '.join(WRITE_EXTENSIONS)}", "--mesh")
+                              f"{', '.join(WRITE_EXTENSIONS)}", "mesh")
         nu, nv = int(tessellation[0]), int(tessellation[1])
         if nu * nv > 4_000_000:
-            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "--tessellation")
+            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "tessellation")
     check_outputs([output, mesh, height_out], [bump_map])
 
     if bump_map is not None:
@@ -113,7 +113,7 @@ def bake_bump(
         if image.depth == "8":
             summary.warn(f"{bump_map}: 8-bit heights terrace; a 16-bit or float bump map gives smoother normals")
     else:
-        source = expr_module.parse(bump, "--bump")
+        source = expr_module.parse(bump, "bump")
         summary.choices["bump"] = bump
     summary.choices.update(surface=surf.name, surface_params=surf.params, model_requested=model, space=space,
                            on_fold=on_fold, depth=depth, channels=channels,
@@ -137,9 +137,9 @@ def bake_bump(
         first = result.stats["first_fold"]
         summary.warn(f"the bump folds the surface at {result.stats['folded_texels']} texels "
                      f"({100 * result.stats['folded_fraction']:.3g}%), the first at (u, v) = "
-                     f"({first['u']:.6g}, {first['v']:.6g}); --on-fold {on_fold} applied")
+                     f"({first['u']:.6g}, {first['v']:.6g}); `on_fold` {on_fold} applied")
     if model == "auto":
-        summary.note(f"--model auto chose {result.model}: blinn's largest error against exact is "
+        summary.note(f"`model` auto chose {result.model}: blinn's largest error against exact is "
                      f"{result.stats['blinn_max_error_deg']:.3g} deg (tolerance {tolerance:g} deg)")
 
     with summary.timer("encode"):

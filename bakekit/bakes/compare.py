@@ -49,7 +49,7 @@ def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_
     """
     keep = None
     inputs = []
-    for path, option, threshold in ((mask, "--mask", MASK_THRESHOLD), (coverage, "--coverage", COVERAGE_FULL)):
+    for path, option, threshold in ((mask, "mask", MASK_THRESHOLD), (coverage, "coverage", COVERAGE_FULL)):
         if path is None:
             continue
         r = read_raster(path, max_pixels)
@@ -92,21 +92,21 @@ def compare_paths(
     as an 8-bit sRGB PNG; for cube maps a strip of the six faces +X -X +Y -Y +Z -Z.
     """
     if kind not in KINDS:
-        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "--kind")
+        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "kind")
     thresholds = {k: v for k, v in (thresholds or {}).items() if v is not None}
     for key in thresholds:
         if key not in THRESHOLDS:
             raise OptionError(f"unknown threshold {key!r}; valid: {', '.join(THRESHOLDS)}")
-    signed_ab = _sides(signed, "--signed")
-    y_down_ab = _sides(y_down, "--y-down")
+    signed_ab = _sides(signed, "signed")
+    y_down_ab = _sides(y_down, "y_down")
     if heatmap_scale is not None and not heatmap_scale > 0:
-        raise OptionError("must be greater than 0", "--heatmap-scale")
+        raise OptionError("must be greater than 0", "heatmap_scale")
     summary = BakeSummary("compare")
     a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
     if kind == "cube" or (kind == "auto" and a_dir and b_dir):
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
-            raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
+            raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
         return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                               thresholds, max_pixels, progress)
     if heatmap is not None:
