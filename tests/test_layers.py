@@ -33,8 +33,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # arrays and return arrays; files are the bakes' business.
 IO_USERS = ("io", "bakes")
 
-# Packages outside the contract: bench is leaving the library for cli/bench (issue 10, item 3).
-OUTSIDE = ("bench",)
+# Packages outside the contract: none since bench left the library for cli/bench (issue 10, item 3).
+OUTSIDE: tuple[str, ...] = ()
 
 # Known edges that break a rule, each with the reason it remains. Keep this short; an entry that is no
 # longer needed fails the test, so the list cannot go stale.

@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from ..encode import angular_error_deg
-from . import whole_process
+from bakekit.encode import angular_error_deg
+from .harness import whole_process
 
 RATIOS = (0.01, 0.03, 0.1, 0.3, 1.0, 2.0, 4.0)
 
@@ -64,10 +64,10 @@ def interpolation_error(ratio: float, placement: str = "over-corner", samples: i
 
 
 def _scene(segments: int, texture_size: int, folder: str) -> tuple[str, str, str]:
-    from ..io.images import write_image
-    from ..io.meshes import MeshData, write_mesh
-    from ..teapot import teapot
-    from .. import lightvec
+    from bakekit.io.images import write_image
+    from bakekit.io.meshes import MeshData, write_mesh
+    from bakekit.teapot import teapot
+    from bakekit import lightvec
 
     mesh = MeshData(**teapot(segments))
     L_ts, _ = lightvec.tangent_light_vectors(mesh.positions, mesh.normals, mesh.tangents, (4.0, 6.0, 5.0))
@@ -86,16 +86,16 @@ def _scene(segments: int, texture_size: int, folder: str) -> tuple[str, str, str
 
 
 def preview_rows(quick: bool) -> list[dict]:
-    from ..io.images import write_image
-    from ..io.meshes import read_mesh
-    from ..preview import Camera, RayCaster, render
+    from bakekit.io.images import write_image
+    from bakekit.io.meshes import read_mesh
+    from bakekit.preview import Camera, RayCaster, render
 
     segments, size = (8, 128) if quick else (40, 1024)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         mesh_path, normal_path, colour_path = _scene(segments, 256, folder)
         mesh = read_mesh(mesh_path)
-        from ..io.images import read_image
+        from bakekit.io.images import read_image
 
         nm = read_image(normal_path).pixels
         cm = read_image(colour_path).pixels
@@ -144,3 +144,29 @@ def interpolation_rows(quick: bool) -> list[dict]:
 def run(quick: bool = False) -> list[dict]:
     """All rows; ``quick`` uses a small teapot at 128^2 and fewer ratios (a few seconds)."""
     return interpolation_rows(quick) + preview_rows(quick)
+
+
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: per-vertex light vectors against triangle size over light distance
+# --------------------------------------------------------------------------------------------------
+# lightvec has no tolerance of its own yet (`--per auto` will bring one): one degree is the bench's choice
+ATLAS_TOLERANCE_DEG = 1.0
+
+
+def atlas(quick: bool = False) -> list[dict]:
+    """The interpolated per-vertex light vector's error against the exact per-texel one, against the
+    triangle's edge over the light's distance, for both light placements."""
+    from .atlas import curve
+
+    ratios = np.geomspace(0.003, 4.0, 8 if quick else 16)
+    samples = 1000 if quick else 4000
+    curves = []
+    for placement in PLACEMENTS:
+        errs = [interpolation_error(r, placement, samples=samples)["mean_deg"] for r in ratios]
+        curves.append(curve("light vectors vs triangle size / light distance", "lightvec",
+                            f"per-vertex vs per-texel light vectors, light {placement}",
+                            "triangle edge / light distance", ratios, errs, "mean angular error, deg",
+                            ATLAS_TOLERANCE_DEG, label=f"per-vertex, light {placement}",
+                            tolerance_source="bench choice (lightvec has no default tolerance yet)",
+                            note="fixed-function interpolation of the three vertex vectors, not renormalised"))
+    return curves
