@@ -39,6 +39,7 @@ SUITES: dict[str, str] = {
     "lightvec": "per-vertex against per-texel light vectors; preview speed",
     "cubemap": "panorama -> cube faces, every filter; scene capture",
     "compare": "bakekit compare and bakekit run, whole process",
+    "cluster": "bakekit run --cluster local:2 overhead and speed-up; a re-run with --cache",
     "peers": "the same jobs through OpenCV, py360convert and cmgen, when installed",
 }
 
