@@ -14,9 +14,7 @@ from conftest import assert_one_line_error
 
 from bakekit.io.images import write_image
 
-distributed = pytest.importorskip("distributed") if os.environ.get("BAKEKIT_REQUIRE_CLUSTER") != "1" else None
-if distributed is None:
-    import distributed  # noqa: F811 - CI installs the cluster extra: a missing one is a failure, not a skip
+import distributed  # the test extra installs the cluster extra: a missing one is a failure, not a skip
 
 
 def _heights(folder, n):
