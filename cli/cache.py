@@ -12,7 +12,8 @@ from pathlib import Path
 import click
 
 # parameters that change what is printed, never the bytes written
-NOT_IN_KEY = ("as_json", "quiet", "verbose", "depfile", "cache", "max_pixels")
+# (``max_pixels`` stays in the key: a bake refused over the limit must not be restored from a bake under it)
+NOT_IN_KEY = ("as_json", "quiet", "verbose", "depfile", "cache")
 
 
 def _roles(command_name: str) -> dict[str, str]:
@@ -74,6 +75,32 @@ def _path_values(params: dict):
                 yield v
 
 
+def _outputs_to_store(summary_outputs: list[dict], declared: list[str], cwd: str) -> list[tuple[str, str]]:
+    """``(path, kind)`` of what a bake wrote, relative to ``cwd``: an output folder it was given (a cube
+    map's faces) as one ``folder`` (restored whole: files no longer in it disappear), other files one by one."""
+    folders = [d for d in declared if os.path.isdir(os.path.join(cwd, d))]
+    stored = [(d, "folder") for d in folders]
+    for o in summary_outputs:
+        rel = _norm_path(o["path"], cwd)
+        inside = any(rel == d or rel.startswith(d.rstrip("/") + "/") for d in folders)
+        if not inside and os.path.isfile(os.path.join(cwd, rel)):
+            stored.append((rel, "file"))
+    return stored
+
+
+def _check_cache_place(cache_dir: str, inputs: list[str], outputs: list[str], cwd: str) -> None:
+    """Refuse a cache folder that is, or lies inside, a file or folder the bake reads or writes (it would
+    change the input's hash, or be replaced with the outputs)."""
+    from bakekit.errors import OptionError
+
+    cache = os.path.realpath(os.path.join(cwd, cache_dir))
+    for path in [*inputs, *outputs]:
+        p = os.path.realpath(os.path.join(cwd, path))
+        if cache == p or cache.startswith(p.rstrip("/") + "/"):
+            raise OptionError(f"{cache_dir}: the cache may not lie inside {path}, which this bake reads or writes",
+                              "cache")
+
+
 def run_cached(cache_dir: str, report, call):
     """Run ``call()`` (the command's own function) through the cache in ``cache_dir``.
 
@@ -84,10 +111,14 @@ def run_cached(cache_dir: str, report, call):
     from bakekit.io.cache import BakeCache, command_key, path_sha256
     from bakekit.summary import BakeSummary
 
+    import time
+
     ctx = click.get_current_context()
+    words, declared, declared_outputs = key_words(ctx.params, _roles(ctx.info_name))
+    _check_cache_place(cache_dir, declared, declared_outputs, os.getcwd())
     cache = BakeCache(cache_dir)
-    words, declared, _ = key_words(ctx.params, _roles(ctx.info_name))
     key = command_key(__version__, ctx.info_name, words)
+    t0 = time.perf_counter()
     hit = cache.lookup(key)
     if hit is not None:
         restore_outputs(cache, hit)
@@ -96,6 +127,7 @@ def run_cached(cache_dir: str, report, call):
         spelling = {_norm_path(str(v)): str(v) for v in _path_values(ctx.params)}
         fields["inputs"] = [spelling.get(p, p) for p in fields.get("inputs", [])]
         fields["outputs"] = [{**o, "path": spelling.get(o["path"], o["path"])} for o in fields.get("outputs", [])]
+        fields["timings"] = {"restore": round(time.perf_counter() - t0, 6)}  # not the original bake's
         summary = BakeSummary(**fields)
         summary.cache = "hit"
         report.finish(summary)
@@ -120,8 +152,7 @@ def run_cached(cache_dir: str, report, call):
                 return result  # an input changed (or vanished) during the bake: do not store
             reads[_norm_path(p)] = digest
         # paths relative to the current folder, so a hit in another checkout restores into that checkout
-        outputs = [(_norm_path(o["path"]), "folder" if os.path.isdir(o["path"]) else "file")
-                   for o in summary.outputs if os.path.exists(o["path"])]
+        outputs = _outputs_to_store(summary.outputs, declared_outputs, os.getcwd())
         data = summary.to_dict()
         data.pop("cache", None)
         data["inputs"] = [_norm_path(p) for p in data["inputs"]]
@@ -195,21 +226,22 @@ class ClientCache:
 
         cmd = cli.get_command(None, command)
         ctx = cmd.make_context(command, list(argv), resilient_parsing=False)
-        words, declared, _ = key_words(ctx.params, _roles(command), cwd)
-        return command_key(__version__, command, words), declared, ctx.params
+        words, declared, outputs = key_words(ctx.params, _roles(command), cwd)
+        return command_key(__version__, command, words), declared, outputs
 
     def lookup(self, command: str, argv: list[str], cwd: str):
         """``(0, summary JSON, "")`` after restoring a hit's outputs into ``cwd``, else ``None``."""
         import json
 
         with self.lock:
-            key, _, params = self._key(command, argv, cwd)
+            key, _, _ = self._key(command, argv, cwd)
             hit = self.cache.lookup(key, cwd=cwd)
             if hit is None:
                 return None
             restore_outputs(self.cache, hit, cwd)
         summary = dict(hit.summary)
         summary["cache"] = "hit"
+        summary["timings"] = {}
         return 0, json.dumps(summary, indent=2), ""
 
     def store(self, command: str, argv: list[str], cwd: str, stdout: str) -> None:
@@ -223,14 +255,13 @@ class ClientCache:
         except ValueError:
             return
         with self.lock:
-            key, declared, _ = self._key(command, argv, cwd)
+            key, declared, declared_outputs = self._key(command, argv, cwd)
             reads = {}
             for p in dict.fromkeys([*declared, *summary.get("inputs", [])]):
                 digest = path_sha256(os.path.join(cwd, p))
                 if digest is None:
                     return
                 reads[_norm_path(p, cwd)] = digest
-            outputs = [(_norm_path(o["path"], cwd), "folder" if os.path.isdir(os.path.join(cwd, o["path"])) else "file")
-                       for o in summary.get("outputs", []) if os.path.exists(os.path.join(cwd, o["path"]))]
+            outputs = _outputs_to_store(summary.get("outputs", []), declared_outputs, cwd)
             summary.pop("cache", None)
             self.cache.store(key, reads, outputs, summary, cwd=cwd)

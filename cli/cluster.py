@@ -68,7 +68,7 @@ def _require_distributed():
     try:
         import distributed  # noqa: F401
     except ImportError:
-        raise ClusterUnavailable(f"--cluster needs Dask distributed, which is not installed: {INSTALL}") from None
+        raise ClusterUnavailable(f"needs Dask distributed, which is not installed: {INSTALL}") from None
     return distributed
 
 
@@ -94,12 +94,32 @@ def connect(address: ClusterAddress, timeout: float = DEFAULT_TIMEOUT, default_w
                                                processes=True, dashboard_address=None,
                                                silence_logs=logging.CRITICAL)
         return distributed.Client(cluster, timeout=timeout, set_as_default=False), cluster
-    try:
-        client = distributed.Client(address.address, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise ConnectionError(f"cannot reach the scheduler at {address.address} within {timeout:g} s "
-                              f"({type(exc).__name__})") from None
-    return client, None
+    return _connect_within(distributed, address.address, timeout), None
+
+
+def _connect_within(distributed, address: str, timeout: float):
+    """``distributed.Client(address)`` under a wall-clock deadline. Whatever goes wrong on the way (refused,
+    unroutable, something that is not a Dask scheduler answering garbage) is one ``ConnectionError``
+    naming the address; a half-made client is closed and its finaliser kept quiet."""
+    import sys
+    import threading
+
+    outcome: dict = {}
+
+    def attempt():
+        try:
+            outcome["client"] = distributed.Client(address, timeout=timeout, set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001 - any failure to connect means "cannot reach"
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=attempt, name="bakekit-cluster-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)
+    if "client" in outcome:
+        return outcome["client"]
+    sys.unraisablehook = lambda unraisable: None  # a half-made Client's __del__ would print a traceback
+    why = type(outcome["error"]).__name__ if "error" in outcome else "no answer"
+    raise ConnectionError(f"cannot reach the scheduler at {address} within {timeout:g} s ({why})")
 
 
 # ---------------------------------------------------------------------------------------------------

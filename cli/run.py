@@ -463,6 +463,16 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
         address = cl.ClusterAddress.parse(address_text)
     except ValueError as exc:
         raise OptionError(str(exc), "--cluster") from None
+    if ship:  # a shipped entry bakes in a private folder on the worker: its paths must stay inside it
+        for e in entries:
+            for path in [*e.inputs, *e.outputs]:
+                if not os.path.exists(os.path.join(os.path.dirname(os.path.abspath(recipe)), path)) \
+                        and path in e.inputs and "/" not in path and "." not in path:
+                    continue  # a built-in name (teapot), not a file
+                norm = os.path.normpath(path)
+                if os.path.isabs(path) or norm == ".." or norm.startswith("../"):
+                    raise OptionError(f"{e.label}: {path}: with --ship every path must lie inside the recipe's "
+                                      "folder (no absolute path, no '..')", "--ship")
     try:
         client, local = cl.connect(address, timeout)
     except cl.ClusterUnavailable as exc:

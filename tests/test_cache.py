@@ -95,9 +95,37 @@ def test_folder_outputs_restored_whole(tmp_path, invoke, monkeypatch):
     files = {p.name: p.read_bytes() for p in (tmp_path / "faces").iterdir()}
     for p in (tmp_path / "faces").iterdir():
         p.write_bytes(b"stale")
+    (tmp_path / "faces" / "stray.png").write_bytes(b"not the cube's")  # the folder comes back whole
     second = invoke(*args)
     assert json.loads(second.stdout)["cache"] == "hit"
     assert {p.name: p.read_bytes() for p in (tmp_path / "faces").iterdir()} == files
+    entry = next((tmp_path / "c" / "v1" / "entries").iterdir())
+    assert [o["kind"] for o in json.loads(entry.read_text())["outputs"]] == ["folder"]
+
+
+def test_hit_reports_its_own_time_and_keeps_max_pixels(height, invoke, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    first, _ = bake(invoke, height, tmp_path / "cache")
+    second, _ = bake(invoke, height, tmp_path / "cache")
+    assert set(second["timings"]) == {"restore"} and "compute" in first["timings"]
+    refused = invoke("normal", height, "-o", tmp_path / "n.png", "--cache", tmp_path / "cache", "--max-pixels", "10")
+    assert refused.exit_code != 0  # a limit the cached bake was not under is not skipped by a hit
+
+
+def test_cache_inside_an_input_folder_is_refused(tmp_path, invoke):
+    h, w = 32, 64
+    y, x = np.mgrid[0:h, 0:w]
+    write_image(tmp_path / "pano.exr", np.dstack([x / w, y / h, 0.5 + 0 * x]).astype(np.float32), depth="float")
+    assert invoke("cubemap", tmp_path / "pano.exr", "-o", tmp_path / "faces", "--size", "8").exit_code == 0
+    result = invoke("cubemap", tmp_path / "faces", "--to", "latlong", "-o", tmp_path / "l.exr",
+                    "--cache", tmp_path / "faces" / "c")
+    assert_one_line_error(result, 2, "--cache", "faces")
+    assert not (tmp_path / "faces" / "c").exists()
+
+
+def test_unusable_cache_names_the_option(height, invoke, tmp_path):
+    result = invoke("normal", height, "-o", tmp_path / "n.png", "--cache", "/proc/no-such/cache")
+    assert_one_line_error(result, 2, "--cache")
 
 
 def test_cache_not_a_folder_is_one_line_error(height, invoke, tmp_path):

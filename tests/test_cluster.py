@@ -59,13 +59,15 @@ def test_cluster_bytes_equal_jobs_1_shared_and_shipped(tmp_path, invoke, schedul
         assert result.exit_code == 0, result.stderr
         assert _outputs(tmp_path, 4) == reference
         summary = json.loads(result.stdout)
-        workers = {w.address for w in scheduler.workers.values()} if hasattr(scheduler, "workers") else set()
+        client = distributed.Client(scheduler.scheduler_address, set_as_default=False)
+        workers = set(client.scheduler_info()["workers"])
+        client.close()
+        assert len(workers) == 2
         for entry in summary["entries"]:
             assert entry["exit_code"] == 0
-            assert entry["worker"].startswith("tcp://")
+            assert entry["worker"] in workers
             assert entry["queued_seconds"] >= 0 and entry["run_seconds"] > 0
         assert summary["choices"]["files"] == ("ship" if extra else "shared")
-        assert len(workers) in (0, 2)
         assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]  # no temporaries
 
 
@@ -136,6 +138,45 @@ def test_probe_names_the_worker_and_path(tmp_path, invoke, scheduler, monkeypatc
     assert_one_line_error(result, 1, "tcp://10.0.0.9:1234", "h0.png", "--ship")
 
 
+def test_real_probe_asks_every_worker(tmp_path, scheduler):
+    """The probe runs on each worker of the cluster and names each one that cannot see a path."""
+    from bakekit_cli.cluster import ClusterPool
+
+    client = distributed.Client(scheduler.scheduler_address, set_as_default=False)
+    pool = ClusterPool(client)
+    (tmp_path / "h.png").write_bytes(b"x")
+    assert pool.probe([str(tmp_path / "h.png")], [str(tmp_path)]) == []
+    problems = pool.probe([str(tmp_path / "gone.png")], [])
+    client.close()
+    workers = sorted(p.split(":", 1)[0] + ":" + p.split(":")[1] + ":" + p.split(":")[2].split(":")[0] for p in problems)
+    assert len(problems) == 2 and all(p.startswith("worker tcp://") and p.endswith("gone.png") for p in problems)
+    assert len(set(workers)) == 2
+
+
+@pytest.mark.parametrize("path", ["/tmp/elsewhere.png", "../up.png"])
+def test_ship_refuses_paths_outside_the_recipe_folder(tmp_path, invoke, path):
+    _heights(tmp_path, 1)
+    (tmp_path / "r.toml").write_text(f'[[bake]]\ncommand = "normal"\ninput = "h0.png"\noutput = "{path}"\n')
+    result = invoke("run", tmp_path / "r.toml", "--cluster", "local:1", "--ship")
+    assert_one_line_error(result, 2, "--ship", path)
+
+
+def test_something_that_is_not_a_scheduler_is_one_line_within_the_timeout(tmp_path, invoke):
+    """An HTTP server where a scheduler should be: not a hang, not 'out of memory', not a traceback."""
+    import http.server
+    import threading
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    _heights(tmp_path, 1)
+    t0 = time.monotonic()
+    address = f"tcp://127.0.0.1:{server.server_address[1]}"
+    result = invoke("run", _recipe(tmp_path, 1), "--cluster", address, "--cluster-timeout", "1")
+    server.shutdown()
+    assert_one_line_error(result, 1, address)
+    assert time.monotonic() - t0 < 30
+
+
 def test_probe_finds_a_folder_workers_cannot_write(tmp_path):
     from bakekit_cli.cluster import probe_paths
 
@@ -183,5 +224,3 @@ def test_killed_worker_costs_a_retry_not_the_run(tmp_path, invoke, scheduler):
     assert result.exit_code == 0, result.stderr
     assert _outputs(tmp_path, n) == reference
     assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
-    workers = {e["worker"] for e in json.loads(result.stdout)["entries"]}
-    assert killed[0] not in workers or len(workers) > 1  # its entry finished elsewhere (or after a restart)

@@ -33,14 +33,17 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BakeError
+from ..errors import OptionError
 
 FORMAT = "v1"
 _CHUNK = 1 << 20
 
 
-class CacheError(BakeError):
-    """The cache folder cannot be used (not a folder, not writable)."""
+class CacheError(OptionError):
+    """The cache folder cannot be used (not a folder, not writable): a usage error naming ``cache``."""
+
+    def __init__(self, message: str):
+        super().__init__(message, "cache")
 
 
 def file_sha256(path: str | os.PathLike) -> str:
