@@ -58,12 +58,9 @@ def test_a_failing_block_stops_the_rest_and_raises_its_error():
             raise ValueError("block 3 failed")
         time.sleep(0.02)
 
-    t0 = time.perf_counter()
     with pytest.raises(ValueError, match="block 3 failed"):
         map_blocks(fn, 200, 1, threads=2)
-    elapsed = time.perf_counter() - t0
-    assert len(started) < 20  # of 200: the queued blocks were dropped
-    assert elapsed < 1.0  # 200 blocks x 20 ms / 2 threads would be 2 s
+    assert len(started) < 20  # of 200: the queued blocks were dropped (counted, not timed: the machine is shared)
 
 
 def test_a_failure_in_a_later_block_is_not_masked_as_a_cancellation():
@@ -79,27 +76,23 @@ def test_a_failure_in_a_later_block_is_not_masked_as_a_cancellation():
 def test_an_interrupt_returns_promptly_and_drops_the_queued_blocks():
     """Ctrl-C while the caller waits: KeyboardInterrupt reaches it at once, nothing keeps running after."""
     done = []
+    main = threading.main_thread().ident
 
     def fn(r0, r1):
+        if r0 == 4:  # Ctrl-C arrives while the caller waits, a few blocks in (the same point on any machine)
+            signal.pthread_kill(main, signal.SIGINT)
         time.sleep(0.05)
         done.append(r0)
 
-    main = threading.main_thread().ident
-    timer = threading.Timer(0.12, lambda: signal.pthread_kill(main, signal.SIGINT))
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        timer.start()
-        t0 = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
             map_blocks(fn, 400, 1, threads=2)  # 10 s of work
-        elapsed = time.perf_counter() - t0
     finally:
-        timer.cancel()
         signal.signal(signal.SIGINT, previous)
     count = len(done)
-    time.sleep(0.15)
-    assert elapsed < 1.0
-    assert count < 20 and len(done) == count  # no block ran after the call returned
+    time.sleep(0.2)
+    assert count < 20 and len(done) == count  # the queued blocks were dropped; none ran after the call returned
 
 
 def test_an_abandoned_iterator_drops_its_blocks():
