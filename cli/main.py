@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "lightvec": ("lightvec", "Bake RGB-encoded tangent-space light vectors for DOT3 bump mapping."),
     "preview": ("preview", "Render what an OpenGL consumer shows (DOT3, environment maps) to PNG."),
     "cubemap": ("cubemap", "Build six-face cube maps from panoramas, crosses, strips, faces or a scene."),
+    "ibl": ("ibl", "Prefilter an environment for PBR: GGX chain, irradiance, SH and DFG LUT."),
     "compare": ("compare", "Compare two normal maps, images or cube maps, for CI regression checks."),
     "run": ("run", "Run several bakes from a TOML recipe, in parallel."),
     "bench": ("bench", "Measure every method's speed and accuracy; write a table and a chart."),
