@@ -46,7 +46,7 @@ from .conventions import cube_face_direction
 ROUGHNESS_MAPS = ("gltf", "filament")
 METHODS = ("auto", "reference")
 EDGE_FIXUPS = ("none", "warp")
-KAPPA = 0.5  # kept texel size / kernel length scale (auto)
+KAPPA = 1.0  # kept texel size / kernel length scale (auto): measured 0.1-0.3 % from brute force
 MIN_SIZE_FAR = 4  # the coarsest pyramid level the far field uses (texels of 2/4 rad)
 MAX_LENGTH_SCALE = 0.25  # radians: what the cosine's horizon kink allows (irradiance within 0.5 %)
 FALLOFF_EXPONENT = 0.25  # kept texel size grows as (w(0)/w(d))^this where the kernel has fallen off
@@ -191,7 +191,8 @@ COSINE = Kernel(a=1.0, b=0.0, alpha=1.0)
 @dataclass
 class _PyramidLevel:
     size: int
-    directions: np.ndarray  # (6 M^2, 3) float32, texel centres
+    directions: np.ndarray  # (6 M^2, 3) float32: solid-angle centroid of each texel (the weights' quadrature)
+    centroids: np.ndarray  # (6 M^2, 3) float32: radiance (luminance) centroid (the radiance's quadrature)
     sums: np.ndarray  # (6 M^2, C + 1) float32: [solid angle x radiance, solid angle]
     children: np.ndarray | None = None  # (6 M^2, 4) int64: flat indices of the four texels at size 2M
 
@@ -211,20 +212,39 @@ def _children_table(size: int) -> np.ndarray:
 
 
 def build_pyramid(faces: np.ndarray) -> list[_PyramidLevel]:
-    """Levels finest first: ``faces`` ``(6, N, N, C)``, then 2 x 2 sums while the size stays even."""
+    """Levels finest first: ``faces`` ``(6, N, N, C)``, then 2 x 2 sums while the size stays even.
+
+    Each texel carries exact sums (solid angle x radiance, solid angle) and two directions: where its solid
+    angle is (for the weights' sum) and where its radiance is (the luminance-weighted first moment). Placing
+    a coarse texel's radiance at its radiance centroid makes the quadrature exact to first order even when
+    the light inside the texel is concentrated (a sun in one corner): only the kernel's curvature across
+    the texel remains.
+    """
     f = np.asarray(faces, dtype=np.float64)
     n, c = f.shape[1], f.shape[-1]
     omega = cube_solid_angles(n)[None, :, :, None]
     sums = np.concatenate([f * omega, np.broadcast_to(omega, (6, n, n, 1))], axis=-1)  # (6, n, n, c+1)
+    d = cube_directions(n)
+    geometric = d * omega  # first moments of solid angle and of luminance
+    radiant = d * (np.maximum(luminance(f), 0.0)[..., None] * omega)
     levels = []
     while True:
         m = sums.shape[1]
-        levels.append(_PyramidLevel(m, cube_directions(m).reshape(-1, 3).astype(np.float32),
+
+        def unit(v, fallback):
+            length = np.linalg.norm(v, axis=-1, keepdims=True)
+            return np.where(length > 1e-30, v / np.maximum(length, 1e-300), fallback)
+
+        dirs = unit(geometric, cube_directions(m))
+        levels.append(_PyramidLevel(m, dirs.reshape(-1, 3).astype(np.float32),
+                                    unit(radiant, dirs).reshape(-1, 3).astype(np.float32),
                                     np.ascontiguousarray(sums.reshape(-1, c + 1), dtype=np.float32),
                                     None if m == n else _children_table(m)))
         if m % 2 or m == 1:
             break
         sums = sums.reshape(6, m // 2, 2, m // 2, 2, c + 1).sum(axis=(2, 4))
+        geometric = geometric.reshape(6, m // 2, 2, m // 2, 2, 3).sum(axis=(2, 4))
+        radiant = radiant.reshape(6, m // 2, 2, m // 2, 2, 3).sum(axis=(2, 4))
     return levels
 
 
@@ -252,7 +272,7 @@ def acceptance_distances(pyramid: list[_PyramidLevel], kernel: Kernel, kappa: fl
 
 def _select(pyramid: list[_PyramidLevel], centre: np.ndarray, radius: float,
             accept: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The partition of the sphere used for one tile of outputs: ``(directions (n, 3), sums (n, C + 1))``.
+    """The partition of the sphere used for one tile of outputs: ``(directions, centroids (n, 3), sums (n, C + 1))``.
 
     From the coarsest level down, a texel is kept when every output of the tile (within ``radius`` of
     ``centre``) is at least ``accept[level]`` from every point of it, else it gives way to its children.
@@ -263,24 +283,47 @@ def _select(pyramid: list[_PyramidLevel], centre: np.ndarray, radius: float,
     level = coarsest
     index = np.arange(6 * pyramid[level].size ** 2, dtype=np.int64)
     centre32 = centre.astype(np.float32)
-    dirs, sums = [], []
+    dirs, cents, sums = [], [], []
     while True:
         lev = pyramid[level]
         dl = lev.directions[index]
-        if level == 0:
+        if level == 0 or accept[level] == 0.0:  # the finest level, or texels fine enough even at the axis
             keep = None
         else:
             limit = accept[level] + radius + 0.75 * lev.texel_angle
             keep = (dl @ centre32) <= (math.cos(limit) if limit < math.pi else -2.0)
         if keep is None or keep.all():
             dirs.append(dl)
+            cents.append(lev.centroids[index])
             sums.append(lev.sums[index])
             break
         dirs.append(dl[keep])
+        cents.append(lev.centroids[index[keep]])
         sums.append(lev.sums[index[keep]])
         index = lev.children[index[~keep]].reshape(-1)
         level -= 1
-    return np.concatenate(dirs), np.concatenate(sums)
+    return np.concatenate(dirs), np.concatenate(cents), np.concatenate(sums)
+
+
+def average_shared_edges(faces: np.ndarray) -> np.ndarray:
+    """With the warp grid, the edge texels of adjacent faces (three at a corner) are the same direction: give
+    each group their mean, in place, so they are equal bit for bit (each was computed with its own tile's
+    partition, which differ by the quadrature error only). Returns ``faces``."""
+    n = faces.shape[1]
+    if n < 2:
+        return faces
+    edge = np.zeros((n, n), dtype=bool)
+    edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
+    d = cube_directions(n, "warp")[:, edge].reshape(-1, 3)
+    key = np.round(d * (4 * n)).astype(np.int64)  # edge directions are distinct at this resolution
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    values = faces[:, edge].reshape(d.shape[0], -1).astype(np.float64)
+    total = np.zeros((group.max() + 1, values.shape[1]))
+    np.add.at(total, group, values)
+    count = np.bincount(group).astype(np.float64)[:, None]
+    faces[:, edge] = (total / count)[group].reshape(6, -1, values.shape[1]).astype(faces.dtype)
+    return faces
 
 
 def _tiles(size: int, tile: int):
@@ -306,12 +349,15 @@ def convolve_cube(pyramid: list[_PyramidLevel], size: int, kernel: Kernel, edge_
         centre = r.sum(axis=0)
         centre /= np.linalg.norm(centre)
         radius = float(np.arccos(np.clip(r @ centre, -1.0, 1.0)).max())
-        dirs, sums = _select(pyramid, centre, radius, accept)
+        dirs, cents, sums = _select(pyramid, centre, radius, accept)
         r32 = r.astype(np.float32)
         acc = np.zeros((r.shape[0], c + 1), dtype=np.float32)
         for s0 in range(0, dirs.shape[0], _CHUNK):
-            t = r32 @ dirs[s0:s0 + _CHUNK].T
-            acc += kernel.weights(t) @ sums[s0:s0 + _CHUNK]
+            sl = slice(s0, s0 + _CHUNK)
+            t = r32 @ dirs[sl].T
+            acc[:, c] += kernel.weights(t) @ sums[sl, c]
+            t = r32 @ cents[sl].T
+            acc[:, :c] += kernel.weights(t) @ sums[sl, :c]
         block = acc[:, :c] / acc[:, c:]
         out[f, rows, cols] = block.reshape(out[f, rows, cols].shape)
 
@@ -322,7 +368,7 @@ def convolve_cube(pyramid: list[_PyramidLevel], size: int, kernel: Kernel, edge_
     else:
         with ThreadPoolExecutor(max_workers=workers) as pool:
             list(pool.map(one, _tiles(size, tile)))
-    return out
+    return average_shared_edges(out) if edge_fixup == "warp" else out
 
 
 def convolve_reference(directions: np.ndarray, solid_angles: np.ndarray, radiance: np.ndarray, size: int,
@@ -352,7 +398,8 @@ def convolve_reference(directions: np.ndarray, solid_angles: np.ndarray, radianc
 
     with ThreadPoolExecutor(max_workers=threads or available_cpus()) as pool:
         list(pool.map(one, range(0, out_dirs.shape[0], rows)))
-    return out.reshape(6, size, size, c).astype(np.float32)
+    faces = out.reshape(6, size, size, c).astype(np.float32)
+    return average_shared_edges(faces) if edge_fixup == "warp" else faces
 
 
 def source_texels(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
