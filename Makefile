@@ -30,7 +30,7 @@ gl-deps:
 	    || echo "could not install Mesa EGL; real-OpenGL tests will skip (or fail with BAKEKIT_REQUIRE_GL=1)"; \
 	fi
 
-demo: $(STAMP)
+demo: $(TEST_STAMP) gl-deps  # the ibl sample renders with moderngl (test extra) on Mesa EGL
 	$(MAKE) --no-print-directory -C samples BAKEKIT=$(abspath $(BAKEKIT)) PYTHON=$(abspath $(PY)) OUT=$(abspath out) demo
 
 test: $(TEST_STAMP) gl-deps

@@ -17,7 +17,9 @@ MESHES  := $(OUT)/sphere-normal.png $(OUT)/sphere-low.glb $(OUT)/sphere-preview.
 DOT3    := $(OUT)/bricks_normal.png $(OUT)/quad_lv.glb $(OUT)/dot3_quad.png $(OUT)/torus_lv.glb $(OUT)/dot3_torus.png
 CUBES   := $(OUT)/sky/cubemap.json $(OUT)/sky-cross.png $(OUT)/mirror_teapot.png $(OUT)/mirror_torus.png
 
-ASSETS  := $(NORMALS) $(BUMPS) $(MESHES) $(DOT3) $(CUBES)
+IBL     := $(OUT)/sky-ibl/ibl.json $(OUT)/ibl_spheres.png
+
+ASSETS  := $(NORMALS) $(BUMPS) $(MESHES) $(DOT3) $(CUBES) $(IBL)
 
 # The CI regression check: bake into a scratch folder and compare with the committed references, with
 # tolerances that allow another machine's floating point but catch any real change of convention.
@@ -97,6 +99,13 @@ $(OUT)/mirror_teapot.png: $(OUT)/sky/cubemap.json
 $(OUT)/mirror_torus.png: $(OUT)/sky/cubemap.json
 	$(BAKEKIT) preview torus --tessellation 96x48 --envmap $(OUT)/sky --eye 0,2.2,3.2 --target 0,0,0 \
 	  --reflect vertex --envmap-space eye -o $@ $(FLAGS) $(DEP)
+
+# -- bakekit ibl: the sky prefiltered for PBR, and split-sum spheres from roughness 0 to 1 in real GL ----
+$(OUT)/sky-ibl/ibl.json: sky-latlong.exr | $(OUT) $(DEPS)
+	$(BAKEKIT) ibl $< -o $(OUT)/sky-ibl $(FLAGS) $(DEP)
+
+$(OUT)/ibl_spheres.png: $(OUT)/sky-ibl/ibl.json gl_ibl_consumer.py
+	$(PYTHON) gl_ibl_consumer.py $(OUT)/sky-ibl -o $@
 
 regress:
 	@$(MAKE) --no-print-directory OUT=$(SCRATCH) $(addprefix $(SCRATCH)/,$(REGRESS))
