@@ -15,7 +15,7 @@ import time
 
 from ..errors import BakeError
 
-SUITES = ("normal", "bump", "tangents", "mesh", "lightvec", "cubemap", "compare")
+SUITES = ("normal", "bump", "tangents", "mesh", "lightvec", "cubemap", "compare", "ibl")
 
 
 def available_suites() -> list[str]:
