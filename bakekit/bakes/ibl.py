@@ -1,6 +1,6 @@
 """``bakekit ibl``: a source environment to a folder of prefiltered image-based lighting (CONVENTIONS.md §8).
 
-Reads SOURCE as ``bakekit cubemap`` does (:func:`bakekit.cubemap.load_source`: panoramas, crosses, strips,
+Reads SOURCE as ``bakekit cubemap`` does (:func:`bakekit.bakes.cubemap.load_source`: panoramas, crosses, strips,
 OpenEXR cubes, folders of faces; HDR end to end), computes the specular chain, the irradiance cube, the SH
 coefficients and the DFG LUT (:mod:`bakekit.ibl`, :mod:`bakekit.sh`, :mod:`bakekit.dfg`) and publishes the
 folder DIR as a whole: everything is written into a new folder beside DIR, which then replaces DIR by a
@@ -29,8 +29,11 @@ import numpy as np
 from .. import cubemap as cm
 from .. import dfg, ibl, sh
 from ..conventions import CUBE_FACE_NAMES, CUBE_FACES
+from ..encode import HALF_MAX
 from ..errors import BakeError, OptionError
+from ..io.envmaps import FACE_EXTENSIONS, READ_EXTENSIONS, write_exr_envmap
 from ..summary import BakeSummary
+from .cubemap import load_source
 
 MANIFEST = "ibl.json"
 FACE_FORMATS = ("exr", "hdr")
@@ -129,7 +132,7 @@ def bake_ibl(
         raise OptionError("--exr-cube writes OpenEXR cubes; it cannot go with --format hdr", "--exr-cube")
     if not math.isfinite(yaw_deg):
         raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
-    face_ext = cm.FACE_EXTENSIONS[face_format]
+    face_ext = FACE_EXTENSIONS[face_format]
     _, face_depth, face_comp = resolve_output_format(f"face{face_ext}", depth or ("half" if face_format == "exr"
                                                                                   else "float"), compression)
     if lut_format == "png":
@@ -138,11 +141,11 @@ def bake_ibl(
         _, lut_depth, lut_comp = resolve_output_format("dfg.exr", face_depth if face_format == "exr" else "half",
                                                        compression)
     out = Path(output)
-    if out.suffix.lower() in cm.READ_EXTENSIONS:
+    if out.suffix.lower() in READ_EXTENSIONS:
         raise OptionError(f"{out}: bakekit ibl writes a folder; name a folder, not an image file", "-o")
 
     with summary.timer("read"):
-        src = cm.load_source(source, kind=source_kind, linear=linear, convention=pano_convention, yaw_deg=yaw_deg,
+        src = load_source(source, kind=source_kind, linear=linear, convention=pano_convention, yaw_deg=yaw_deg,
                              max_pixels=max_pixels)
     for q in src.inputs:
         summary.add_input(q)
@@ -208,7 +211,7 @@ def bake_ibl(
         "lut_seconds": round(lut_seconds, 4), "channels": env.channels,
         "source_texels": int(omega.shape[0]),
     })
-    if face_depth == "half" and (any(float(lv.faces.max(initial=0.0)) > cm.HALF_MAX for lv in levels)):
+    if face_depth == "half" and (any(float(lv.faces.max(initial=0.0)) > HALF_MAX for lv in levels)):
         summary.warn("values above 65504 clamped to the largest half (say --depth float to keep them)")
 
     # --- write into a staging folder, then publish it -----------------------------------------------
@@ -224,8 +227,8 @@ def bake_ibl(
             def face_jobs(folder: str, faces: np.ndarray):
                 if exr_cube:
                     rel = f"{folder}.exr"
-                    jobs.append((rel, lambda p, faces=faces: cm.write_exr_envmap(
-                        p, cm.faces_to_exr_cube(np.clip(faces, 0.0, cm.HALF_MAX) if face_depth == "half" else faces),
+                    jobs.append((rel, lambda p, faces=faces: write_exr_envmap(
+                        p, cm.faces_to_exr_cube(np.clip(faces, 0.0, HALF_MAX) if face_depth == "half" else faces),
                         "cube", face_depth, face_comp)))
                     return {"cube": rel}
                 (staging / folder).mkdir(parents=True, exist_ok=True)
@@ -235,7 +238,7 @@ def bake_ibl(
                     files.append(rel)
                     face = faces[k]
                     if face_depth == "half":
-                        face = np.clip(face, 0.0, cm.HALF_MAX)
+                        face = np.clip(face, 0.0, HALF_MAX)
                     jobs.append((rel, lambda p, face=face: write_image(p, face, depth=face_depth,
                                                                          compression=face_comp, colorspace="linear")))
                 return {"faces": files}
