@@ -6,7 +6,8 @@ times the sky covering 1.5 degrees, 512 x 256 float (``quick``: 128 x 64, faces 
 
 * ``auto:level<k>`` / ``reference:level<k>``: the multi-resolution quadrature and the brute-force sum over
   every source texel, per level of the default (gltf) chain; ``error`` is the relative RMSE of luminance,
-  sqrt(mean(((Y - Y_ref) / Y_ref)^2)) over the level's texels, against the reference. Target: 1 % where
+  sqrt(mean(((Y - Y_ref) / Y_ref)^2)) over the level's texels, against the reference (``rmse_over_rms``:
+  sqrt(mean((Y - Y_ref)^2)) / sqrt(mean(Y_ref^2)), which the sun's texels dominate). Target: 1 % where
   r >= 0.3. ``auto:irradiance`` likewise (target 0.5 %).
 * ``auto:cmgen-level<k>`` and ``cmgen:level<k>``: bakekit and cmgen (Filament's, 1024 samples) at cmgen's
   own levels (cmgen's roughness map, lod = r(2 - r), its 5 levels from 256 to 16), against the reference.
@@ -78,6 +79,13 @@ def _rel(a, b) -> float:
     return float(np.sqrt(np.mean(((ya - yb) / np.maximum(yb, 1e-12)) ** 2)))
 
 
+def _rms_ratio(a, b) -> float:
+    """The other common measure: RMSE of luminance over the RMS of the reference's (dominated by the sun)."""
+    from ..ibl import relative_rmse
+
+    return relative_rmse(a, b)
+
+
 def _cpu_seconds(fn):
     t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
@@ -99,13 +107,15 @@ def _level_rows(env, base, size, quick):
         fast, wall, cpu = _cpu_seconds(lambda: ibl.convolve_cube(pyramid, n, kernel))
         ref, rwall, rcpu = _cpu_seconds(lambda: ibl.convolve_reference(*src, n, kernel))
         rows.append(_row(f"auto:level{k}", n, round(wall, 4), _rel(fast, ref), roughness=round(float(r), 4),
+                         rmse_over_rms=round(_rms_ratio(fast, ref), 6),
                          cpu_s=round(cpu, 3), target=0.01 if r >= 0.3 else None))
         rows.append(_row(f"reference:level{k}", n, round(rwall, 4), 0.0, roughness=round(float(r), 4),
                          cpu_s=round(rcpu, 3), source_texels=int(src[1].size)))
     n_irr = 32 if not quick else 8
     fast, wall, cpu = _cpu_seconds(lambda: ibl.irradiance_cube(base, n_irr, pyramid=pyramid))
     ref, rwall, _ = _cpu_seconds(lambda: ibl.irradiance_cube(None, n_irr, method="reference", source=src))
-    rows.append(_row("auto:irradiance", n_irr, round(wall, 4), _rel(fast, ref), cpu_s=round(cpu, 3), target=0.005))
+    rows.append(_row("auto:irradiance", n_irr, round(wall, 4), _rel(fast, ref), cpu_s=round(cpu, 3), target=0.005,
+                     rmse_over_rms=round(_rms_ratio(fast, ref), 6)))
     rows.append(_row("reference:irradiance", n_irr, round(rwall, 4), 0.0))
     return rows, src, pyramid
 
@@ -168,8 +178,10 @@ def _cmgen_rows(src_path, env, base, src, pyramid, tmp):
         kernel = ibl.ggx_kernel(r * r)
         ref = ibl.convolve_reference(*src, n, kernel)
         fast, fwall, _ = _cpu_seconds(lambda: ibl.convolve_cube(pyramid, n, kernel))
-        rows.append(_row(f"cmgen:level{k}", n, None, _rel(theirs, ref), roughness=round(r, 4)))
-        rows.append(_row(f"auto:cmgen-level{k}", n, round(fwall, 4), _rel(fast, ref), roughness=round(r, 4)))
+        rows.append(_row(f"cmgen:level{k}", n, None, _rel(theirs, ref), roughness=round(r, 4),
+                         rmse_over_rms=round(_rms_ratio(theirs, ref), 6)))
+        rows.append(_row(f"auto:cmgen-level{k}", n, round(fwall, 4), _rel(fast, ref), roughness=round(r, 4),
+                         rmse_over_rms=round(_rms_ratio(fast, ref), 6)))
     return rows, wall
 
 
