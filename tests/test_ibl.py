@@ -414,3 +414,22 @@ def test_command_errors_are_one_line(invoke, panorama, tmp_path):
     r = invoke("ibl", panorama, "-o", tmp_path, "--size", 8, "--min-size", 4)
     assert r.exit_code == 2  # the source's own folder is never replaced
     assert panorama.exists()
+
+
+def test_command_reference_method_hdr_faces_and_warp(invoke, tmp_path):
+    src = tmp_path / "small.exr"
+    write_image(src, sun_panorama(32, 16, ratio=20.0, diameter_deg=20.0), depth="float")
+    out = tmp_path / "ref"
+    r = invoke("ibl", src, "-o", out, "--size", 8, "--min-size", 4, "--irradiance-size", 4, "--lut-size", 8,
+               "--method", "reference", "--format", "hdr", "--edge-fixup", "warp", "--quiet")
+    assert r.exit_code == 0, r.stderr
+    m = json.loads((out / "ibl.json").read_text())
+    assert [lv["method"] for lv in m["specular"]["levels"]] == ["environment", "reference"]
+    assert m["specular"]["levels"][1]["faces"][0].endswith(".hdr")
+    assert "i/(N - 1)" in m["conventions"]["texel_centres"]
+    faces = np.stack([read_image(out / f).pixels for f in m["specular"]["levels"][1]["faces"]])
+    # the brute-force level against the library's brute force on the same source, through RGBE (a shared
+    # exponent, 8-bit mantissas: steps of 2^-8 to 2^-7 of the pixel's largest channel)
+    env = cm.Environment("latlong", sun_panorama(32, 16, ratio=20.0, diameter_deg=20.0))
+    lib = ibl.convolve_reference(*ibl.source_texels(env), 4, ibl.ggx_kernel(1.0), edge_fixup="warp")
+    assert (np.abs(faces - lib) <= 2.0 ** -7 * lib.max(axis=-1, keepdims=True)).all()
