@@ -84,7 +84,7 @@ class HighScene:
     """
 
     def __init__(self, high: MeshData, high_normals: str = "smooth"):
-        check_choice(high_normals, HIGH_NORMALS, "--high-normals")
+        check_choice(high_normals, HIGH_NORMALS, "high_normals")
         self.faces = high.faces
         self.positions = high.positions
         self.normals = None
@@ -152,7 +152,7 @@ def interpolated_frame(corner_normals: np.ndarray, corner_tangents: np.ndarray, 
     ct = corner_tangents[triangle]
     n = np.einsum("nk,nkc->nc", bary, cn)
     t = np.einsum("nk,nkc->nc", bary, ct[:, :, :3])
-    if check_choice(bitangent, BITANGENTS, "--bitangent") == "per-pixel":
+    if check_choice(bitangent, BITANGENTS, "bitangent") == "per-pixel":
         w = np.einsum("nk,nk->n", bary, ct[:, :, 3])
         b = w[:, None] * np.cross(n, t)
     else:
@@ -244,20 +244,20 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``).
     """
     if samples not in SAMPLE_COUNTS:
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    check_choice(space, SPACES, "--space")
-    check_choice(bitangent, BITANGENTS, "--bitangent")
-    check_choice(backfaces, BACKFACES, "--backfaces")
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
+    check_choice(space, SPACES, "space")
+    check_choice(bitangent, BITANGENTS, "bitangent")
+    check_choice(backfaces, BACKFACES, "backfaces")
     if low.uvs is None or low.normals is None:
         raise MeshError(f"{low.path or 'LOW'}: the bake needs LOW's uvs and normals (see prepare_low)")
     front = default_distance(low) if front is None else float(front)
     rear = default_distance(low) if rear is None else float(rear)
     if not (np.isfinite(front) and front >= 0):
-        raise OptionError(f"{front!r} must be a finite distance >= 0", "--front")
+        raise OptionError(f"{front!r} must be a finite distance >= 0", "front")
     if not (np.isfinite(rear) and rear >= 0):
-        raise OptionError(f"{rear!r} must be a finite distance >= 0", "--rear")
+        raise OptionError(f"{rear!r} must be a finite distance >= 0", "rear")
     if cage is None and front + rear <= 0:
-        raise OptionError("--front and --rear are both 0: the rays have no length", "--front")
+        raise OptionError("`front` and `rear` are both 0: the rays have no length", "front")
     scene = high if isinstance(high, HighScene) else HighScene(high, high_normals)
     if space == "tangent":
         if corner_tangents is None:
@@ -480,10 +480,10 @@ def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple
 
     Returns ``(mesh, vmapping)``; ``vmapping`` maps new vertices to the file's (None when not unwrapped).
     """
-    check_choice(unwrap_mode, UNWRAPS, "--unwrap")
+    check_choice(unwrap_mode, UNWRAPS, "unwrap")
     vmapping = None
     if low.uvs is None and unwrap_mode == "never":
-        raise MeshError(f"{low.path or 'LOW'}: has no uvs; use --unwrap auto to generate them")
+        raise MeshError(f"{low.path or 'LOW'}: has no uvs; use `unwrap` auto to generate them")
     if unwrap_mode == "always" or low.uvs is None:
         low, vmapping = unwrap(low)
         if summary is not None:

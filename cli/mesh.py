@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import click
 
-from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options
+from .options import library_params, SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
+@library_params(channels="layout", cage_path="cage")
+@recipe_roles(high="input", low="input", cage="input", miss_mask="output", coverage_out="output", low_out="output")
 @click.command(
     cls=BakeCommand,
     epilog="""Examples:
@@ -18,7 +20,7 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
 @output_option
 @click.option("--size", type=SIZE, default="1024", show_default=True, help="Map size: N or WxH texels.")
 @click.option("--samples", type=click.Choice(["1", "4", "16"]), default="1", show_default=True,
-              help="Stratified samples per texel, averaged in the output space.")
+              help="Samples per texel (a 1 x 1, 2 x 2 or 4 x 4 stratified grid), averaged in the output space.")
 @click.option("--front", type=FiniteFloat(lo=0.0), default=None,
               help="Rays start this far outside LOW along its normal [default: 5% of LOW's bounding-box diagonal].")
 @click.option("--rear", type=FiniteFloat(lo=0.0), default=None,
@@ -38,14 +40,17 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
 @click.option("--padding", type=click.IntRange(min=0), default=16, show_default=True,
               help="Extend each uv island outward by this many texels.")
 @click.option("--miss-mask", type=click.Path(dir_okay=False), default=None,
-              help="Also write the fraction of each texel's rays that found no HIGH surface.")
+              help="Also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).")
+@click.option("--coverage-out", type=click.Path(dir_okay=False), default=None,
+              help="Also write the fraction of each texel inside LOW's uv triangles, before padding (1 = covered; "
+                   "'bakekit compare --mask' and '--coverage' read it as is).")
 @click.option("--low-out", type=click.Path(dir_okay=False), default=None,
               help="Also write LOW with the uvs, normals and tangents the bake used "
                    "(.glb keeps tangents; .obj cannot).")
 @encoding_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
-            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
+            unwrap_mode, padding, miss_mask, coverage_out, low_out, depth, compression, y_down, signed, layout, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -55,7 +60,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
     summary = bake_mesh(
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
-        padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=channels,
+        padding=padding, miss_mask=miss_mask, coverage_out=coverage_out, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
         depth=depth, compression=compression, progress=report.progress,
     )
     report.finish(summary)

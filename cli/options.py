@@ -6,7 +6,7 @@ Use as decorators::
     @output_option
     @encoding_options
     @report_options
-    def command(output, depth, compression, signed, channels, y_down, report, ...): ...
+    def command(output, depth, compression, signed, layout, y_down, report, ...): ...
 
 ``report_options`` gathers ``--json``, ``--quiet``, ``--verbose``, ``--depfile`` and ``--max-pixels`` into
 one :class:`cli.report.Reporter` passed as ``report``.
@@ -96,6 +96,128 @@ class FiniteFloat(click.ParamType):
 VEC3 = Vec3()
 SIZE = Size()
 
+# ---------------------------------------------------------------------------------------------------
+# Old spellings: accepted for one release, with a warning on stderr (silenced by -q) naming the new one
+# ---------------------------------------------------------------------------------------------------
+_DEPRECATIONS = "bakekit.deprecations"  # ctx.meta key: the warnings to print once the Reporter exists
+
+
+class OldSpelling(click.Option):
+    """A former spelling of the option whose parameter is ``new``: parsed (and a recipe key), left out of
+    ``--help``. :func:`report_options` moves its value to ``new`` and warns; both given is a usage error."""
+
+    def __init__(self, *decls, new: str, **attrs):
+        self.new = new
+        super().__init__(*decls, **attrs)
+
+    def get_help_record(self, ctx):
+        return None
+
+
+def old_spelling(flag: str, new: str, **attrs):
+    """``@old_spelling("--tolerance", new="max_mean_deg", type=...)``: ``flag`` still works, as ``new``."""
+    return click.option(flag, "old_" + flag.lstrip("-").replace("-", "_"), cls=OldSpelling, new=new,
+                        default=None, **attrs)
+
+
+class ChoiceWithOld(click.Choice):
+    """A :class:`click.Choice` that still takes the former names in ``old`` (``{"linear": "bilinear"}``),
+    converted to the new name with a warning; ``--help`` lists only the current names."""
+
+    def __init__(self, choices, old: dict[str, str]):
+        super().__init__(choices)
+        self.old = dict(old)
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and value in self.old:
+            new = self.old[value]
+            if ctx is not None:
+                flag = _flag(param) if param is not None else "the value"
+                ctx.meta.setdefault(_DEPRECATIONS, []).append(
+                    f"{flag} {value} is an old spelling (it goes in the next release): use {flag} {new}")
+            return new
+        return super().convert(value, param, ctx)
+
+
+def _flag(param: click.Parameter) -> str:
+    """An option's long flag (``--max-mean-deg``), an argument's metavar."""
+    if isinstance(param, click.Option):
+        return next((o for o in param.opts if o.startswith("--")), param.opts[0])
+    return param.human_readable_name
+
+
+# ---------------------------------------------------------------------------------------------------
+# Library parameters, as this command line spells them
+# ---------------------------------------------------------------------------------------------------
+def library_params(**names):
+    """Declare the command parameter that carries each library parameter whose name differs
+    (``@library_params(tolerance="max_mean_deg")``: bake_normal's ``tolerance`` is ``--max-mean-deg``).
+    Apply it above ``@click.command``; a library parameter named like a command parameter needs nothing."""
+
+    def attach(cmd: click.Command) -> click.Command:
+        own = {p.name for p in cmd.params}
+        unknown = sorted(set(names.values()) - own)
+        if unknown:
+            raise ValueError(f"library_params names no parameter of {cmd.name}: {', '.join(unknown)}")
+        cmd.library_params = {**getattr(cmd, "library_params", {}), **names}
+        return cmd
+
+    return attach
+
+
+def flag_for(command: click.Command | None, name: str) -> str:
+    """How the command line spells the library parameter ``name``: the flag of the command parameter
+    carrying it (``--max-mean-deg`` for ``tolerance`` in ``normal``), else ``--name-with-dashes``. A flag
+    (``--bump``) or a placeholder (``SUITES``) is returned as it is."""
+    if not name or name.startswith("-") or not name[0].islower():
+        return name
+    if command is not None:
+        target = getattr(command, "library_params", {}).get(name, name)
+        for p in command.params:
+            if p.name == target and isinstance(p, click.Option):
+                return _flag(p)
+            if p.name == target:
+                return p.human_readable_name
+    return "--" + name.replace("_", "-")
+
+
+def option_message(exc, command: click.Command | None = None) -> str:
+    """A :class:`~bakekit.errors.BakeError`'s message with the parameters it names (an OptionError's
+    ``param``, ```name``` mentions) spelled as ``command``'s flags."""
+    if hasattr(exc, "render"):
+        return exc.render(lambda name: flag_for(command, name))
+    return spell_mentions(str(exc), command)
+
+
+def spell_mentions(message: str, command: click.Command | None = None) -> str:
+    """A library warning or note with each ```param``` mention spelled as ``command``'s flag."""
+    from bakekit.errors import OptionError
+
+    return OptionError(message).render(lambda name: flag_for(command, name))
+
+
+def _take_old_spellings(ctx: click.Context, kwargs: dict, report: "Reporter") -> None:
+    """Move each :class:`OldSpelling` given to its new parameter (refusing both), and print every
+    deprecation warning of this command line."""
+    params = {p.name: p for p in ctx.command.params}
+    for p in ctx.command.params:
+        if not isinstance(p, OldSpelling):
+            continue
+        value = kwargs.pop(p.name)
+        if not given(p.name):
+            continue
+        new = params[p.new]
+        if given(p.new):
+            from bakekit.errors import OptionError
+
+            raise OptionError(f"give it or its old spelling {_flag(p)}, not both", _flag(new))
+        ctx.meta.setdefault(_DEPRECATIONS, []).append(
+            f"{_flag(p)} is an old spelling (it goes in the next release): use {_flag(new)}")
+        kwargs[p.new] = value
+        ctx.set_parameter_source(p.new, ctx.get_parameter_source(p.name))
+    for message in ctx.meta.pop(_DEPRECATIONS, []):
+        report.warn(message)
+
 
 def given(name: str) -> bool:
     """Whether the parameter ``name`` was given (on the command line or by a recipe), not left at its default."""
@@ -125,10 +247,47 @@ def check_output_size(size, max_pixels: int, option: str = "--size", count: int 
                           option)
 
 
+RECIPE_ROLES = ("input", "output", "value")
+
+
+def _declare_roles(f, **roles):
+    """Record on a command function (before ``click.command`` wraps it) the roles of the options a shared
+    decorator adds, for :func:`recipe_roles` to collect."""
+    f.recipe_roles = {**getattr(f, "recipe_roles", {}), **roles}
+    return f
+
+
+def recipe_roles(**roles):
+    """Declare what each path parameter of a command is to ``bakekit run``: ``"input"`` (a file or folder
+    it reads), ``"output"`` (one it writes) or ``"value"`` (neither). Apply it above ``@click.command``::
+
+        @recipe_roles(height="input")
+        @click.command(cls=BakeCommand)
+        ...
+
+    The shared options declare their own (``--output`` and ``--depfile`` are outputs). Every path or
+    positional parameter needs a role; ``cli/run.py`` reads only these, never the help text.
+    """
+    for name, role in roles.items():
+        if role not in RECIPE_ROLES:
+            raise ValueError(f"recipe role of {name!r} is {role!r}; valid: {', '.join(RECIPE_ROLES)}")
+
+    def attach(cmd: click.Command) -> click.Command:
+        names = {p.name for p in cmd.params}
+        unknown = sorted(set(roles) - names)
+        if unknown:
+            raise ValueError(f"recipe_roles names no parameter of {cmd.name}: {', '.join(unknown)}")
+        cmd.recipe_roles = {**getattr(cmd.callback, "recipe_roles", {}), **roles}
+        return cmd
+
+    return attach
+
+
 def output_option(f):
-    return click.option(
+    f = click.option(
         "-o", "--output", required=True, type=click.Path(dir_okay=False), help="The file to write (format from its extension)."
     )(f)
+    return _declare_roles(f, output="output")
 
 
 def depth_options(f):
@@ -144,9 +303,11 @@ def depth_options(f):
 
 
 def encoding_options(f):
-    """``--depth``, ``--compression``, ``--y-down``, ``--signed``, ``--channels``: every normal-map encoding."""
-    f = click.option("--channels", type=click.Choice(["rgb", "rg"]), default="rgb", show_default=True,
-                     help="rg: two channels, z rebuilt by the consumer as sqrt(1 - x^2 - y^2).")(f)
+    """``--depth``, ``--compression``, ``--y-down``, ``--signed``, ``--layout``: every normal-map encoding."""
+    f = old_spelling("--channels", new="layout", type=click.Choice(["rgb", "rg"]))(f)
+    f = click.option("--layout", type=click.Choice(["rgb", "rg"]), default="rgb", show_default=True,
+                     help="Stored channels: rgb, or rg (two channels, z rebuilt by the consumer as "
+                          "sqrt(1 - x^2 - y^2)).")(f)
     f = click.option("--signed", is_flag=True,
                      help="EXR only: store raw [-1, 1] vectors instead of the 0.5 n + 0.5 encoding.")(f)
     f = click.option("--y-down", is_flag=True, help="DirectX convention (green down): negate y.")(f)
@@ -172,6 +333,8 @@ def report_options(f):
             check_outputs([depfile], [])  # its folder exists and is writable, before any work is done
         report = Reporter(ctx.command_path, as_json=as_json, quiet=quiet, verbose=verbose, depfile=depfile,
                           max_pixels=max_pixels)
+        report.spell = lambda message: spell_mentions(message, ctx.command)
+        _take_old_spellings(ctx, kwargs, report)
         return f(*args, report=report, **kwargs)
 
-    return wrapper
+    return _declare_roles(wrapper, depfile="output")

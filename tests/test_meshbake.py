@@ -305,11 +305,12 @@ def test_degenerate_and_zero_uv_area_triangles_give_no_nan():
 
 def test_options_are_checked():
     low, high = grid_plane(1), grid_plane(1, z=0.1)
-    for kwargs, option in (({"samples": 2}, "--samples"), ({"space": "world"}, "--space"),
-                           ({"bitangent": "x"}, "--bitangent"), ({"backfaces": "x"}, "--backfaces"),
-                           ({"front": -1.0}, "--front"), ({"front": 0.0, "rear": 0.0}, "--front")):
-        with pytest.raises(OptionError, match=option):
+    for kwargs, param in (({"samples": 2}, "samples"), ({"space": "world"}, "space"),
+                          ({"bitangent": "x"}, "bitangent"), ({"backfaces": "x"}, "backfaces"),
+                          ({"front": -1.0}, "front"), ({"front": 0.0, "rear": 0.0}, "front")):
+        with pytest.raises(OptionError, match=f"^{param}: ") as info:
             bake_normals(low, high, 8, 8, **kwargs)
+        assert info.value.param == param
     with pytest.raises(MeshError, match="uvs"):
         bake_normals(MeshData(low.positions, low.faces, normals=low.normals), high, 8, 8)
 
@@ -477,8 +478,18 @@ def test_non_manifold_and_disconnected_high():
     plane = grid_plane(2, z=0.1)
     fin_p = np.array([[0.0, 0.5, 0.1], [1.0, 0.5, 0.1], [0.5, 0.5, 0.3], [3, 3, 3], [4, 3, 3], [3, 4, 3]])
     high = MeshData(np.vstack([plane.positions, fin_p]), np.vstack([plane.faces, [[9, 10, 11], [12, 13, 14]]]))
+    # the rays (along z) run parallel to the fin and never meet the far triangle: every one hits the plane
+    result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5, high_normals="face")
+    assert result.stats["misses"] == 0 and result.stats["hits"] == 256
+    np.testing.assert_allclose(result.normals.reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (256, 1)), atol=1e-6)
+    # smooth normals weld the fin's base into the plane's vertices on y = 0.5: there the vertex normal is the
+    # area-weighted sum of three plane triangles (0, 0, 0.25) each and the fin's (0, -0.2, 0)
     result = bake_normals(low, high, 16, 16, front=0.5, rear=0.5)
     assert np.isfinite(result.normals).all() and result.stats["misses"] == 0
+    welded = np.array([0.0, -0.2, 0.75]) / np.hypot(0.2, 0.75)
+    n = result.normals.reshape(-1, 3)
+    assert np.all(n[:, 1] <= 1e-6) and np.all(n[:, 1] >= welded[1] - 1e-6) and np.all(n[:, 2] > 0.96)
+    assert n[:, 1].min() < 0.8 * welded[1]  # texels near the welded vertices lean towards the fin
 
 
 def test_cli_y_down_and_two_channels(invoke, tmp_path):
@@ -491,7 +502,7 @@ def test_cli_y_down_and_two_channels(invoke, tmp_path):
         assert result.exit_code == 0, result.stderr
         np.testing.assert_allclose(read_image(tmp_path / "n.exr").pixels[..., 1], expected_g, atol=1e-6)
     result = invoke("mesh", tmp_path / "high.glb", tmp_path / "low.obj", "-o", tmp_path / "rg.png", "--size", "8",
-                    "--front", "0.5", "--rear", "0.5", "--channels", "rg", "--depth", "16")
+                    "--front", "0.5", "--rear", "0.5", "--layout", "rg", "--depth", "16")
     assert result.exit_code == 0, result.stderr
     px = read_image(tmp_path / "rg.png").pixels
     assert px.shape == (8, 8, 2)
