@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, check_output_size, report_options
+from .options import BakeCommand, FiniteFloat, check_output_size, recipe_roles, report_options
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 PANORAMA_CONVENTIONS = ("openexr", "mirrored", "x-centre", "z-up")
@@ -18,6 +18,7 @@ Examples:
   bakekit ibl sky.exr -o sky_ibl --roughness-map filament --lut-kind multiscatter --size 512"""
 
 
+@recipe_roles(source="input", output="output")
 @click.command(cls=BakeCommand, epilog=EPILOG,
                short_help="Prefilter an environment for PBR: GGX chain, irradiance, SH and DFG LUT.")
 @click.argument("source", type=click.Path(exists=False))

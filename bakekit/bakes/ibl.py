@@ -49,11 +49,11 @@ def _check_output_folder(out: Path, inputs: list[str]) -> None:
     """DIR may be new, empty, or an earlier ``bakekit ibl`` output (it is replaced); never a source's folder."""
     if out.exists():
         if not out.is_dir():
-            raise OptionError(f"{out}: exists and is not a folder; bakekit ibl writes a folder", "-o")
+            raise OptionError(f"{out}: exists and is not a folder; bakekit ibl writes a folder", "output")
         entries = [e for e in out.iterdir()]
         if entries and not (out / MANIFEST).is_file():
             raise OptionError(f"{out}: is a folder that bakekit ibl did not write (no {MANIFEST}); name a new "
-                              f"or empty folder", "-o")
+                              f"or empty folder", "output")
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise BakeError(f"{out}: folder {parent} does not exist")
@@ -61,7 +61,7 @@ def _check_output_folder(out: Path, inputs: list[str]) -> None:
     for i in inputs:
         real = os.path.realpath(i)
         if real == root or real.startswith(root + os.sep):
-            raise OptionError(f"{out}: holds the input {i}; replacing it would destroy the source", "-o")
+            raise OptionError(f"{out}: holds the input {i}; replacing it would destroy the source", "output")
 
 
 def _publish(staging: Path, out: Path) -> None:
@@ -114,24 +114,24 @@ def bake_ibl(
     from ..parallel import available_cpus
 
     summary = BakeSummary("ibl")
-    _check_choice(roughness_map, ibl.ROUGHNESS_MAPS, "--roughness-map")
-    _check_choice(method, ibl.METHODS, "--method")
-    _check_choice(lut_kind, dfg.LUT_KINDS, "--lut-kind")
-    _check_choice(face_format, FACE_FORMATS, "--format")
-    _check_choice(lut_format, LUT_FORMATS, "--lut-format")
-    _check_choice(edge_fixup, ibl.EDGE_FIXUPS, "--edge-fixup")
-    for value, option in ((size, "--size"), (min_size, "--min-size"), (irradiance_size, "--irradiance-size"),
-                          (lut_size, "--lut-size")):
+    _check_choice(roughness_map, ibl.ROUGHNESS_MAPS, "roughness_map")
+    _check_choice(method, ibl.METHODS, "method")
+    _check_choice(lut_kind, dfg.LUT_KINDS, "lut_kind")
+    _check_choice(face_format, FACE_FORMATS, "face_format")
+    _check_choice(lut_format, LUT_FORMATS, "lut_format")
+    _check_choice(edge_fixup, ibl.EDGE_FIXUPS, "edge_fixup")
+    for value, option in ((size, "size"), (min_size, "min_size"), (irradiance_size, "irradiance_size"),
+                          (lut_size, "lut_size")):
         if int(value) < 1:
             raise OptionError(f"must be at least 1, not {value}", option)
     if min_size > size:
-        raise OptionError(f"{min_size} is larger than --size {size}", "--min-size")
+        raise OptionError(f"{min_size} is larger than `size` {size}", "min_size")
     if edge_fixup == "warp" and min(min_size, irradiance_size) < 2:
-        raise OptionError("the warp fixup needs faces of at least 2 texels", "--edge-fixup")
+        raise OptionError("the warp fixup needs faces of at least 2 texels", "edge_fixup")
     if exr_cube and face_format != "exr":
-        raise OptionError("--exr-cube writes OpenEXR cubes; it cannot go with --format hdr", "--exr-cube")
+        raise OptionError("`exr_cube` writes OpenEXR cubes; it cannot go with `face_format` hdr", "exr_cube")
     if not math.isfinite(yaw_deg):
-        raise OptionError(f"{yaw_deg!r} is not finite", "--yaw")
+        raise OptionError(f"{yaw_deg!r} is not finite", "yaw_deg")
     face_ext = FACE_EXTENSIONS[face_format]
     _, face_depth, face_comp = resolve_output_format(f"face{face_ext}", depth or ("half" if face_format == "exr"
                                                                                   else "float"), compression)
@@ -142,7 +142,7 @@ def bake_ibl(
                                                        compression)
     out = Path(output)
     if out.suffix.lower() in READ_EXTENSIONS:
-        raise OptionError(f"{out}: bakekit ibl writes a folder; name a folder, not an image file", "-o")
+        raise OptionError(f"{out}: bakekit ibl writes a folder; name a folder, not an image file", "output")
 
     with summary.timer("read"):
         src = load_source(source, kind=source_kind, linear=linear, convention=pano_convention, yaw_deg=yaw_deg,
@@ -150,7 +150,7 @@ def bake_ibl(
     for q in src.inputs:
         summary.add_input(q)
     if src.guessed and src.kind != "faces":
-        summary.note(f"{source}: read as {src.kind}, guessed from its shape (say --from to choose)")
+        summary.note(f"{source}: read as {src.kind}, guessed from its shape (say `source_kind` to choose)")
     for what, count in src.counts.items():
         if count:
             label = {"nan": "NaN values set to 0", "inf": "infinite values set to 65504 (+inf) or 0 (-inf)",
@@ -160,10 +160,10 @@ def bake_ibl(
     _check_output_folder(out, summary.inputs)
     env = src.env
     if face_format == "hdr" and env.channels != 3:
-        raise OptionError(f"Radiance HDR faces store 3 channels; the source has {env.channels}", "--format")
+        raise OptionError(f"Radiance HDR faces store 3 channels; the source has {env.channels}", "face_format")
     supported = env.default_face_size()
     if size > 2 * supported:
-        summary.warn(f"level 0 of {size} upsamples a source that supports about {supported} (--size)")
+        summary.warn(f"level 0 of {size} upsamples a source that supports about {supported} (`size`)")
 
     sizes = ibl.chain_sizes(size, min_size)
     roughness = ibl.level_roughness(len(sizes), roughness_map)
@@ -212,7 +212,7 @@ def bake_ibl(
         "source_texels": int(omega.shape[0]),
     })
     if face_depth == "half" and (any(float(lv.faces.max(initial=0.0)) > HALF_MAX for lv in levels)):
-        summary.warn("values above 65504 clamped to the largest half (say --depth float to keep them)")
+        summary.warn("values above 65504 clamped to the largest half (say `depth` float to keep them)")
 
     # --- write into a staging folder, then publish it -----------------------------------------------
     with summary.timer("write"):
