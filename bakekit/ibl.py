@@ -22,9 +22,11 @@ adds no noise, and no value is clamped (energy is kept). Two methods:
   about d/4 in its d^-4 tail; at most 0.25 rad, for the cosine's kink at the horizon), stretched by
   (w(0)/w(d))^(1/4) where the weight w has fallen off, else replaced by its four children; the finest level is
   always kept. Near the lobe this is the direct convolution over fine texels; far away the (smooth, small)
-  tail is summed over coarse texels; nothing is truncated. The error of a kept texel is that of the
-  kernel's variation across it, of order (kappa/2)^2 relative, and first order only where radiance is
-  concentrated inside a texel (a sun): the bench measures the result against ``reference``.
+  tail is summed over coarse texels; nothing is truncated. Each texel's radiance sits at its radiance
+  centroid (its weights at its solid-angle centroid), so the sum is exact to first order even where the
+  light inside a texel is concentrated (a sun in one corner); what remains is the kernel's curvature across
+  a texel, of order kappa^2 / 24 relative. The bench measures the result against ``reference``: 0.1-0.4 %
+  relative RMSE of luminance on a 500x sun environment with kappa = 1.
 
 Seams: each face texel is computed from the exact direction of its own centre, so P is one continuous
 function of direction sampled on six grids; with ``GL_TEXTURE_CUBE_MAP_SEAMLESS`` the faces join without a

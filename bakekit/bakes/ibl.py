@@ -32,6 +32,7 @@ from ..conventions import CUBE_FACE_NAMES, CUBE_FACES
 from ..encode import HALF_MAX
 from ..errors import BakeError, OptionError
 from ..io.envmaps import FACE_EXTENSIONS, READ_EXTENSIONS, write_exr_envmap
+from ..progress import report
 from ..summary import BakeSummary
 from .cubemap import load_source
 
@@ -191,6 +192,7 @@ def bake_ibl(
             levels += ibl.prefilter_specular(base, [n], [float(r)], method=method, source=source_texels,
                                              edge_fixup=edge_fixup, pyramid=pyramid, threads=workers)
             level_seconds.append(time.perf_counter() - start)
+            report(progress, 0.8 * len(levels) / len(sizes))
         start = time.perf_counter()
         irradiance = ibl.irradiance_cube(base, irradiance_size, method=method, source=source_texels,
                                          edge_fixup=edge_fixup, pyramid=pyramid, threads=workers)
@@ -204,6 +206,7 @@ def bake_ibl(
         start = time.perf_counter()
         lut = dfg.dfg_lut(lut_size, lut_kind, threads=workers)
         lut_seconds = time.perf_counter() - start
+        report(progress, 0.9)
     summary.stats.update({
         "levels": [{"size": lv.size, "perceptual_roughness": lv.roughness, "method": lv.method,
                     "seconds": round(s, 4)} for lv, s in zip(levels, level_seconds)],
@@ -276,6 +279,7 @@ def bake_ibl(
             (staging / MANIFEST).write_bytes(data)
             os.chmod(staging, 0o755 & ~_umask())
             _publish(staging, out)
+            report(progress, 1.0)
         finally:
             if staging.exists():
                 shutil.rmtree(staging, ignore_errors=True)
