@@ -43,7 +43,6 @@ where the surface is periodic (u on sphere, cylinder and torus, v on the torus) 
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,8 +52,9 @@ from .conventions import texel_centre_axes, texel_centres
 from .encode import angular_error_deg
 from .errors import BakeError, InputError, OptionError
 from .progress import ProgressFn, report
+from .parallel import map_blocks
+from .sampling import sample_image
 from .surfaces import Surface
-from .parallel import available_cpus
 
 MODELS = ("exact", "blinn", "auto")
 SPACES = ("tangent", "object")
@@ -97,44 +97,23 @@ class BumpMap:
         self.h = h * self.scale
         self.h_u = (px[:, 2:] - px[:, :-2]) * (0.5 * cols * self.scale)   # d/du, u = (c + 0.5)/W
         self.h_v = (py[:-2, :] - py[2:, :]) * (0.5 * rows * self.scale)   # d/dv, v grows towards row 0
+        self._stack = np.stack([self.h, self.h_u, self.h_v], axis=-1)  # (H, W, 3) float64, one lookup for all
 
     @property
     def depends_on(self) -> frozenset[str]:
         return frozenset({"u", "v"})
 
-    def _index(self, coord: np.ndarray, n: int, wrap: bool):
-        i0 = np.floor(coord)
-        frac = coord - i0
-        i0 = i0.astype(np.int64)
-        i1 = i0 + 1
-        if wrap:
-            i0 %= n
-            i1 %= n
-        else:
-            below = i0 < 0
-            above = i1 > n - 1
-            frac = np.where(below, 0.0, np.where(above, 1.0, frac)) if n > 1 else np.zeros_like(frac)
-            i0 = np.clip(i0, 0, n - 1)
-            i1 = np.clip(i1, 0, n - 1)
-        return i0, i1, frac
-
     def evaluate(self, u, v, check: bool = True):
+        """``(d, d_u, d_v)`` at ``(u, v)`` (broadcastable), each of their broadcast shape, float64."""
         u = np.asarray(u, dtype=np.float64)
         v = np.asarray(v, dtype=np.float64)
         shape = np.broadcast_shapes(u.shape, v.shape)
         rows, cols = self.h.shape
-        x = u * cols - 0.5                # continuous column, texel centres at integers
-        y = (1.0 - v) * rows - 0.5        # continuous row
-        c0, c1, fx = self._index(x, cols, self.wrap_u)
-        r0, r1, fy = self._index(y, rows, self.wrap_v)
-        c0, c1, fx = (np.broadcast_to(a, shape) for a in (c0, c1, fx))
-        r0, r1, fy = (np.broadcast_to(a, shape) for a in (r0, r1, fy))
-        out = []
-        for img in (self.h, self.h_u, self.h_v):
-            top = img[r0, c0] * (1.0 - fx) + img[r0, c1] * fx
-            bottom = img[r1, c0] * (1.0 - fx) + img[r1, c1] * fx
-            out.append(top * (1.0 - fy) + bottom * fy)
-        return tuple(out)
+        # continuous column u W and row (1 - v) H: texel centres at (c + 0.5, r + 0.5)
+        out = sample_image(self._stack, u * cols, (1.0 - v) * rows, "bilinear",
+                           ("wrap" if self.wrap_u else "clamp", "wrap" if self.wrap_v else "clamp"))
+        out = out.reshape(shape + (3,))
+        return out[..., 0], out[..., 1], out[..., 2]
 
 
 def as_bump(bump, option: str = "bump"):
@@ -346,10 +325,8 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
     blinn = np.empty((height, width, 3), dtype=np.float32) if want_blinn else None
     heights = np.empty((height, width), dtype=np.float64) if keep_heights else None
     blocks = [(r0, min(height, r0 + BLOCK_ROWS)) for r0 in range(0, height, BLOCK_ROWS)]
-    done = [0]
 
-    def block(rows):
-        r0, r1 = rows
+    def block(r0, r1):
         v = v_all[r0:r1]
         d, d_u, d_v = bump.evaluate(u_all, v)
         co = surface.coefficients(u_all, v)
@@ -385,16 +362,9 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
             if count and on_fold in ("clamp", "mirror"):
                 n_exact = apply_fold_policy(n_exact, np.ascontiguousarray(folded), on_fold)
             exact[r0:r1] = n_exact
-        done[0] += r1 - r0
-        report(progress, 0.9 * done[0] / height)
         return result
 
-    threads = threads or min(len(blocks), available_cpus(), 4)
-    if threads <= 1:
-        results = [block(b) for b in blocks]
-    else:
-        with ThreadPoolExecutor(threads) as pool:
-            results = list(pool.map(block, blocks))
+    results = map_blocks(block, blocks, threads=threads, progress=lambda f: report(progress, 0.9 * f))
 
     blinn_err = max((r["blinn_err"] for r in results), default=0.0)
     folded_total = sum(r["folded"] for r in results)
