@@ -68,9 +68,7 @@ def dfg_lut(size: int = 128, kind: str = "single", samples: tuple[int, int] = DE
 
     ``kind="single"``: channels (A, B) (scale and bias of F0). ``kind="multiscatter"``: (B, A + B), Filament's.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
-    from .parallel import available_cpus
+    from .parallel import map_blocks
 
     if kind not in LUT_KINDS:
         raise ValueError(f"kind: unknown LUT kind {kind!r}; valid: {', '.join(LUT_KINDS)}")
@@ -83,6 +81,5 @@ def dfg_lut(size: int = 128, kind: str = "single", samples: tuple[int, int] = DE
         A, B = dfg_terms(nov, (j + 0.5) / size, samples)
         out[j, :, 0], out[j, :, 1] = (A, B) if kind == "single" else (B, A + B)
 
-    with ThreadPoolExecutor(max_workers=threads or available_cpus()) as pool:
-        list(pool.map(row, range(size)))
+    map_blocks(row, [(j,) for j in range(size)], threads=threads)
     return out

@@ -38,7 +38,6 @@ continuous across faces (at the cost of a 1/(N-1) stretch of each face).
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -338,7 +337,7 @@ def _tiles(size: int, tile: int):
 def convolve_cube(pyramid: list[_PyramidLevel], size: int, kernel: Kernel, edge_fixup: str = "none",
                   kappa: float = KAPPA, tile: int = 8, threads: int | None = None) -> np.ndarray:
     """The normalised convolution ``(6, size, size, C) float32`` of the pyramid's environment (``auto``)."""
-    from .parallel import available_cpus
+    from .parallel import map_blocks
 
     out_dirs = cube_directions(size, edge_fixup)
     c = pyramid[0].sums.shape[1] - 1
@@ -363,13 +362,7 @@ def convolve_cube(pyramid: list[_PyramidLevel], size: int, kernel: Kernel, edge_
         block = acc[:, :c] / acc[:, c:]
         out[f, rows, cols] = block.reshape(out[f, rows, cols].shape)
 
-    workers = threads or available_cpus()
-    if workers == 1:
-        for job in _tiles(size, tile):
-            one(job)
-    else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(one, _tiles(size, tile)))
+    map_blocks(lambda *job: one(job), list(_tiles(size, tile)), threads=threads)
     return average_shared_edges(out) if edge_fixup == "warp" else out
 
 
@@ -380,7 +373,7 @@ def convolve_reference(directions: np.ndarray, solid_angles: np.ndarray, radianc
     ``directions`` ``(n, 3)`` unit, ``solid_angles`` ``(n,)``, ``radiance`` ``(n, C)``: the source's own
     texels (see :func:`source_texels`).
     """
-    from .parallel import available_cpus
+    from .parallel import map_blocks
 
     d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     sums = np.concatenate([np.asarray(radiance, dtype=np.float64).reshape(d.shape[0], -1)
@@ -398,8 +391,7 @@ def convolve_reference(directions: np.ndarray, solid_angles: np.ndarray, radianc
             acc += kernel.weights64(r @ d[s0:s0 + _CHUNK].T) @ sums[s0:s0 + _CHUNK]
         out[start:start + rows] = acc[:, :c] / acc[:, c:]
 
-    with ThreadPoolExecutor(max_workers=threads or available_cpus()) as pool:
-        list(pool.map(one, range(0, out_dirs.shape[0], rows)))
+    map_blocks(lambda start: one(start), [(start,) for start in range(0, out_dirs.shape[0], rows)], threads=threads)
     faces = out.reshape(6, size, size, c).astype(np.float32)
     return average_shared_edges(faces) if edge_fixup == "warp" else faces
 

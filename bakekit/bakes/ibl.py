@@ -21,7 +21,6 @@ import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -112,7 +111,7 @@ def bake_ibl(
     Options are checked before anything is read: :class:`OptionError` names the option.
     """
     from ..io.images import resolve_output_format, write_image
-    from ..parallel import available_cpus
+    from ..parallel import available_cpus, map_blocks
 
     summary = BakeSummary("ibl")
     _check_choice(roughness_map, ibl.ROUGHNESS_MAPS, "roughness_map")
@@ -263,12 +262,10 @@ def bake_ibl(
             jobs.append((lut_file, lambda p: write_image(p, lut_pixels, depth=lut_depth, compression=lut_comp,
                                                          colorspace="data")))
 
-            def run(job):
-                rel, writer = job
+            def run(rel, writer):
                 return rel, writer(staging / rel)
 
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                written = list(pool.map(run, jobs))
+            written = map_blocks(run, jobs, threads=workers)
             manifest = manifest_dict(level_entries, irradiance_entry, sh_radiance, sh_irradiance,
                                      {"file": lut_file, "size": lut_size, "kind": lut_kind, "depth": lut_depth},
                                      {"roughness_map": roughness_map, "method": method, "edge_fixup": edge_fixup,
