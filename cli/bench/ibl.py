@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..errors import BakeError
+from bakekit.errors import BakeError
 
 SUITE = "ibl"
 SUN_DIRECTION = np.array([0.45, 0.55, 0.70]) / np.linalg.norm([0.45, 0.55, 0.70])
@@ -43,7 +43,7 @@ SUN_DIRECTION = np.array([0.45, 0.55, 0.70]) / np.linalg.norm([0.45, 0.55, 0.70]
 def sun_environment(width: int = 512, height: int = 256, sun_ratio: float = 500.0, sun_diameter_deg: float = 1.5,
                     supersample: int = 6) -> np.ndarray:
     """The bench's environment ``(H, W, 3) float32`` (OpenEXR lat-long), each texel the mean of ss x ss samples."""
-    from ..conventions import latlong_to_direction
+    from bakekit.conventions import latlong_to_direction
 
     ss = supersample
     xs = (np.arange(width * ss) + 0.5) / (width * ss)
@@ -73,7 +73,7 @@ def _row(method, size, compute_s, error, unit="relative RMSE of luminance vs bru
 
 
 def _rel(a, b) -> float:
-    from ..ibl import luminance
+    from bakekit.ibl import luminance
 
     ya, yb = luminance(a), luminance(b)
     return float(np.sqrt(np.mean(((ya - yb) / np.maximum(yb, 1e-12)) ** 2)))
@@ -81,7 +81,7 @@ def _rel(a, b) -> float:
 
 def _rms_ratio(a, b) -> float:
     """The other common measure: RMSE of luminance over the RMS of the reference's (dominated by the sun)."""
-    from ..ibl import relative_rmse
+    from bakekit.ibl import relative_rmse
 
     return relative_rmse(a, b)
 
@@ -93,7 +93,7 @@ def _cpu_seconds(fn):
 
 
 def _level_rows(env, base, size, quick):
-    from .. import ibl
+    from bakekit import ibl
 
     src = ibl.source_texels(env)
     pyramid = ibl.build_pyramid(base)
@@ -150,8 +150,8 @@ def _match_orientation(cm0, ours0):
 
 def _cmgen_rows(src_path, env, base, src, pyramid, tmp):
     """cmgen's chain and bakekit's at cmgen's levels, both against the reference."""
-    from .. import ibl
-    from ..cubemap import environment_to_faces
+    from bakekit import ibl
+    from bakekit.cubemap import environment_to_faces
 
     exe = shutil.which("cmgen")
     if exe is None:
@@ -186,7 +186,7 @@ def _cmgen_rows(src_path, env, base, src, pyramid, tmp):
 
 
 def _lut_rows(quick):
-    from .. import dfg
+    from bakekit import dfg
 
     size = 128 if not quick else 32
     rows = []
@@ -201,8 +201,8 @@ def _lut_rows(quick):
 
 
 def _sh_row(pano, quick):
-    from .. import ibl, sh
-    from ..cubemap import Environment
+    from bakekit import ibl, sh
+    from bakekit.cubemap import Environment
 
     d, omega, L = ibl.source_texels(Environment("latlong", pano))
     ours = sh.project(d, omega, L)
@@ -215,7 +215,7 @@ def _sh_row(pano, quick):
 
 
 def _constant_row(quick):
-    from .. import ibl
+    from bakekit import ibl
 
     n = 64 if quick else 256
     base = np.full((6, n, n, 3), 1.7, np.float32)
@@ -228,9 +228,9 @@ def _constant_row(quick):
 
 
 def run(quick: bool = False) -> list[dict]:
-    from ..cubemap import Environment, environment_to_faces
+    from bakekit.cubemap import Environment, environment_to_faces
     from ..io.images import write_image
-    from . import whole_process
+    from .harness import whole_process
 
     w, size = (128, 64) if quick else (512, 256)
     pano = sun_environment(w, w // 2)
@@ -258,7 +258,7 @@ def run(quick: bool = False) -> list[dict]:
     return rows
 
 
-if __name__ == "__main__":  # python -m bakekit.bench.ibl [--quick]: the rows, one per line
+if __name__ == "__main__":  # python -m bakekit_cli.bench.ibl [--quick]: the rows, one per line
     import json
 
     for row in run(quick="--quick" in sys.argv):

@@ -1,0 +1,236 @@
+"""``--cache DIR`` on every command: restore a bake whose inputs have not changed instead of baking it.
+
+The key and the store are :mod:`bakekit.io.cache`'s; this module turns a click invocation into the key's
+normalised words (every file the command reads by its role in the command's recipe declaration, replaced
+by the hash of its bytes) and restores or stores the outputs around the command's own function.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+
+# parameters that change what is printed, never the bytes written
+NOT_IN_KEY = ("as_json", "quiet", "verbose", "depfile", "cache", "max_pixels")
+
+
+def _roles(command_name: str) -> dict[str, str]:
+    from .run import command_spec
+
+    spec = command_spec(command_name)
+    return {} if spec is None else {name: p.role for name, p in spec.params.items()}
+
+
+def _norm_path(value: str, cwd: str | None = None) -> str:
+    """``value`` relative to ``cwd`` (default: the current folder), normalised."""
+    cwd = cwd or os.getcwd()
+    return os.path.normpath(os.path.relpath(os.path.abspath(os.path.join(cwd, value)), cwd))
+
+
+def key_words(params: dict, roles: dict[str, str], cwd: str | None = None) -> tuple[list[str], list[str], list[str]]:
+    """``(words, inputs, outputs)``: the normalised words of one invocation (see :mod:`bakekit.io.cache`),
+    and the input and output paths it names (relative paths are relative to ``cwd``, default the current
+    folder; no ``chdir``, so threads may key entries of different folders at once)."""
+    cwd = cwd or os.getcwd()
+    from bakekit.io.cache import path_sha256
+
+    words, inputs, outputs = [], [], []
+    for name in sorted(params):
+        if name in NOT_IN_KEY:
+            continue
+        value = params[name]
+        role = roles.get(name, "value")
+        values = list(value) if isinstance(value, (list, tuple)) and role != "value" else [value]
+        if role == "input":
+            shown = []
+            for v in values:
+                if v is None:
+                    shown.append("None")
+                    continue
+                full = os.path.join(cwd, str(v))
+                digest = path_sha256(full) if os.path.exists(full) else None
+                if digest is None:
+                    shown.append(f"name:{v}")  # a built-in name (teapot) or a file that is not there
+                else:
+                    shown.append(f"sha256:{digest}")
+                    inputs.append(str(v))
+            words.append(f"{name}={shown!r}")
+        elif role == "output":
+            shown = [None if v is None else _norm_path(str(v), cwd) for v in values]
+            outputs.extend(s for s in shown if s is not None)
+            words.append(f"{name}={shown!r}")
+        else:
+            words.append(f"{name}={value!r}")
+    return words, inputs, outputs
+
+
+def _path_values(params: dict):
+    for name, value in params.items():
+        if name in NOT_IN_KEY or value is None:
+            continue
+        for v in (value if isinstance(value, (list, tuple)) else [value]):
+            if isinstance(v, (str, os.PathLike)):
+                yield v
+
+
+def run_cached(cache_dir: str, report, call):
+    """Run ``call()`` (the command's own function) through the cache in ``cache_dir``.
+
+    A hit restores the outputs atomically, writes the depfile and prints the summary the bake printed
+    (its ``cache`` field ``hit``); a miss runs the bake and, when it succeeds, stores what it wrote and
+    read (``cache``: ``miss``)."""
+    from bakekit import __version__
+    from bakekit.io.cache import BakeCache, command_key, path_sha256
+    from bakekit.summary import BakeSummary
+
+    ctx = click.get_current_context()
+    cache = BakeCache(cache_dir)
+    words, declared, _ = key_words(ctx.params, _roles(ctx.info_name))
+    key = command_key(__version__, ctx.info_name, words)
+    hit = cache.lookup(key)
+    if hit is not None:
+        restore_outputs(cache, hit)
+        fields = {k: v for k, v in hit.summary.items() if k in BakeSummary.__dataclass_fields__}
+        # the summary in this invocation's spelling of its paths
+        spelling = {_norm_path(str(v)): str(v) for v in _path_values(ctx.params)}
+        fields["inputs"] = [spelling.get(p, p) for p in fields.get("inputs", [])]
+        fields["outputs"] = [{**o, "path": spelling.get(o["path"], o["path"])} for o in fields.get("outputs", [])]
+        summary = BakeSummary(**fields)
+        summary.cache = "hit"
+        report.finish(summary)
+        return None
+    before = {p: path_sha256(p) for p in declared}
+    captured = []
+    finish = report.finish
+
+    def capture(summary):
+        summary.cache = "miss"
+        captured.append(summary)
+        finish(summary)
+
+    report.finish = capture
+    result = call()
+    if captured:
+        summary = captured[-1]
+        reads = {}
+        for p in dict.fromkeys([*declared, *summary.inputs]):
+            digest = path_sha256(p)
+            if digest is None or (p in before and before[p] != digest):
+                return result  # an input changed (or vanished) during the bake: do not store
+            reads[_norm_path(p)] = digest
+        # paths relative to the current folder, so a hit in another checkout restores into that checkout
+        outputs = [(_norm_path(o["path"]), "folder" if os.path.isdir(o["path"]) else "file")
+                   for o in summary.outputs if os.path.exists(o["path"])]
+        data = summary.to_dict()
+        data.pop("cache", None)
+        data["inputs"] = [_norm_path(p) for p in data["inputs"]]
+        data["outputs"] = [{**o, "path": _norm_path(o["path"])} for o in data["outputs"]]
+        cache.store(key, reads, outputs, data)
+    return result
+
+
+def restore_outputs(cache, hit, cwd: str | None = None) -> None:
+    """Write a hit's outputs (relative to ``cwd``): each file atomically, each folder as a whole (built
+    aside, then swapped)."""
+    from bakekit.io.paths import write_bytes_atomic
+
+    for out in hit.outputs:
+        target = Path(cwd or ".", out.path)
+        if out.kind == "file":
+            write_bytes_atomic(target, cache.blob_bytes(out.files[""]))
+            continue
+        staging = target.with_name(f".{target.name}.bkc-{os.getpid()}")
+        try:
+            for rel, digest in out.files.items():
+                f = staging / rel
+                f.parent.mkdir(parents=True, exist_ok=True)
+                f.write_bytes(cache.blob_bytes(digest))
+            _swap_folder(staging, target)
+        finally:
+            if staging.exists():
+                import shutil
+
+                shutil.rmtree(staging, ignore_errors=True)
+
+
+def _swap_folder(staging: Path, target: Path) -> None:
+    import shutil
+
+    if not target.exists():
+        os.rename(staging, target)
+        return
+    aside = target.with_name(f".{target.name}.old-{os.getpid()}")
+    os.rename(target, aside)
+    try:
+        os.rename(staging, target)
+    except OSError:
+        os.rename(aside, target)
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The client's cache in `run --cluster --ship` mode: looked up before an entry is sent, filled after
+# ---------------------------------------------------------------------------------------------------
+class ClientCache:
+    """``lookup(command, argv, cwd)`` and ``store(command, argv, cwd, stdout)`` for entries baked elsewhere.
+
+    The words are parsed by the command's own click parameters (as the command would parse them), in
+    ``cwd``, so the key is the one the command itself would compute."""
+
+    def __init__(self, cache_dir: str):
+        import threading
+
+        from bakekit.io.cache import BakeCache
+
+        self.cache = BakeCache(cache_dir)
+        self.lock = threading.Lock()  # looked up from the submitting thread, filled from Dask's
+
+    def _key(self, command: str, argv: list[str], cwd: str):
+        from bakekit import __version__
+        from bakekit.io.cache import command_key
+
+        from .main import cli
+
+        cmd = cli.get_command(None, command)
+        ctx = cmd.make_context(command, list(argv), resilient_parsing=False)
+        words, declared, _ = key_words(ctx.params, _roles(command), cwd)
+        return command_key(__version__, command, words), declared, ctx.params
+
+    def lookup(self, command: str, argv: list[str], cwd: str):
+        """``(0, summary JSON, "")`` after restoring a hit's outputs into ``cwd``, else ``None``."""
+        import json
+
+        with self.lock:
+            key, _, params = self._key(command, argv, cwd)
+            hit = self.cache.lookup(key, cwd=cwd)
+            if hit is None:
+                return None
+            restore_outputs(self.cache, hit, cwd)
+        summary = dict(hit.summary)
+        summary["cache"] = "hit"
+        return 0, json.dumps(summary, indent=2), ""
+
+    def store(self, command: str, argv: list[str], cwd: str, stdout: str) -> None:
+        """Store an entry the worker baked and whose outputs are now written in ``cwd``."""
+        import json
+
+        from bakekit.io.cache import path_sha256
+
+        try:
+            summary = json.loads(stdout)
+        except ValueError:
+            return
+        with self.lock:
+            key, declared, _ = self._key(command, argv, cwd)
+            reads = {}
+            for p in dict.fromkeys([*declared, *summary.get("inputs", [])]):
+                digest = path_sha256(os.path.join(cwd, p))
+                if digest is None:
+                    return
+                reads[_norm_path(p, cwd)] = digest
+            outputs = [(_norm_path(o["path"], cwd), "folder" if os.path.isdir(os.path.join(cwd, o["path"])) else "file")
+                       for o in summary.get("outputs", []) if os.path.exists(os.path.join(cwd, o["path"]))]
+            summary.pop("cache", None)
+            self.cache.store(key, reads, outputs, summary, cwd=cwd)
