@@ -121,7 +121,7 @@ def _level_rows(env, base, size, quick):
 
 
 def _cmgen_faces(folder, prefix):
-    from ..io.images import read_image
+    from bakekit.io.images import read_image
 
     return np.stack([read_image(os.path.join(folder, f"{prefix}{name}.exr")).pixels[..., :3]
                      for name in ("px", "nx", "py", "ny", "pz", "nz")])
@@ -229,7 +229,7 @@ def _constant_row(quick):
 
 def run(quick: bool = False) -> list[dict]:
     from bakekit.cubemap import Environment, environment_to_faces
-    from ..io.images import write_image
+    from bakekit.io.images import write_image
     from .harness import whole_process
 
     w, size = (128, 64) if quick else (512, 256)
