@@ -24,7 +24,7 @@ Singular places, each with a defined result (never NaN):
 * degenerate tangent frame (T zero, not finite or parallel to N): T is replaced by a fixed perpendicular of N
   (world +X projected off N, or world +Y where N is along X) and w = +1; counted in the stats;
 * zero or missing normals: the area-weighted normal of the faces around the vertex, welded across UV seams
-  (:func:`bakekit.io.meshes.smooth_normals`), so both sides of a seam get the same normal; where that too is zero,
+  (:func:`bakekit.geometry.smooth_normals`), so both sides of a seam get the same normal; where that too is zero,
   L_ts = (0, 0, 1);
 * meshes without UVs: no tangent frame exists; the fixed perpendicular frame above is used for every vertex
   (with a warning). L_ts.z = L.N, and hence a flat-normal DOT3, is still exact.
@@ -37,7 +37,7 @@ import numpy as np
 
 from .encode import encode_vectors, normalise_vectors
 from .errors import InputError, MeshError, OptionError
-from .io.meshes import smooth_normals
+from .geometry import smooth_normals
 from .raster import pad_texels, texel_coverage
 from .summary import BakeSummary
 from .tangents import fallback_tangents
@@ -222,7 +222,7 @@ def with_tangent_frame(mesh, summary: BakeSummary | None = None):
     whose corners disagree; without UVs, the fixed fallback frame (a warning says so)."""
     from dataclasses import replace
 
-    from .io.meshes import split_vertices_by_corner
+    from .geometry import split_vertices_by_corner
 
     if mesh.normals is None:
         mesh = replace(mesh, normals=smooth_normals(mesh.positions, mesh.faces))
