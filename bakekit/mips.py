@@ -1,0 +1,306 @@
+"""Mip chains built from level 0: sizes by GL's floor rule, vector-domain normal maps, variance into roughness.
+
+Sizes (OpenGL 4.6 §8.14.3, "mipmapping"): level k of a ``W x H`` texture is
+``max(1, floor(W / 2^k)) x max(1, floor(H / 2^k))``, down to 1 x 1, so a full chain has
+``floor(log2(max(W, H))) + 1`` levels. This holds for non-power-of-two sizes too.
+
+Footprints. Every level k is computed from level 0, never from level k - 1 after rounding or
+renormalising (the "mip from mip" that shortens normals twice and lets 8-bit values drift):
+
+* ``box`` (the default): level-k texel ``i`` along an axis of ``n0`` level-0 texels and ``nk`` level-k
+  texels covers ``[i n0/nk, (i + 1) n0/nk)`` in level-0 texel units; its footprint is the set of level-0
+  texels whose centres ``c + 0.5`` fall in that interval, i.e. ``i = floor((2c + 1) nk / (2 n0))``. For a
+  power-of-two axis this is exactly the ``2^k`` texels ``[i 2^k, (i + 1) 2^k)``; for any size the
+  footprints of one level tile level 0 (every level-0 texel belongs to exactly one), with equal weights.
+  The 2-D footprint is the product of the two axes' footprints. Where a level's footprints are unions of
+  the previous level's (always for power-of-two sizes) the footprint *sums* are accumulated from the
+  previous level's sums: the same sum over the same level-0 texels, only cheaper.
+* ``kaiser`` (as NVIDIA Texture Tools' Kaiser mip filter): a windowed sinc in level-k texel units,
+  ``K(t) = sinc(t) I0(alpha sqrt(1 - (t/R)^2)) / I0(alpha)`` for ``|t| < R``, with ``R = 3`` level-k texels,
+  ``alpha = 4`` and stretch 1 (NVTT's defaults); the weight of level-0 texel centre ``x`` for the level-k
+  texel centred at ``x_k`` is ``K((x - x_k) / s)`` with ``s = n0 / nk``, the weights normalised to sum 1 per
+  texel; outside the image the edge texel repeats (clamp). Separable. It has negative lobes: colour
+  results clamp at 0 (radiance is not negative), normal averages are renormalised as with ``box``.
+
+Normal maps are averaged as vectors: level 0's unit vectors are averaged over the footprint, the mean
+length ``r = |mean|`` (1 where all agree, less where they spread) is kept for roughness, and the mean is
+renormalised. Quantisation happens once, at the writer, by rounding (:mod:`bakekit.encode`), so the flat
+normal stays (0, 0, 1), i.e. (128, 128, 255) in 8 bits, at every level.
+
+Variance into roughness (GGX, ``alpha = roughness^2``, CONVENTIONS.md §8). The spread lost by averaging
+is folded into the level's roughness, from ``r``:
+
+* ``vmf`` (Filament's ``roughness-prefilter``; Karis, "Specular Showdown", 2014): a von Mises-Fisher lobe
+  fitted to the averaged normals, ``kappa = (3 r - r^3) / (1 - r^2)`` (Banerjee et al.'s approximation),
+  ``alpha'^2 = alpha^2 + 2 / kappa``;
+* ``toksvig`` (Toksvig 2005 in GGX form): the variance ``sigma^2 = (1 - r) / r`` added to ``alpha^2``.
+
+``alpha'`` is clamped to 1. The base roughness is a constant or a map; a map is filtered like colour in the
+``alpha^2`` domain (the variance domain the two models add to).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import OptionError
+
+MIP_FILTERS = ("box", "kaiser")
+VARIANCE_MODELS = ("vmf", "toksvig")
+KAISER_RADIUS = 3.0
+"""Half-width of the Kaiser kernel in level-k texels (NVTT's Kaiser filter width)."""
+KAISER_ALPHA = 4.0
+"""The Kaiser window's shape parameter (NVTT's default)."""
+
+
+def check_filter(filter: str) -> str:
+    """Return ``filter`` if it is one of :data:`MIP_FILTERS`, else raise :class:`OptionError` listing them."""
+    if filter not in MIP_FILTERS:
+        raise OptionError(f"unknown mip filter {filter!r}; valid: {', '.join(MIP_FILTERS)}", "--mip-filter")
+    return filter
+
+
+def check_variance(model: str) -> str:
+    """Return ``model`` if it is one of :data:`VARIANCE_MODELS`, else raise :class:`OptionError`."""
+    if model not in VARIANCE_MODELS:
+        raise OptionError(f"unknown variance model {model!r}; valid: {', '.join(VARIANCE_MODELS)}", "--variance")
+    return model
+
+
+def mip_count(width: int, height: int) -> int:
+    """Levels in a full chain of a ``width x height`` texture: ``floor(log2(max(width, height))) + 1``."""
+    if int(width) < 1 or int(height) < 1:
+        raise OptionError(f"texture size {width}x{height}: both sides must be at least 1", "width, height")
+    return int(max(int(width), int(height))).bit_length()
+
+
+def level_sizes(width: int, height: int, levels: int | None = None) -> list[tuple[int, int]]:
+    """``[(width_k, height_k)]`` for k = 0 .. levels - 1 by GL's floor rule ``max(1, floor(n / 2^k))``.
+
+    ``levels=None``: the full chain (:func:`mip_count`). More levels than the full chain is an error.
+    """
+    full = mip_count(width, height)
+    levels = full if levels is None else int(levels)
+    if not 1 <= levels <= full:
+        raise OptionError(f"{levels} levels: a {width}x{height} texture has 1 to {full}", "levels")
+    return [(max(1, int(width) >> k), max(1, int(height) >> k)) for k in range(levels)]
+
+
+def footprint_starts(n0: int, nk: int) -> np.ndarray:
+    """First level-0 texel of each level-k footprint along one axis, ``(nk,) int64`` (the box rule above).
+
+    Level-0 texel ``c`` belongs to level-k texel ``floor((2c + 1) nk / (2 n0))``; footprints are contiguous,
+    non-empty (``n0 / nk >= 1``) and tile ``[0, n0)``.
+    """
+    c = np.arange(n0, dtype=np.int64)
+    label = ((2 * c + 1) * nk) // (2 * n0)
+    return np.flatnonzero(np.r_[True, label[1:] != label[:-1]])
+
+
+def _kaiser(t: np.ndarray) -> np.ndarray:
+    inside = np.abs(t) < KAISER_RADIUS
+    window = np.i0(KAISER_ALPHA * np.sqrt(np.clip(1.0 - (t / KAISER_RADIUS) ** 2, 0.0, 1.0))) / np.i0(KAISER_ALPHA)
+    return np.where(inside, np.sinc(t) * window, 0.0)
+
+
+def kaiser_weights(n0: int, nk: int):
+    """The Kaiser resampling matrix from ``n0`` to ``nk`` texels along one axis, ``(nk, n0)`` scipy CSR.
+
+    Rows sum to 1; taps beyond the edge fold onto the edge texel (clamp).
+    """
+    from scipy import sparse
+
+    s = n0 / nk
+    centres = (np.arange(nk) + 0.5) * s  # level-k texel centres in level-0 units
+    reach = int(np.ceil(KAISER_RADIUS * s)) + 1
+    offsets = np.arange(-reach, reach + 1)
+    first = np.floor(centres - 0.5).astype(np.int64)  # the level-0 texel whose centre is just left of x_k
+    taps = first[:, None] + offsets[None, :]  # (nk, T) level-0 indices, maybe outside
+    w = _kaiser(((taps + 0.5) - centres[:, None]) / s)
+    w /= w.sum(axis=1, keepdims=True)
+    cols = np.clip(taps, 0, n0 - 1)
+    rows = np.broadcast_to(np.arange(nk)[:, None], taps.shape)
+    m = sparse.coo_matrix((w.ravel(), (rows.ravel(), cols.ravel())), shape=(nk, n0)).tocsr()
+    m.sum_duplicates()
+    return m
+
+
+def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "box") -> list[np.ndarray]:
+    """The filtered mean of ``image`` over each level's footprint, levels 0 .. levels - 1.
+
+    ``image``: ``(H, W, C)`` (or ``(H, W)``) finite float values. Returns ``[(H_k, W_k, C) float32]``; level 0
+    is ``image`` itself (as ``float32``). See the module docstring for the footprints.
+    """
+    check_filter(filter)
+    a = np.asarray(image, dtype=np.float32)
+    squeeze = a.ndim == 2
+    if squeeze:
+        a = a[..., None]
+    if a.ndim != 3:
+        raise OptionError(f"image of shape {a.shape}: expected (H, W) or (H, W, C)", "image")
+    h0, w0 = a.shape[:2]
+    sizes = level_sizes(w0, h0, levels)
+    out = [np.ascontiguousarray(a)]
+    if filter == "box":
+        sums, ys_prev, xs_prev = a, np.arange(h0), np.arange(w0)
+        running_rows = None
+        for wk, hk in sizes[1:]:
+            ys, xs = footprint_starts(h0, hk), footprint_starts(w0, wk)
+            if np.isin(ys, ys_prev).all() and np.isin(xs, xs_prev).all():
+                # footprints are unions of the previous level's: sum the previous sums (same level-0 texels)
+                iy, ix = np.searchsorted(ys_prev, ys), np.searchsorted(xs_prev, xs)
+                sums = _bin_sums(_bin_sums(sums, iy, sums.shape[0], axis=0), ix, sums.shape[1], axis=1)
+            else:
+                if running_rows is None:  # level 0's running sum down the columns, once for all such levels
+                    running_rows = np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0, dtype=np.float64)])
+                rows = running_rows[np.r_[ys[1:], h0]] - running_rows[ys]
+                sums = _bin_sums(rows, xs, w0, axis=1).astype(np.float32)
+            count_y = np.diff(np.r_[ys, h0]).astype(np.float32)
+            count_x = np.diff(np.r_[xs, w0]).astype(np.float32)
+            out.append(sums / (count_y[:, None, None] * count_x[None, :, None]))
+            ys_prev, xs_prev = ys, xs
+    else:
+        c = a.shape[2]
+        for wk, hk in sizes[1:]:
+            rows = kaiser_weights(h0, hk) @ a.reshape(h0, w0 * c)  # (hk, w0 * c)
+            rows = rows.reshape(hk, w0, c).transpose(1, 0, 2).reshape(w0, hk * c)
+            level = (kaiser_weights(w0, wk) @ rows).reshape(wk, hk, c).transpose(1, 0, 2)
+            out.append(np.ascontiguousarray(level, dtype=np.float32))
+    return [m[..., 0] for m in out] if squeeze else out
+
+
+def _bin_sums(a: np.ndarray, starts: np.ndarray, n: int, axis: int) -> np.ndarray:
+    """Sums of ``a`` over the contiguous bins ``[starts[i], starts[i + 1])`` (the last to ``n``) along ``axis``.
+
+    Bins of exactly two (the power-of-two case) add the even and odd slices; others difference a
+    ``float64`` running sum. Both are the plain sum over the bin.
+    """
+    if len(starts) == n:
+        return a
+    if 2 * len(starts) == n and (starts == np.arange(0, n, 2)).all():
+        if axis == 0:
+            return a[0::2] + a[1::2]
+        return a[:, 0::2] + a[:, 1::2]
+    running = np.cumsum(a, axis=axis, dtype=np.float64)
+    zero = np.zeros_like(running.take([0], axis=axis))
+    running = np.concatenate([zero, running], axis=axis)
+    ends = np.r_[starts[1:], n]
+    return (running.take(ends, axis=axis) - running.take(starts, axis=axis)).astype(np.float32)
+
+
+@dataclass
+class NormalMips:
+    """A normal map's mip chain.
+
+    ``normals[k]``: ``(H_k, W_k, 3) float32`` unit vectors (the renormalised footprint means; level 0 is the
+    input, normalised). ``mean_length[k]``: ``(H_k, W_k) float32`` in [0, 1], the length ``r`` of the
+    footprint mean of the unit vectors before renormalising (1 at level 0).
+    """
+
+    normals: list[np.ndarray]
+    mean_length: list[np.ndarray]
+
+
+def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "box") -> NormalMips:
+    """Mip chain of a tangent-space normal map in the vector domain.
+
+    ``normals``: ``(H, W, 3)`` vectors (decoded, not ``0.5 n + 0.5``); normalised on entry (zero or non-finite
+    vectors become (0, 0, 1)). Each level: the footprint mean of the unit vectors, its length ``r``, and the
+    mean renormalised (a zero mean, which only opposite normals give, becomes (0, 0, 1)).
+    """
+    n = np.asarray(normals, dtype=np.float32)
+    if n.ndim != 3 or n.shape[2] != 3:
+        raise OptionError(f"normals of shape {n.shape}: expected (H, W, 3)", "normals")
+    unit = _normalise(n)
+    means = filtered_means(unit, levels, filter)
+    out_n, out_r = [unit], [np.ones(unit.shape[:2], dtype=np.float32)]
+    for m in means[1:]:
+        length = _length(m)
+        out_r.append(np.minimum(length, np.float32(1.0)))
+        out_n.append(_normalise(m, length))
+    return NormalMips(out_n, out_r)
+
+
+def _length(v: np.ndarray) -> np.ndarray:
+    """``|v|`` of ``(H, W, 3) float32`` vectors, ``(H, W) float32``."""
+    length = v[..., 0] * v[..., 0]
+    length += v[..., 1] * v[..., 1]
+    length += v[..., 2] * v[..., 2]
+    return np.sqrt(length, out=length)
+
+
+def _normalise(v: np.ndarray, length: np.ndarray | None = None) -> np.ndarray:
+    """Unit vectors along ``v`` ``(H, W, 3) float32``; zero or non-finite vectors become (0, 0, 1)."""
+    if length is None:
+        length = _length(v)
+    ok = np.isfinite(length) & (length > 0)
+    out = v / np.where(ok, length, np.float32(1.0))[..., None]
+    if not ok.all():
+        out[~ok] = (0.0, 0.0, 1.0)
+    return out.astype(np.float32, copy=False)
+
+
+def color_mips(image: np.ndarray, levels: int | None = None, filter: str = "box") -> list[np.ndarray]:
+    """Mip chain of linear colour or radiance ``(H, W, C)``: the filtered footprint means, ``float32``.
+
+    The input must be linear (decode sRGB first: averaging encoded values darkens). Kaiser's negative lobes
+    can undershoot near sharp edges; results clamp at 0.
+    """
+    means = filtered_means(image, levels, filter)
+    if filter == "kaiser":
+        means = [means[0]] + [np.maximum(m, 0.0) for m in means[1:]]
+    return means
+
+
+def vmf_kappa(mean_length: np.ndarray) -> np.ndarray:
+    """The vMF concentration fitted to a mean length ``r`` in [0, 1]: ``(3 r - r^3) / (1 - r^2)``, ``float64``.
+
+    ``r = 1`` gives ``inf`` (no spread); ``r = 0`` gives 0.
+    """
+    r = np.clip(np.asarray(mean_length, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(r >= 1.0, np.inf, (3.0 * r - r ** 3) / (1.0 - r * r))
+
+
+def added_alpha_squared(mean_length: np.ndarray, model: str = "vmf") -> np.ndarray:
+    """The term added to ``alpha^2`` for a mean length ``r``: ``2 / kappa`` (vmf) or ``(1 - r) / r`` (toksvig).
+
+    ``(...) float64``, 0 where ``r = 1``, ``inf`` where ``r = 0``.
+    """
+    check_variance(model)
+    r = np.clip(np.asarray(mean_length, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if model == "vmf":
+            return np.where(r >= 1.0, 0.0, 2.0 / vmf_kappa(r))
+        return np.where(r >= 1.0, 0.0, (1.0 - r) / r)
+
+
+def roughness_mips(mean_length: list[np.ndarray], roughness: float | np.ndarray = 0.5, model: str = "vmf",
+                   filter: str = "box") -> list[np.ndarray]:
+    """Per-level perceptual GGX roughness with the normals' lost spread folded in.
+
+    ``mean_length``: :attr:`NormalMips.mean_length`. ``roughness``: the base perceptual roughness in [0, 1],
+    a constant or an ``(H, W)`` map the size of level 0 (filtered like colour, in the ``alpha^2`` domain).
+    Returns ``[(H_k, W_k) float32]`` of ``sqrt(alpha')`` with ``alpha'^2 = min(1, alpha^2 + added)``.
+    """
+    check_variance(model)
+    h0, w0 = mean_length[0].shape
+    if np.ndim(roughness) == 0:
+        r = float(roughness)
+        if not 0.0 <= r <= 1.0:
+            raise OptionError(f"{roughness!r} is not in [0, 1]", "roughness")
+        base = [np.full(m.shape, (r * r) ** 2, dtype=np.float64) for m in mean_length]
+    else:
+        rmap = np.asarray(roughness, dtype=np.float32)
+        if rmap.shape != (h0, w0):
+            raise OptionError(f"roughness map of shape {rmap.shape}: expected {(h0, w0)}", "roughness")
+        if not np.isfinite(rmap).all() or rmap.min() < 0 or rmap.max() > 1:
+            raise OptionError("roughness map values must be finite and in [0, 1]", "roughness")
+        base = [np.clip(m, 0.0, 1.0).astype(np.float64)
+                for m in filtered_means(rmap.astype(np.float64) ** 4, len(mean_length), filter)]
+    out = []
+    for alpha2, r in zip(base, mean_length):
+        a2 = np.minimum(1.0, alpha2 + added_alpha_squared(r, model))
+        out.append(np.sqrt(np.sqrt(a2)).astype(np.float32))
+    return out
