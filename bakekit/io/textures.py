@@ -1,0 +1,66 @@
+"""GPU texture files (``.ktx2``, ``.dds``): a mip chain of arrays packed to one format and written atomically.
+
+Row order is the container's business (see :mod:`bakekit.io.ktx2` and :mod:`bakekit.io.dds`): a 2-D level
+is given as bakekit holds images (row 0 the top, v up) and written bottom row first in KTX2 (first row
+t = 0, ``KTXorientation`` "ru") and top row first in DDS (Direct3D's v = 0); cube faces are written row 0
+first in both.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import OptionError
+from ..texformats import pack_level, texel_format
+from .dds import write_dds
+from .ktx2 import write_ktx2
+
+CONTAINERS = {".ktx2": "ktx2", ".dds": "dds"}
+
+
+def container_for(path: str | os.PathLike) -> str | None:
+    """``"ktx2"`` or ``"dds"`` from the extension of ``path`` (any case), else None."""
+    return CONTAINERS.get(Path(path).suffix.lower())
+
+
+def write_texture(path: str | os.PathLike, levels: Sequence[np.ndarray], texture_format: str,
+                  cube: bool = False) -> None:
+    """Write a mip chain to a KTX2 or DDS file chosen by the extension of ``path``.
+
+    ``levels[k]``: ``(H_k, W_k, C)`` (2-D) or ``(6, N_k, N_k, C)`` (cube map, faces +X -X +Y -Y +Z -Z),
+    sizes by GL's floor rule from level 0. Values as :func:`bakekit.texformats.pack_level` takes them:
+    [0, 1] for unorm and block formats, linear for float formats.
+    """
+    container = container_for(path)
+    if container is None:
+        raise OptionError(f"{path}: a GPU texture needs a .ktx2 or .dds extension", "--output")
+    fmt = texel_format(texture_format)
+    if fmt.compressed:
+        from ..blockcompress import check_encoder
+
+        check_encoder(fmt.name)
+    arrays = [np.asarray(level) for level in levels]
+    if not arrays:
+        raise OptionError("no levels to write", "levels")
+    face_axis = 1 if cube else 0
+    height, width = arrays[0].shape[face_axis:face_axis + 2]
+    for k, a in enumerate(arrays):
+        want = (max(1, height >> k), max(1, width >> k))
+        if a.shape[face_axis:face_axis + 2] != want or (cube and a.shape[0] != 6):
+            raise OptionError(f"level {k} has shape {a.shape}, expected {'6 faces of ' if cube else ''}{want}",
+                              "levels")
+    writer = f"bakekit {__version__}"
+    if container == "ktx2":
+        if cube:
+            data = [b"".join(pack_level(face, fmt) for face in a) for a in arrays]
+        else:
+            data = [pack_level(a[::-1], fmt) for a in arrays]  # bottom row (t = 0) first
+        write_ktx2(path, fmt, width, height, data, cube=cube, writer=writer)
+    else:
+        faces = [[pack_level(a[f], fmt) for a in arrays] for f in range(6)] if cube else [[pack_level(a, fmt)
+                                                                                          for a in arrays]]
+        write_dds(path, fmt, width, height, faces)

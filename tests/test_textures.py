@@ -1,0 +1,266 @@
+"""KTX2 and DDS files checked by parsers written here from the specifications, not by the writers' code;
+packed-float rounding against brute force; BCn blocks decoded by texture2ddecoder (an independent decoder)."""
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from bakekit import texformats as tf
+from bakekit.encode import quantise
+from bakekit.errors import OptionError
+from bakekit.io.textures import write_texture
+
+KTX2_ID = b"\xabKTX 20\xbb\r\n\x1a\n"
+BLOCK = {"rgba8": (1, 4), "rg8": (1, 2), "rgba16f": (1, 8), "b10g11r11": (1, 4), "rgb9e5": (1, 4),
+         "bc5": (4, 16), "bc7": (4, 16), "bc6h": (4, 16)}
+VK = {"rgba8": 37, "rg8": 16, "rgba16f": 97, "b10g11r11": 122, "rgb9e5": 123, "bc5": 141, "bc7": 145}
+TYPE_SIZE = {"rgba8": 1, "rg8": 1, "rgba16f": 2, "b10g11r11": 4, "rgb9e5": 4, "bc5": 1, "bc7": 1}
+DXGI = {"rgba8": 28, "rg8": 49, "rgba16f": 10, "b10g11r11": 26, "rgb9e5": 67, "bc5": 83, "bc7": 98}
+
+
+def parse_ktx2(data: bytes) -> dict:
+    """Parse a KTX2 file and assert the specification's structural rules on the way."""
+    assert data[:12] == KTX2_ID
+    (vk, type_size, w, h, d, layers, faces, level_count, scheme) = struct.unpack_from("<9I", data, 12)
+    dfd_off, dfd_len, kvd_off, kvd_len, sgd_off, sgd_len = struct.unpack_from("<4I2Q", data, 48)
+    n_levels = max(1, level_count)
+    index = [struct.unpack_from("<3Q", data, 80 + 24 * p) for p in range(n_levels)]
+    assert d == 0 and layers == 0 and faces in (1, 6) and scheme == 0 and sgd_off == sgd_len == 0
+    assert level_count <= math.floor(math.log2(max(w, h))) + 1
+    # DFD right after the level index; dfdTotalSize == dfdByteLength == kvdByteOffset - dfdByteOffset
+    assert dfd_off == 80 + 24 * n_levels
+    (total,) = struct.unpack_from("<I", data, dfd_off)
+    assert total == dfd_len == kvd_off - dfd_off
+    word0, version, block_size = struct.unpack_from("<IHH", data, dfd_off + 4)
+    assert word0 == 0 and version == 2 and block_size == total - 4 and (block_size - 24) % 16 == 0
+    model, primaries, transfer, flags = struct.unpack_from("<4B", data, dfd_off + 12)
+    dims = struct.unpack_from("<4B", data, dfd_off + 16)
+    planes = struct.unpack_from("<8B", data, dfd_off + 20)
+    samples = [struct.unpack_from("<HBB4BII", data, dfd_off + 28 + 16 * i) for i in range((block_size - 24) // 16)]
+    # key/value data: the length rule, sorted keys, no repeats
+    kv, pos = {}, kvd_off
+    while pos < kvd_off + kvd_len:
+        (n,) = struct.unpack_from("<I", data, pos)
+        key, value = data[pos + 4:pos + 4 + n].split(b"\0", 1)
+        kv[key.decode()] = value
+        pos += 4 + n + (-n % 4)
+    assert pos == kvd_off + kvd_len
+    assert list(kv) == sorted(kv)
+    return dict(vk=vk, type_size=type_size, w=w, h=h, faces=faces, levels=index, dfd=(model, primaries, transfer,
+                flags, dims, planes, samples), kv=kv, kvd_end=kvd_off + kvd_len)
+
+
+def check_level_layout(info: dict, data: bytes, block: int, block_bytes: int):
+    """Level index rules: level 0 first in the index, smallest level first in the file, lcm alignment,
+    byte lengths from the spec's block formula, zero padding, the file ending with level 0."""
+    align = math.lcm(block_bytes, 4)
+    w, h, faces = info["w"], info["h"], info["faces"]
+    prev_end = info["kvd_end"]
+    for p in reversed(range(len(info["levels"]))):
+        offset, length, uncompressed = info["levels"][p]
+        lw, lh = max(1, w >> p), max(1, h >> p)
+        expect = faces * max(1, math.ceil(lw / block)) * max(1, math.ceil(lh / block)) * block_bytes
+        assert length == uncompressed == expect, (p, length, expect)
+        assert uncompressed % faces == 0
+        assert offset % align == 0 and offset >= prev_end and offset - prev_end < align
+        assert data[prev_end:offset] == b"\0" * (offset - prev_end)
+        prev_end = offset + length
+    assert prev_end == len(data)
+    offsets = [lv[0] for lv in info["levels"]]
+    assert offsets == sorted(offsets, reverse=True)  # level 0 is last in the file
+
+
+def level_chain(shape, channels, rng, hdr=False):
+    h, w = shape
+    out = []
+    for k in range(max(h, w).bit_length()):
+        lh, lw = max(1, h >> k), max(1, w >> k)
+        a = rng.random((lh, lw, channels)).astype(np.float32)
+        out.append(a * 40.0 if hdr else a)
+    return out
+
+
+@pytest.mark.parametrize("name", ["rgba8", "rg8", "rgba16f", "b10g11r11", "rgb9e5"])
+@pytest.mark.parametrize("shape", [(16, 16), (5, 12), (1, 3)])
+def test_ktx2_2d_follows_the_spec_and_round_trips(tmp_path, rng, name, shape):
+    fmt = tf.FORMATS[name]
+    levels = level_chain(shape, fmt.channels, rng, hdr=fmt.hdr)
+    path = tmp_path / "t.ktx2"
+    write_texture(path, levels, name)
+    data = path.read_bytes()
+    info = parse_ktx2(data)
+    assert (info["vk"], info["type_size"], info["w"], info["h"], info["faces"]) == (VK[name], TYPE_SIZE[name],
+                                                                                     shape[1], shape[0], 1)
+    assert info["kv"]["KTXorientation"] == b"ru\0"
+    model, primaries, transfer, flags, dims, planes, samples = info["dfd"]
+    assert (model, primaries, transfer, dims, planes[0]) == (1, 1, 1, (0, 0, 0, 0), BLOCK[name][1])
+    assert sum(s[1] + 1 for s in samples if not s[2] & 0x20) + (5 if name == "rgb9e5" else 0) == 8 * BLOCK[name][1]
+    check_level_layout(info, data, *BLOCK[name])
+    for p, level in enumerate(levels):
+        offset, length, _ = info["levels"][p]
+        raw = data[offset:offset + length]
+        lh, lw = level.shape[:2]
+        first_row_is_bottom = level[::-1]
+        if name in ("rgba8", "rg8"):
+            got = np.frombuffer(raw, np.uint8).reshape(lh, lw, fmt.channels)
+            assert (got == quantise(first_row_is_bottom, "8")).all()
+        elif name == "rgba16f":
+            got = np.frombuffer(raw, "<f2").reshape(lh, lw, 4)
+            assert (got == first_row_is_bottom.astype(np.float16)).all()
+        else:
+            words = np.frombuffer(raw, "<u4").reshape(lh, lw)
+            unpack = tf.unpack_b10g11r11 if name == "b10g11r11" else tf.unpack_rgb9e5
+            rel = 2.0 ** -6 if name == "b10g11r11" else 2.0 ** -8
+            np.testing.assert_allclose(unpack(words), first_row_is_bottom, rtol=rel, atol=40 * 2.0 ** -9)
+
+
+def test_ktx2_cube_map_is_rd_faces_in_gl_order(tmp_path, rng):
+    levels = [rng.random((6, 8 >> k, 8 >> k, 4)).astype(np.float32) for k in range(4)]
+    path = tmp_path / "c.ktx2"
+    write_texture(path, levels, "rgba8", cube=True)
+    data = path.read_bytes()
+    info = parse_ktx2(data)
+    assert info["faces"] == 6 and info["kv"]["KTXorientation"] == b"rd\0"
+    check_level_layout(info, data, 1, 4)
+    offset, length, _ = info["levels"][1]
+    got = np.frombuffer(data[offset:offset + length], np.uint8).reshape(6, 4, 4, 4)
+    assert (got == quantise(levels[1], "8")).all()  # faces +X..-Z, row 0 first: no flip
+
+
+def test_bad_chains_are_refused(tmp_path, rng):
+    with pytest.raises(OptionError, match="level 1"):
+        write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 4)), rng.random((3, 4, 4))], "rgba8")
+    with pytest.raises(OptionError, match=r"\.ktx2 or \.dds"):
+        write_texture(tmp_path / "x.png", [rng.random((8, 8, 4))], "rgba8")
+    with pytest.raises(OptionError, match="--texture-format"):
+        write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 4))], "astc")
+    with pytest.raises(OptionError, match="no BC6H encoder"):
+        write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 3))], "bc6h")
+    assert not list(tmp_path.iterdir())
+
+
+def parse_dds(data: bytes) -> dict:
+    assert data[:4] == b"DDS "
+    size, flags, h, w, pitch, depth, mips = struct.unpack_from("<7I", data, 4)
+    assert size == 124
+    pf_size, pf_flags, fourcc = struct.unpack_from("<II4s", data, 4 + 72)
+    caps, caps2 = struct.unpack_from("<2I", data, 4 + 104)
+    dxgi, dim, misc, array, misc2 = struct.unpack_from("<5I", data, 128)
+    assert pf_size == 32 and pf_flags & 0x4 and fourcc == b"DX10" and dim == 3 and array == 1
+    return dict(flags=flags, h=h, w=w, pitch=pitch, mips=mips, caps=caps, caps2=caps2, dxgi=dxgi, misc=misc)
+
+
+@pytest.mark.parametrize("name", ["rgba8", "rgba16f", "rgb9e5"])
+def test_dds_header_and_face_major_level_order(tmp_path, rng, name):
+    fmt = tf.FORMATS[name]
+    levels = [rng.random((6, 4 >> k, 4 >> k, fmt.channels)).astype(np.float32) for k in range(3)]
+    path = tmp_path / "c.dds"
+    write_texture(path, levels, name, cube=True)
+    data = path.read_bytes()
+    info = parse_dds(data)
+    assert (info["w"], info["h"], info["mips"], info["dxgi"]) == (4, 4, 3, DXGI[name])
+    assert info["misc"] == 0x4 and info["caps2"] == 0x200 | 0xFC00 and info["flags"] & 0x8
+    assert info["pitch"] == 4 * BLOCK[name][1]
+    per_face = sum(BLOCK[name][1] * (4 >> k) ** 2 for k in range(3))
+    assert len(data) == 148 + 6 * per_face
+    if name == "rgba8":  # face 1's level 2 (1x1) sits after face 0's three levels and face 1's first two
+        pos = 148 + per_face + 4 * (16 + 4)
+        assert data[pos:pos + 4] == quantise(levels[2][1], "8").tobytes()
+
+
+def test_dds_2d_is_stored_top_row_first(tmp_path, rng):
+    level = rng.random((4, 8, 4)).astype(np.float32)
+    write_texture(tmp_path / "t.dds", [level], "rgba8")
+    data = (tmp_path / "t.dds").read_bytes()
+    info = parse_dds(data)
+    assert info["mips"] == 1 and info["misc"] == 0 and info["caps2"] == 0
+    assert data[148:] == quantise(level, "8").tobytes()
+
+
+# ---------------------------------------------------------------------------------------------------
+# packed floats
+# ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("bits", [6, 5])
+def test_ufloat_rounds_to_nearest_even_like_brute_force(bits, rng):
+    codes = np.arange(31 << bits)  # every finite code
+    values = tf.ufloat_to_float(codes, bits)
+    assert (np.diff(values) > 0).all()
+    assert values[-1] == (65024.0 if bits == 6 else 64512.0)
+    x = np.concatenate([rng.random(4000) * 10.0 ** rng.uniform(-7, 4.8, 4000),
+                        (values[:-1] + values[1:]) / 2,  # exact ties
+                        values]).astype(np.float32)
+    got = tf.float_to_ufloat(x, bits)
+    xv = x.astype(np.float64)
+    i = np.clip(np.searchsorted(values, xv), 1, len(values) - 1)
+    lo, hi = values[i - 1], values[i]
+    pick_hi = (xv - lo > hi - xv) | ((xv - lo == hi - xv) & (i % 2 == 0))
+    expect = np.where(xv >= values[-1], len(values) - 1, np.where(pick_hi, i, i - 1))
+    assert (got == expect).all()
+    special = tf.float_to_ufloat(np.array([-1.0, -0.0, np.inf, np.nan, 1e9], dtype=np.float32), bits)
+    assert special[0] == special[1] == 0 and special[2] == 31 << bits and special[4] == (31 << bits) - 1
+    assert special[3] >> bits == 31 and special[3] & ((1 << bits) - 1)
+
+
+def test_b10g11r11_bit_layout():
+    word = tf.pack_b10g11r11(np.array([1.0, 2.0, 0.5], dtype=np.float32))
+    assert word == (15 << 6) | ((16 << 6) << 11) | ((14 << 5) << 22)
+
+
+def test_rgb9e5_follows_the_shared_exponent_rule(rng):
+    one = tf.pack_rgb9e5(np.array([1.0, 0.0, 0.0], dtype=np.float32))
+    assert one == 256 | (16 << 27)
+    assert tf.unpack_rgb9e5(tf.pack_rgb9e5(np.array([1e6, np.nan, -3], dtype=np.float32))).tolist() == [65408, 0, 0]
+    x = (rng.random((5000, 3)) * 10.0 ** rng.uniform(-6, 4.5, (5000, 1))).astype(np.float32)
+    words = tf.pack_rgb9e5(x)
+    e = (words >> 27).astype(np.int64)
+    decoded = tf.unpack_rgb9e5(words)
+    step = np.ldexp(1.0, e - 24)[:, None]
+    assert (np.abs(decoded - x) <= step / 2 + 1e-12).all()  # each channel rounded in the shared step
+    top = np.max(np.stack([words & 511, (words >> 9) & 511, (words >> 18) & 511], -1), -1)
+    # the exponent is the smallest that holds the largest channel: its mantissa needs the top bit
+    assert ((top >= 256) | (e == 0) | (x.max(axis=1) < np.ldexp(1.0, e - 16))).all()
+
+
+# ---------------------------------------------------------------------------------------------------
+# block compression, decoded by texture2ddecoder
+# ---------------------------------------------------------------------------------------------------
+
+
+def bgra_to_rgba(raw, h, w):
+    a = np.frombuffer(raw, np.uint8).reshape(h, w, 4)
+    return a[..., [2, 1, 0, 3]]
+
+
+@pytest.mark.parametrize("shape", [(16, 16), (6, 10), (1, 1)])
+def test_bc5_and_bc7_round_trip_through_texture2ddecoder(tmp_path, shape):
+    t2d = pytest.importorskip("texture2ddecoder")
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    smooth = np.stack([(xx + 0.5) / w, (yy + 0.5) / h, 0.5 + 0 * xx, 1 + 0 * xx], -1).astype(np.float32)
+    for name, decode in (("bc5", t2d.decode_bc5), ("bc7", t2d.decode_bc7)):
+        path = tmp_path / f"{name}.ktx2"
+        write_texture(path, [smooth], name)
+        data = path.read_bytes()
+        info = parse_ktx2(data)
+        assert info["vk"] == VK[name] and info["dfd"][4][:2] == (3, 3) and info["dfd"][5][0] == 16
+        check_level_layout(info, data, 4, 16)
+        offset, length, _ = info["levels"][0]
+        bw, bh = -(-w // 4) * 4, -(-h // 4) * 4
+        got = bgra_to_rgba(decode(data[offset:offset + length], bw, bh), bh, bw)[:h, :w]
+        want = quantise(smooth[::-1], "8")  # KTX2 rows: bottom first
+        ch = 2 if name == "bc5" else 4
+        err = np.abs(got[..., :ch].astype(int) - want[..., :ch].astype(int))
+        # smooth ramps: BC5 interpolates 8 levels per channel per block (measured <= 4 here); etcpak's fast
+        # BC7 (bc7enc defaults) quantises ramps coarser (measured 12); layout mistakes (channel swaps,
+        # flipped blocks or rows) give errors of a large part of 255
+        # BC5 bound: a 4-texel ramp of step s spans 3 s, split in 7 intervals (half of one at worst), plus
+        # texture2ddecoder's truncation and the 8-bit rounding
+        step = 255.0 / min(w, h)
+        assert err.max() <= (3 * step / 14 + 1.5 if name == "bc5" else 16), (name, err.max())
+        flipped = np.abs(got[..., :ch].astype(int) - want[::-1][..., :ch].astype(int)).max()
+        assert h < 4 or flipped > 40
