@@ -421,6 +421,7 @@ def bake_normal(
     tolerance: float = DEFAULT_TOLERANCE_DEG,
     max_pixels: int | None = None,
     progress: ProgressFn | None = None,
+    texture=None,
 ):
     """Read a height image, bake its normal map, write it: ``bakekit normal`` as a function.
 
@@ -429,7 +430,8 @@ def bake_normal(
 
     Returns a :class:`bakekit.summary.BakeSummary`. Options as in :func:`height_to_normals` and the
     README; ``signed`` needs a float (EXR) output; ``dequantize`` smooths 8-bit terraces
-    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone.
+    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone. ``texture``: a
+    :class:`bakekit.mipoutput.MipOptions` (``--mips``, ``.ktx2``/``.dds`` outputs, ``--roughness-out``).
     """
     from .io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, select_channel, write_image
     from .io.paths import check_outputs
@@ -439,19 +441,37 @@ def bake_normal(
     if method != "auto":
         get_method(method)
     edges_used = resolve_edges(method, edges)
-    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    mipped = texture is not None and texture.wanted(output)
+    if mipped:
+        from .io.textures import container_for
+        from .mipoutput import check_options
+
+        texture_format = check_options(output, texture, "normal", signed)
+    if mipped and container_for(output):
+        if depth is not None or compression is not None:
+            raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use --texture-format)",
+                              "--depth" if depth is not None else "--compression")
+        fmt, depth = "ktx2" if output.lower().endswith(".ktx2") else "dds", texture_format
+        if signed and texture_format != "rgba16f":
+            raise OptionError("signed vectors need --texture-format rgba16f", "--signed")
+    else:
+        fmt, depth, compression = resolve_output_format(output, depth, compression)
     if signed and depth not in ("half", "float"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
     if nan not in NAN_POLICIES:
         raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
-    check_outputs([output], [height_path])
+    check_outputs([output] + ([texture.roughness_out] if mipped and texture.roughness_out else []), [height_path])
 
     with summary.timer("read"):
         image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
         h = select_channel(image, channel)
     summary.add_input(height_path)
+    if mipped:
+        from .mipoutput import planned_outputs
+
+        check_outputs(planned_outputs(output, texture, h.shape[1], h.shape[0]), [height_path])
     s = slope_multiplier(strength, height_range, map_size, width=h.shape[1])
     if invert:
         s = -s
@@ -479,9 +499,25 @@ def bake_normal(
             summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
             summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
                          f"(--tolerance {tolerance:g})")
-        stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
-                                   signed=signed, channels=channels,
-                                   progress=(lambda f: progress(0.4 * f)) if progress else None)
+        if mipped:
+            normals = height_to_normals(h, method=method, strength=s, edges=edges_used, y_down=y_down)
+        else:
+            stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
+                                       signed=signed, channels=channels,
+                                       progress=(lambda f: progress(0.4 * f)) if progress else None)
+    if mipped:
+        from .mipoutput import write_normal_output
+
+        with summary.timer("write"):
+            outputs, stats = write_normal_output(output, normals, texture, depth=None if fmt in ("ktx2", "dds")
+                                                 else depth, compression=compression, channels=channels,
+                                                 signed=signed)
+        summary.outputs.extend(outputs)
+        summary.choices.update(mips=texture.mips, mip_filter=texture.mip_filter)
+        if fmt in ("ktx2", "dds"):
+            summary.choices["texture_format"] = depth
+        summary.stats.update(width=h.shape[1], height=h.shape[0], input_depth=image.depth, **stats)
+        return summary
     with summary.timer("write"):  # encoding the file is most of a big bake: the bar covers it too
         info = write_image(output, stored, depth=depth, compression=compression,
                            progress=(lambda f: progress(0.4 + 0.6 * f)) if progress else None)

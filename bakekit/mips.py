@@ -202,17 +202,19 @@ class NormalMips:
     mean_length: list[np.ndarray]
 
 
-def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "box") -> NormalMips:
+def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "box",
+                assume_unit: bool = False) -> NormalMips:
     """Mip chain of a tangent-space normal map in the vector domain.
 
     ``normals``: ``(H, W, 3)`` vectors (decoded, not ``0.5 n + 0.5``); normalised on entry (zero or non-finite
-    vectors become (0, 0, 1)). Each level: the footprint mean of the unit vectors, its length ``r``, and the
-    mean renormalised (a zero mean, which only opposite normals give, becomes (0, 0, 1)).
+    vectors become (0, 0, 1)) unless ``assume_unit`` says they already are unit vectors (a bake's output).
+    Each level: the footprint mean of the unit vectors, its length ``r``, and the mean renormalised (a zero
+    mean, which only opposite normals give, becomes (0, 0, 1)).
     """
     n = np.asarray(normals, dtype=np.float32)
     if n.ndim != 3 or n.shape[2] != 3:
         raise OptionError(f"normals of shape {n.shape}: expected (H, W, 3)", "normals")
-    unit = _normalise(n)
+    unit = n if assume_unit else _normalise(n)
     means = filtered_means(unit, levels, filter)
     out_n, out_r = [unit], [np.ones(unit.shape[:2], dtype=np.float32)]
     for m in means[1:]:

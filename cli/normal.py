@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import click
 
-from .options import BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options
+from .options import (BakeCommand, FiniteFloat, applies_only, encoding_options, given, output_option, report_options,
+                      texture_options)
 
 METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
@@ -12,7 +13,8 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
     cls=BakeCommand,
     epilog="""Examples:
   bakekit normal height.png -o normal.png --strength 8
-  bakekit normal tile.exr -o normal.exr --method spectral --height-range 0.02 --map-size 1.0""",
+  bakekit normal tile.exr -o normal.exr --method spectral --height-range 0.02 --map-size 1.0
+  bakekit normal height.png -o normal.ktx2 --mips --texture-format bc5 --roughness-out rough.png""",
 )
 @click.argument("height", type=click.Path(dir_okay=True))
 @output_option
@@ -37,9 +39,10 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 @click.option("--nan", type=click.Choice(["error", "fill"]), default="error", show_default=True,
               help="Non-finite heights: refuse, or fill from the nearest finite texel.")
 @encoding_options
+@texture_options
 @report_options
 def command(height, output, method, tolerance, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
-            depth, compression, y_down, signed, channels, report):
+            depth, compression, y_down, signed, channels, texture, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
     from bakekit.height import bake_normal
 
@@ -51,6 +54,6 @@ def command(height, output, method, tolerance, strength, height_range, map_size,
         edges=edges, channel=channel, y_down=y_down, invert=invert, signed=signed, channels=channels,
         depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=tolerance,
         max_pixels=report.max_pixels,
-        progress=report.progress,
+        progress=report.progress, texture=texture,
     )
     report.finish(summary)

@@ -175,3 +175,40 @@ def report_options(f):
         return f(*args, report=report, **kwargs)
 
     return wrapper
+
+
+def texture_options(f):
+    """``--mips``, ``--mip-filter``, ``--texture-format``, ``--roughness-out``, ``--roughness``, ``--variance``
+    as one ``texture`` argument (a :class:`bakekit.mipoutput.MipOptions`), for commands that write a texture."""
+    from bakekit.mips import MIP_FILTERS, VARIANCE_MODELS
+    from bakekit.texformats import TEXTURE_FORMATS
+
+    @click.option("--variance", type=click.Choice(VARIANCE_MODELS), default="vmf", show_default=True,
+                  help="--roughness-out: the normal spread folded into GGX roughness: vmf (alpha'^2 = alpha^2 + 2/kappa, "
+                       "as Filament) or toksvig.")
+    @click.option("--roughness", default="0.5", show_default=True, metavar="BASE|FILE",
+                  help="--roughness-out: the base perceptual roughness, a number in [0, 1] or a one-channel image.")
+    @click.option("--roughness-out", type=click.Path(dir_okay=False), default=None,
+                  help="Also write the roughness of each level with the normals' lost spread folded in (needs --mips).")
+    @click.option("--texture-format", type=click.Choice(TEXTURE_FORMATS), default=None,
+                  help=".ktx2/.dds outputs: texel format [default: rgba8, rg8 for --channels rg, rgba16f for HDR]; "
+                       "bc5/bc7 need pip install 'bakekit[textures]'.")
+    @click.option("--mip-filter", type=click.Choice(MIP_FILTERS), default="box", show_default=True,
+                  help="--mips: each level from level 0 over its footprint, box or kaiser (NVTT's windowed sinc).")
+    @click.option("--mips", is_flag=True,
+                  help="Write the full mip chain (GL sizes): PNG one file per level (name.mip1.png ...), EXR one "
+                       "tiled mipmapped file, KTX2/DDS every level; normal maps averaged as vectors.")
+    @functools.wraps(f)
+    def wrapper(*args, mips, mip_filter, texture_format, roughness_out, roughness, variance, **kwargs):
+        from bakekit.mipoutput import MipOptions
+
+        if given("mip_filter"):
+            applies_only("--mip-filter", mips, "with --mips")
+        for name in ("roughness", "variance"):
+            if given(name):
+                applies_only(f"--{name}", roughness_out is not None, "with --roughness-out")
+        texture = MipOptions(mips=mips, mip_filter=mip_filter, texture_format=texture_format,
+                             roughness_out=roughness_out, roughness=roughness, variance=variance)
+        return f(*args, texture=texture, **kwargs)
+
+    return wrapper

@@ -64,3 +64,53 @@ def write_texture(path: str | os.PathLike, levels: Sequence[np.ndarray], texture
         faces = [[pack_level(a[f], fmt) for a in arrays] for f in range(6)] if cube else [[pack_level(a, fmt)
                                                                                           for a in arrays]]
         write_dds(path, fmt, width, height, faces)
+
+
+def mip_level_paths(path: str | os.PathLike, levels: int) -> list[Path]:
+    """One file per level: ``name.ext`` for level 0, then ``name.mip1.ext``, ``name.mip2.ext`` ..."""
+    p = Path(path)
+    return [p] + [p.with_name(f"{p.stem}.mip{k}{p.suffix}") for k in range(1, levels)]
+
+
+def write_mipmapped_exr(path: str | os.PathLike, levels: Sequence[np.ndarray], depth: str = "half",
+                        compression: str = "zip", channel_names: tuple[str, ...] | None = None) -> dict:
+    """A tiled, MIP-mapped OpenEXR file (64x64 tiles, level mode MIPMAP_LEVELS, rounding mode ROUND_DOWN, so
+    its level sizes are GL's floor rule) holding ``levels[k]`` ``(H_k, W_k, C)`` as they should be stored.
+
+    Written through OpenImageIO (``textureformat`` "Plain Texture", each level after the first appended with
+    ``AppendMIPLevel``), atomically; no time stamp. Returns the output info of level 0 plus ``"levels"``.
+    """
+    from ..errors import ImageIOError
+    from .images import _error_text, _oiio, default_channel_names
+    from .paths import atomic_path
+
+    oiio = _oiio()
+    arrays = [np.ascontiguousarray(np.asarray(a, dtype=np.float32)) for a in levels]
+    arrays = [a[..., None] if a.ndim == 2 else a for a in arrays]
+    h, w, c = arrays[0].shape
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.supports("mipmap"):
+            raise ImageIOError(f"{path}: OpenImageIO cannot write a MIP-mapped EXR here: {_error_text()}")
+        try:
+            for k, a in enumerate(arrays):
+                spec = oiio.ImageSpec(a.shape[1], a.shape[0], c, {"half": "half", "float": "float"}[depth])
+                spec.channelnames = channel_names or default_channel_names(c)
+                spec.tile_width = spec.tile_height = 64
+                spec.attribute("DateTime", "")
+                spec.attribute("compression", compression)
+                spec.attribute("textureformat", "Plain Texture")
+                spec.attribute("openexr:roundingmode", 0)  # ROUND_DOWN: floor(n / 2^k), as GL
+                spec.attribute("oiio:ColorSpace", "raw")
+                if not out.open(str(tmp), spec, "create" if k == 0 else "AppendMIPLevel"):
+                    raise ImageIOError(f"{path}: cannot open level {k} for writing: {_error_text(out)}")
+                if not out.write_image(a):
+                    raise ImageIOError(f"{path}: cannot write level {k}: {_error_text(out)}")
+        finally:
+            closed = out.close()
+        if not closed:
+            raise ImageIOError(f"{path}: cannot finish writing: {_error_text(out)}")
+        del out
+        size = tmp.stat().st_size
+    return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size,
+            "levels": len(arrays)}

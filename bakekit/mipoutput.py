@@ -1,0 +1,168 @@
+"""A bake's texture output with its mip chain: the ``--mips`` family of options, checked and written.
+
+What gets written, by the output's extension:
+
+* ``.ktx2`` / ``.dds``: one GPU texture file, ``--texture-format`` (default ``rg8`` for ``--channels rg``
+  normal maps, else ``rgba8``; ``rgba16f`` for HDR data), all levels with ``--mips``, else level 0 only;
+* ``.exr``: with ``--mips`` one tiled MIP-mapped OpenEXR file (:func:`bakekit.io.textures.write_mipmapped_exr`);
+* ``.png`` / ``.tif``: with ``--mips`` one file per level, ``name.png``, ``name.mip1.png`` ...
+
+Normal maps (and light-vector maps) are mipped as vectors (:func:`bakekit.mips.normal_mips`), colour and
+radiance as linear values (:func:`bakekit.mips.color_mips`). ``--roughness-out FILE`` writes, per level, the
+base roughness (``--roughness``, a number or a one-channel image) with the normals' lost spread folded in
+(``--variance vmf|toksvig``): a PNG/TIFF per level or a MIP-mapped EXR, one channel.
+
+Every file is checked before any work (:func:`planned_outputs`) and written atomically one by one.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import encode
+from . import mips as mp
+from .errors import OptionError
+
+
+@dataclass(frozen=True)
+class MipOptions:
+    """The texture-output options of one bake, as the command line gives them.
+
+    ``roughness``: a perceptual roughness in [0, 1] (number or numeric string) or the path of a one-channel
+    roughness image the size of level 0.
+    """
+
+    mips: bool = False
+    mip_filter: str = "box"
+    texture_format: str | None = None
+    roughness_out: str | os.PathLike | None = None
+    roughness: float | str = 0.5
+    variance: str = "vmf"
+
+    def wanted(self, output) -> bool:
+        """Whether this output goes through this module (else the bake's usual single-image path)."""
+        from .io.textures import container_for
+
+        return bool(self.mips or self.roughness_out is not None or self.texture_format is not None
+                    or container_for(output))
+
+
+def roughness_base(opts: MipOptions):
+    """``opts.roughness`` as a float, or None if it names a file."""
+    try:
+        value = float(opts.roughness)
+    except (TypeError, ValueError):
+        return None
+    if not (0.0 <= value <= 1.0):
+        raise OptionError(f"{opts.roughness!r} is not a roughness in [0, 1] (or a roughness image)", "--roughness")
+    return value
+
+
+def check_options(output, opts: MipOptions, data: str = "normal", signed: bool = False) -> str | None:
+    """Refuse impossible combinations before any work; return the texture format for a container, else None.
+
+    ``data``: ``"normal"`` (vectors, 0.5 n + 0.5), ``"color"`` (linear colour in [0, 1]) or ``"hdr"``
+    (linear radiance).
+    """
+    from .io.images import format_of
+    from .io.textures import container_for
+    from .texformats import texel_format
+
+    mp.check_filter(opts.mip_filter)
+    mp.check_variance(opts.variance)
+    container = container_for(output)
+    fmt = None
+    if container is None:
+        if opts.texture_format is not None:
+            raise OptionError(f"applies only to .ktx2 and .dds outputs, not {Path(output).name}", "--texture-format")
+    else:
+        name = opts.texture_format or ("rgba16f" if data == "hdr" or signed else "rgba8")
+        fmt = texel_format(name)
+        if signed and not fmt.name == "rgba16f":
+            raise OptionError(f"signed vectors need rgba16f, not {fmt.name}", "--signed")
+        if data == "hdr" and not fmt.hdr and fmt.name != "bc6h":
+            raise OptionError(f"{fmt.name} cannot store HDR radiance; use rgba16f, b10g11r11 or rgb9e5",
+                              "--texture-format")
+        if fmt.compressed:
+            from .blockcompress import check_encoder
+
+            check_encoder(fmt.name)
+    if opts.roughness_out is not None:
+        if data != "normal":
+            raise OptionError("applies only to normal maps", "--roughness-out")
+        if not opts.mips:
+            raise OptionError("needs --mips (roughness is folded in per level)", "--roughness-out")
+        if Path(opts.roughness_out).suffix.lower() not in (".png", ".tif", ".tiff", ".exr"):
+            raise OptionError(f"{opts.roughness_out}: write roughness to a .png, .tif or .exr", "--roughness-out")
+        roughness_base(opts)
+    return fmt.name if fmt is not None else None
+
+
+def planned_outputs(output, opts: MipOptions, width: int, height: int) -> list[Path]:
+    """Every file the bake will write (for :func:`bakekit.io.paths.check_outputs`)."""
+    from .io.images import format_of
+    from .io.textures import container_for, mip_level_paths
+
+    count = mp.mip_count(width, height) if opts.mips else 1
+    files = [Path(output)]
+    if container_for(output) is None and format_of(output) != "exr":
+        files = mip_level_paths(output, count)
+    if opts.roughness_out is not None:
+        files += [Path(opts.roughness_out)] if format_of(opts.roughness_out) == "exr" else \
+            mip_level_paths(opts.roughness_out, count)
+    return files
+
+
+def level_count_for(output, opts: MipOptions, width: int, height: int) -> int:
+    return mp.mip_count(width, height) if opts.mips else 1
+
+
+def _write_chain(output, levels, depth, compression, texture_format, cube=False) -> list[dict]:
+    """Write already-encoded ``levels`` (values as stored) to ``output`` by its extension."""
+    from .io.images import resolve_output_format, write_image
+    from .io.textures import container_for, mip_level_paths, write_mipmapped_exr, write_texture
+
+    if container_for(output):
+        write_texture(output, levels, texture_format, cube=cube)
+        h, w = levels[0].shape[1:3] if cube else levels[0].shape[:2]
+        return [{"path": str(output), "width": w, "height": h, "levels": len(levels), "format": texture_format,
+                 "bytes": Path(output).stat().st_size}]
+    fmt, depth, compression = resolve_output_format(output, depth, compression)
+    if fmt == "exr" and len(levels) > 1:
+        return [write_mipmapped_exr(output, levels, depth, compression)]
+    return [write_image(path, level, depth=depth, compression=compression)
+            for path, level in zip(mip_level_paths(output, len(levels)), levels)]
+
+
+def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: str | None = None,
+                        compression: str | None = None, channels: str = "rgb", signed: bool = False,
+                        assume_unit: bool = True) -> tuple[list[dict], dict]:
+    """Write a normal map ``(H, W, 3)`` (unit vectors in the output's y convention) with ``opts``.
+
+    Returns ``(outputs, stats)``: the files written and per-level figures (mean length ``r`` and roughness).
+    """
+    texture_format = check_options(output, opts, "normal", signed)
+    h, w = normals.shape[:2]
+    chain = mp.normal_mips(normals, levels=level_count_for(output, opts, w, h), filter=opts.mip_filter,
+                           assume_unit=assume_unit)
+    nch = 2 if channels == "rg" or texture_format in ("rg8", "bc5") else 3
+    levels = [encode.encode_vectors(n[..., :nch], signed=signed) for n in chain.normals]
+    outputs = _write_chain(output, levels, depth, compression, texture_format)
+    stats = {"levels": len(levels), "mean_length_min": [float(r.min()) for r in chain.mean_length]}
+    if opts.roughness_out is not None:
+        base = roughness_base(opts)
+        if base is None:
+            from .io.images import read_image, select_channel
+
+            base = select_channel(read_image(opts.roughness), "r")
+            if base.shape != (h, w):
+                raise OptionError(f"{opts.roughness}: {base.shape[1]}x{base.shape[0]} roughness image for a "
+                                  f"{w}x{h} map", "--roughness")
+        rough = mp.roughness_mips(chain.mean_length, base, opts.variance, opts.mip_filter)
+        rdepth = None
+        outputs += _write_chain(opts.roughness_out, [r[..., None] for r in rough], rdepth, None, None)
+        stats["roughness_mean"] = [float(r.mean()) for r in rough]
+    return outputs, stats

@@ -1,0 +1,165 @@
+"""``bakekit normal --mips`` end to end: flat stays flat in every container, level 0 is the plain bake,
+BC5 through an independent decoder, roughness per level, and the refusals (one line, exit 2, no file)."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from bakekit import mips
+from bakekit.encode import angular_error_deg, decode_vectors
+from bakekit.io.images import read_image, write_image
+from conftest import assert_one_line_error
+from test_textures import parse_ktx2
+
+
+@pytest.fixture
+def heights(tmp_path):
+    yy, xx = np.mgrid[0:64, 0:48] / 64.0
+    bumpy = (0.5 + 0.2 * np.sin(xx * 25) * np.cos(yy * 19)).astype(np.float32)
+    write_image(tmp_path / "bumpy.png", bumpy, depth="16")
+    write_image(tmp_path / "flat.png", np.full((40, 24), 0.5, np.float32), depth="16")
+    return tmp_path
+
+
+def ktx2_levels(path, channels):
+    data = path.read_bytes()
+    info = parse_ktx2(data)
+    out = []
+    for k, (offset, length, _) in enumerate(info["levels"]):
+        w, h = max(1, info["w"] >> k), max(1, info["h"] >> k)
+        out.append(np.frombuffer(data[offset:offset + length], np.uint8).reshape(h, w, channels))
+    return info, out
+
+
+def test_flat_map_is_exactly_flat_in_every_level_of_every_output(invoke, heights):
+    d = heights
+    r = invoke("normal", d / "flat.png", "-o", d / "f.ktx2", "--mips", "--texture-format", "rg8")
+    assert r.exit_code == 0, r.stderr
+    info, levels = ktx2_levels(d / "f.ktx2", 2)
+    assert len(levels) == mips.mip_count(24, 40) == 6
+    for level in levels:
+        assert (level == [128, 128]).all()
+    r = invoke("normal", d / "flat.png", "-o", d / "f.png", "--mips")
+    assert r.exit_code == 0, r.stderr
+    for k in range(6):
+        img = read_image(d / ("f.png" if k == 0 else f"f.mip{k}.png"))
+        assert img.pixels.shape[:2] == (max(1, 40 >> k), max(1, 24 >> k))
+        assert (np.round(img.pixels * 255) == [128, 128, 255]).all()
+    r = invoke("normal", d / "flat.png", "-o", d / "f.exr", "--mips")
+    assert r.exit_code == 0, r.stderr
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(d / "f.exr"))
+    try:
+        for k in range(6):
+            assert inp.seek_subimage(0, k)
+            assert (inp.spec().width, inp.spec().height) == (max(1, 24 >> k), max(1, 40 >> k))
+            assert (inp.read_image("float") == [0.5, 0.5, 1.0]).all()
+        assert not inp.seek_subimage(0, 6)
+    finally:
+        inp.close()
+
+
+def test_level_zero_is_the_plain_bake_and_levels_are_vector_means(invoke, heights):
+    d = heights
+    assert invoke("normal", d / "bumpy.png", "-o", d / "plain.png", "--strength", "3").exit_code == 0
+    r = invoke("normal", d / "bumpy.png", "-o", d / "m.png", "--strength", "3", "--mips", "--depth", "16")
+    assert r.exit_code == 0, r.stderr
+    plain = read_image(d / "plain.png").pixels
+    assert invoke("normal", d / "bumpy.png", "-o", d / "m8.png", "--strength", "3", "--mips").exit_code == 0
+    assert (read_image(d / "m8.png").pixels == plain).all()
+    n0 = decode_vectors(read_image(d / "m.png").pixels)
+    for k in (1, 3):
+        level = decode_vectors(read_image(d / f"m.mip{k}.png").pixels)
+        f = 1 << k
+        mean = n0.reshape(64 // f, f, 48 // f, f, 3).mean(axis=(1, 3))
+        truth = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+        # level 0 read back is 16-bit, so the truth carries its rounding too: well under 0.01 degrees
+        assert angular_error_deg(level, truth).max() < 0.01
+
+
+def test_bc5_ktx2_decodes_close_to_the_rg8_levels(invoke, heights):
+    t2d = pytest.importorskip("texture2ddecoder")
+    d = heights
+    for fmt in ("rg8", "bc5"):
+        r = invoke("normal", d / "bumpy.png", "-o", d / f"{fmt}.ktx2", "--strength", "3", "--mips",
+                   "--texture-format", fmt)
+        assert r.exit_code == 0, r.stderr
+    _, rg8 = ktx2_levels(d / "rg8.ktx2", 2)
+    data = (d / "bc5.ktx2").read_bytes()
+    info = parse_ktx2(data)
+    assert info["vk"] == 141 and len(info["levels"]) == len(rg8)
+    for k, ref in enumerate(rg8):
+        offset, length, _ = info["levels"][k]
+        h, w = ref.shape[:2]
+        bh, bw = -(-h // 4) * 4, -(-w // 4) * 4
+        got = np.frombuffer(t2d.decode_bc5(data[offset:offset + length], bw, bh), np.uint8).reshape(bh, bw, 4)
+        got = got[:h, :w, [2, 1]].astype(int)
+        # BC5's bound: 7 steps between the block's endpoints, which span about the block's range; half a step
+        # for an optimal encoder, a whole step allowed for etcpak's endpoint choice (measured: 0.57 step over
+        # half), plus texture2ddecoder's truncation and rounding. Swapped channels or flipped rows break it.
+        padded = np.pad(ref.astype(int), ((0, bh - h), (0, bw - w), (0, 0)), mode="edge")
+        blocks = padded.reshape(bh // 4, 4, bw // 4, 4, 2)
+        spread = (blocks.max(axis=(1, 3)) - blocks.min(axis=(1, 3))).repeat(4, 0).repeat(4, 1)[:h, :w]
+        assert (np.abs(got - ref) <= spread / 7 + 1.5).all(), k
+
+
+def test_roughness_out_folds_the_spread_in(invoke, heights):
+    d = heights
+    r = invoke("normal", d / "bumpy.png", "-o", d / "n.png", "--strength", "6", "--mips", "--roughness-out",
+               d / "r.exr", "--roughness", "0.3")
+    assert r.exit_code == 0, r.stderr
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(d / "r.exr"))
+    means = []
+    try:
+        k = 0
+        while inp.seek_subimage(0, k):
+            means.append(float(inp.read_image("float").mean()))
+            k += 1
+    finally:
+        inp.close()
+    assert len(means) == 7
+    assert abs(means[0] - 0.3) < 1e-3  # level 0: no averaging, the base (half precision)
+    assert all(b > a for a, b in zip(means[1:4], means[2:5]))  # more spread lost, rougher
+    r = invoke("normal", d / "flat.png", "-o", d / "f.png", "--mips", "--roughness-out", d / "fr.png")
+    assert r.exit_code == 0
+    assert (np.round(read_image(d / "fr.mip3.png").pixels * 255) == 128).all()  # flat: the base at every level
+
+
+def test_same_command_same_bytes(invoke, heights):
+    d = heights
+    for name in ("a", "b"):
+        assert invoke("normal", d / "bumpy.png", "-o", d / f"{name}.ktx2", "--mips").exit_code == 0
+        assert invoke("normal", d / "bumpy.png", "-o", d / f"{name}.exr", "--mips").exit_code == 0
+    assert (d / "a.ktx2").read_bytes() == (d / "b.ktx2").read_bytes()
+    assert (d / "a.exr").read_bytes() == (d / "b.exr").read_bytes()
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["-o", "{d}/x.png", "--texture-format", "bc5"], ["--texture-format", ".ktx2 and .dds"]),
+    (["-o", "{d}/x.ktx2", "--texture-format", "bc6h"], ["--texture-format", "no BC6H encoder"]),
+    (["-o", "{d}/x.png", "--roughness-out", "{d}/r.png"], ["--roughness-out", "needs --mips"]),
+    (["-o", "{d}/x.png", "--mips", "--roughness-out", "{d}/r.ktx2"], ["--roughness-out", ".png, .tif or .exr"]),
+    (["-o", "{d}/x.png", "--roughness", "0.2"], ["--roughness", "with --roughness-out"]),
+    (["-o", "{d}/x.png", "--mips", "--roughness-out", "{d}/r.png", "--roughness", "2"], ["--roughness", "[0, 1]"]),
+    (["-o", "{d}/x.ktx2", "--depth", "16"], ["--depth", ".ktx2/.dds"]),
+    (["-o", "{d}/x.ktx2", "--texture-format", "b10g11r11", "--signed"], ["--signed", "rgba16f"]),
+])
+def test_refusals_are_one_line_exit_2_and_write_nothing(invoke, heights, args, fragments):
+    d = heights
+    before = set(d.iterdir())
+    r = invoke("normal", d / "bumpy.png", *[a.format(d=d) for a in args])
+    assert_one_line_error(r, 2, *fragments)
+    assert set(d.iterdir()) == before
+
+
+def test_missing_encoder_names_the_extra(invoke, heights, monkeypatch):
+    monkeypatch.setitem(sys.modules, "etcpak", None)  # import etcpak now raises ImportError
+    d = heights
+    r = invoke("normal", d / "bumpy.png", "-o", d / "x.ktx2", "--texture-format", "bc5")
+    assert_one_line_error(r, 2, "--texture-format", "pip install 'bakekit[textures]'")
+    assert not (d / "x.ktx2").exists()
