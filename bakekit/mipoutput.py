@@ -137,6 +137,18 @@ def _write_chain(output, levels, depth, compression, texture_format, cube=False)
             for path, level in zip(mip_level_paths(output, len(levels)), levels)]
 
 
+def _encoded(n: np.ndarray, nch: int, signed: bool, depth: str | None) -> np.ndarray:
+    """Unit vectors ``(H, W, 3)`` to stored values ``(H, W, nch)``: ``0.5 n + 0.5`` (or as they are if
+    ``signed``), quantised in place for an integer ``depth`` (the same arithmetic as the plain bake)."""
+    x = np.array(n[..., :nch], dtype=np.float32, order="C")
+    if signed:
+        return x
+    encode.encode_into(x)
+    if depth in encode.INTEGER_MAX:
+        return encode.quantise_into(x, depth).astype(encode.INTEGER_DTYPE[depth])
+    return x
+
+
 def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: str | None = None,
                         compression: str | None = None, channels: str = "rgb", signed: bool = False,
                         assume_unit: bool = True) -> tuple[list[dict], dict]:
@@ -149,9 +161,17 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
     chain = mp.normal_mips(normals, levels=level_count_for(output, opts, w, h), filter=opts.mip_filter,
                            assume_unit=assume_unit)
     nch = 2 if channels == "rg" or texture_format in ("rg8", "bc5") else 3
-    levels = [encode.encode_vectors(n[..., :nch], signed=signed) for n in chain.normals]
+    if texture_format in ("rgba8", "rg8", "bc5", "bc7"):
+        stored_depth = "8"
+    elif texture_format is None and not signed:
+        from .io.images import resolve_output_format
+
+        stored_depth = resolve_output_format(output, depth, compression)[1]
+    else:
+        stored_depth = None
+    levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
     outputs = _write_chain(output, levels, depth, compression, texture_format)
-    stats = {"levels": len(levels), "mean_length_min": [float(r.min()) for r in chain.mean_length]}
+    stats = {"levels": len(levels)}
     if opts.roughness_out is not None:
         base = roughness_base(opts)
         if base is None:

@@ -109,6 +109,20 @@ def _channels(pixels: np.ndarray, want: int, fill: tuple[float, ...]) -> np.ndar
     return out
 
 
+def _stored_channels(stored: np.ndarray, want: int) -> np.ndarray:
+    """``uint8`` ``(H, W, C)`` to ``want`` channels: extra dropped, missing colour 0, missing alpha 255."""
+    h, w, c = stored.shape
+    if c == want:
+        return np.ascontiguousarray(stored)
+    if c > want:
+        return np.ascontiguousarray(stored[..., :want])
+    out = np.zeros((h, w, want), dtype=np.uint8)
+    out[..., :c] = stored
+    if want == 4:
+        out[..., 3] = 255
+    return out
+
+
 def float_to_ufloat(x: np.ndarray, mantissa_bits: int) -> np.ndarray:
     """Unsigned small floats (5-bit exponent, bias 15, ``mantissa_bits`` of mantissa) as ``uint32`` codes.
 
@@ -194,11 +208,13 @@ def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes:
     """One image ``(H, W, C)`` as the bytes of ``fmt``, rows in the order given, tightly packed.
 
     Unsigned normalised formats take values in [0, 1] (an encoded normal map, ``0.5 n + 0.5``) and round
-    (:func:`bakekit.encode.quantise`); float formats take linear values. ``bc5`` takes the first two channels,
+    (:func:`bakekit.encode.quantise`), or ``uint8`` values already quantised; float formats take linear values. ``bc5`` takes the first two channels,
     ``bc7`` RGBA (alpha 1 if absent), ``bc6h`` RGB; they need the ``textures`` extra
     (:mod:`bakekit.blockcompress`).
     """
     fmt = texel_format(fmt) if isinstance(fmt, str) else fmt
+    if fmt.name in ("rgba8", "rg8") and getattr(pixels, "dtype", None) == np.uint8:
+        return _stored_channels(pixels, fmt.channels).tobytes()
     if fmt.name in ("rgba8", "rg8"):
         return quantise(_channels(pixels, fmt.channels, (0.0, 0.0, 0.0, 1.0)), "8").tobytes()
     if fmt.name == "rgba16f":
@@ -209,4 +225,6 @@ def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes:
         return pack_rgb9e5(_channels(pixels, 3, (0.0, 0.0, 0.0))).astype("<u4").tobytes()
     from .blockcompress import compress
 
+    if getattr(pixels, "dtype", None) == np.uint8:
+        return compress(_stored_channels(pixels, fmt.channels), fmt.name)
     return compress(_channels(pixels, fmt.channels, (0.0, 0.0, 0.0, 1.0)), fmt.name)

@@ -98,8 +98,9 @@ def test_bc5_ktx2_decodes_close_to_the_rg8_levels(invoke, heights):
         got = np.frombuffer(t2d.decode_bc5(data[offset:offset + length], bw, bh), np.uint8).reshape(bh, bw, 4)
         got = got[:h, :w, [2, 1]].astype(int)
         # BC5's bound: 7 steps between the block's endpoints, which span about the block's range; half a step
-        # for an optimal encoder, a whole step allowed for etcpak's endpoint choice (measured: 0.57 step over
-        # half), plus texture2ddecoder's truncation and rounding. Swapped channels or flipped rows break it.
+        # for an optimal encoder, a whole step allowed for the encoder's endpoint choice (etcpak's measured
+        # 0.57 step over half), plus texture2ddecoder's truncation and rounding. Swapped channels or flipped
+        # rows break it.
         padded = np.pad(ref.astype(int), ((0, bh - h), (0, bw - w), (0, 0)), mode="edge")
         blocks = padded.reshape(bh // 4, 4, bw // 4, 4, 2)
         spread = (blocks.max(axis=(1, 3)) - blocks.min(axis=(1, 3))).repeat(4, 0).repeat(4, 1)[:h, :w]
@@ -158,7 +159,7 @@ def test_refusals_are_one_line_exit_2_and_write_nothing(invoke, heights, args, f
 
 
 def test_missing_encoder_names_the_extra(invoke, heights, monkeypatch):
-    monkeypatch.setitem(sys.modules, "etcpak", None)  # import etcpak now raises ImportError
+    monkeypatch.setitem(sys.modules, "quicktex", None)  # importing the BC5 encoder now raises ImportError
     d = heights
     r = invoke("normal", d / "bumpy.png", "-o", d / "x.ktx2", "--texture-format", "bc5")
     assert_one_line_error(r, 2, "--texture-format", "pip install 'bakekit[textures]'")

@@ -196,6 +196,41 @@ def rgtc2_exact(raw, w, h):
     return out.reshape(bh * 4, bw * 4, 2)[:h, :w] / 255.0
 
 
+LLVMPIPE_RGTC_STEPS = 1.6
+"""llvmpipe decodes RGTC to 8 bits with an interpolation of its own: measured on random blocks (every endpoint
+spread, both palette modes, test below) at most 1.6 8-bit steps from the exact value, growing with the spread."""
+
+
+def test_gl_rgtc2_on_random_blocks_is_near_the_exact_decode(gl_context, gl):
+    """Random bytes are valid BC5 blocks: both palette modes, every spread; GL and texture2ddecoder against
+    the exact decode, and a transposed block order as the control that must fail."""
+    t2d = pytest.importorskip("texture2ddecoder")
+    rng = np.random.default_rng(5)
+    w = h = 64
+    raw = rng.integers(0, 256, (h // 4) * (w // 4) * 16, dtype=np.uint8).tobytes()
+    info = {"w": w, "h": h, "levels": [(0, len(raw), len(raw))]}
+    fmt = tf.FORMATS["bc5"]
+    name = upload(gl, fmt, info, raw, False)
+    prog = gl_context.program(vertex_shader=VERT, fragment_shader=FRAG_2D)
+    quad = gl_context.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4").tobytes())
+    vao = gl_context.vertex_array(prog, [(quad, "2f", "pos")])
+    fbo = gl_context.simple_framebuffer((w, h), components=4, dtype="f4")
+    try:
+        fbo.use()
+        prog["tex"], prog["level"], prog["size"] = 0, 0.0, (float(w), float(h))
+        vao.render(mode=5)
+        got = np.frombuffer(fbo.read(components=4, dtype="f4"), "f4").reshape(h, w, 4)[..., :2]
+    finally:
+        gl.DeleteTextures(1, ctypes.byref(name))
+        for obj in (fbo, vao, quad, prog):
+            obj.release()
+    exact = rgtc2_exact(raw, w, h)
+    assert np.abs(got - exact).max() <= LLVMPIPE_RGTC_STEPS / 255 + 1e-6
+    cpu = cpu_decode(fmt, raw, w, h)[..., :2]
+    assert np.abs(cpu - exact).max() <= 1 / 255 + 1e-9  # texture2ddecoder truncates
+    assert np.abs(got - exact.transpose(1, 0, 2)).max() > 50 / 255
+
+
 def chain(shape, channels, rng, scale=1.0):
     h, w = shape
     return [(rng.random((max(1, h >> k), max(1, w >> k), channels)) * scale).astype(np.float32)
@@ -220,8 +255,8 @@ def test_gl_samples_every_level_as_the_cpu_decodes_it(gl_context, gl, tmp_path, 
             # RGTC interpolates between endpoints; GL and texture2ddecoder each round the exact value
             # (rgtc2_exact) to 8 bits their own way (texture2ddecoder truncates: within one step)
             exact = rgtc2_exact(raw, w, h)
-            # llvmpipe's own RGTC interpolation: measured at most 8/7 of a step from the exact value here
-            np.testing.assert_allclose(got[..., :2], exact, atol=(8 / 7) / 255 + 1e-6, err_msg=f"GL level {k}")
+            np.testing.assert_allclose(got[..., :2], exact, atol=LLVMPIPE_RGTC_STEPS / 255 + 1e-6,
+                                       err_msg=f"GL level {k}")
             np.testing.assert_allclose(want[..., :2], exact, atol=1 / 255 + 1e-6, err_msg=f"t2d level {k}")
             assert (got[..., 2:] == [0, 1]).all()
         else:
