@@ -140,13 +140,20 @@ def _write_chain(output, levels, depth, compression, texture_format, cube=False)
 def _encoded(n: np.ndarray, nch: int, signed: bool, depth: str | None) -> np.ndarray:
     """Unit vectors ``(H, W, 3)`` to stored values ``(H, W, nch)``: ``0.5 n + 0.5`` (or as they are if
     ``signed``), quantised in place for an integer ``depth`` (the same arithmetic as the plain bake)."""
-    x = np.array(n[..., :nch], dtype=np.float32, order="C")
-    if signed:
-        return x
-    encode.encode_into(x)
-    if depth in encode.INTEGER_MAX:
-        return encode.quantise_into(x, depth).astype(encode.INTEGER_DTYPE[depth])
-    return x
+    h, w = n.shape[:2]
+    integer = depth in encode.INTEGER_MAX and not signed
+    out = np.empty((h, w, nch), dtype=encode.INTEGER_DTYPE[depth] if integer else np.float32)
+
+    def block(r0: int, r1: int) -> None:
+        x = np.array(n[r0:r1, :, :nch], dtype=np.float32)
+        if not signed:
+            encode.encode_into(x)
+            if integer:
+                encode.quantise_into(x, depth)
+        out[r0:r1] = x
+
+    mp.run_row_blocks(h, block)
+    return out
 
 
 def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: str | None = None,

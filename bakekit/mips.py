@@ -147,7 +147,10 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
         running_rows = None
         for wk, hk in sizes[1:]:
             ys, xs = footprint_starts(h0, hk), footprint_starts(w0, wk)
-            if np.isin(ys, ys_prev).all() and np.isin(xs, xs_prev).all():
+            if (2 * len(ys) == sums.shape[0] and 2 * len(xs) == sums.shape[1] and (ys == ys_prev[0::2]).all()
+                    and (xs == xs_prev[0::2]).all()):
+                sums = _pair_sums(sums)  # each footprint is 2 x 2 of the previous level's
+            elif np.isin(ys, ys_prev).all() and np.isin(xs, xs_prev).all():
                 # footprints are unions of the previous level's: sum the previous sums (same level-0 texels)
                 iy, ix = np.searchsorted(ys_prev, ys), np.searchsorted(xs_prev, xs)
                 sums = _bin_sums(_bin_sums(sums, iy, sums.shape[0], axis=0), ix, sums.shape[1], axis=1)
@@ -168,6 +171,36 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
             level = (kaiser_weights(w0, wk) @ rows).reshape(wk, hk, c).transpose(1, 0, 2)
             out.append(np.ascontiguousarray(level, dtype=np.float32))
     return [m[..., 0] for m in out] if squeeze else out
+
+
+def run_row_blocks(rows: int, fn, block_rows: int = 64) -> None:
+    """Call ``fn(r0, r1)`` over row blocks on a thread per available CPU (numpy releases the GIL)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .parallel import available_cpus
+
+    blocks = [(r0, min(rows, r0 + block_rows)) for r0 in range(0, rows, block_rows)]
+    threads = min(len(blocks), available_cpus(), 4)
+    if threads <= 1:
+        for r0, r1 in blocks:
+            fn(r0, r1)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        for _ in pool.map(lambda b: fn(*b), blocks):
+            pass
+
+
+def _pair_sums(a: np.ndarray) -> np.ndarray:
+    """Sums over 2 x 2 texel blocks of an even-sized ``(H, W, C)`` array, ``(H/2, W/2, C)``, in row blocks."""
+    h, w, c = a.shape
+    out = np.empty((h // 2, w // 2, c), dtype=np.float32)
+
+    def block(r0: int, r1: int) -> None:
+        rows = a[2 * r0:2 * r1:2] + a[2 * r0 + 1:2 * r1:2]
+        np.add(rows[:, 0::2], rows[:, 1::2], out=out[r0:r1])
+
+    run_row_blocks(h // 2, block)
+    return out
 
 
 def _bin_sums(a: np.ndarray, starts: np.ndarray, n: int, axis: int) -> np.ndarray:
