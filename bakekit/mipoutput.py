@@ -193,3 +193,29 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
         outputs += _write_chain(opts.roughness_out, [r[..., None] for r in rough], rdepth, None, None)
         stats["roughness_mean"] = [float(r.mean()) for r in rough]
     return outputs, stats
+
+
+def write_color_output(output, image: np.ndarray, opts: MipOptions, depth: str | None = None,
+                       compression: str | None = None, hdr: bool = True, cube: bool = False) -> tuple[list[dict], dict]:
+    """Write linear colour or radiance with ``opts``: ``(H, W, C)``, or ``(6, N, N, C)`` for a cube map (faces
+    +X -X +Y -Y +Z -Z; a ``.ktx2``/``.dds`` output only; each face is filtered on its own, no filtering
+    across face edges).
+
+    Levels are the linear footprint means (:func:`bakekit.mips.color_mips`). ``hdr``: the data may exceed 1
+    (a KTX2/DDS output then needs a float format; default ``rgba16f``).
+    """
+    from .io.textures import container_for
+
+    texture_format = check_options(output, opts, "hdr" if hdr else "color")
+    if cube and container_for(output) is None:
+        raise OptionError(f"{Path(output).name}: a cube map with --mips goes to a .ktx2 or .dds file", "--output")
+    a = np.asarray(image, dtype=np.float32)
+    size = a.shape[1:3] if cube else a.shape[:2]
+    count = level_count_for(output, opts, size[1], size[0])
+    if cube:
+        per_face = [mp.color_mips(face, levels=count, filter=opts.mip_filter) for face in a]
+        levels = [np.stack([chain[k] for chain in per_face]) for k in range(count)]
+    else:
+        levels = mp.color_mips(a, levels=count, filter=opts.mip_filter)
+    outputs = _write_chain(output, levels, depth, compression, texture_format, cube=cube)
+    return outputs, {"levels": count}

@@ -164,3 +164,23 @@ def test_missing_encoder_names_the_extra(invoke, heights, monkeypatch):
     r = invoke("normal", d / "bumpy.png", "-o", d / "x.ktx2", "--texture-format", "bc5")
     assert_one_line_error(r, 2, "--texture-format", "pip install 'bakekit[textures]'")
     assert not (d / "x.ktx2").exists()
+
+
+def test_colour_chain_of_a_cube_map_to_ktx2(tmp_path):
+    """Library level: six faces of linear radiance, each face's levels the linear footprint means."""
+    from bakekit.mipoutput import MipOptions, write_color_output
+
+    rng = np.random.default_rng(3)
+    faces = (rng.random((6, 16, 16, 3)) * 20).astype(np.float32)
+    out = tmp_path / "sky.ktx2"
+    write_color_output(out, faces, MipOptions(mips=True), hdr=True, cube=True)
+    data = out.read_bytes()
+    info = parse_ktx2(data)
+    assert info["faces"] == 6 and len(info["levels"]) == 5 and info["vk"] == 97
+    offset, length, _ = info["levels"][2]
+    got = np.frombuffer(data[offset:offset + length], "<f2").reshape(6, 4, 4, 4)
+    want = faces.reshape(6, 4, 4, 4, 4, 3).mean(axis=(2, 4))
+    np.testing.assert_allclose(got[..., :3], want, rtol=2 ** -10)
+    assert (got[..., 3] == 1).all()
+    with pytest.raises(Exception, match="rgba16f, b10g11r11 or rgb9e5"):
+        write_color_output(tmp_path / "x.ktx2", faces, MipOptions(mips=True, texture_format="bc7"), cube=True)
