@@ -31,8 +31,8 @@ from .errors import OptionError
 class MipOptions:
     """The texture-output options of one bake, as the command line gives them.
 
-    ``roughness``: a perceptual roughness in [0, 1] (number or numeric string) or the path of a one-channel
-    roughness image the size of level 0.
+    ``roughness``: a perceptual roughness in [0, 1] (number or numeric string) or the path of a roughness
+    image the size of level 0 (its first channel is used).
     """
 
     mips: bool = False
@@ -64,8 +64,8 @@ def roughness_base(opts: MipOptions):
 def check_options(output, opts: MipOptions, data: str = "normal", signed: bool = False) -> str | None:
     """Refuse impossible combinations before any work; return the texture format for a container, else None.
 
-    ``data``: ``"normal"`` (vectors, 0.5 n + 0.5), ``"color"`` (linear colour in [0, 1]) or ``"hdr"``
-    (linear radiance).
+    ``data``: ``"normal"`` (normal-map vectors, 0.5 n + 0.5), ``"vector"`` (other unit vectors, no roughness),
+    ``"color"`` (linear colour in [0, 1]) or ``"hdr"`` (linear radiance).
     """
     from .io.images import format_of
     from .io.textures import container_for
@@ -97,7 +97,10 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
             raise OptionError("needs --mips (roughness is folded in per level)", "--roughness-out")
         if Path(opts.roughness_out).suffix.lower() not in (".png", ".tif", ".tiff", ".exr"):
             raise OptionError(f"{opts.roughness_out}: write roughness to a .png, .tif or .exr", "--roughness-out")
-        roughness_base(opts)
+        if roughness_base(opts) is None:
+            from .io.paths import check_readable_file
+
+            check_readable_file(opts.roughness, "roughness image")
     return fmt.name if fmt is not None else None
 
 
@@ -158,12 +161,14 @@ def _encoded(n: np.ndarray, nch: int, signed: bool, depth: str | None) -> np.nda
 
 def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: str | None = None,
                         compression: str | None = None, channels: str = "rgb", signed: bool = False,
-                        assume_unit: bool = True) -> tuple[list[dict], dict]:
+                        assume_unit: bool = True, data: str = "normal") -> tuple[list[dict], dict]:
     """Write a normal map ``(H, W, 3)`` (unit vectors in the output's y convention) with ``opts``.
+
+    ``data="vector"`` for other unit-vector maps (light vectors): mipped the same way, no roughness.
 
     Returns ``(outputs, stats)``: the files written and per-level figures (mean length ``r`` and roughness).
     """
-    texture_format = check_options(output, opts, "normal", signed)
+    texture_format = check_options(output, opts, data, signed)
     h, w = normals.shape[:2]
     chain = mp.normal_mips(normals, levels=level_count_for(output, opts, w, h), filter=opts.mip_filter,
                            assume_unit=assume_unit)
@@ -176,22 +181,25 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
         stored_depth = resolve_output_format(output, depth, compression)[1]
     else:
         stored_depth = None
-    levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
-    outputs = _write_chain(output, levels, depth, compression, texture_format)
-    stats = {"levels": len(levels)}
-    if opts.roughness_out is not None:
+    rough = None
+    if opts.roughness_out is not None:  # everything that can fail before the first file is written
         base = roughness_base(opts)
         if base is None:
-            from .io.images import read_image, select_channel
+            from .io.images import read_image
 
-            base = select_channel(read_image(opts.roughness), "r")
+            base = read_image(opts.roughness).pixels[..., 0]  # the first channel (Y of a grey image, else R)
             if base.shape != (h, w):
                 raise OptionError(f"{opts.roughness}: {base.shape[1]}x{base.shape[0]} roughness image for a "
                                   f"{w}x{h} map", "--roughness")
+            if not np.isfinite(base).all() or base.min() < 0 or base.max() > 1:
+                raise OptionError(f"{opts.roughness}: roughness values must be finite and in [0, 1]", "--roughness")
         rough = mp.roughness_mips(chain.mean_length, base, opts.variance, opts.mip_filter)
-        rdepth = None
-        outputs += _write_chain(opts.roughness_out, [r[..., None] for r in rough], rdepth, None, None)
-        stats["roughness_mean"] = [float(r.mean()) for r in rough]
+    levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
+    outputs = _write_chain(output, levels, depth, compression, texture_format)
+    stats = {"levels": len(levels)}
+    if rough is not None:
+        outputs += _write_chain(opts.roughness_out, [r[..., None] for r in rough], None, None, None)
+        stats["roughness_mean"] = [round(float(r.mean()), 6) for r in rough]
     return outputs, stats
 
 

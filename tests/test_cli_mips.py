@@ -158,6 +158,24 @@ def test_refusals_are_one_line_exit_2_and_write_nothing(invoke, heights, args, f
     assert set(d.iterdir()) == before
 
 
+def test_roughness_image_is_checked_before_anything_is_written(invoke, heights):
+    d = heights
+    write_image(d / "small.png", np.full((8, 8), 0.5, np.float32))
+    before = set(d.iterdir())
+    r = invoke("normal", d / "bumpy.png", "-o", d / "n.png", "--mips", "--roughness-out", d / "r.png",
+               "--roughness", d / "missing.png")
+    assert_one_line_error(r, 1, "missing.png")
+    r = invoke("normal", d / "bumpy.png", "-o", d / "n.png", "--mips", "--roughness-out", d / "r.png",
+               "--roughness", d / "small.png")
+    assert_one_line_error(r, 2, "--roughness", "8x8")
+    assert set(d.iterdir()) == before
+    write_image(d / "rough.png", np.full((64, 48), 0.25, np.float32), depth="16")
+    r = invoke("normal", d / "bumpy.png", "-o", d / "n.png", "--mips", "--roughness-out", d / "r.png",
+               "--roughness", d / "rough.png")
+    assert r.exit_code == 0, r.stderr
+    assert abs(read_image(d / "r.png").pixels.mean() - 0.25) < 1 / 255
+
+
 def test_missing_encoder_names_the_extra(invoke, heights, monkeypatch):
     monkeypatch.setitem(sys.modules, "quicktex", None)  # importing the BC5 encoder now raises ImportError
     d = heights
