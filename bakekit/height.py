@@ -433,7 +433,7 @@ def bake_normal(
     (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone. ``texture``: a
     :class:`bakekit.mipoutput.MipOptions` (``--mips``, ``.ktx2``/``.dds`` outputs, ``--roughness-out``).
     """
-    from .io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, select_channel, write_image
+    from .io.images import DEFAULT_MAX_PIXELS, read_image, select_channel, write_image
     from .io.paths import check_outputs
     from .summary import BakeSummary
 
@@ -441,22 +441,10 @@ def bake_normal(
     if method != "auto":
         get_method(method)
     edges_used = resolve_edges(method, edges)
-    mipped = texture is not None and texture.wanted(output)
-    if mipped:
-        from .io.textures import container_for
-        from .mipoutput import check_options
+    from .mipoutput import resolve_output
 
-        texture_format = check_options(output, texture, "normal", signed)
-    if mipped and container_for(output):
-        if depth is not None or compression is not None:
-            raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use --texture-format)",
-                              "--depth" if depth is not None else "--compression")
-        fmt, depth = "ktx2" if output.lower().endswith(".ktx2") else "dds", texture_format
-        if signed and texture_format != "rgba16f":
-            raise OptionError("signed vectors need --texture-format rgba16f", "--signed")
-    else:
-        fmt, depth, compression = resolve_output_format(output, depth, compression)
-    if signed and depth not in ("half", "float"):
+    fmt, depth, compression, mipped = resolve_output(output, texture, depth, compression, signed, "normal")
+    if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")

@@ -104,6 +104,30 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
     return fmt.name if fmt is not None else None
 
 
+def resolve_output(output, texture: MipOptions | None, depth: str | None, compression: str | None,
+                   signed: bool = False, data: str = "normal") -> tuple[str, str | None, str | None, bool]:
+    """What a bake that may write mips resolves before any work: ``(format, depth, compression, mipped)``.
+
+    Without texture options (or with none that apply) this is :func:`bakekit.io.images.resolve_output_format`
+    plus ``mipped=False``. For a ``.ktx2``/``.dds`` output, ``format`` is ``"ktx2"``/``"dds"`` and ``depth`` the
+    texture format; ``--depth`` and ``--compression`` do not apply there.
+    """
+    from .io.images import resolve_output_format
+    from .io.textures import container_for
+
+    mipped = texture is not None and texture.wanted(output)
+    if not mipped:
+        return (*resolve_output_format(output, depth, compression), False)
+    texture_format = check_options(output, texture, data, signed)
+    container = container_for(output)
+    if container is None:
+        return (*resolve_output_format(output, depth, compression), True)
+    if depth is not None or compression is not None:
+        raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use --texture-format)",
+                          "--depth" if depth is not None else "--compression")
+    return container, texture_format, None, True
+
+
 def planned_outputs(output, opts: MipOptions, width: int, height: int) -> list[Path]:
     """Every file the bake will write (for :func:`bakekit.io.paths.check_outputs`)."""
     from .io.images import format_of
