@@ -264,3 +264,23 @@ def test_bc5_and_bc7_round_trip_through_texture2ddecoder(tmp_path, shape):
         assert err.max() <= (3 * step / 14 + 1.5 if name == "bc5" else 16), (name, err.max())
         flipped = np.abs(got[..., :ch].astype(int) - want[::-1][..., :ch].astype(int)).max()
         assert h < 4 or flipped > 40
+
+
+def test_dfd_samples_describe_the_texels(tmp_path, rng):
+    """The basic DFD's samples (bitOffset, bitLength - 1, channelType | qualifiers, lower, upper), read back."""
+    expect = {
+        "rg8": [(0, 7, 0, 0, 255), (8, 7, 1, 0, 255)],
+        "rgba16f": [(16 * i, 15, ch | 0xC0, 0xBF800000, 0x3F800000) for i, ch in enumerate((0, 1, 2, 15))],
+        "b10g11r11": [(0, 10, 0x80, 0, 0x3F800000), (11, 10, 0x81, 0, 0x3F800000), (22, 9, 0x82, 0, 0x3F800000)],
+        "bc5": [(0, 63, 0, 0, 0xFFFFFFFF), (64, 63, 1, 0, 0xFFFFFFFF)],
+        "bc7": [(0, 127, 0, 0, 0xFFFFFFFF)],
+    }
+    models = {"rg8": 1, "rgba16f": 1, "b10g11r11": 1, "bc5": 132, "bc7": 134}
+    for name, samples in expect.items():
+        fmt = tf.FORMATS[name]
+        write_texture(tmp_path / f"{name}.ktx2", [rng.random((8, 8, fmt.channels)).astype(np.float32)], name)
+        info = parse_ktx2((tmp_path / f"{name}.ktx2").read_bytes())
+        model, _, _, _, _, _, got = info["dfd"]
+        assert model == models[name]
+        assert [(s[0], s[1], s[2], s[7], s[8]) for s in got] == samples, name
+        assert all(s[3:7] == (0, 0, 0, 0) for s in got)

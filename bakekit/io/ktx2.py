@@ -58,9 +58,11 @@ DFD_SAMPLES: dict[str, tuple[int, tuple[tuple[int, int, int, int, int], ...]]] =
     "rgba16f": (KHR_DF_MODEL_RGBSDA, tuple((16 * i, 16, ch | _F | _S, *_SFLOAT) for i, ch in enumerate((0, 1, 2, 15)))),
     "b10g11r11": (KHR_DF_MODEL_RGBSDA, ((0, 11, CHANNEL_R | _F, *_UFLOAT), (11, 11, CHANNEL_G | _F, *_UFLOAT),
                                         (22, 10, CHANNEL_B | _F, *_UFLOAT))),
-    # shared exponent: a 9-bit mantissa sample and the common 5-bit exponent (bias 15) per channel
+    # shared exponent: per channel a 9-bit mantissa sample and the common 5-bit exponent sample (qualifier
+    # EXPONENT, sampleLower = the bias 15); value = m / sampleUpper * 2^(e - 15) with sampleUpper = 512, which
+    # is the format's m 2^(e - 24)
     "rgb9e5": (KHR_DF_MODEL_RGBSDA, tuple(s for off, ch in ((0, CHANNEL_R), (9, CHANNEL_G), (18, CHANNEL_B))
-                                          for s in ((off, 9, ch, 0, 256), (27, 5, ch | _E, 15, 31)))),
+                                          for s in ((off, 9, ch, 0, 512), (27, 5, ch | _E, 15, 31)))),
     "bc5": (KHR_DF_MODEL_BC5, ((0, 64, 0, 0, 0xFFFFFFFF), (64, 64, 1, 0, 0xFFFFFFFF))),
     "bc7": (KHR_DF_MODEL_BC7, ((0, 128, 0, 0, 0xFFFFFFFF),)),
     "bc6h": (KHR_DF_MODEL_BC6H, ((0, 128, 0 | _F, 0, FLOAT_ONE),)),
