@@ -282,3 +282,77 @@ def test_gl_cube_map_faces_and_levels(gl_context, gl, tmp_path, rng, name):
         want = np.stack([cpu_decode(fmt, data[offset + f * per_face: offset + (f + 1) * per_face], n, n)
                          for f in range(6)])
         np.testing.assert_allclose(got, want, atol=1e-6, err_msg=f"level {k}")
+
+
+def dds_as_ktx2_layout(data: bytes, fmt, cube: bool):
+    """Re-lay a DDS file's data (faces each with levels largest first, after the 148-byte headers) as
+    KTX2-style levels (all faces of a level together), using the test's own DDS header parse."""
+    from test_textures import parse_dds
+
+    info = parse_dds(data)
+    faces = 6 if cube else 1
+    w, h, count = info["w"], info["h"], info["mips"]
+    sizes = [tf.level_byte_length(fmt, max(1, w >> k), max(1, h >> k)) for k in range(count)]
+    per_face = sum(sizes)
+    assert len(data) == 148 + faces * per_face
+    levels, blob, pos = [], b"", 0
+    for k in range(count):
+        chunk = b"".join(data[148 + f * per_face + sum(sizes[:k]): 148 + f * per_face + sum(sizes[:k + 1])]
+                         for f in range(faces))
+        levels.append((pos, len(chunk), len(chunk)))
+        blob += chunk
+        pos += len(chunk)
+    return {"w": w, "h": h, "levels": levels}, blob
+
+
+@pytest.mark.parametrize("name, cube", [("bc5", False), ("rgba16f", True), ("rgb9e5", False)])
+def test_gl_loads_dds_levels_and_faces(gl_context, gl, tmp_path, rng, name, cube):
+    fmt = tf.FORMATS[name]
+    if fmt.compressed:
+        pytest.importorskip("quicktex")
+        pytest.importorskip("texture2ddecoder")
+    if cube:
+        levels = [rng.random((6, 8 >> k, 8 >> k, 4)).astype(np.float32) for k in range(4)]
+    else:
+        levels = chain((8, 12), fmt.channels, rng, 10.0 if fmt.hdr else 1.0)
+    path = tmp_path / "t.dds"
+    write_texture(path, levels, name, cube=cube)
+    info, blob = dds_as_ktx2_layout(path.read_bytes(), fmt, cube)
+    ctx = gl_context
+    tex = upload(gl, fmt, info, blob, cube)
+    prog = ctx.program(vertex_shader=VERT, fragment_shader=FRAG_CUBE if cube else FRAG_2D)
+    quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4").tobytes())
+    vao = ctx.vertex_array(prog, [(quad, "2f", "pos")])
+    prog["tex"] = 0
+    try:
+        for k, (offset, length, _) in enumerate(info["levels"]):
+            w, h = max(1, info["w"] >> k), max(1, info["h"] >> k)
+            fbo = ctx.simple_framebuffer((w, h), components=4, dtype="f4")
+            fbo.use()
+            prog["level"] = float(k)
+            per_face = length // (6 if cube else 1)
+            for f in range(6 if cube else 1):
+                if cube:
+                    dirs = ctx.texture((w, h), 3, cv.face_directions(f, w).astype("f4").tobytes(), dtype="f4")
+                    dirs.use(1)
+                    prog["dirs"] = 1
+                    gl.ActiveTexture(GL_TEXTURE0)
+                    gl.BindTexture(GL_TEXTURE_CUBE_MAP, tex.value)
+                else:
+                    prog["size"] = (float(w), float(h))
+                vao.render(mode=5)
+                got = np.frombuffer(fbo.read(components=4, dtype="f4"), "f4").reshape(h, w, 4)
+                raw = blob[offset + f * per_face: offset + (f + 1) * per_face]
+                want = cpu_decode(fmt, raw, w, h)
+                if name == "bc5":
+                    exact = rgtc2_exact(raw, w, h)
+                    assert np.abs(got[..., :2] - exact).max() <= LLVMPIPE_RGTC_STEPS / 255 + 1e-6
+                else:
+                    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6, err_msg=f"level {k} face {f}")
+                if cube:
+                    dirs.release()
+            fbo.release()
+    finally:
+        gl.DeleteTextures(1, ctypes.byref(tex))
+        for obj in (vao, quad, prog):
+            obj.release()
