@@ -241,8 +241,10 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
 
     ``normals``: ``(H, W, 3)`` vectors (decoded, not ``0.5 n + 0.5``); normalised on entry (zero or non-finite
     vectors become (0, 0, 1)) unless ``assume_unit`` says they already are unit vectors (a bake's output).
-    Each level: the footprint mean of the unit vectors, its length ``r``, and the mean renormalised (a zero
-    mean, which only opposite normals give, becomes (0, 0, 1)).
+    Each level: the footprint mean of the unit vectors, its length ``r``, and the mean renormalised. A zero
+    mean (a footprint of zero vectors, such as a mesh bake's uncovered background, or of exactly opposite
+    normals) stays zero, with ``r = 0``. With ``assume_unit``, zero vectors at level 0 stay zero and count as
+    nothing in the means (they shorten ``r``).
     """
     n = np.asarray(normals, dtype=np.float32)
     if n.ndim != 3 or n.shape[2] != 3:
@@ -253,7 +255,7 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
     for m in means[1:]:
         length = _length(m)
         out_r.append(np.minimum(length, np.float32(1.0)))
-        out_n.append(_normalise(m, length))
+        out_n.append(_normalise(m, length, fallback=(0.0, 0.0, 0.0)))
     return NormalMips(out_n, out_r)
 
 
@@ -265,14 +267,15 @@ def _length(v: np.ndarray) -> np.ndarray:
     return np.sqrt(length, out=length)
 
 
-def _normalise(v: np.ndarray, length: np.ndarray | None = None) -> np.ndarray:
-    """Unit vectors along ``v`` ``(H, W, 3) float32``; zero or non-finite vectors become (0, 0, 1)."""
+def _normalise(v: np.ndarray, length: np.ndarray | None = None,
+               fallback: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """Unit vectors along ``v`` ``(H, W, 3) float32``; zero or non-finite vectors become ``fallback``."""
     if length is None:
         length = _length(v)
     ok = np.isfinite(length) & (length > 0)
     out = v / np.where(ok, length, np.float32(1.0))[..., None]
     if not ok.all():
-        out[~ok] = (0.0, 0.0, 1.0)
+        out[~ok] = fallback
     return out.astype(np.float32, copy=False)
 
 

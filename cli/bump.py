@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import SIZE, applies_only, BakeCommand, encoding_options, FiniteFloat, given, output_option, report_options
+from .options import texture_options
 
 SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 
@@ -54,10 +55,11 @@ SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
 @click.option("--height-out", type=click.Path(dir_okay=False), default=None,
               help="Also write d sampled on the same grid (EXR/TIFF: d itself; PNG: 16-bit, rescaled to [0, 1]).")
 @encoding_options
+@texture_options
 @report_options
 def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, model, tolerance, space, on_fold,
             width, plane_height, radius, length, major_radius, minor_radius, mesh, tessellation, height_out,
-            depth, compression, y_down, signed, channels, report):
+            depth, compression, y_down, signed, channels, mip_options, report):
     """Bake the exact normals of a bump d(u, v) on a parametric surface into a normal map.
 
     The surface p(u, v) is displaced along its normal, p' = p + d n, and the map stores the normal of the
@@ -75,5 +77,6 @@ def command(output, surface, bump, bump_map, bump_scale, bump_channel, size, mod
         surface_params=params, size=size, model=model, tolerance=tolerance, space=space, on_fold=on_fold,
         y_down=y_down, signed=signed, channels=channels, depth=depth, compression=compression, mesh=mesh,
         tessellation=tessellation, height_out=height_out, max_pixels=report.max_pixels, progress=report.progress,
+        mip_options=mip_options,
     )
     report.finish(summary)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options
+from .options import texture_options
 
 
 @click.command(
@@ -25,8 +26,10 @@ from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, d
 @click.option("--tessellation", "--segments", "segments", type=SIZE, default=None,
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @depth_options
+@texture_options
 @report_options
-def command(source, light, directional, output, texture, size, uv_scale, segments, depth, compression, report):
+def command(source, light, directional, output, texture, size, uv_scale, segments, depth, compression, mip_options,
+            report):
     """Bake tangent-space light vectors 0.5 L + 0.5 per vertex into the vertex colours of a GLB or PLY.
 
     SOURCE is a mesh file (GLB, glTF, PLY, OBJ, ...) or a built-in surface (teapot, and the surfaces of
@@ -39,10 +42,14 @@ def command(source, light, directional, output, texture, size, uv_scale, segment
 
     if given("size"):
         applies_only("--size", texture is not None, "with --texture")
+    if mip_options.mips or mip_options.texture_format is not None or mip_options.roughness_out is not None:
+        applies_only("--mips" if mip_options.mips else "--texture-format" if mip_options.texture_format
+                     else "--roughness-out", texture is not None, "with --texture (the light-vector map)")
     if given("segments"):
         applies_only("--tessellation", str(source) in builtin_names(), "to a built-in surface")
     from bakekit.bakes.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
-                            depth=depth, compression=compression, segments=segments, uv_scale=uv_scale or None, progress=report.progress)
+                            depth=depth, compression=compression, segments=segments, uv_scale=uv_scale or None, progress=report.progress,
+                            mip_options=mip_options)
     report.finish(summary)

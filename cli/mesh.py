@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options
+from .options import texture_options
 
 
 @click.command(
@@ -43,9 +44,11 @@ from .options import SIZE, applies_only, BakeCommand, check_output_size, encodin
               help="Also write LOW with the uvs, normals and tangents the bake used "
                    "(.glb keeps tangents; .obj cannot).")
 @encoding_options
+@texture_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
-            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, report):
+            unwrap_mode, padding, miss_mask, low_out, depth, compression, y_down, signed, channels, mip_options,
+            report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -56,6 +59,6 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
         high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
         padding=padding, miss_mask=miss_mask, low_out=low_out, y_down=y_down, signed=signed, channels=channels,
-        depth=depth, compression=compression, progress=report.progress,
+        depth=depth, compression=compression, progress=report.progress, mip_options=mip_options,
     )
     report.finish(summary)

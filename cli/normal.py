@@ -42,7 +42,7 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 @texture_options
 @report_options
 def command(height, output, method, tolerance, strength, height_range, map_size, edges, channel, invert, dequantize, nan,
-            depth, compression, y_down, signed, channels, texture, report):
+            depth, compression, y_down, signed, channels, mip_options, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
     from bakekit.bakes.normal import bake_normal
 
@@ -54,6 +54,6 @@ def command(height, output, method, tolerance, strength, height_range, map_size,
         edges=edges, channel=channel, y_down=y_down, invert=invert, signed=signed, channels=channels,
         depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=tolerance,
         max_pixels=report.max_pixels,
-        progress=report.progress, texture=texture,
+        progress=report.progress, mip_options=mip_options,
     )
     report.finish(summary)

@@ -179,7 +179,7 @@ def report_options(f):
 
 def texture_options(f):
     """``--mips``, ``--mip-filter``, ``--texture-format``, ``--roughness-out``, ``--roughness``, ``--variance``
-    as one ``texture`` argument (a :class:`bakekit.mipoutput.MipOptions`), for commands that write a texture."""
+    as one ``mip_options`` argument (a :class:`bakekit.mipoutput.MipOptions`), for commands that write a texture."""
     from bakekit.mips import MIP_FILTERS, VARIANCE_MODELS
     from bakekit.texformats import TEXTURE_FORMATS
 
@@ -207,8 +207,8 @@ def texture_options(f):
         for name in ("roughness", "variance"):
             if given(name):
                 applies_only(f"--{name}", roughness_out is not None, "with --roughness-out")
-        texture = MipOptions(mips=mips, mip_filter=mip_filter, texture_format=texture_format,
-                             roughness_out=roughness_out, roughness=roughness, variance=variance)
-        return f(*args, texture=texture, **kwargs)
+        mip_options = MipOptions(mips=mips, mip_filter=mip_filter, texture_format=texture_format,
+                                 roughness_out=roughness_out, roughness=roughness, variance=variance)
+        return f(*args, mip_options=mip_options, **kwargs)
 
     return wrapper

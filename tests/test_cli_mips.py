@@ -202,3 +202,55 @@ def test_colour_chain_of_a_cube_map_to_ktx2(tmp_path):
     assert (got[..., 3] == 1).all()
     with pytest.raises(Exception, match="rgba16f, b10g11r11 or rgb9e5"):
         write_color_output(tmp_path / "x.ktx2", faces, MipOptions(mips=True, texture_format="bc7"), cube=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the other commands that write a texture
+# ---------------------------------------------------------------------------------------------------
+
+
+def test_bump_mips_to_ktx2_and_png(invoke, tmp_path):
+    d = tmp_path
+    r = invoke("bump", "-o", d / "b.ktx2", "--bump", "0", "--size", "16x8", "--mips", "--texture-format", "rg8")
+    assert r.exit_code == 0, r.stderr
+    _, levels = ktx2_levels(d / "b.ktx2", 2)
+    assert len(levels) == 5 and all((level == [128, 128]).all() for level in levels)  # d = 0: flat everywhere
+    r = invoke("bump", "-o", d / "b.png", "--bump", "0.02*sin(20*u)", "--size", "32", "--mips")
+    assert r.exit_code == 0, r.stderr
+    assert invoke("bump", "-o", d / "plain.png", "--bump", "0.02*sin(20*u)", "--size", "32").exit_code == 0
+    assert (read_image(d / "b.png").pixels == read_image(d / "plain.png").pixels).all()
+    assert read_image(d / "b.mip5.png").pixels.shape == (1, 1, 3)
+
+
+def test_mesh_mips_keep_the_background_and_average_the_island(invoke, tmp_path):
+    from test_meshbake import grid_plane
+
+    from bakekit.io.meshes import write_mesh
+
+    d = tmp_path
+    write_mesh(d / "low.obj", grid_plane(2))
+    write_mesh(d / "high.ply", grid_plane(8, z=0.1, tilt=(0.3, 0)))
+    r = invoke("mesh", d / "high.ply", d / "low.obj", "-o", d / "n.ktx2", "--size", "32", "--front", "0.5",
+               "--rear", "0.5", "--mips", "--texture-format", "rgba8")
+    assert r.exit_code == 0, r.stderr
+    _, levels = ktx2_levels(d / "n.ktx2", 4)
+    expected = np.array([-0.3, 0.0, 1.0]) / np.hypot(0.3, 1.0)
+    for level in levels:  # the plane covers the whole uv square: one tilted normal at every level
+        assert angular_error_deg(decode_vectors(level[..., :3] / 255.0), expected).max() < 0.5
+
+
+def test_lightvec_texture_mips(invoke, tmp_path):
+    d = tmp_path
+    r = invoke("lightvec", "teapot", "--light", "4,6,5", "-o", d / "t.glb", "--texture", d / "t.png", "--size", "32",
+               "--mips")
+    assert r.exit_code == 0, r.stderr
+    assert invoke("lightvec", "teapot", "--light", "4,6,5", "-o", d / "p.glb", "--texture", d / "p.png",
+                  "--size", "32").exit_code == 0
+    assert (read_image(d / "t.png").pixels == read_image(d / "p.png").pixels).all()
+    level = decode_vectors(read_image(d / "t.mip2.png").pixels)
+    assert np.allclose(np.linalg.norm(level, axis=-1), 1.0, atol=1e-6)  # directions, renormalised
+    r = invoke("lightvec", "teapot", "--light", "4,6,5", "-o", d / "x.glb", "--mips")
+    assert_one_line_error(r, 2, "--mips", "--texture")
+    r = invoke("lightvec", "teapot", "--light", "4,6,5", "-o", d / "x.glb", "--texture", d / "x.png", "--mips",
+               "--roughness-out", d / "r.png")
+    assert_one_line_error(r, 2, "--roughness-out", "normal maps")

@@ -172,3 +172,12 @@ def test_colour_is_averaged_linearly():
     img = np.zeros((2, 2, 3), dtype=np.float32)
     img[0, 0] = 4.0  # an HDR sun texel
     assert mips.color_mips(img)[1][0, 0].tolist() == [1.0, 1.0, 1.0]
+
+
+def test_zero_background_stays_zero_and_shortens_its_neighbours():
+    n = np.zeros((8, 8, 3), dtype=np.float32)
+    n[:4, :4] = (0.0, 0.0, 1.0)  # one covered quarter, the rest uncovered (a mesh bake's background)
+    chain = mips.normal_mips(n, assume_unit=True)
+    assert (chain.normals[0] == n).all()
+    assert (chain.normals[1][2:, 2:] == 0).all() and (chain.mean_length[1][2:, 2:] == 0).all()
+    assert (chain.normals[3] == [0, 0, 1]).all() and chain.mean_length[3][0, 0] == 0.25

@@ -44,6 +44,7 @@ def bake_bump(
     height_out=None,
     max_pixels: int | None = None,
     progress: ProgressFn | None = None,
+    mip_options=None,
 ):
     """``bakekit bump`` as a function: bake the perturbed normals of a bump on a surface into ``output``.
 
@@ -51,11 +52,13 @@ def bake_bump(
     ``bump_scale``. ``surface_params``: e.g. ``{"radius": 2}``. ``size``: ``(width, height)``. ``mesh``:
     also write the tessellated surface (``.glb``, ``.gltf``, ``.ply``, ``.obj``) with tangents matching the
     baked frame. ``height_out``: also write d on the same grid (float formats store d; integer formats
-    store ``(d - min) / (max - min)`` with the range in the summary and header attributes).
+    store ``(d - min) / (max - min)`` with the range in the summary and header attributes). ``mip_options``:
+    a :class:`bakekit.mipoutput.MipOptions` for the normal map (``--mips``, ``.ktx2``/``.dds``, roughness).
     Returns a :class:`~bakekit.summary.BakeSummary`.
     """
-    from ..io.images import DEFAULT_MAX_PIXELS, read_image, resolve_output_format, select_channel, write_image
+    from ..io.images import DEFAULT_MAX_PIXELS, read_image, select_channel, write_image
     from ..io.paths import check_outputs
+    from ..mipoutput import planned_outputs, resolve_output, write_normal_output
     from ..summary import BakeSummary
 
     summary = BakeSummary("bump")
@@ -80,8 +83,8 @@ def bake_bump(
     if width * height > limit:
         raise OptionError(f"{width}x{height} = {width * height} texels is over the limit of {limit} "
                           "(--max-pixels)", "--size")
-    fmt, depth, compression = resolve_output_format(output, depth, compression)
-    if signed and depth not in ("half", "float"):
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
+    if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
@@ -99,6 +102,8 @@ def bake_bump(
         if nu * nv > 4_000_000:
             raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "--tessellation")
     check_outputs([output, mesh, height_out], [bump_map])
+    if mipped:
+        check_outputs(planned_outputs(output, mip_options, width, height) + [mesh, height_out], [bump_map])
 
     if bump_map is not None:
         with summary.timer("read"):
@@ -148,10 +153,18 @@ def bake_bump(
             normals = normals[..., :2]
         from ..encode import encode_vectors
 
-        pixels = encode_vectors(normals, signed=signed)
+        pixels = None if mipped else encode_vectors(normals, signed=signed)
     with summary.timer("write"):
-        summary.outputs.append(write_image(output, pixels, depth=depth, compression=compression,
-                                           attributes={"bakekit:frame": "T=p_u/|p_u|,B=n x T,N=n"}))
+        if mipped:
+            outputs, mip_stats = write_normal_output(
+                output, result.normals, mip_options, depth=None if fmt in ("ktx2", "dds") else depth,
+                compression=compression, channels=channels, signed=signed, assume_unit=False)
+            summary.outputs.extend(outputs)
+            summary.stats.update(mip_stats)
+            summary.choices.update(mips=mip_options.mips, mip_filter=mip_options.mip_filter)
+        else:
+            summary.outputs.append(write_image(output, pixels, depth=depth, compression=compression,
+                                               attributes={"bakekit:frame": "T=p_u/|p_u|,B=n x T,N=n"}))
         if height_out is not None:
             d = result.heights
             lo, hi = float(d.min()), float(d.max())

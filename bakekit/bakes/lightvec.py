@@ -32,19 +32,22 @@ def bake_lightvec(
     segments: tuple[int, int] | None = None,
     uv_scale=None,
     progress: ProgressFn | None = None,
+    mip_options=None,
 ) -> BakeSummary:
     """``bakekit lightvec``: per-vertex RGB light vectors as vertex colours (GLB ``COLOR_0`` or PLY), written
     with the tangents they were computed in; optionally the same per texel into ``texture``.
 
     ``light``: the light's position in object space, or with ``directional`` the direction towards it.
     ``size``: ``(width, height)`` of the texture; ``uv_scale`` as :func:`load_source` (the written UVs are
-    scaled). Returns a :class:`BakeSummary`.
+    scaled). ``mip_options``: a :class:`bakekit.mipoutput.MipOptions` for ``texture`` (``--mips``, ``.ktx2``/``.dds``);
+    its levels average the light vectors as directions and renormalise them. Returns a :class:`BakeSummary`.
     """
     from dataclasses import replace
 
-    from ..io.images import resolve_output_format, write_image
+    from ..io.images import write_image
     from ..io.meshes import write_mesh
     from ..io.paths import check_outputs
+    from ..mipoutput import planned_outputs, resolve_output, write_normal_output
 
     summary = BakeSummary("lightvec")
     out_ext = Path(output).suffix.lower()
@@ -53,8 +56,11 @@ def bake_lightvec(
                           f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "--output")
     source_is_file = str(source) != BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     check_outputs([output, texture], [source] if source_is_file else [])
+    mipped = False
     if texture is not None:
-        _, depth, compression = resolve_output_format(texture, depth, compression)
+        tex_fmt, depth, compression, mipped = resolve_output(texture, mip_options, depth, compression, False, "vector")
+        if mipped:
+            check_outputs(planned_outputs(texture, mip_options, *size) + [output], [source] if source_is_file else [])
     light_directions(np.zeros((1, 3)), light, directional)  # validates the light before any reading
     summary.choices.update({"light": tuple(float(x) for x in light), "directional": bool(directional)})
 
@@ -80,6 +86,15 @@ def bake_lightvec(
         summary.stats.update({f"texture_{k}": v for k, v in tstats.items()})
         report(progress, 0.8)
         with summary.timer("write"):
-            summary.outputs.append(write_image(texture, encoded, depth=depth, compression=compression, colorspace="data"))
+            if mipped:
+                vectors = 2.0 * encoded.astype(np.float64) - 1.0  # exact for float32 encodings
+                outputs, mip_stats = write_normal_output(
+                    texture, vectors.astype(np.float32), mip_options,
+                    depth=None if tex_fmt in ("ktx2", "dds") else depth, compression=compression, data="vector")
+                summary.outputs.extend(outputs)
+                summary.stats.update({f"texture_{k}": v for k, v in mip_stats.items()})
+            else:
+                summary.outputs.append(write_image(texture, encoded, depth=depth, compression=compression,
+                                                   colorspace="data"))
     report(progress, 1.0)
     return summary

@@ -20,8 +20,11 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
-              progress: ProgressFn | None = None):
+              progress: ProgressFn | None = None, mip_options=None):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``mip_options``: a :class:`bakekit.mipoutput.MipOptions` (``--mips``, ``.ktx2``/``.dds``, roughness);
+    uncovered texels beyond the padding stay zero vectors and count as nothing in the levels' means.
 
     ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
     samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
@@ -30,6 +33,7 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     from ..io.images import resolve_output_format, write_image
     from ..io.meshes import WRITE_EXTENSIONS, read_mesh, split_vertices_by_corner, write_mesh
     from ..io.paths import check_outputs
+    from ..mipoutput import planned_outputs, resolve_output, write_normal_output
     from ..summary import BakeSummary
 
     summary = BakeSummary("mesh")
@@ -42,8 +46,8 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         check_choice(value, valid, option)
     if not (isinstance(padding, int) and padding >= 0):
         raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
-    fmt, depth, compression = resolve_output_format(output, depth, compression)
-    if signed and depth not in ("half", "float"):
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
+    if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if space == "object" and y_down:
         raise OptionError("--y-down flips the tangent-space green channel; it has no meaning with --space object",
@@ -57,6 +61,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
                           f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
     check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
+    if mipped:
+        check_outputs(planned_outputs(output, mip_options, width, height) + [miss_mask, low_out],
+                      [high_path, low_path, cage_path])
 
     with summary.timer("read"):
         low_file = read_mesh(low_path)
@@ -101,9 +108,17 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         from ..conventions import apply_y_convention
 
         apply_y_convention(padded, y_down)
-    stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
     with summary.timer("write"):
-        summary.outputs.append(write_image(output, stored, depth=depth, compression=compression))
+        if mipped:
+            outputs, mip_stats = write_normal_output(
+                output, padded, mip_options, depth=None if fmt in ("ktx2", "dds") else depth,
+                compression=compression, channels=channels, signed=signed, assume_unit=True)
+            summary.outputs.extend(outputs)
+            summary.stats.update(mip_stats)
+            summary.choices.update(mips=mip_options.mips, mip_filter=mip_options.mip_filter)
+        else:
+            stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+            summary.outputs.append(write_image(output, stored, depth=depth, compression=compression))
         if miss_mask is not None:
             summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
                                                compression=mask_format[2]))

@@ -29,7 +29,7 @@ def bake_normal(
     tolerance: float = DEFAULT_TOLERANCE_DEG,
     max_pixels: int | None = None,
     progress: ProgressFn | None = None,
-    texture=None,
+    mip_options=None,
 ):
     """Read a height image, bake its normal map, write it: ``bakekit normal`` as a function.
 
@@ -38,7 +38,7 @@ def bake_normal(
 
     Returns a :class:`bakekit.summary.BakeSummary`. Options as in :func:`height_to_normals` and the
     README; ``signed`` needs a float (EXR) output; ``dequantize`` smooths 8-bit terraces
-    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone. ``texture``: a
+    (:func:`dequantise_heights`) and leaves 16-bit and float inputs alone. ``mip_options``: a
     :class:`bakekit.mipoutput.MipOptions` (``--mips``, ``.ktx2``/``.dds`` outputs, ``--roughness-out``).
     """
     from ..io.images import DEFAULT_MAX_PIXELS, read_image, select_channel, write_image
@@ -50,21 +50,21 @@ def bake_normal(
     if method != "auto":
         get_method(method)
     edges_used = resolve_edges(method, edges)
-    fmt, depth, compression, mipped = resolve_output(output, texture, depth, compression, signed, "normal")
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
     if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
     if nan not in NAN_POLICIES:
         raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
-    check_outputs([output] + ([texture.roughness_out] if mipped and texture.roughness_out else []), [height_path])
+    check_outputs([output] + ([mip_options.roughness_out] if mipped and mip_options.roughness_out else []), [height_path])
 
     with summary.timer("read"):
         image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
         h = select_channel(image, channel)
     summary.add_input(height_path)
     if mipped:
-        check_outputs(planned_outputs(output, texture, h.shape[1], h.shape[0]), [height_path])
+        check_outputs(planned_outputs(output, mip_options, h.shape[1], h.shape[0]), [height_path])
     s = slope_multiplier(strength, height_range, map_size, width=h.shape[1])
     if invert:
         s = -s
@@ -100,11 +100,11 @@ def bake_normal(
                                        progress=(lambda f: progress(0.4 * f)) if progress else None)
     if mipped:
         with summary.timer("write"):
-            outputs, stats = write_normal_output(output, normals, texture, depth=None if fmt in ("ktx2", "dds")
+            outputs, stats = write_normal_output(output, normals, mip_options, depth=None if fmt in ("ktx2", "dds")
                                                  else depth, compression=compression, channels=channels,
                                                  signed=signed)
         summary.outputs.extend(outputs)
-        summary.choices.update(mips=texture.mips, mip_filter=texture.mip_filter)
+        summary.choices.update(mips=mip_options.mips, mip_filter=mip_options.mip_filter)
         if fmt in ("ktx2", "dds"):
             summary.choices["texture_format"] = depth
         summary.stats.update(width=h.shape[1], height=h.shape[0], input_depth=image.depth, **stats)
