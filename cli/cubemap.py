@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, report_options
+from .options import texture_options
 
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
 TARGET_KINDS = ("faces", "hcross", "vcross", "hstrip", "vstrip", "latlong", "sphere", "exr-cube")
@@ -51,9 +52,10 @@ Examples:
 @click.option("--at", type=VEC3, default="0,0,0", show_default=True, help="Where --scene is captured from.")
 @click.option("--samples", type=click.IntRange(1, 16), default=1, show_default=True,
               help="--scene: N x N rays per texel, for antialiasing.")
+@texture_options
 @report_options
 def command(source, output, source_kind, to, size, filter_, face_format, depth, compression, names, pano_convention,
-            yaw_deg, linear, scene, at, samples, report):
+            yaw_deg, linear, scene, at, samples, mip_options, report):
     """Build a cube map for GL_TEXTURE_CUBE_MAP from SOURCE (a panorama, cross, strip, OpenEXR cube or a folder
     of six faces) or from a --scene captured at a point."""
     check_output_size(size, report.max_pixels, count=1 if to in ("latlong", "sphere") else 6)
@@ -72,6 +74,6 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
         source, output, source_kind=source_kind, to=to, size=size_arg, filter=filter_, face_format=face_format,
         depth=depth, compression=compression, names=names, pano_convention=pano_convention, yaw_deg=yaw_deg,
         linear=linear, scene=scene, at=at, samples=samples, max_pixels=report.max_pixels,
-        progress=report.progress,
+        progress=report.progress, mip_options=mip_options,
     )
     report.finish(summary)

@@ -254,3 +254,31 @@ def test_lightvec_texture_mips(invoke, tmp_path):
     r = invoke("lightvec", "teapot", "--light", "4,6,5", "-o", d / "x.glb", "--texture", d / "x.png", "--mips",
                "--roughness-out", d / "r.png")
     assert_one_line_error(r, 2, "--roughness-out", "normal maps")
+
+
+def test_cubemap_to_ktx2_holds_the_plain_faces_and_their_means(invoke, tmp_path):
+    from pathlib import Path
+
+    from bakekit.io.envmaps import read_cube_folder
+
+    sky = Path(__file__).resolve().parents[1] / "samples" / "sky-latlong.exr"
+    d = tmp_path
+    r = invoke("cubemap", sky, "-o", d / "sky.ktx2", "--size", "16", "--mips")
+    assert r.exit_code == 0, r.stderr
+    r = invoke("cubemap", sky, "-o", d / "faces", "--size", "16", "--format", "exr", "--depth", "float")
+    assert r.exit_code == 0, r.stderr
+    faces = read_cube_folder(d / "faces").pixels.astype(np.float64)
+    data = (d / "sky.ktx2").read_bytes()
+    info = parse_ktx2(data)
+    assert info["faces"] == 6 and info["vk"] == 97 and info["kv"]["KTXorientation"] == b"rd\0"
+    assert len(info["levels"]) == 5
+    c = faces.shape[-1]
+    for k in (0, 2):
+        offset, length, _ = info["levels"][k]
+        n = 16 >> k
+        got = np.frombuffer(data[offset:offset + length], "<f2").reshape(6, n, n, 4)[..., :c].astype(np.float64)
+        f = 1 << k
+        want = faces.reshape(6, n, f, n, f, c).mean(axis=(2, 4))
+        np.testing.assert_allclose(got, want, rtol=2 ** -10, atol=1e-7)
+    r = invoke("cubemap", sky, "-o", d / "x", "--size", "16", "--mips")
+    assert_one_line_error(r, 2, "--mips", ".ktx2 or .dds")

@@ -149,8 +149,13 @@ def bake_cubemap(
     max_pixels: int | None = None,
     threads: int = 2,
     progress=None,
+    mip_options=None,
 ) -> BakeSummary:
     """Read ``source`` (or capture ``scene`` from ``at``), build the cube map, write ``output``.
+
+    An ``output`` ending in ``.ktx2`` or ``.dds`` (with ``to="faces"``) is one GPU cube-map file: six faces of
+    linear radiance, ``mip_options`` (a :class:`bakekit.mipoutput.MipOptions`) giving the texel format
+    (default ``rgba16f``) and, with ``mips``, the whole chain (each face filtered on its own).
 
     ``to``: ``faces`` (a folder ``output`` of six files plus ``cubemap.json``), ``hcross`` ``vcross`` ``hstrip``
     ``vstrip`` (one image), ``latlong`` (a panorama; EXR carries ``envmap = latlong``), ``sphere`` (a
@@ -181,9 +186,27 @@ def bake_cubemap(
     if samples < 1:
         raise OptionError(f"{samples} must be at least 1", "--samples")
     out = Path(output)
+    from ..io.textures import container_for
+    from ..mipoutput import MipOptions, check_options
+
+    container = container_for(out)
+    if container is None and mip_options is not None and mip_options.wanted(out):
+        raise OptionError("applies only to a .ktx2 or .dds cube-map output", "--mips" if mip_options.mips
+                          else "--texture-format" if mip_options.texture_format else "--roughness-out")
+    if container is not None:
+        mip_options = mip_options or MipOptions()
+        if to != "faces":
+            raise OptionError(f"{out.name}: a .ktx2/.dds output is a cube map of faces; --to {to} writes images",
+                              "--to")
+        for value, option in ((face_format, "--format"), (depth, "--depth"), (compression, "--compression")):
+            if value is not None:
+                raise OptionError("applies to image outputs, not .ktx2/.dds (use --texture-format)", option)
+        texture_format = check_options(out, mip_options, "hdr")
 
     # Fail fast on the output side: format, depth and compression, before reading anything.
-    if to == "faces":
+    if container is not None:
+        pass
+    elif to == "faces":
         if out.exists() and not out.is_dir():
             raise OptionError(f"{out}: exists and is not a folder; --to faces writes a folder of six faces", "-o")
         if out.suffix.lower() in READ_EXTENSIONS:
@@ -249,7 +272,9 @@ def bake_cubemap(
                             "yaw_deg": yaw_deg})
 
     # --- output format ------------------------------------------------------------------------------
-    if to == "faces":
+    if container is not None:
+        ff, d, comp, outputs = container, texture_format, None, [out]
+    elif to == "faces":
         ff = face_format or ("png" if is_integer else "exr")
         if ff == "png":
             d = depth or (src_depth if src_depth in ("8", "16") else "8")
@@ -271,8 +296,8 @@ def bake_cubemap(
         outputs = [out]
     summary.choices["depth"] = d
     summary.choices["transfer"] = "srgb" if d in ("8", "16") and not linear else "linear"
-    check_outputs([o for o in outputs] if to != "faces" else [], summary.inputs)
-    if to == "faces":
+    check_outputs([o for o in outputs] if to != "faces" or container is not None else [], summary.inputs)
+    if to == "faces" and container is None:
         if not out.exists():
             parent = out.parent if str(out.parent) else Path(".")
             if not parent.is_dir():
@@ -298,7 +323,7 @@ def bake_cubemap(
                       and n == env.pixels.shape[1])
         # faces resampled from a source: each face is computed and written by one task, so the writing of
         # one face overlaps the computing of the next (done in the write step below)
-        pipelined = scene is None and to == "faces" and not exact_copy
+        pipelined = scene is None and to == "faces" and not exact_copy and container is None
         if pipelined:
             result = None
             if env.kind == "latlong" and filter == "bicubic":
@@ -321,7 +346,14 @@ def bake_cubemap(
 
     # --- write --------------------------------------------------------------------------------------
     with summary.timer("write"):
-        if to == "faces":
+        if container is not None:
+            from ..mipoutput import write_color_output
+
+            written, mip_stats = write_color_output(out, result, mip_options, hdr=True, cube=True)
+            summary.outputs.extend(written)
+            summary.stats.update(mip_stats)
+            summary.choices.update(texture_format=d, mips=mip_options.mips, mip_filter=mip_options.mip_filter)
+        elif to == "faces":
             out.mkdir(exist_ok=True)
             face_seconds = [0.0] * 6
             done = [0]
