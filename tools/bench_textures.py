@@ -10,9 +10,10 @@ stored as a 16-bit PNG height map):
 2. the angular error BC5 adds over the 8-bit (rg8) map, level 0 and the whole chain (mean, p99), decoded
    by texture2ddecoder, z rebuilt as the consumer does; and each against the float truth;
 3. encoder speed (Mpx/s) for etcpak BC5 and BC7 and quicktex BC5 (if installed) with its error;
-4. per level: the mean length r of the footprint means (the shortening), the vMF term 2/kappa, and the
-   footprint's true spread E[theta^2] about its mean direction (which 2/kappa approximates for concentrated
-   lobes), from the float normals.
+4. per level: the mean length r of the footprint means (the shortening), the vMF term 2/kappa, Toksvig's
+   (1 - r)/r, and the footprint's true spread E[theta^2] about its mean direction (which 2/kappa approximates
+   for concentrated lobes), from the float normals;
+5. a chart of BC5's added error against encoder speed (``bc5_error_vs_speed.png`` in ``--out``).
 
 No timing here is asserted by a test; the figures go into the README and the issue's note.
 """
@@ -131,13 +132,19 @@ def main() -> None:
     rgba[..., 3] = 255
     raw = rgba.tobytes()
     mpx = args.size * args.size / 1e6
+    chart = []  # (encoder, Mpx/s, mean added error, p99)
+    n8 = decode_rg(rgba[..., :2])
     for name, fn in (("etcpak bc5", etcpak.compress_bc5), ("etcpak bc7", etcpak.compress_bc7)):
         side = args.size if name.endswith("bc5") else min(args.size, 1024)
         sub = np.ascontiguousarray(rgba[:side, :side]).tobytes()
         t0 = time.perf_counter()
-        fn(sub, side, side)
+        blocks = fn(sub, side, side)
         dt = time.perf_counter() - t0
         print(f"{name}: {side * side / 1e6 / dt:.1f} Mpx/s ({side}^2 in {dt:.2f} s)")
+        if name.endswith("bc5"):
+            err = angular_error_deg(decode_rg(bc5_decode(bytes(blocks), side, side)), n8)
+            chart.append(("etcpak", side * side / 1e6 / dt, err.mean(), np.percentile(err, 99)))
+            print(f"  etcpak bc5 added over 8-bit: {stats(err)}")
     try:
         from quicktex.s3tc.bc5 import BC5Encoder
         from quicktex import RawTexture
@@ -147,14 +154,33 @@ def main() -> None:
         blocks = BC5Encoder(0, 1).encode(tex)
         dt = time.perf_counter() - t0
         qt = bc5_decode(bytes(blocks), args.size, args.size)
-        n8 = decode_rg(rgba[..., :2])
         err = angular_error_deg(decode_rg(qt), n8)
         print(f"quicktex bc5: {mpx / dt:.1f} Mpx/s; added over 8-bit: {stats(err)}")
+        chart.append(("quicktex", mpx / dt, err.mean(), np.percentile(err, 99)))
     except Exception as exc:  # noqa: BLE001 - optional
         print(f"quicktex bc5: not measured ({type(exc).__name__}: {exc})")
 
+    if chart:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for name, speed, mean, p99 in chart:
+            ax.errorbar([speed], [mean], yerr=[[0], [p99 - mean]], fmt="o", capsize=4, label=name)
+            ax.annotate(name, (speed, mean), textcoords="offset points", xytext=(6, 4))
+        ax.axhline(0.5, ls="--", c="grey", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("BC5 encoder speed (Mpx/s, this machine)")
+        ax.set_ylabel("angular error added over 8-bit (deg)\nmean, bar to p99")
+        ax.set_title(f"BC5 on the {args.size}^2 bench field")
+        fig.tight_layout()
+        fig.savefig(out / "bc5_error_vs_speed.png", dpi=120)
+        print(f"chart: {out / 'bc5_error_vs_speed.png'}")
+
     # shortening and roughness per level on the bench field, against the footprint's true spread
-    print("level  mean r   mean 2/kappa   true E[theta^2]   (footprint about its mean direction, radians^2)")
+    print("level  mean r   mean 2/kappa  mean toksvig  true E[theta^2]   (footprint about its mean direction, rad^2)")
     n = chain.normals[0].astype(np.float64)
     for k in range(1, min(8, len(chain.normals))):
         f = 1 << k
@@ -164,7 +190,8 @@ def main() -> None:
         cos = np.clip((blocks * mean_dir).sum(-1), -1, 1)
         true_spread = (np.arccos(cos) ** 2).mean()
         r = chain.mean_length[k]
-        print(f"{k:5d}  {r.mean():.5f}  {mips.added_alpha_squared(r).mean():.6f}       {true_spread:.6f}")
+        print(f"{k:5d}  {r.mean():.5f}  {mips.added_alpha_squared(r).mean():.6f}      "
+              f"{mips.added_alpha_squared(r, 'toksvig').mean():.6f}      {true_spread:.6f}")
 
 
 if __name__ == "__main__":
