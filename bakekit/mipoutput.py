@@ -104,8 +104,20 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
     return fmt.name if fmt is not None else None
 
 
+def _for_channels(opts: MipOptions, output, channels: str) -> MipOptions:
+    """``opts`` with the documented default for two-channel maps in a container: ``rg8``."""
+    from dataclasses import replace
+
+    from .io.textures import container_for
+
+    if channels == "rg" and opts.texture_format is None and container_for(output):
+        return replace(opts, texture_format="rg8")
+    return opts
+
+
 def resolve_output(output, texture: MipOptions | None, depth: str | None, compression: str | None,
-                   signed: bool = False, data: str = "normal") -> tuple[str, str | None, str | None, bool]:
+                   signed: bool = False, data: str = "normal",
+                   channels: str = "rgb") -> tuple[str, str | None, str | None, bool]:
     """What a bake that may write mips resolves before any work: ``(format, depth, compression, mipped)``.
 
     Without texture options (or with none that apply) this is :func:`bakekit.io.images.resolve_output_format`
@@ -118,13 +130,15 @@ def resolve_output(output, texture: MipOptions | None, depth: str | None, compre
     mipped = texture is not None and texture.wanted(output)
     if not mipped:
         return (*resolve_output_format(output, depth, compression), False)
-    texture_format = check_options(output, texture, data, signed)
+    texture_format = check_options(output, _for_channels(texture, output, channels), data, signed)
     container = container_for(output)
     if container is None:
         return (*resolve_output_format(output, depth, compression), True)
     if depth is not None or compression is not None:
         raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use --texture-format)",
                           "--depth" if depth is not None else "--compression")
+    if channels == "rg" and texture_format not in ("rg8", "bc5"):
+        raise OptionError(f"two channels go to rg8 or bc5 textures, not {texture_format}", "--channels")
     return container, texture_format, None, True
 
 
@@ -192,6 +206,7 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
 
     Returns ``(outputs, stats)``: the files written and per-level figures (mean length ``r`` and roughness).
     """
+    opts = _for_channels(opts, output, channels)
     texture_format = check_options(output, opts, data, signed)
     h, w = normals.shape[:2]
     chain = mp.normal_mips(normals, levels=level_count_for(output, opts, w, h), filter=opts.mip_filter,

@@ -131,6 +131,14 @@ def test_roughness_out_folds_the_spread_in(invoke, heights):
     assert (np.round(read_image(d / "fr.mip3.png").pixels * 255) == 128).all()  # flat: the base at every level
 
 
+def test_two_channels_default_to_rg8(invoke, heights):
+    d = heights
+    r = invoke("normal", d / "flat.png", "-o", d / "f.ktx2", "--channels", "rg")
+    assert r.exit_code == 0, r.stderr
+    info, levels = ktx2_levels(d / "f.ktx2", 2)
+    assert info["vk"] == 16 and len(levels) == 1 and (levels[0] == [128, 128]).all()
+
+
 def test_same_command_same_bytes(invoke, heights):
     d = heights
     for name in ("a", "b"):
@@ -149,6 +157,7 @@ def test_same_command_same_bytes(invoke, heights):
     (["-o", "{d}/x.png", "--mips", "--roughness-out", "{d}/r.png", "--roughness", "2"], ["--roughness", "[0, 1]"]),
     (["-o", "{d}/x.ktx2", "--depth", "16"], ["--depth", ".ktx2/.dds"]),
     (["-o", "{d}/x.ktx2", "--texture-format", "b10g11r11", "--signed"], ["--signed", "rgba16f"]),
+    (["-o", "{d}/x.ktx2", "--channels", "rg", "--texture-format", "rgba8"], ["--channels", "rg8 or bc5"]),
 ])
 def test_refusals_are_one_line_exit_2_and_write_nothing(invoke, heights, args, fragments):
     d = heights

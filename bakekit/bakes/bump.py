@@ -83,7 +83,8 @@ def bake_bump(
     if width * height > limit:
         raise OptionError(f"{width}x{height} = {width * height} texels is over the limit of {limit} "
                           "(--max-pixels)", "--size")
-    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
+                                                        channels)
     if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if height_out is not None:

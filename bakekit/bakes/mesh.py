@@ -46,7 +46,8 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         check_choice(value, valid, option)
     if not (isinstance(padding, int) and padding >= 0):
         raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
-    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
+                                                        channels)
     if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if space == "object" and y_down:

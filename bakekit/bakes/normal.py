@@ -50,7 +50,8 @@ def bake_normal(
     if method != "auto":
         get_method(method)
     edges_used = resolve_edges(method, edges)
-    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal")
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
+                                                        channels)
     if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
     if channels not in ("rgb", "rg"):
