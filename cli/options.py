@@ -183,21 +183,21 @@ def texture_options(f):
     from bakekit.mips import MIP_FILTERS, VARIANCE_MODELS
     from bakekit.texformats import TEXTURE_FORMATS
 
-    @click.option("--variance", type=click.Choice(VARIANCE_MODELS), default="vmf", show_default=True,
-                  help="--roughness-out: the normal spread folded into GGX roughness: vmf (alpha'^2 = alpha^2 + 2/kappa, "
-                       "as Filament) or toksvig.")
-    @click.option("--roughness", default="0.5", show_default=True, metavar="BASE|FILE",
-                  help="--roughness-out: the base perceptual roughness, a number in [0, 1] or a one-channel image.")
-    @click.option("--roughness-out", type=click.Path(dir_okay=False), default=None,
-                  help="Also write the roughness of each level with the normals' lost spread folded in (needs --mips).")
-    @click.option("--texture-format", type=click.Choice(TEXTURE_FORMATS), default=None,
-                  help=".ktx2/.dds outputs: texel format [default: rgba8, rg8 for --channels rg, rgba16f for HDR]; "
-                       "bc5/bc7 need pip install 'bakekit[textures]'.")
-    @click.option("--mip-filter", type=click.Choice(MIP_FILTERS), default="box", show_default=True,
-                  help="--mips: each level from level 0 over its footprint, box or kaiser (NVTT's windowed sinc).")
     @click.option("--mips", is_flag=True,
                   help="Write the full mip chain (GL sizes): PNG one file per level (name.mip1.png ...), EXR one "
                        "tiled mipmapped file, KTX2/DDS every level; normal maps averaged as vectors.")
+    @click.option("--mip-filter", type=click.Choice(MIP_FILTERS), default="box", show_default=True,
+                  help="--mips: each level from level 0 over its footprint, box or kaiser (NVTT's windowed sinc).")
+    @click.option("--texture-format", type=click.Choice(TEXTURE_FORMATS), default=None,
+                  help=".ktx2/.dds outputs: texel format [default: rgba8, rg8 for --channels rg, rgba16f for HDR]; "
+                       "bc5/bc7 need pip install 'bakekit[textures]'.")
+    @click.option("--roughness-out", type=click.Path(dir_okay=False), default=None,
+                  help="Also write the roughness of each level with the normals' lost spread folded in (needs --mips).")
+    @click.option("--roughness", default="0.5", show_default=True, metavar="BASE|FILE",
+                  help="--roughness-out: the base perceptual roughness, a number in [0, 1] or a one-channel image.")
+    @click.option("--variance", type=click.Choice(VARIANCE_MODELS), default="vmf", show_default=True,
+                  help="--roughness-out: the normal spread folded into GGX roughness: vmf (alpha'^2 = alpha^2 + 2/kappa, "
+                       "as Filament) or toksvig.")
     @functools.wraps(f)
     def wrapper(*args, mips, mip_filter, texture_format, roughness_out, roughness, variance, **kwargs):
         from bakekit.mipoutput import MipOptions
