@@ -132,6 +132,13 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
     ``image``: ``(H, W, C)`` (or ``(H, W)``) finite float values. Returns ``[(H_k, W_k, C) float32]``; level 0
     is ``image`` itself (as ``float32``). See the module docstring for the footprints.
     """
+    sums = _footprint_sums(image, levels, filter)
+    return [s if k == 0 else s / w[..., None] if s.ndim == 3 else s / w for k, (s, w) in enumerate(sums)]
+
+
+def _footprint_sums(image: np.ndarray, levels: int | None, filter: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per level, the weighted footprint sums ``(H_k, W_k, C)`` and their total weights ``(H_k, W_k)``
+    (texel counts for ``box``, 1 for ``kaiser``, whose weights are normalised); level 0 with weight 1."""
     check_filter(filter)
     a = np.asarray(image, dtype=np.float32)
     squeeze = a.ndim == 2
@@ -141,7 +148,7 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
         raise OptionError(f"image of shape {a.shape}: expected (H, W) or (H, W, C)", "image")
     h0, w0 = a.shape[:2]
     sizes = level_sizes(w0, h0, levels)
-    out = [np.ascontiguousarray(a)]
+    out = [(np.ascontiguousarray(a), np.ones((h0, w0), dtype=np.float32))]
     if filter == "box":
         sums, ys_prev, xs_prev = a, np.arange(h0), np.arange(w0)
         running_rows = None
@@ -161,7 +168,7 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
                 sums = _bin_sums(rows, xs, w0, axis=1).astype(np.float32)
             count_y = np.diff(np.r_[ys, h0]).astype(np.float32)
             count_x = np.diff(np.r_[xs, w0]).astype(np.float32)
-            out.append(sums / (count_y[:, None, None] * count_x[None, :, None]))
+            out.append((sums, count_y[:, None] * count_x[None, :]))
             ys_prev, xs_prev = ys, xs
     else:
         c = a.shape[2]
@@ -169,8 +176,8 @@ def filtered_means(image: np.ndarray, levels: int | None = None, filter: str = "
             rows = kaiser_weights(h0, hk) @ a.reshape(h0, w0 * c)  # (hk, w0 * c)
             rows = rows.reshape(hk, w0, c).transpose(1, 0, 2).reshape(w0, hk * c)
             level = (kaiser_weights(w0, wk) @ rows).reshape(wk, hk, c).transpose(1, 0, 2)
-            out.append(np.ascontiguousarray(level, dtype=np.float32))
-    return [m[..., 0] for m in out] if squeeze else out
+            out.append((np.ascontiguousarray(level, dtype=np.float32), np.ones((hk, wk), dtype=np.float32)))
+    return [(m[..., 0], w) for m, w in out] if squeeze else out
 
 
 def run_row_blocks(rows: int, fn, block_rows: int = 64) -> None:
@@ -250,12 +257,12 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
     if n.ndim != 3 or n.shape[2] != 3:
         raise OptionError(f"normals of shape {n.shape}: expected (H, W, 3)", "normals")
     unit = n if assume_unit else _normalise(n)
-    means = filtered_means(unit, levels, filter)
+    sums = _footprint_sums(unit, levels, filter)
     out_n, out_r = [unit], [np.ones(unit.shape[:2], dtype=np.float32)]
-    for m in means[1:]:
-        length = _length(m)
-        out_r.append(np.minimum(length, np.float32(1.0)))
-        out_n.append(_normalise(m, length, fallback=(0.0, 0.0, 0.0)))
+    for total, weight in sums[1:]:
+        length = _length(total)  # |sum| = weight |mean|: the direction needs no division
+        out_r.append(np.minimum(length / weight, np.float32(1.0)))
+        out_n.append(_normalise(total, length, fallback=(0.0, 0.0, 0.0)))
     return NormalMips(out_n, out_r)
 
 
