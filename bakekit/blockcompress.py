@@ -29,7 +29,7 @@ def _etcpak():
     try:
         import etcpak
     except ImportError:
-        raise OptionError(f"needs the etcpak encoder, not installed: {EXTRA_INSTALL}", "--texture-format") from None
+        raise OptionError(f"needs the etcpak encoder, not installed: {EXTRA_INSTALL}", "texture_format") from None
     return etcpak
 
 
@@ -38,17 +38,17 @@ def _quicktex_bc5():
         from quicktex import RawTexture
         from quicktex.s3tc.bc5 import BC5Encoder
     except ImportError:
-        raise OptionError(f"needs the quicktex encoder, not installed: {EXTRA_INSTALL}", "--texture-format") from None
+        raise OptionError(f"needs the quicktex encoder, not installed: {EXTRA_INSTALL}", "texture_format") from None
     return RawTexture, BC5Encoder
 
 
 def check_encoder(name: str) -> None:
     """Raise :class:`OptionError` (exit 2) if no encoder for block format ``name`` is available here."""
     if name not in BLOCK_FORMATS:
-        raise OptionError(f"unknown block format {name!r}; valid: {', '.join(BLOCK_FORMATS)}", "--texture-format")
+        raise OptionError(f"unknown block format {name!r}; valid: {', '.join(BLOCK_FORMATS)}", "texture_format")
     if name == "bc6h":
         raise OptionError("bc6h: no BC6H encoder with a clear licence installs here (etcpak, quicktex and bc7enc "
-                          "have none); use rgba16f, b10g11r11 or rgb9e5 for HDR data", "--texture-format")
+                          "have none); use rgba16f, b10g11r11 or rgb9e5 for HDR data", "texture_format")
     if name == "bc5":
         _quicktex_bc5()
     else:
@@ -80,7 +80,7 @@ def compress(pixels: np.ndarray, name: str) -> bytes:
     rgba[..., 3] = 255
     rgba[..., :min(c, 4)] = pixels[..., :4] if pixels.dtype == np.uint8 else quantise(p[..., :4], "8")
     if name == "bc5" and c < 2:
-        raise OptionError(f"bc5 needs two channels, got {c}", "--texture-format")
+        raise OptionError(f"bc5 needs two channels, got {c}", "texture_format")
     rgba = np.ascontiguousarray(pad_to_blocks(rgba))
     ph, pw = rgba.shape[:2]
     if name == "bc5":

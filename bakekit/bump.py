@@ -137,7 +137,7 @@ class BumpMap:
         return tuple(out)
 
 
-def as_bump(bump, option: str = "--bump"):
+def as_bump(bump, option: str = "bump"):
     """A bump source from an expression text, a :class:`~bakekit.expr.BumpExpression` or a :class:`BumpMap`."""
     if isinstance(bump, str):
         return expr_module.parse(bump, option)
@@ -151,7 +151,7 @@ def as_bump(bump, option: str = "--bump"):
 # ---------------------------------------------------------------------------------------------------
 def _check_model(model: str) -> str:
     if model not in ("exact", "blinn"):
-        raise OptionError(f"unknown model {model!r}; valid: exact, blinn (and auto for a bake)", "--model")
+        raise OptionError(f"unknown model {model!r}; valid: exact, blinn (and auto for a bake)", "model")
     return model
 
 
@@ -237,7 +237,7 @@ def to_space(surface: Surface, u, v, n_ts: np.ndarray, space: str) -> np.ndarray
     if space == "tangent":
         return n_ts
     if space != "object":
-        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "--space")
+        raise OptionError(f"unknown space {space!r}; valid: {', '.join(SPACES)}", "space")
     t_vec, b_vec, n_vec = surface.frame_vectors(u, v)
     return n_ts[..., 0:1] * t_vec + n_ts[..., 1:2] * b_vec + n_ts[..., 2:3] * n_vec
 
@@ -271,7 +271,7 @@ def apply_fold_policy(n_ts: np.ndarray, folded: np.ndarray, policy: str) -> np.n
     unchanged. (``error`` is handled by the caller.)
     """
     if policy not in FOLD_POLICIES:
-        raise OptionError(f"unknown fold policy {policy!r}; valid: {', '.join(FOLD_POLICIES)}", "--on-fold")
+        raise OptionError(f"unknown fold policy {policy!r}; valid: {', '.join(FOLD_POLICIES)}", "on_fold")
     if policy in ("keep", "error") or not folded.any():
         return n_ts
     sel = n_ts[folded]
@@ -310,17 +310,17 @@ def _check_finite(normals, u, v):
     if not ok.all():
         r, c = np.argwhere(~ok)[0]
         raise OptionError(f"the bump is too large to bake (its normal overflows) at (u, v) = "
-                          f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "--bump")
+                          f"({float(u[0, c]):.6g}, {float(v[r, 0]):.6g})", "bump")
 
 
 def _check_choices(model: str, space: str, on_fold: str, tolerance: float) -> None:
     """The named choices of a bump bake, each an :class:`OptionError` naming its option and the valid names."""
-    for value, valid, option in ((model, MODELS, "--model"), (space, SPACES, "--space"),
-                                 (on_fold, FOLD_POLICIES, "--on-fold")):
+    for value, valid, option in ((model, MODELS, "model"), (space, SPACES, "space"),
+                                 (on_fold, FOLD_POLICIES, "on_fold")):
         if value not in valid:
-            raise OptionError(f"unknown {option[2:].replace('-', ' ')} {value!r}; valid: {', '.join(valid)}", option)
+            raise OptionError(f"unknown {option.replace('_', ' ')} {value!r}; valid: {', '.join(valid)}", option)
     if not (np.isfinite(tolerance) and tolerance >= 0):
-        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "--tolerance")
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
 
 
 def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str = "exact",
@@ -414,7 +414,7 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
         if folded_total and on_fold == "error":
             raise BakeError(f"the bump folds the surface at {folded_total} texels (n'.n <= 0 or collapsed), the "
                             f"first at (u, v) = ({first[0]:.6g}, {first[1]:.6g}); reduce the amplitude or choose "
-                            "another --on-fold policy")
+                            "another `on_fold` policy")
         normals = exact
     else:
         stats["folded_texels"] = 0

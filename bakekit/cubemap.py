@@ -244,7 +244,7 @@ def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "biline
     faces = _check_faces(faces)
     filter = {"linear": "bilinear"}.get(filter, filter)  # GL's name for it
     if filter not in ("nearest", "bilinear", "bicubic"):
-        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "--filter")
+        raise OptionError(f"unknown cube lookup filter {filter!r}; valid: nearest, bilinear, bicubic", "filter")
     n, c = faces.shape[1], faces.shape[3]
     d = np.asarray(directions, dtype=np.float64)
     shape = d.shape[:-1]
@@ -679,7 +679,7 @@ def environment_to_sphere(env: Environment, size: int, filter: str = "bilinear",
 
 def _check_filter(filter: str) -> None:
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 
 What gets written, by the output's extension:
 
-* ``.ktx2`` / ``.dds``: one GPU texture file, ``--texture-format`` (default ``rg8`` for ``--channels rg``
+* ``.ktx2`` / ``.dds``: one GPU texture file, ``--texture-format`` (default ``rg8`` for ``--layout rg``
   normal maps, else ``rgba8``; ``rgba16f`` for HDR data), all levels with ``--mips``, else level 0 only;
 * ``.exr``: with ``--mips`` one tiled MIP-mapped OpenEXR file (:func:`bakekit.io.textures.write_mipmapped_exr`);
 * ``.png`` / ``.tif``: with ``--mips`` one file per level, ``name.png``, ``name.mip1.png`` ...
@@ -57,7 +57,7 @@ def roughness_base(opts: MipOptions):
     except (TypeError, ValueError):
         return None
     if not (0.0 <= value <= 1.0):
-        raise OptionError(f"{opts.roughness!r} is not a roughness in [0, 1] (or a roughness image)", "--roughness")
+        raise OptionError(f"{opts.roughness!r} is not a roughness in [0, 1] (or a roughness image)", "roughness")
     return value
 
 
@@ -77,26 +77,26 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
     fmt = None
     if container is None:
         if opts.texture_format is not None:
-            raise OptionError(f"applies only to .ktx2 and .dds outputs, not {Path(output).name}", "--texture-format")
+            raise OptionError(f"applies only to .ktx2 and .dds outputs, not {Path(output).name}", "texture_format")
     else:
         name = opts.texture_format or ("rgba16f" if data == "hdr" or signed else "rgba8")
         fmt = texel_format(name)
         if signed and not fmt.name == "rgba16f":
-            raise OptionError(f"signed vectors need rgba16f, not {fmt.name}", "--signed")
+            raise OptionError(f"signed vectors need rgba16f, not {fmt.name}", "signed")
         if data == "hdr" and not fmt.hdr and fmt.name != "bc6h":
             raise OptionError(f"{fmt.name} cannot store HDR radiance; use rgba16f, b10g11r11 or rgb9e5",
-                              "--texture-format")
+                              "texture_format")
         if fmt.compressed:
             from .blockcompress import check_encoder
 
             check_encoder(fmt.name)
     if opts.roughness_out is not None:
         if data != "normal":
-            raise OptionError("applies only to normal maps", "--roughness-out")
+            raise OptionError("applies only to normal maps", "roughness_out")
         if not opts.mips:
-            raise OptionError("needs --mips (roughness is folded in per level)", "--roughness-out")
+            raise OptionError("needs `mips` (roughness is folded in per level)", "roughness_out")
         if Path(opts.roughness_out).suffix.lower() not in (".png", ".tif", ".tiff", ".exr"):
-            raise OptionError(f"{opts.roughness_out}: write roughness to a .png, .tif or .exr", "--roughness-out")
+            raise OptionError(f"{opts.roughness_out}: write roughness to a .png, .tif or .exr", "roughness_out")
         if roughness_base(opts) is None:
             from .io.paths import check_readable_file
 
@@ -135,10 +135,10 @@ def resolve_output(output, texture: MipOptions | None, depth: str | None, compre
     if container is None:
         return (*resolve_output_format(output, depth, compression), True)
     if depth is not None or compression is not None:
-        raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use --texture-format)",
-                          "--depth" if depth is not None else "--compression")
+        raise OptionError("applies to PNG/EXR/TIFF outputs, not .ktx2/.dds (use `texture_format`)",
+                          "depth" if depth is not None else "compression")
     if channels == "rg" and texture_format not in ("rg8", "bc5"):
-        raise OptionError(f"two channels go to rg8 or bc5 textures, not {texture_format}", "--channels")
+        raise OptionError(f"two channels go to rg8 or bc5 textures, not {texture_format}", "channels")
     return container, texture_format, None, True
 
 
@@ -229,9 +229,9 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
             base = read_image(opts.roughness).pixels[..., 0]  # the first channel (Y of a grey image, else R)
             if base.shape != (h, w):
                 raise OptionError(f"{opts.roughness}: {base.shape[1]}x{base.shape[0]} roughness image for a "
-                                  f"{w}x{h} map", "--roughness")
+                                  f"{w}x{h} map", "roughness")
             if not np.isfinite(base).all() or base.min() < 0 or base.max() > 1:
-                raise OptionError(f"{opts.roughness}: roughness values must be finite and in [0, 1]", "--roughness")
+                raise OptionError(f"{opts.roughness}: roughness values must be finite and in [0, 1]", "roughness")
         rough = mp.roughness_mips(chain.mean_length, base, opts.variance, opts.mip_filter)
     levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
     outputs = _write_chain(output, levels, depth, compression, texture_format)
@@ -255,7 +255,7 @@ def write_color_output(output, image: np.ndarray, opts: MipOptions, depth: str |
 
     texture_format = check_options(output, opts, "hdr" if hdr else "color")
     if cube and container_for(output) is None:
-        raise OptionError(f"{Path(output).name}: a cube map with --mips goes to a .ktx2 or .dds file", "--output")
+        raise OptionError(f"{Path(output).name}: a cube map with `mips` goes to a .ktx2 or .dds file", "output")
     a = np.asarray(image, dtype=np.float32)
     size = a.shape[1:3] if cube else a.shape[:2]
     count = level_count_for(output, opts, size[1], size[0])

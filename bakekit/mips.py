@@ -57,14 +57,14 @@ KAISER_ALPHA = 4.0
 def check_filter(filter: str) -> str:
     """Return ``filter`` if it is one of :data:`MIP_FILTERS`, else raise :class:`OptionError` listing them."""
     if filter not in MIP_FILTERS:
-        raise OptionError(f"unknown mip filter {filter!r}; valid: {', '.join(MIP_FILTERS)}", "--mip-filter")
+        raise OptionError(f"unknown mip filter {filter!r}; valid: {', '.join(MIP_FILTERS)}", "mip_filter")
     return filter
 
 
 def check_variance(model: str) -> str:
     """Return ``model`` if it is one of :data:`VARIANCE_MODELS`, else raise :class:`OptionError`."""
     if model not in VARIANCE_MODELS:
-        raise OptionError(f"unknown variance model {model!r}; valid: {', '.join(VARIANCE_MODELS)}", "--variance")
+        raise OptionError(f"unknown variance model {model!r}; valid: {', '.join(VARIANCE_MODELS)}", "variance")
     return model
 
 

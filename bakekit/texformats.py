@@ -77,7 +77,7 @@ TEXTURE_FORMATS = tuple(FORMATS)
 def texel_format(name: str) -> TexelFormat:
     """The :class:`TexelFormat` called ``name``, else :class:`OptionError` listing :data:`TEXTURE_FORMATS`."""
     if name not in FORMATS:
-        raise OptionError(f"unknown texture format {name!r}; valid: {', '.join(TEXTURE_FORMATS)}", "--texture-format")
+        raise OptionError(f"unknown texture format {name!r}; valid: {', '.join(TEXTURE_FORMATS)}", "texture_format")
     return FORMATS[name]
 
 

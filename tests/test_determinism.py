@@ -19,7 +19,7 @@ from test_hostile import available_commands, make_height, make_mesh, make_normal
 RUNS = {
     "normal": (["height.png"], ["{d}/height.png", "-o", "{d}/out/n.png", "--strength", "3"]),
     "normal-exr": (["height.png"], ["{d}/height.png", "-o", "{d}/out/n.exr", "--method", "spectral",
-                                    "--depth", "float", "--channels", "rg"]),
+                                    "--depth", "float", "--layout", "rg"]),
     "bump": ([], ["--surface", "torus", "--bump", "0.02*sin(12*tau*u)*cos(3*tau*v)", "--size", "32", "-o",
                   "{d}/out/b.png", "--mesh", "{d}/out/b.glb", "--height-out", "{d}/out/h.exr"]),
     "compare": (["normalmap.png", "height.png"], ["{d}/normalmap.png", "{d}/other.png", "--heatmap",
@@ -29,7 +29,7 @@ RUNS = {
                                      "{d}/out/cross.exr", "--size", "8", "--filter", "area"]),
     "lightvec": (["mesh.glb"], ["{d}/mesh.glb", "--light", "1,2,3", "-o", "{d}/out/lv.glb", "--texture",
                                 "{d}/out/lv.png", "--size", "32"]),
-    "preview": (["normalmap.png"], ["teapot", "--segments", "2", "--normal-map", "{d}/normalmap.png", "--light",
+    "preview": (["normalmap.png"], ["teapot", "--tessellation", "2", "--normal-map", "{d}/normalmap.png", "--light",
                                     "1,2,3", "--size", "24", "-o", "{d}/out/p.png"]),
     "mesh": (["mesh.glb"], ["{d}/mesh.glb", "{d}/mesh.glb", "-o", "{d}/out/m.png", "--size", "32",
                             "--miss-mask", "{d}/out/miss.png", "--low-out", "{d}/out/low.glb"]),

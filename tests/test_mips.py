@@ -37,9 +37,9 @@ def test_level_sizes_follow_gl_floor_rule(w, h, expect):
 def test_bad_sizes_and_names_are_refused():
     with pytest.raises(OptionError, match="levels"):
         mips.level_sizes(8, 8, 5)
-    with pytest.raises(OptionError, match="--mip-filter"):
+    with pytest.raises(OptionError, match="mip_filter"):
         mips.filtered_means(np.zeros((4, 4, 3)), filter="lanczos")
-    with pytest.raises(OptionError, match="--variance"):
+    with pytest.raises(OptionError, match="variance"):
         mips.added_alpha_squared(np.ones(3), "beckmann")
 
 

@@ -135,7 +135,7 @@ def test_bad_chains_are_refused(tmp_path, rng):
         write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 4)), rng.random((3, 4, 4))], "rgba8")
     with pytest.raises(OptionError, match=r"\.ktx2 or \.dds"):
         write_texture(tmp_path / "x.png", [rng.random((8, 8, 4))], "rgba8")
-    with pytest.raises(OptionError, match="--texture-format"):
+    with pytest.raises(OptionError, match="texture_format"):
         write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 4))], "astc")
     with pytest.raises(OptionError, match="no BC6H encoder"):
         write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 3))], "bc6h")

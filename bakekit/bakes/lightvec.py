@@ -53,7 +53,7 @@ def bake_lightvec(
     out_ext = Path(output).suffix.lower()
     if out_ext not in MESH_OUTPUT_EXTENSIONS:
         raise OptionError(f"{output}: light vectors travel as vertex colours with their tangents; write "
-                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "--output")
+                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "output")
     source_is_file = str(source) != BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     check_outputs([output, texture], [source] if source_is_file else [])
     mipped = False

@@ -53,12 +53,13 @@ def bake_normal(
     fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
                                                         channels)
     if signed and depth not in ("half", "float", "rgba16f"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "--signed")
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if channels not in ("rgb", "rg"):
-        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "--channels")
+        raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if nan not in NAN_POLICIES:
-        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "--nan")
-    check_outputs([output] + ([mip_options.roughness_out] if mipped and mip_options.roughness_out else []), [height_path])
+        raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
+    check_outputs([output] + ([mip_options.roughness_out] if mipped and mip_options.roughness_out else []),
+                  [height_path])
 
     with summary.timer("read"):
         image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
@@ -84,15 +85,15 @@ def bake_normal(
             else:
                 summary.warn(
                     f"{height_path}: {image.depth}-bit heights terrace (about 4 deg mean error on smooth fields); "
-                    "use --dequantize or a 16-bit source"
+                    "use `dequantize` or a 16-bit source"
                 )
         elif dequantize:
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
         if method == "auto":
             method, estimate = choose_method(h, s, edges_used, tolerance)
             summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
-            summary.note(f"--method auto chose {method}: estimated mean error {estimate:.3g} deg "
-                         f"(--tolerance {tolerance:g})")
+            summary.note(f"`method` auto chose {method}: estimated mean error {estimate:.3g} deg "
+                         f"(`tolerance` {tolerance:g})")
         if mipped:
             normals = height_to_normals(h, method=method, strength=s, edges=edges_used, y_down=y_down)
         else:

@@ -61,7 +61,7 @@ def bake_preview(
     if shading is None:
         shading = "envmap" if envmap is not None else "dot3"
     if shading == "envmap" and envmap is None:
-        raise OptionError("shading envmap needs a cube map", "--envmap")
+        raise OptionError("shading envmap needs a cube map", "envmap")
     source_is_file = str(source) != sources.BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     inputs = [p for p in (source if source_is_file else None, normal_map, color, light_texture) if p is not None]
     if envmap is not None:

@@ -37,7 +37,7 @@ def write_texture(path: str | os.PathLike, levels: Sequence[np.ndarray], texture
     """
     container = container_for(path)
     if container is None:
-        raise OptionError(f"{path}: a GPU texture needs a .ktx2 or .dds extension", "--output")
+        raise OptionError(f"{path}: a GPU texture needs a .ktx2 or .dds extension", "output")
     fmt = texel_format(texture_format)
     if fmt.compressed:
         from ..blockcompress import check_encoder
