@@ -27,12 +27,13 @@ def test_the_declared_roles():
     files = {c: {k: r for k, r in _roles(c).items() if r != "value"} for c in RECIPE_COMMANDS}
     assert files["mesh"] == {"high": "input", "low": "input", "output": "output", "cage": "input",
                              "miss_mask": "output", "coverage_out": "output", "low_out": "output",
-                             "depfile": "output"}
+                             "roughness_out": "output", "depfile": "output"}
     assert files["compare"] == {"a": "input", "b": "input", "mask": "input", "coverage": "input",
                                 "heatmap": "output", "depfile": "output"}
-    assert files["lightvec"] == {"source": "input", "output": "output", "texture": "output", "depfile": "output"}
+    assert files["lightvec"] == {"source": "input", "output": "output", "texture": "output", "roughness_out": "output",
+                                 "depfile": "output"}
     assert files["bump"] == {"output": "output", "bump_map": "input", "mesh": "output", "height_out": "output",
-                             "depfile": "output"}
+                             "roughness_out": "output", "depfile": "output"}
 
 
 @pytest.mark.parametrize("name", RECIPE_COMMANDS)
