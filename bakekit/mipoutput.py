@@ -25,6 +25,7 @@ import numpy as np
 from . import encode
 from . import mips as mp
 from .errors import OptionError
+from .parallel import map_blocks
 
 
 @dataclass(frozen=True)
@@ -193,7 +194,7 @@ def _encoded(n: np.ndarray, nch: int, signed: bool, depth: str | None) -> np.nda
                 encode.quantise_into(x, depth)
         out[r0:r1] = x
 
-    mp.run_row_blocks(h, block)
+    map_blocks(block, h, 64)
     return out
 
 

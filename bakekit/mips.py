@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import OptionError
+from .parallel import map_blocks
 
 MIP_FILTERS = ("box", "kaiser")
 VARIANCE_MODELS = ("vmf", "toksvig")
@@ -180,23 +181,6 @@ def _footprint_sums(image: np.ndarray, levels: int | None, filter: str) -> list[
     return [(m[..., 0], w) for m, w in out] if squeeze else out
 
 
-def run_row_blocks(rows: int, fn, block_rows: int = 64) -> None:
-    """Call ``fn(r0, r1)`` over row blocks on a thread per available CPU (numpy releases the GIL)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from .parallel import available_cpus
-
-    blocks = [(r0, min(rows, r0 + block_rows)) for r0 in range(0, rows, block_rows)]
-    threads = min(len(blocks), available_cpus(), 4)
-    if threads <= 1:
-        for r0, r1 in blocks:
-            fn(r0, r1)
-        return
-    with ThreadPoolExecutor(threads) as pool:
-        for _ in pool.map(lambda b: fn(*b), blocks):
-            pass
-
-
 def _pair_sums(a: np.ndarray) -> np.ndarray:
     """Sums over 2 x 2 texel blocks of an even-sized ``(H, W, C)`` array, ``(H/2, W/2, C)``, in row blocks."""
     h, w, c = a.shape
@@ -206,7 +190,7 @@ def _pair_sums(a: np.ndarray) -> np.ndarray:
         rows = a[2 * r0:2 * r1:2] + a[2 * r0 + 1:2 * r1:2]
         np.add(rows[:, 0::2], rows[:, 1::2], out=out[r0:r1])
 
-    run_row_blocks(h // 2, block)
+    map_blocks(block, h // 2, 64)
     return out
 
 
