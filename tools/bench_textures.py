@@ -1,4 +1,4 @@
-"""Measure the GPU-texture targets of issue 15 (standalone until the bench suite moves to cli/bench/).
+"""Measure the GPU-texture targets of issue 15, with more detail than the ``mips`` bench suite.
 
     .venv/bin/python tools/bench_textures.py [--size 4096] [--repeat 3] [--out bench-textures]
 
@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_field(size: int):
-    from bakekit.bench.normal import sinusoid_field
+    from bakekit_cli.bench.normal import sinusoid_field
 
     h, _ = sinusoid_field(size, 32 / size, slope_deg=30.0, kind="product")
     lo, hi = h.min(), h.max()
