@@ -4,7 +4,7 @@ The pipeline (``bakekit mesh``), one concept per step:
 
 1. **LOW's frame.** UVs from the file (OpenGL v-up, CONVENTIONS.md §1; glTF's converted on load) or from
    xatlas (``unwrap``); vertex normals from the file, else area-weighted and welded across UV seams
-   (:func:`bakekit.io.meshes.smooth_normals`); MikkTSpace tangents per corner (§7,
+   (:func:`bakekit.geometry.smooth_normals`); MikkTSpace tangents per corner (§7,
    :mod:`bakekit.tangents`).
 2. **Rasterise** LOW's triangles in UV space (:mod:`bakekit.raster`): per sample the triangle and the
    barycentric weights, S = 1, 4 or 16 stratified samples per texel; with S > 1 the missing samples of a
@@ -51,7 +51,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import MeshError, OptionError
-from .io.meshes import MeshData, face_normals, smooth_normals
+from .geometry import face_normals, smooth_normals
+from .io.meshes import MeshData
 from .parallel import map_blocks
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, pad_texels
@@ -105,8 +106,22 @@ class HighScene:
         self.scene = self.rays.backend  # the Embree object (an _EmbreePackets, else embreex's scene)
         self.centre = self.rays.centre
         self.magnitude = self.rays.magnitude  # largest coordinate Embree sees
+        self.group_rays: list = []  # per bake group: (HIGH face indices (K,), its RayScene)
 
-    def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip"):
+    def set_groups(self, high_faces: list) -> None:
+        """One Embree scene per bake group (:mod:`bakekit.groups`): ``high_faces``, per group the HIGH face
+        indices its rays may hit. Each scene keeps all of HIGH's vertices, so every group traces in the same
+        float32 frame as the whole mesh."""
+        if getattr(self, "_groups_of", None) is high_faces:  # already built (UDIM tiles share the groups)
+            return
+        self._groups_of = high_faces
+        self.group_rays = []
+        for faces in high_faces:
+            faces = np.asarray(faces, dtype=np.int64)
+            self.group_rays.append((faces, RayScene(self.positions, self.faces[faces]) if len(faces) else None))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray, backfaces: str = "skip",
+             group: np.ndarray | None = None):
         """Closest hits of rays ``origins + t directions``, ``0 <= t <= lengths``.
 
         ``origins``, ``directions``: ``(N, 3) float64`` (directions unit); ``lengths``: ``(N,)``. Returns
@@ -114,9 +129,28 @@ class HighScene:
         ``skipped`` counting backface hits passed over (policy in the module docstring, implemented by
         :meth:`bakekit.raycast.RayScene.cast`). Embree works in float32, on HIGH shifted to :attr:`centre`
         (the rays too); its barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``.
+        ``group (N,) int64``: each ray's bake group (:meth:`set_groups`; -1: all of HIGH), or None.
         """
-        hits = self.rays.cast(origins, directions, lengths, backfaces=backfaces)
-        return hits.triangle, hits.bary, hits.t, hits.skipped
+        if group is None or not self.group_rays or np.all(group < 0):
+            hits = self.rays.cast(origins, directions, lengths, backfaces=backfaces)
+            return hits.triangle, hits.bary, hits.t, hits.skipped
+        n = len(directions)
+        triangle = np.full(n, -1, dtype=np.int64)
+        bary = np.zeros((n, 3))
+        t = np.asarray(lengths, dtype=np.float64).copy()
+        skipped = np.zeros(n, dtype=np.int64)
+        for g in np.unique(group).tolist():
+            idx = np.flatnonzero(group == g)
+            faces, rays = (np.arange(len(self.faces)), self.rays) if g < 0 else self.group_rays[g]
+            if rays is None:
+                continue
+            hits = rays.cast(origins[idx], directions[idx], lengths[idx], backfaces=backfaces)
+            hit = hits.triangle >= 0
+            triangle[idx[hit]] = faces[hits.triangle[hit]]
+            bary[idx] = hits.bary
+            t[idx] = hits.t
+            skipped[idx] = hits.skipped
+        return triangle, bary, t, skipped
 
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""
@@ -236,12 +270,13 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
                  front: float | None = None, rear: float | None = None, cage: np.ndarray | None = None,
                  space: str = "tangent", bitangent: str = "per-pixel", high_normals: str = "smooth",
                  backfaces: str = "skip", corner_tangents: np.ndarray | None = None, threads: int | None = None,
-                 progress: ProgressFn | None = None) -> MeshBakeResult:
+                 progress: ProgressFn | None = None, groups=None) -> MeshBakeResult:
     """Bake HIGH's normals into LOW's UV layout (the steps in the module docstring).
 
     ``low``: a mesh with ``uvs`` and ``normals`` (unit; see :func:`prepare_low`). ``high``: a mesh or a
     prepared :class:`HighScene`. ``cage``: ``(V_low, 3)`` cage positions, LOW's topology. ``corner_tangents``
-    ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``).
+    ``(F, 3, 4)``: MikkTSpace tangents (computed when None and ``space == "tangent"``). ``groups``: a
+    :class:`bakekit.groups.BakeGroups` (rays from a LOW face hit only its group's HIGH faces), or None.
     """
     if samples not in SAMPLE_COUNTS:
         raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
@@ -250,6 +285,7 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     check_choice(backfaces, BACKFACES, "backfaces")
     if low.uvs is None or low.normals is None:
         raise MeshError(f"{low.path or 'LOW'}: the bake needs LOW's uvs and normals (see prepare_low)")
+    check_low_geometry(low)
     front = default_distance(low) if front is None else float(front)
     rear = default_distance(low) if rear is None else float(rear)
     if not (np.isfinite(front) and front >= 0):
@@ -259,6 +295,12 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     if cage is None and front + rear <= 0:
         raise OptionError("`front` and `rear` are both 0: the rays have no length", "front")
     scene = high if isinstance(high, HighScene) else HighScene(high, high_normals)
+    low_face_group = None
+    if groups is not None:
+        low_face_group = np.asarray(groups.low_face_group, dtype=np.int64)
+        if len(low_face_group) != low.n_faces:
+            raise MeshError(f"{low.path or 'LOW'}: bake groups for {len(low_face_group)} faces, LOW has {low.n_faces}")
+        scene.set_groups(groups.high_faces)
     if space == "tangent":
         if corner_tangents is None:
             from .tangents import mikktspace
@@ -295,7 +337,7 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
         if not len(r):
             return dict.fromkeys(counters, 0) | {"overlapped_samples": r.overlapped}
         return _shade_band(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
-                           normals, covered, missed)
+                           normals, covered, missed, low_face_group)
 
     # the one pool: bands not yet started are dropped on an interrupt instead of finishing the bake
     results = map_blocks(lambda r0, r1: band((r0, r1)), bands, threads=threads, progress=progress)
@@ -308,6 +350,42 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     counters.update(front=front, rear=rear, samples_per_texel=samples)
     return MeshBakeResult(normals=normals.reshape(height, width, 3), coverage=covered.reshape(height, width),
                           misses=missed.reshape(height, width), stats=counters)
+
+
+def bake_udim_tiles(low: MeshData, high: MeshData | HighScene, width: int, height: int, *,
+                    corner_tangents: np.ndarray | None = None, cage: np.ndarray | None = None, groups=None,
+                    space: str = "tangent", **kwargs) -> list[tuple[int, MeshBakeResult]]:
+    """:func:`bake_normals` once per UDIM tile LOW's faces use (:mod:`bakekit.udim`), in tile order.
+
+    Each tile bakes only its own faces, with uvs shifted into [0, 1] (so coverage and padding stay inside
+    the tile); tangents, the cage and the bake groups are LOW's own, taken per face. ``kwargs`` go to
+    :func:`bake_normals`. Returns ``[(tile number, result), ...]``; front/rear default from all of LOW.
+    """
+    from dataclasses import replace as _replace
+
+    from .udim import tile_of_faces, tile_offset
+
+    tiles = tile_of_faces(low.uvs, low.faces, low.path or "LOW")
+    scene = high if isinstance(high, HighScene) else HighScene(high, kwargs.get("high_normals", "smooth"))
+    if space == "tangent" and corner_tangents is None:
+        corner_tangents = _mikktspace(low)
+    kwargs.setdefault("front", default_distance(low))
+    kwargs.setdefault("rear", default_distance(low))
+    if kwargs["front"] is None:
+        kwargs["front"] = default_distance(low)
+    if kwargs["rear"] is None:
+        kwargs["rear"] = default_distance(low)
+    out = []
+    for tile in np.unique(tiles).tolist():
+        faces = np.flatnonzero(tiles == tile)
+        part = MeshData(positions=low.positions, faces=low.faces[faces], normals=low.normals,
+                        uvs=low.uvs - tile_offset(tile), path=low.path)
+        tile_groups = None if groups is None else _replace(groups, low_face_group=groups.low_face_group[faces])
+        result = bake_normals(part, scene, width, height, space=space, cage=cage, groups=tile_groups,
+                              corner_tangents=None if corner_tangents is None else
+                              np.asarray(corner_tangents).reshape(-1, 3, 4)[faces], **kwargs)
+        out.append((int(tile), result))
+    return out
 
 
 @dataclass(frozen=True)
@@ -347,7 +425,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
-                backfaces, normals_out, covered_out, missed_out) -> dict:
+                backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
     tri, bary = r.triangle, r.bary
     attr = np.einsum("nk,nkc->nc", bary, corner_attr[tri])  # every interpolated attribute at once
     sl_t, sl_w, sl_bv, sl_c = layout.slices()
@@ -369,7 +447,8 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
         directions = np.where(far[:, None], to_low / np.where(far, dist, 1.0)[:, None], -n_hat)
         origins = c
         lengths = dist + rear
-    hit_tri, hit_bary, _, skipped = scene.cast(origins, directions, lengths, backfaces)
+    group = None if low_face_group is None else low_face_group[tri]
+    hit_tri, hit_bary, _, skipped = scene.cast(origins, directions, lengths, backfaces, group=group)
     hit = hit_tri >= 0
     n_obj = n_hat  # a miss in object space: LOW's own normal
     if hit.all():
@@ -411,6 +490,16 @@ def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_fac
             "extrapolated_samples": int(np.count_nonzero(~r.inside))}
 
 
+def _summed_stats(all_stats: list[dict]) -> dict:
+    """The counters of several bakes (UDIM tiles) added up; front, rear and samples per texel from the first."""
+    out = dict(all_stats[0])
+    for more in all_stats[1:]:
+        for k, v in more.items():
+            if k not in ("front", "rear", "samples_per_texel"):
+                out[k] += v
+    return out
+
+
 def _mikktspace(low: MeshData) -> np.ndarray:
     from .tangents import mikktspace
 
@@ -450,7 +539,17 @@ def unwrap(mesh: MeshData) -> tuple[MeshData, np.ndarray]:
         return None if a is None else a[vmapping]
 
     return MeshData(positions=mesh.positions[vmapping], faces=indices.astype(np.int64), normals=take(mesh.normals),
-                    uvs=uvs.astype(np.float64), tangents=None, colors=take(mesh.colors), path=mesh.path), vmapping
+                    uvs=uvs.astype(np.float64), tangents=None, colors=take(mesh.colors), path=mesh.path,
+                    face_parts=mesh.face_parts, part_names=mesh.part_names), vmapping  # xatlas keeps face order
+
+
+def check_low_geometry(low: MeshData) -> None:
+    """Raise :class:`MeshError` naming LOW when no face has an area (every triangle collapsed to a line or a
+    point): there is no surface to bake onto, and the default ray distances (a share of the bounding box)
+    would be zero."""
+    _, areas = face_normals(low.positions, low.faces)
+    if not (areas > 0).any():
+        raise MeshError(f"{low.path or 'LOW'}: LOW is degenerate: none of its {low.n_faces} triangles has an area")
 
 
 def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple[MeshData, np.ndarray | None]:
@@ -459,6 +558,7 @@ def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple
     Returns ``(mesh, vmapping)``; ``vmapping`` maps new vertices to the file's (None when not unwrapped).
     """
     check_choice(unwrap_mode, UNWRAPS, "unwrap")
+    check_low_geometry(low)
     vmapping = None
     if low.uvs is None and unwrap_mode == "never":
         raise MeshError(f"{low.path or 'LOW'}: has no uvs; use `unwrap` auto to generate them")
@@ -485,7 +585,7 @@ def prepare_low(low: MeshData, unwrap_mode: str = "auto", summary=None) -> tuple
         if summary is not None:
             summary.choices["low_normals"] = "from file"
     return MeshData(positions=low.positions, faces=low.faces, normals=normals, uvs=low.uvs, tangents=None,
-                    colors=low.colors, path=low.path), vmapping
+                    colors=low.colors, path=low.path, face_parts=low.face_parts, part_names=low.part_names), vmapping
 
 
 # ---------------------------------------------------------------------------------------------------
