@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from .options import library_params, SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
+from .options import texture_options
 
 
 @library_params(channels="layout", cage_path="cage")
@@ -57,10 +58,11 @@ from .options import library_params, SIZE, applies_only, BakeCommand, check_outp
 @click.option("--allow-external-uris", is_flag=True, default=False,
               help="Read glTF buffers and images outside the asset's folder (refused by default).")
 @encoding_options
+@texture_options
 @report_options
 def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
             unwrap_mode, padding, miss_mask, coverage_out, low_out, match_names, match_suffix, udim, allow_external_uris,
-            depth, compression, y_down, signed, layout, report):
+            depth, compression, y_down, signed, layout, mip_options, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
@@ -72,6 +74,7 @@ def command(high, low, output, size, samples, front, rear, cage, space, bitangen
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
         padding=padding, miss_mask=miss_mask, coverage_out=coverage_out, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
         depth=depth, compression=compression, progress=report.progress, match_names=match_names,
+        mip_options=mip_options,
         match_suffix=match_suffix, udim=udim, allow_external_uris=allow_external_uris,
     )
     report.finish(summary)

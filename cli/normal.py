@@ -5,6 +5,7 @@ import click
 
 from .options import (BakeCommand, FiniteFloat, applies_only, encoding_options, given, old_spelling, output_option,
                       library_params, recipe_roles, report_options)
+from .options import texture_options
 
 METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 
@@ -15,7 +16,8 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
     cls=BakeCommand,
     epilog="""Examples:
   bakekit normal height.png -o normal.png --strength 8
-  bakekit normal tile.exr -o normal.exr --method spectral --height-range 0.02 --map-size 1.0""",
+  bakekit normal tile.exr -o normal.exr --method spectral --height-range 0.02 --map-size 1.0
+  bakekit normal height.png -o normal.ktx2 --mips --texture-format bc5 --roughness-out rough.png""",
 )
 @click.argument("height", type=click.Path(dir_okay=True))
 @output_option
@@ -42,9 +44,10 @@ METHODS = ("central", "central4", "sobel", "scharr", "spectral", "auto")
 @click.option("--nan", type=click.Choice(["error", "fill"]), default="error", show_default=True,
               help="Non-finite heights: refuse, or fill from the nearest finite texel.")
 @encoding_options
+@texture_options
 @report_options
 def command(height, output, method, max_mean_deg, strength, height_range, map_size, edges, height_channel, invert,
-            dequantize, nan, depth, compression, y_down, signed, layout, report):
+            dequantize, nan, depth, compression, y_down, signed, layout, mip_options, report):
     """Bake a tangent-space normal map (OpenGL Y+, 0.5 n + 0.5) from the height map HEIGHT."""
     from bakekit.bakes.normal import bake_normal
 
@@ -56,6 +59,6 @@ def command(height, output, method, max_mean_deg, strength, height_range, map_si
         edges=edges, channel=height_channel, y_down=y_down, invert=invert, signed=signed, channels=layout,
         depth=depth, compression=compression, dequantize=dequantize, nan=nan, tolerance=max_mean_deg,
         max_pixels=report.max_pixels,
-        progress=report.progress,
+        progress=report.progress, mip_options=mip_options,
     )
     report.finish(summary)

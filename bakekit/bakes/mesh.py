@@ -21,8 +21,11 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
               progress: ProgressFn | None = None, coverage_out=None, match_names: str | None = None,
-              match_suffix="_low,_high", udim: bool = False, allow_external_uris: bool = False):
+              match_suffix="_low,_high", udim: bool = False, allow_external_uris: bool = False, mip_options=None):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``mip_options``: a :class:`bakekit.mipoutput.MipOptions` (``--mips``, ``.ktx2``/``.dds``, roughness), not
+    with UDIM tiles; uncovered texels beyond the padding stay zero vectors and count as nothing in the means.
 
     ``miss_mask``: also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).
     ``coverage_out``: also write the fraction of each texel's samples inside LOW's triangles, before padding
@@ -39,6 +42,7 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     from ..io.images import resolve_output_format, write_image
     from ..io.meshes import WRITE_EXTENSIONS, read_mesh, split_vertices_by_corner, write_mesh
     from ..io.paths import check_outputs
+    from ..mipoutput import planned_outputs, resolve_output, write_normal_output
     from ..summary import BakeSummary
 
     summary = BakeSummary("mesh")
@@ -51,8 +55,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         check_choice(value, valid, option)
     if not (isinstance(padding, int) and padding >= 0):
         raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "padding")
-    fmt, depth, compression = resolve_output_format(output, depth, compression)
-    if signed and depth not in ("half", "float"):
+    fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
+                                                        channels)
+    if signed and depth not in ("half", "float", "rgba16f"):
         raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
     if space == "object" and y_down:
         raise OptionError("`y_down` flips the tangent-space green channel; it has no meaning with `space` object",
@@ -77,6 +82,11 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
             raise OptionError(f"{mask}: with UDIM tiles this mask needs the <UDIM> token too", name)
     suffixes = parse_suffixes(match_suffix) if match_names is not None else None
     check_outputs([output, miss_mask, coverage_out, low_out], [high_path, low_path, cage_path])
+    if mipped:
+        if tiled:
+            raise OptionError("mip chains are written for one map, not for UDIM tiles", "udim")
+        check_outputs(planned_outputs(output, mip_options, width, height) + [miss_mask, coverage_out, low_out],
+                      [high_path, low_path, cage_path])
 
     def read(path):
         mesh = read_mesh(path, allow_external_uris=allow_external_uris)
@@ -131,10 +141,18 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
             from ..conventions import apply_y_convention
 
             apply_y_convention(padded, y_down)
-        stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
         with summary.timer("write"):
-            summary.outputs.append(write_image(output if tile is None else tile_path(output, tile), stored,
-                                               depth=depth, compression=compression))
+            if mipped:
+                outputs, mip_stats = write_normal_output(
+                    output, padded, mip_options, depth=None if fmt in ("ktx2", "dds") else depth,
+                    compression=compression, channels=channels, signed=signed, assume_unit=True)
+                summary.outputs.extend(outputs)
+                summary.stats.update(mip_stats)
+                summary.choices.update(mips=mip_options.mips, mip_filter=mip_options.mip_filter)
+            else:
+                stored = encode_vectors(padded if channels == "rgb" else padded[:, :, :2], signed=signed)
+                summary.outputs.append(write_image(output if tile is None else tile_path(output, tile), stored,
+                                                   depth=depth, compression=compression))
             if miss_mask is not None:
                 summary.outputs.append(write_image(miss_mask if tile is None else tile_path(miss_mask, tile),
                                                    result.misses, depth=mask_format[1], compression=mask_format[2]))

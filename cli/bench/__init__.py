@@ -42,6 +42,7 @@ SUITES: dict[str, str] = {
     "ibl": "bakekit ibl: every level and method against brute force, LUT, SH; cmgen side by side",
     "cluster": "bakekit run --cluster local:2 overhead and speed-up; a re-run with --cache",
     "peers": "the same jobs through OpenCV, py360convert and cmgen, when installed",
+    "mips": "normal map -> full mip chain as RG8/BC5 KTX2, whole process; BC5's added error; vMF roughness",
 }
 
 
