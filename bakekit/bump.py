@@ -147,12 +147,13 @@ def perturbed_components(coefficients, d, d_u, d_v, model: str = "exact"):
 
 def _components(coefficients, d, d_u, d_v, model):
     a, b, alpha, beta = coefficients.a, coefficients.b, coefficients.alpha, coefficients.beta
-    if model == "exact":
-        big_a = a + d * alpha
-        big_b = b + d * beta
-    else:
-        big_a = a + 0 * d
-        big_b = b + 0 * d
+    if model == "blinn":
+        # A = a, Bv = b: no per-texel work beyond the slopes, and the area ratio is 1
+        shape = np.broadcast_shapes(np.shape(d), np.shape(d_u), np.shape(d_v), np.shape(a), np.shape(b))
+        return (-d_u * b, -a * d_v, np.broadcast_to(a * b, shape), np.broadcast_to(1.0, shape),
+                np.broadcast_to(b, shape))
+    big_a = a + d * alpha
+    big_b = b + d * beta
     x = -d_u * big_b
     y = -big_a * d_v
     z = big_a * big_b
@@ -160,6 +161,61 @@ def _components(coefficients, d, d_u, d_v, model):
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(ab > 0, z / np.where(ab > 0, ab, 1.0), 1.0)
     return x, y, z, ratio, big_b
+
+
+BOUND_TILE = 64
+"""``--model auto`` decides per tile of ``BOUND_TILE x BOUND_TILE`` texels (one row block's height)."""
+
+
+def blinn_error_bound_deg(coefficients, d, d_u, d_v, tile: int = BOUND_TILE) -> np.ndarray:
+    """An a-priori upper bound on blinn's angle from exact, in degrees, per tile of ``tile x tile`` texels.
+
+    ``coefficients``: :class:`~bakekit.surfaces.Coefficients` and ``d, d_u, d_v`` broadcastable to one
+    ``(rows, W)`` grid. Returns ``(ceil(rows / tile), ceil(W / tile)) float64``; ``inf`` where the bound
+    does not hold (a fold is possible, ``|kappa d| >= 1``, or ``a b = 0``).
+
+    Derivation. Dividing the tangent-frame components of the module docstring by their z, both models
+    are the normal of a height field with gradient ``g``: ``n = normalize(-g_1, -g_2, 1)``, with
+    ``g_blinn = (d_u / a, d_v / b)`` and ``g_exact = (d_u / A, d_v / Bv)``. Since ``A = a (1 + kappa_u d)``
+    with the principal curvature ``kappa_u = alpha / a`` (and ``Bv = b (1 + kappa_v d)``)::
+
+        g_blinn - g_exact = (d_u/a * kappa_u d / (1 + kappa_u d),  d_v/b * kappa_v d / (1 + kappa_v d))
+
+    and ``|. | <= |d d_u kappa_u / a| / (1 - max|kappa_u d|)`` per component: the d n_u terms blinn drops,
+    as amplitude x slope x curvature. The map ``g -> normalize(-g, 1)`` is 1-Lipschitz from the plane to
+    angles on the sphere (its Jacobian's singular values are ``1/(1+|g|^2)`` and ``1/sqrt(1+|g|^2)``), so the
+    angle is at most ``|g_blinn - g_exact|``: tight for small slopes, an overestimate by up to
+    ``1 + |g|^2`` for steep ones, and up to sqrt 2 where the u and v maxima fall on different texels.
+    Costs a few elementwise products and tile maxima, not the exact normals.
+    """
+    a, b, alpha, beta = coefficients.a, coefficients.b, coefficients.alpha, coefficients.beta
+    d = np.asarray(d)
+    shape = np.broadcast_shapes(d.shape, np.shape(d_u), np.shape(d_v), np.shape(a), np.shape(b))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        d_max = _tile_max(np.abs(np.broadcast_to(d, shape)), tile)
+        total = np.zeros_like(d_max)
+        for slope, alpha_, length in ((d_u, alpha, a), (d_v, beta, b)):
+            length = np.asarray(length, dtype=np.float64)
+            kappa = np.where(length > 0, np.abs(alpha_) / np.where(length > 0, length, 1.0), np.inf)
+            # the fold margin max |kappa d| <= max|d| max|kappa| per tile (kappa is smooth: the surface's)
+            margin = d_max * _tile_max(np.broadcast_to(kappa, shape), tile)
+            # the dropped term |d slope kappa / length| per texel, then its tile maximum
+            dropped = np.multiply(d, slope)
+            np.abs(dropped, out=dropped)
+            dropped *= kappa / np.where(length > 0, length, 1.0)
+            dropped = _tile_max(np.broadcast_to(dropped, shape), tile)
+            part = np.where(margin < 1.0, dropped / np.maximum(1.0 - margin, 1e-300), np.inf)
+            part = np.where(np.isnan(part), np.inf, part)
+            total += part * part
+        return np.degrees(np.sqrt(total))
+
+
+def _tile_max(values: np.ndarray, tile: int) -> np.ndarray:
+    """Largest value per ``tile x tile`` block of a ``(rows, W)`` array (NaN counts as largest)."""
+    rows, cols = values.shape
+    by_rows = values.max(axis=0, keepdims=True) if rows <= tile else \
+        np.maximum.reduceat(values, np.arange(0, rows, tile), axis=0)
+    return np.maximum.reduceat(by_rows, np.arange(0, cols, tile), axis=1)
 
 
 def _normalise_components(x, y, z, d_v, big_b):
@@ -305,24 +361,28 @@ def _check_choices(model: str, space: str, on_fold: str, tolerance: float) -> No
 def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str = "exact",
                      tolerance: float = DEFAULT_TOLERANCE_DEG, space: str = "tangent", on_fold: str = "clamp",
                      y_down: bool = False, keep_heights: bool = False, threads: int | None = None,
-                     blinn_error: bool = True, progress: ProgressFn | None = None) -> BumpBake:
+                     blinn_error: bool = True, error_bound: bool = False,
+                     progress: ProgressFn | None = None) -> BumpBake:
     """Bake the perturbed-normal map of ``bump`` on ``surface`` at the texel centres of a ``width x height`` map.
 
     Texel (r, c) is at ``u = (c + 0.5)/W``, ``v = 1 - (r + 0.5)/H`` (CONVENTIONS.md §1). ``model``:
-    ``exact``, ``blinn`` or ``auto`` (blinn when its largest angle from exact is at most ``tolerance``
-    degrees over the whole map, else exact). With ``model="blinn"`` the exact normals are computed too,
-    for the ``blinn_max_error_deg`` statistic, unless ``blinn_error=False``. Row blocks run on a thread per
-    core.
+    ``exact``, ``blinn`` or ``auto``: per tile of ``BOUND_TILE x BOUND_TILE`` texels, blinn where
+    :func:`blinn_error_bound_deg` (an a-priori bound, computed without the exact normals) is at most
+    ``tolerance`` degrees, exact elsewhere; the result's ``model`` is ``"blinn"``, ``"exact"`` or
+    ``"mixed"`` and ``stats`` has ``blinn_error_bound_deg`` (the largest bound over the map),
+    ``error_bound_deg`` (over the tiles baked with blinn, so <= tolerance) and ``blinn_fraction``.
+    With ``model="blinn"`` the exact normals are computed too, for the measured ``blinn_max_error_deg``,
+    unless ``blinn_error=False``; ``error_bound=True`` adds the bound (cheap) to a blinn bake. Row blocks
+    run on a thread per core.
     """
     _check_choices(model, space, on_fold, tolerance)
     bump = as_bump(bump)
     width, height = int(width), int(height)
     u_axis, v_axis = texel_centre_axes(height, width)
     u_all, v_all = u_axis[None, :], v_axis[:, None]  # (1, W) and (H, 1)
-    want_blinn = model in ("blinn", "auto")
-    want_exact = model in ("exact", "auto")
-    exact = np.empty((height, width, 3), dtype=np.float32) if want_exact else None
-    blinn = np.empty((height, width, 3), dtype=np.float32) if want_blinn else None
+    measure = model == "blinn" and blinn_error
+    want_bound = model == "auto" or (model == "blinn" and error_bound)
+    normals = np.empty((height, width, 3), dtype=np.float32)
     heights = np.empty((height, width), dtype=np.float64) if keep_heights else None
     blocks = [(r0, min(height, r0 + BLOCK_ROWS)) for r0 in range(0, height, BLOCK_ROWS)]
 
@@ -330,66 +390,73 @@ def bake_bump_arrays(surface: Surface, bump, width: int, height: int, model: str
         v = v_all[r0:r1]
         d, d_u, d_v = bump.evaluate(u_all, v)
         co = surface.coefficients(u_all, v)
-        result = {"folded": 0, "first_fold": None, "blinn_err": 0.0, "min_z": 1.0}
+        result = {"folded": 0, "first_fold": None, "blinn_err": 0.0, "min_z": 1.0, "bound": 0.0,
+                  "chosen_bound": 0.0, "blinn_texels": 0}
         if heights is not None:
             heights[r0:r1] = d
-        if want_exact:
-            x, y, z, ratio, big_b = perturbed_components(co, d, d_u, d_v, "exact")
-            n_exact = _normalise_components(x, y, z, d_v, big_b)
-            folded = np.broadcast_to(ratio <= FOLD_EPS, n_exact.shape[:-1])
+        block_model = model
+        if want_bound:
+            bound = blinn_error_bound_deg(co, np.broadcast_to(d, (r1 - r0, width)), d_u, d_v, BOUND_TILE)[0]
+            result["bound"] = float(bound.max())
+            if model == "auto":
+                use_blinn = bound <= tolerance
+                result["chosen_bound"] = float(bound[use_blinn].max()) if use_blinn.any() else 0.0
+                block_model = "blinn" if use_blinn.all() else "exact" if not use_blinn.any() else "mixed"
+        if block_model == "mixed":
+            exact_columns = np.repeat(~use_blinn, BOUND_TILE)[None, :width]   # (1, W)
+            with np.errstate(over="ignore", invalid="ignore"):
+                a, b = co.a + 0 * d, co.b + 0 * d
+                big_a = np.where(exact_columns, co.a + d * co.alpha, a)
+                big_b = np.where(exact_columns, co.b + d * co.beta, b)
+                x, y, z = -d_u * big_b, -big_a * d_v, big_a * big_b
+                ab = a * b
+                ratio = np.where(ab > 0, z / np.where(ab > 0, ab, 1.0), 1.0)
+            result["blinn_texels"] = int(np.count_nonzero(~exact_columns)) * (r1 - r0)
+        else:
+            x, y, z, ratio, big_b = perturbed_components(co, d, d_u, d_v, block_model)
+            result["blinn_texels"] = (r1 - r0) * width if block_model == "blinn" else 0
+        n_block = _normalise_components(x, y, z, d_v, big_b)
+        _check_finite(n_block, u_all, v)
+        if measure:
+            x, y, z, _, big_b = perturbed_components(co, d, d_u, d_v, "exact")
+            result["blinn_err"] = float(angular_error_deg(n_block, _normalise_components(x, y, z, d_v, big_b)).max())
+        result["min_z"] = float(n_block[..., 2].min())
+        if block_model != "blinn":
+            folded = np.broadcast_to(ratio <= FOLD_EPS, n_block.shape[:-1])
             count = int(folded.sum())
             if count:
                 rr, cc = np.argwhere(folded)[0]
                 result["folded"] = count
                 result["first_fold"] = (float(u_all[0, cc]), float(v[rr, 0]), r0 + int(rr), int(cc))
-            result["min_z"] = float(n_exact[..., 2].min())
-            _check_finite(n_exact, u_all, v)
-        if want_blinn:
-            x, y, z, _, big_b = perturbed_components(co, d, d_u, d_v, "blinn")
-            n_blinn = _normalise_components(x, y, z, d_v, big_b)
-            if want_exact:
-                result["blinn_err"] = float(angular_error_deg(n_blinn, n_exact).max())
-            elif not blinn_error:
-                result["min_z"] = float(n_blinn[..., 2].min())
-            else:
-                # blinn alone: its error against exact is still reported
-                x, y, z, ratio, big_b = perturbed_components(co, d, d_u, d_v, "exact")
-                result["blinn_err"] = float(angular_error_deg(n_blinn, _normalise_components(x, y, z, d_v, big_b)).max())
-                result["min_z"] = float(n_blinn[..., 2].min())
-            _check_finite(n_blinn, u_all, v)
-            blinn[r0:r1] = n_blinn
-        if want_exact:
-            if count and on_fold in ("clamp", "mirror"):
-                n_exact = apply_fold_policy(n_exact, np.ascontiguousarray(folded), on_fold)
-            exact[r0:r1] = n_exact
+                if on_fold in ("clamp", "mirror"):
+                    n_block = apply_fold_policy(n_block, np.ascontiguousarray(folded), on_fold)
+        normals[r0:r1] = n_block
         return result
 
     results = map_blocks(block, blocks, threads=threads, progress=lambda f: report(progress, 0.9 * f))
 
-    blinn_err = max((r["blinn_err"] for r in results), default=0.0)
     folded_total = sum(r["folded"] for r in results)
     first = next((r["first_fold"] for r in results if r["first_fold"] is not None), None)
+    stats: dict = {"texels": width * height}
     if model == "auto":
-        chosen = "blinn" if blinn_err <= tolerance else "exact"
+        blinn_texels = sum(r["blinn_texels"] for r in results)
+        chosen = "blinn" if blinn_texels == width * height else "exact" if blinn_texels == 0 else "mixed"
+        stats["blinn_fraction"] = blinn_texels / float(width * height)
+        stats["error_bound_deg"] = max((r["chosen_bound"] for r in results), default=0.0)
     else:
         chosen = model
-    stats: dict = {"texels": width * height}
-    if want_blinn and (want_exact or blinn_error):
-        stats["blinn_max_error_deg"] = blinn_err
-    if chosen == "exact":
-        stats["folded_texels"] = folded_total
-        stats["folded_fraction"] = folded_total / float(width * height)
-        if first is not None:
-            stats["first_fold"] = {"u": first[0], "v": first[1], "row": first[2], "column": first[3]}
-        if folded_total and on_fold == "error":
-            raise BakeError(f"the bump folds the surface at {folded_total} texels (n'.n <= 0 or collapsed), the "
-                            f"first at (u, v) = ({first[0]:.6g}, {first[1]:.6g}); reduce the amplitude or choose "
-                            "another `on_fold` policy")
-        normals = exact
-    else:
-        stats["folded_texels"] = 0
-        stats["folded_fraction"] = 0.0
-        normals = blinn
+    if want_bound:
+        stats["blinn_error_bound_deg"] = max((r["bound"] for r in results), default=0.0)
+    if measure:
+        stats["blinn_max_error_deg"] = max((r["blinn_err"] for r in results), default=0.0)
+    stats["folded_texels"] = folded_total
+    stats["folded_fraction"] = folded_total / float(width * height)
+    if first is not None:
+        stats["first_fold"] = {"u": first[0], "v": first[1], "row": first[2], "column": first[3]}
+    if folded_total and on_fold == "error":
+        raise BakeError(f"the bump folds the surface at {folded_total} texels (n'.n <= 0 or collapsed), the "
+                        f"first at (u, v) = ({first[0]:.6g}, {first[1]:.6g}); reduce the amplitude or choose "
+                        "another `on_fold` policy")
     min_z = min(r["min_z"] for r in results) if results else 1.0
     stats["max_tilt_deg"] = float(np.degrees(np.arccos(np.clip(min_z, -1.0, 1.0))))
     if space == "object":
@@ -460,5 +527,5 @@ def seam_report(surface: Surface, bump, samples: int = 257) -> tuple[dict, list[
 
 
 __all__ = ["BumpBake", "BumpMap", "FOLD_EPS", "FOLD_POLICIES", "MODELS", "SPACES", "apply_fold_policy",
-           "as_bump", "bake_bump_arrays", "perturbed_components", "perturbed_normals",
+           "as_bump", "bake_bump_arrays", "blinn_error_bound_deg", "perturbed_components", "perturbed_normals",
            "perturbed_normals_vector", "seam_report", "to_space"]

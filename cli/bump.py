@@ -30,10 +30,11 @@ SURFACE_NAMES = ("plane", "sphere", "cylinder", "torus")
               show_default=True, help="Which channel of --bump-map holds the heights.")
 @click.option("--size", type=SIZE, default="512", show_default=True, help="Map size N or WxH.")
 @click.option("--model", type=click.Choice(["exact", "blinn", "auto"]), default="exact", show_default=True,
-              help="exact: every term of p'_u x p'_v; blinn: drops d n_u and d n_v; auto: blinn if its error "
-                   "stays within --max-deg over the whole map, else exact.")
+              help="exact: every term of p'_u x p'_v; blinn: drops d n_u and d n_v; auto: per 64x64 tile, blinn "
+                   "where its estimated error (a bound from amplitude, slope and curvature) is within "
+                   "--max-deg, else exact.")
 @click.option("--max-deg", type=FiniteFloat(lo=0.0), default=0.1, show_default=True,
-              help="--model auto: the largest blinn-versus-exact angular error accepted, in degrees.")
+              help="--model auto: the largest estimated blinn-versus-exact angle accepted, in degrees.")
 @old_spelling("--tolerance", new="max_deg", type=FiniteFloat(lo=0.0))
 @click.option("--space", type=click.Choice(["tangent", "object"]), default="tangent", show_default=True,
               help="tangent: T = p_u/|p_u|, B = n x T, N = n (OpenGL Y+); object: world xyz.")

@@ -251,9 +251,9 @@ def test_folds_counted_and_policies():
 def test_model_auto_picks_what_the_tolerance_allows():
     s = make_surface("torus")
     small = B.bake_bump_arrays(s, "0.0005*sin(8*pi*u)*sin(4*pi*v)", 64, 64, model="auto", tolerance=0.1)
-    assert small.model == "blinn" and small.stats["blinn_max_error_deg"] <= 0.1
+    assert small.model == "blinn" and small.stats["blinn_error_bound_deg"] <= 0.1
     big = B.bake_bump_arrays(s, "0.05*sin(8*pi*u)*sin(4*pi*v)", 64, 64, model="auto", tolerance=0.1)
-    assert big.model == "exact" and big.stats["blinn_max_error_deg"] > 0.1
+    assert big.model == "exact" and big.stats["blinn_error_bound_deg"] > 0.1
     exact = B.bake_bump_arrays(s, "0.05*sin(8*pi*u)*sin(4*pi*v)", 64, 64, model="exact")
     np.testing.assert_array_equal(big.normals, exact.normals)
 
@@ -398,7 +398,8 @@ def test_cli_auto_reports_choice(invoke, tmp_path):
                "-o", tmp_path / "n.png", "--json")
     assert r.exit_code == 0, r.stderr
     summary = json.loads(r.stdout)
-    assert summary["choices"]["model"] == "blinn" and summary["stats"]["blinn_max_error_deg"] < 0.1
+    assert summary["choices"]["model"] == "blinn" and summary["stats"]["blinn_error_bound_deg"] < 0.1
+    assert summary["choices"]["estimated_error_deg"] == summary["stats"]["blinn_error_bound_deg"]
     assert "--model auto chose blinn" in r.stderr
 
 

@@ -128,7 +128,7 @@ def bake_bump(
         seam_stats, seam_warnings = seam_report(surf, source)
         result = bake_bump_arrays(surf, source, width, height, model=model, tolerance=tolerance, space=space,
                                   on_fold=on_fold, y_down=y_down, keep_heights=height_out is not None,
-                                  progress=progress)
+                                  blinn_error=False, error_bound=True, progress=progress)
     summary.choices["model"] = result.model
     summary.stats.update(width=width, height=height, **result.stats, **seam_stats)
     for w in seam_warnings:
@@ -139,8 +139,17 @@ def bake_bump(
                      f"({100 * result.stats['folded_fraction']:.3g}%), the first at (u, v) = "
                      f"({first['u']:.6g}, {first['v']:.6g}); `on_fold` {on_fold} applied")
     if model == "auto":
-        summary.note(f"`model` auto chose {result.model}: blinn's largest error against exact is "
-                     f"{result.stats['blinn_max_error_deg']:.3g} deg (tolerance {tolerance:g} deg)")
+        bound = result.stats["blinn_error_bound_deg"]
+        if result.model == "mixed":
+            summary.note(f"`model` auto chose blinn on {100 * result.stats['blinn_fraction']:.3g}% of the texels "
+                         f"(estimated error at most {result.stats['error_bound_deg']:.3g} deg) and exact elsewhere "
+                         f"(blinn's estimate there reaches {bound:.3g} deg; tolerance {tolerance:g} deg)")
+        else:
+            summary.note(f"`model` auto chose {result.model}: blinn's estimated largest error against exact is "
+                         f"{bound:.3g} deg (tolerance {tolerance:g} deg)")
+        summary.choices["blinn_fraction"] = result.stats["blinn_fraction"]
+        summary.choices["estimated_error_deg"] = (result.stats["error_bound_deg"] if result.model != "exact"
+                                                  else 0.0)
 
     with summary.timer("encode"):
         normals = result.normals
