@@ -20,6 +20,17 @@ Examples:
   bakekit cubemap --scene room.scene --at 0,1.5,0 -o room_faces --samples 4"""
 
 
+class SizeOrAuto(type(SIZE)):
+    """``N``, ``WxH`` or ``auto``."""
+
+    name = "N|WxH|auto"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and value.strip().lower() == "auto":
+            return "auto"
+        return super().convert(value, param, ctx)
+
+
 @library_params(filter="filter_")
 @recipe_roles(source="input", output="output", scene="input")
 @click.command(cls=BakeCommand, epilog=EPILOG,
@@ -32,11 +43,12 @@ Examples:
 @click.option("--to", "to", type=click.Choice(TARGET_KINDS), default="faces", show_default=True,
               help="What to write: six faces + cubemap.json, a cross or strip, a panorama, a sphere map or an "
                    "OpenEXR cube.")
-@click.option("--size", type=SIZE, default=None,
-              help="Face size N (latlong: width, or WxH; sphere: side). Default: what the source supports "
-                   "(a quarter of a panorama's width).")
-@click.option("--filter", "filter_", type=click.Choice(FILTERS), default="bilinear", show_default=True,
-              help="Resampling: area integrates each texel's solid angle (use it to downsample).")
+@click.option("--size", type=SizeOrAuto(), default=None,
+              help="Face size N (latlong: width, or WxH; sphere: side), or auto: what the source's angular "
+                   "resolution supports (min(W/4, H/2) for a WxH panorama), reported. Default: the same, silently.")
+@click.option("--filter", "filter_", type=click.Choice(FILTERS + ("auto",)), default="bilinear", show_default=True,
+              help="Resampling: area integrates each texel's solid angle (use it to downsample); auto: area when "
+                   "the output minifies the source, bicubic when it magnifies, reported.")
 @click.option("--format", "face_format", type=click.Choice(("exr", "png", "hdr")), default=None,
               help="Face files: EXR for HDR sources, PNG for 8/16-bit ones unless this says otherwise.")
 @depth_options
@@ -60,7 +72,8 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
             yaw_deg, linear, scene, at, samples, report):
     """Build a cube map for GL_TEXTURE_CUBE_MAP from SOURCE (a panorama, cross, strip, OpenEXR cube or a folder
     of six faces) or from a --scene captured at a point."""
-    check_output_size(size, report.max_pixels, count=1 if to in ("latlong", "sphere") else 6)
+    if size != "auto":
+        check_output_size(size, report.max_pixels, count=1 if to in ("latlong", "sphere") else 6)
     for name, option in (("samples", "--samples"), ("at", "--at")):
         if given(name):
             applies_only(option, scene is not None, "with --scene")
@@ -72,7 +85,7 @@ def command(source, output, source_kind, to, size, filter_, face_format, depth, 
                     f"(the former meaning, {samples} x {samples}, is --samples {samples * samples})")
     from bakekit.bakes.cubemap import bake_cubemap
 
-    if size is not None and size[0] == size[1]:
+    if size is not None and size != "auto" and size[0] == size[1]:
         size_arg = size[0]
     else:
         size_arg = size

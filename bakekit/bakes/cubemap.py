@@ -164,7 +164,8 @@ def bake_cubemap(
     summary = BakeSummary("cubemap")
     if to not in TARGET_KINDS:
         raise OptionError(f"unknown output layout {to!r}; valid: {', '.join(TARGET_KINDS)}", "to")
-    _check_filter(filter)
+    if filter != "auto":
+        _check_filter(filter)
     conv._check_convention(pano_convention)
     if names not in NAME_SCHEMES:
         raise OptionError(f"unknown face naming {names!r}; valid: {', '.join(NAME_SCHEMES)}", "names")
@@ -227,6 +228,12 @@ def bake_cubemap(
         default_n = 256
     else:
         default_n = src.env.default_face_size()
+    size_auto = isinstance(size, str)
+    if size_auto:
+        if size != "auto":
+            raise OptionError(f"a size is N, WxH or auto, not {size!r}", "size")
+        size = None
+        summary.note(_auto_size_note(src.env if scene is None else None, default_n, to))
     if to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube"):
         n = _single_size(size, default_n, "face size")
         if scene is None and n > default_n:
@@ -245,6 +252,15 @@ def bake_cubemap(
     else:  # sphere
         n = _single_size(size, 2 * default_n, "sphere-map size")
         out_w = out_h = n
+    if filter == "auto":
+        # a scene is captured at the output's own resolution (capture_n below): nothing is magnified
+        supported = n if scene is not None else {"latlong": 4 * default_n, "sphere": 2 * default_n}.get(to, default_n)
+        filter, ratio = choose_filter(n, supported)
+        summary.note(f"`filter` auto chose {filter}: the output {'does not magnify' if ratio <= 1 else 'magnifies'} the "
+                     f"source (size {n} against the {supported} its resolution supports, ratio {ratio:.3g})")
+        summary.choices.update(filter_requested="auto", magnification=ratio)
+    if size_auto:
+        summary.choices["size_requested"] = "auto"
     summary.choices.update({"from": kind_label, "to": to, "filter": filter, "pano_convention": pano_convention,
                             "yaw_deg": yaw_deg})
 
@@ -364,6 +380,29 @@ def bake_cubemap(
                 px, cs = _encode_for(img, ff, d, linear)
                 summary.outputs.append(write_image(out, px, depth=d, compression=comp, colorspace=cs))
     return summary
+
+
+def choose_filter(size: int, supported: int) -> tuple[str, float]:
+    """``filter="auto"``: ``("area", ratio)`` when the output minifies the source (``size <= supported``,
+    the size its angular resolution supports; area integrates each output texel's solid angle, where
+    bilinear would alias), else ``("bicubic", ratio)`` (magnifying: a smooth interpolant, no blocks).
+    ``ratio = size / supported``."""
+    ratio = float(size) / float(max(1, supported))
+    return ("area" if ratio <= 1.0 else "bicubic"), ratio
+
+
+def _auto_size_note(env, default_n: int, to: str) -> str:
+    """What ``size="auto"`` chose and why (the source's angular resolution)."""
+    out = {"latlong": f"a {4 * default_n}x{2 * default_n} panorama", "sphere": f"a {2 * default_n} sphere map"}.get(
+        to, f"faces of {default_n}")
+    if env is None:
+        return f"`size` auto chose {out}: a scene has no resolution of its own (the default face size 256)"
+    if env.kind == "latlong":
+        h, w = env.pixels.shape[:2]
+        return (f"`size` auto chose {out}: a {w}x{h} panorama has 2 pi/{w} rad per texel along the equator and "
+                f"pi/{h} along a meridian; four faces of N texels span the equator (pi/2 / N per texel on average), so "
+                f"N = min(W/4, H/2) = {default_n} matches its mean pitch (coarser at face centres, finer at edges)")
+    return f"`size` auto chose {out}: the source's own face size {default_n} (no resampling)"
 
 
 def _single_size(size, default: int, what: str) -> int:
