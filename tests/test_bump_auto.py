@@ -110,18 +110,15 @@ def test_cli_mixed_reports_fraction_and_estimate(invoke, tmp_path):
 
 @pytest.mark.slow
 def test_bench_fields_estimate_against_measured():
-    """The bench check (estimate against measured) over the bench's bump fields: the torus three-term
-    expression and the blinn-threshold wave on plane, sphere and torus. Conservative everywhere."""
-    from bakekit.bench.bump import THREE_TERMS
+    """The bench check (``bakekit_cli.bench.bump.auto_estimates``): on every bench field the estimate is
+    never under the measured error; off the sphere it is within 2x of it (at the sphere's poles a bump that
+    varies with u has a huge d_u / a, where the bound's 1 + |g|^2 slack shows; it only sends those tiles
+    to exact)."""
+    from bakekit_cli.bench.bump import auto_estimates
 
-    rows = []
-    for name in ("plane", "sphere", "torus"):
-        s = make_surface(name)
-        for expression in [THREE_TERMS] + [WAVE.format(a=a) for a in (1e-3, 1e-2, 3e-2)]:
-            measured, bound = _measured_and_bound(s, expression, 256)
-            rows.append((name, expression, measured, bound))
-            assert bound >= 0.8 * measured, rows[-1]
-    # off the sphere's poles the bound stays within 2x of the measured error; at a pole a bump that varies
-    # with u has a huge d_u / a, where the bound's 1 + |g|^2 slack shows (it only sends those tiles to exact)
-    ratios = [b / m for name, _, m, b in rows if m > 1e-9 and name != "sphere"]
-    assert min(ratios) >= 1.0 and max(ratios) < 2.0, ratios
+    rows = auto_estimates(quick=True)
+    assert len(rows) == 12
+    for e in rows:
+        assert e["estimate_deg"] >= e["measured_deg"] * (1 - 1e-9), e
+    ratios = [e["ratio"] for e in rows if e["ratio"] is not None and e["surface"] != "sphere"]
+    assert ratios and min(ratios) >= 1.0 and max(ratios) < 2.0, ratios

@@ -169,6 +169,55 @@ def run(quick: bool = False) -> list[dict]:
         rows.append(dict(suite="bump", method="exact (bakekit bump, whole process, 8-bit PNG)", size=2048,
                          compute_s=wall, encode_s=None, mpix=2048 * 2048 / 1e6, error=None, error_unit=None,
                          peak_rss_mb=rss / 2**20, note="wall time of the command including imports and writing"))
+    rows.extend(auto_rows(quick))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------------
+# --model auto: its a-priori estimate of Blinn's error against the measured error, and its time
+# --------------------------------------------------------------------------------------------------
+AUTO_FIELDS = (("plane", {}), ("sphere", {"radius": 1.0}), ("torus", {"major_radius": 1.0, "minor_radius": 0.25}))
+
+
+def auto_estimates(quick: bool = False) -> list[dict]:
+    """For each bench field (the three-term expression and ``A sin(16 pi u) sin(8 pi v)`` over a sweep of A,
+    on plane, sphere and torus): blinn's measured largest error against exact and the bound
+    :func:`bakekit.bump.blinn_error_bound_deg` that ``--model auto`` decides by, without the exact normals."""
+    size = 64 if quick else 256
+    out = []
+    for name, params in AUTO_FIELDS:
+        surface = make_surface(name, **params)
+        fields = [("three terms", THREE_TERMS)] + [(f"A = {a:g}", BLINN_BUMP.format(a=a))
+                                                   for a in (1e-3, 1e-2, 3e-2)]
+        for label, expression in fields:
+            r = bake_bump_arrays(surface, expression, size, size, model="blinn", error_bound=True)
+            measured, bound = r.stats["blinn_max_error_deg"], r.stats["blinn_error_bound_deg"]
+            out.append(dict(surface=name, field=label, size=size, measured_deg=measured, estimate_deg=bound,
+                            ratio=bound / measured if measured > 1e-12 else None))
+    return out
+
+
+def auto_rows(quick: bool = False) -> list[dict]:
+    """Rows: the estimate against the measured error per field, and auto's time against blinn alone where
+    blinn holds everywhere (the target: at most 1.1x)."""
+    rows = []
+    for e in auto_estimates(quick):
+        rows.append(dict(suite="bump", method=f"auto estimate ({e['surface']}, {e['field']})", size=e["size"],
+                         compute_s=None, encode_s=None, mpix=None, error=e["estimate_deg"],
+                         error_max=e["measured_deg"], error_unit="estimated max deg (error_max: measured)",
+                         estimate_ratio=e["ratio"],
+                         note="blinn_error_bound_deg against blinn's measured max error; conservative when >= 1"))
+    size = 256 if quick else 2048
+    repeat = 1 if quick else 3
+    surface = make_surface("torus", major_radius=1.0, minor_radius=0.25)
+    small = E.parse("0.001*sin(32*pi*u)*sin(8*pi*v)")
+    blinn_s = best_time(lambda: bake_bump_arrays(surface, small, size, size, model="blinn", blinn_error=False), repeat)
+    auto = bake_bump_arrays(surface, small, size, size, model="auto")
+    auto_s = best_time(lambda: bake_bump_arrays(surface, small, size, size, model="auto"), repeat)
+    rows.append(dict(suite="bump", method="auto where blinn holds (torus, A = 0.001)", size=size, compute_s=auto_s,
+                     encode_s=None, mpix=size * size / 1e6, error=auto.stats["error_bound_deg"],
+                     error_unit="estimated max deg", chosen=auto.model, blinn_alone_s=blinn_s,
+                     time_ratio=auto_s / blinn_s, note="target: time_ratio <= 1.1"))
     return rows
 
 
