@@ -146,6 +146,59 @@ def tangent_light_vectors(
     return L_ts, stats
 
 
+PER_CHOICES = ("vertex", "texel", "auto")
+DEFAULT_PER_TOLERANCE_DEG = 0.5
+"""``lightvec --per auto``: the largest estimated interpolation error accepted, in degrees (about the
+direction step of an 8-bit colour, 1/255 of the unit range: 0.45 deg)."""
+
+
+def interpolation_error_bound_deg(positions: np.ndarray, faces: np.ndarray, light,
+                                  directional: bool = False) -> np.ndarray:
+    """Estimated largest angle (deg) between the per-vertex light vectors GL interpolates across each triangle
+    and the true direction to the light, ``(F,) float64``; ``inf`` where the light is too close to say.
+
+    ``positions (V, 3)``, ``faces (F, 3)``; ``light`` a point (or with ``directional`` a direction: then L is
+    constant and the error 0). Derivation: for the unit field ``u(p) = (l - p)/|l - p|`` at distance rho, a
+    step ``a`` along u and ``s`` across it turns u by ``-s (1/rho + a/rho^2)``: the only second-order term
+    across u is the mixed one, ``a s / rho^2`` (steps across u alone shorten it, they do not turn it). So
+    linear interpolation over the triangle errs by at most ``max sum_i lambda_i |a_i| |s_i| / rho^2``, with
+    ``v_i - p = a_i u + s_i`` (i the corners). Since ``sum_i lambda_i |v_i - p|^2 = R^2 - |p - c|^2`` (c, R the
+    circumcentre and radius), its largest value over the triangle is ``M = R^2`` (acute) or ``h^2/4``
+    (obtuse, h the longest edge); and ``|a_i| <= |v_i - p| sin(phi)`` with phi the angle of L from the face
+    normal, so ``|a_i s_i| <= g |v_i - p|^2`` with ``g = sin(phi) cos(phi)`` below 45 deg and 1/2 above. The
+    estimate is ``g M / rho^2`` with ``rho`` = the nearest corner's distance less sqrt(M) (every point of the
+    triangle is within sqrt(M) of a corner). Against brute force on flat triangles (the bench's
+    ``interpolation_error``) it is 1.6-3x the measured maximum while that is under a few degrees; it
+    ignores the turning of the tangent frame between corners on curved meshes.
+    """
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if directional or len(f) == 0:
+        return np.zeros(len(f))
+    a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
+    edge2 = np.stack([np.sum((b - c) ** 2, 1), np.sum((c - a) ** 2, 1), np.sum((a - b) ** 2, 1)])   # (3, F)
+    normal = np.cross(b - a, c - a)
+    twice_area = np.linalg.norm(normal, axis=1)
+    longest = edge2.max(axis=0)
+    obtuse = 2 * longest >= edge2.sum(axis=0)
+    flat = ~(twice_area > 0)
+    safe_area = np.where(flat, 1.0, twice_area)
+    circumradius2 = edge2.prod(axis=0) / (4 * safe_area ** 2)      # R = abc / (4 K), K = twice_area / 2
+    m = np.where(obtuse | flat, longest / 4, circumradius2)
+    unit_normal = normal / safe_area[:, None]
+    to_light = np.asarray(light, dtype=np.float64)[None, None, :] - np.stack([a, b, c])   # (3, F, 3)
+    dist = np.linalg.norm(to_light, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_n = np.abs(np.sum(to_light * unit_normal[None], axis=2)) / dist
+    sin_phi = np.sqrt(np.clip(1.0 - np.nan_to_num(cos_n, nan=0.0) ** 2, 0.0, 1.0)).max(axis=0)
+    sin_phi = np.where(flat, 1.0, sin_phi)
+    g = np.where(sin_phi >= np.sqrt(0.5), 0.5, sin_phi * np.sqrt(1.0 - sin_phi ** 2))
+    rho = dist.min(axis=0) - np.sqrt(m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        estimate = np.where(rho > 0, g * m / np.where(rho > 0, rho, 1.0) ** 2, np.inf)
+    return np.degrees(estimate)
+
+
 def encode_light_vectors(L_ts: np.ndarray) -> np.ndarray:
     """``0.5 L + 0.5`` in [0, 1], ``(V, 3) float32`` (§3); the colour ``glColor3f`` receives."""
     return encode_vectors(np.clip(L_ts, -1.0, 1.0))

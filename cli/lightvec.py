@@ -6,7 +6,7 @@ import click
 from .options import library_params, old_spelling, SIZE, VEC3, applies_only, BakeCommand, check_output_size, depth_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
-@library_params(segments="tessellation")
+@library_params(segments="tessellation", tolerance="max_deg")
 @recipe_roles(source="input", texture="output")
 @click.command(
     cls=BakeCommand,
@@ -22,6 +22,12 @@ from .options import library_params, old_spelling, SIZE, VEC3, applies_only, Bak
 @click.option("--texture", type=click.Path(dir_okay=False), default=None,
               help="Also bake the light vectors per texel, in UV space, to this image (PNG, EXR, TIFF).")
 @click.option("--size", type=SIZE, default="256", show_default=True, help="Size N or WxH of the --texture image.")
+@click.option("--per", type=click.Choice(["vertex", "texel", "auto"]), default="vertex", show_default=True,
+              help="vertex: the vertex colours (and --texture too when given); texel: --texture required; auto: "
+                   "per-vertex if every triangle's estimated interpolation error (its size against the light's "
+                   "distance) is within --max-deg, else --texture baked per texel, reported.")
+@click.option("--max-deg", type=FiniteFloat(lo=0.0), default=0.5, show_default=True,
+              help="--per auto: the largest estimated angle of the interpolated vertex vectors accepted, in degrees.")
 @click.option("--uv-scale", type=FiniteFloat(positive=True), nargs=2, default=None, metavar="SU SV",
               help="Multiply the UVs by SU and SV (the textures repeat SU x SV times).")
 @old_spelling("--segments", new="tessellation", type=SIZE)
@@ -29,7 +35,8 @@ from .options import library_params, old_spelling, SIZE, VEC3, applies_only, Bak
               help="Tessellation of a built-in surface: N or NUxNV (teapot: N per patch side, default 8).")
 @depth_options
 @report_options
-def command(source, light, directional, output, texture, size, uv_scale, tessellation, depth, compression, report):
+def command(source, light, directional, output, texture, size, per, max_deg, uv_scale, tessellation, depth,
+            compression, report):
     """Bake tangent-space light vectors 0.5 L + 0.5 per vertex into the vertex colours of a GLB or PLY.
 
     SOURCE is a mesh file (GLB, glTF, PLY, OBJ, ...) or a built-in surface (teapot, and the surfaces of
@@ -42,10 +49,13 @@ def command(source, light, directional, output, texture, size, uv_scale, tessell
 
     if given("size"):
         applies_only("--size", texture is not None, "with --texture")
+    if given("max_deg"):
+        applies_only("--max-deg", per == "auto", "with --per auto")
     if given("tessellation"):
         applies_only("--tessellation", str(source) in builtin_names(), "to a built-in surface")
     from bakekit.bakes.lightvec import bake_lightvec
 
     summary = bake_lightvec(source, output, light=light, directional=directional, texture=texture, size=size,
-                            depth=depth, compression=compression, segments=tessellation, uv_scale=uv_scale or None, progress=report.progress)
+                            depth=depth, compression=compression, segments=tessellation, uv_scale=uv_scale or None, per=per, tolerance=max_deg,
+                            progress=report.progress)
     report.finish(summary)

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..errors import OptionError
 from ..lightvec import (
-    bake_light_texture, encode_light_vectors, light_directions, tangent_light_vectors, with_tangent_frame,
+    DEFAULT_PER_TOLERANCE_DEG, PER_CHOICES, bake_light_texture, encode_light_vectors, interpolation_error_bound_deg,
+    light_directions, tangent_light_vectors, with_tangent_frame,
 )
 from ..progress import ProgressFn, report
 from ..summary import BakeSummary
@@ -31,6 +32,8 @@ def bake_lightvec(
     compression: str | None = None,
     segments: tuple[int, int] | None = None,
     uv_scale=None,
+    per: str = "vertex",
+    tolerance: float = DEFAULT_PER_TOLERANCE_DEG,
     progress: ProgressFn | None = None,
 ) -> BakeSummary:
     """``bakekit lightvec``: per-vertex RGB light vectors as vertex colours (GLB ``COLOR_0`` or PLY), written
@@ -38,7 +41,10 @@ def bake_lightvec(
 
     ``light``: the light's position in object space, or with ``directional`` the direction towards it.
     ``size``: ``(width, height)`` of the texture; ``uv_scale`` as :func:`load_source` (the written UVs are
-    scaled). Returns a :class:`BakeSummary`.
+    scaled). ``per``: ``vertex`` (the colours, and ``texture`` too when given), ``texel`` (``texture`` is
+    required) or ``auto``: the per-triangle estimate :func:`~bakekit.lightvec.interpolation_error_bound_deg`
+    decides; when every triangle is within ``tolerance`` degrees the colours suffice and ``texture`` is not
+    written, else ``texture`` is baked for the whole mesh. Returns a :class:`BakeSummary`.
     """
     from dataclasses import replace
 
@@ -47,6 +53,12 @@ def bake_lightvec(
     from ..io.paths import check_outputs
 
     summary = BakeSummary("lightvec")
+    if per not in PER_CHOICES:
+        raise OptionError(f"unknown choice {per!r}; valid: {', '.join(PER_CHOICES)}", "per")
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
+    if per in ("texel", "auto") and texture is None:
+        raise OptionError(f"`per` {per} bakes per-texel vectors into `texture`: name the image", "texture")
     out_ext = Path(output).suffix.lower()
     if out_ext not in MESH_OUTPUT_EXTENSIONS:
         raise OptionError(f"{output}: light vectors travel as vertex colours with their tangents; write "
@@ -73,6 +85,24 @@ def bake_lightvec(
     report(progress, 0.4)
     with summary.timer("write"):
         summary.outputs.append(write_mesh(output, mesh))
+    if per == "auto":
+        with summary.timer("compute"):
+            estimate = interpolation_error_bound_deg(mesh.positions, mesh.faces, light, directional)
+        worst = float(estimate.max()) if estimate.size else 0.0
+        over = float(np.mean(estimate > tolerance)) if estimate.size else 0.0
+        chosen = "vertex" if worst <= tolerance else "texel"
+        summary.choices.update(per_requested="auto", per=chosen, tolerance_deg=tolerance, estimated_error_deg=worst,
+                               triangles_over_tolerance=over)
+        if chosen == "vertex":
+            summary.note(f"`per` auto chose vertex: the vertex colours' estimated interpolation error is at most "
+                         f"{worst:.3g} deg (tolerance {tolerance:g} deg); {texture} not written")
+            texture = None
+        else:
+            summary.note(f"`per` auto chose texel: {100 * over:.3g}% of the triangles exceed the tolerance "
+                         f"{tolerance:g} deg with per-vertex vectors (estimated up to {worst:.3g} deg, triangle "
+                         f"size against light distance); {texture} baked for the whole mesh")
+    elif per == "texel":
+        summary.choices["per"] = per
     if texture is not None:
         width, height = size
         with summary.timer("compute"):

@@ -63,6 +63,37 @@ def interpolation_error(ratio: float, placement: str = "over-corner", samples: i
             "dot3_error": float(np.mean(np.abs(np.clip(interpolated[:, 2], 0, 1) - np.clip(exact[:, 2], 0, 1))))}
 
 
+def per_auto_estimates(quick: bool = False) -> list[dict]:
+    """``lightvec --per auto``'s estimate (:func:`bakekit.lightvec.interpolation_error_bound_deg`) against the
+    measured largest error of :func:`interpolation_error`, for each placement over triangle edge / light
+    distance."""
+    from bakekit.lightvec import interpolation_error_bound_deg
+
+    out = []
+    for placement in PLACEMENTS:
+        for ratio in ((0.03, 0.1, 0.3) if quick else (0.01, 0.03, 0.1, 0.2, 0.3, 0.5)):
+            s = float(ratio)
+            corners = np.array([[0.0, 0.0, 0.0], [s, 0.0, 0.0], [0.5 * s, 0.5 * np.sqrt(3.0) * s, 0.0]])
+            if placement == "over-corner":
+                light = corners[0] + np.array([0.0, 0.0, 1.0])
+            else:
+                e = np.radians(30.0)
+                light = corners.mean(axis=0) + np.array([np.cos(e), 0.0, np.sin(e)])
+            estimate = float(interpolation_error_bound_deg(corners, [[0, 1, 2]], light)[0])
+            measured = interpolation_error(ratio, placement, samples=1000 if quick else 4000)["max_deg"]
+            out.append(dict(placement=placement, ratio=ratio, estimate_deg=estimate, measured_deg=measured,
+                            estimate_ratio=estimate / measured if measured > 0 else None))
+    return out
+
+
+def per_auto_rows(quick: bool) -> list[dict]:
+    return [dict(suite="lightvec", method=f"per auto estimate ({e['placement']})", size=e["ratio"], compute_s=None,
+                 encode_s=None, mpix=None, error=e["estimate_deg"], error_max=e["measured_deg"],
+                 error_unit="estimated max deg (error_max: measured)", estimate_ratio=e["estimate_ratio"],
+                 note="size is triangle edge / light distance; conservative when estimate_ratio >= 1")
+            for e in per_auto_estimates(quick)]
+
+
 def _scene(segments: int, texture_size: int, folder: str) -> tuple[str, str, str]:
     from bakekit.io.images import write_image
     from bakekit.io.meshes import MeshData, write_mesh
@@ -143,7 +174,7 @@ def interpolation_rows(quick: bool) -> list[dict]:
 
 def run(quick: bool = False) -> list[dict]:
     """All rows; ``quick`` uses a small teapot at 128^2 and fewer ratios (a few seconds)."""
-    return interpolation_rows(quick) + preview_rows(quick)
+    return interpolation_rows(quick) + preview_rows(quick) + per_auto_rows(quick)
 
 
 # --------------------------------------------------------------------------------------------------
