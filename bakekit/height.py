@@ -183,6 +183,14 @@ def choose_method(height: np.ndarray, strength: float, edges: str, tolerance: fl
     order (central against central4, central4 against a sixth-order stencil) on the same map and edges:
     the difference is the candidate's leading error term. The last candidate is taken when none is
     within tolerance. Returns ``(method, estimated mean error in degrees)``.
+
+    Noise: when white noise in the heights (:func:`noise_sigma`, from the high-frequency residual) would
+    give central more than ``NOISE_NEGLIGIBLE * tolerance`` degrees (:func:`noise_error_deg`), the map is
+    noisy and every estimate becomes ``sqrt(truncation^2 + noise^2)``: truncation from the same stencil
+    differences with their own noise taken out in quadrature (sobel and scharr add their cross-axis
+    smoothing bias, measured against central), noise from the stencil's weight norm. The first of
+    sobel, scharr, central, central4 within tolerance is taken (a smoothing stencil when the tolerance
+    allows), else the one of least estimate.
     """
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
@@ -200,11 +208,70 @@ def choose_method(height: np.ndarray, strength: float, edges: str, tolerance: fl
             normals[name] = out
         return normals[name]
 
-    for i, method in enumerate(AUTO_METHODS):
-        error = float(angular_error_deg(normals_of(method), normals_of(ladder[i + 1])).mean())
-        if error <= tolerance or method == AUTO_METHODS[-1]:
-            return method, error
-    raise AssertionError("unreachable")
+    sigma = noise_sigma(height)
+    noise = {m: noise_error_deg(sigma, strength, m) for m in (*AUTO_METHODS, *SMOOTHING_METHODS)}
+    if noise["central"] <= NOISE_NEGLIGIBLE * tolerance:
+        # a clean map: the leading truncation term decides, as it always has
+        for i, method in enumerate(AUTO_METHODS):
+            error = float(angular_error_deg(normals_of(method), normals_of(ladder[i + 1])).mean())
+            if error <= tolerance or method == AUTO_METHODS[-1]:
+                return method, error
+        raise AssertionError("unreachable")
+    # a noisy map: each estimate is sqrt(truncation^2 + noise^2); a measured difference between two stencils
+    # holds the noise of their difference too, which is taken out in quadrature
+    def difference(a: str, b: str) -> float:
+        d = float(angular_error_deg(normals_of(a), normals_of(b)).mean())
+        return float(np.sqrt(max(0.0, d * d - noise_error_deg(sigma, strength, a, b) ** 2)))
+
+    truncation = {"central": difference("central", "central4"), "central4": difference("central4", "central6")}
+    for m in SMOOTHING_METHODS:
+        truncation[m] = float(np.hypot(truncation["central"], difference(m, "central")))
+    estimates = {m: float(np.hypot(truncation[m], noise[m])) for m in (*AUTO_METHODS, *SMOOTHING_METHODS)}
+    for method in (*SMOOTHING_METHODS, *AUTO_METHODS):  # noisy: a smoothing stencil when the tolerance allows
+        if estimates[method] <= tolerance:
+            return method, estimates[method]
+    best = min(estimates, key=estimates.get)
+    return best, estimates[best]
+
+
+SMOOTHING_METHODS = ("sobel", "scharr")
+"""On a noisy map ``--method auto`` also weighs these (their cross-axis smoothing lowers the noise gain)."""
+NOISE_NEGLIGIBLE = 0.1
+"""Below this fraction of the tolerance, central's noise error leaves the clean-map rule unchanged."""
+
+
+def noise_sigma(height: np.ndarray) -> float:
+    """The standard deviation of white noise in ``height`` ``(H, W)``, from its high-frequency residual.
+
+    Immerkaer's estimator (1996): the mask ``[[1,-2,1],[-2,4,-2],[1,-2,1]]`` (a product of second
+    differences, blind to every polynomial of degree < 2 in each axis) leaves mostly noise, of standard
+    deviation ``6 sigma``; ``sigma = sqrt(pi/2) mean|residual| / 6``. Smooth fields give nearly 0; a field
+    with detail at one texel reads as noise, which it is to a derivative. Maps under 3 x 3 give 0.
+    """
+    h = np.asarray(height, dtype=np.float64)
+    if h.ndim != 2 or min(h.shape) < 3:
+        return 0.0
+    r = (h[:-2, :-2] - 2 * h[:-2, 1:-1] + h[:-2, 2:] - 2 * h[1:-1, :-2] + 4 * h[1:-1, 1:-1] - 2 * h[1:-1, 2:]
+         + h[2:, :-2] - 2 * h[2:, 1:-1] + h[2:, 2:])
+    return float(np.sqrt(np.pi / 2) * np.mean(np.abs(r)) / 6.0)
+
+
+def _stencil_2d(name: str) -> np.ndarray:
+    """The x-derivative stencil of ``name`` as a 2-D array (rows across the axis), centred, 7 x 7."""
+    along, across = _STENCILS[name]
+    out = np.zeros((7, 7))
+    a0, c0 = 3 - len(along) // 2, 3 - len(across) // 2
+    out[c0:c0 + len(across), a0:a0 + len(along)] = np.outer(across, along)
+    return out
+
+
+def noise_error_deg(sigma: float, strength: float, method: str, minus: str | None = None) -> float:
+    """The mean angle (deg) white height noise of ``sigma`` adds to the normals of ``method`` (or to the
+    difference of two methods' normals): each slope component gets noise of ``sigma |S| k`` with ``k`` the
+    stencil's weight norm (central 0.71, central4 0.95, sobel 0.43, scharr 0.48), and the angle of a
+    2-D Gaussian tilt of that per-axis deviation has mean ``sqrt(pi/2)`` times it (small slopes)."""
+    w = _stencil_2d(method) - (_stencil_2d(minus) if minus else 0.0)
+    return float(np.degrees(np.sqrt(np.pi / 2) * sigma * abs(strength) * np.linalg.norm(w)))
 
 
 def resolve_edges(method: str, edges: str | None) -> str:

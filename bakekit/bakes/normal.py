@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from ..errors import OptionError
 from ..height import (
-    DEFAULT_TOLERANCE_DEG, NAN_POLICIES, check_finite_heights, choose_method, dequantise_heights,
+    DEFAULT_TOLERANCE_DEG, NAN_POLICIES, NOISE_NEGLIGIBLE, check_finite_heights, choose_method,
+    dequantise_heights, noise_error_deg, noise_sigma,
     encode_normal_map, get_method, resolve_edges, slope_multiplier,
 )
 from ..progress import ProgressFn
@@ -84,9 +85,15 @@ def bake_normal(
             summary.choices["dequantize"] = f"skipped: {image.depth}-bit input is not terraced"
         if method == "auto":
             method, estimate = choose_method(h, s, edges_used, tolerance)
+            sigma = noise_sigma(h)
+            noise_deg = noise_error_deg(sigma, s, "central")
             summary.choices.update(method=method, method_estimated_error_deg=round(estimate, 6))
+            noisy = noise_deg > NOISE_NEGLIGIBLE * tolerance
+            if noisy:
+                summary.choices.update(height_noise_sigma=sigma, noise_error_central_deg=noise_deg)
             summary.note(f"`method` auto chose {method}: estimated mean error {estimate:.3g} deg "
-                         f"(`tolerance` {tolerance:g})")
+                         f"(`tolerance` {tolerance:g})" + (f"; the heights are noisy (sigma {sigma:.3g}, "
+                                                           f"{noise_deg:.3g} deg through central)" if noisy else ""))
         stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
                                    signed=signed, channels=channels,
                                    progress=(lambda f: progress(0.4 * f)) if progress else None)

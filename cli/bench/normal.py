@@ -165,6 +165,7 @@ def run(quick: bool = False) -> list[dict]:
                              error_unit="mean angular error, deg", note="smooth field, 2 cycles, 30 deg slope"))
     if not quick:
         rows.extend(_whole_process_rows())
+    rows.extend(noise_auto_rows(quick))
     return rows
 
 
@@ -261,3 +262,41 @@ def atlas(quick: bool = False) -> list[dict]:
                             log_x=False, tolerance_source=SOURCE,
                             note="smooth 2-cycle field in [0, 1] quantised to 8 bits, strength for the slope"))
     return curves
+
+
+# --------------------------------------------------------------------------------------------------
+# --method auto on noisy heights: its estimate against the measured error, and what it chose
+# --------------------------------------------------------------------------------------------------
+def noise_auto_estimates(quick: bool = False, tolerance: float = 0.5) -> list[dict]:
+    """``A sin(k x) cos(k y)`` (A = 4, 64 texels per cycle) plus white noise of each sigma: the noise
+    estimate, ``--method auto``'s choice and estimate, and every method's measured mean error against the
+    analytic normals of the clean field."""
+    from bakekit import height as H
+
+    n = 128 if quick else 512
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    amp, k = 4.0, 2 * np.pi / 64
+    clean = amp * np.sin(k * x) * np.cos(k * y)
+    gx = amp * k * np.cos(k * x) * np.cos(k * y)
+    gy = -amp * k * np.sin(k * x) * np.sin(k * y)
+    truth = np.stack([-gx, gy, np.ones_like(gx)], -1)  # rows grow downwards: +y of the map is -row, so -(-gy)
+    truth /= np.linalg.norm(truth, axis=-1, keepdims=True)
+    rng = np.random.default_rng(0)
+    out = []
+    for sigma in (0.0, 0.003, 0.01, 0.03, 0.1):
+        h = (clean + rng.normal(0.0, sigma, clean.shape)).astype(np.float32)
+        method, estimate = H.choose_method(h, 1.0, "wrap", tolerance)
+        measured = {m: float(angular_error_deg(H.height_to_normals(h, method=m, edges="wrap"), truth).mean())
+                    for m in ("central", "central4", "sobel", "scharr")}
+        out.append(dict(sigma=sigma, sigma_estimate=H.noise_sigma(h), chosen=method, estimate_deg=estimate,
+                        measured_deg=measured[method], measured=measured, size=n, tolerance_deg=tolerance))
+    return out
+
+
+def noise_auto_rows(quick: bool) -> list[dict]:
+    return [dict(suite="normal", method=f"auto on noise sigma {e['sigma']:g} (chose {e['chosen']})", size=e["size"],
+                 compute_s=None, encode_s=None, mpix=None, error=e["estimate_deg"], error_max=e["measured_deg"],
+                 error_unit="estimated mean deg (error_max: measured)", sigma_estimate=e["sigma_estimate"],
+                 estimate_ratio=e["estimate_deg"] / e["measured_deg"] if e["measured_deg"] > 0 else None,
+                 note=f"tolerance {e['tolerance_deg']:g} deg; A sin cos at 1/64 cycles per texel plus white noise")
+            for e in noise_auto_estimates(quick)]
