@@ -288,7 +288,7 @@ def render(
     tangents = _get(mesh, "tangents")
     colors = _get(mesh, "colors")
     if normals is None:
-        from .io.meshes import smooth_normals
+        from .geometry import smooth_normals
 
         normals = smooth_normals(positions, faces, fallback=None)  # welded across UV seams
     normals = np.asarray(normals, dtype=np.float64)
