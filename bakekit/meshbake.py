@@ -270,8 +270,12 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
                  front: float | None = None, rear: float | None = None, cage: np.ndarray | None = None,
                  space: str = "tangent", bitangent: str = "per-pixel", high_normals: str = "smooth",
                  backfaces: str = "skip", corner_tangents: np.ndarray | None = None, threads: int | None = None,
-                 progress: ProgressFn | None = None, groups=None) -> MeshBakeResult:
+                 progress: ProgressFn | None = None, groups=None, texel_mask: np.ndarray | None = None
+                 ) -> MeshBakeResult:
     """Bake HIGH's normals into LOW's UV layout (the steps in the module docstring).
+
+    ``texel_mask``: ``(H * W,) bool`` or None: shade only these texels (the others stay (0, 0, 1) with
+    coverage 0; :func:`bake_normals_adaptive` merges them with a first pass).
 
     ``low``: a mesh with ``uvs`` and ``normals`` (unit; see :func:`prepare_low`). ``high``: a mesh or a
     prepared :class:`HighScene`. ``cage``: ``(V_low, 3)`` cage positions, LOW's topology. ``corner_tangents``
@@ -327,13 +331,20 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     covered = np.zeros(height * width, dtype=np.float32)
     missed = np.zeros(height * width, dtype=np.float32)
     band_rows = max(1, _SAMPLES_PER_BAND // (width * samples))
+    if texel_mask is not None:
+        band_rows = min(band_rows, 8)  # short bands, so rows with nothing to shade are skipped
     raster = Rasteriser(low.uvs, low.faces, width, height, samples, band_rows=band_rows)
     bands = raster.bands()
     counters = {"samples": 0, "misses": 0, "backface_skips": 0, "backface_first_hits": 0, "hits": 0,
                 "degenerate_frames": 0, "overlapped_samples": 0, "extrapolated_samples": 0}
 
     def band(rows: tuple[int, int]) -> dict:
+        if texel_mask is not None and not texel_mask[rows[0] * width:rows[1] * width].any():
+            return dict.fromkeys(counters, 0)  # nothing to shade in these rows: not even rasterised
         r = raster.band(*rows)
+        if texel_mask is not None and len(r):
+            keep = texel_mask[r.texel]
+            r = _replace_samples(r, keep)
         if not len(r):
             return dict.fromkeys(counters, 0) | {"overlapped_samples": r.overlapped}
         return _shade_band(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
@@ -350,6 +361,86 @@ def bake_normals(low: MeshData, high: MeshData | HighScene, width: int, height: 
     counters.update(front=front, rear=rear, samples_per_texel=samples)
     return MeshBakeResult(normals=normals.reshape(height, width, 3), coverage=covered.reshape(height, width),
                           misses=missed.reshape(height, width), stats=counters)
+
+
+def _replace_samples(r: RasterSamples, keep: np.ndarray) -> RasterSamples:
+    """The samples of ``r`` where ``keep``, ``(N,) bool`` (the overlap count stays the band's)."""
+    from dataclasses import replace as _replace
+
+    return _replace(r, texel=r.texel[keep], sample=r.sample[keep], triangle=r.triangle[keep], bary=r.bary[keep],
+                    inside=r.inside[keep])
+
+
+ADAPTIVE_SAMPLES = 4
+"""``samples="auto"``: the samples per texel of the second pass, where the first pass's normal varies."""
+DEFAULT_ADAPTIVE_TOLERANCE_DEG = 2.5
+
+
+def neighbour_variation_deg(normals: np.ndarray, covered: np.ndarray) -> np.ndarray:
+    """``(H, W) float64``: the largest angle (deg) between a texel's normal and its 4 neighbours', among
+    covered texels (uncovered neighbours are left out); 0 for uncovered texels."""
+    from .encode import angular_error_deg
+
+    h, w = covered.shape
+    n = np.asarray(normals, dtype=np.float32)
+    out = np.zeros((h, w))
+    for axis in (0, 1):
+        a = n[:-1] if axis == 0 else n[:, :-1]
+        b = n[1:] if axis == 0 else n[:, 1:]
+        both = (covered[:-1] & covered[1:]) if axis == 0 else (covered[:, :-1] & covered[:, 1:])
+        angle = np.where(both, angular_error_deg(a, b, dtype=np.float32), 0.0)
+        if axis == 0:
+            out[:-1] = np.maximum(out[:-1], angle)
+            out[1:] = np.maximum(out[1:], angle)
+        else:
+            out[:, :-1] = np.maximum(out[:, :-1], angle)
+            out[:, 1:] = np.maximum(out[:, 1:], angle)
+    return np.where(covered, out, 0.0)
+
+
+def bake_normals_adaptive(low: MeshData, high: MeshData | HighScene, width: int, height: int, *,
+                          tolerance: float = DEFAULT_ADAPTIVE_TOLERANCE_DEG, **kwargs) -> MeshBakeResult:
+    """``samples="auto"``: one ray per texel, then :data:`ADAPTIVE_SAMPLES` where the normal varies.
+
+    The first pass (1 sample at each texel centre) gives each texel's largest angle to its neighbours,
+    ``D`` (:func:`neighbour_variation_deg`). A point sample at the centre of a texel across which the
+    normal turns by about ``D`` per texel is off the texel's mean by at most about ``D / 2`` (exactly 0
+    where it turns linearly); texels whose estimate ``D / 2`` exceeds ``tolerance`` degrees are baked
+    again with :data:`ADAPTIVE_SAMPLES` stratified samples (coverage stays the first pass's: a texel whose
+    centre is outside LOW is not baked, as at 1 sample). ``kwargs``
+    go to :func:`bake_normals` (not ``samples``). ``stats`` adds ``samples_per_texel = "auto"``,
+    ``resampled_texels``, ``resampled_fraction`` and ``estimated_error_deg`` (the largest ``D / 2`` left
+    at one sample).
+    """
+    if not (np.isfinite(tolerance) and tolerance >= 0):
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
+    kwargs.pop("samples", None)
+    progress = kwargs.pop("progress", None)
+    scene = high if isinstance(high, HighScene) else HighScene(high, kwargs.get("high_normals", "smooth"))
+    if kwargs.get("space", "tangent") == "tangent" and kwargs.get("corner_tangents") is None:
+        kwargs["corner_tangents"] = _mikktspace(low)
+    first = bake_normals(low, scene, width, height, samples=1,
+                         progress=(lambda f: progress(0.5 * f)) if progress else None, **kwargs)
+    covered = first.coverage > 0
+    estimate = 0.5 * neighbour_variation_deg(first.normals, covered)
+    again = covered & (estimate > tolerance)
+    stats = dict(first.stats)
+    if again.any():
+        second = bake_normals(low, scene, width, height, samples=ADAPTIVE_SAMPLES, texel_mask=again.reshape(-1),
+                              progress=(lambda f: progress(0.5 + 0.5 * f)) if progress else None, **kwargs)
+        first.normals[again] = second.normals[again]
+        first.misses[again] = second.misses[again]
+        for k in ("samples", "misses", "backface_skips", "backface_first_hits", "hits", "degenerate_frames",
+                  "extrapolated_samples", "rays"):
+            stats[k] += second.stats[k]
+        stats["miss_texels"] = int(np.count_nonzero(first.misses))
+    elif progress:
+        progress(1.0)
+    left = covered & ~again
+    stats.update(samples_per_texel="auto", resampled_texels=int(again.sum()),
+                 resampled_fraction=float(again.sum()) / max(1, int(covered.sum())),
+                 estimated_error_deg=float(estimate[left].max()) if left.any() else 0.0, tolerance_deg=tolerance)
+    return MeshBakeResult(normals=first.normals, coverage=first.coverage, misses=first.misses, stats=stats)
 
 
 def bake_udim_tiles(low: MeshData, high: MeshData | HighScene, width: int, height: int, *,

@@ -6,7 +6,7 @@ import click
 from .options import library_params, SIZE, applies_only, BakeCommand, check_output_size, encoding_options, FiniteFloat, given, output_option, report_options, recipe_roles
 
 
-@library_params(channels="layout", cage_path="cage")
+@library_params(channels="layout", cage_path="cage", tolerance="max_deg")
 @recipe_roles(high="input", low="input", cage="input", miss_mask="output", coverage_out="output", low_out="output")
 @click.command(
     cls=BakeCommand,
@@ -19,8 +19,11 @@ from .options import library_params, SIZE, applies_only, BakeCommand, check_outp
 @click.argument("low", type=click.Path(dir_okay=True))
 @output_option
 @click.option("--size", type=SIZE, default="1024", show_default=True, help="Map size: N or WxH texels.")
-@click.option("--samples", type=click.Choice(["1", "4", "16"]), default="1", show_default=True,
-              help="Samples per texel (a 1 x 1, 2 x 2 or 4 x 4 stratified grid), averaged in the output space.")
+@click.option("--samples", type=click.Choice(["1", "4", "16", "auto"]), default="1", show_default=True,
+              help="Samples per texel (a 1 x 1, 2 x 2 or 4 x 4 stratified grid), averaged in the output space; "
+                   "auto: 1, then 4 where the first pass's normal turns by more than 2 x --max-deg to a neighbour.")
+@click.option("--max-deg", type=FiniteFloat(lo=0.0), default=2.5, show_default=True,
+              help="--samples auto: the largest estimated error left at one sample per texel, in degrees.")
 @click.option("--front", type=FiniteFloat(lo=0.0), default=None,
               help="Rays start this far outside LOW along its normal [default: 5% of LOW's bounding-box diagonal].")
 @click.option("--rear", type=FiniteFloat(lo=0.0), default=None,
@@ -58,17 +61,19 @@ from .options import library_params, SIZE, applies_only, BakeCommand, check_outp
               help="Read glTF buffers and images outside the asset's folder (refused by default).")
 @encoding_options
 @report_options
-def command(high, low, output, size, samples, front, rear, cage, space, bitangent, high_normals, backfaces,
+def command(high, low, output, size, samples, max_deg, front, rear, cage, space, bitangent, high_normals, backfaces,
             unwrap_mode, padding, miss_mask, coverage_out, low_out, match_names, match_suffix, udim, allow_external_uris,
             depth, compression, y_down, signed, layout, report):
     """Bake HIGH's normals into LOW's uv layout, in LOW's MikkTSpace tangent frame."""
     check_output_size(size, report.max_pixels)
     if given("bitangent"):
         applies_only("--bitangent", space == "tangent", "to --space tangent")
+    if given("max_deg"):
+        applies_only("--max-deg", samples == "auto", "with --samples auto")
     from bakekit.bakes.mesh import bake_mesh
 
     summary = bake_mesh(
-        high, low, output, size=size, samples=int(samples), front=front, rear=rear, cage_path=cage, space=space,
+        high, low, output, size=size, samples=samples if samples == "auto" else int(samples), tolerance=max_deg, front=front, rear=rear, cage_path=cage, space=space,
         bitangent=bitangent, high_normals=high_normals, backfaces=backfaces, unwrap_mode=unwrap_mode,
         padding=padding, miss_mask=miss_mask, coverage_out=coverage_out, low_out=low_out, y_down=y_down, signed=signed, channels=layout,
         depth=depth, compression=compression, progress=report.progress, match_names=match_names,

@@ -9,7 +9,8 @@ import numpy as np
 from ..errors import MeshError, OptionError
 from ..meshbake import (
     BACKFACES, BITANGENTS, HIGH_NORMALS, HighScene, SPACES, UNWRAPS, _mikktspace, _summed_stats, bake_normals,
-    bake_udim_tiles, check_choice, pad_normals, prepare_low,
+    bake_udim_tiles, check_choice, pad_normals, prepare_low, ADAPTIVE_SAMPLES, DEFAULT_ADAPTIVE_TOLERANCE_DEG,
+    bake_normals_adaptive,
 )
 from ..progress import ProgressFn
 from ..raster import SAMPLE_COUNTS
@@ -21,7 +22,8 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
               progress: ProgressFn | None = None, coverage_out=None, match_names: str | None = None,
-              match_suffix="_low,_high", udim: bool = False, allow_external_uris: bool = False):
+              match_suffix="_low,_high", udim: bool = False, allow_external_uris: bool = False,
+              tolerance: float = DEFAULT_ADAPTIVE_TOLERANCE_DEG):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
 
     ``miss_mask``: also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).
@@ -43,8 +45,10 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
 
     summary = BakeSummary("mesh")
     width, height = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
-    if samples not in SAMPLE_COUNTS:
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
+    if samples != "auto" and samples not in SAMPLE_COUNTS:
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}, auto", "samples")
+    if samples == "auto" and not (np.isfinite(tolerance) and tolerance >= 0):
+        raise OptionError(f"must be a finite angle >= 0 degrees, not {tolerance!r}", "tolerance")
     for value, valid, option in ((space, SPACES, "space"), (bitangent, BITANGENTS, "bitangent"),
                                  (high_normals, HIGH_NORMALS, "high_normals"), (backfaces, BACKFACES, "backfaces"),
                                  (unwrap_mode, UNWRAPS, "unwrap"), (channels, ("rgb", "rg"), "channels")):
@@ -72,6 +76,8 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     from ..udim import check_pattern, has_token, tile_path
 
     tiled = check_pattern(output, udim)
+    if tiled and samples == "auto":
+        raise OptionError("auto is not offered with UDIM tiles yet; give 1, 4 or 16", "samples")
     for mask, name in ((miss_mask, "miss_mask"), (coverage_out, "coverage_out")):
         if tiled and mask is not None and not has_token(mask):
             raise OptionError(f"{mask}: with UDIM tiles this mask needs the <UDIM> token too", name)
@@ -119,7 +125,10 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         options = dict(samples=samples, front=front, rear=rear, cage=cage, space=space, bitangent=bitangent,
                        backfaces=backfaces, corner_tangents=corner_tangents, threads=threads, progress=progress,
                        groups=groups)
-        if tiled:
+        if samples == "auto":
+            options.pop("samples")
+            tiles = [(None, bake_normals_adaptive(low, scene, width, height, tolerance=tolerance, **options))]
+        elif tiled:
             tiles = bake_udim_tiles(low, scene, width, height, **options)
         else:
             tiles = [(None, bake_normals(low, scene, width, height, **options))]
@@ -165,6 +174,14 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
                          backface_skips=stats["backface_skips"], degenerate_frames=stats["degenerate_frames"],
                          overlapped_samples=stats["overlapped_samples"],
                          rays_per_s=round(stats["rays"] / compute) if compute > 0 else None)
+    if samples == "auto":
+        summary.choices.update(samples_requested="auto", tolerance_deg=tolerance,
+                               resampled_fraction=stats["resampled_fraction"],
+                               estimated_error_deg=stats["estimated_error_deg"])
+        summary.note(f"`samples` auto: 1 ray per texel, {ADAPTIVE_SAMPLES} on the "
+                     f"{100 * stats['resampled_fraction']:.3g}% of texels whose normal turns by more than "
+                     f"2 x {tolerance:g} deg to a neighbour (estimated error left at 1 sample: at most "
+                     f"{stats['estimated_error_deg']:.3g} deg)")
     if stats["samples"] == 0:
         summary.warn(f"{low_path}: LOW's uvs cover no texel of the {width}x{height} map")
     if stats["misses"]:

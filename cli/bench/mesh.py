@@ -227,6 +227,7 @@ def run(quick: bool = False) -> list[dict]:
                          "box_max_deg": box["max_deg"], "samples": samples, "rays": result.stats["rays"],
                          "rays_per_s": result.stats["rays"] / compute, "misses": result.stats["misses"],
                          "high_faces": high.n_faces, "build_s": build})
+    rows += adaptive_rows(low, scene, tangents, error_sizes, quick)
     with tempfile.TemporaryDirectory() as tmp:
         rows += _reader_rows(Path(tmp), high)
     if quick:
@@ -369,3 +370,45 @@ def atlas(quick: bool = False) -> list[dict]:
                             note=f"{size}^2 map; supersampling converges to the box-filtered truth; the "
                                  "error left is HIGH's tessellation"))
     return curves
+
+
+# --------------------------------------------------------------------------------------------------
+# --samples auto against uniform 4 samples: error against the texel-averaged analytic normal, and time
+# --------------------------------------------------------------------------------------------------
+def adaptive_comparison(low, scene, tangents, size: int, quick: bool = False) -> dict:
+    """Uniform 4 samples and ``samples="auto"`` on the displaced sphere: box-filtered errors, rays, best time
+    of 2 (1 when quick). The issue's target: auto reaches uniform 4's error in <= 0.5x its time."""
+    from bakekit.meshbake import bake_normals, bake_normals_adaptive
+
+    box = 16 if quick else 64
+    out = {}
+    for name, fn in (("4", lambda: bake_normals(low, scene, size, size, samples=4, front=0.1, rear=0.1,
+                                                 corner_tangents=tangents)),
+                     ("auto", lambda: bake_normals_adaptive(low, scene, size, size, front=0.1, rear=0.1,
+                                                            corner_tangents=tangents))):
+        best, result = float("inf"), None
+        for _ in range(1 if quick else 2):
+            start = time.perf_counter()
+            result = fn()
+            best = min(best, time.perf_counter() - start)
+        out[name] = dict(seconds=best, rays=result.stats["rays"], stats=result.stats,
+                         box=error_summary(sphere_errors(low, result.normals, tangents, reference="box",
+                                                         box_samples=box)))
+    return out
+
+
+def adaptive_rows(low, scene, tangents, sizes, quick: bool) -> list[dict]:
+    rows = []
+    for size in sizes:
+        c = adaptive_comparison(low, scene, tangents, size, quick)
+        auto, four = c["auto"], c["4"]
+        rows.append({"suite": "mesh", "method": "raycast auto spp (1, 4 where the normal varies)", "size": size,
+                     "compute_s": auto["seconds"], "encode_s": None, "mpix": size * size / 1e6,
+                     "error": auto["box"]["mean_deg"], "error_unit": "mean angular error vs texel-averaged normal, deg",
+                     "box_p99_deg": auto["box"]["p99_deg"], "box_max_deg": auto["box"]["max_deg"],
+                     "uniform4_box_mean_deg": four["box"]["mean_deg"], "uniform4_s": four["seconds"],
+                     "time_ratio": auto["seconds"] / four["seconds"], "rays": auto["rays"],
+                     "resampled_fraction": auto["stats"]["resampled_fraction"],
+                     "estimated_error_deg": auto["stats"]["estimated_error_deg"],
+                     "note": "target: error <= uniform 4's in <= 0.5x its time"})
+    return rows
