@@ -339,8 +339,8 @@ def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.
     The same values as ``env.sample`` on :func:`_face_grid`'s directions (the same float32 operations per
     texel), with the longitude and ``hypot`` computed once per column instead of once per texel."""
     f = CUBE_FACES[face]
-    sc = (np.arange(n, dtype=np.float64) + 0.5) / n * 2.0 - 1.0
-    tc = (np.arange(n)[rows].astype(np.float64) + 0.5) / n * 2.0 - 1.0
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
     x_frac, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
                                                    (f.sc_sign * sc).astype(np.float32),
                                                    (f.tc_sign * tc).astype(np.float32), env.convention)

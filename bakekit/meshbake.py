@@ -45,7 +45,6 @@ Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np

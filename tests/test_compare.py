@@ -376,10 +376,6 @@ def test_cube_needs_two_folders(tmp_path, invoke):
 
 
 def test_compares_what_bakekit_cubemap_writes(tmp_path, invoke):
-    from bakekit_cli.main import cli
-
-    if "cubemap" not in cli.list_commands(None):
-        pytest.skip("bakekit cubemap has not landed yet")
     y, x = np.mgrid[0:32, 0:64] / 64.0
     write_image(tmp_path / "pano.png", np.stack([x, 2 * y, 0.5 + 0 * x], -1).astype(np.float32))
     for name, yaw in (("c1", "0"), ("c2", "90")):

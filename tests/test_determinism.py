@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_hostile import available_commands, make_height, make_mesh, make_normal_map, make_panorama
+from test_hostile import make_height, make_mesh, make_normal_map, make_panorama
 
 # command -> (inputs to make, argv with {d} the folder); every file under out/ is compared
 RUNS = {
@@ -51,8 +51,6 @@ def tree_bytes(folder: Path) -> dict[str, bytes]:
 @pytest.mark.parametrize("name", list(RUNS))
 def test_command_twice_same_bytes(tmp_path, name):
     command = name.split("-")[0]
-    if command not in available_commands():
-        pytest.skip(f"bakekit {command} has not landed yet")
     makes, argv = RUNS[name]
     for m in makes:
         MAKERS[m](tmp_path / m)
@@ -82,7 +80,6 @@ def test_command_twice_same_bytes(tmp_path, name):
 
 
 def test_recipe_jobs_1_and_2_same_bytes(tmp_path):
-    have = available_commands()
     make_height(tmp_path / "h.png")
     make_panorama(tmp_path / "pano.png")
     entries = []
@@ -90,12 +87,10 @@ def test_recipe_jobs_1_and_2_same_bytes(tmp_path):
         entries.append(f'[[bake]]\ncommand = "normal"\ninput = "h.png"\noutput = "OUT/n{i}.png"\n'
                        f'strength = {strength}\nmethod = "{("central", "sobel", "scharr", "central4")[i]}"\n')
     entries.append('[[bake]]\ncommand = "compare"\na = "OUT/n0.png"\nb = "OUT/n3.png"\nheatmap = "OUT/heat.png"\n')
-    if "cubemap" in have:
-        entries.append('[[bake]]\ncommand = "cubemap"\ninput = "pano.png"\nfrom = "latlong"\noutput = "OUT/cube"\n'
-                       'size = 8\n')
-    if "bump" in have:
-        entries.append('[[bake]]\ncommand = "bump"\nsurface = "sphere"\nbump = "0.01*sin(8*tau*u)"\nsize = 16\n'
-                       'output = "OUT/bump.png"\n')
+    entries.append('[[bake]]\ncommand = "cubemap"\ninput = "pano.png"\nfrom = "latlong"\noutput = "OUT/cube"\n'
+                   'size = 8\n')
+    entries.append('[[bake]]\ncommand = "bump"\nsurface = "sphere"\nbump = "0.01*sin(8*tau*u)"\nsize = 16\n'
+                   'output = "OUT/bump.png"\n')
     trees = []
     for jobs in (1, 2):
         out = f"out{jobs}"
