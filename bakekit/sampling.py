@@ -420,6 +420,19 @@ def sample_padded_latlong(padded: np.ndarray, pad: int, x_frac: np.ndarray, y_fr
                     keys_weights(fx[:, 0]), keys_weights(fy[:, 0]), c)
 
 
+
+def _wrapped_bilinear(flat: np.ndarray, w: int, h: int, x0: np.ndarray, y0: np.ndarray, fx: np.ndarray,
+                      fy: np.ndarray) -> np.ndarray:
+    """The bilinear blend of a panorama's taps at integer corners ``(x0, y0)``: longitude wraps (column
+    ``w`` is column 0), latitude clamps at the last row; ``flat`` is the ``(H * W, C)`` image, ``fx, fy``
+    the fractions, broadcast against the taps."""
+    x1 = x0 + 1
+    x1[x1 == w] = 0
+    row0 = y0 * w
+    row1 = np.minimum(y0 + 1, h - 1) * w
+    return lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
+                 np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
+
 def bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:
     """Bilinear lookup ``(M, C) float32`` in a panorama ``(H, W, C)`` at ``(M,)`` fractions, x/W in [0, 1).
 
@@ -441,12 +454,7 @@ def bilinear_latlong(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -
     y0 = y.astype(np.intp)
     fx = (x - x0).astype(np.float32)[:, None]
     fy = (y - y0).astype(np.float32)[:, None]
-    x1 = x0 + 1
-    x1[x1 == w] = 0
-    row0 = y0 * w
-    row1 = np.minimum(y0 + 1, h - 1) * w
-    top = lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
-                np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
+    top = _wrapped_bilinear(flat, w, h, x0, y0, fx, fy)
     if np.any(polar):
         top[polar] = sample_latlong_frac(pano, x_frac[polar].astype(np.float64), y_frac[polar].astype(np.float64),
                                          "bilinear")
@@ -517,12 +525,7 @@ def bilinear_latlong_grid(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarr
     y0 = y.astype(np.intp)
     fx = (x - x0).astype(np.float32)[None, :, None]
     fy = (y - y0).astype(np.float32)[..., None]
-    x1 = x0 + 1
-    x1[x1 == w] = 0
-    row0 = y0 * w
-    row1 = np.minimum(y0 + 1, h - 1) * w
-    top = lerp2(np.take(flat, row0 + x0, axis=0), np.take(flat, row0 + x1, axis=0),
-                np.take(flat, row1 + x0, axis=0), np.take(flat, row1 + x1, axis=0), fx, fy)
+    top = _wrapped_bilinear(flat, w, h, x0, y0, fx, fy)
     if np.any(polar):
         xb = np.broadcast_to(x_frac, y_frac.shape)
         top[polar] = sample_latlong_frac(pano, xb[polar].astype(np.float64), y_frac[polar].astype(np.float64),

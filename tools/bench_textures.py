@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bakekit_cli.bench.mips import ktx2_levels
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -44,19 +46,6 @@ def decode_rg(rg8: np.ndarray) -> np.ndarray:
     from bakekit.encode import decode_vectors
 
     return decode_vectors(rg8.astype(np.float64) / 255.0)
-
-
-def ktx2_level_bytes(path: Path):
-    import struct
-
-    data = path.read_bytes()
-    w, h = struct.unpack_from("<2I", data, 20)
-    (count,) = struct.unpack_from("<I", data, 40)
-    out = []
-    for p in range(count):
-        offset, length, _ = struct.unpack_from("<3Q", data, 80 + 24 * p)
-        out.append((max(1, w >> p), max(1, h >> p), data[offset:offset + length]))
-    return out
 
 
 def bc5_decode(raw: bytes, w: int, h: int) -> np.ndarray:
@@ -101,8 +90,8 @@ def main() -> None:
               f"{min(times):.2f}-{max(times):.2f} s over {args.repeat} runs")
 
     # BC5 against the 8-bit map it compresses, and both against the float truth
-    rg8 = ktx2_level_bytes(out / "n_rg8.ktx2")
-    bc5 = ktx2_level_bytes(out / "n_bc5.ktx2")
+    rg8 = ktx2_levels(out / "n_rg8.ktx2")
+    bc5 = ktx2_levels(out / "n_bc5.ktx2")
     from bakekit.io.images import read_image
 
     h = read_image(height_png).pixels[..., 0]

@@ -32,7 +32,8 @@ def bench_field(size: int) -> tuple[np.ndarray, float]:
     return ((h - lo) / (hi - lo)).astype(np.float32), float(hi - lo)
 
 
-def _ktx2_levels(path: Path):
+def ktx2_levels(path: Path):
+    """``[(width, height, bytes)]`` of a KTX2 file's levels, read from its level index (largest first)."""
     import struct
 
     data = path.read_bytes()
@@ -77,8 +78,8 @@ def run(quick: bool = False) -> list[dict]:
             rows.append({"suite": "mips", "method": f"normal --mips {fmt} KTX2, whole process", "size": size,
                          "compute_s": wall, "encode_s": None, "mpix": size * size / 1e6, "error": None,
                          "error_unit": "", "levels": levels, "target": target})
-        ref = _ktx2_levels(d / "rg8.ktx2")
-        got = _ktx2_levels(d / "bc5.ktx2")
+        ref = ktx2_levels(d / "rg8.ktx2")
+        got = ktx2_levels(d / "bc5.ktx2")
         added = []
         for (w, h, raw8), (_, _, raw5) in zip(ref, got):
             n8 = _decode_rg(np.frombuffer(raw8, np.uint8).reshape(h, w, 2))
