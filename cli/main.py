@@ -2,17 +2,24 @@
 
 Exit codes (the README's table):
     0  success
-    1  the bake failed: unreadable or invalid input, a failed write, an interrupted bake (130 for SIGINT)
+    1  the bake failed: unreadable or invalid input, a failed write
     2  usage: a bad option value, an unknown name, a missing argument
+    130, 143, 129  interrupted by SIGINT, SIGTERM, SIGHUP (128 + the signal's number): nothing was written
+
+Every command's outputs form one :class:`bakekit.io.publish.OutputSet`, opened here around the command:
+they are published together when it succeeds (with its depfile), and discarded on any error or signal.
+SIGTERM and SIGHUP are handled as SIGINT is.
 
 Every error is one line on stderr, ``bakekit CMD: error: MESSAGE``; no traceback reaches the user
 (``BAKEKIT_DEBUG=1`` shows one for an internal error).
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
 import os
+import signal
 import sys
 
 import click
@@ -34,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+NOT_STAGED = ("bench",)  # writes its report folder file by file and reads the files back as it goes
 
 
 def _available(name: str) -> bool:
@@ -71,9 +79,12 @@ class BakekitGroup(click.Group):
 
         # numpy's RuntimeWarnings (overflow, invalid value) are for developers; a user gets one-line errors
         warnings.simplefilter("ignore", RuntimeWarning)
+        from bakekit.io.publish import OutputSet
+
         try:
-            rv = super().main(args=args, prog_name=prog_name or "bakekit", complete_var=complete_var,
-                              standalone_mode=False, **extra)
+            with _signals_as_interrupts(), _staged(OutputSet, args):
+                rv = super().main(args=args, prog_name=prog_name or "bakekit", complete_var=complete_var,
+                                  standalone_mode=False, **extra)
         except click.exceptions.Exit as exc:
             sys.exit(exc.exit_code)
         except click.exceptions.NoArgsIsHelpError as exc:  # plain `bakekit`: the help, as it is
@@ -84,14 +95,18 @@ class BakekitGroup(click.Group):
             _fail(where, exc.format_message() + f" (see '{where} --help')", EXIT_USAGE)
         except click.Abort:
             _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
+        except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM/SIGHUP (bakekit.io.publish.Interrupted)
+            signum = getattr(exc, "signum", signal.SIGINT)
+            what = "interrupted" if signum == signal.SIGINT else f"interrupted by {signal.Signals(signum).name}"
+            tail = ("; its outputs had been written, complete" if getattr(exc, "published", False)
+                    else "; no output was written")
+            _fail(self._where(prefix), what + tail, 128 + signum)
         except click.ClickException as exc:
             _fail(self._where(prefix), exc.format_message(), exc.exit_code)
         except OptionError as exc:
             _fail(self._where(prefix), str(exc), EXIT_USAGE)
         except BakeError as exc:
             _fail(self._where(prefix), str(exc), EXIT_FAILED)
-        except KeyboardInterrupt:
-            _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
         except MemoryError:
             _fail(self._where(prefix), "out of memory", EXIT_FAILED)
         except OSError as exc:
@@ -108,6 +123,43 @@ class BakekitGroup(click.Group):
         return f"{prefix} {self._invoked}" if getattr(self, "_invoked", None) else prefix
 
 
+@contextlib.contextmanager
+def _signals_as_interrupts():
+    """SIGTERM and SIGHUP raise :class:`bakekit.io.publish.Interrupted` (a KeyboardInterrupt), once, as SIGINT
+    does; the previous handlers come back afterwards. Only in the main thread (where signals arrive)."""
+    import threading
+
+    from bakekit.io.publish import Interrupted
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired = []
+
+    def handler(signum, frame):
+        if not fired:
+            fired.append(signum)
+            raise Interrupted(signum)
+
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is not None:
+            previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def _staged(output_set, args):
+    """The command's :class:`OutputSet` (every command but those in :data:`NOT_STAGED`)."""
+    words = list(sys.argv[1:] if args is None else args)
+    name = next((w for w in words if not w.startswith("-")), None)
+    return contextlib.nullcontext() if name in NOT_STAGED else output_set()
+
+
 def _fail(where: str, message: str, code: int) -> None:
     message = " ".join(str(message).split())  # one line, whatever the message held
     click.echo(f"{where}: error: {message}", err=True)
@@ -119,7 +171,7 @@ def _fail(where: str, message: str, code: int) -> None:
 def cli():
     """bakekit: bake normal maps, DOT3 light vectors and cube maps for OpenGL.
 
-    Exit codes: 0 success, 1 the bake failed, 2 usage error, 130 interrupted.
+    Exit codes: 0 success, 1 the bake failed, 2 usage error, 130/143/129 interrupted (SIGINT/TERM/HUP).
 
     \b
     Examples:

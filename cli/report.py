@@ -12,6 +12,7 @@ import time
 import click
 
 from bakekit.io.paths import check_depfile, write_depfile
+from bakekit.io.publish import publish_current
 from bakekit.summary import BakeSummary
 
 
@@ -76,6 +77,7 @@ class Reporter:
             self.note(n)
         if self.depfile:
             write_depfile(self.depfile, [o["path"] for o in summary.outputs], summary.inputs)
+        publish_current()  # every output of the command, the depfile with them, in one step (cli/main.py)
         if self.as_json:
             click.echo(json.dumps(summary.to_dict(), indent=2, sort_keys=False))
         elif self.verbose:

@@ -490,8 +490,11 @@ def big_height(path: Path, size=2048):
 
 
 def temp_of(folder: Path, name: str):
-    stem = Path(name).stem
-    return lambda: any(p.name.startswith(f".{stem}.") for p in folder.iterdir())
+    """True once the bake's temporary for ``name`` (``.bkPID-XXXXXX.EXT``, bakekit.io.publish) appears."""
+    from bakekit.io.publish import is_temporary_name
+
+    ext = Path(name).suffix
+    return lambda: any(is_temporary_name(p.name) and p.name.endswith(ext) for p in folder.iterdir())
 
 
 def check_interrupted(code, err, folder, before_out: Path):

@@ -1,14 +1,14 @@
 """Paths: atomic writes, output-versus-input checks, depfiles. The only place bakekit renames files.
 
-An output is written to a temporary file in its own folder (``.NAME.XXXX.EXT``, so a writer that picks
-its format from the extension sees the real one) and renamed over the target only when complete. A
-failed or interrupted write removes the temporary file and leaves any previous output untouched.
+An output is written to a temporary file in its own folder (``.bkPID-XXXXXX.EXT``, so a writer that picks
+its format from the extension sees the real one) and renamed over the target only when complete, together
+with the other outputs of its bake (:mod:`bakekit.io.publish`). A failed or interrupted write removes the
+temporary file and leaves any previous output untouched.
 """
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -66,35 +66,26 @@ def _key(path: str | os.PathLike) -> str:
 
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; on success rename it onto ``target``.
+    """Yield a temporary path for ``target`` (beside it, keeping its extension); publish it on success.
 
-    On any exception (including KeyboardInterrupt) the temporary file is removed and the exception
-    propagates; ``target`` is untouched. The temporary name keeps ``target``'s extension.
+    Inside an open :class:`bakekit.io.publish.OutputSet` the temporary joins that set and becomes
+    ``target`` only when the whole set publishes; otherwise it is renamed onto ``target`` when the block
+    ends. On any exception (including KeyboardInterrupt) the temporary file is removed and the exception
+    propagates; ``target`` is untouched.
     """
+    from .publish import OutputSet
+
     target = Path(target)
-    folder = target.parent if str(target.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix="".join(target.suffixes[-1:]), dir=folder)
-    except OSError as exc:
-        raise BakeError(f"{target}: cannot create a file in {folder}: {exc.strerror}") from None
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o644 & ~_umask())
-        os.replace(tmp_path, target)
-    except OSError as exc:
-        raise BakeError(f"{target}: cannot write: {exc.strerror or exc}") from None
-    finally:
-        if tmp_path.exists():
-            with contextlib.suppress(OSError):
-                tmp_path.unlink()
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    with OutputSet.join() as outputs:
+        tmp_path = outputs.file(target)
+        try:
+            yield tmp_path
+        except OSError as exc:
+            outputs.forget(tmp_path)
+            raise BakeError(f"{target}: cannot write: {exc.strerror or exc}") from None
+        except BaseException:
+            outputs.forget(tmp_path)
+            raise
 
 
 def write_bytes_atomic(target: str | os.PathLike, data: bytes) -> None:

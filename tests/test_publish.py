@@ -1,0 +1,172 @@
+"""bakekit.io.publish: a bake's outputs staged as temporaries and published as one set."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bakekit.errors import BakeError, OptionError
+from bakekit.io.paths import atomic_path, write_bytes_atomic
+from bakekit.io.publish import (OutputSet, check_output_folder, current, is_temporary_name,
+                                remove_stale_temporaries)
+
+
+def names(folder: Path) -> list[str]:
+    return sorted(os.listdir(folder))
+
+
+def test_files_publish_together_and_not_before(tmp_path):
+    (tmp_path / "a.png").write_bytes(b"old a")
+    with OutputSet() as outputs:
+        write_bytes_atomic(tmp_path / "a.png", b"new a")
+        assert (tmp_path / "a.png").read_bytes() == b"old a"  # staged, not yet published
+        write_bytes_atomic(tmp_path / "b.exr", b"new b")
+        assert not (tmp_path / "b.exr").exists()
+        assert len([n for n in names(tmp_path) if is_temporary_name(n)]) == 2
+        assert current() is outputs
+    assert (tmp_path / "a.png").read_bytes() == b"new a"
+    assert (tmp_path / "b.exr").read_bytes() == b"new b"
+    assert names(tmp_path) == ["a.png", "b.exr"]
+    assert current() is None
+
+
+def test_a_failure_anywhere_discards_the_whole_set(tmp_path):
+    (tmp_path / "a.png").write_bytes(b"old a")
+    with pytest.raises(RuntimeError):
+        with OutputSet():
+            write_bytes_atomic(tmp_path / "a.png", b"new a")
+            write_bytes_atomic(tmp_path / "b.png", b"new b")
+            raise RuntimeError("the second output's check failed")
+    assert names(tmp_path) == ["a.png"]
+    assert (tmp_path / "a.png").read_bytes() == b"old a"
+
+
+def test_a_joined_set_publishes_with_its_owner(tmp_path):
+    with OutputSet():
+        with OutputSet.join() as inner:  # a library bake inside a command
+            write_bytes_atomic(tmp_path / "x.png", b"x")
+            inner.publish()  # only the owner publishes
+        assert not (tmp_path / "x.png").exists()
+        write_bytes_atomic(tmp_path / "x.d", b"depfile")
+    assert names(tmp_path) == ["x.d", "x.png"]
+
+
+def test_a_nested_new_set_publishes_on_its_own(tmp_path):
+    with OutputSet():
+        with OutputSet():  # one entry of `bakekit run --jobs 1`
+            write_bytes_atomic(tmp_path / "first.png", b"1")
+        assert (tmp_path / "first.png").read_bytes() == b"1"
+
+
+def test_without_a_set_atomic_path_renames_at_once(tmp_path):
+    with atomic_path(tmp_path / "n.png") as tmp:
+        assert is_temporary_name(tmp.name) and tmp.suffix == ".png"
+        tmp.write_bytes(b"n")
+    assert names(tmp_path) == ["n.png"]
+    assert oct((tmp_path / "n.png").stat().st_mode & 0o777) != oct(0o600)
+
+
+def test_a_folder_is_swapped_as_a_whole(tmp_path):
+    faces = tmp_path / "faces"
+    faces.mkdir()
+    for n in ("posx.png", "negx.png", "cubemap.json"):
+        (faces / n).write_bytes(b"old " + n.encode())
+    with OutputSet() as outputs:
+        staged = outputs.folder(faces, marker="cubemap.json")
+        assert is_temporary_name(staged.name) and staged.parent == tmp_path
+        write_bytes_atomic(faces / "px.png", b"new px")
+        write_bytes_atomic(faces / "cubemap.json", b"new manifest")
+        assert names(faces) == ["cubemap.json", "negx.png", "posx.png"]  # untouched until the swap
+        assert names(staged) == ["cubemap.json", "px.png"]
+    assert names(faces) == ["cubemap.json", "px.png"]
+    assert names(tmp_path) == ["faces"]
+
+
+def test_a_new_folder_appears_only_when_complete(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        with OutputSet() as outputs:
+            outputs.folder(tmp_path / "new")
+            write_bytes_atomic(tmp_path / "new" / "a.png", b"a")
+            raise KeyboardInterrupt
+    assert names(tmp_path) == []
+    with OutputSet() as outputs:
+        outputs.folder(tmp_path / "new")
+        write_bytes_atomic(tmp_path / "new" / "a.png", b"a")
+    assert names(tmp_path / "new") == ["a.png"]
+
+
+def test_a_folder_of_other_files_is_refused(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    with pytest.raises(OptionError, match="cubemap.json"):
+        check_output_folder(mine, marker="cubemap.json")
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OptionError, match="not a folder"):
+        check_output_folder(tmp_path / "file")
+    with pytest.raises(BakeError, match="does not exist"):
+        check_output_folder(tmp_path / "no" / "faces")
+    check_output_folder(tmp_path / "fresh", marker="cubemap.json")
+
+
+def test_output_names_of_255_bytes(tmp_path):
+    name = "n" * 251 + ".png"
+    assert len(name.encode()) == 255
+    write_bytes_atomic(tmp_path / name, b"long")
+    assert names(tmp_path) == [name]
+
+
+def test_stale_temporaries_of_dead_processes_are_removed(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    stale = [f".bk{dead}-abc123.png", f".bk{dead}-zzzzzz.d"]
+    (tmp_path / stale[0]).write_bytes(b"partial")
+    (tmp_path / stale[1]).mkdir()
+    (tmp_path / stale[1] / "posx.png").write_bytes(b"partial")
+    alive = f".bk{os.getpid()}-abc123.png"  # a live process's (ours): kept
+    others = [alive, ".bkup.png", ".bk123-ABCDEF.png", "user.png"]  # not of our form: kept
+    for n in others:
+        (tmp_path / n).write_bytes(b"keep")
+    write_bytes_atomic(tmp_path / "out.png", b"out")  # the next bake into this folder sweeps it
+    assert names(tmp_path) == sorted(others + ["out.png"])
+    assert remove_stale_temporaries(tmp_path) == []
+
+
+def test_two_processes_publishing_one_folder_leave_one_complete_set(tmp_path):
+    script = """
+import sys
+from pathlib import Path
+from bakekit.io.paths import write_bytes_atomic
+from bakekit.io.publish import OutputSet
+folder, tag = Path(sys.argv[1]), sys.argv[2]
+for _ in range(30):
+    with OutputSet() as outputs:
+        outputs.folder(folder)
+        for k in range(6):
+            write_bytes_atomic(folder / f"face{k}.png", tag.encode() * 100)
+"""
+    folder = tmp_path / "faces"
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(folder), tag]) for tag in "AB"]
+    seen = set()
+    while any(p.poll() is None for p in procs):
+        try:  # one folder, opened once: the files of one set (a folder being removed may lose some)
+            fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+        except FileNotFoundError:
+            continue  # before the first publish (or, without renameat2, inside the rename-aside step)
+        try:
+            contents = set()
+            for k in range(6):
+                with open(f"face{k}.png", "rb", opener=lambda p, f: os.open(p, f, dir_fd=fd)) as fh:
+                    contents.add(fh.read(1))
+        except FileNotFoundError:
+            continue
+        finally:
+            os.close(fd)
+        assert len(contents) == 1, contents  # never a mix of two sets
+        seen |= contents
+    assert [p.returncode for p in procs] == [0, 0]
+    assert len({(folder / f"face{k}.png").read_bytes() for k in range(6)}) == 1
+    assert names(tmp_path) == ["faces"]
