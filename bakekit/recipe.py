@@ -36,6 +36,7 @@ from pathlib import Path
 from .errors import BakeError, OptionError
 
 RESERVED_KEYS = ("command", "name")
+INTERRUPTED_CODES = (130, 143, 129)  # an entry stopped by SIGINT, SIGTERM or SIGHUP (128 + the signal)
 ROLES = ("input", "output", "value")
 
 
@@ -253,12 +254,13 @@ def _link(entries: list[Entry]) -> list[str]:
             writer.setdefault(key, e)
     if problems:
         return problems
-    folders = sorted(writer)
     for e in entries:
         for key in e.input_keys:
             w = writer.get(key)
-            if w is None:  # inside a folder another entry writes (a cube map's faces)?
-                w = next((writer[f] for f in folders if key.startswith(f + os.sep)), None)
+            parent = os.path.dirname(key)
+            while w is None and parent and parent != key:  # inside a folder another entry writes (cube faces)?
+                w = writer.get(parent)
+                key, parent = parent, os.path.dirname(parent)
             if w is not None and w is not e:
                 e.after.add(w.index)
     return problems
@@ -314,9 +316,10 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
     ``execute(command, argv, cwd) -> (exit_code, stdout, stderr)`` runs one entry; with ``jobs`` > 1
     it runs in the executor ``pool_factory(workers)`` returns (worker processes), so it must be
     picklable. An entry that fails does not stop the others, but the entries that read its outputs are
-    not run (``exit_code`` -1). A ``KeyboardInterrupt`` (or an entry that exits 130, interrupted) stops
-    scheduling, lets the running entries end and re-raises ``KeyboardInterrupt`` with the results
-    so far in its ``results`` attribute.
+    not run (``exit_code`` -1). A ``KeyboardInterrupt`` (SIGINT, or SIGTERM/SIGHUP raised as one), or an
+    entry that exits interrupted (:data:`INTERRUPTED_CODES`), stops scheduling, interrupts the running
+    entries (they discard their outputs) and re-raises ``KeyboardInterrupt`` with the results so far in
+    its ``results`` attribute and the exit code to use (130, 143 or 129) in ``exit_code``.
     """
     by_index = {e.index: e for e in entries}
     results: dict[int, EntryResult] = {}
@@ -334,6 +337,12 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
         return next((i for i in sorted(e.after) if i in failed), None)
 
     interrupted = False
+    code_of_interrupt = [130]
+
+    def note_interrupt(exc: BaseException | None = None, code: int | None = None) -> None:
+        signum = getattr(exc, "signum", None)
+        code_of_interrupt[0] = code if code is not None else (128 + signum if signum else 130)
+
     if jobs <= 1 or len(entries) == 1:
         for i in order:
             e = by_index[i]
@@ -346,10 +355,13 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
             t0 = time.perf_counter()
             try:
                 code, out, err = execute(e.command, e.argv, cwd)
-            except KeyboardInterrupt:
-                code, out, err = 130, "", ""
+            except KeyboardInterrupt as exc:
+                note_interrupt(exc)
+                code, out, err = code_of_interrupt[0], "", ""
             finished(EntryResult(i, code, out, err, round(time.perf_counter() - t0, 6)))
-            interrupted = code == 130
+            if code in INTERRUPTED_CODES:
+                interrupted = True
+                note_interrupt(code=code)
     else:
         pool = pool_factory(min(jobs, len(entries)))
         running: dict[Future, tuple[int, float]] = {}
@@ -358,12 +370,14 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
             while pending or running:
                 if not interrupted:
                     for i in list(pending):
+                        if len(running) >= jobs and not failed:
+                            break  # no room, and nothing to skip: the rest waits for the next round
                         e = by_index[i]
                         why = blocked_by(e)
                         if why is not None:
                             pending.remove(i)
                             finished(EntryResult(i, -1, skipped_because=why))
-                        elif e.after <= set(results) and len(running) < jobs:
+                        elif len(running) < jobs and all(a in results for a in e.after):
                             pending.remove(i)
                             try:
                                 running[pool.submit(execute, e.command, e.argv, cwd)] = (i, time.perf_counter())
@@ -376,8 +390,9 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
                     continue
                 try:
                     done, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                except KeyboardInterrupt:
+                except KeyboardInterrupt as exc:
                     interrupted = True
+                    note_interrupt(exc)
                     _interrupt_workers(pool)
                     continue
                 for fut in done:
@@ -388,14 +403,19 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
                         why = "a worker process died" if isinstance(exc, BrokenProcessPool) else str(exc)
                         code, out, err = 1, "", f"bakekit {by_index[i].command}: error: {why}"
                     finished(EntryResult(i, code, out, err, round(time.perf_counter() - t0, 6)))
-                    if code == 130:
+                    if code in INTERRUPTED_CODES and not interrupted:
                         interrupted = True
+                        note_interrupt(code=code)
+        except BaseException:  # a signal elsewhere in the loop: the workers stop before we wait for them
+            _interrupt_workers(pool)
+            raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
     ordered = [results[i] for i in order if i in results]
     if interrupted:
         exc = KeyboardInterrupt()
         exc.results = ordered
+        exc.exit_code = code_of_interrupt[0]
         raise exc
     return ordered
 

@@ -182,7 +182,7 @@ def _converter(p: click.Parameter):
 # ---------------------------------------------------------------------------------------------------
 # Running one entry (in a worker process, or here with --jobs 1)
 # ---------------------------------------------------------------------------------------------------
-_STATE = {"active": False, "interrupted": False}
+_STATE = {"active": False, "interrupted": False, "parent": None}
 
 
 def _on_sigint(signum, frame):
@@ -192,15 +192,61 @@ def _on_sigint(signum, frame):
         raise KeyboardInterrupt
 
 
-def _worker_init(commands: list[str]) -> None:
+def _on_sigterm(signum, frame):
+    """In a worker between entries (during one, cli/main.py's handler raises): leave at once."""
+    os._exit(128 + signum)
+
+
+def _parent_alive() -> bool:
+    parent = _STATE["parent"]
+    if parent is None:
+        return True
+    try:
+        os.kill(parent, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def _watch_parent() -> None:
+    """A worker's daemon thread: when the ``bakekit run`` process is gone (SIGKILL, a crash), SIGTERM
+    this worker, whose entry then discards its outputs and ends; the caller's pipe is released."""
+    while _parent_alive():
+        time.sleep(0.1)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _worker_init(commands: list[str], parent: int | None = None) -> None:
     import importlib
+    import threading
+
+    from bakekit.io.publish import set_publish_guard
 
     signal.signal(signal.SIGINT, _on_sigint)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    signal.signal(signal.SIGHUP, _on_sigterm)
+    if parent is not None:
+        _STATE["parent"] = parent
+        _die_with_parent()
+        set_publish_guard(_parent_alive)  # nothing publishes after the run has died
+        threading.Thread(target=_watch_parent, name="bakekit-run-parent", daemon=True).start()
     for module in _library_modules(commands):  # once per worker, not once per entry
         try:
             importlib.import_module(module)
         except Exception:  # noqa: BLE001 - the entry itself will report a broken command
             pass
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when the process that forked it ends (prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
 
 
 def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, str]:
@@ -266,7 +312,8 @@ def _pool_factory(commands: list[str]):
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(["bakekit_cli.main", "bakekit_cli.run", "bakekit.io.images", "numpy",
                                         "OpenImageIO", *_library_modules(commands)])
-        return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(commands,))
+        return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                                   initargs=(commands, os.getpid()))
 
     return make
 
@@ -303,6 +350,7 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
+    _check_up_front(recipe, entries, tables)
     jobs = jobs or available_cpus()
     _pass_max_pixels(entries, tables, report.max_pixels)
     base = os.path.dirname(os.path.abspath(recipe))
@@ -328,11 +376,14 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
         results = getattr(exc, "results", [])
         ok = [r.index for r in results if r.exit_code == 0]
         report.end_progress()
-        click.echo(f"{report.command_path}: error: interrupted; {len(ok)} of {len(entries)} entries had finished "
+        code = getattr(exc, "exit_code", None) or (128 + exc.signum if getattr(exc, "signum", None) else 130)
+        by = "" if code == 130 else f" by {signal.Signals(code - 128).name}"
+        click.echo(f"{report.command_path}: error: interrupted{by}; {len(ok)} of {len(entries)} entries had finished "
                    f"(their outputs are complete), the others wrote nothing", err=True)
-        click.get_current_context().exit(130)
+        click.get_current_context().exit(code)
     summary.timings["total"] = round(time.perf_counter() - t0, 6)
     by_index = {e.index: e for e in entries}
+    produced = {os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}  # once, not per input
     details = []
     for res in results:
         e = by_index[res.index]
@@ -346,8 +397,7 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
             for out in entry_summary.get("outputs", []):
                 summary.outputs.append({**out, "path": _rel(base, out["path"])})
             for path in entry_summary.get("inputs", []):
-                if os.path.realpath(os.path.join(base, path)) not in {
-                        os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}:
+                if os.path.realpath(os.path.join(base, path)) not in produced:
                     summary.add_input(_rel(base, path))
         elif res.exit_code == 0:
             for out in e.outputs:
@@ -369,6 +419,43 @@ def command(recipe, jobs, report):  # noqa: C901 - one flow: plan, run, report
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
         # every failure a usage error (a bad option value an entry's command refused): the recipe is wrong
         click.get_current_context().exit(2 if all(r.exit_code == 2 for r in failed) else 1)
+
+
+def _check_up_front(recipe, entries, tables) -> None:
+    """What run can check before anything runs, beyond the values themselves (:class:`OptionError`, exit 2):
+    every output's folder exists (or is a folder another entry writes), and an encoding's format, depth
+    and ``signed`` go together (``signed = true`` needs a float EXR or TIFF, not a PNG or a Radiance HDR)."""
+    from bakekit.errors import OptionError
+    from bakekit.io.images import resolve_output_format
+
+    written = {k for e in entries for k in e.output_keys}
+    problems = []
+    for e in entries:
+        for out, key in zip(e.outputs, e.output_keys):
+            folder = os.path.dirname(key)
+            if not os.path.isdir(folder) and folder not in written:
+                problems.append(f"{e.label}: output {out!r}: folder {os.path.dirname(out) or '.'!r} does not exist")
+        spec = command_spec(e.command)
+        if "signed" not in spec.params or "output" not in spec.params:
+            continue
+        values = {spec.key_to_param(k): v for k, v in tables[e.index - 1].items() if k not in ("command", "name")}
+        out = values.get("output")
+        if not isinstance(out, str):
+            continue
+        depth = values.get("depth")
+        compression = values.get("compression")
+        try:
+            fmt, depth, _ = resolve_output_format(out, None if depth is None else str(depth),
+                                                  None if compression is None else str(compression))
+        except OptionError as exc:
+            problems.append(f"{e.label}: {exc}")
+            continue
+        if values.get("signed") is True and (fmt == "hdr" or depth not in ("half", "float")):
+            problems.append(f"{e.label}: key 'signed': signed vectors need a half or float EXR or TIFF output, "
+                            f"not {fmt.upper()} {depth} ({out})")
+    if problems:
+        more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 else ""
+        raise OptionError(f"{recipe}: {problems[0]}{more}")
 
 
 def _pass_max_pixels(entries, tables, max_pixels) -> None:

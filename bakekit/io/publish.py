@@ -239,6 +239,9 @@ class OutputSet:
             _fault("written")
             mask = 0o644 & ~_umask()
             with _signals_blocked() as pending, _folder_locks([t for _, t in self._files]):
+                if _guard and not _guard[0]():
+                    self.discard()
+                    raise Interrupted(signal.SIGTERM)
                 try:
                     for tmp, _ in self._files:
                         os.chmod(tmp, mask)
@@ -324,6 +327,16 @@ def current() -> OutputSet | None:
             if s._pid == os.getpid() and s._state == "open":
                 return s
     return None
+
+
+_guard: list = []
+
+
+def set_publish_guard(still_wanted) -> None:
+    """``still_wanted() -> bool``, asked inside the final step before the first rename; False discards the
+    set and raises :class:`Interrupted` (SIGTERM). A ``bakekit run`` worker asks whether the run is alive,
+    so that nothing publishes after it died. ``None`` removes the guard."""
+    _guard[:] = [still_wanted] if still_wanted is not None else []
 
 
 def publish_current() -> None:
