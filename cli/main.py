@@ -93,12 +93,11 @@ class BakekitGroup(click.Group):
         except click.UsageError as exc:
             where = exc.ctx.command_path if exc.ctx is not None and exc.ctx.parent is not None else self._where(prefix)
             _fail(where, exc.format_message() + f" (see '{where} --help')", EXIT_USAGE)
-        except click.Abort:
-            _fail(self._where(prefix), "interrupted; no output was written", EXIT_INTERRUPTED)
-        except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM/SIGHUP (bakekit.io.publish.Interrupted)
-            signum = getattr(exc, "signum", signal.SIGINT)
+        except (click.Abort, KeyboardInterrupt) as exc:  # SIGINT; SIGTERM/SIGHUP (bakekit.io.publish.Interrupted)
+            cause = exc.__cause__ if isinstance(exc, click.Abort) else exc  # click wraps KeyboardInterrupt
+            signum = getattr(cause, "signum", signal.SIGINT)
             what = "interrupted" if signum == signal.SIGINT else f"interrupted by {signal.Signals(signum).name}"
-            tail = ("; its outputs had been written, complete" if getattr(exc, "published", False)
+            tail = ("; its outputs had been written, complete" if getattr(cause, "published", False)
                     else "; no output was written")
             _fail(self._where(prefix), what + tail, 128 + signum)
         except click.ClickException as exc:

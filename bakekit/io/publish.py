@@ -232,6 +232,9 @@ class OutputSet:
         if real is not self or self._state != "open":
             return
         with self._lock:
+            if not self._files and not self._folders:
+                self._state = "published"
+                return
             for tmp, target in self._files:
                 if not tmp.is_file():
                     self.discard()
@@ -548,15 +551,15 @@ def _umask() -> int:
     return mask
 
 
-_FAULT = os.environ.get("BAKEKIT_FAULT")
 _fault_counts: dict[str, int] = {}
 
 
 def _fault(point: str) -> None:
     """The test hook (see the module docstring); nothing unless ``BAKEKIT_FAULT`` names ``point``."""
-    if not _FAULT:
+    fault = os.environ.get("BAKEKIT_FAULT")
+    if not fault:
         return
-    where, _, action = _FAULT.partition(":")
+    where, _, action = fault.partition(":")
     name, _, nth = where.partition("@")
     if name != point:
         return
