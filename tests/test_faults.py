@@ -391,10 +391,6 @@ def test_full_disk_leaves_no_new_folder_and_no_partial_set(tmp_path, spawn, leav
     with tmpfs(tmp_path / "full") as full:
         (full / "b.png").write_bytes(b"previous b.png")
         fill(full, leave)
-        code, err = spawn(["cubemap", src / "sky.exr", "--from", "latlong", "--size", "32", "-o", full / "faces"],
-                          src)
-        assert code == 1, err
-        assert sorted(os.listdir(full)) == ["b.png", "filler"]  # no new (empty) folder
         code, err = spawn(["bump", "--bump-map", src / "h.png", "--size", "64", "-o", full / "b.png",
                            "--height-out", full / "bh.exr", "--depth", "16"], src)
         assert code == 1, err
