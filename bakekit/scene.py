@@ -218,9 +218,9 @@ def parse_scene(text: str, path: str | os.PathLike | None = None, max_pixels: in
 
 def load_scene(path: str | os.PathLike, max_pixels: int | None = None) -> Scene:
     """Read and parse a scene file (see the module docstring)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: no such scene file")
+    from .io.paths import check_readable_file
+
+    p = check_readable_file(path, "scene")  # a folder, a FIFO, a link loop: each said as what it is
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

@@ -42,6 +42,17 @@ import numpy as np
 
 from .errors import OptionError
 
+# One cap for every built-in tessellation (surfaces, the teapot; bump, lightvec and preview alike), checked
+# before anything is allocated: 4M quads is about 2 GB of float64 positions, normals, UVs, tangents and faces.
+MAX_SURFACE_QUADS = 4_000_000
+
+
+def check_surface_quads(quads: int, described: str, option: str = "--tessellation") -> None:
+    """Refuse a built-in tessellation of more than :data:`MAX_SURFACE_QUADS` quads (:class:`OptionError`)."""
+    if quads > MAX_SURFACE_QUADS:
+        raise OptionError(f"{described} is {quads} quads, over the limit of {MAX_SURFACE_QUADS} for a built-in "
+                          f"surface", option)
+
 _PI_TEXT = "3.14159265358979323846264338327950288"
 
 
@@ -153,6 +164,7 @@ class Surface:
         if self.periodic_u and nu < 3 or self.periodic_v and nv < 3:
             raise OptionError(f"a closed {self.name} needs at least 3 quads around, not {nu} x {nv}",
                               "--tessellation")
+        check_surface_quads(nu * nv, f"{nu}x{nv}")
         us = np.arange(nu + 1, dtype=np.float64) / nu
         vs = np.arange(nv + 1, dtype=np.float64) / nv
         u = np.broadcast_to(us[None, :], (nv + 1, nu + 1)).reshape(-1)

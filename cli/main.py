@@ -41,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+MAX_MESSAGE = 400  # characters of an error message shown; the middle of a longer one is elided
 NOT_STAGED = ("bench",)  # writes its report folder file by file and reads the files back as it goes
 
 
@@ -161,6 +162,9 @@ def _staged(output_set, args):
 
 def _fail(where: str, message: str, code: int) -> None:
     message = " ".join(str(message).split())  # one line, whatever the message held
+    if len(message) > MAX_MESSAGE:  # an input's own text quoted whole (a 200 kB line): its two ends
+        keep = MAX_MESSAGE // 2
+        message = f"{message[:keep]} [... {len(message) - 2 * keep} characters ...] {message[-keep:]}"
     click.echo(f"{where}: error: {message}", err=True)
     sys.exit(code)
 

@@ -89,7 +89,9 @@ class FiniteFloat(click.ParamType):
         if self.positive and not x > 0:
             self.fail(f"{value!r} must be greater than 0", param, ctx)
         if self.lo is not None and x < self.lo or self.hi is not None and x > self.hi:
-            self.fail(f"{value!r} is not in [{self.lo}, {self.hi}]", param, ctx)
+            bound = (f"between {self.lo:g} and {self.hi:g}" if self.lo is not None and self.hi is not None
+                     else f"at least {self.lo:g}" if self.lo is not None else f"at most {self.hi:g}")
+            self.fail(f"{value} must be {bound}", param, ctx)
         return x
 
 

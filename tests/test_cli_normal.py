@@ -170,6 +170,8 @@ def test_depfile_never_replaces_an_input_or_output_and_escapes_make_specials(inv
     out = tmp_path / "n.png"
     assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", path), 2, "--depfile", "reads or writes")
     assert path.read_bytes() == before
+    assert not out.exists()  # the bake failed: its output is not published either (issue 16)
+    assert invoke("normal", path, "-o", out).exit_code == 0
     assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", out), 2, "--depfile")
     assert read_image(out).pixels.shape == (64, 64, 3)  # still the normal map, not a Make rule
     assert_one_line_error(invoke("normal", path, "-o", out, "--depfile", tmp_path / "none" / "n.d"), 1,

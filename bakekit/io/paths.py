@@ -16,13 +16,32 @@ from ..errors import BakeError, OptionError
 
 
 def check_readable_file(path: str | os.PathLike, what: str = "input") -> Path:
-    """Return ``path`` as a Path if it is an existing regular file, else raise :class:`BakeError`."""
+    """Return ``path`` as a Path if it is an existing regular file, else raise :class:`BakeError` saying what
+    it is instead: missing, a loop of symbolic links, a dangling link, a folder, a FIFO or a device."""
+    import errno
+    import stat
+
     p = Path(path)
-    if p.is_dir():
-        article = "an" if what[:1].lower() in "aeiou" else "a"
+    article = "an" if what[:1].lower() in "aeiou" else "a"
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise BakeError(f"{p}: a loop of symbolic links") from None
+        if exc.errno == errno.ENOENT and os.path.islink(p):
+            raise BakeError(f"{p}: a symbolic link to a missing file ({os.readlink(p)})") from None
+        if exc.errno == errno.ENOENT:
+            raise BakeError(f"{p}: no such file") from None
+        if exc.errno == errno.ENOTDIR:
+            raise BakeError(f"{p}: no such file (a part of the path is not a folder)") from None
+        raise BakeError(f"{p}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
         raise BakeError(f"{p}: is a directory, expected {article} {what} file")
-    if not p.exists():
-        raise BakeError(f"{p}: no such file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else "a character device" if stat.S_ISCHR(st.st_mode)
+                else "a block device" if stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
+                else "not a regular file")
+        raise BakeError(f"{p}: is {kind}, expected {article} {what} file (bakekit reads regular files only)")
     if not os.access(p, os.R_OK):
         raise BakeError(f"{p}: permission denied")
     return p
