@@ -41,17 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import OptionError
-
-# One cap for every built-in tessellation (surfaces, the teapot; bump, lightvec and preview alike), checked
-# before anything is allocated: 4M quads is about 2 GB of float64 positions, normals, UVs, tangents and faces.
-MAX_SURFACE_QUADS = 4_000_000
-
-
-def check_surface_quads(quads: int, described: str, option: str = "--tessellation") -> None:
-    """Refuse a built-in tessellation of more than :data:`MAX_SURFACE_QUADS` quads (:class:`OptionError`)."""
-    if quads > MAX_SURFACE_QUADS:
-        raise OptionError(f"{described} is {quads} quads, over the limit of {MAX_SURFACE_QUADS} for a built-in "
-                          f"surface", option)
+from .limits import MAX_SURFACE_QUADS, check_surface_quads  # noqa: F401 - one cap for every surface
 
 _PI_TEXT = "3.14159265358979323846264338327950288"
 

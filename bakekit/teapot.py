@@ -204,7 +204,7 @@ def teapot(segments: int = 8) -> dict:
         from .errors import OptionError
 
         raise OptionError(f"teapot segments must be at least 1, not {segments}", "--segments")
-    from .surfaces import check_surface_quads
+    from .limits import check_surface_quads
 
     check_surface_quads(32 * n * n, f"the teapot at {n} segments per patch side (32 patches)")
     control = control_points()

@@ -119,7 +119,8 @@ def test_huge_tessellations_are_refused_at_once(tmp_path, invoke, args):
 
 def test_the_cap_is_one_constant_for_surfaces_and_the_teapot():
     from bakekit.errors import OptionError
-    from bakekit.surfaces import MAX_SURFACE_QUADS, make_surface
+    from bakekit.limits import MAX_SURFACE_QUADS
+    from bakekit.surfaces import make_surface
     from bakekit.teapot import teapot
 
     with pytest.raises(OptionError, match=str(MAX_SURFACE_QUADS)):

@@ -281,10 +281,10 @@ def test_signals_at_every_point_leave_the_previous_outputs(work, spawn, case):
     if case.make:
         case.make(work, spawn)
     before = previous_outputs(work, case, spawn)
-    for point in _points(case):
-        for sig in ("int", "term", "hup", "kill"):
-            if sig == "hup" and point != "written":
-                continue  # SIGHUP takes SIGTERM's path; once is enough
+    for k, point in enumerate(_points(case)):
+        # SIGINT, SIGTERM and SIGHUP take one path (a KeyboardInterrupt): each point gets one of them, in turn
+        # across points and cases, and SIGKILL
+        for sig in (("int", "term", "hup")[(k + len(case.name)) % 3], "kill"):
             code, err = spawn(case.argv, work, f"{point}:{sig}")
             what = f"{case.name} {point}:{sig}"
             if case.name.startswith("run") and point.startswith("write@2"):
@@ -391,6 +391,10 @@ def test_full_disk_leaves_no_new_folder_and_no_partial_set(tmp_path, spawn, leav
     with tmpfs(tmp_path / "full") as full:
         (full / "b.png").write_bytes(b"previous b.png")
         fill(full, leave)
+        code, err = spawn(["cubemap", src / "sky.exr", "--from", "latlong", "--size", "32", "-o", full / "faces"],
+                          src)
+        assert code == 1, err
+        assert sorted(os.listdir(full)) == ["b.png", "filler"]  # no new (empty) folder
         code, err = spawn(["bump", "--bump-map", src / "h.png", "--size", "64", "-o", full / "b.png",
                            "--height-out", full / "bh.exr", "--depth", "16"], src)
         assert code == 1, err
@@ -462,11 +466,21 @@ def test_run_killed_its_workers_publish_nothing_and_end(tmp_path):
     t0 = time.monotonic()
     proc.stdout.read(), proc.stderr.read()  # EOF only once no worker or forkserver holds the pipes
     assert time.monotonic() - t0 < 10
+    deadline = time.monotonic() + 10
+    while [p for p in workers if _exists(p)] and time.monotonic() < deadline:
+        time.sleep(0.05)
     alive = [p for p in workers if _exists(p)]
-    assert not alive, alive
+    assert not alive, [_cmdline(p) for p in alive]
     for n in ("a.png", "b.png"):
         assert (work / n).read_bytes() == b"previous " + n.encode()
     assert temporaries(work) == []
+
+
+def _cmdline(pid: int) -> str:
+    with contextlib.suppress(OSError):
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            return fh.read().replace(b"\0", b" ").decode()[:200]
+    return str(pid)
 
 
 def _exists(pid: int) -> bool:

@@ -18,7 +18,7 @@ LIBRARY = Path(__file__).resolve().parent.parent / "bakekit"
 # Lowest first. A module may import from its own layer (the graph must stay acyclic) and from any layer
 # below. A module is placed by its full dotted name, else by its first component (``io.images`` -> io).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("base", ("__init__", "errors", "conventions", "encode", "progress", "summary")),
+    ("base", ("__init__", "errors", "conventions", "encode", "progress", "summary", "limits")),
     ("kernels", ("sampling", "raster", "raycast", "geometry", "parallel", "teapot", "groups", "udim", "sh", "dfg",
                  "blockcompress", "texformats")),
     ("io", ("io",)),

@@ -11,6 +11,7 @@ from ..bump import BumpMap, DEFAULT_TOLERANCE_DEG, _check_choices, bake_bump_arr
 from ..errors import OptionError
 from ..progress import ProgressFn
 from ..surfaces import make_surface
+from ..io.publish import publishes
 
 
 def _height_out_format(path, depth):
@@ -21,6 +22,7 @@ def _height_out_format(path, depth):
     return resolve_output_format(path, depth or default, None, option="--height-out")
 
 
+@publishes
 def bake_bump(
     output,
     surface: str = "plane",

@@ -21,6 +21,7 @@ from ..io.images import DEFAULT_MAX_PIXELS, read_image, write_image
 from ..io.paths import check_outputs
 from ..progress import report
 from ..summary import BakeSummary
+from ..io.publish import publishes
 
 
 def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Raster:
@@ -66,6 +67,7 @@ def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_
     return keep, inputs
 
 
+@publishes
 def compare_paths(
     path_a: str | os.PathLike,
     path_b: str | os.PathLike,

@@ -26,6 +26,7 @@ from ..io.envmaps import (
 from ..io.images import DEFAULT_MAX_PIXELS, read_image
 from ..progress import report
 from ..summary import BakeSummary
+from ..io.publish import publishes
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -128,6 +129,7 @@ def _clamp_half_warning(pixels: np.ndarray) -> bool:
     return bool(np.any(pixels > HALF_MAX))
 
 
+@publishes
 def bake_cubemap(
     source: str | os.PathLike | None,
     output: str | os.PathLike,
@@ -273,10 +275,9 @@ def bake_cubemap(
     summary.choices["transfer"] = "srgb" if d in ("8", "16") and not linear else "linear"
     check_outputs([o for o in outputs] if to != "faces" else [], summary.inputs)
     if to == "faces":
-        if not out.exists():
-            parent = out.parent if str(out.parent) else Path(".")
-            if not parent.is_dir():
-                raise BakeError(f"{out}: folder {parent} does not exist")
+        from ..io.publish import check_output_folder
+
+        check_output_folder(out, MANIFEST)  # replaced as a whole: a new folder, or a previous cube map's
         input_keys = {os.path.realpath(i) for i in summary.inputs}
         for o in outputs:
             if os.path.realpath(o) in input_keys:
@@ -322,7 +323,9 @@ def bake_cubemap(
     # --- write --------------------------------------------------------------------------------------
     with summary.timer("write"):
         if to == "faces":
-            out.mkdir(exist_ok=True)
+            from ..io.publish import current
+
+            current().folder(out, marker=MANIFEST)  # the faces go to a temporary folder, swapped in whole
             face_seconds = [0.0] * 6
             done = [0]
 

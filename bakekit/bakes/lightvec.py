@@ -14,11 +14,13 @@ from ..lightvec import (
 from ..progress import ProgressFn, report
 from ..summary import BakeSummary
 from .sources import BUILTIN_TEAPOT, load_source
+from ..io.publish import publishes
 
 
 MESH_OUTPUT_EXTENSIONS = (".glb", ".gltf", ".ply")
 
 
+@publishes
 def bake_lightvec(
     source: str | os.PathLike,
     output: str | os.PathLike,

@@ -13,8 +13,10 @@ from ..meshbake import (
 )
 from ..progress import ProgressFn
 from ..raster import SAMPLE_COUNTS
+from ..io.publish import publishes
 
 
+@publishes
 def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 1, front: float | None = None,
               rear: float | None = None, cage_path=None, space: str = "tangent", bitangent: str = "per-pixel",
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,

@@ -7,8 +7,10 @@ from ..height import (
     encode_normal_map, get_method, resolve_edges, slope_multiplier,
 )
 from ..progress import ProgressFn
+from ..io.publish import publishes
 
 
+@publishes
 def bake_normal(
     height_path,
     output,

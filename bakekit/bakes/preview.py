@@ -9,8 +9,10 @@ from ..io.envmaps import cube_source_files
 from ..preview import framing_camera, render
 from . import sources
 from .cubemap import read_cube
+from ..io.publish import publishes
 
 
+@publishes
 def bake_preview(
     source,
     output,

@@ -16,7 +16,7 @@ once the step is over):
 On any failure, exception or signal before that step, every temporary is removed and the previous outputs
 stay byte for byte; a disk that fills up leaves no new file or folder behind.
 
-Usage (the library's bakes do this; ``bakekit.io.paths.atomic_path`` and every writer built on it join the
+The library's bakes are decorated with :func:`publishes`. Usage ( ``bakekit.io.paths.atomic_path`` and every writer built on it join the
 innermost open set, so a writer needs no change)::
 
     from bakekit.io.publish import OutputSet
@@ -321,6 +321,20 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signum)
         self.signum = signum
         self.published = published
+
+
+def publishes(bake):
+    """Decorator for a file-to-file bake (``bakekit/bakes/*.py``): every output it writes, through any writer,
+    is staged in one :class:`OutputSet` (the caller's, if one is open: a command publishes its bake's
+    outputs with its depfile) and published only when the bake returns; an exception discards them all."""
+    import functools
+
+    @functools.wraps(bake)
+    def staged(*args, **kwargs):
+        with OutputSet.join():
+            return bake(*args, **kwargs)
+
+    return staged
 
 
 def current() -> OutputSet | None:
