@@ -28,6 +28,15 @@ def check_depth(depth: str) -> str:
     return depth
 
 
+def check_signed_storage(fmt: str, depth: str) -> None:
+    """Refuse ``--signed`` (raw [-1, 1] vectors) into storage that cannot hold negative values: integer
+    depths, and Radiance HDR, whose RGBE shares one exponent and has no sign (every negative becomes 0)."""
+    if depth not in ("half", "float") or fmt == "hdr":
+        why = " (Radiance RGBE stores no negative values)" if fmt == "hdr" else ""
+        raise OptionError(f"signed vectors need a half or float output (EXR, TIFF), not {fmt.upper()} {depth}{why}",
+                          "--signed")
+
+
 def encode_vectors(vectors: np.ndarray, signed: bool = False) -> np.ndarray:
     """Vectors ``(..., C)`` in [-1, 1] to pixel values ``(..., C) float32``.
 

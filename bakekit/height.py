@@ -335,10 +335,14 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         inv = nx * nx
         inv += ny * ny
         inv += np.float32(1.0)
+        overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
         np.sqrt(inv, out=inv)
         np.divide(np.float32(1.0), inv, out=inv)
         nx *= inv
         ny *= inv
+        if overflow is not None:
+            nx[overflow], ny[overflow], inv[overflow] = _range_safe_normals(
+                dx[overflow], dy[overflow], float(strength), float(y_sign))
         for k, comp in enumerate((nx, ny, inv)[:channels]):
             if not signed:
                 encode.encode_into(comp)  # 0.5 n + 0.5 (CONVENTIONS.md §2)
@@ -349,6 +353,25 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         report(progress, done[0] / rows)
 
     _run_row_blocks(rows, block)
+
+
+def _range_safe_normals(dx: np.ndarray, dy: np.ndarray, strength: float, y_sign: float):
+    """``normalize(-S dx, y_sign S dy, 1)`` where the float32 sum of squares overflows: ``(N,)`` slopes in,
+    three ``(N,)`` components out. Scaled by the largest component before normalising (float64), so a
+    slope of 1e25 gives the tilted unit normal it is, not a zero vector; an infinite slope keeps its
+    direction (the normal lies in the surface plane)."""
+    x = dx.astype(np.float64) * -strength
+    y = dy.astype(np.float64) * (y_sign * strength)
+    infinite = np.isinf(x) | np.isinf(y)
+    if infinite.any():
+        x[infinite] = np.where(np.isinf(x[infinite]), np.sign(x[infinite]), 0.0)
+        y[infinite] = np.where(np.isinf(y[infinite]), np.sign(y[infinite]), 0.0)
+    m = np.maximum(np.maximum(np.abs(x), np.abs(y)), 1.0)
+    z = np.where(infinite, 0.0, 1.0 / m)
+    x /= m
+    y /= m
+    length = np.sqrt(x * x + y * y + z * z)
+    return x / length, y / length, z / length
 
 
 def _gradient_source(h: np.ndarray, method: str, edges: str):

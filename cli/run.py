@@ -212,10 +212,15 @@ def _parent_alive() -> bool:
 
 def _watch_parent() -> None:
     """A worker's daemon thread: when the ``bakekit run`` process is gone (SIGKILL, a crash), SIGTERM
-    this worker, whose entry then discards its outputs and ends; the caller's pipe is released."""
+    this worker's running entry, which discards its outputs, then end the worker; the caller's pipe is
+    released."""
     while _parent_alive():
         time.sleep(0.1)
-    os.kill(os.getpid(), signal.SIGTERM)
+    if _STATE["active"]:
+        os.kill(os.getpid(), signal.SIGTERM)  # the entry discards its outputs and ends
+        while _STATE["active"]:
+            time.sleep(0.02)
+    os._exit(128 + signal.SIGTERM)  # idle: nobody will send more work (the pipes may never close)
 
 
 def _worker_init(commands: list[str], parent: int | None = None) -> None:
@@ -425,6 +430,7 @@ def _check_up_front(recipe, entries, tables) -> None:
     """What run can check before anything runs, beyond the values themselves (:class:`OptionError`, exit 2):
     every output's folder exists (or is a folder another entry writes), and an encoding's format, depth
     and ``signed`` go together (``signed = true`` needs a float EXR or TIFF, not a PNG or a Radiance HDR)."""
+    from bakekit.encode import check_signed_storage
     from bakekit.errors import OptionError
     from bakekit.io.images import resolve_output_format
 
@@ -450,9 +456,11 @@ def _check_up_front(recipe, entries, tables) -> None:
         except OptionError as exc:
             problems.append(f"{e.label}: {exc}")
             continue
-        if values.get("signed") is True and (fmt == "hdr" or depth not in ("half", "float")):
-            problems.append(f"{e.label}: key 'signed': signed vectors need a half or float EXR or TIFF output, "
-                            f"not {fmt.upper()} {depth} ({out})")
+        if values.get("signed") is True:
+            try:
+                check_signed_storage(fmt, depth)
+            except OptionError as exc:
+                problems.append(f"{e.label}: key 'signed': {str(exc).removeprefix('--signed: ')} ({out})")
     if problems:
         more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 else ""
         raise OptionError(f"{recipe}: {problems[0]}{more}")

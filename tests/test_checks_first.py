@@ -197,3 +197,107 @@ def test_a_negative_value_reads_as_a_bound(tmp_path, invoke):
     result = invoke("normal", tmp_path / "h.png", "-o", tmp_path / "n.png", "--method", "auto", "--tolerance", "-1")
     assert_one_line_error(result, 2, "--tolerance", "-1 must be at least 0")
     assert "None" not in result.stderr
+
+
+# ---------------------------------------------------------------------------------------------------
+# Item 4: no silent wrong results
+# ---------------------------------------------------------------------------------------------------
+def test_signed_into_radiance_hdr_is_refused(tmp_path, invoke):
+    make_height(tmp_path / "h.png")
+    assert_one_line_error(invoke("normal", tmp_path / "h.png", "-o", tmp_path / "n.hdr", "--signed"), 2,
+                          "--signed", "HDR")
+    assert_one_line_error(invoke("bump", "--surface", "plane", "--bump", "0", "--size", "8", "-o",
+                                 tmp_path / "b.hdr", "--signed"), 2, "--signed", "HDR")
+    assert list(tmp_path.iterdir()) == [tmp_path / "h.png"]
+
+
+def test_huge_finite_heights_give_unit_normals(tmp_path, invoke):
+    from bakekit.io.images import read_image
+
+    x = np.linspace(0.0, 1.0, 16, dtype=np.float32)[None, :].repeat(16, 0)
+    write_image(tmp_path / "h.exr", (x * 1e25).astype(np.float32), depth="float")
+    r = invoke("normal", tmp_path / "h.exr", "-o", tmp_path / "n.exr", "--depth", "float", "--signed")
+    assert r.exit_code == 0, r.stderr
+    n = read_image(tmp_path / "n.exr").pixels.astype(np.float64)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=1e-6)  # not all-zero vectors
+    # a slope s = 1e25 / 15 per texel: n = (-s, 0, 1) / |.|, so x = -1 to float precision and z = 1/s
+    np.testing.assert_allclose(n[4:12, 4:12, 0], -1.0, atol=1e-6)
+    np.testing.assert_allclose(n[4:12, 4:12, 2], 15 / 1e25, rtol=1e-3)
+
+
+def test_range_safe_normals_match_the_direct_formula_where_it_does_not_overflow():
+    from bakekit.height import _range_safe_normals
+
+    rng = np.random.default_rng(4)
+    dx, dy = rng.normal(size=100) * 50, rng.normal(size=100) * 50
+    x, y, z = _range_safe_normals(dx, dy, 2.0, -1.0)
+    direct = np.stack([-2 * dx, -2 * dy, np.ones(100)], -1)
+    direct /= np.linalg.norm(direct, axis=-1, keepdims=True)
+    np.testing.assert_allclose(np.stack([x, y, z], -1), direct, atol=1e-12)
+    x, y, z = _range_safe_normals(np.array([np.inf]), np.array([0.0]), 1.0, -1.0)
+    assert (x[0], y[0], z[0]) == (-1.0, 0.0, 0.0)  # an infinite slope keeps its direction
+
+
+def _normal_maps(tmp_path):
+    y, x = np.mgrid[0:16, 0:16] / 16
+    for name, k in (("a.png", 6), ("b.png", 7)):
+        n = np.stack([0.3 * np.sin(k * x), 0.2 * np.cos(5 * y), np.ones_like(x)], -1)
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        write_image(tmp_path / name, (0.5 * n + 0.5).astype(np.float32))
+    rng = np.random.default_rng(1)
+    write_image(tmp_path / "i.png", rng.random((16, 16, 3)).astype(np.float32))
+    write_image(tmp_path / "j.png", rng.random((16, 16, 3)).astype(np.float32))
+
+
+@pytest.mark.parametrize("args, option", [
+    (["a.png", "b.png", "--signed"], "--signed"),
+    (["a.png", "b.png", "--max-rmse", "0.1"], "--max-rmse"),
+    (["i.png", "j.png", "--y-down-a"], "--y-down"),
+    (["i.png", "j.png", "--channels", "rg"], "--channels"),
+    (["i.png", "j.png", "--heatmap", "d.exr"], "--heatmap"),
+])
+def test_compare_refuses_what_it_would_ignore(tmp_path, invoke, args, option):
+    _normal_maps(tmp_path)
+    result = invoke("compare", *[tmp_path / a if a.endswith(("png", "exr")) else a for a in args])
+    assert_one_line_error(result, 2, option)
+    assert "--depth" not in result.stderr
+
+
+def test_compare_refuses_a_mask_on_cube_folders(tmp_path, invoke):
+    y, x = np.mgrid[0:8, 0:16] / 16
+    write_image(tmp_path / "sky.exr", np.stack([x, 2 * y, 0.5 + 0 * x], -1).astype(np.float32), depth="float")
+    for f in ("fa", "fb"):
+        assert invoke("cubemap", tmp_path / "sky.exr", "--from", "latlong", "--size", "4", "-o", tmp_path / f).exit_code == 0
+    write_image(tmp_path / "mask.png", np.ones((8, 8), np.float32))
+    assert_one_line_error(invoke("compare", tmp_path / "fa", tmp_path / "fb", "--mask", tmp_path / "mask.png"), 2,
+                          "--mask")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Item 9: more messages
+# ---------------------------------------------------------------------------------------------------
+def test_lightvec_png_output_does_not_talk_of_obj(tmp_path, invoke):
+    result = invoke("lightvec", "teapot", "--light", "1,2,3", "-o", tmp_path / "x.png")
+    assert_one_line_error(result, 2, "--texture")
+    assert "OBJ" not in result.stderr
+
+
+@pytest.mark.parametrize("damage", ["truncated", "bad-chunk", "bad-crc"])
+def test_a_corrupt_png_is_one_line_even_quiet(tmp_path, damage):
+    import subprocess
+    import sys
+
+    make_height(tmp_path / "h.png")
+    data = bytearray((tmp_path / "h.png").read_bytes())
+    if damage == "truncated":
+        data = data[:len(data) // 2]
+    elif damage == "bad-chunk":
+        data[40] ^= 0xFF
+    else:
+        data[16:20] = b"\0\0\0\0"
+    (tmp_path / "c.png").write_bytes(bytes(data))
+    r = subprocess.run([sys.executable, "-m", "bakekit_cli", "normal", "c.png", "-o", "n.png", "-q"], cwd=tmp_path,
+                       capture_output=True, text=True)
+    assert r.returncode == 1
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("bakekit normal: error: c.png"), r.stderr

@@ -109,13 +109,15 @@ def compare_paths(
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
             raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
+        for option, given in (("--mask", mask), ("--coverage", coverage)):
+            if given is not None:  # never silently ignored: faces have no one mask
+                raise OptionError(f"{given}: a mask applies to two image files; cube folders are compared face by "
+                                  f"face without one", option)
         return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                               thresholds, max_pixels, progress)
     if heatmap is not None:
         check_outputs([heatmap], [path_a, path_b, mask, coverage])
-        from ..io.images import resolve_output_format
-
-        resolve_output_format(heatmap, "8")
+        _check_heatmap_format(heatmap)
     with summary.timer("read"):
         a, b = _read_pair(path_a, path_b, max_pixels)
     summary.add_input(path_a)
@@ -124,7 +126,10 @@ def compare_paths(
         keep, mask_inputs = load_keep_mask(mask, coverage, a.shape, max_pixels)
     for p in mask_inputs:
         summary.add_input(p)
+    guessed = kind == "auto"
     kind = _resolve_kind(kind, a, b, signed_ab, thresholds, summary)
+    if guessed:
+        _check_options_fit(kind, path_a, path_b, a, b, signed_ab, y_down_ab, channels, thresholds)
     with summary.timer("compute"):
         values, stats = _compare_rasters(kind, a, b, keep, signed_ab, y_down_ab, channels, progress,
                                          keep_map=heatmap is not None)
@@ -134,6 +139,34 @@ def compare_paths(
         _write_heatmap(summary, heatmap, [values], None if keep is None else [keep], kind, thresholds, heatmap_scale)
     _verdict(summary, kind, thresholds)
     return summary
+
+
+def _check_heatmap_format(heatmap) -> None:
+    """The heat map is an 8-bit sRGB image: a format that stores 8 bits (PNG, TIFF), said as --heatmap."""
+    from ..io.images import resolve_output_format
+
+    try:
+        resolve_output_format(heatmap, "8")
+    except OptionError:
+        raise OptionError(f"{Path(heatmap).name}: the heat map is an 8-bit sRGB image; name a .png or .tif",
+                          "--heatmap") from None
+
+
+def _check_options_fit(kind, path_a, path_b, a, b, signed_ab, y_down_ab, channels, thresholds) -> None:
+    """Refuse options the guessed kind would ignore: normal-map options on files guessed to be images, and
+    image thresholds on two files that decode to unit vectors (say --kind to choose)."""
+    pair = f"{Path(path_a).name} and {Path(path_b).name}"
+    if kind == "image":
+        normal_only = [o for o, on in (("--signed", any(signed_ab)), ("--y-down-a/-b", any(y_down_ab)),
+                                       ("--channels", channels not in ("auto", None))) if on]
+        if normal_only and not any(k in IMAGE_THRESHOLDS for k in thresholds):
+            raise OptionError(f"applies to normal maps, and {pair} were guessed to be images (not both decode "
+                              f"to unit vectors); say --kind normal to compare them as normal maps", normal_only[0])
+        if any(k in IMAGE_THRESHOLDS for k in thresholds) and not any(k in NORMAL_THRESHOLDS for k in thresholds) \
+                and looks_like_normal_map(a, signed_ab[0]) and looks_like_normal_map(b, signed_ab[1]):
+            option = THRESHOLDS[next(k for k in thresholds if k in IMAGE_THRESHOLDS)][1]
+            raise OptionError(f"applies to images, and {pair} are normal maps (both decode to unit vectors); use "
+                              f"an angular threshold (--max-mean-deg ...), or say --kind image", option)
 
 
 def _resolve_kind(kind, a, b, signed_ab, thresholds, summary) -> str:
@@ -215,9 +248,7 @@ def _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heat
     files_b, _ = cube_face_paths(path_b)
     if heatmap is not None:
         check_outputs([heatmap], files_a + files_b)
-        from ..io.images import resolve_output_format
-
-        resolve_output_format(heatmap, "8")
+        _check_heatmap_format(heatmap)
     faces = {}
     value_maps = []
     face_kind = None

@@ -110,7 +110,8 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     oiio = _oiio()
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
-    inp = oiio.ImageInput.open(str(path), config)
+    with _quiet_stderr():  # libpng prints its own complaint on fd 2; the one line is bakekit's, below
+        inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
         raise ImageIOError(f"{path}: cannot read image: {_error_text()}")
     try:
@@ -128,7 +129,8 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
             fmt = {"8": "uint8", "16": "uint16"}[depth]
         elif native and depth == "half" and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
             fmt = "half"
-        pixels = inp.read_image(0, 0, 0, c, fmt)
+        with _quiet_stderr():
+            pixels = inp.read_image(0, 0, 0, c, fmt)
         if pixels is None:
             raise ImageIOError(f"{path}: cannot read pixels: {_error_text(inp)}")
         err = inp.geterror()
@@ -140,7 +142,8 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
         names = tuple(spec.channelnames)
         attributes = {a.name: a.value for a in spec.extra_attribs}
     finally:
-        inp.close()
+        with _quiet_stderr():
+            inp.close()
     return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
 
 
