@@ -322,12 +322,13 @@ def restore(work, before):
             (work / name).write_bytes(data)
 
 
-@pytest.mark.parametrize("case", [c for c in CASES if len(c.outputs) > 1 or c.outputs[0].endswith("/")],
-                         ids=ids([c for c in CASES if len(c.outputs) > 1 or c.outputs[0].endswith("/")]))
+# run's entries publish one by one (each entry's set is whole): the sets of one command only
+SETS = [c for c in CASES if (len(c.outputs) > 1 or c.outputs[0].endswith("/")) and not c.name.startswith("run")]
+
+
+@pytest.mark.parametrize("case", SETS, ids=ids(SETS))
 def test_a_signal_inside_the_final_step_publishes_the_whole_set(work, spawn, case):
     """SIGINT/SIGTERM during the renames wait until they are done: the new set complete, exit 130/143."""
-    if case.name.startswith("run"):
-        pytest.skip("run's entries publish one by one (each entry's set is whole)")
     if case.make:
         case.make(work, spawn)
     previous_outputs(work, case, spawn)
