@@ -32,7 +32,7 @@ import numpy as np
 from .encode import ZERO_LENGTH
 from .errors import InputError, OptionError
 from .progress import report
-from .parallel import available_cpus
+from .parallel import map_blocks
 
 KINDS = ("auto", "normal", "image", "cube")
 SIDES = ("both", "a", "b")
@@ -111,19 +111,6 @@ def _row_blocks(height: int, rows: int = _BLOCK_ROWS) -> list[tuple[int, int]]:
     return [(r0, min(height, r0 + rows)) for r0 in range(0, height, rows)]
 
 
-def _parallel(fn, blocks, progress=None) -> None:
-    """Run ``fn(r0, r1)`` over row blocks on every core (numpy releases the GIL)."""
-    workers = max(1, min(len(blocks), available_cpus()))
-    if workers == 1:
-        for i, (r0, r1) in enumerate(blocks):
-            fn(r0, r1)
-            report(progress, (i + 1) / len(blocks))
-        return
-    with ThreadPoolExecutor(workers) as pool:
-        for i, _ in enumerate(pool.map(lambda b: fn(*b), blocks)):
-            if i % 16 == 15:
-                report(progress, (i + 1) / len(blocks))
-    report(progress, 1.0)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -235,13 +222,13 @@ def _angles_into(a: Raster, b: Raster, r0: int, r1: int, ia: list[int], ib: list
 def _channels_for(r: Raster, mode: str, who: str) -> tuple[int, list[int]]:
     c = r.shape[2]
     if mode not in CHANNEL_MODES:
-        raise OptionError(f"unknown channel mode {mode!r}; valid: {', '.join(CHANNEL_MODES)}", "--channels")
+        raise OptionError(f"unknown channel mode {mode!r}; valid: {', '.join(CHANNEL_MODES)}", "channels")
     if c < 2:
         raise InputError(f"{r.path}: has {c} channel; a normal map has 3 (rgb) or 2 (rg) channels")
     if mode == "rg" or (mode == "auto" and c == 2):
         return 2, [0, 1]
     if c < 3:
-        raise InputError(f"{r.path}: has {c} channels; --channels rgb needs 3 ({who})")
+        raise InputError(f"{r.path}: has {c} channels; `channels` rgb needs 3 ({who})")
     return 3, [0, 1, 2]
 
 
@@ -249,7 +236,7 @@ def _check_signed(r: Raster, signed: bool, who: str) -> None:
     if signed and r.is_integer:
         raise InputError(
             f"{r.path}: is a {r.depth}-bit integer file, which cannot hold signed vectors; "
-            f"--signed is for half/float EXR ({who})"
+            f"`signed` is for half/float EXR ({who})"
         )
 
 
@@ -285,12 +272,12 @@ def normal_angle_map(a: Raster, b: Raster, *, signed=(False, False), y_down=(Fal
         sums[index[(r0, r1)]] = (e.sum(dtype=np.float64), sq.sum(dtype=np.float64), e.max(),
                                  np.count_nonzero(e >= 180.0))
 
-    _parallel(block_and_sums, blocks, progress)
+    map_blocks(block_and_sums, blocks, progress=progress)
     for k, r in enumerate((a, b)):
         if negative[k]:
             raise InputError(
                 f"{r.path}: holds negative values, so it is not 0.5 n + 0.5 encoded; "
-                f"pass --signed-{'a' if k == 0 else 'b'} (or --signed) if it stores raw vectors"
+                f"pass `signed_{'a' if k == 0 else 'b'}` (or `signed`) if it stores raw vectors"
             )
     notes = {"channels_a": "rg" if ca == 2 else "rgb", "channels_b": "rg" if cb == 2 else "rgb",
              "_sums": sums.sum(axis=0)[[0, 1]].tolist() + [float(sums[:, 2].max()), int(sums[:, 3].sum())]}
@@ -411,7 +398,7 @@ def image_difference(a: Raster, b: Raster, progress=None) -> tuple[np.ndarray, d
         sums[i, 3] = nbad
         _channel_max(d, diff[r0:r1])
 
-    _parallel(block, blocks, progress)
+    map_blocks(block, blocks, progress=progress)
     return diff, {"sum_d2": sums[:, 0], "sum_a2": sums[:, 1], "max_a": float(sums[:, 2].max()),
                   "nonfinite": int(sums[:, 3].sum()), "channels": c}
 
@@ -544,7 +531,7 @@ def check_thresholds(stats: dict, thresholds: dict, kind: str) -> list[str]:
         if kind == "normal" and key not in NORMAL_THRESHOLDS or kind == "image" and key not in IMAGE_THRESHOLDS:
             raise OptionError(f"applies to {'normal maps' if key in NORMAL_THRESHOLDS else 'images'}, "
                               f"and these are compared as {'normal maps' if kind == 'normal' else 'images'}"
-                              f" (--kind)", option)
+                              f" (`kind`)", option)
         value = stats.get(stat)
         if stats.get("nonfinite_samples"):  # NaN or inf where the other file differs: no figure can pass
             failures.append(f"{stats['nonfinite_samples']} non-finite samples differ ({option} {limit:g})")

@@ -24,7 +24,7 @@ def check_depth(depth: str) -> str:
     """Return ``depth`` if it is one of :data:`DEPTHS`, else raise :class:`OptionError` listing them."""
     depth = str(depth)
     if depth not in DEPTHS:
-        raise OptionError(f"unknown depth {depth!r}; valid: {', '.join(DEPTHS)}", "--depth")
+        raise OptionError(f"unknown depth {depth!r}; valid: {', '.join(DEPTHS)}", "depth")
     return depth
 
 
@@ -34,7 +34,7 @@ def check_signed_storage(fmt: str, depth: str) -> None:
     if depth not in ("half", "float") or fmt == "hdr":
         why = " (Radiance RGBE stores no negative values)" if fmt == "hdr" else ""
         raise OptionError(f"signed vectors need a half or float output (EXR, TIFF), not {fmt.upper()} {depth}{why}",
-                          "--signed")
+                          "signed")
 
 
 def encode_vectors(vectors: np.ndarray, signed: bool = False) -> np.ndarray:

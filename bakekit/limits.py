@@ -12,9 +12,9 @@ from .errors import OptionError
 MAX_SURFACE_QUADS = 4_000_000
 
 
-def check_surface_quads(quads: int, described: str, option: str = "--tessellation") -> None:
+def check_surface_quads(quads: int, described: str, param: str = "tessellation") -> None:
     """Refuse a built-in tessellation of more than :data:`MAX_SURFACE_QUADS` quads (:class:`OptionError`),
     before anything is allocated. ``described`` says what was asked (``"3000x3000"``)."""
     if quads > MAX_SURFACE_QUADS:
         raise OptionError(f"{described} is {quads} quads, over the limit of {MAX_SURFACE_QUADS} for a built-in "
-                          f"surface", option)
+                          f"surface", param)

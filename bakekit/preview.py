@@ -28,8 +28,9 @@ import numpy as np
 from . import lightvec
 from .conventions import texel_centres
 from .encode import normalise_vectors
-from .errors import MeshError, OptionError
+from .errors import InputError, MeshError, OptionError
 from .raycast import interpolate
+from .sampling import bilinear_taps, sample_cube, sample_image
 
 FILTERS = ("nearest", "linear")
 SHADINGS = ("dot3", "envmap", "normals")
@@ -56,14 +57,14 @@ class Camera:
 
     def __post_init__(self):
         if not (0.0 < self.fov < 180.0):
-            raise OptionError(f"field of view must be between 0 and 180 degrees, not {self.fov}", "--fov")
+            raise OptionError(f"field of view must be between 0 and 180 degrees, not {self.fov}", "fov")
         if self.width < 1 or self.height < 1:
-            raise OptionError(f"image size must be positive, not {self.width}x{self.height}", "--size")
+            raise OptionError(f"image size must be positive, not {self.width}x{self.height}", "size")
         forward = np.subtract(self.target, self.eye, dtype=np.float64)
         if not np.linalg.norm(forward) > 0:
-            raise OptionError("eye and target are the same point", "--target")
+            raise OptionError("eye and target are the same point", "target")
         if np.linalg.norm(np.cross(forward, np.asarray(self.up, dtype=np.float64))) <= 1e-12 * np.linalg.norm(forward):
-            raise OptionError("the up vector is parallel to the viewing direction", "--up")
+            raise OptionError("the up vector is parallel to the viewing direction", "up")
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Eye-space axes in world coordinates: ``right (x), up (y), back (z)`` (GL's eye looks down -z)."""
@@ -173,7 +174,7 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, filter: str = "linear", un
     texel (0, 0) of the upload.
     """
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
     img = np.asarray(image, dtype=np.float32)
     if img.ndim == 2:
         img = img[:, :, None]
@@ -183,35 +184,22 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, filter: str = "linear", un
     x = uv[:, 0] * w
     y = uv[:, 1] * h
     if filter == "nearest":
-        i = np.mod(np.floor(x).astype(np.int64), w)
-        j = np.mod(np.floor(y).astype(np.int64), h)
-        return uploaded[j, i]
-    x -= 0.5
-    y -= 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    i0 = np.mod(x0.astype(np.int64), w)
-    j0 = np.mod(y0.astype(np.int64), h)
-    i1 = np.mod(i0 + 1, w)
-    j1 = np.mod(j0 + 1, h)
+        return sample_image(uploaded, x, y, "nearest", "wrap")
     if unorm8 is None:
         unorm8 = is_unorm8(img)
-    if unorm8:
-        q = np.round(uploaded * 255.0).astype(np.int32)
-        a = np.round((x - x0) * 256.0).astype(np.int32)[:, None]
-        b = np.round((y - y0) * 256.0).astype(np.int32)[:, None]
+    if not unorm8:
+        return sample_image(uploaded, x, y, "bilinear", "wrap")
+    i0, i1, j0, j1, fx, fy = bilinear_taps(x, y, w, h, "wrap", "wrap")
+    q = np.round(uploaded * 255.0).astype(np.int32)
+    a = np.round(fx * 256.0).astype(np.int32)[:, None]
+    b = np.round(fy * 256.0).astype(np.int32)[:, None]
 
-        def lerp(v0, v1, weight):
-            return v0 + (((v1 - v0) * weight + 128) >> 8)
+    def lerp(v0, v1, weight):
+        return v0 + (((v1 - v0) * weight + 128) >> 8)
 
-        top = lerp(q[j0, i0], q[j0, i1], a)
-        bottom = lerp(q[j1, i0], q[j1, i1], a)
-        return (lerp(top, bottom, b).astype(np.float32) / np.float32(255.0))
-    a = (x - x0).astype(np.float32)[:, None]
-    b = (y - y0).astype(np.float32)[:, None]
-    top = uploaded[j0, i0] * (1 - a) + uploaded[j0, i1] * a
-    bottom = uploaded[j1, i0] * (1 - a) + uploaded[j1, i1] * a
-    return top * (1 - b) + bottom * b
+    top = lerp(q[j0, i0], q[j0, i1], a)
+    bottom = lerp(q[j1, i0], q[j1, i1], a)
+    return (lerp(top, bottom, b).astype(np.float32) / np.float32(255.0))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -276,22 +264,22 @@ def render(
     triangle, looks up +X).
     """
     if shading not in SHADINGS:
-        raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "--shading")
+        raise OptionError(f"unknown shading {shading!r}; valid: {', '.join(SHADINGS)}", "shading")
     if light_vectors not in LIGHT_VECTOR_MODES:
         raise OptionError(f"unknown light-vector mode {light_vectors!r}; valid: {', '.join(LIGHT_VECTOR_MODES)}",
-                          "--light-vectors")
+                          "light_vectors")
     if program not in lightvec.PROGRAMS:
-        raise OptionError(f"unknown program {program!r}; valid: {', '.join(lightvec.PROGRAMS)}", "--program")
+        raise OptionError(f"unknown program {program!r}; valid: {', '.join(lightvec.PROGRAMS)}", "program")
     if texenv not in lightvec.TEXENV_MODES:
         raise OptionError(f"unknown texture environment {texenv!r}; valid: {', '.join(lightvec.TEXENV_MODES)}",
-                          "--texenv")
+                          "texenv")
     if envmap_space not in ENVMAP_SPACES:
         raise OptionError(f"unknown environment space {envmap_space!r}; valid: {', '.join(ENVMAP_SPACES)}",
-                          "--envmap-space")
+                          "envmap_space")
     if filter not in FILTERS:
-        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "--filter")
+        raise OptionError(f"unknown filter {filter!r}; valid: {', '.join(FILTERS)}", "filter")
     if reflect not in REFLECT_MODES:
-        raise OptionError(f"unknown reflection mode {reflect!r}; valid: {', '.join(REFLECT_MODES)}", "--reflect")
+        raise OptionError(f"unknown reflection mode {reflect!r}; valid: {', '.join(REFLECT_MODES)}", "reflect")
 
     positions = np.asarray(_get(mesh, "positions"), dtype=np.float64)
     faces = np.asarray(_get(mesh, "faces"), dtype=np.int64)
@@ -308,7 +296,7 @@ def render(
 
     needs_uv = shading == "dot3" and (normal_map is not None or color_map is not None or light_texture is not None)
     if needs_uv and uvs is None:
-        raise MeshError("mesh has no UVs, so --normal-map, --color and --light-texture cannot be applied")
+        raise MeshError("mesh has no UVs, so `normal_map`, `color` and `light_texture` cannot be applied")
 
     caster = raycaster or RayCaster(positions, faces)
     eye, directions = camera.rays()
@@ -332,7 +320,7 @@ def render(
             out[hit] = (0.5 * n + 0.5).astype(np.float32)
         else:
             if envmap is None:
-                raise OptionError("shading envmap needs a cube map", "--envmap")
+                raise OptionError("shading envmap needs a cube map", "envmap")
             from .conventions import reflect as reflect_about
 
             if reflect == "pixel":
@@ -352,8 +340,6 @@ def render(
 
 
 def _sample_envmap(envmap, directions, envmap_filter):
-    from .cubemap import sample_cube
-
     values = np.asarray(sample_cube(envmap, directions, filter=envmap_filter), dtype=np.float32)
     if values.ndim == 1:
         values = values[:, None]
@@ -383,7 +369,7 @@ def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, st
         lstats = {}
     elif light_vectors == "pixel":
         if light is None:
-            raise OptionError("per-pixel light vectors need --light", "--light-vectors")
+            raise OptionError("per-pixel light vectors need `light`", "light_vectors")
         p = interpolate(positions, faces, face, bary)
         n = interpolate(normals, faces, face, bary)
         t = interpolate(np.asarray(tangents, dtype=np.float64), faces, face, bary) if tangents is not None else None
@@ -400,7 +386,7 @@ def _shade_dot3(positions, faces, normals, uvs, tangents, colors, face, bary, st
             vertex_colour = np.asarray(colors, dtype=np.float32)[:, :3]
             lstats = {}
         else:
-            raise OptionError("give --light, or a mesh whose vertex colours carry baked light vectors", "--light")
+            raise OptionError("give `light`, or a mesh whose vertex colours carry baked light vectors", "light")
         light_colour = interpolate(vertex_colour.astype(np.float64), faces, face, bary).astype(np.float32)
     stats.update({f"light_{key}": value for key, value in lstats.items() if key != "vertices"})
 

@@ -50,7 +50,7 @@ def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_
     """
     keep = None
     inputs = []
-    for path, option, threshold in ((mask, "--mask", MASK_THRESHOLD), (coverage, "--coverage", COVERAGE_FULL)):
+    for path, option, threshold in ((mask, "mask", MASK_THRESHOLD), (coverage, "coverage", COVERAGE_FULL)):
         if path is None:
             continue
         r = read_raster(path, max_pixels)
@@ -94,25 +94,29 @@ def compare_paths(
     as an 8-bit sRGB PNG; for cube maps a strip of the six faces +X -X +Y -Y +Z -Z.
     """
     if kind not in KINDS:
-        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "--kind")
+        raise OptionError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}", "kind")
     thresholds = {k: v for k, v in (thresholds or {}).items() if v is not None}
     for key in thresholds:
         if key not in THRESHOLDS:
             raise OptionError(f"unknown threshold {key!r}; valid: {', '.join(THRESHOLDS)}")
-    signed_ab = _sides(signed, "--signed")
-    y_down_ab = _sides(y_down, "--y-down")
+    signed_ab = _sides(signed, "signed")
+    y_down_ab = _sides(y_down, "y_down")
     if heatmap_scale is not None and not heatmap_scale > 0:
-        raise OptionError("must be greater than 0", "--heatmap-scale")
+        raise OptionError("must be greater than 0", "heatmap_scale")
     summary = BakeSummary("compare")
     a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
     if kind == "cube" or (kind == "auto" and a_dir and b_dir):
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
+<<<<<<< HEAD
             raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
-        for option, given in (("--mask", mask), ("--coverage", coverage)):
+        for option, given in (("mask", mask), ("coverage", coverage)):
             if given is not None:  # never silently ignored: faces have no one mask
                 raise OptionError(f"{given}: a mask applies to two image files; cube folders are compared face by "
                                   f"face without one", option)
+=======
+            raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
+>>>>>>> main
         return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                               thresholds, max_pixels, progress)
     if heatmap is not None:
@@ -149,7 +153,7 @@ def _check_heatmap_format(heatmap) -> None:
         resolve_output_format(heatmap, "8")
     except OptionError:
         raise OptionError(f"{Path(heatmap).name}: the heat map is an 8-bit sRGB image; name a .png or .tif",
-                          "--heatmap") from None
+                          "heatmap") from None
 
 
 def _check_options_fit(kind, path_a, path_b, a, b, signed_ab, y_down_ab, channels, thresholds) -> None:
@@ -157,16 +161,16 @@ def _check_options_fit(kind, path_a, path_b, a, b, signed_ab, y_down_ab, channel
     image thresholds on two files that decode to unit vectors (say --kind to choose)."""
     pair = f"{Path(path_a).name} and {Path(path_b).name}"
     if kind == "image":
-        normal_only = [o for o, on in (("--signed", any(signed_ab)), ("--y-down-a/-b", any(y_down_ab)),
-                                       ("--channels", channels not in ("auto", None))) if on]
+        normal_only = [o for o, on in (("signed", any(signed_ab)), ("y_down", any(y_down_ab)),
+                                       ("channels", channels not in ("auto", None))) if on]
         if normal_only and not any(k in IMAGE_THRESHOLDS for k in thresholds):
             raise OptionError(f"applies to normal maps, and {pair} were guessed to be images (not both decode "
-                              f"to unit vectors); say --kind normal to compare them as normal maps", normal_only[0])
+                              f"to unit vectors); say `kind` normal to compare them as normal maps", normal_only[0])
         if any(k in IMAGE_THRESHOLDS for k in thresholds) and not any(k in NORMAL_THRESHOLDS for k in thresholds) \
                 and looks_like_normal_map(a, signed_ab[0]) and looks_like_normal_map(b, signed_ab[1]):
-            option = THRESHOLDS[next(k for k in thresholds if k in IMAGE_THRESHOLDS)][1]
+            option = next(k for k in thresholds if k in IMAGE_THRESHOLDS)
             raise OptionError(f"applies to images, and {pair} are normal maps (both decode to unit vectors); use "
-                              f"an angular threshold (--max-mean-deg ...), or say --kind image", option)
+                              f"an angular threshold (`max_mean_deg` ...), or say `kind` image", option)
 
 
 def _resolve_kind(kind, a, b, signed_ab, thresholds, summary) -> str:

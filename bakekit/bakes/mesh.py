@@ -22,8 +22,12 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
               miss_mask=None, low_out=None, y_down: bool = False, signed: bool = False, channels: str = "rgb",
               depth: str | None = None, compression: str | None = None, threads: int | None = None,
-              progress: ProgressFn | None = None):
+              progress: ProgressFn | None = None, coverage_out=None):
     """``bakekit mesh HIGH LOW -o OUT``: read, bake (:func:`bake_normals`), pad, encode, write.
+
+    ``miss_mask``: also write the fraction of each texel's rays that found no HIGH surface (1 = all missed).
+    ``coverage_out``: also write the fraction of each texel's samples inside LOW's triangles, before padding
+    (1 = covered, the polarity ``bakekit compare --mask`` / ``--coverage`` read).
 
     ``size``: ``(width, height)`` or an int. Returns a :class:`bakekit.summary.BakeSummary` whose stats count
     samples, rays, misses (samples and texels), backface skips, degenerate frames and rays per second.
@@ -37,30 +41,38 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     summary = BakeSummary("mesh")
     width, height = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
     if samples not in SAMPLE_COUNTS:
-        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "--samples")
-    for value, valid, option in ((space, SPACES, "--space"), (bitangent, BITANGENTS, "--bitangent"),
-                                 (high_normals, HIGH_NORMALS, "--high-normals"), (backfaces, BACKFACES, "--backfaces"),
-                                 (unwrap_mode, UNWRAPS, "--unwrap"), (channels, ("rgb", "rg"), "--channels")):
+        raise OptionError(f"{samples} samples per texel; valid: {', '.join(map(str, SAMPLE_COUNTS))}", "samples")
+    for value, valid, option in ((space, SPACES, "space"), (bitangent, BITANGENTS, "bitangent"),
+                                 (high_normals, HIGH_NORMALS, "high_normals"), (backfaces, BACKFACES, "backfaces"),
+                                 (unwrap_mode, UNWRAPS, "unwrap"), (channels, ("rgb", "rg"), "channels")):
         check_choice(value, valid, option)
     if not (isinstance(padding, int) and padding >= 0):
-        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "--padding")
+        raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "padding")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
+<<<<<<< HEAD
     if signed:
         from ..encode import check_signed_storage
 
         check_signed_storage(fmt, depth)
+=======
+    if signed and depth not in ("half", "float"):
+        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
+>>>>>>> main
     if space == "object" and y_down:
-        raise OptionError("--y-down flips the tangent-space green channel; it has no meaning with --space object",
-                          "--y-down")
+        raise OptionError("`y_down` flips the tangent-space green channel; it has no meaning with `space` object",
+                          "y_down")
     if space == "object" and channels == "rg":
-        raise OptionError("object-space normals need all three channels (z can be negative)", "--channels")
+        raise OptionError("object-space normals need all three channels (z can be negative)", "channels")
     mask_format = None
     if miss_mask is not None:
-        mask_format = resolve_output_format(miss_mask, None, None, option="--miss-mask")
+        mask_format = resolve_output_format(miss_mask, None, None, option="miss_mask")
+    coverage_format = None
+    if coverage_out is not None:
+        coverage_format = resolve_output_format(coverage_out, None, None, option="coverage_out")
     if low_out is not None and Path(low_out).suffix.lower() not in WRITE_EXTENSIONS:
         raise OptionError(f"{low_out}: cannot write mesh format {Path(low_out).suffix or '(none)'}; "
-                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "--low-out")
-    check_outputs([output, miss_mask, low_out], [high_path, low_path, cage_path])
+                          f"expected one of {', '.join(WRITE_EXTENSIONS)}", "low_out")
+    check_outputs([output, miss_mask, coverage_out, low_out], [high_path, low_path, cage_path])
 
     with summary.timer("read"):
         low_file = read_mesh(low_path)
@@ -111,6 +123,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         if miss_mask is not None:
             summary.outputs.append(write_image(miss_mask, result.misses, depth=mask_format[1],
                                                compression=mask_format[2]))
+        if coverage_out is not None:
+            summary.outputs.append(write_image(coverage_out, result.coverage, depth=coverage_format[1],
+                                               compression=coverage_format[2]))
         if low_out is not None:
             exported = split_vertices_by_corner(low, corner_tangents)
             summary.outputs.append(write_mesh(low_out, exported))
@@ -135,11 +150,11 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     if stats["misses"]:
         share = 100 * stats["misses"] / stats["samples"]
         summary.warn(f"{stats['misses']} of {stats['samples']} samples ({share:.3g} %) "
-                     f"found no HIGH surface and are flat; increase --front/--rear or use --cage")
+                     f"found no HIGH surface and are flat; increase `front`/`rear` or use `cage`")
     hits_or_back = stats["hits"] + stats["backface_first_hits"]
     if backfaces == "skip" and hits_or_back and stats["backface_first_hits"] > 0.5 * max(stats["samples"], 1):
         summary.warn(f"{stats['backface_first_hits']} rays first hit the back of HIGH's faces: HIGH's faces may "
-                     "point inwards (try --backfaces accept) or --front is too small")
+                     "point inwards (try `backfaces` accept) or `front` is too small")
     if stats["overlapped_samples"]:
         summary.warn(f"{stats['overlapped_samples']} samples lie in overlapping uv islands; each keeps the bake of "
                      "its lowest-numbered triangle")

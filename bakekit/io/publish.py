@@ -370,7 +370,7 @@ def check_output_folder(target: str | os.PathLike, marker: str | None = None) ->
     output of this kind. Also refuses a missing or unwritable parent (:class:`BakeError`)."""
     target = _resolve_folder(Path(target))
     if target.exists() and not target.is_dir():
-        raise OptionError(f"{target}: exists and is not a folder", "-o")
+        raise OptionError(f"{target}: exists and is not a folder", "output")
     parent = _folder_of(target)
     if not parent.is_dir():
         raise BakeError(f"{target}: folder {parent} does not exist")
@@ -380,7 +380,7 @@ def check_output_folder(target: str | os.PathLike, marker: str | None = None) ->
         with os.scandir(target) as it:
             if any(True for _ in it):
                 raise OptionError(f"{target}: a folder holding other files and no {marker}; an output folder is "
-                                  f"replaced as a whole: name a new or empty folder", "-o")
+                                  f"replaced as a whole: name a new or empty folder", "output")
 
 
 def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
