@@ -448,16 +448,22 @@ def _check_up_front(recipe, entries, tables) -> None:
             fmt, depth, _ = resolve_output_format(out, None if depth is None else str(depth),
                                                   None if compression is None else str(compression))
         except OptionError as exc:
-            problems.append(f"{e.label}: {exc}")
+            problems.append(f"{e.label}: {_as_keys(exc)}")
             continue
         if values.get("signed") is True:
             try:
                 check_signed_storage(fmt, depth)
             except OptionError as exc:
-                problems.append(f"{e.label}: key 'signed': {str(exc).removeprefix('--signed: ')} ({out})")
+                problems.append(f"{e.label}: {_as_keys(exc)} ({out})")
     if problems:
         more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 else ""
         raise OptionError(f"{recipe}: {problems[0]}{more}")
+
+
+def _as_keys(exc) -> str:
+    """An OptionError's message with the parameters it names spelled as recipe keys (``key 'depth'``)."""
+    name = lambda n: n if n.startswith("-") or not n[:1].islower() else f"key '{n.replace('_', '-')}'"  # noqa: E731
+    return exc.render(name) if hasattr(exc, "render") else str(exc)
 
 
 def _pass_max_pixels(entries, tables, max_pixels) -> None:

@@ -89,7 +89,7 @@ def test_run_accepts_an_output_inside_a_folder_another_entry_writes(tmp_path, in
 @pytest.mark.parametrize("keys, fragment", [
     ('signed = true\noutput = "n.png"', "key 'signed'"),
     ('signed = true\noutput = "n.hdr"', "key 'signed'"),
-    ('depth = "half"\noutput = "n.png"', "--depth"),
+    ('depth = "half"\noutput = "n.png"', "key 'depth'"),
 ])
 def test_run_refuses_impossible_encodings_before_running_anything(tmp_path, invoke, keys, fragment):
     make_height(tmp_path / "h.png")

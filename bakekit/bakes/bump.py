@@ -83,15 +83,10 @@ def bake_bump(
         raise OptionError(f"{width}x{height} = {width * height} texels is over the limit of {limit} "
                           "(`max_pixels`)", "size")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
-<<<<<<< HEAD
     if signed:
         from ..encode import check_signed_storage
 
         check_signed_storage(fmt, depth)
-=======
-    if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
->>>>>>> main
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
         if h_fmt == "hdr":
@@ -105,14 +100,9 @@ def bake_bump(
             raise OptionError(f"{mesh}: cannot write mesh format {ext or '(no extension)'}; valid: "
                               f"{', '.join(WRITE_EXTENSIONS)}", "mesh")
         nu, nv = int(tessellation[0]), int(tessellation[1])
-<<<<<<< HEAD
         from ..limits import check_surface_quads
 
         check_surface_quads(nu * nv, f"{nu}x{nv}")  # before anything is computed
-=======
-        if nu * nv > 4_000_000:
-            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "tessellation")
->>>>>>> main
     check_outputs([output, mesh, height_out], [bump_map])
 
     if bump_map is not None:

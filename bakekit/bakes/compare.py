@@ -108,15 +108,11 @@ def compare_paths(
     if kind == "cube" or (kind == "auto" and a_dir and b_dir):
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
-<<<<<<< HEAD
-            raise InputError(f"{which}: not a folder; --kind cube compares two folders of six faces")
+            raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
         for option, given in (("mask", mask), ("coverage", coverage)):
             if given is not None:  # never silently ignored: faces have no one mask
                 raise OptionError(f"{given}: a mask applies to two image files; cube folders are compared face by "
                                   f"face without one", option)
-=======
-            raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
->>>>>>> main
         return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                               thresholds, max_pixels, progress)
     if heatmap is not None:

@@ -52,15 +52,10 @@ def bake_lightvec(
     out_ext = Path(output).suffix.lower()
     IMAGE_EXTENSIONS = (".png", ".exr", ".tif", ".tiff", ".hdr", ".jpg", ".jpeg", ".tga")
     if out_ext not in MESH_OUTPUT_EXTENSIONS:
-<<<<<<< HEAD
         why = (" (OBJ cannot carry tangents)" if out_ext == ".obj"
-               else f"; an image of them is --texture {Path(output).name}" if out_ext in IMAGE_EXTENSIONS else "")
+               else f"; an image of them is `texture` {Path(output).name}" if out_ext in IMAGE_EXTENSIONS else "")
         raise OptionError(f"{output}: -o writes a mesh: light vectors travel as vertex colours with their tangents; "
-                          f"write {', '.join(MESH_OUTPUT_EXTENSIONS)}{why}", "--output")
-=======
-        raise OptionError(f"{output}: light vectors travel as vertex colours with their tangents; write "
-                          f"{', '.join(MESH_OUTPUT_EXTENSIONS)} (OBJ cannot carry tangents)", "output")
->>>>>>> main
+                          f"write {', '.join(MESH_OUTPUT_EXTENSIONS)}{why}", "output")
     source_is_file = str(source) != BUILTIN_TEAPOT and (Path(source).exists() or bool(Path(source).suffix))
     check_outputs([output, texture], [source] if source_is_file else [])
     if texture is not None:

@@ -49,15 +49,10 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
     if not (isinstance(padding, int) and padding >= 0):
         raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "padding")
     fmt, depth, compression = resolve_output_format(output, depth, compression)
-<<<<<<< HEAD
     if signed:
         from ..encode import check_signed_storage
 
         check_signed_storage(fmt, depth)
-=======
-    if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
->>>>>>> main
     if space == "object" and y_down:
         raise OptionError("`y_down` flips the tangent-space green channel; it has no meaning with `space` object",
                           "y_down")

@@ -50,15 +50,10 @@ def bake_normal(
         get_method(method)
     edges_used = resolve_edges(method, edges)
     fmt, depth, compression = resolve_output_format(output, depth, compression)
-<<<<<<< HEAD
     if signed:
         from ..encode import check_signed_storage
 
         check_signed_storage(fmt, depth)
-=======
-    if signed and depth not in ("half", "float"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
->>>>>>> main
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if nan not in NAN_POLICIES:
