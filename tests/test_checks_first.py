@@ -53,7 +53,7 @@ def test_bump_mesh_of_one_quad_replaces_nothing(tmp_path, invoke):
 
 
 def test_mesh_miss_mask_that_cannot_be_written_replaces_nothing(tmp_path, invoke):
-    r = invoke("lightvec", "teapot", "--segments", "2", "--light", "1,2,3", "-o", tmp_path / "t.glb")
+    r = invoke("lightvec", "teapot", "--tessellation", "2", "--light", "1,2,3", "-o", tmp_path / "t.glb")
     assert r.exit_code == 0, r.stderr
     out, miss = previous(tmp_path / "m.png"), previous(tmp_path / "miss.hdr")
     result = invoke("mesh", tmp_path / "t.glb", tmp_path / "t.glb", "-o", out, "--size", "8", "--miss-mask", miss)
@@ -104,10 +104,10 @@ def test_run_refuses_impossible_encodings_before_running_anything(tmp_path, invo
 # Item 6: one cap for every built-in tessellation, before allocating
 # ---------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("args", [
-    ["preview", "teapot", "--segments", "10000", "--light", "1,2,3", "--size", "8", "-o", "{d}/p.png"],
-    ["lightvec", "teapot", "--segments", "3000", "--light", "1,2,3", "-o", "{d}/l.glb"],
-    ["lightvec", "torus", "--segments", "3000x3000", "--light", "1,2,3", "-o", "{d}/l.glb"],
-    ["preview", "sphere", "--segments", "2500x2000", "--light", "1,2,3", "--size", "8", "-o", "{d}/p.png"],
+    ["preview", "teapot", "--tessellation", "10000", "--light", "1,2,3", "--size", "8", "-o", "{d}/p.png"],
+    ["lightvec", "teapot", "--tessellation", "3000", "--light", "1,2,3", "-o", "{d}/l.glb"],
+    ["lightvec", "torus", "--tessellation", "3000x3000", "--light", "1,2,3", "-o", "{d}/l.glb"],
+    ["preview", "sphere", "--tessellation", "2500x2000", "--light", "1,2,3", "--size", "8", "-o", "{d}/p.png"],
 ])
 def test_huge_tessellations_are_refused_at_once(tmp_path, invoke, args):
     t0 = time.perf_counter()
@@ -253,7 +253,7 @@ def _normal_maps(tmp_path):
     (["a.png", "b.png", "--signed"], "--signed"),
     (["a.png", "b.png", "--max-rmse", "0.1"], "--max-rmse"),
     (["i.png", "j.png", "--y-down-a"], "--y-down"),
-    (["i.png", "j.png", "--channels", "rg"], "--channels"),
+    (["i.png", "j.png", "--layout", "rg"], "--layout"),
     (["i.png", "j.png", "--heatmap", "d.exr"], "--heatmap"),
 ])
 def test_compare_refuses_what_it_would_ignore(tmp_path, invoke, args, option):

@@ -151,7 +151,7 @@ def make_panorama(path: Path):
 
 
 def make_mesh(path: Path, spawn):
-    code, err = spawn(["lightvec", "teapot", "--segments", "2", "--light", "1,2,3", "-o", path.name], path.parent)
+    code, err = spawn(["lightvec", "teapot", "--tessellation", "2", "--light", "1,2,3", "-o", path.name], path.parent)
     assert code == 0, err
 
 
@@ -199,7 +199,7 @@ CASES = [
     Case("mesh-three-outputs", ["mesh", "high.glb", "low.glb", "-o", "m.png", "--size", "16", "--miss-mask",
                                 "miss.png", "--low-out", "lowout.glb"], ["m.png", "miss.png", "lowout.glb"],
          _mesh_inputs),
-    Case("lightvec-mesh+texture", ["lightvec", "teapot", "--segments", "2", "--light", "1,2,3", "-o", "lv.glb",
+    Case("lightvec-mesh+texture", ["lightvec", "teapot", "--tessellation", "2", "--light", "1,2,3", "-o", "lv.glb",
                                    "--texture", "lv.png", "--size", "16"], ["lv.glb", "lv.png"]),
     Case("preview", ["preview", "torus", "--size", "16", "--light", "1,2,3", "-o", "p.png"], ["p.png"]),
     Case("cubemap-faces-folder", ["cubemap", "sky.exr", "--from", "latlong", "--size", "8", "-o", "faces"],
