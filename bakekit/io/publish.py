@@ -67,6 +67,7 @@ _MAX_EXT = 16
 _SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
 
 _stack: list[OutputSet] = []  # the open sets of this process, innermost last
+_abandoned: set[Path] = set()  # folder targets of discarded sets: nothing of this process writes into them
 _stack_lock = threading.RLock()
 
 
@@ -144,6 +145,9 @@ class OutputSet:
                 _fault("staged")
                 return path
             folder = _folder_of(target)
+            if _abandoned and threading.current_thread() is not threading.main_thread() \
+                    and _resolve_folder(folder) in _abandoned:  # a writer thread outliving its interrupted bake
+                raise BakeError(f"{target}: its bake was interrupted; the folder is not written")
             self._sweep(folder)
             ext = "".join(target.suffixes[-1:])
             ext = ext if len(ext) <= _MAX_EXT else ""
@@ -181,6 +185,8 @@ class OutputSet:
             self._check_open()
             parent = _folder_of(target)
             self._sweep(parent)
+            if target.is_dir():
+                self._sweep(target)  # a writer killed while writing into the previous folder itself
             for _ in range(100):
                 tmp = parent / f"{TEMP_PREFIX}{os.getpid()}-{_random6()}.d"
                 try:
@@ -193,6 +199,7 @@ class OutputSet:
             else:  # pragma: no cover
                 raise BakeError(f"{target}: cannot create a temporary folder in {parent}")
             self._folders.append((tmp, target))
+            _abandoned.discard(target)
         _fault("staged")
         return tmp
 
@@ -286,8 +293,9 @@ class OutputSet:
             for tmp, _ in self._files:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
-            for tmp, _ in self._folders:
+            for tmp, target in self._folders:
                 shutil.rmtree(tmp, ignore_errors=True)
+                _abandoned.add(target)
             self._state = "discarded"
 
     # -- helpers --------------------------------------------------------------------------------
