@@ -310,7 +310,8 @@ def _show(value) -> str:
 # Running
 # ---------------------------------------------------------------------------------------------------
 def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_factory=None,
-                on_result: Callable[[Entry, EntryResult], None] | None = None) -> list[EntryResult]:
+                on_result: Callable[[Entry, EntryResult], None] | None = None,
+                always_pool: bool = False) -> list[EntryResult]:
     """Run the entries, at most ``jobs`` at a time, each after the entries it reads from.
 
     ``execute(command, argv, cwd) -> (exit_code, stdout, stderr)`` runs one entry; with ``jobs`` > 1
@@ -319,7 +320,7 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
     not run (``exit_code`` -1). A ``KeyboardInterrupt`` (SIGINT, or SIGTERM/SIGHUP raised as one), or an
     entry that exits interrupted (:data:`INTERRUPTED_CODES`), stops scheduling, interrupts the running
     entries (they discard their outputs) and re-raises ``KeyboardInterrupt`` with the results so far in
-    its ``results`` attribute and the exit code to use (130, 143 or 129) in ``exit_code``.
+    its ``results`` attribute and the exit code to use (130, 143 or 129) in ``exit_code``. ``always_pool`` runs even one entry in the pool (a cluster).
     """
     by_index = {e.index: e for e in entries}
     results: dict[int, EntryResult] = {}
@@ -343,7 +344,7 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
         signum = getattr(exc, "signum", None)
         code_of_interrupt[0] = code if code is not None else (128 + signum if signum else 130)
 
-    if jobs <= 1 or len(entries) == 1:
+    if not always_pool and (jobs <= 1 or len(entries) == 1):
         for i in order:
             e = by_index[i]
             if interrupted:
@@ -421,7 +422,11 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
 
 
 def _interrupt_workers(pool) -> None:
-    """Pass SIGINT on to the worker processes (the signal may have reached only this process)."""
+    """Pass SIGINT on to the worker processes (the signal may have reached only this process); a cluster
+    pool cancels its tasks."""
+    if hasattr(pool, "interrupt"):
+        pool.interrupt()
+        return
     for pid in list(getattr(pool, "_processes", {}) or {}):
         try:
             os.kill(pid, signal.SIGINT)

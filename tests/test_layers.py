@@ -39,10 +39,8 @@ OUTSIDE: tuple[str, ...] = ()
 # Known edges that break a rule, each with the reason it remains. Keep this short; an entry that is no
 # longer needed fails the test, so the list cannot go stale.
 EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("meshbake", "io.meshes"): "MeshData (the mesh type lives with its readers) and, until the io split "
-                               "lands, face_normals and smooth_normals (moving to bakekit.geometry)",
-    ("lightvec", "io.meshes"): "smooth_normals, split_vertices_by_corner (moving to bakekit.geometry)",
-    ("preview", "io.meshes"): "smooth_normals (moving to bakekit.geometry)",
+    ("meshbake", "io.meshes"): "MeshData (the mesh type lives with its readers; mesh geometry is in "
+                               "bakekit.geometry)",
     ("scene", "io.scene"): "Scene, SceneMesh: the scene description lives with its file format (as MeshData "
                            "does with io.meshes); capture builds none from files",
 }

@@ -1,0 +1,358 @@
+"""Wavefront OBJ reading and writing.
+
+Reading is numpy over the whole byte buffer (no trimesh, no per-line Python loop): lines are found and
+classified by their first bytes (``v``, ``vt``, ``vn``, ``f``, ``o``, ``g``; everything else, ``usemtl``,
+``mtllib``, ``s``, ``l``, comments, is ignored), each block of ``v``/``vt``/``vn`` lines is parsed at
+once by numpy's C float parser (``np.fromstring`` with a separator: correctly rounded, the same values
+trimesh's parser gave), and the ``f`` block as integers. Faces take ``v``, ``v/vt``, ``v//vn`` or
+``v/vt/vn`` corners, 1-based or negative (relative to the vertices read so far), one form within a face
+(faces may differ: an attribute some corners lack is dropped for the whole mesh); quads and n-gons are
+triangulated as a fan from their first corner, ``(0, i, i + 1)``, the way MikkTSpace consumers do. ``v``
+lines may carry ``w`` (ignored) and ``r g b`` colours. A vertex of the mesh is one distinct ``v/vt/vn``
+combination; they are numbered as trimesh 4/5 numbered them (``process=False``) for files it read (the
+distinct combinations in its hash order, then by position index), so existing bakes keep their bytes.
+``o`` and ``g`` statements name the faces that follow (the latest of either wins): they become the mesh's
+named parts (:attr:`MeshData.face_parts`). Malformed lines raise one :class:`MeshError` naming the file
+and line number.
+
+Writing: ``v`` (with ``r g b`` appended when there are colours, the common extension), ``vt``, ``vn`` and
+``f a/a/a``, written with 17 significant digits. **OBJ cannot carry tangents**: a consumer of an OBJ must
+regenerate MikkTSpace tangents (they come out identical from the same positions, normals and uvs); write
+GLB when the exact tangents must travel.
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MeshError
+from ..geometry import fan_triangles
+from .meshdata import MeshData, _Part
+
+_V, _VT, _VN, _F, _NAME = 1, 2, 3, 4, 5
+_SPACE, _TAB, _NL, _SLASH = 32, 9, 10, 47
+
+
+def read_parts(p: Path) -> list[_Part]:
+    """The OBJ file ``p`` as one part (its ``o``/``g`` groups in ``face_parts``)."""
+    return [_Part(read_obj(p), np.eye(4))]
+
+
+def read_obj(p: Path, data: bytes | None = None) -> MeshData:
+    """Parse an OBJ file (the module docstring's rules) into a :class:`MeshData`."""
+    data = p.read_bytes() if data is None else data
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if b"\\\n" in data:  # a backslash continues a line
+        data = data.replace(b"\\\n", b" ")
+    buf = bytearray(data)
+    if not buf.endswith(b"\n"):
+        buf += b"\n"
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    ends = np.flatnonzero(arr == _NL)
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    first = _at(arr, starts)
+    if np.any(((first == _SPACE) | (first == _TAB)) & (ends - starts > 1)):  # indented lines: strip them
+        return read_obj(p, b"\n".join(line.strip() for line in bytes(buf).split(b"\n")))
+    second, third = _at(arr, starts + 1), _at(arr, starts + 2)
+    ws2, ws3 = _is_blank(second), _is_blank(third)
+    kind = np.zeros(len(starts), dtype=np.int8)
+    kind[(first == ord("v")) & ws2] = _V
+    kind[(first == ord("v")) & (second == ord("t")) & ws3] = _VT
+    kind[(first == ord("v")) & (second == ord("n")) & ws3] = _VN
+    kind[(first == ord("f")) & ws2] = _F
+    kind[((first == ord("o")) | (first == ord("g"))) & ws2] = _NAME
+    # blank the keywords so each block is bare numbers
+    arr[starts[kind != 0]] = _SPACE
+    arr[starts[(kind == _VT) | (kind == _VN)] + 1] = _SPACE
+
+    def fail(line_index: int, message: str):
+        raise MeshError(f"{p}: line {int(line_index) + 1}: {message}")
+
+    v_lines = np.flatnonzero(kind == _V)
+    v_values, v_width, v_offset = _floats(arr, starts, ends, v_lines, fail, "v", (3, 7))
+    positions = _columns(v_values, v_offset, 3)
+    colors = None
+    if len(v_width) and np.all(v_width == v_width[0]) and v_width[0] in (6, 7):
+        colors = _columns(v_values, v_offset + v_width[0] - 3, 3)
+    vt_lines = np.flatnonzero(kind == _VT)
+    vt_values, vt_width, vt_offset = _floats(arr, starts, ends, vt_lines, fail, "vt", (1, 3))
+    uv_table = None
+    if len(vt_lines):
+        uv_table = np.zeros((len(vt_lines), 2))
+        uv_table[:, 0] = vt_values[vt_offset]
+        has_v = vt_width >= 2
+        uv_table[has_v, 1] = vt_values[vt_offset[has_v] + 1]
+    vn_lines = np.flatnonzero(kind == _VN)
+    vn_values, _, vn_offset = _floats(arr, starts, ends, vn_lines, fail, "vn", (3, 3))
+    normal_table = _columns(vn_values, vn_offset, 3)
+
+    f_lines = np.flatnonzero(kind == _F)
+    if not len(f_lines):
+        raise MeshError(f"{p}: mesh has no triangles")
+    corners, fields, corner_counts = _face_corners(arr, starts, ends, f_lines, fail)
+    face_of_corner = np.repeat(np.arange(len(f_lines)), corner_counts)
+    short = np.flatnonzero(corner_counts < 3)
+    if len(short):
+        fail(f_lines[short[0]], f"a face needs at least 3 vertices, this one has {int(corner_counts[short[0]])}")
+
+    def resolve(column: int, table_lines: np.ndarray, what: str) -> np.ndarray:
+        """0-based indices of one corner field; negative ones count back from the lines read so far."""
+        index = corners[:, column]
+        n = len(table_lines)
+        out = index - 1
+        negative = index < 0
+        if negative.any():
+            before = np.searchsorted(table_lines, f_lines[face_of_corner[negative]])  # lines read so far
+            out[negative] = before + index[negative]
+        bad = np.flatnonzero((index == 0) | (out < 0) | (out >= n))
+        if len(bad):
+            fail(f_lines[face_of_corner[bad[0]]],
+                 f"face {what} index {int(index[bad[0]])} is out of range ({n} {what} lines)")
+        return out
+
+    v_index = resolve(0, v_lines, "v")
+    columns = [v_index]
+    vt_index = vn_index = None
+    if fields[1]:
+        vt_index = resolve(1, vt_lines, "vt")
+        columns.append(vt_index)
+    if fields[2]:
+        vn_index = resolve(2, vn_lines, "vn")
+        columns.append(vn_index)
+    vertex_of_corner, rows = _distinct_vertices(columns, len(positions))
+    mesh_positions = positions[rows[0]]
+    uvs = None if vt_index is None else uv_table[rows[1]]
+    normals = None if vn_index is None else normal_table[rows[-1]]
+    faces, face_of_triangle = fan_triangles(vertex_of_corner, corner_counts)
+
+    name_lines = np.flatnonzero(kind == _NAME)
+    face_parts = part_names = None
+    if len(name_lines):
+        group = np.searchsorted(name_lines, f_lines, side="right") - 1  # the latest o/g before each face, -1 none
+        texts = [bytes(buf[starts[i] + 1:ends[i]]).strip().decode("utf-8", "replace") for i in name_lines]
+        used = np.unique(group)
+        ids: dict[str, int] = {}
+        lookup = np.zeros(len(name_lines) + 1, dtype=np.int64)
+        for g in used.tolist():  # one entry per o/g statement that names faces, in file order
+            lookup[g + 1] = ids.setdefault(texts[g] if g >= 0 else "", len(ids))
+        face_parts = lookup[group + 1][face_of_triangle]
+        part_names = tuple(ids)
+    return MeshData(positions=mesh_positions, faces=faces, normals=normals, uvs=uvs,
+                    colors=None if colors is None else colors[rows[0]], path=p,
+                    face_parts=face_parts, part_names=part_names)
+
+
+def parse_numbers(text: bytes, dtype) -> np.ndarray | None:
+    """Every whitespace-separated number of ``text`` by numpy's C parser (correctly rounded), or None when
+    one is not a number of ``dtype``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return np.fromstring(text, dtype=dtype, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def first_bad_line(text: bytes, kind) -> int:
+    """The index of the first line of ``text`` with a token ``kind`` (float, int) cannot read (error path)."""
+    for i, line in enumerate(text.split(b"\n")):
+        try:
+            [kind(t) for t in line.split()]
+        except ValueError:
+            return i
+    return 0
+
+
+def _at(arr: np.ndarray, index: np.ndarray) -> np.ndarray:
+    return arr[np.minimum(index, len(arr) - 1)]
+
+
+def _is_blank(c: np.ndarray) -> np.ndarray:
+    return (c == _SPACE) | (c == _TAB) | (c == _NL)
+
+
+def _block(arr: np.ndarray, starts: np.ndarray, ends: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """The bytes of ``lines`` (indices into starts/ends, ascending), each with its newline: ``(B,) uint8``."""
+    if not len(lines):
+        return np.zeros(0, dtype=np.uint8)
+    breaks = np.flatnonzero(np.diff(lines) != 1)
+    first = np.r_[lines[0], lines[breaks + 1]]
+    last = np.r_[lines[breaks], lines[-1]]
+    if len(first) <= 4096:  # contiguous runs of lines (the usual file): a few slices
+        return np.concatenate([arr[a:b + 1] for a, b in zip(starts[first].tolist(), ends[last].tolist())])
+    keep = np.zeros(len(arr) + 1, dtype=np.int8)
+    np.add.at(keep, starts[first], 1)
+    np.add.at(keep, ends[last] + 1, -1)
+    return arr[np.cumsum(keep[:-1]).astype(bool)]
+
+
+def _tokens_per_line(block: np.ndarray) -> np.ndarray:
+    """How many whitespace-separated tokens each newline-terminated line of ``block`` holds: ``(L,) int64``.
+
+    ``block`` starts with a blank (the blanked keyword), so every token start follows a blank byte."""
+    blank = block <= _SPACE
+    token_starts = np.flatnonzero(blank[:-1] > blank[1:]) + 1
+    line_ends = np.flatnonzero(block == _NL)
+    return np.diff(np.searchsorted(token_starts, np.r_[0, line_ends]))
+
+
+def _floats(arr, starts, ends, lines, fail, keyword: str, width: tuple[int, int]):
+    """Every number of the ``keyword`` lines: ``(values (K,), per-line width (L,), per-line offset (L,))``."""
+    if not len(lines):
+        return np.zeros(0), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    block = _block(arr, starts, ends, lines)
+    counts = _tokens_per_line(block)
+    values = parse_numbers(block.tobytes(), np.float64)
+    offset = np.cumsum(counts) - counts
+    if values is None or len(values) != int(counts.sum()):
+        bad = first_bad_line(block.tobytes(), float)
+        text = bytes(arr[starts[lines[bad]]:ends[lines[bad]]]).decode("utf-8", "replace").strip()[:60]
+        fail(lines[bad], f"{keyword} line {text!r} has a value that is not a number")
+    wrong = np.flatnonzero((counts < width[0]) | (counts > width[1]))
+    if len(wrong):
+        fail(lines[wrong[0]], f"{keyword} needs {width[0]}"
+                              f"{'' if width[0] == width[1] else f' to {width[1]}'} numbers, found {int(counts[wrong[0]])}")
+    return values, counts, offset
+
+
+def _columns(values: np.ndarray, offset: np.ndarray, k: int) -> np.ndarray:
+    if not len(offset):
+        return np.zeros((0, k))
+    if len(values) == k * len(offset):
+        return values.reshape(-1, k)
+    return values[offset[:, None] + np.arange(k)]
+
+
+_FORMS = ((True, False, False), (True, True, False), (True, True, True), (True, False, True))  # v, v/vt, v/vt/vn, v//vn
+
+
+def _face_corners(arr, starts, ends, f_lines, fail):
+    """Corner indices of every ``f`` line: ``(corners (C, 3) int64, zero where a field is absent; the fields
+    (v, vt, vn) every corner carries, as bools; corners per face (F,))``.
+
+    The corners of one face share one form (``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``); faces may differ
+    (an exporter writes ``v//vn`` for an object without uvs beside ``v/vt/vn`` ones): a field is kept only
+    when every corner has it, as :func:`bakekit.io.meshes.read_mesh` drops an attribute parts disagree on."""
+    block = _block(arr, starts, ends, f_lines)
+    counts = _tokens_per_line(block)
+    n_corners = int(counts.sum())
+    code = _line_forms(block, counts, f_lines, fail)
+    if len(code) and np.all(code == code[0]):  # the usual file: one form throughout, parsed in one go
+        form = _FORMS[int(code[0])]
+        return _parse_form(block.tobytes(), n_corners, form, f_lines, fail), form, counts
+    corners = np.zeros((n_corners, 3), dtype=np.int64)
+    first = np.cumsum(counts) - counts
+    present = [True, True, True]
+    for c in np.unique(code).tolist():
+        mask = code == c
+        lines = f_lines[mask]
+        sub = _block(arr, starts, ends, lines)
+        n = int(counts[mask].sum())
+        where = np.repeat(first[mask] - (np.cumsum(counts[mask]) - counts[mask]), counts[mask]) + np.arange(n)
+        corners[where] = _parse_form(sub.tobytes(), n, _FORMS[c], lines, fail)
+        present = [p and f for p, f in zip(present, _FORMS[c])]
+    return corners, tuple(present), counts
+
+
+def _line_forms(block: np.ndarray, counts: np.ndarray, f_lines: np.ndarray, fail) -> np.ndarray:
+    """Each face line's corner form, an index into :data:`_FORMS` ``(F,)``, read per corner (its slashes,
+    and whether two are adjacent); a face whose corners differ in form, or a corner of another shape, fails."""
+    blank = block <= _SPACE
+    token_starts = np.flatnonzero(blank[:-1] > blank[1:]) + 1
+    bounds = np.r_[token_starts, len(block)]
+    slash = block == _SLASH
+    slashes = np.diff(np.searchsorted(np.flatnonzero(slash), bounds))
+    doubles = np.diff(np.searchsorted(np.flatnonzero(slash[:-1] & slash[1:]), bounds))
+    code = np.where(slashes == 2, np.where(doubles == 1, 3, 2), slashes)  # per corner
+    bad = (slashes > 2) | (doubles > 1)
+    if len(code) and not bad.any() and np.all(code == code[0]):
+        return np.full(len(counts), code[0])
+    first = np.cumsum(counts) - counts
+    line_of = np.repeat(np.arange(len(counts)), counts)
+    bad |= code != np.repeat(code[np.minimum(first, max(len(code) - 1, 0))], counts)
+    if bad.any():
+        fail(f_lines[line_of[np.flatnonzero(bad)[0]]],
+             "a face corner is not v, v/vt, v//vn or v/vt/vn like the face's others")
+    out = np.zeros(len(counts), dtype=np.int64)
+    has = counts > 0
+    out[has] = code[first[has]]
+    return out
+
+
+def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fail) -> np.ndarray:
+    """``(C, 3)`` corner indices of face lines ``raw`` whose corners all have ``form`` (zero: absent)."""
+    k = sum(form)
+    text = raw.replace(b"/", b" ")
+    values = parse_numbers(text, np.int64)
+    if values is None or len(values) != n_corners * k:
+        fail(f_lines[min(first_bad_line(text, int), len(f_lines) - 1)], "a face index is not a whole number")
+    values = values.reshape(-1, k)
+    corners = np.zeros((n_corners, 3), dtype=np.int64)
+    column = 0
+    for field in (0, 1, 2):
+        if form[field]:
+            corners[:, field] = values[:, column]
+            column += 1
+    return corners
+
+
+def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """One mesh vertex per distinct combination of corner indices ``columns`` (v, then vt and/or vn).
+
+    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])``. Numbering, the same
+    as trimesh's for the files it read: v alone keeps the referenced positions in file order; with vt or
+    vn, the distinct combinations ordered by the packed key ``v + vt << b + vn << 2b`` (b = 64 // fields
+    bits), then by v index (numpy's default sort on that sequence).
+    """
+    v = columns[0]
+    if len(columns) == 1:
+        used = np.zeros(n_positions, dtype=bool)
+        used[v] = True
+        renumber = np.cumsum(used) - 1
+        return renumber[v], [np.flatnonzero(used)]
+    bits = 64 // len(columns)
+    offset = 1 << (bits - 1)
+    if max(int(c.max()) for c in columns) >= offset - 1:  # too many to pack: plain lexicographic rows
+        unique, inverse = np.unique(np.column_stack(columns), axis=0, return_inverse=True)
+        return inverse.reshape(-1), list(unique.T)
+    key = np.zeros(len(v), dtype=np.uint64)
+    for i, c in enumerate(columns):
+        key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)
+    unique_keys, inverse = np.unique(key, return_inverse=True)
+    mask = np.uint64((1 << bits) - 1)
+    rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
+    order = rows[0].argsort()
+    renumber = np.empty(len(order), dtype=np.int64)
+    renumber[order] = np.arange(len(order))
+    return renumber[inverse.reshape(-1)], [r[order] for r in rows]
+
+
+def mesh_bytes(mesh: MeshData) -> bytes:
+    lines = ["# written by bakekit: OBJ carries no tangents; regenerate MikkTSpace tangents from v/vt/vn"]
+    v = mesh.positions if mesh.colors is None else np.hstack([mesh.positions, mesh.colors[:, :3]])
+    lines.append(_rows("v", v))
+    if mesh.uvs is not None:
+        lines.append(_rows("vt", mesh.uvs))
+    if mesh.normals is not None:
+        lines.append(_rows("vn", mesh.normals))
+    f = mesh.faces + 1
+    if mesh.uvs is not None and mesh.normals is not None:
+        pattern, cols = "f {0}/{0}/{0} {1}/{1}/{1} {2}/{2}/{2}", f
+    elif mesh.uvs is not None:
+        pattern, cols = "f {0}/{0} {1}/{1} {2}/{2}", f
+    elif mesh.normals is not None:
+        pattern, cols = "f {0}//{0} {1}//{1} {2}//{2}", f
+    else:
+        pattern, cols = "f {0} {1} {2}", f
+    lines.append("\n".join(pattern.format(*row) for row in cols.tolist()))
+    return ("\n".join(line for line in lines if line) + "\n").encode("ascii")
+
+
+def _rows(tag: str, values: np.ndarray) -> str:
+    return "\n".join(tag + " " + " ".join(repr(float(x)) for x in row) for row in values.tolist()) if len(values) \
+        else ""
