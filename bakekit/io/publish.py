@@ -500,8 +500,17 @@ def _folder_locks(targets):
             except OSError:
                 continue
             fds.append(fd)
-            with contextlib.suppress(OSError):
-                fcntl.flock(fd, fcntl.LOCK_EX)
+            deadline = time.monotonic() + 2.0  # never wait forever (a lock held by this very process, say)
+            while True:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if time.monotonic() > deadline:
+                        break  # publish unlocked: each rename is still atomic
+                    time.sleep(0.005)
+                except OSError:
+                    break
         yield
     finally:
         for fd in fds:
