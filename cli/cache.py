@@ -134,11 +134,13 @@ def restore_outputs(cache, hit, cwd: str | None = None) -> None:
     """Write a hit's outputs (relative to ``cwd``): each file atomically, each folder as a whole (built
     aside, then swapped)."""
     from bakekit.io.paths import write_bytes_atomic
+    from bakekit.io.publish import OutputSet
 
     for out in hit.outputs:
         target = Path(cwd or ".", out.path)
         if out.kind == "file":
-            write_bytes_atomic(target, cache.blob_bytes(out.files[""]))
+            with OutputSet():  # published now, not with the set of the command restoring it (bakekit run)
+                write_bytes_atomic(target, cache.blob_bytes(out.files[""]))
             continue
         staging = target.with_name(f".{target.name}.bkc-{os.getpid()}")
         try:

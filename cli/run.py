@@ -573,8 +573,11 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
     base = os.path.dirname(os.path.abspath(recipe))
 
     def write_output(cwd, produced):
-        for rel, data in produced.items():
-            write_bytes_atomic(os.path.join(cwd, rel), data)
+        from bakekit.io.publish import OutputSet
+
+        with OutputSet():  # one entry's shipped outputs, published now (not with run's own set at its end)
+            for rel, data in produced.items():
+                write_bytes_atomic(os.path.join(cwd, rel), data)
 
     client_cache = None
     if ship and click.get_current_context().params.get("cache") is not None:
