@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import OptionError
+from .limits import MAX_SURFACE_QUADS, check_surface_quads  # noqa: F401 - one cap for every surface
 
 _PI_TEXT = "3.14159265358979323846264338327950288"
 
@@ -153,6 +154,7 @@ class Surface:
         if self.periodic_u and nu < 3 or self.periodic_v and nv < 3:
             raise OptionError(f"a closed {self.name} needs at least 3 quads around, not {nu} x {nv}",
                               "tessellation")
+        check_surface_quads(nu * nv, f"{nu}x{nv}")
         us = np.arange(nu + 1, dtype=np.float64) / nu
         vs = np.arange(nv + 1, dtype=np.float64) / nv
         u = np.broadcast_to(us[None, :], (nv + 1, nu + 1)).reshape(-1)

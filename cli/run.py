@@ -179,7 +179,7 @@ def _converter(p: click.Parameter):
 # ---------------------------------------------------------------------------------------------------
 # Running one entry (in a worker process, or here with --jobs 1)
 # ---------------------------------------------------------------------------------------------------
-_STATE = {"active": False, "interrupted": False}
+_STATE = {"active": False, "interrupted": False, "parent": None}
 
 
 def _on_sigint(signum, frame):
@@ -189,15 +189,66 @@ def _on_sigint(signum, frame):
         raise KeyboardInterrupt
 
 
-def _worker_init(commands: list[str]) -> None:
+def _on_sigterm(signum, frame):
+    """In a worker between entries (during one, cli/main.py's handler raises): leave at once."""
+    os._exit(128 + signum)
+
+
+def _parent_alive() -> bool:
+    parent = _STATE["parent"]
+    if parent is None:
+        return True
+    try:
+        os.kill(parent, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def _watch_parent() -> None:
+    """A worker's daemon thread: when the ``bakekit run`` process is gone (SIGKILL, a crash), SIGTERM
+    this worker's running entry, which discards its outputs, then end the worker; the caller's pipe is
+    released."""
+    while _parent_alive():
+        time.sleep(0.1)
+    if _STATE["active"]:
+        os.kill(os.getpid(), signal.SIGTERM)  # the entry discards its outputs and ends
+        while _STATE["active"]:
+            time.sleep(0.02)
+    os._exit(128 + signal.SIGTERM)  # idle: nobody will send more work (the pipes may never close)
+
+
+def _worker_init(commands: list[str], parent: int | None = None) -> None:
     import importlib
+    import threading
+
+    from bakekit.io.publish import set_publish_guard
 
     signal.signal(signal.SIGINT, _on_sigint)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    signal.signal(signal.SIGHUP, _on_sigterm)
+    if parent is not None:
+        _STATE["parent"] = parent
+        _die_with_parent()
+        set_publish_guard(_parent_alive)  # nothing publishes after the run has died
+        threading.Thread(target=_watch_parent, name="bakekit-run-parent", daemon=True).start()
     for module in _library_modules(commands):  # once per worker, not once per entry
         try:
             importlib.import_module(module)
         except Exception:  # noqa: BLE001 - the entry itself will report a broken command
             pass
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when the process that forked it ends (prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
 
 
 def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, str]:
@@ -263,7 +314,8 @@ def _pool_factory(commands: list[str]):
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(["bakekit_cli.main", "bakekit_cli.run", "bakekit.io.images", "numpy",
                                         "OpenImageIO", *_library_modules(commands)])
-        return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=(commands,))
+        return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                                   initargs=(commands, os.getpid()))
 
     return make
 
@@ -308,6 +360,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
+    _check_up_front(recipe, entries, tables)
     from .options import applies_only
 
     applies_only("--ship", not ship or cluster is not None, "with --cluster")
@@ -359,11 +412,14 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
         results = getattr(exc, "results", [])
         ok = [r.index for r in results if r.exit_code == 0]
         report.end_progress()
-        click.echo(f"{report.command_path}: error: interrupted; {len(ok)} of {len(entries)} entries had finished "
+        code = getattr(exc, "exit_code", None) or (128 + exc.signum if getattr(exc, "signum", None) else 130)
+        by = "" if code == 130 else f" by {signal.Signals(code - 128).name}"
+        click.echo(f"{report.command_path}: error: interrupted{by}; {len(ok)} of {len(entries)} entries had finished "
                    f"(their outputs are complete), the others wrote nothing", err=True)
-        click.get_current_context().exit(130)
+        click.get_current_context().exit(code)
     summary.timings["total"] = round(time.perf_counter() - t0, 6)
     by_index = {e.index: e for e in entries}
+    produced = {os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}  # once, not per input
     details = []
     for res in results:
         e = by_index[res.index]
@@ -381,8 +437,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
             for out in entry_summary.get("outputs", []):
                 summary.outputs.append({**out, "path": _rel(base, out["path"])})
             for path in entry_summary.get("inputs", []):
-                if os.path.realpath(os.path.join(base, path)) not in {
-                        os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}:
+                if os.path.realpath(os.path.join(base, path)) not in produced:
                     summary.add_input(_rel(base, path))
         elif res.exit_code == 0:
             for out in e.outputs:
@@ -407,6 +462,52 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
                    f"{tail}; {finished} of {len(entries)} entries finished", err=True)
         # every failure a usage error (a bad option value an entry's command refused): the recipe is wrong
         click.get_current_context().exit(2 if all(r.exit_code == 2 for r in failed) else 1)
+
+
+def _check_up_front(recipe, entries, tables) -> None:
+    """What run can check before anything runs, beyond the values themselves (:class:`OptionError`, exit 2):
+    every output's folder exists (or is a folder another entry writes), and an encoding's format, depth
+    and ``signed`` go together (``signed = true`` needs a float EXR or TIFF, not a PNG or a Radiance HDR)."""
+    from bakekit.encode import check_signed_storage
+    from bakekit.errors import OptionError
+    from bakekit.io.images import resolve_output_format
+
+    written = {k for e in entries for k in e.output_keys}
+    problems = []
+    for e in entries:
+        for out, key in zip(e.outputs, e.output_keys):
+            folder = os.path.dirname(key)
+            if not os.path.isdir(folder) and folder not in written:
+                problems.append(f"{e.label}: output {out!r}: folder {os.path.dirname(out) or '.'!r} does not exist")
+        spec = command_spec(e.command)
+        if "signed" not in spec.params or "output" not in spec.params:
+            continue
+        values = {spec.key_to_param(k): v for k, v in tables[e.index - 1].items() if k not in ("command", "name")}
+        out = values.get("output")
+        if not isinstance(out, str):
+            continue
+        depth = values.get("depth")
+        compression = values.get("compression")
+        try:
+            fmt, depth, _ = resolve_output_format(out, None if depth is None else str(depth),
+                                                  None if compression is None else str(compression))
+        except OptionError as exc:
+            problems.append(f"{e.label}: {_as_keys(exc)}")
+            continue
+        if values.get("signed") is True:
+            try:
+                check_signed_storage(fmt, depth)
+            except OptionError as exc:
+                problems.append(f"{e.label}: {_as_keys(exc)} ({out})")
+    if problems:
+        more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 else ""
+        raise OptionError(f"{recipe}: {problems[0]}{more}")
+
+
+def _as_keys(exc) -> str:
+    """An OptionError's message with the parameters it names spelled as recipe keys (``key 'depth'``)."""
+    name = lambda n: n if n.startswith("-") or not n[:1].islower() else f"key '{n.replace('_', '-')}'"  # noqa: E731
+    return exc.render(name) if hasattr(exc, "render") else str(exc)
 
 
 def _cached_execute(client_cache, command: str, argv: list[str], cwd: str):
@@ -482,8 +583,11 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
     base = os.path.dirname(os.path.abspath(recipe))
 
     def write_output(cwd, produced):
-        for rel, data in produced.items():
-            write_bytes_atomic(os.path.join(cwd, rel), data)
+        from bakekit.io.publish import OutputSet
+
+        with OutputSet():  # one entry's shipped outputs, published now (not with run's own set at its end)
+            for rel, data in produced.items():
+                write_bytes_atomic(os.path.join(cwd, rel), data)
 
     client_cache = None
     if ship and click.get_current_context().params.get("cache") is not None:

@@ -11,6 +11,7 @@ from ..bump import BumpMap, DEFAULT_TOLERANCE_DEG, _check_choices, bake_bump_arr
 from ..errors import OptionError
 from ..progress import ProgressFn
 from ..surfaces import make_surface
+from ..io.publish import publishes
 
 
 def _height_out_format(path, depth):
@@ -21,6 +22,7 @@ def _height_out_format(path, depth):
     return resolve_output_format(path, depth or default, None, option="height_out")
 
 
+@publishes
 def bake_bump(
     output,
     surface: str = "plane",
@@ -85,8 +87,10 @@ def bake_bump(
                           "(`max_pixels`)", "size")
     fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
                                                         channels)
-    if signed and depth not in ("half", "float", "rgba16f"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
+    if signed:
+        from ..encode import check_signed_storage
+
+        check_signed_storage(fmt, depth)
     if height_out is not None:
         h_fmt, h_depth, _ = _height_out_format(height_out, None)
         if h_fmt == "hdr":
@@ -100,8 +104,9 @@ def bake_bump(
             raise OptionError(f"{mesh}: cannot write mesh format {ext or '(no extension)'}; valid: "
                               f"{', '.join(WRITE_EXTENSIONS)}", "mesh")
         nu, nv = int(tessellation[0]), int(tessellation[1])
-        if nu * nv > 4_000_000:
-            raise OptionError(f"{nu}x{nv} quads is over the limit of 4000000", "tessellation")
+        from ..limits import check_surface_quads
+
+        check_surface_quads(nu * nv, f"{nu}x{nv}")  # before anything is computed
     check_outputs([output, mesh, height_out], [bump_map])
     if mipped:
         check_outputs(planned_outputs(output, mip_options, width, height) + [mesh, height_out], [bump_map])

@@ -14,8 +14,10 @@ from ..meshbake import (
 )
 from ..progress import ProgressFn
 from ..raster import SAMPLE_COUNTS
+from ..io.publish import publishes
 
 
+@publishes
 def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 1, front: float | None = None,
               rear: float | None = None, cage_path=None, space: str = "tangent", bitangent: str = "per-pixel",
               high_normals: str = "smooth", backfaces: str = "skip", unwrap_mode: str = "auto", padding: int = 16,
@@ -61,8 +63,10 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         raise OptionError(f"{padding!r} must be a whole number of texels >= 0", "padding")
     fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
                                                         channels)
-    if signed and depth not in ("half", "float", "rgba16f"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
+    if signed:
+        from ..encode import check_signed_storage
+
+        check_signed_storage(fmt, depth)
     if space == "object" and y_down:
         raise OptionError("`y_down` flips the tangent-space green channel; it has no meaning with `space` object",
                           "y_down")

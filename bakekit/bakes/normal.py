@@ -8,8 +8,10 @@ from ..height import (
     encode_normal_map, get_method, height_to_normals, resolve_edges, slope_multiplier,
 )
 from ..progress import ProgressFn
+from ..io.publish import publishes
 
 
+@publishes
 def bake_normal(
     height_path,
     output,
@@ -53,8 +55,10 @@ def bake_normal(
     edges_used = resolve_edges(method, edges)
     fmt, depth, compression, mipped = resolve_output(output, mip_options, depth, compression, signed, "normal",
                                                         channels)
-    if signed and depth not in ("half", "float", "rgba16f"):
-        raise OptionError(f"signed vectors need a half or float output (EXR), not {fmt.upper()} {depth}", "signed")
+    if signed:
+        from ..encode import check_signed_storage
+
+        check_signed_storage(fmt, depth)
     if channels not in ("rgb", "rg"):
         raise OptionError(f"unknown channel layout {channels!r}; valid: rgb, rg", "channels")
     if nan not in NAN_POLICIES:
