@@ -162,6 +162,15 @@ def level_count_for(output, opts: MipOptions, width: int, height: int) -> int:
     return mp.mip_count(width, height) if opts.mips else 1
 
 
+def _written_size(path) -> int:
+    """The bytes written for ``path``: its staged temporary while the output set is open, else the file."""
+    from .io.publish import current
+
+    outputs = current()
+    staged = outputs.staged(path) if outputs is not None else None
+    return Path(staged if staged is not None else path).stat().st_size
+
+
 def _write_chain(output, levels, depth, compression, texture_format, cube=False) -> list[dict]:
     """Write already-encoded ``levels`` (values as stored) to ``output`` by its extension."""
     from .io.images import resolve_output_format, write_image
@@ -171,7 +180,7 @@ def _write_chain(output, levels, depth, compression, texture_format, cube=False)
         write_texture(output, levels, texture_format, cube=cube)
         h, w = levels[0].shape[1:3] if cube else levels[0].shape[:2]
         return [{"path": str(output), "width": w, "height": h, "levels": len(levels), "format": texture_format,
-                 "bytes": Path(output).stat().st_size}]
+                 "bytes": _written_size(output)}]
     fmt, depth, compression = resolve_output_format(output, depth, compression)
     if fmt == "exr" and len(levels) > 1:
         return [write_mipmapped_exr(output, levels, depth, compression)]

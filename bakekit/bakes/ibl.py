@@ -3,8 +3,9 @@
 Reads SOURCE as ``bakekit cubemap`` does (:func:`bakekit.bakes.cubemap.load_source`: panoramas, crosses, strips,
 OpenEXR cubes, folders of faces; HDR end to end), computes the specular chain, the irradiance cube, the SH
 coefficients and the DFG LUT (:mod:`bakekit.ibl`, :mod:`bakekit.sh`, :mod:`bakekit.dfg`) and publishes the
-folder DIR as a whole: everything is written into a new folder beside DIR, which then replaces DIR by a
-rename, so a reader never sees a half-written set and a failed bake leaves DIR as it was.
+folder DIR as a whole through the one publish step (:mod:`bakekit.io.publish`): everything is written into a
+staged folder beside DIR, which then replaces DIR in one swap, so a reader never sees a half-written set and a
+failed or interrupted bake leaves DIR as it was.
 
 DIR holds::
 
@@ -18,8 +19,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,6 +30,8 @@ from ..conventions import CUBE_FACE_NAMES, CUBE_FACES
 from ..encode import HALF_MAX
 from ..errors import BakeError, OptionError
 from ..io.envmaps import FACE_EXTENSIONS, READ_EXTENSIONS, write_exr_envmap
+from ..io.paths import write_bytes_atomic
+from ..io.publish import current, publishes
 from ..progress import report
 from ..summary import BakeSummary
 from .cubemap import load_source
@@ -64,23 +65,7 @@ def _check_output_folder(out: Path, inputs: list[str]) -> None:
             raise OptionError(f"{out}: holds the input {i}; replacing it would destroy the source", "output")
 
 
-def _publish(staging: Path, out: Path) -> None:
-    """Move the finished ``staging`` folder to ``out``, replacing an earlier output, by renames."""
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent if str(out.parent) else "."))
-        os.rmdir(old)
-        os.replace(out, old)
-    try:
-        os.replace(staging, out)
-    except OSError as exc:
-        if old is not None:
-            os.replace(old, out)
-        raise BakeError(f"{out}: cannot publish: {exc.strerror or exc}") from None
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
+@publishes
 def bake_ibl(
     source: str | os.PathLike,
     output: str | os.PathLike,
@@ -216,82 +201,63 @@ def bake_ibl(
     if face_depth == "half" and (any(float(lv.faces.max(initial=0.0)) > HALF_MAX for lv in levels)):
         summary.warn("values above 65504 clamped to the largest half (say `depth` float to keep them)")
 
-    # --- write into a staging folder, then publish it -----------------------------------------------
+    # --- write the set: the folder is staged by the publish step and swapped in whole --------------
     with summary.timer("write"):
-        parent = out.parent if str(out.parent) else Path(".")
-        try:
-            staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.new.", dir=parent))
-        except OSError as exc:
-            raise BakeError(f"{out}: cannot create a folder in {parent}: {exc.strerror}") from None
-        try:
-            jobs = []  # (relative path, writer)
+        current().folder(out, marker=MANIFEST)
+        jobs = []  # (relative path, writer)
 
-            def face_jobs(folder: str, faces: np.ndarray):
-                if exr_cube:
-                    rel = f"{folder}.exr"
-                    jobs.append((rel, lambda p, faces=faces: write_exr_envmap(
-                        p, cm.faces_to_exr_cube(np.clip(faces, 0.0, HALF_MAX) if face_depth == "half" else faces),
-                        "cube", face_depth, face_comp)))
-                    return {"cube": rel}
-                (staging / folder).mkdir(parents=True, exist_ok=True)
-                files = []
-                for k, stem in enumerate(CUBE_FACE_NAMES):
-                    rel = f"{folder}/{stem}{face_ext}"
-                    files.append(rel)
-                    face = faces[k]
-                    if face_depth == "half":
-                        face = np.clip(face, 0.0, HALF_MAX)
-                    jobs.append((rel, lambda p, face=face: write_image(p, face, depth=face_depth,
-                                                                         compression=face_comp, colorspace="linear")))
-                return {"faces": files}
-
-            level_entries = []
+        def face_jobs(folder: str, faces: np.ndarray):
             if exr_cube:
-                (staging / "specular").mkdir()
-            for k, lv in enumerate(levels):
-                entry = {"level": k, "size": lv.size, "perceptual_roughness": round(lv.roughness, 9),
-                         "alpha": round(lv.alpha, 9), "method": lv.method}
-                entry.update(face_jobs(f"specular/{k}", lv.faces))
-                level_entries.append(entry)
-            irradiance_entry = {"size": irradiance_size, "stores": "E(n)/pi, the radiance a white Lambert "
-                                                                   "surface reflects (a constant L reads L)"}
-            irradiance_entry.update(face_jobs("irradiance", irradiance))
-            lut_file = f"dfg{'.png' if lut_format == 'png' else '.exr'}"
-            lut_pixels = lut if lut_format == "exr" else np.concatenate(
-                [lut, np.zeros(lut.shape[:2] + (1,), np.float32)], axis=-1)  # PNG: R, G and an empty B
-            jobs.append((lut_file, lambda p: write_image(p, lut_pixels, depth=lut_depth, compression=lut_comp,
-                                                         colorspace="data")))
+                rel = f"{folder}.exr"
+                jobs.append((rel, lambda p, faces=faces: write_exr_envmap(
+                    p, cm.faces_to_exr_cube(np.clip(faces, 0.0, HALF_MAX) if face_depth == "half" else faces),
+                    "cube", face_depth, face_comp)))
+                return {"cube": rel}
+            files = []
+            for k, stem in enumerate(CUBE_FACE_NAMES):
+                rel = f"{folder}/{stem}{face_ext}"
+                files.append(rel)
+                face = faces[k]
+                if face_depth == "half":
+                    face = np.clip(face, 0.0, HALF_MAX)
+                jobs.append((rel, lambda p, face=face: write_image(p, face, depth=face_depth,
+                                                                     compression=face_comp, colorspace="linear")))
+            return {"faces": files}
 
-            def run(rel, writer):
-                return rel, writer(staging / rel)
+        level_entries = []
+        for k, lv in enumerate(levels):
+            entry = {"level": k, "size": lv.size, "perceptual_roughness": round(lv.roughness, 9),
+                     "alpha": round(lv.alpha, 9), "method": lv.method}
+            entry.update(face_jobs(f"specular/{k}", lv.faces))
+            level_entries.append(entry)
+        irradiance_entry = {"size": irradiance_size, "stores": "E(n)/pi, the radiance a white Lambert "
+                                                               "surface reflects (a constant L reads L)"}
+        irradiance_entry.update(face_jobs("irradiance", irradiance))
+        lut_file = f"dfg{'.png' if lut_format == 'png' else '.exr'}"
+        lut_pixels = lut if lut_format == "exr" else np.concatenate(
+            [lut, np.zeros(lut.shape[:2] + (1,), np.float32)], axis=-1)  # PNG: R, G and an empty B
+        jobs.append((lut_file, lambda p: write_image(p, lut_pixels, depth=lut_depth, compression=lut_comp,
+                                                     colorspace="data")))
 
-            written = map_blocks(run, jobs, threads=workers)
-            manifest = manifest_dict(level_entries, irradiance_entry, sh_radiance, sh_irradiance,
-                                     {"file": lut_file, "size": lut_size, "kind": lut_kind, "depth": lut_depth},
-                                     {"roughness_map": roughness_map, "method": method, "edge_fixup": edge_fixup,
-                                      "source": src.kind, "pano_convention": pano_convention, "yaw_deg": yaw_deg,
-                                      "depth": face_depth, "format": face_format + (" (OpenEXR cubes)" if exr_cube
-                                                                                    else "")})
-            data = (json.dumps(manifest, indent=2) + "\n").encode()
-            (staging / MANIFEST).write_bytes(data)
-            os.chmod(staging, 0o755 & ~_umask())
-            _publish(staging, out)
-            report(progress, 1.0)
-        finally:
-            if staging.exists():
-                shutil.rmtree(staging, ignore_errors=True)
+        def run(rel, writer):
+            return rel, writer(out / rel)
+
+        written = map_blocks(run, jobs, threads=workers)
+        manifest = manifest_dict(level_entries, irradiance_entry, sh_radiance, sh_irradiance,
+                                 {"file": lut_file, "size": lut_size, "kind": lut_kind, "depth": lut_depth},
+                                 {"roughness_map": roughness_map, "method": method, "edge_fixup": edge_fixup,
+                                  "source": src.kind, "pano_convention": pano_convention, "yaw_deg": yaw_deg,
+                                  "depth": face_depth, "format": face_format + (" (OpenEXR cubes)" if exr_cube
+                                                                                else "")})
+        data = (json.dumps(manifest, indent=2) + "\n").encode()
+        write_bytes_atomic(out / MANIFEST, data)
+        report(progress, 1.0)
     for rel, info in written:
         info = dict(info)
         info["path"] = str(out / rel)
         summary.outputs.append(info)
     summary.outputs.append({"path": str(out / MANIFEST), "bytes": len(data)})
     return summary
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def manifest_dict(levels: list[dict], irradiance: dict, sh_radiance: np.ndarray, sh_irradiance: np.ndarray,

@@ -306,10 +306,18 @@ class OutputSet:
             raise BakeError("an output set cannot be used in another process")
 
     def _staged_folder_of(self, target: Path) -> Path | None:
+        """Where files under a staged folder go: its temporary, or the same subfolder inside it (made)."""
         parent = _resolve_folder(_folder_of(target))
         for tmp, folder in self._folders:
             if folder == parent:
                 return tmp
+            try:
+                rel = parent.relative_to(folder)
+            except ValueError:
+                continue
+            sub = tmp / rel
+            sub.mkdir(parents=True, exist_ok=True)
+            return sub
         return None
 
     def _sweep(self, folder: Path) -> None:
