@@ -162,6 +162,7 @@ class Case:
     outputs: list  # files, and folders ending in "/"
     make: object = None  # make(folder, spawn): the inputs
     extra_fault_points: list = field(default_factory=list)
+    writes: int = 0  # writer calls of one bake, when not one per output (+ 5 more for a cube-face folder)
 
 
 def _normal_inputs(d, spawn):
@@ -208,6 +209,11 @@ CASES = [
                            "cross.exr"], ["cross.exr"], _pano),
     Case("compare-heatmap", ["compare", "a.png", "b.png", "--heatmap", "heat.png"], ["heat.png"], _compare_inputs),
     Case("run-two-entries", ["run", "r.toml", "--jobs", "1"], ["a.png", "b.exr"], _recipe),
+    Case("normal-mip-set", ["normal", "h.png", "-o", "m.png", "--mips"],
+         ["m.png", "m.mip1.png", "m.mip2.png", "m.mip3.png", "m.mip4.png"], _normal_inputs),
+    Case("ibl-folder", ["ibl", "sky.exr", "--from", "latlong", "-o", "ibl", "--size", "8", "--min-size", "4",
+                        "--irradiance-size", "4", "--lut-size", "8"], ["ibl/"], _pano,
+         writes=20),  # two specular levels and the irradiance (six faces each), the LUT, then ibl.json
 ]
 
 
@@ -221,7 +227,7 @@ def previous_outputs(d: Path, case: Case, spawn) -> dict:
     assert code == 0, err
     for out in case.outputs:
         p = d / out.rstrip("/")
-        files = sorted(p.iterdir()) if out.endswith("/") else [p]
+        files = sorted(f for f in p.rglob("*") if f.is_file()) if out.endswith("/") else [p]
         assert files, out
         for f in files:
             f.write_bytes(b"previous " + f.name.encode())
@@ -251,7 +257,7 @@ def check_fresh_and_complete(d: Path, case: Case):
     """The outputs exist, none of them a previous one (the whole new set), no temporary anywhere."""
     for out in case.outputs:
         p = d / out.rstrip("/")
-        files = sorted(p.iterdir()) if out.endswith("/") else [p]
+        files = sorted(f for f in p.rglob("*") if f.is_file()) if out.endswith("/") else [p]
         for f in files:
             assert not f.read_bytes().startswith(b"previous "), f"{f.name} is a previous output"
     assert temporaries(d) == []
@@ -346,7 +352,7 @@ def test_a_failed_write_after_the_first_output_leaves_everything(work, spawn, ca
     if case.make:
         case.make(work, spawn)
     before = previous_outputs(work, case, spawn)
-    n = len(case.outputs) + (5 if case.outputs[0].endswith("/") else 0)  # six faces, then the manifest
+    n = case.writes or len(case.outputs) + (5 if case.outputs[0].endswith("/") else 0)  # six faces, then the manifest
     code, err = spawn(case.argv, work, f"write@{n}:fail")
     if case.name.startswith("run"):
         assert code == 1, err

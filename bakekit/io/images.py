@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -147,21 +148,37 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
 
 
+_quiet_lock = threading.Lock()
+_quiet = {"depth": 0, "saved": None}  # threads reading at once share one redirection
+
+
 @contextlib.contextmanager
 def _quiet_stderr():
-    """Send file descriptor 2 to /dev/null for the ``with`` block (C libraries write there directly)."""
+    """Send file descriptor 2 to /dev/null for the ``with`` block (C libraries write there directly).
+
+    Thread-safe: file descriptor 2 belongs to the process, so the first of several concurrent readers (compare
+    reads both files at once) redirects it and the last one restores it; two threads saving and restoring
+    it on their own could leave it on /dev/null, and every later message would be lost."""
+    with _quiet_lock:
+        if _quiet["depth"] == 0:
+            try:
+                saved = os.dup(2)
+                null = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(null, 2)
+                os.close(null)
+            except OSError:
+                saved = None
+            _quiet["saved"] = saved
+        _quiet["depth"] += 1
     try:
-        saved = os.dup(2)
-    except OSError:
         yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-            yield
     finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        with _quiet_lock:
+            _quiet["depth"] -= 1
+            if _quiet["depth"] == 0 and _quiet["saved"] is not None:
+                os.dup2(_quiet["saved"], 2)
+                os.close(_quiet["saved"])
+                _quiet["saved"] = None
 
 
 def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None, progress=None) -> dict:
