@@ -162,45 +162,19 @@ def run_cached(cache_dir: str, report, call):
 
 
 def restore_outputs(cache, hit, cwd: str | None = None) -> None:
-    """Write a hit's outputs (relative to ``cwd``): each file atomically, each folder as a whole (built
-    aside, then swapped)."""
+    """Write a hit's outputs (relative to ``cwd``) as one set through the publish step
+    (:mod:`bakekit.io.publish`): files atomically, each folder staged and swapped in whole. The set is
+    published when this returns, not with the set of the command restoring it (``bakekit run``)."""
     from bakekit.io.paths import write_bytes_atomic
     from bakekit.io.publish import OutputSet
 
-    for out in hit.outputs:
-        target = Path(cwd or ".", out.path)
-        if out.kind == "file":
-            with OutputSet():  # published now, not with the set of the command restoring it (bakekit run)
-                write_bytes_atomic(target, cache.blob_bytes(out.files[""]))
-            continue
-        staging = target.with_name(f".{target.name}.bkc-{os.getpid()}")
-        try:
+    with OutputSet() as outputs:
+        for out in hit.outputs:
+            target = Path(cwd or ".", out.path)
+            if out.kind == "folder":
+                outputs.folder(target)
             for rel, digest in out.files.items():
-                f = staging / rel
-                f.parent.mkdir(parents=True, exist_ok=True)
-                f.write_bytes(cache.blob_bytes(digest))
-            _swap_folder(staging, target)
-        finally:
-            if staging.exists():
-                import shutil
-
-                shutil.rmtree(staging, ignore_errors=True)
-
-
-def _swap_folder(staging: Path, target: Path) -> None:
-    import shutil
-
-    if not target.exists():
-        os.rename(staging, target)
-        return
-    aside = target.with_name(f".{target.name}.old-{os.getpid()}")
-    os.rename(target, aside)
-    try:
-        os.rename(staging, target)
-    except OSError:
-        os.rename(aside, target)
-        raise
-    shutil.rmtree(aside, ignore_errors=True)
+                write_bytes_atomic(target / rel if rel else target, cache.blob_bytes(digest))
 
 
 # ---------------------------------------------------------------------------------------------------

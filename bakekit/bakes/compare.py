@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ from ..io.paths import check_outputs
 from ..progress import report
 from ..summary import BakeSummary
 from ..io.publish import publishes
+from ..parallel import map_blocks
 
 
 def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -> Raster:
@@ -36,10 +36,9 @@ def read_raster(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS) -
 
 
 def _read_pair(path_a, path_b, max_pixels) -> tuple[Raster, Raster]:
-    with ThreadPoolExecutor(2) as pool:  # PNG and EXR decoding release the GIL: read both at once
-        fa = pool.submit(read_raster, path_a, max_pixels)
-        fb = pool.submit(read_raster, path_b, max_pixels)
-        return fa.result(), fb.result()
+    # PNG and EXR decoding release the GIL: read both at once, on the one pool
+    a, b = map_blocks(read_raster, [(path_a, max_pixels), (path_b, max_pixels)], threads=2)
+    return a, b
 
 
 def load_keep_mask(mask=None, coverage=None, shape=None, max_pixels=DEFAULT_MAX_PIXELS) -> tuple[np.ndarray | None, list[str]]:
