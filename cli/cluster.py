@@ -233,7 +233,7 @@ class ClusterPool:
             try:
                 value = task_future.result()
                 if self.ship and value["result"][0] == 0:
-                    self.write_output(cwd, value["outputs"])
+                    self.write_output(cwd, value["outputs"], self.entries_by_argv[key][1])
                     if self.client_cache is not None:
                         self.client_cache.store(command, list(argv), cwd, value["result"][1])
                 self.details[key] = {"worker": value["worker"], "queued_seconds": round(value["queued"], 6),

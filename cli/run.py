@@ -582,10 +582,18 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
         raise BakeError(str(exc)) from None
     base = os.path.dirname(os.path.abspath(recipe))
 
-    def write_output(cwd, produced):
+    def write_output(cwd, produced, declared):
+        """One entry's shipped outputs as one set, published now (not with run's own set at its end); a
+        folder it writes (a cube map's faces) is staged and swapped in whole, as the entry would have."""
         from bakekit.io.publish import OutputSet
 
-        with OutputSet():  # one entry's shipped outputs, published now (not with run's own set at its end)
+        with OutputSet() as outputs:
+            for out in declared:
+                inside = [rel for rel in produced if rel.startswith(os.path.normpath(out) + os.sep)]
+                if inside:  # replaced only if it is a previous output of the same kind (its manifest)
+                    names = {os.path.basename(rel) for rel in inside}
+                    marker = next((m for m in ("cubemap.json", "ibl.json") if m in names), None)
+                    outputs.folder(os.path.join(cwd, out), marker=marker)
             for rel, data in produced.items():
                 write_bytes_atomic(os.path.join(cwd, rel), data)
 

@@ -88,6 +88,21 @@ def test_ship_uses_the_clients_cache(tmp_path, invoke, scheduler):
     assert _outputs(tmp_path, 3) == baked
 
 
+def test_shipped_folder_output_is_replaced_whole(tmp_path, invoke, scheduler):
+    h, w = 16, 32
+    y, x = np.mgrid[0:h, 0:w]
+    write_image(tmp_path / "pano.exr", np.dstack([x / w, y / h, 0.5 + 0 * x]).astype(np.float32), depth="float")
+    (tmp_path / "r.toml").write_text('[[bake]]\ncommand = "cubemap"\ninput = "pano.exr"\nfrom = "latlong"\n'
+                                     'output = "faces"\nsize = 8\n')
+    args = ("run", tmp_path / "r.toml", "--cluster", scheduler.scheduler_address, "--ship")
+    assert invoke(*args).exit_code == 0
+    faces = {p.name: p.read_bytes() for p in (tmp_path / "faces").iterdir()}
+    (tmp_path / "faces" / "stray.png").write_bytes(b"left from an older bake")
+    result = invoke(*args)
+    assert result.exit_code == 0, result.stderr
+    assert {p.name: p.read_bytes() for p in (tmp_path / "faces").iterdir()} == faces
+
+
 def test_local_cluster_and_a_failing_entry_is_not_retried(tmp_path, invoke):
     _heights(tmp_path, 2)
     (tmp_path / "h1.png").write_bytes(b"not a png")  # bad input: fails once, reported, the rest go on
