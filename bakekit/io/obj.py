@@ -1,19 +1,24 @@
 """Wavefront OBJ reading and writing.
 
-Reading is numpy over the whole byte buffer (no trimesh, no per-line Python loop): lines are found and
-classified by their first bytes (``v``, ``vt``, ``vn``, ``f``, ``o``, ``g``; everything else, ``usemtl``,
-``mtllib``, ``s``, ``l``, comments, is ignored), each block of ``v``/``vt``/``vn`` lines is parsed at
-once by numpy's C float parser (``np.fromstring`` with a separator: correctly rounded, the same values
-trimesh's parser gave), and the ``f`` block as integers. Faces take ``v``, ``v/vt``, ``v//vn`` or
-``v/vt/vn`` corners, 1-based or negative (relative to the vertices read so far), one form within a face
+Reading, no trimesh and no per-line Python loop, in two passes. The **scan** finds the lines and their
+numbers: lines are classified by their first bytes (``v``, ``vt``, ``vn``, ``f``, ``o``, ``g``; everything
+else, ``usemtl``, ``mtllib``, ``s``, ``l``, comments, is ignored); CR/CRLF line ends, backslash
+continuations and indented lines are normalised first. The compiled scan (:mod:`bakekit._objparse`, one C
+file) reads a file in one pass at I/O speed when it can prove it reads it exactly as the **reference
+scan** does (numpy over the byte buffer, ``np.fromstring`` for the numbers); for any other file (a token
+that is not a plain decimal number, a control byte, a corner or a count out of the rules, so every
+malformed file) the reference scan reads it and names the faulty line. Both give correctly rounded floats
+(the value of Python's ``float(token)``); ``tests/test_obj_fast.py`` compares them on generated and
+hostile files. The **assembly** (shared) then builds the mesh: faces take ``v``, ``v/vt``, ``v//vn`` or
+``v/vt/vn`` corners, 1-based or negative (relative to the lines read so far), one form within a face
 (faces may differ: an attribute some corners lack is dropped for the whole mesh); quads and n-gons are
 triangulated as a fan from their first corner, ``(0, i, i + 1)``, the way MikkTSpace consumers do. ``v``
-lines may carry ``w`` (ignored) and ``r g b`` colours. A vertex of the mesh is one distinct ``v/vt/vn``
-combination; they are numbered as trimesh 4/5 numbered them (``process=False``) for files it read (the
-distinct combinations in its hash order, then by position index), so existing bakes keep their bytes.
-``o`` and ``g`` statements name the faces that follow (the latest of either wins): they become the mesh's
-named parts (:attr:`MeshData.face_parts`). Malformed lines raise one :class:`MeshError` naming the file
-and line number.
+lines may carry ``w`` (ignored) and ``r g b`` colours, ``vt`` lines 1 to 3 numbers. A vertex of the mesh is
+one distinct ``v/vt/vn`` combination; they are numbered as trimesh 4/5 numbered them (``process=False``)
+for files it read (the distinct combinations in its hash order, then by position index), so existing bakes
+keep their bytes. ``o`` and ``g`` statements name the faces that follow (the latest of either wins): they
+become the mesh's named parts (:attr:`MeshData.face_parts`). Malformed lines raise one :class:`MeshError`
+naming the file and line number.
 
 Writing: ``v`` (with ``r g b`` appended when there are colours, the common extension), ``vt``, ``vn`` and
 ``f a/a/a``, written with 17 significant digits. **OBJ cannot carry tangents**: a consumer of an OBJ must
@@ -23,6 +28,7 @@ GLB when the exact tangents must travel.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,24 +46,123 @@ def read_parts(p: Path) -> list[_Part]:
     return [_Part(read_obj(p), np.eye(4))]
 
 
-def read_obj(p: Path, data: bytes | None = None) -> MeshData:
-    """Parse an OBJ file (the module docstring's rules) into a :class:`MeshData`."""
-    data = p.read_bytes() if data is None else data
+def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshData:
+    """Parse an OBJ file (the module docstring's rules) into a :class:`MeshData`.
+
+    ``compiled``: scan the bytes with :mod:`bakekit._objparse` (when built) and fall back to the numpy
+    reference scan for any file it cannot prove it reads the same way; False: the reference scan only
+    (the property tests compare the two)."""
+    buf = _normalised(p.read_bytes() if data is None else data)
+    scan = _compiled_scan(p, buf) if compiled and _objparse is not None else None
+    if scan is _INDENTED:
+        return read_obj(p, _stripped(buf), compiled)
+    if scan is None:
+        scan = _reference_scan(p, buf)
+        if scan is _INDENTED:
+            return read_obj(p, _stripped(buf), False)
+    return _mesh(p, buf, scan)
+
+
+def _normalised(data: bytes) -> bytes:
+    """``data`` with CR and CRLF line ends as LF, backslash continuations joined, ending with a newline
+    (``data`` itself when it is so already: no copy)."""
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-    if b"\\\n" in data:  # a backslash continues a line
+    if b"\\" in data and b"\\\n" in data:  # a backslash continues a line (memchr first: most files have none)
         data = data.replace(b"\\\n", b" ")
-    buf = bytearray(data)
-    if not buf.endswith(b"\n"):
-        buf += b"\n"
-    arr = np.frombuffer(buf, dtype=np.uint8)
+    if not data.endswith(b"\n"):
+        data += b"\n"
+    return bytes(data)
+
+
+def _stripped(buf: bytes) -> bytes:
+    """Every line of ``buf`` stripped of its surrounding whitespace (a file with indented lines)."""
+    return b"\n".join(line.strip() for line in bytes(buf).split(b"\n"))
+
+
+@dataclass
+class _Rows:
+    """The numbers of every ``v``, ``vt`` or ``vn`` line: ``values (K,) float64``, ``counts (L,) int64``
+    (numbers on each line), ``lines (L,) int64`` (their 0-based line indices, ascending)."""
+
+    values: np.ndarray
+    counts: np.ndarray
+    lines: np.ndarray
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return np.cumsum(self.counts) - self.counts
+
+
+@dataclass
+class _Scan:
+    """What one pass over an OBJ file's lines finds, before any index is resolved.
+
+    ``corners (C, 3) int64``: the raw v, vt, vn numbers of every face corner (zero where absent);
+    ``fields``: which of (v, vt, vn) every corner carries; ``corner_counts (F,)``; ``f_lines (F,)``;
+    ``name_lines (N,)`` and ``name_texts``: the ``o``/``g`` statements."""
+
+    v: _Rows
+    vt: _Rows
+    vn: _Rows
+    f_lines: np.ndarray
+    corners: np.ndarray
+    fields: tuple
+    corner_counts: np.ndarray
+    name_lines: np.ndarray
+    name_texts: list
+
+
+_INDENTED = object()  # a scan's answer for a file with indented lines: strip them, scan again
+
+try:
+    from .. import _objparse
+except ImportError:  # not built (a source tree without `pip install`): the reference scan reads every file
+    _objparse = None
+
+
+def _compiled_scan(p: Path, buf: bytes):
+    """The compiled scan of ``buf`` (:mod:`bakekit._objparse`) as a :class:`_Scan`, ``_INDENTED``, or None
+    when the reference scan must read the file (a token, corner or count it does not prove it reads the
+    same way; every malformed file is one)."""
+    result = _objparse.scan_obj(buf)
+    if result == 1:
+        return _INDENTED
+    if result == 2:
+        return None
+    (v_values, v_counts, v_lines, vt_values, vt_counts, vt_lines, vn_values, vn_counts, vn_lines,
+     f_lines, corner_counts, codes, corners, name_lines, name_starts, name_ends) = result
+
+    def rows(values, counts, lines):
+        return _Rows(np.frombuffer(values, dtype=np.float64), np.frombuffer(counts, dtype=np.uint8).astype(np.int64),
+                     np.frombuffer(lines, dtype=np.int64))
+
+    codes = np.frombuffer(codes, dtype=np.uint8)
+    fields = (True, True, True)
+    for c in np.unique(codes).tolist():
+        fields = tuple(a and b for a, b in zip(fields, _FORMS[c]))
+    starts, ends = np.frombuffer(name_starts, dtype=np.int64), np.frombuffer(name_ends, dtype=np.int64)
+    return _Scan(rows(v_values, v_counts, v_lines), rows(vt_values, vt_counts, vt_lines),
+                 rows(vn_values, vn_counts, vn_lines), np.frombuffer(f_lines, dtype=np.int64),
+                 np.frombuffer(corners, dtype=np.int64).reshape(-1, 3), fields,
+                 np.frombuffer(corner_counts, dtype=np.int64), np.frombuffer(name_lines, dtype=np.int64),
+                 _name_texts(buf, starts.tolist(), ends.tolist()))
+
+
+def _name_texts(buf: bytes, starts: list, ends: list) -> list:
+    return [bytes(buf[a + 1:b]).strip().decode("utf-8", "replace") for a, b in zip(starts, ends)]
+
+
+def _reference_scan(p: Path, buf: bytes):
+    """The numpy scan of ``buf`` (every file, every error): a :class:`_Scan`, or ``_INDENTED``."""
+    arr = np.frombuffer(buf, dtype=np.uint8).copy()  # the keywords are blanked below
     ends = np.flatnonzero(arr == _NL)
     starts = np.empty_like(ends)
     starts[0] = 0
     starts[1:] = ends[:-1] + 1
     first = _at(arr, starts)
     if np.any(((first == _SPACE) | (first == _TAB)) & (ends - starts > 1)):  # indented lines: strip them
-        return read_obj(p, b"\n".join(line.strip() for line in bytes(buf).split(b"\n")))
+        return _INDENTED
     second, third = _at(arr, starts + 1), _at(arr, starts + 2)
     ws2, ws3 = _is_blank(second), _is_blank(third)
     kind = np.zeros(len(starts), dtype=np.int8)
@@ -74,27 +179,43 @@ def read_obj(p: Path, data: bytes | None = None) -> MeshData:
         raise MeshError(f"{p}: line {int(line_index) + 1}: {message}")
 
     v_lines = np.flatnonzero(kind == _V)
-    v_values, v_width, v_offset = _floats(arr, starts, ends, v_lines, fail, "v", (3, 7))
-    positions = _columns(v_values, v_offset, 3)
-    colors = None
-    if len(v_width) and np.all(v_width == v_width[0]) and v_width[0] in (6, 7):
-        colors = _columns(v_values, v_offset + v_width[0] - 3, 3)
+    v_values, v_width, _ = _floats(arr, starts, ends, v_lines, fail, "v", (3, 7))
     vt_lines = np.flatnonzero(kind == _VT)
-    vt_values, vt_width, vt_offset = _floats(arr, starts, ends, vt_lines, fail, "vt", (1, 3))
-    uv_table = None
-    if len(vt_lines):
-        uv_table = np.zeros((len(vt_lines), 2))
-        uv_table[:, 0] = vt_values[vt_offset]
-        has_v = vt_width >= 2
-        uv_table[has_v, 1] = vt_values[vt_offset[has_v] + 1]
+    vt_values, vt_width, _ = _floats(arr, starts, ends, vt_lines, fail, "vt", (1, 3))
     vn_lines = np.flatnonzero(kind == _VN)
-    vn_values, _, vn_offset = _floats(arr, starts, ends, vn_lines, fail, "vn", (3, 3))
-    normal_table = _columns(vn_values, vn_offset, 3)
-
+    vn_values, vn_width, _ = _floats(arr, starts, ends, vn_lines, fail, "vn", (3, 3))
     f_lines = np.flatnonzero(kind == _F)
     if not len(f_lines):
         raise MeshError(f"{p}: mesh has no triangles")
     corners, fields, corner_counts = _face_corners(arr, starts, ends, f_lines, fail)
+    name_lines = np.flatnonzero(kind == _NAME)
+    return _Scan(_Rows(v_values, v_width, v_lines), _Rows(vt_values, vt_width, vt_lines),
+                 _Rows(vn_values, vn_width, vn_lines), f_lines, corners, fields, corner_counts, name_lines,
+                 _name_texts(buf, starts[name_lines].tolist(), ends[name_lines].tolist()))
+
+
+def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
+    """The :class:`MeshData` of a scanned OBJ file: tables, resolved indices, distinct vertices, fans, parts."""
+    def fail(line_index: int, message: str):
+        raise MeshError(f"{p}: line {int(line_index) + 1}: {message}")
+
+    v, vt, vn = scan.v, scan.vt, scan.vn
+    positions = _columns(v.values, v.offsets, 3)
+    colors = None
+    if len(v.counts) and np.all(v.counts == v.counts[0]) and v.counts[0] in (6, 7):
+        colors = _columns(v.values, v.offsets + v.counts[0] - 3, 3)
+    uv_table = None
+    if len(vt.lines):
+        uv_table = np.zeros((len(vt.lines), 2))
+        offsets = vt.offsets
+        uv_table[:, 0] = vt.values[offsets]
+        has_v = vt.counts >= 2
+        uv_table[has_v, 1] = vt.values[offsets[has_v] + 1]
+    normal_table = _columns(vn.values, vn.offsets, 3)
+
+    f_lines, corners, corner_counts = scan.f_lines, scan.corners, scan.corner_counts
+    if not len(f_lines):
+        raise MeshError(f"{p}: mesh has no triangles")
     face_of_corner = np.repeat(np.arange(len(f_lines)), corner_counts)
     short = np.flatnonzero(corner_counts < 3)
     if len(short):
@@ -115,14 +236,15 @@ def read_obj(p: Path, data: bytes | None = None) -> MeshData:
                  f"face {what} index {int(index[bad[0]])} is out of range ({n} {what} lines)")
         return out
 
-    v_index = resolve(0, v_lines, "v")
+    fields = scan.fields
+    v_index = resolve(0, v.lines, "v")
     columns = [v_index]
     vt_index = vn_index = None
     if fields[1]:
-        vt_index = resolve(1, vt_lines, "vt")
+        vt_index = resolve(1, vt.lines, "vt")
         columns.append(vt_index)
     if fields[2]:
-        vn_index = resolve(2, vn_lines, "vn")
+        vn_index = resolve(2, vn.lines, "vn")
         columns.append(vn_index)
     vertex_of_corner, rows = _distinct_vertices(columns, len(positions))
     mesh_positions = positions[rows[0]]
@@ -130,11 +252,11 @@ def read_obj(p: Path, data: bytes | None = None) -> MeshData:
     normals = None if vn_index is None else normal_table[rows[-1]]
     faces, face_of_triangle = fan_triangles(vertex_of_corner, corner_counts)
 
-    name_lines = np.flatnonzero(kind == _NAME)
+    name_lines = scan.name_lines
     face_parts = part_names = None
     if len(name_lines):
         group = np.searchsorted(name_lines, f_lines, side="right") - 1  # the latest o/g before each face, -1 none
-        texts = [bytes(buf[starts[i] + 1:ends[i]]).strip().decode("utf-8", "replace") for i in name_lines]
+        texts = scan.name_texts
         used = np.unique(group)
         ids: dict[str, int] = {}
         lookup = np.zeros(len(name_lines) + 1, dtype=np.int64)
@@ -156,6 +278,18 @@ def parse_numbers(text: bytes, dtype) -> np.ndarray | None:
             return np.fromstring(text, dtype=dtype, sep=" ")
         except (ValueError, DeprecationWarning):
             return None
+
+
+def numbers_per_line(text: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """Every number of the lines of ``text`` by the compiled scan: ``(values (K,) float64, numbers on each
+    line (L,) int64)``, a final line without a newline counted; None when the scan is not built or a token
+    is not a plain decimal number (the caller's :func:`parse_numbers` then decides)."""
+    if _objparse is None:
+        return None
+    result = _objparse.scan_numbers(text)
+    if result is None:
+        return None
+    return np.frombuffer(result[0], dtype=np.float64), np.frombuffer(result[1], dtype=np.int64)
 
 
 def first_bad_line(text: bytes, kind) -> int:

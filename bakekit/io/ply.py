@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import MeshError
 from ..geometry import fan_triangles
 from .meshdata import MeshData, _Part
-from .obj import first_bad_line, parse_numbers
+from .obj import first_bad_line, numbers_per_line, parse_numbers
 
 _PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
 _INDEX_NAMES = ("vertex_indices", "vertex_index")
@@ -254,12 +254,7 @@ class _AsciiBody:
                     for q in element.properties} if want else None
         start = 0 if first == 0 else int(self.ends[first - 1]) + 1
         block = self.text[start:int(self.ends[stop - 1]) + 1]
-        arr = np.frombuffer(block + b"\n", dtype=np.uint8)
-        blank = arr <= 32
-        token_starts = np.flatnonzero(np.r_[True, blank[:-1]] & ~blank)
-        line_ends = np.flatnonzero(arr == 10)[:n]
-        counts = np.diff(np.searchsorted(token_starts, np.r_[0, line_ends]))
-        values = parse_numbers(block, np.float64)
+        values, counts = _numbers(block, n)
         if values is None or len(values) != int(counts.sum()):
             row = first_bad_line(block, float)
             raise MeshError(f"{self.p}: PLY element '{element.name}' record {row}: a value is not a number")
@@ -287,6 +282,21 @@ class _AsciiBody:
                             f"{int(counts[wrong[0]])} values where the header describes "
                             f"{int(cursor[wrong[0]] - (np.cumsum(counts) - counts)[wrong[0]])}")
         return out
+
+
+def _numbers(block: bytes, n: int) -> tuple[np.ndarray | None, np.ndarray]:
+    """The numbers of an ASCII element's ``n`` lines ``block``: ``(values (K,) float64 or None when one is
+    not a number, numbers on each line (n,) int64)``; the compiled scan where it reads every token, else
+    numpy's parser (the same values: both round correctly)."""
+    fast = numbers_per_line(block)
+    if fast is not None and len(fast[1]) == n:
+        return fast
+    arr = np.frombuffer(block + b"\n", dtype=np.uint8)
+    blank = arr <= 32
+    token_starts = np.flatnonzero(np.r_[True, blank[:-1]] & ~blank)
+    line_ends = np.flatnonzero(arr == 10)[:n]
+    counts = np.diff(np.searchsorted(token_starts, np.r_[0, line_ends]))
+    return parse_numbers(block, np.float64), counts
 
 
 def _ply_mesh(vertex: np.ndarray, positions: np.ndarray, faces: np.ndarray, p: Path) -> MeshData:
