@@ -1,0 +1,336 @@
+"""The compiled OBJ scan (bakekit/_objparse.c) against the references: numpy's scan, a plain per-line
+parser written here, and Python's own ``float()``, on generated files, hostile ones included.
+
+The compiled scan either reads a file exactly as the reference scan does or hands it to it; so on every
+file the two readers give the same arrays (bit for bit, same dtypes) or the same one-line error.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from decimal import Decimal, localcontext
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bakekit.errors import MeshError
+from bakekit.io import obj
+from bakekit.io.meshes import read_mesh
+
+PATH = Path("generated.obj")
+ARRAYS = ("positions", "faces", "normals", "uvs", "colors", "face_parts")
+
+
+def test_compiled_scan_is_built():
+    """``pip install -e .`` (``make``) builds the extension; without it every OBJ takes the slow path."""
+    assert obj._objparse is not None, "bakekit._objparse is not built: run `make .venv/.installed-test`"
+
+
+def _read(data: bytes, compiled: bool):
+    try:
+        return obj.read_obj(PATH, data, compiled=compiled)
+    except MeshError as exc:
+        return str(exc)
+
+
+def _same_mesh(a, b) -> bool:
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        if (x is None) != (y is None):
+            return False
+        if x is not None and (x.dtype != y.dtype or x.shape != y.shape or x.tobytes() != y.tobytes()):
+            return False
+    return a.part_names == b.part_names
+
+
+def assert_readers_agree(data: bytes):
+    fast, reference = _read(data, True), _read(data, False)
+    if isinstance(reference, str) or isinstance(fast, str):
+        assert fast == reference, data[:400]
+    else:
+        assert _same_mesh(fast, reference), data[:400]
+    return fast
+
+
+# ---------------------------------------------------------------------------------------------------
+# a plain reference: one line at a time, float() and int(), the rules of the module docstring
+# ---------------------------------------------------------------------------------------------------
+def plain_scan(data: bytes) -> obj._Scan:
+    """The scan of a well-formed file (CR/LF, continuations, indentation) by str.split, float and int."""
+    text = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").replace(b"\\\n", b" ")
+    lines = text.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    if any(line[:1] in (b" ", b"\t") and len(line) > 1 for line in lines):
+        lines = [line.strip() for line in lines]
+    rows = {b"v": ([], [], []), b"vt": ([], [], []), b"vn": ([], [], [])}
+    f_lines, corners, codes, counts, name_lines, names = [], [], [], [], [], []
+    for number, line in enumerate(lines):
+        words = line.split()
+        head = words[0] if words and line[:len(words[0])] == words[0] else b""
+        if head in rows:
+            values, per_line, where = rows[head]
+            values += [float(w) for w in words[1:]]
+            per_line.append(len(words) - 1)
+            where.append(number)
+        elif head == b"f":
+            f_lines.append(number)
+            counts.append(len(words) - 1)
+            form = None
+            for corner in words[1:]:
+                fields = corner.split(b"/")
+                code = {1: 0, 2: 1, 3: 3 if fields[1:2] == [b""] else 2}[len(fields)]
+                assert form in (None, code)
+                form = code
+                v = int(fields[0])
+                vt = int(fields[1]) if code in (1, 2) else 0
+                vn = int(fields[2]) if code in (2, 3) else 0
+                corners.append((v, vt, vn))
+            codes.append(form)
+        elif head in (b"o", b"g"):
+            name_lines.append(number)
+            names.append(line[1:].strip().decode("utf-8", "replace"))
+    fields = (True, True, True)
+    for c in set(codes):
+        fields = tuple(a and b for a, b in zip(fields, obj._FORMS[c]))
+
+    def table(key):
+        values, per_line, where = rows[key]
+        return obj._Rows(np.array(values, dtype=np.float64), np.array(per_line, dtype=np.int64),
+                         np.array(where, dtype=np.int64))
+
+    return obj._Scan(table(b"v"), table(b"vt"), table(b"vn"), np.array(f_lines, dtype=np.int64),
+                     np.array(corners, dtype=np.int64).reshape(-1, 3), fields, np.array(counts, dtype=np.int64),
+                     np.array(name_lines, dtype=np.int64), names)
+
+
+# ---------------------------------------------------------------------------------------------------
+# generated files
+# ---------------------------------------------------------------------------------------------------
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@st.composite
+def number_text(draw):
+    """A decimal number as exporters write it: repr, %.6f (Blender), %.8g, scientific, odd but valid."""
+    x = draw(finite | st.floats(-2, 2))
+    style = draw(st.sampled_from(["repr", "f6", "g8", "e", "E+", "int", "dot", "lead"]))
+    if style == "repr":
+        return repr(x)
+    if style == "f6":
+        return "%.6f" % max(-1e6, min(1e6, x))
+    if style == "g8":
+        return "%.8g" % x
+    if style == "e":
+        return "%.*e" % (draw(st.integers(0, 20)), x)
+    if style == "E+":
+        return "%.3E" % x
+    if style == "int":
+        return str(draw(st.integers(-10**20, 10**20)))
+    if style == "dot":
+        return draw(st.sampled_from(["5.", ".5", "-.25", "+1.5", "-0", "0.000", "1e-5", "1E+02", "007.50"]))
+    return "0" * draw(st.integers(1, 30)) + "%.15g" % abs(x)
+
+
+@st.composite
+def obj_file(draw):
+    """An OBJ file's bytes: v/vt/vn/f/o/g lines, ignored statements, every corner form, spacing and line
+    end, then (sometimes) hostile edits."""
+    n_v, n_vt, n_vn = draw(st.integers(1, 8)), draw(st.integers(0, 5)), draw(st.integers(0, 5))
+    sep = st.sampled_from([" ", "  ", "\t", " \t "])
+    v_width = draw(st.sampled_from([3, 3, 4, 6, 7]))
+    statements = []
+    for _ in range(n_v):
+        statements.append(("v", [draw(number_text()) for _ in range(v_width)]))
+    for _ in range(n_vt):
+        statements.append(("vt", [draw(number_text()) for _ in range(draw(st.integers(1, 3)))]))
+    for _ in range(n_vn):
+        statements.append(("vn", [draw(number_text()) for _ in range(3)]))
+    interleaved = draw(st.booleans())  # faces between vertex lines (then indices are positive: negative ones
+    # count back from the lines read so far)
+    forms = [0] + ([1] if n_vt else []) + ([2] if n_vt and n_vn else []) + ([3] if n_vn else [])
+    for _ in range(draw(st.integers(1, 6))):
+        form = draw(st.sampled_from(forms))
+        corners = []
+        for _ in range(draw(st.integers(3, 6))):
+            def index(n):
+                i = draw(st.integers(1, n))
+                return str(i if interleaved or draw(st.booleans()) else i - n - 1)  # 1-based or negative
+            v, vt, vn = index(n_v), index(n_vt) if form in (1, 2) else "", index(n_vn) if form in (2, 3) else ""
+            corners.append([v, f"{v}/{vt}", f"{v}/{vt}/{vn}", f"{v}//{vn}"][form])
+        statements.append(("f", corners))
+    order = draw(st.permutations(range(len(statements))))
+    statements = [statements[i] for i in order]
+    if not interleaved:
+        statements = [s for s in statements if s[0] != "f"] + [s for s in statements if s[0] == "f"]
+    lines = []
+    for keyword, words in statements:
+        if draw(st.integers(0, 5)) == 0:
+            lines.append(draw(st.sampled_from(["# comment", "usemtl red", "mtllib a.mtl", "s off", "s 1", "",
+                                                "l 1 2", "o Body_low", "g Arm_high", "g", "o  spaced name ",
+                                                "vp 0.5", "vp 0.1 0.2 0.3", "#f 1 2 3", "fo 1 2 3", "o Ünïcode", "l 1 2 3"])))
+        line = keyword + draw(sep) + draw(sep).join(words) + (draw(sep) if draw(st.booleans()) else "")
+        if draw(st.integers(0, 12)) == 0:
+            line = draw(st.sampled_from([" ", "\t", "  "])) + line  # indented
+        if draw(st.integers(0, 12)) == 0 and " " in line:
+            head, tail = line.split(" ", 1)
+            line = head + " \\\n" + tail  # a continuation
+        lines.append(line)
+    newline = draw(st.sampled_from(["\n", "\n", "\r\n", "\r"]))
+    text = newline.join(lines) + ("" if draw(st.integers(0, 4)) == 0 else newline)
+    return text.encode("utf-8")
+
+
+HOSTILE_TOKENS = [b"nan", b"inf", b"-inf", b"1e", b"--1", b"0x1p3", b"1,5", b"1.5.2", b"+", b"-", b".", b"e5",
+                  b"1e999", b"-1e999", b"1e-999", b"\xd9\xa1", b"1_000", b"1d5", b"9" * 25, b"1/", b"/1",
+                  b"1//", b"1/2/3/4", b"0", b"-0", b"99999999999999999999", b"\x00", b"\x0b", b"\x0c", b"#",
+                  b"1#", b"(1)", b"1e+", b"1.0f", b"\xff", b"", b"  "]
+
+
+@st.composite
+def hostile_obj_file(draw):
+    data = bytearray(draw(obj_file()))
+    for _ in range(draw(st.integers(1, 3))):
+        kind = draw(st.integers(0, 3))
+        at = draw(st.integers(0, len(data)))
+        if kind == 0:  # a hostile token somewhere
+            data[at:at] = draw(st.sampled_from([b" ", b"/", b""])) + draw(st.sampled_from(HOSTILE_TOKENS))
+        elif kind == 1 and len(data):  # one byte replaced
+            data[min(at, len(data) - 1)] = draw(st.integers(0, 255))
+        elif kind == 2:  # a cut
+            data = data[:at]
+        else:  # a byte deleted
+            del data[at:at + 1]
+    return bytes(data)
+
+
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@SETTINGS
+@given(obj_file())
+def test_compiled_matches_reference_and_plain_parser(data):
+    fast = assert_readers_agree(data)
+    assert not isinstance(fast, str), fast  # generated files are well formed (indices in range)
+    plain = obj._mesh(PATH, data, plain_scan(data))
+    assert _same_mesh(fast, plain)
+
+
+@SETTINGS
+@given(hostile_obj_file())
+def test_compiled_matches_reference_on_hostile_files(data):
+    assert_readers_agree(data)
+
+
+def test_generated_files_take_the_compiled_path():
+    """The well-formed files above are the compiled scan's own (not handed to the reference): otherwise
+    the comparison would prove nothing about it."""
+    data = (b"o A\r\nv 1e-5 1E+02 -0 0.5 0.25 1\r\nv\t1  2 3 1.0\r\nv 5. .5 +1.5\r\nvt 0.5\r\nvt 1 0 0\r\n"
+            b"vn 0 0 1\r\nusemtl m\r\ns 1\r\nl 1 2\r\n# c\r\n\r\nf 1/1/1 2/2/1 3/1/1 -1/-1/-1\r\ng B\r\n"
+            b"f 1//1 2//1 \\\r\n3//1\r\nf 1 2 3")
+    buf = obj._normalised(data.replace(b"\r\n", b"\n"))
+    scan = obj._compiled_scan(PATH, buf)
+    assert isinstance(scan, obj._Scan)
+    assert _same_mesh(assert_readers_agree(data), obj._mesh(PATH, buf, plain_scan(data)))
+    assert scan.fields == (True, False, False)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 nan\nf 1 2 3\n", "non-finite"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 1e999\nf 1 2 3\n", "non-finite"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 1e\nf 1 2 3\n", "line 3"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0 0 0 0 0 0\nf 1 2 3\n", "line 3"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0\nf 1 2 3\n", "line 4"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n", "line 4"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3/\n", "line 4"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3 \\\n4\n", "line 4"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\r\rf 1 2 99999999999999999999\n", "line 5"),
+])
+def test_faults_keep_their_one_line_errors(tmp_path, text, fragment):
+    (tmp_path / "bad.obj").write_bytes(text)
+    with pytest.raises(MeshError, match=fragment) as info:
+        read_mesh(tmp_path / "bad.obj")
+    assert "bad.obj" in str(info.value) and "\n" not in str(info.value)
+    assert_readers_agree(text)
+
+
+# ---------------------------------------------------------------------------------------------------
+# floats, bit for bit against float()
+# ---------------------------------------------------------------------------------------------------
+def _scan_floats(tokens: list[bytes]):
+    result = obj.numbers_per_line(b" ".join(tokens) + b"\n")
+    return None if result is None else result[0]
+
+
+def _bits(values) -> list[int]:
+    return [struct.unpack("<q", struct.pack("<d", x))[0] for x in values]
+
+
+def _midpoint_texts(x: float) -> list[bytes]:
+    """Decimal strings at and around the midpoint between ``x`` and the next double up: the cases where
+    a conversion that rounds twice goes wrong."""
+    if not math.isfinite(x) or not math.isfinite(math.nextafter(x, math.inf)):
+        return []
+    with localcontext() as context:
+        context.prec = 1200  # exact: a double has at most 767 significant decimal digits
+        mid = (Decimal(x) + Decimal(math.nextafter(x, math.inf))) / 2
+    out = []
+    for digits in (17, 18, 19, 20, 25, 40):
+        text = format(mid, f".{digits}e")
+        out.append(text.encode())
+        mantissa, exponent = text.split("e")
+        last = int(mantissa[-1])
+        for d in {max(last - 1, 0), min(last + 1, 9)}:
+            out.append(f"{mantissa[:-1]}{d}e{exponent}".encode())
+    out.append(format(mid, "f").encode()[:60])
+    return out
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e300, 1e300) | st.floats(1e-30, 1e30), min_size=1, max_size=20), st.integers(0, 25))
+def test_floats_are_correctly_rounded(xs, digits):
+    tokens = []
+    for x in xs:
+        tokens += [repr(x).encode(), (b"%.*e" % (digits, x)), (b"%.*g" % (max(digits, 1), x))]
+        tokens += _midpoint_texts(x)
+    values = _scan_floats(tokens)
+    assert values is not None
+    assert _bits(values) == _bits([float(t) for t in tokens])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text("0123456789", min_size=1, max_size=30), st.text("0123456789", max_size=30),
+       st.integers(-340, 340), st.sampled_from(["", "-", "+"]))
+def test_digit_strings_are_correctly_rounded(whole, fraction, exponent, sign):
+    token = f"{sign}{whole}.{fraction}e{exponent}".encode()
+    values = _scan_floats([token])
+    reference = float(token)
+    if not math.isfinite(reference):
+        assert values is None  # not finite: the reference parser decides (and refuses the mesh)
+    else:
+        assert _bits(values) == _bits([reference])
+
+
+def test_known_hard_conversions():
+    tokens = [b"9007199254740993", b"9007199254740992.5", b"1.00000000000000011102230246251565404236316680908203125",
+              b"1.00000000000000011102230246251565404236316680908203124", b"1e23", b"8.98846567431158e307",
+              b"2.2250738585072011e-308", b"2.2250738585072012e-308", b"4.9e-324", b"2.4703282292062327e-324",
+              b"1e-400", b"0.1", b"0.3", b"123456789012345678901234567890", b"-0.0", b"-0", b"0e999999",
+              b"1.7976931348623157e308", b"0.000000000000000000000000000001", b"18446744073709551615",
+              b"18446744073709551616e-27", b"9999999999999999999e27"]
+    values = _scan_floats(tokens)
+    assert _bits(values) == _bits([float(t) for t in tokens])
+    assert _scan_floats([b"1.7976931348623159e308"]) is None  # rounds to inf
+
+
+def test_ascii_ply_numbers_agree_with_numpy():
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=3000) * 10.0 ** rng.integers(-30, 30, size=3000)
+    lines = [" ".join(repr(float(v)) for v in row) for row in x.reshape(-1, 6)]
+    text = ("\n".join(lines) + "\n").encode()
+    values, counts = obj.numbers_per_line(text)
+    np.testing.assert_array_equal(counts, 6)
+    assert values.tobytes() == obj.parse_numbers(text, np.float64).tobytes() == x.tobytes()
