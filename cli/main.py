@@ -43,6 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_MESSAGE = 400  # characters of an error message shown; the middle of a longer one is elided
+EXIT_GRACE_S = 15.0  # after an interrupt, seconds the normal shutdown may take before the process ends anyway
 NOT_STAGED = ("bench",)  # writes its report folder file by file and reads the files back as it goes
 
 
@@ -101,6 +102,7 @@ class BakekitGroup(click.Group):
             what = "interrupted" if signum == signal.SIGINT else f"interrupted by {signal.Signals(signum).name}"
             tail = ("; its outputs had been written, complete" if getattr(cause, "published", False)
                     else "; no output was written")
+            _end_anyway_after(EXIT_GRACE_S, 128 + signum)
             _fail(self._where(prefix), what + tail, 128 + signum)
         except click.ClickException as exc:
             _fail(self._where(prefix), exc.format_message(), exc.exit_code)
@@ -161,6 +163,28 @@ def _staged(output_set, args):
     words = list(sys.argv[1:] if args is None else args)
     name = next((w for w in words if not w.startswith("-")), None)
     return contextlib.nullcontext() if name in NOT_STAGED else output_set()
+
+
+def _end_anyway_after(seconds: float, code: int) -> None:
+    """Make sure an interrupted process ends: if the normal shutdown (joining pool threads, a library's exit
+    hooks) has not finished ``seconds`` after the interrupt was handled, exit with ``code`` at once.
+
+    A KeyboardInterrupt can land between a lock's acquire and the ``with`` that releases it (inside
+    ``concurrent.futures`` or a library), and the interpreter's exit then waits on that lock for ever. By
+    the time this runs, the command's temporaries are removed and its error line is about to be printed;
+    the daemon timer only cuts a hung exit short. Normal exits never wait for it.
+    """
+    import threading
+
+    def end():
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(seconds, end)
+    timer.daemon = True
+    timer.start()
 
 
 def _fail(where: str, message: str, code: int) -> None:

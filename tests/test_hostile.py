@@ -484,6 +484,24 @@ def interrupt_when(args, cwd, ready: Callable[[], bool], timeout=60.0, delay=0.0
     return proc.returncode, err, time.monotonic() - t0
 
 
+def interrupt_mid_write(args, folder: Path, out: Path, ready: Callable[[], bool], attempts: int = 3):
+    """:func:`interrupt_when`, again (up to ``attempts`` times) when the signal came too late to test anything.
+
+    On a loaded machine the test's own process may see the temporary late, and the SIGINT then lands
+    after the bake's outputs were published (exit 0, death by the signal during interpreter exit, or 130
+    "its outputs had been written"). Those runs did not exercise an interrupted write; they are repeated,
+    and a test that never manages to interrupt the write fails. ``out`` is reset to b"previous output".
+    """
+    for _ in range(attempts):
+        out.write_bytes(b"previous output")
+        code, err, waited = interrupt_when(args, folder, ready)
+        late = code in (0, -signal.SIGINT) or "outputs had been written" in err
+        if not late:
+            return code, err, waited
+        assert out.read_bytes() != b"previous output", "a late signal must leave the new, complete output"
+    pytest.fail(f"the bake finished before the SIGINT in {attempts} attempts: {err}")
+
+
 def big_height(path: Path, size=2048):
     rng = np.random.default_rng(7)
     write_image(path, rng.random((size, size)).astype(np.float32), depth="16")
@@ -510,10 +528,9 @@ def check_interrupted(code, err, folder, before_out: Path):
 def test_sigint_normal(folder):
     big_height(folder / "h.png")
     out = folder / "n.png"
-    out.write_bytes(b"previous output")
     data = (folder / "h.png").read_bytes()
-    code, err, _ = interrupt_when(["normal", "h.png", "-o", "n.png", "--depth", "16", "--compression", "9"],
-                                  folder, temp_of(folder, "n.png"))
+    code, err, _ = interrupt_mid_write(["normal", "h.png", "-o", "n.png", "--depth", "16", "--compression", "9"],
+                                       folder, out, temp_of(folder, "n.png"))
     check_interrupted(code, err, folder, out)
     assert (folder / "h.png").read_bytes() == data
 
@@ -527,8 +544,7 @@ def test_sigint_run(folder, jobs):
         '[[bake]]\ncommand = "normal"\ninput = "small.png"\noutput = "s.png"\n\n'
         '[[bake]]\ncommand = "normal"\ninput = "h.png"\noutput = "n.png"\ndepth = 16\ncompression = 9\n')
     out = folder / "n.png"
-    out.write_bytes(b"previous output")
-    code, err, _ = interrupt_when(["run", "r.toml", "--jobs", jobs], folder, temp_of(folder, "n.png"))
+    code, err, _ = interrupt_mid_write(["run", "r.toml", "--jobs", jobs], folder, out, temp_of(folder, "n.png"))
     check_interrupted(code, err, folder, out)
     assert "bakekit run: error: interrupted" in err
 
@@ -550,6 +566,39 @@ sys.argv[0] = "bakekit"
 from bakekit_cli.main import main
 main()
 """
+
+
+HUNG_EXIT = """
+import os, signal, sys, threading, time
+import bakekit.io.images as images
+import bakekit_cli.main as cli_main
+cli_main.EXIT_GRACE_S = float(sys.argv.pop(1))
+never = threading.Event()
+threading.Thread(target=never.wait, name="stuck").start()  # not a daemon: a normal exit waits for it for ever
+def interrupted(*args, **kwargs):
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(30)
+images.write_image = interrupted
+sys.argv[0] = "bakekit"
+cli_main.main()
+"""
+
+
+def test_interrupted_process_ends_even_if_its_shutdown_hangs(folder):
+    """After a SIGINT is handled (temporaries gone, the error line printed) the process ends within the grace
+    period even when the interpreter's exit would wait for ever (here a thread that never ends; in the wild,
+    a lock a KeyboardInterrupt left held in a thread pool)."""
+    make_height(folder / "h.png")
+    out = folder / "n.png"
+    out.write_bytes(b"previous output")
+    proc = subprocess.Popen([sys.executable, "-c", HUNG_EXIT, "0.5", "normal", "h.png", "-o", "n.png"], cwd=folder,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    check_interrupted(proc.returncode, err, folder, out)
 
 
 @pytest.mark.parametrize("case", CASES, ids=ids(CASES))
