@@ -19,8 +19,9 @@ _NONNEG = FiniteFloat(lo=0.0)
 @click.argument("a", metavar="A", type=click.Path())
 @click.argument("b", metavar="B", type=click.Path())
 @click.option("--kind", type=click.Choice(["auto", "normal", "image", "cube"]), default="auto", show_default=True,
-              help="auto: two folders are cube maps; two files are normal maps when both decode to unit vectors "
-                   "(>= 90% of texels within 0.1 of length 1) or an angular threshold is given, else images.")
+              help="auto: two folders are cube maps; two files (or two +X faces) are normal maps when both decode to "
+                   "unit vectors (>= 90% of texels within 0.1 of length 1) or an angular threshold is given, else "
+                   "images. With two folders, normal or image names the faces' kind.")
 @click.option("--signed", is_flag=True, help="Both files are float EXR holding raw [-1, 1] vectors, not 0.5 n + 0.5.")
 @click.option("--signed-a", is_flag=True, help="Only A holds raw vectors.")
 @click.option("--signed-b", is_flag=True, help="Only B holds raw vectors.")

@@ -375,6 +375,37 @@ def test_cube_needs_two_folders(tmp_path, invoke):
     assert_one_line_error(invoke("compare", a, a / "posx.png", "--kind", "cube"), 1, "not a folder")
 
 
+def test_cube_refuses_normal_options_on_faces_guessed_images(tmp_path, invoke):
+    """--signed / --y-down would be ignored on image faces: refused (as for two files), never dropped."""
+    a = make_cube(tmp_path / "a")
+    b = make_cube(tmp_path / "b")
+    assert_one_line_error(invoke("compare", a, b, "--signed"), 2, "--signed", "guessed to be images", "--kind")
+    assert_one_line_error(invoke("compare", a, b, "--y-down"), 2, "--y-down", "guessed to be images")
+
+
+def make_normal_cube(folder, tilt_face=None, tilt_deg=10.0, size=8):
+    folder.mkdir()
+    for face in FACES:
+        angle = np.radians(tilt_deg if face == tilt_face else 0.0)
+        n = np.broadcast_to([np.sin(angle), 0.0, np.cos(angle)], (size, size, 3)).astype(np.float32)
+        write_image(folder / f"{face}.png", 0.5 * n + 0.5, depth="16")
+    return folder
+
+
+def test_cube_of_normal_maps_compared_as_normals(tmp_path, invoke):
+    """Faces that decode to unit vectors are compared as normal maps; `--kind normal` says so for folders too,
+    and then applies the normal-map options (here --y-down, which a tilt about y does not change)."""
+    a = make_normal_cube(tmp_path / "a")
+    b = make_normal_cube(tmp_path / "b", tilt_face="negz")
+    _, guessed = run_json(invoke, a, b)
+    assert guessed["choices"]["kind"] == "cube" and guessed["choices"]["face_kind"] == "normal"
+    assert guessed["stats"]["faces"]["negz"]["max_deg"] == pytest.approx(10.0, abs=0.05)
+    assert guessed["stats"]["faces"]["posx"]["max_deg"] == pytest.approx(0.0, abs=0.01)
+    _, told = run_json(invoke, a, b, "--kind", "normal", "--y-down")
+    assert told["choices"]["face_kind"] == "normal"
+    assert told["stats"]["faces"]["negz"]["max_deg"] == pytest.approx(10.0, abs=0.05)
+
+
 def test_compares_what_bakekit_cubemap_writes(tmp_path, invoke):
     y, x = np.mgrid[0:32, 0:64] / 64.0
     write_image(tmp_path / "pano.png", np.stack([x, 2 * y, 0.5 + 0 * x], -1).astype(np.float32))

@@ -110,7 +110,7 @@ def compare_paths(
                              max_pixels=max_pixels, progress=progress)
     summary = BakeSummary("compare")
     a_dir, b_dir = Path(path_a).is_dir(), Path(path_b).is_dir()
-    if kind == "cube" or (kind == "auto" and a_dir and b_dir):
+    if kind == "cube" or (a_dir and b_dir):
         if not (a_dir and b_dir):
             which = path_a if not a_dir else path_b
             raise InputError(f"{which}: not a folder; `kind` cube compares two folders of six faces")
@@ -118,8 +118,9 @@ def compare_paths(
             if given is not None:  # never silently ignored: faces have no one mask
                 raise OptionError(f"{given}: a mask applies to two image files; cube folders are compared face by "
                                   f"face without one", option)
-        return _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
-                              thresholds, max_pixels, progress)
+        face_kind = kind if kind in ("normal", "image") else None  # two folders: `kind` may name the faces' kind
+        return _compare_cubes(path_a, path_b, summary, face_kind, signed_ab, y_down_ab, channels, heatmap,
+                              heatmap_scale, thresholds, max_pixels, progress)
     if heatmap is not None:
         check_outputs([heatmap], [path_a, path_b, mask, coverage])
         _check_heatmap_format(heatmap)
@@ -304,8 +305,10 @@ def _verdict(summary, kind, thresholds) -> None:
     summary.stats["failures"] = failures
 
 
-def _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
+def _compare_cubes(path_a, path_b, summary, face_kind, signed_ab, y_down_ab, channels, heatmap, heatmap_scale,
                    thresholds, max_pixels, progress) -> BakeSummary:
+    """Two cube folders, face by face. ``face_kind``: ``normal`` or ``image``, or None to guess it from the +X
+    faces (and then refuse options the guess would ignore, as for two files)."""
     files_a, _ = cube_face_paths(path_a)
     files_b, _ = cube_face_paths(path_b)
     if heatmap is not None:
@@ -313,15 +316,16 @@ def _compare_cubes(path_a, path_b, summary, signed_ab, y_down_ab, channels, heat
         _check_heatmap_format(heatmap)
     faces = {}
     value_maps = []
-    face_kind = None
     stats_all: list[tuple[Raster, Raster, np.ndarray, dict]] = []
     for i, (fa, fb) in enumerate(zip(files_a, files_b)):
         with summary.timer("read"):
             a, b = _read_pair(fa, fb, max_pixels)
         summary.add_input(fa)
         summary.add_input(fb)
-        if face_kind is None:
-            face_kind = _resolve_kind("auto", a, b, signed_ab, thresholds, summary)
+        if i == 0:
+            if face_kind is None:
+                face_kind = _resolve_kind("auto", a, b, signed_ab, thresholds, summary)
+                _check_options_fit(face_kind, path_a, path_b, a, b, signed_ab, y_down_ab, channels, thresholds)
             summary.choices["face_kind"] = face_kind
         elif (a.shape[:2] != stats_all[0][0].shape[:2]) or (b.shape[:2] != stats_all[0][1].shape[:2]):
             raise InputError(f"{fa} or {fb}: face size differs from the +X face")
