@@ -6,9 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bakekit.errors import BakeError, OptionError
+from bakekit.io.images import write_image
 from bakekit.io.paths import atomic_path, write_bytes_atomic
 from bakekit.io.publish import (OutputSet, check_output_folder, current, is_temporary_name,
                                 remove_stale_temporaries)
@@ -170,3 +172,28 @@ for _ in range(30):
     assert [p.returncode for p in procs] == [0, 0]
     assert len({(folder / f"face{k}.png").read_bytes() for k in range(6)}) == 1
     assert names(tmp_path) == ["faces"]
+
+
+def test_folder_output_never_holds_an_input(tmp_path):
+    """A folder output is replaced whole: one that holds an input (at any depth) is refused before any work,
+    for every command that writes one (cubemap faces, ibl)."""
+    out = tmp_path / "cube"
+    (out / "src").mkdir(parents=True)
+    (out / "cubemap.json").write_text("{}")
+    source = out / "src" / "pano.exr"
+    source.write_bytes(b"x")
+    with pytest.raises(OptionError, match="holds the input"):
+        check_output_folder(out, "cubemap.json", [source])
+    check_output_folder(out, "cubemap.json", [tmp_path / "elsewhere.exr"])  # a previous output: fine
+    check_output_folder(tmp_path / "cube2", "cubemap.json", [out / "cube2-lookalike"])  # prefix is not inside
+
+
+def test_cubemap_refuses_an_output_folder_holding_its_source(tmp_path, invoke):
+    out = tmp_path / "faces"
+    out.mkdir()
+    pano = out / "pano.png"
+    write_image(pano, np.full((8, 16, 3), 0.5, np.float32))
+    (out / "cubemap.json").write_text("{}")  # looks like an earlier output, but it holds the source
+    r = invoke("cubemap", pano, "--from", "latlong", "-o", out, "--size", "4")
+    assert r.exit_code == 2 and "holds the input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert pano.exists()

@@ -318,7 +318,7 @@ def bake_cubemap(
     if to == "faces" and container is None:
         from ..io.publish import check_output_folder
 
-        check_output_folder(out, MANIFEST)  # replaced as a whole: a new folder, or a previous cube map's
+        check_output_folder(out, MANIFEST, summary.inputs)  # replaced whole: a new folder or a previous cube map's
         input_keys = {os.path.realpath(i) for i in summary.inputs}
         for o in outputs:
             if os.path.realpath(o) in input_keys:

@@ -28,10 +28,10 @@ from .. import cubemap as cm
 from .. import dfg, ibl, sh
 from ..conventions import CUBE_FACE_NAMES, CUBE_FACES
 from ..encode import HALF_MAX
-from ..errors import BakeError, OptionError
+from ..errors import OptionError
 from ..io.envmaps import FACE_EXTENSIONS, READ_EXTENSIONS, write_exr_envmap
 from ..io.paths import write_bytes_atomic
-from ..io.publish import current, publishes
+from ..io.publish import check_output_folder, current, publishes
 from ..progress import report
 from ..summary import BakeSummary
 from .cubemap import load_source
@@ -44,25 +44,6 @@ LUT_FORMATS = ("exr", "png")
 def _check_choice(value, valid, option):
     if value not in valid:
         raise OptionError(f"unknown value {value!r}; valid: {', '.join(valid)}", option)
-
-
-def _check_output_folder(out: Path, inputs: list[str]) -> None:
-    """DIR may be new, empty, or an earlier ``bakekit ibl`` output (it is replaced); never a source's folder."""
-    if out.exists():
-        if not out.is_dir():
-            raise OptionError(f"{out}: exists and is not a folder; bakekit ibl writes a folder", "output")
-        entries = [e for e in out.iterdir()]
-        if entries and not (out / MANIFEST).is_file():
-            raise OptionError(f"{out}: is a folder that bakekit ibl did not write (no {MANIFEST}); name a new "
-                              f"or empty folder", "output")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise BakeError(f"{out}: folder {parent} does not exist")
-    root = os.path.realpath(out)
-    for i in inputs:
-        real = os.path.realpath(i)
-        if real == root or real.startswith(root + os.sep):
-            raise OptionError(f"{out}: holds the input {i}; replacing it would destroy the source", "output")
 
 
 @publishes
@@ -142,7 +123,7 @@ def bake_ibl(
                      "over_half": "values above 65504 (the largest half) set to 65504",
                      "negative": "negative values set to 0"}[what]
             summary.warn(f"{source}: {count} {label}")
-    _check_output_folder(out, summary.inputs)
+    check_output_folder(out, MANIFEST, summary.inputs)  # a new folder or an earlier ibl output, never a source's
     env = src.env
     if face_format == "hdr" and env.channels != 3:
         raise OptionError(f"Radiance HDR faces store 3 channels; the source has {env.channels}", "face_format")

@@ -57,6 +57,7 @@ import shutil
 import signal
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import BakeError, OptionError
@@ -380,23 +381,33 @@ def publish_current() -> None:
         outputs.publish()
 
 
-def check_output_folder(target: str | os.PathLike, marker: str | None = None) -> None:
+def check_output_folder(target: str | os.PathLike, marker: str | None = None,
+                        inputs: Iterable[str | os.PathLike | None] = ()) -> None:
     """Refuse, before any work, a folder output that cannot be replaced as a whole (:class:`OptionError`):
-    a file in its place, or (with ``marker``) a non-empty folder without that file, which is not a previous
-    output of this kind. Also refuses a missing or unwritable parent (:class:`BakeError`)."""
+    a file in its place; (with ``marker``) a non-empty folder without that file, which is not a previous
+    output of this kind (a folder that did not write it); a folder that holds one of ``inputs`` (replacing
+    it would destroy the source). Also refuses a missing or unwritable parent (:class:`BakeError`)."""
     target = _resolve_folder(Path(target))
     if target.exists() and not target.is_dir():
-        raise OptionError(f"{target}: exists and is not a folder", "output")
+        raise OptionError(f"{target}: exists and is not a folder; this output is a folder", "output")
     parent = _folder_of(target)
     if not parent.is_dir():
         raise BakeError(f"{target}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise BakeError(f"{target}: folder {parent} is not writable")
+    root = os.path.realpath(target)
+    for source in inputs:
+        if source is not None:
+            real = os.path.realpath(source)
+            if real == root or real.startswith(root + os.sep):
+                raise OptionError(f"{target}: holds the input {source}; the folder is replaced as a whole, which "
+                                  f"would overwrite the input", "output")
     if marker is not None and target.is_dir() and not (target / marker).is_file():
         with os.scandir(target) as it:
             if any(True for _ in it):
-                raise OptionError(f"{target}: a folder holding other files and no {marker}; an output folder is "
-                                  f"replaced as a whole: name a new or empty folder", "output")
+                raise OptionError(f"{target}: a folder holding other files and no {marker} (bakekit did not write "
+                                  f"it); an output folder is replaced as a whole: name a new or empty folder",
+                                  "output")
 
 
 def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
