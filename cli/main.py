@@ -44,7 +44,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_MESSAGE = 400  # characters of an error message shown; the middle of a longer one is elided
 EXIT_GRACE_S = 15.0  # after an interrupt, seconds the normal shutdown may take before the process ends anyway
-NOT_STAGED = ("bench",)  # writes its report folder file by file and reads the files back as it goes
+NOT_STAGED = ("bench",)  # its suites run bakes that publish as they go; the report itself is one set (bench.report)
 
 
 def _available(name: str) -> bool:

@@ -142,3 +142,28 @@ def test_absent_peers_are_skipped_with_the_install_line(monkeypatch):
     assert "pip install 'bakekit[bench-peers]'" in rows[0]["skipped"] and "libfilament-tools" in rows[2]["skipped"]
     text = markdown(rows, [], {"cpus": 2})
     assert text.count("pip install 'bakekit[bench-peers]'") == 2 and "| peer" not in text
+
+
+def test_report_files_replace_an_earlier_report_together_or_not_at_all(tmp_path, monkeypatch):
+    """A failure while the report is written (here the chart) leaves the earlier report whole: its files are
+    one output set, published together, and no temporary is left."""
+    pytest.importorskip("matplotlib")
+    from bakekit_cli.bench import report
+    from bakekit_cli.bench.harness import machine_description
+
+    rows = [{"suite": "normal", "method": "central", "size": 64, "compute_s": 0.01, "encode_s": None, "mpix": 0.004,
+             "error": 0.5, "error_unit": "deg"}]
+    folder = tmp_path / "b"
+    outputs, _ = report.write_report(rows, [], folder, machine_description())
+    assert sorted(p.name for p in folder.iterdir()) == ["bench-normal.png", "bench.csv", "bench.json", "bench.md"]
+    assert all(o["bytes"] == (folder / o["path"].rsplit("/", 1)[1]).stat().st_size for o in outputs)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+
+    def broken_chart(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report, "suite_chart", broken_chart)
+    rows[0]["error"] = 0.25
+    with pytest.raises(Exception):
+        report.write_report(rows, [], folder, machine_description())
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before

@@ -339,28 +339,35 @@ def compare_text(changes: dict, old_path) -> str:
 # --------------------------------------------------------------------------------------------------
 def write_report(rows: list[dict], curves: list[dict], folder, machine: dict, changes: dict | None = None,
                  quick: bool = False) -> tuple[list[dict], list[str]]:
-    """Write every file of the report into ``folder``; return (output infos, the method lines for -v)."""
+    """Write every file of the report into ``folder``; return (output infos, the method lines for -v).
+
+    The files are one output set (:mod:`bakekit.io.publish`): they replace an earlier report together, or,
+    on an error or a signal, not at all. (The suites run before, outside it: their bakes publish as they go.)
+    """
+    from bakekit.io.publish import OutputSet
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     outputs = []
     data = {"machine": machine, "quick": quick, "rows": rows, "atlas": curves}
-    for name, text in (("bench.csv", table_csv(rows)),
-                       ("bench.json", json.dumps(data, indent=2, default=str)),
-                       ("bench.md", markdown(rows, curves, machine, changes, quick))):
-        write_bytes_atomic(folder / name, text.encode())
-        outputs.append({"path": str(folder / name), "bytes": len(text.encode())})
     lines = []
-    for suite in dict.fromkeys(r["suite"] for r in rows):
-        sel = [r for r in rows if r["suite"] == suite]
-        lines += [f"{suite}: {line[2:]}".replace("**", "") for line in method_lines(suite, sel, curves)]
-        if chart_points(sel) and _charted(suite):
-            path = folder / f"bench-{suite}.png"
-            n = suite_chart(suite, sel, path, machine)
-            outputs.append({"path": str(path), "points": n, "bytes": path.stat().st_size})
-    if curves:
-        from .atlas import atlas_chart
+    with OutputSet():
+        for name, text in (("bench.csv", table_csv(rows)),
+                           ("bench.json", json.dumps(data, indent=2, default=str)),
+                           ("bench.md", markdown(rows, curves, machine, changes, quick))):
+            write_bytes_atomic(folder / name, text.encode())
+            outputs.append({"path": str(folder / name)})
+        for suite in dict.fromkeys(r["suite"] for r in rows):
+            sel = [r for r in rows if r["suite"] == suite]
+            lines += [f"{suite}: {line[2:]}".replace("**", "") for line in method_lines(suite, sel, curves)]
+            if chart_points(sel) and _charted(suite):
+                path = folder / f"bench-{suite}.png"
+                outputs.append({"path": str(path), "points": suite_chart(suite, sel, path, machine)})
+        if curves:
+            from .atlas import atlas_chart
 
-        path = folder / "atlas.png"
-        n = atlas_chart(curves, path, machine)
-        outputs.append({"path": str(path), "curves": n, "bytes": path.stat().st_size})
+            path = folder / "atlas.png"
+            outputs.append({"path": str(path), "curves": atlas_chart(curves, path, machine)})
+    for output in outputs:  # published: every file is in place
+        output["bytes"] = Path(output["path"]).stat().st_size
     return outputs, lines
