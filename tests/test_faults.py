@@ -346,6 +346,28 @@ def test_a_signal_inside_the_final_step_publishes_the_whole_set(work, spawn, cas
         previous_outputs(work, case, spawn)
 
 
+FILE_SETS = [c for c in SETS if not all(o.endswith("/") for o in c.outputs) and len(c.outputs) > 1]
+
+
+@pytest.mark.parametrize("case", FILE_SETS, ids=ids(FILE_SETS))
+def test_a_sigkill_inside_the_final_step_is_finished_by_the_next_bake(work, spawn, case):
+    """SIGKILL after the first rename of a set leaves new and old outputs mixed; the next bake into the same
+    folder (here another command's, writing another file) finds the dead process's journal and finishes the
+    renames first: the whole new set, and no temporary left."""
+    if case.make:
+        case.make(work, spawn)
+    previous_outputs(work, case, spawn)
+    code, _ = spawn(case.argv, work, "renamed:kill")
+    assert code == -9
+    mixed = [out for out in case.outputs if not out.endswith("/")
+             and (work / out).read_bytes().startswith(b"previous ")]
+    assert mixed, "the kill came after the first rename: some outputs must still be the previous ones"
+    assert any(p.endswith(".publish") for p in temporaries(work))
+    code, err = spawn(["preview", "torus", "--size", "8", "--light", "1,2,3", "-o", "other.png"], work)
+    assert code == 0, err
+    check_fresh_and_complete(work, case)
+
+
 @pytest.mark.parametrize("case", CASES, ids=ids(CASES))
 def test_a_failed_write_after_the_first_output_leaves_everything(work, spawn, case):
     """The last output fails (a full disk, as the writer sees it): no earlier output was replaced."""

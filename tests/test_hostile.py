@@ -701,7 +701,7 @@ def test_outputs_never_land_on_the_files_of_an_input_cube_folder(tmp_path, invok
     faces = tmp_path / "F"
     assert invoke("cubemap", tmp_path / "sky.exr", "-o", faces, "--size", "8", "--from", "latlong").exit_code == 0
     before = snapshot(faces)
-    assert_one_line_error(invoke("cubemap", faces, "-o", faces, "--format", "png"), 2, "cubemap.json")
+    assert_one_line_error(invoke("cubemap", faces, "-o", faces, "--format", "png"), 2, "holds the input", "posx.exr")
     assert_one_line_error(invoke("preview", "torus", "--size", "16", "-o", faces / "posx.exr", "--envmap", faces),
                           2, "posx.exr")
     assert snapshot(faces) == before

@@ -197,3 +197,36 @@ def test_cubemap_refuses_an_output_folder_holding_its_source(tmp_path, invoke):
     r = invoke("cubemap", pano, "--from", "latlong", "-o", out, "--size", "4")
     assert r.exit_code == 2 and "holds the input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert pano.exists()
+
+
+def test_roll_forward_does_only_the_renames_still_to_do(tmp_path):
+    """The journal of a set cut short: a pair already renamed is left, a pair still to do is done, and a
+    target something else replaced since (or a temporary that is gone) is never touched."""
+    from bakekit.io.publish import _roll_forward, _write_journals
+
+    names = ("done", "todo", "replaced", "gone")
+    targets = {n: tmp_path / f"{n}.png" for n in names}
+    temps = {n: tmp_path / f".bk999999-{n[:4]:a<6}.png" for n in names}
+    for n in names:
+        targets[n].write_bytes(b"old " + n.encode())
+        temps[n].write_bytes(b"new " + n.encode())
+    journals = _write_journals([(temps[n], targets[n]) for n in names], [])
+    assert len(journals) == 1 and journals[0].name.endswith(".publish")
+    os.replace(temps["done"], targets["done"])  # the loop got this far before the SIGKILL
+    targets["replaced"].unlink()
+    targets["replaced"].write_bytes(b"someone else's")  # replaced after the kill
+    temps["gone"].unlink()
+    _roll_forward(journals[0])
+    assert {n: targets[n].read_bytes() for n in names} == {
+        "done": b"new done", "todo": b"new todo", "replaced": b"someone else's", "gone": b"old gone"}
+    assert not journals[0].exists() and not temps["todo"].exists()
+
+
+def test_a_journal_cut_short_is_removed_and_changes_nothing(tmp_path):
+    from bakekit.io.publish import remove_stale_temporaries
+
+    (tmp_path / "a.png").write_bytes(b"old")
+    (tmp_path / ".bk999999-abcdef.png").write_bytes(b"new")
+    (tmp_path / ".bk999999-ghijkl.publish").write_bytes(b'{"format": "bakekit-publish-jou')
+    remove_stale_temporaries(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png"] and (tmp_path / "a.png").read_bytes() == b"old"

@@ -11,7 +11,10 @@ once the step is over):
   set or the whole new set, never a mix. Two processes publishing the same folder leave one complete set
   (the last one's). A folder output belongs to the bake as a whole: its previous content goes.
 * the files of one set are renamed in a tight loop, holding an ``flock`` on each target folder so that two
-  bakes of the same targets do not interleave their renames.
+  bakes of the same targets do not interleave their renames. Only a SIGKILL (or a crash) can cut that loop
+  short; for it, a set of two or more targets first writes a small journal into each target folder, and the
+  next bake that stages into any of those folders finishes the renames (the new set, complete) before it
+  starts (:func:`remove_stale_temporaries`).
 
 On any failure, exception or signal before that step, every temporary is removed and the previous outputs
 stay byte for byte; a disk that fills up leaves no new file or folder behind.
@@ -263,6 +266,7 @@ class OutputSet:
                     raise BakeError(f"{tmp}: cannot set its permissions: {exc.strerror}") from None
                 first = True
                 done = []
+                journals = _write_journals(self._files, self._folders)
                 try:
                     for tmp, target in self._files:
                         os.replace(tmp, target)
@@ -277,10 +281,12 @@ class OutputSet:
                             first = False
                             _fault("renamed")
                 except OSError as exc:
+                    _remove_all(journals)
                     self.discard()
                     what = done and f" ({len(done)} of {len(self._files) + len(self._folders)} outputs were " \
                                     f"already replaced)" or ""
                     raise BakeError(f"{target}: cannot publish: {exc.strerror or exc}{what}") from None
+                _remove_all(journals)
                 self._state = "published"
         if pending:
             raise Interrupted(pending[0], published=True)
@@ -412,13 +418,22 @@ def check_output_folder(target: str | os.PathLike, marker: str | None = None,
 
 def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
     """Remove the temporaries in ``folder`` left by bakekit processes that died (SIGKILL, power loss):
-    names ``.bk<PID>-<6 random>...`` whose PID is not a live process here. Returns the names removed."""
+    names ``.bk<PID>-<6 random>...`` whose PID is not a live process here. Returns the names removed.
+
+    A dead process's publish journal (:func:`_write_journals`) is acted on first: the renames it did not
+    get to are done, so the set it was publishing ends complete (:func:`_roll_forward`)."""
     removed = []
     try:
         with os.scandir(folder) as it:
             names = [e.name for e in it if e.name.startswith(TEMP_PREFIX)]
     except OSError:
         return removed
+    for name in [n for n in names if n.endswith(JOURNAL_EXT)]:  # first: finish a set a SIGKILL cut short
+        m = _TEMP_NAME.match(name)
+        if m is not None and not _alive(int(m.group(1))):
+            _roll_forward(Path(folder) / name)
+            removed.append(name)
+    names = [n for n in names if not n.endswith(JOURNAL_EXT)]
     for name in names:
         m = _TEMP_NAME.match(name)
         if m is None or _alive(int(m.group(1))):
@@ -438,6 +453,102 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
 def is_temporary_name(name: str) -> bool:
     """True for a name this module gives its temporaries."""
     return _TEMP_NAME.match(name) is not None
+
+
+# ---------------------------------------------------------------------------------------------------
+# The publish journal: a set that a SIGKILL cut short is finished by the next bake
+# ---------------------------------------------------------------------------------------------------
+JOURNAL_EXT = ".publish"
+
+
+def _identity(path) -> tuple[int, int] | None:
+    """``(st_dev, st_ino)`` of ``path`` itself (not a link's target), or None if nothing is there."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _write_journals(files, folders) -> list[Path]:
+    """Before the renames of a set of two or more targets, write what they will be into every target folder.
+
+    Only SIGKILL (or a crash) can stop the rename loop part-way, leaving some targets new and some old. The
+    journal ``.bk<PID>-<6 random>.publish`` names each pair with the identity (device, inode) of the
+    temporary (what the target will be) and of the target now (what it was), so that whoever finds the
+    journal of a dead process can tell, pair by pair, whether the rename happened, and do it if not (the
+    temporaries were complete and checked before the journal was written). Every target folder gets a
+    copy, so the next bake into any of them finishes the set. A journal is not synced: it covers the
+    process dying, not the machine. Returns the copies written (none for a single target).
+    """
+    pairs = [(tmp, target, False) for tmp, target in files] + [(tmp, target, True) for tmp, target in folders]
+    if len(pairs) < 2:
+        return []
+    import json
+
+    folders_of = sorted({str(_resolve_folder(_folder_of(Path(target)))) for _, target, _ in pairs})
+    copies = [Path(f) / f"{TEMP_PREFIX}{os.getpid()}-{_random6()}{JOURNAL_EXT}" for f in folders_of]
+    entries = [{"tmp": os.path.abspath(tmp), "target": os.path.abspath(target), "folder": is_folder,
+                "new": _identity(tmp), "old": _identity(target)} for tmp, target, is_folder in pairs]
+    text = json.dumps({"format": "bakekit-publish-journal", "pairs": entries,
+                       "copies": [str(c) for c in copies]}).encode()
+    written = []
+    for copy in copies:
+        try:
+            fd = os.open(copy, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        except OSError:
+            continue  # no journal here: the other copies still cover the set
+        try:
+            os.write(fd, text)
+        finally:
+            os.close(fd)
+        written.append(copy)
+    return written
+
+
+def _roll_forward(journal: Path) -> None:
+    """Finish the renames a dead process's journal lists, then remove every copy of the journal.
+
+    A pair is renamed only if its temporary is still the file or folder the journal names and its target
+    is still what it was (nothing has replaced it since); a pair already done is left (for a folder, the
+    old folder it was exchanged with is removed). A journal cut short (the process died writing it, before
+    any rename) is just removed.
+    """
+    import json
+
+    try:
+        data = json.loads(journal.read_bytes())
+        pairs = data["pairs"]
+        copies = [Path(c) for c in data["copies"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        _remove_all([journal])
+        return
+    with _folder_locks([p["target"] for p in pairs]):
+        for p in pairs:
+            tmp, target = Path(p["tmp"]), Path(p["target"])
+            new = tuple(p["new"]) if p.get("new") else None
+            old = tuple(p["old"]) if p.get("old") else None
+            now = _identity(target)
+            try:
+                if now == new:  # renamed before the process died
+                    if p["folder"] and _identity(tmp) is not None:
+                        shutil.rmtree(tmp, ignore_errors=True)  # the old folder it was exchanged with
+                    continue
+                if new is None or now != old or _identity(tmp) != new:
+                    continue  # replaced since, or the temporary is gone: nothing to finish
+                if p["folder"]:
+                    _swap_in(tmp, target)
+                else:
+                    os.replace(tmp, target)
+            except OSError:
+                continue
+    _remove_all(copies + [journal])
+
+
+def _remove_all(paths) -> None:
+    for path in paths:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
 
 
 # ---------------------------------------------------------------------------------------------------
