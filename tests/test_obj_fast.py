@@ -334,3 +334,46 @@ def test_ascii_ply_numbers_agree_with_numpy():
     values, counts = obj.numbers_per_line(text)
     np.testing.assert_array_equal(counts, 6)
     assert values.tobytes() == obj.parse_numbers(text, np.float64).tobytes() == x.tobytes()
+
+
+# ---------------------------------------------------------------------------------------------------
+# the distinct v/vt/vn combinations: the shortcut against np.unique, the numbering against the original
+# ---------------------------------------------------------------------------------------------------
+def _original_distinct(columns):
+    """The numbering as first written (np.unique over every packed key), which trimesh's matches."""
+    bits = 64 // len(columns)
+    offset = 1 << (bits - 1)
+    key = np.zeros(len(columns[0]), dtype=np.uint64)
+    for i, c in enumerate(columns):
+        key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)
+    unique_keys, inverse = np.unique(key, return_inverse=True)
+    mask = np.uint64((1 << bits) - 1)
+    rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
+    order = rows[0].argsort()
+    renumber = np.empty(len(order), dtype=np.int64)
+    renumber[order] = np.arange(len(order))
+    return renumber[inverse.reshape(-1)], [r[order] for r in rows]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 60), st.integers(1, 400), st.integers(1, 3), st.integers(0, 2**32 - 1), st.booleans())
+def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed, seams_only):
+    rng = np.random.default_rng(seed)
+    v = rng.integers(0, n_positions, n_corners)
+    others = [rng.integers(0, 1 + (3 if seams_only else 50), n_corners) for _ in range(fields - 1)]
+    if seams_only:  # the usual mesh: the other indices follow v except at a few seam corners
+        others = [np.where(rng.random(n_corners) < 0.9, v, o) for o in others]
+    columns = [v, *others]
+    if fields > 1:
+        key = np.zeros(n_corners, dtype=np.uint64)
+        for i, c in enumerate(columns):
+            key |= (c + (1 << (64 // fields - 1))).astype(np.uint64) << np.uint64(i * (64 // fields))
+        unique_keys, inverse = obj._unique_keys(key, v, n_positions)
+        expected_keys, expected_inverse = np.unique(key, return_inverse=True)
+        np.testing.assert_array_equal(unique_keys, expected_keys)
+        np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
+        vertex, rows = obj._distinct_vertices(columns, n_positions)
+        expected_vertex, expected_rows = _original_distinct(columns)
+        np.testing.assert_array_equal(vertex, expected_vertex)
+        for a, b in zip(rows, expected_rows):
+            np.testing.assert_array_equal(a, b)

@@ -216,7 +216,6 @@ def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
     f_lines, corners, corner_counts = scan.f_lines, scan.corners, scan.corner_counts
     if not len(f_lines):
         raise MeshError(f"{p}: mesh has no triangles")
-    face_of_corner = np.repeat(np.arange(len(f_lines)), corner_counts)
     short = np.flatnonzero(corner_counts < 3)
     if len(short):
         fail(f_lines[short[0]], f"a face needs at least 3 vertices, this one has {int(corner_counts[short[0]])}")
@@ -226,6 +225,9 @@ def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
         index = corners[:, column]
         n = len(table_lines)
         out = index - 1
+        if len(index) and index.min() > 0 and index.max() <= n:  # the usual file: 1-based, all in range
+            return out
+        face_of_corner = np.repeat(np.arange(len(f_lines)), corner_counts)
         negative = index < 0
         if negative.any():
             before = np.searchsorted(table_lines, f_lines[face_of_corner[negative]])  # lines read so far
@@ -257,7 +259,7 @@ def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
     if len(name_lines):
         group = np.searchsorted(name_lines, f_lines, side="right") - 1  # the latest o/g before each face, -1 none
         texts = scan.name_texts
-        used = np.unique(group)
+        used = _sorted_unique(group)  # group is nondecreasing (faces in file order)
         ids: dict[str, int] = {}
         lookup = np.zeros(len(name_lines) + 1, dtype=np.int64)
         for g in used.tolist():  # one entry per o/g statement that names faces, in file order
@@ -454,16 +456,43 @@ def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.
     if max(int(c.max()) for c in columns) >= offset - 1:  # too many to pack: plain lexicographic rows
         unique, inverse = np.unique(np.column_stack(columns), axis=0, return_inverse=True)
         return inverse.reshape(-1), list(unique.T)
-    key = np.zeros(len(v), dtype=np.uint64)
-    for i, c in enumerate(columns):
+    key = (v + offset).astype(np.uint64)
+    for i, c in enumerate(columns[1:], start=1):
         key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)
-    unique_keys, inverse = np.unique(key, return_inverse=True)
+    unique_keys, inverse = _unique_keys(key, v, n_positions)
     mask = np.uint64((1 << bits) - 1)
     rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
     order = rows[0].argsort()
     renumber = np.empty(len(order), dtype=np.int64)
     renumber[order] = np.arange(len(order))
     return renumber[inverse.reshape(-1)], [r[order] for r in rows]
+
+
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """The distinct values of a sorted array (``np.unique`` without its sort or hash)."""
+    if not len(values):
+        return values
+    keep = np.empty(len(values), dtype=bool)
+    keep[0] = True
+    np.not_equal(values[1:], values[:-1], out=keep[1:])
+    return values[keep]
+
+
+def _unique_keys(key: np.ndarray, v: np.ndarray, n_positions: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(key, return_inverse=True)`` for corner keys ``(C,) uint64`` (none zero) whose position
+    indices are ``v (C,)`` in ``[0, n_positions)``, without sorting all C of them: most positions are used
+    with one combination only, so the keys are those of one representative corner per position (a sort of
+    about V keys) plus the few corners that differ from their position's representative."""
+    representative = np.zeros(n_positions, dtype=np.uint64)
+    representative[v] = key  # any corner of each position (0: unused)
+    shared = representative[v] == key
+    extra = key[~shared]
+    used = representative[representative != 0]
+    unique_keys = _sorted_unique(np.sort(np.concatenate([used, extra])))
+    rank = np.searchsorted(unique_keys, representative)
+    inverse = rank[v]
+    inverse[~shared] = np.searchsorted(unique_keys, extra)
+    return unique_keys, inverse
 
 
 def mesh_bytes(mesh: MeshData) -> bytes:

@@ -43,6 +43,7 @@ SUITES: dict[str, str] = {
     "cluster": "bakekit run --cluster local:2 overhead and speed-up; a re-run with --cache",
     "peers": "the same jobs through OpenCV, py360convert and cmgen, when installed",
     "mips": "normal map -> full mip chain as RG8/BC5 KTX2, whole process; BC5's added error; vMF roughness",
+    "meshio": "mesh readers: the 517k-triangle sphere as OBJ, PLY, GLB, bakekit against trimesh",
 }
 
 
