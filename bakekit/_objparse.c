@@ -11,8 +11,8 @@
  * one IEEE multiplication or division, which rounds once) and otherwise CPython's own correctly rounded
  * PyOS_string_to_double on the token (the same value as float(token)). Integers: [+-]? d{1,18}.
  *
- * Only the CPython C API and the buffer protocol; results are handed back as bytes objects of native
- * float64 / int64 / uint8 values that numpy views without copying.
+ * Only the CPython C API and the buffer protocol; results are handed back as read-only buffers (Block) of
+ * native float64 / int64 / uint8 values that numpy views without copying.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -49,12 +49,50 @@ static int buf_reserve(Buf *b, size_t extra) {
         (b).len += sizeof(type);                                                               \
     } while (0)
 
+/* A Block owns a finished array's memory and lends it through the buffer protocol (read-only), so numpy
+ * views the scan's results where they were written, without a copy. */
+typedef struct {
+    PyObject_HEAD
+    char *data;
+    Py_ssize_t len;
+} Block;
+
+static void block_dealloc(Block *self) {
+    free(self->data);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int block_getbuffer(Block *self, Py_buffer *view, int flags) {
+    return PyBuffer_FillInfo(view, (PyObject *)self, self->data ? self->data : (char *)"", self->len, 1, flags);
+}
+
+static PyBufferProcs block_as_buffer = {(getbufferproc)block_getbuffer, NULL};
+
+static PyTypeObject BlockType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "bakekit._objparse.Block",
+    .tp_basicsize = sizeof(Block),
+    .tp_dealloc = (destructor)block_dealloc,
+    .tp_as_buffer = &block_as_buffer,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The bytes of one array of a scan's result (read it with numpy.frombuffer).",
+};
+
+/* The Buf's memory as a Block (the Buf is emptied; its memory is freed when the Block is). */
 static PyObject *buf_to_bytes(Buf *b) {
-    PyObject *out = PyBytes_FromStringAndSize(b->len ? b->data : "", (Py_ssize_t)b->len);
-    free(b->data);
+    Block *block = PyObject_New(Block, &BlockType);
+    if (!block) {
+        free(b->data);
+        b->data = NULL;
+        b->len = b->cap = 0;
+        return NULL;
+    }
+    char *data = b->len && b->len < b->cap ? realloc(b->data, b->len) : b->data; /* give back the slack */
+    block->data = data ? data : b->data;
+    block->len = (Py_ssize_t)b->len;
     b->data = NULL;
     b->len = b->cap = 0;
-    return out;
+    return (PyObject *)block;
 }
 
 /* ------------------------------------------------------------------------------------------------ */
@@ -311,7 +349,7 @@ PyDoc_STRVAR(scan_obj_doc,
 "scan_obj(buffer) -> int | tuple\n\n"
 "One pass over an OBJ file's bytes (CR-free, backslash continuations joined, ending with a newline).\n"
 "Returns 1 when a line is indented (the caller strips the lines and scans again), 2 when the reference\n"
-"parser must read the file, or a tuple of bytes objects: for v, vt and vn each (values float64, numbers\n"
+"parser must read the file, or a tuple of read-only buffers: for v, vt and vn each (values float64, numbers\n"
 "per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
 "form per face uint8, corners (C, 3) int64), then o/g lines (line indices, starts, ends; int64).");
 
@@ -425,7 +463,7 @@ error:
 PyDoc_STRVAR(scan_numbers_doc,
 "scan_numbers(buffer) -> tuple | None\n\n"
 "Every number of the newline-separated lines of buffer (a final line without a newline counts):\n"
-"(values float64, numbers per line int64) as bytes objects, or None when a token is not a plain\n"
+"(values float64, numbers per line int64) as read-only buffers, or None when a token is not a plain\n"
 "decimal number or a byte other than space, tab, CR and LF separates them (the caller's reference\n"
 "parser then reads the block).");
 
@@ -506,4 +544,7 @@ static struct PyModuleDef module = {
     "The byte scan behind bakekit's OBJ and ASCII PLY readers (see bakekit/io/obj.py).", -1, methods,
 };
 
-PyMODINIT_FUNC PyInit__objparse(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__objparse(void) {
+    if (PyType_Ready(&BlockType) < 0) return NULL;
+    return PyModule_Create(&module);
+}

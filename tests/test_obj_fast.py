@@ -356,7 +356,7 @@ def _original_distinct(columns):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.integers(1, 60), st.integers(1, 400), st.integers(1, 3), st.integers(0, 2**32 - 1), st.booleans())
+@given(st.integers(1, 60), st.integers(1, 400), st.integers(2, 3), st.integers(0, 2**32 - 1), st.booleans())
 def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed, seams_only):
     rng = np.random.default_rng(seed)
     v = rng.integers(0, n_positions, n_corners)
@@ -364,16 +364,15 @@ def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed,
     if seams_only:  # the usual mesh: the other indices follow v except at a few seam corners
         others = [np.where(rng.random(n_corners) < 0.9, v, o) for o in others]
     columns = [v, *others]
-    if fields > 1:
-        key = np.zeros(n_corners, dtype=np.uint64)
-        for i, c in enumerate(columns):
-            key |= (c + (1 << (64 // fields - 1))).astype(np.uint64) << np.uint64(i * (64 // fields))
-        unique_keys, inverse = obj._unique_keys(key, v, n_positions)
-        expected_keys, expected_inverse = np.unique(key, return_inverse=True)
-        np.testing.assert_array_equal(unique_keys, expected_keys)
-        np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
-        vertex, rows = obj._distinct_vertices(columns, n_positions)
-        expected_vertex, expected_rows = _original_distinct(columns)
-        np.testing.assert_array_equal(vertex, expected_vertex)
-        for a, b in zip(rows, expected_rows):
-            np.testing.assert_array_equal(a, b)
+    key = np.zeros(n_corners, dtype=np.uint64)
+    for i, c in enumerate(columns):
+        key |= (c + (1 << (64 // fields - 1))).astype(np.uint64) << np.uint64(i * (64 // fields))
+    unique_keys, inverse = obj._unique_keys(key, v, n_positions)
+    expected_keys, expected_inverse = np.unique(key, return_inverse=True)
+    np.testing.assert_array_equal(unique_keys, expected_keys)
+    np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
+    vertex, rows = obj._distinct_vertices(columns, n_positions)
+    expected_vertex, expected_rows = _original_distinct(columns)
+    np.testing.assert_array_equal(vertex, expected_vertex)
+    for a, b in zip(rows, expected_rows):
+        np.testing.assert_array_equal(a, b)
