@@ -287,33 +287,44 @@ nomemory:
 }
 
 typedef struct {
-    Buf lines;   /* int64 */
-    Buf counts;  /* int64: corners of each face */
-    Buf codes;   /* uint8: 0 v, 1 v/vt, 2 v/vt/vn, 3 v//vn */
-    Buf corners; /* int64 triples, zero where a field is absent */
+    Buf lines;     /* int64 */
+    Buf counts;    /* int64: corners of each face */
+    Buf codes;     /* uint8: 0 v, 1 v/vt, 2 v/vt/vn, 3 v//vn */
+    Buf column[3]; /* int64: every corner's 0-based v, vt, vn index (zero where the corner has none) */
+    int64_t largest[3];
 } Faces;
 
-static int face_line(const unsigned char *q, const unsigned char *le, Faces *faces, int64_t line) {
+/* A face index made 0-based: 1-based, or negative counting back from the ``seen`` lines read so far;
+ * 0 on success, -1 for 0 or a negative index reaching before the first line (the reference names it). */
+static inline int resolve_index(int64_t index, int64_t seen, int64_t *out) {
+    if (index > 0) *out = index - 1;
+    else if (index < 0 && seen + index >= 0) *out = seen + index;
+    else return -1;
+    return 0;
+}
+
+static int face_line(const unsigned char *q, const unsigned char *le, Faces *faces, const int64_t seen[3],
+                     int64_t line) {
     int64_t count = 0;
     int form = -1;
     for (;;) {
         while (q < le && IS_SEPARATOR(*q)) q++;
         if (q == le) break;
-        int64_t v = 0, vt = 0, vn = 0;
+        int64_t index[3] = {0, 0, 0}, resolved[3] = {0, 0, 0};
         int code = 0;
-        if (parse_int(&q, le, &v)) return -1;
+        if (parse_int(&q, le, &index[0])) return -1;
         if (q < le && *q == '/') {
             q++;
             if (q < le && *q == '/') {
                 q++;
-                if (parse_int(&q, le, &vn)) return -1;
+                if (parse_int(&q, le, &index[2])) return -1;
                 code = 3;
             } else {
-                if (parse_int(&q, le, &vt)) return -1;
+                if (parse_int(&q, le, &index[1])) return -1;
                 code = 1;
                 if (q < le && *q == '/') {
                     q++;
-                    if (parse_int(&q, le, &vn)) return -1;
+                    if (parse_int(&q, le, &index[2])) return -1;
                     code = 2;
                 }
             }
@@ -321,12 +332,13 @@ static int face_line(const unsigned char *q, const unsigned char *le, Faces *fac
         if (q < le && !IS_SEPARATOR(*q)) return -1;
         if (form < 0) form = code;
         else if (code != form) return -1;
-        if (buf_reserve(&faces->corners, 3 * sizeof(int64_t)) < 0) goto nomemory;
-        int64_t *c = (int64_t *)(faces->corners.data + faces->corners.len);
-        c[0] = v;
-        c[1] = vt;
-        c[2] = vn;
-        faces->corners.len += 3 * sizeof(int64_t);
+        const int present[3] = {1, code == 1 || code == 2, code == 2 || code == 3};
+        for (int k = 0; k < 3; k++) {
+            if (!present[k]) continue;
+            if (resolve_index(index[k], seen[k], &resolved[k])) return -1;
+            if (resolved[k] > faces->largest[k]) faces->largest[k] = resolved[k];
+        }
+        for (int k = 0; k < 3; k++) PUSH(faces->column[k], int64_t, resolved[k]);
         count++;
     }
     if (count < 3) return -1;
@@ -337,6 +349,13 @@ static int face_line(const unsigned char *q, const unsigned char *le, Faces *fac
 nomemory:
     PyErr_NoMemory();
     return -2;
+}
+
+static void free_faces(Faces *f) {
+    free(f->lines.data);
+    free(f->counts.data);
+    free(f->codes.data);
+    for (int k = 0; k < 3; k++) free(f->column[k].data);
 }
 
 static void free_rows(Rows *r) {
@@ -351,7 +370,8 @@ PyDoc_STRVAR(scan_obj_doc,
 "Returns 1 when a line is indented (the caller strips the lines and scans again), 2 when the reference\n"
 "parser must read the file, or a tuple of read-only buffers: for v, vt and vn each (values float64, numbers\n"
 "per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
-"form per face uint8, corners (C, 3) int64), then o/g lines (line indices, starts, ends; int64).");
+"form per face uint8, and the 0-based v, vt, vn index of every corner (int64 each, zero where absent;\n"
+"negative ones resolved, all in range)), then o/g lines (line indices, starts, ends; int64).");
 
 static PyObject *scan_obj(PyObject *self, PyObject *arg) {
     Py_buffer view;
@@ -362,10 +382,11 @@ static PyObject *scan_obj(PyObject *self, PyObject *arg) {
     Buf name_lines = {0}, name_starts = {0}, name_ends = {0};
     memset(rows, 0, sizeof(rows));
     memset(&faces, 0, sizeof(faces));
+    faces.largest[0] = faces.largest[1] = faces.largest[2] = -1; /* no corner has the field yet */
     int status = 0;
     if (view.len == 0 || end[-1] != '\n') status = STATUS_FALLBACK;
     const unsigned char *p = s;
-    int64_t line = 0;
+    int64_t line = 0, seen[3] = {0, 0, 0}; /* v, vt, vn lines read so far */
     while (!status && p < end) {
         const unsigned char *le = memchr(p, '\n', (size_t)(end - p));
         Py_ssize_t n = le - p;
@@ -388,10 +409,10 @@ static PyObject *scan_obj(PyObject *self, PyObject *arg) {
 #undef BLANK
         int result = 0;
         switch (kind) {
-        case KIND_V: result = float_line(p + 1, le, &rows[0], 3, 7, line); break;
-        case KIND_VT: result = float_line(p + 2, le, &rows[1], 1, 3, line); break;
-        case KIND_VN: result = float_line(p + 2, le, &rows[2], 3, 3, line); break;
-        case KIND_F: result = face_line(p + 1, le, &faces, line); break;
+        case KIND_V: result = float_line(p + 1, le, &rows[0], 3, 7, line); seen[0]++; break;
+        case KIND_VT: result = float_line(p + 2, le, &rows[1], 1, 3, line); seen[1]++; break;
+        case KIND_VN: result = float_line(p + 2, le, &rows[2], 3, 3, line); seen[2]++; break;
+        case KIND_F: result = face_line(p + 1, le, &faces, seen, line); break;
         case KIND_NAME:
             PUSH(name_lines, int64_t, line);
             PUSH(name_starts, int64_t, (int64_t)(p - s));
@@ -405,12 +426,11 @@ static PyObject *scan_obj(PyObject *self, PyObject *arg) {
         line++;
     }
     PyBuffer_Release(&view);
+    for (int k = 0; k < 3 && !status; k++)  /* an index beyond the last line: the reference names it */
+        if (faces.largest[k] >= seen[k]) status = STATUS_FALLBACK;
     if (status) {
         for (int i = 0; i < 3; i++) free_rows(&rows[i]);
-        free(faces.lines.data);
-        free(faces.counts.data);
-        free(faces.codes.data);
-        free(faces.corners.data);
+        free_faces(&faces);
         free(name_lines.data);
         free(name_starts.data);
         free(name_ends.data);
@@ -419,7 +439,7 @@ static PyObject *scan_obj(PyObject *self, PyObject *arg) {
     {
         Buf *all[] = {&rows[0].values, &rows[0].counts, &rows[0].lines, &rows[1].values, &rows[1].counts,
                       &rows[1].lines, &rows[2].values, &rows[2].counts, &rows[2].lines, &faces.lines,
-                      &faces.counts, &faces.codes, &faces.corners, &name_lines, &name_starts, &name_ends};
+                      &faces.counts, &faces.codes, &faces.column[0], &faces.column[1], &faces.column[2], &name_lines, &name_starts, &name_ends};
         const int n = (int)(sizeof(all) / sizeof(all[0]));
         PyObject *out = PyTuple_New(n);
         if (!out) {
@@ -448,10 +468,7 @@ nomemory:
 error:
     PyBuffer_Release(&view);
     for (int i = 0; i < 3; i++) free_rows(&rows[i]);
-    free(faces.lines.data);
-    free(faces.counts.data);
-    free(faces.codes.data);
-    free(faces.corners.data);
+    free_faces(&faces);
     free(name_lines.data);
     free(name_starts.data);
     free(name_ends.data);

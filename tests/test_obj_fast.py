@@ -103,7 +103,7 @@ def plain_scan(data: bytes) -> obj._Scan:
                          np.array(where, dtype=np.int64))
 
     return obj._Scan(table(b"v"), table(b"vt"), table(b"vn"), np.array(f_lines, dtype=np.int64),
-                     np.array(corners, dtype=np.int64).reshape(-1, 3), fields, np.array(counts, dtype=np.int64),
+                     list(np.array(corners, dtype=np.int64).reshape(-1, 3).T), fields, np.array(counts, dtype=np.int64),
                      np.array(name_lines, dtype=np.int64), names)
 
 

@@ -98,7 +98,8 @@ class _Rows:
 class _Scan:
     """What one pass over an OBJ file's lines finds, before any index is resolved.
 
-    ``corners (C, 3) int64``: the raw v, vt, vn numbers of every face corner (zero where absent);
+    ``corners``: three ``(C,) int64`` columns, the v, vt, vn numbers of every face corner as written (zero
+    where absent), or with ``resolved`` 0-based and checked in range (the compiled scan's);
     ``fields``: which of (v, vt, vn) every corner carries; ``corner_counts (F,)``; ``f_lines (F,)``;
     ``name_lines (N,)`` and ``name_texts``: the ``o``/``g`` statements."""
 
@@ -111,6 +112,7 @@ class _Scan:
     corner_counts: np.ndarray
     name_lines: np.ndarray
     name_texts: list
+    resolved: bool = False
 
 
 _INDENTED = object()  # a scan's answer for a file with indented lines: strip them, scan again
@@ -131,7 +133,7 @@ def _compiled_scan(p: Path, buf: bytes):
     if result == 2:
         return None
     (v_values, v_counts, v_lines, vt_values, vt_counts, vt_lines, vn_values, vn_counts, vn_lines,
-     f_lines, corner_counts, codes, corners, name_lines, name_starts, name_ends) = result
+     f_lines, corner_counts, codes, v_index, vt_index, vn_index, name_lines, name_starts, name_ends) = result
 
     def rows(values, counts, lines):
         return _Rows(np.frombuffer(values, dtype=np.float64), np.frombuffer(counts, dtype=np.uint8).astype(np.int64),
@@ -144,9 +146,9 @@ def _compiled_scan(p: Path, buf: bytes):
     starts, ends = np.frombuffer(name_starts, dtype=np.int64), np.frombuffer(name_ends, dtype=np.int64)
     return _Scan(rows(v_values, v_counts, v_lines), rows(vt_values, vt_counts, vt_lines),
                  rows(vn_values, vn_counts, vn_lines), np.frombuffer(f_lines, dtype=np.int64),
-                 np.frombuffer(corners, dtype=np.int64).reshape(-1, 3), fields,
+                 [np.frombuffer(c, dtype=np.int64) for c in (v_index, vt_index, vn_index)], fields,
                  np.frombuffer(corner_counts, dtype=np.int64), np.frombuffer(name_lines, dtype=np.int64),
-                 _name_texts(buf, starts.tolist(), ends.tolist()))
+                 _name_texts(buf, starts.tolist(), ends.tolist()), resolved=True)
 
 
 def _name_texts(buf: bytes, starts: list, ends: list) -> list:
@@ -190,7 +192,7 @@ def _reference_scan(p: Path, buf: bytes):
     corners, fields, corner_counts = _face_corners(arr, starts, ends, f_lines, fail)
     name_lines = np.flatnonzero(kind == _NAME)
     return _Scan(_Rows(v_values, v_width, v_lines), _Rows(vt_values, vt_width, vt_lines),
-                 _Rows(vn_values, vn_width, vn_lines), f_lines, corners, fields, corner_counts, name_lines,
+                 _Rows(vn_values, vn_width, vn_lines), f_lines, list(corners.T), fields, corner_counts, name_lines,
                  _name_texts(buf, starts[name_lines].tolist(), ends[name_lines].tolist()))
 
 
@@ -222,7 +224,9 @@ def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
 
     def resolve(column: int, table_lines: np.ndarray, what: str) -> np.ndarray:
         """0-based indices of one corner field; negative ones count back from the lines read so far."""
-        index = corners[:, column]
+        if scan.resolved:
+            return corners[column]
+        index = corners[column]
         n = len(table_lines)
         out = index - 1
         if len(index) and index.min() > 0 and index.max() <= n:  # the usual file: 1-based, all in range
