@@ -110,13 +110,9 @@ static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7, 
  * 0x400 or 0x401). Returns 0 for those, and the caller asks CPython's exact conversion. The results here
  * (1e-27 .. 2e46) are normal doubles, so the 53-bit rounding point is the same for every one. */
 static int extended_quotient(uint64_t mantissa, long exponent, double *out) {
-    static long double powers[28];
-    static int ready = 0;
-    if (!ready) {
-        long double p = 1.0L;
-        for (int i = 0; i < 28; i++, p *= 10.0L) powers[i] = p;
-        ready = 1;
-    }
+    static const long double powers[28] = {
+        1e0L,  1e1L,  1e2L,  1e3L,  1e4L,  1e5L,  1e6L,  1e7L,  1e8L,  1e9L,  1e10L, 1e11L, 1e12L, 1e13L,
+        1e14L, 1e15L, 1e16L, 1e17L, 1e18L, 1e19L, 1e20L, 1e21L, 1e22L, 1e23L, 1e24L, 1e25L, 1e26L, 1e27L};
     volatile long double m = (long double)mantissa;
     volatile long double q = exponent < 0 ? m / powers[-exponent] : m * powers[exponent];
     long double qq = q;

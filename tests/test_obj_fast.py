@@ -232,7 +232,7 @@ def test_generated_files_take_the_compiled_path():
             b"vn 0 0 1\r\nusemtl m\r\ns 1\r\nl 1 2\r\n# c\r\n\r\nf 1/1/1 2/2/1 3/1/1 -1/-1/-1\r\ng B\r\n"
             b"f 1//1 2//1 \\\r\n3//1\r\nf 1 2 3")
     buf = obj._normalised(data.replace(b"\r\n", b"\n"))
-    scan = obj._compiled_scan(PATH, buf)
+    scan = obj._compiled_scan(buf)
     assert isinstance(scan, obj._Scan)
     assert _same_mesh(assert_readers_agree(data), obj._mesh(PATH, buf, plain_scan(data)))
     assert scan.fields == (True, False, False)

@@ -53,7 +53,7 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
     reference scan for any file it cannot prove it reads the same way; False: the reference scan only
     (the property tests compare the two)."""
     buf = _normalised(p.read_bytes() if data is None else data)
-    scan = _compiled_scan(p, buf) if compiled and _objparse is not None else None
+    scan = _compiled_scan(buf) if compiled and _objparse is not None else None
     if scan is _INDENTED:
         return read_obj(p, _stripped(buf), compiled)
     if scan is None:
@@ -96,7 +96,7 @@ class _Rows:
 
 @dataclass
 class _Scan:
-    """What one pass over an OBJ file's lines finds, before any index is resolved.
+    """What one pass over an OBJ file's lines finds, before the mesh is assembled.
 
     ``corners``: three ``(C,) int64`` columns, the v, vt, vn numbers of every face corner as written (zero
     where absent), or with ``resolved`` 0-based and checked in range (the compiled scan's);
@@ -107,7 +107,7 @@ class _Scan:
     vt: _Rows
     vn: _Rows
     f_lines: np.ndarray
-    corners: np.ndarray
+    corners: list
     fields: tuple
     corner_counts: np.ndarray
     name_lines: np.ndarray
@@ -123,7 +123,7 @@ except ImportError:  # not built (a source tree without `pip install`): the refe
     _objparse = None
 
 
-def _compiled_scan(p: Path, buf: bytes):
+def _compiled_scan(buf: bytes):
     """The compiled scan of ``buf`` (:mod:`bakekit._objparse`) as a :class:`_Scan`, ``_INDENTED``, or None
     when the reference scan must read the file (a token, corner or count it does not prove it reads the
     same way; every malformed file is one)."""
@@ -141,7 +141,7 @@ def _compiled_scan(p: Path, buf: bytes):
 
     codes = np.frombuffer(codes, dtype=np.uint8)
     fields = (True, True, True)
-    for c in np.unique(codes).tolist():
+    for c in np.flatnonzero(np.bincount(codes, minlength=len(_FORMS))).tolist():
         fields = tuple(a and b for a, b in zip(fields, _FORMS[c]))
     starts, ends = np.frombuffer(name_starts, dtype=np.int64), np.frombuffer(name_ends, dtype=np.int64)
     return _Scan(rows(v_values, v_counts, v_lines), rows(vt_values, vt_counts, vt_lines),
