@@ -490,13 +490,21 @@ def _unique_keys(key: np.ndarray, v: np.ndarray, n_positions: int) -> tuple[np.n
     representative = np.zeros(n_positions, dtype=np.uint64)
     representative[v] = key  # any corner of each position (0: unused)
     shared = representative[v] == key
-    extra = key[~shared]
-    used = representative[representative != 0]
-    unique_keys = _sorted_unique(np.sort(np.concatenate([used, extra])))
-    rank = np.searchsorted(unique_keys, representative)
-    inverse = rank[v]
-    inverse[~shared] = np.searchsorted(unique_keys, extra)
-    return unique_keys, inverse
+    not_shared = ~shared
+    used = np.flatnonzero(representative)
+    candidates = np.concatenate([representative[used], key[not_shared]])
+    order = np.argsort(candidates, kind="stable")
+    ordered = candidates[order]
+    first = np.empty(len(ordered), dtype=bool)
+    first[:1] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+    rank = np.empty(len(candidates), dtype=np.int64)  # each candidate's index among the distinct keys
+    rank[order] = np.cumsum(first) - 1
+    rank_of_position = np.zeros(n_positions, dtype=np.int64)
+    rank_of_position[used] = rank[:len(used)]
+    inverse = rank_of_position[v]
+    inverse[not_shared] = rank[len(used):]
+    return ordered[first], inverse
 
 
 def mesh_bytes(mesh: MeshData) -> bytes:
