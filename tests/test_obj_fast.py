@@ -215,7 +215,7 @@ SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[Heal
 def test_compiled_matches_reference_and_plain_parser(data):
     fast = assert_readers_agree(data)
     assert not isinstance(fast, str), fast  # generated files are well formed (indices in range)
-    plain = obj._mesh(PATH, data, plain_scan(data))
+    plain = obj._mesh(PATH, plain_scan(data))
     assert _same_mesh(fast, plain)
 
 
@@ -234,7 +234,7 @@ def test_generated_files_take_the_compiled_path():
     buf = obj._normalised(data.replace(b"\r\n", b"\n"))
     scan = obj._compiled_scan(buf)
     assert isinstance(scan, obj._Scan)
-    assert _same_mesh(assert_readers_agree(data), obj._mesh(PATH, buf, plain_scan(data)))
+    assert _same_mesh(assert_readers_agree(data), obj._mesh(PATH, plain_scan(data)))
     assert scan.fields == (True, False, False)
 
 

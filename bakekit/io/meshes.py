@@ -11,7 +11,9 @@ UVs are OpenGL/OBJ v-up in memory (CONVENTIONS.md §1). glTF stores v down: the 
 with ``v = 1 - v_gltf`` on load and the writer converts back on save, nowhere else.
 
 Formats live one per module: :mod:`bakekit.io.gltf` (GLB/glTF, bakekit's own reader and writer),
-:mod:`bakekit.io.ply`, :mod:`bakekit.io.obj`; STL and OFF go through trimesh here. This module keeps
+:mod:`bakekit.io.ply`, :mod:`bakekit.io.obj` (OBJ and ASCII PLY numbers through the compiled byte scan
+:mod:`bakekit._objparse` where it applies); STL and OFF go through trimesh here, the only formats that
+import it. This module keeps
 :class:`MeshData` (defined in :mod:`bakekit.io.meshdata`, so the format modules share it without an import
 cycle), the dispatch by extension (:func:`read_mesh`, :func:`write_mesh`) and validation.
 Mesh geometry (normals, vertex splitting) is :mod:`bakekit.geometry`, re-exported here.

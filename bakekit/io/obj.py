@@ -60,7 +60,7 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
         scan = _reference_scan(p, buf)
         if scan is _INDENTED:
             return read_obj(p, _stripped(buf), False)
-    return _mesh(p, buf, scan)
+    return _mesh(p, scan)
 
 
 def _normalised(data: bytes) -> bytes:
@@ -196,7 +196,7 @@ def _reference_scan(p: Path, buf: bytes):
                  _name_texts(buf, starts[name_lines].tolist(), ends[name_lines].tolist()))
 
 
-def _mesh(p: Path, buf: bytes, scan: _Scan) -> MeshData:
+def _mesh(p: Path, scan: _Scan) -> MeshData:
     """The :class:`MeshData` of a scanned OBJ file: tables, resolved indices, distinct vertices, fans, parts."""
     def fail(line_index: int, message: str):
         raise MeshError(f"{p}: line {int(line_index) + 1}: {message}")
