@@ -218,3 +218,22 @@ def test_obj_face_mixing_corner_forms_names_the_line(tmp_path, face):
     (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\n" + face + "\n")
     with pytest.raises(MeshError, match="line 6"):
         read_mesh(tmp_path / "bad.obj")
+
+
+def test_meshio_bench_cases_are_the_formats_they_claim(tmp_path):
+    """The bench's files (Blender-style OBJ, bakekit OBJ, binary/ASCII PLY, GLB) read back as the source
+    mesh within each format's rounding, faces in order; Blender's OBJ indexes three separate tables."""
+    from bakekit_cli.bench.mesh import displaced_sphere
+    from bakekit_cli.bench.meshio import _corner_error, write_cases
+
+    source = displaced_sphere(24, 12)
+    paths = write_cases(tmp_path, source)
+    # |coordinates| < 2: float32 rounds by at most 2^-24; 6 decimals by 5e-7; %.8g by 5e-8 of |x| <= 1.2
+    bound = {"OBJ (Blender)": 5e-7 + 1e-15, "OBJ (bakekit)": 0.0, "PLY binary": 2 ** -24,
+             "PLY ASCII": 2 ** -24 + 6e-8, "GLB": 2 ** -24}
+    for label, path in paths.items():
+        mesh = read_mesh(path)
+        assert _corner_error(source, mesh.positions, mesh.faces) <= bound[label], label
+    faces = [line.split()[1:] for line in paths["OBJ (Blender)"].read_text().splitlines() if line.startswith("f ")]
+    v, vt, vn = zip(*(corner.split("/") for corner in faces[5]))
+    assert v != vt and v != vn  # not the a/a/a of bakekit's writer
