@@ -546,9 +546,122 @@ error:
 }
 
 /* ------------------------------------------------------------------------------------------------ */
+/* binary PLY records with list properties */
+PyDoc_STRVAR(ply_records_doc,
+"ply_records(buffer, offset, count, layout, big_endian) -> tuple | None\n\n"
+"Walk count binary PLY records from offset. layout: one (count type, width) per property: count type\n"
+"'' for a scalar of width bytes, else one of 'bBhHiI' (the list length's type) with width the item size.\n"
+"Returns (0, end offset, record offsets int64 (count,), list lengths int64 (count, lists)), or\n"
+"(1, record) when the data ends inside that record, or (2, record, property, length) for a negative list\n"
+"length; None for a layout it does not read (the caller's own reader then walks the records).");
+
+static PyObject *ply_records(PyObject *self, PyObject *args) {
+    Py_buffer view;
+    Py_ssize_t offset, count;
+    PyObject *layout;
+    int big_endian;
+    if (!PyArg_ParseTuple(args, "y*nnOp", &view, &offset, &count, &layout, &big_endian)) return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t n_props = PySequence_Size(layout);
+    int kinds[64], widths[64], n_lists = 0;
+    if (n_props < 0 || n_props > 64 || offset < 0 || count < 0) {
+        PyBuffer_Release(&view);
+        if (n_props < 0) return NULL;
+        Py_RETURN_NONE;
+    }
+    for (Py_ssize_t i = 0; i < n_props; i++) {
+        PyObject *item = PySequence_GetItem(layout, i);
+        const char *kind;
+        int width;
+        if (!item || !PyArg_ParseTuple(item, "si", &kind, &width)) {
+            Py_XDECREF(item);
+            PyBuffer_Release(&view);
+            return NULL;
+        }
+        Py_DECREF(item);
+        if (width <= 0 || width > 8 || strlen(kind) > 1 || (kind[0] && !strchr("bBhHiI", kind[0]))) {
+            PyBuffer_Release(&view);
+            Py_RETURN_NONE;
+        }
+        kinds[i] = kind[0];
+        widths[i] = width;
+        n_lists += kind[0] != 0;
+    }
+    const unsigned char *data = view.buf;
+    const Py_ssize_t size = view.len;
+    Buf offsets = {0}, lengths = {0};
+    if (buf_reserve(&offsets, (size_t)count * sizeof(int64_t)) < 0 ||
+        buf_reserve(&lengths, (size_t)count * (size_t)n_lists * sizeof(int64_t)) < 0)
+        goto nomemory;
+    int64_t *record_offsets = (int64_t *)offsets.data, *list_lengths = (int64_t *)lengths.data;
+    Py_ssize_t position = offset;
+    for (Py_ssize_t r = 0; r < count; r++) {
+        record_offsets[r] = position;
+        int list = 0;
+        for (Py_ssize_t i = 0; i < n_props; i++) {
+            if (!kinds[i]) {
+                position += widths[i];
+                continue;
+            }
+            int cw = kinds[i] == 'b' || kinds[i] == 'B' ? 1 : kinds[i] == 'h' || kinds[i] == 'H' ? 2 : 4;
+            if (position + cw > size) {
+                result = Py_BuildValue("(in)", 1, r);
+                goto done;
+            }
+            unsigned char b[4];
+            for (int j = 0; j < cw; j++) b[j] = data[position + (big_endian ? cw - 1 - j : j)];
+            int64_t k;
+            switch (kinds[i]) {
+            case 'b': k = (int8_t)b[0]; break;
+            case 'B': k = b[0]; break;
+            case 'h': k = (int16_t)(b[0] | b[1] << 8); break;
+            case 'H': k = (uint16_t)(b[0] | b[1] << 8); break;
+            case 'i': k = (int32_t)((uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24); break;
+            default: k = (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24; break;
+            }
+            if (k < 0) {
+                result = Py_BuildValue("(innL)", 2, r, i, (long long)k);
+                goto done;
+            }
+            list_lengths[r * n_lists + list++] = k;
+            position += cw + (Py_ssize_t)k * widths[i];
+            if (position > size) break; /* reported below, as the record's end past the data */
+        }
+        if (position > size) {
+            result = Py_BuildValue("(in)", 1, r);
+            goto done;
+        }
+    }
+    offsets.len = (size_t)count * sizeof(int64_t);
+    lengths.len = (size_t)count * (size_t)n_lists * sizeof(int64_t);
+    {
+        PyObject *a = buf_to_bytes(&offsets);
+        PyObject *b = a ? buf_to_bytes(&lengths) : NULL;
+        if (!a || !b) {
+            Py_XDECREF(a);
+            free(lengths.data);
+            PyBuffer_Release(&view);
+            return NULL;
+        }
+        result = Py_BuildValue("(inNN)", 0, position, a, b);
+    }
+done:
+    free(offsets.data);
+    free(lengths.data);
+    PyBuffer_Release(&view);
+    return result;
+nomemory:
+    free(offsets.data);
+    free(lengths.data);
+    PyBuffer_Release(&view);
+    return PyErr_NoMemory();
+}
+
+/* ------------------------------------------------------------------------------------------------ */
 static PyMethodDef methods[] = {
     {"scan_obj", scan_obj, METH_O, scan_obj_doc},
     {"scan_numbers", scan_numbers, METH_O, scan_numbers_doc},
+    {"ply_records", ply_records, METH_VARARGS, ply_records_doc},
     {NULL, NULL, 0, NULL},
 };
 

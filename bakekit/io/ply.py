@@ -1,4 +1,4 @@
-"""PLY reading and writing, numpy only (no trimesh).
+"""PLY reading and writing, no trimesh.
 
 Reading: the header's elements and properties (ASCII, binary little- and big-endian); the ``vertex``
 element's scalar properties give positions ``x y z``, normals ``nx ny nz``, uvs (``s t``, ``u v``,
@@ -7,9 +7,12 @@ element's scalar properties give positions ``x y z``, normals ``nx ny nz``, uvs 
 size (0 and 255 corners included), triangulated as a fan ``(0, i, i + 1)`` from the first corner, in file
 order; a per-face ``texcoord`` list (6 values a triangle) gives uvs when the vertices have none. Other
 elements and properties are skipped. Binary records of fixed size are read by one ``np.frombuffer``; an
-element with list properties is read run by run (consecutive records with the same list lengths in one
-strided view). ASCII: one record per line, each element's lines parsed at once. Errors name the file
-and the element (and record) at fault.
+element with list properties is walked record by record by the compiled scan (:mod:`bakekit._objparse`:
+each record's offset and list lengths), then read as one strided view when every record is alike, or
+gathered property by property when list lengths vary (a mesh of triangles and quads); without the scan,
+run by run (consecutive records with the same list lengths in one strided view). ASCII: one record per
+line, each element's lines parsed at once (numbers by the compiled scan where it reads them, else numpy).
+Errors name the file and the element (and record) at fault.
 
 Writing: binary little-endian with a fixed header; extra vertex properties ``nx ny nz``, ``s t`` (uv),
 ``tx ty tz tw`` (tangent with sign) and ``red green blue [alpha]`` (uchar, rounded).
@@ -24,7 +27,7 @@ import numpy as np
 from ..errors import MeshError
 from ..geometry import fan_triangles
 from .meshdata import MeshData, _Part
-from .obj import first_bad_line, numbers_per_line, parse_numbers
+from .obj import _objparse, first_bad_line, numbers_per_line, parse_numbers
 
 _PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
 _INDEX_NAMES = ("vertex_indices", "vertex_index")
@@ -150,31 +153,20 @@ def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order:
     if n == 0:
         return ({q.name: np.zeros(0) if q.count_type is None else (np.zeros(0), np.zeros(0, np.int64))
                  for q in props} if want else None), offset
-    runs = []  # (offset, record count, list lengths) of records whose lists have equal lengths
-    done = 0
-    window = 64
-    while done < n:
-        lengths, size = _record_layout(p, data, offset, props, order, element, done)
-        # how many of the following records have the same list lengths: check a window of them at once
-        limit = min(n - done, window, max(1, (len(data) - offset) // size))
-        starts = offset + size * np.arange(limit)
-        same = np.ones(limit, dtype=bool)
-        position = 0
-        for q, k in zip(props, lengths):
-            width = np.dtype(q.type if q.count_type is None else q.count_type).itemsize
-            if q.count_type is not None:
-                counts = _read_scalars(data, starts + position, order + q.count_type)
-                same &= counts == k
-                position += width + k * np.dtype(q.type).itemsize
-            else:
-                position += width
-        run = int(limit if same.all() else np.argmin(same))
-        runs.append((offset, run, lengths, size))
-        offset += run * size
-        done += run
-        window = min(window * 2, 1 << 20) if run == limit else 64
-    if not want:
-        return None, offset
+    walked = _walk_records(p, data, offset, element, order)
+    if walked is not None and not want:
+        return None, walked[2]
+    if walked is not None and not (walked[1] == walked[1][0]).all():  # lists of several lengths
+        return _gather_records(data, *walked[:2], props, order), walked[2]
+    if walked is not None:  # every record alike: one run, one strided view
+        per_record = iter(walked[1][0].tolist())
+        runs = [(offset, n, [None if q.count_type is None else next(per_record) for q in props],
+                 (walked[2] - offset) // n)]
+        offset = walked[2]
+    else:
+        runs, offset = _runs(p, data, offset, props, order, element)
+        if not want:
+            return None, offset
     out: dict[str, object] = {}
     for q in props:
         parts, lengths_of = [], []
@@ -200,6 +192,83 @@ def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order:
         else:
             out[q.name] = (np.concatenate(parts), np.concatenate(lengths_of))
     return out, offset
+
+
+def _runs(p: Path, data: bytes, offset: int, props: list, order: str, element: _Element) -> tuple[list, int]:
+    """Without the compiled scan: the records of a binary element with lists as runs of records whose
+    lists have equal lengths, ``([(offset, record count, list lengths (None: a scalar), record size)], the
+    offset after the element)``."""
+    n = element.count
+    runs = []  # (offset, record count, list lengths) of records whose lists have equal lengths
+    done = 0
+    window = 64
+    while done < n:
+        lengths, size = _record_layout(p, data, offset, props, order, element, done)
+        # how many of the following records have the same list lengths: check a window of them at once
+        limit = min(n - done, window, max(1, (len(data) - offset) // size))
+        starts = offset + size * np.arange(limit)
+        same = np.ones(limit, dtype=bool)
+        position = 0
+        for q, k in zip(props, lengths):
+            width = np.dtype(q.type if q.count_type is None else q.count_type).itemsize
+            if q.count_type is not None:
+                counts = _read_scalars(data, starts + position, order + q.count_type)
+                same &= counts == k
+                position += width + k * np.dtype(q.type).itemsize
+            else:
+                position += width
+        run = int(limit if same.all() else np.argmin(same))
+        runs.append((offset, run, lengths, size))
+        offset += run * size
+        done += run
+        window = min(window * 2, 1 << 20) if run == limit else 64
+    return runs, offset
+
+
+_COUNT_CODES = {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I"}
+
+
+def _walk_records(p: Path, data: bytes, offset: int, element: _Element, order: str):
+    """The records of a binary element with list properties, walked by the compiled scan: ``(record
+    offsets (N,) int64, list lengths (N, lists) int64, the offset after the element)``, or None when the
+    scan is not built or a list length is not an integer type (the run-by-run reader then reads it)."""
+    if _objparse is None or any(q.count_type is not None and q.count_type not in _COUNT_CODES
+                                for q in element.properties):
+        return None
+    layout = [("", np.dtype(q.type).itemsize) if q.count_type is None else
+              (_COUNT_CODES[q.count_type], np.dtype(q.type).itemsize) for q in element.properties]
+    walked = _objparse.ply_records(data, offset, element.count, layout, order == ">")
+    if walked is None:
+        return None
+    if walked[0] == 1:
+        raise MeshError(f"{p}: PLY file is truncated in element '{element.name}' at record {walked[1]}")
+    if walked[0] == 2:
+        _, record, prop, k = walked
+        raise MeshError(f"{p}: PLY element '{element.name}' record {record}: list "
+                        f"'{element.properties[prop].name}' has length {k}")
+    _, end, record_offsets, lengths = walked
+    return (np.frombuffer(record_offsets, dtype=np.int64),
+            np.frombuffer(lengths, dtype=np.int64).reshape(element.count, -1), end)
+
+
+def _gather_records(data: bytes, record_offsets: np.ndarray, lengths: np.ndarray, props: list, order: str):
+    """Every property of walked records: scalars ``(N,)``, lists ``(items (sum of lengths,), lengths (N,))``,
+    in the file's byte order."""
+    out: dict[str, object] = {}
+    position = record_offsets.copy()  # each record's next property
+    lists = iter(range(lengths.shape[1]))
+    for q in props:
+        width = np.dtype(q.type).itemsize
+        if q.count_type is None:
+            out[q.name] = _read_scalars(data, position, order + q.type)
+            position += width
+            continue
+        k = np.ascontiguousarray(lengths[:, next(lists)])
+        first_item = position + np.dtype(q.count_type).itemsize
+        item_starts = np.repeat(first_item - (np.cumsum(k) - k) * width, k) + np.arange(int(k.sum())) * width
+        out[q.name] = (_read_scalars(data, item_starts, order + q.type), k)
+        position = first_item + k * width
+    return out
 
 
 def _read_scalars(data: bytes, positions: np.ndarray, dtype: str) -> np.ndarray:
