@@ -9,8 +9,8 @@ significant digits, ``f a/a/a``), binary PLY (float32, as bakekit and most tools
 (``compute_s``) and CPU (``cpu_s``, this process's time in all its threads). ``error``: the largest
 difference between a read corner position and the mesh's own (float64), which is the format's rounding
 (6 decimals, float32, 8 digits) when the faces come back in the file's order. Without ``--quick``, also
-a fresh process that imports bakekit and reads each file (``whole_process_s``, and whether trimesh was
-imported). ``--quick``: a 180 x 90-segment sphere (32k triangles), one run each.
+a fresh process that imports bakekit and reads each file (``whole_process_s`` wall, ``whole_process_cpu_s``,
+best of 3, and whether trimesh was imported). ``--quick``: a 180 x 90-segment sphere (32k triangles), one run each.
 """
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 SUITE = "meshio"
-COLUMNS = ("cpu_s", "vs_trimesh", "bytes", "whole_process_s", "trimesh_imported", "target")
+COLUMNS = ("cpu_s", "vs_trimesh", "bytes", "whole_process_s", "whole_process_cpu_s", "trimesh_imported",
+           "target")
 
 
 def blender_obj_bytes(mesh) -> bytes:
@@ -91,17 +92,17 @@ def _corner_error(source, positions, faces) -> float | None:
 
 
 _CHILD = ("import sys, time\nt = time.perf_counter()\nfrom bakekit.io.meshes import read_mesh\n"
-          "read_mesh(sys.argv[1])\nprint(time.perf_counter() - t, 'trimesh' in sys.modules)\n")
+          "read_mesh(sys.argv[1])\nprint(time.perf_counter() - t, time.process_time(), 'trimesh' in sys.modules)\n")
 
 
-def _whole_process(path: Path) -> tuple[float, float, bool]:
-    """A fresh interpreter that imports bakekit and reads ``path``: (process wall s, import + read s,
-    whether trimesh was imported)."""
+def _whole_process(path: Path) -> tuple[float, float, float, bool]:
+    """A fresh interpreter that imports bakekit and reads ``path``: (process wall s, import + read wall s,
+    the process's CPU s, whether trimesh was imported)."""
     start = time.perf_counter()
     out = subprocess.run([sys.executable, "-c", _CHILD, str(path)], capture_output=True, text=True, check=True)
     elapsed = time.perf_counter() - start
-    inner, imported = out.stdout.split()
-    return elapsed, float(inner), imported == "True"
+    inner, cpu, imported = out.stdout.split()
+    return elapsed, float(inner), float(cpu), imported == "True"
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -143,7 +144,8 @@ def run(quick: bool = False) -> list[dict]:
                         runs = process[label]
                         row["whole_process_s"] = round(min(r[0] for r in runs), 4)
                         row["import_and_read_s"] = round(min(r[1] for r in runs), 4)
-                        row["trimesh_imported"] = any(r[2] for r in runs)
+                        row["whole_process_cpu_s"] = round(min(r[2] for r in runs), 4)
+                        row["trimesh_imported"] = any(r[3] for r in runs)
                 rows.append(row)
     return rows
 
