@@ -10,7 +10,7 @@ significant digits, ``f a/a/a``), binary PLY (float32, as bakekit and most tools
 difference between a read corner position and the mesh's own (float64), which is the format's rounding
 (6 decimals, float32, 8 digits) when the faces come back in the file's order. Without ``--quick``, also
 a fresh process that imports bakekit and reads each file (``whole_process_s`` wall, ``whole_process_cpu_s``,
-best of 3, and whether trimesh was imported). ``--quick``: a 180 x 90-segment sphere (32k triangles), one run each.
+best of 3; trimesh's once), and whether trimesh was imported. ``--quick``: a 180 x 90-segment sphere (32k triangles), one run each.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 SUITE = "meshio"
-COLUMNS = ("cpu_s", "vs_trimesh", "bytes", "whole_process_s", "whole_process_cpu_s", "trimesh_imported",
+COLUMNS = ("cpu_s", "vs_trimesh", "vs_trimesh_cpu", "bytes", "whole_process_s", "whole_process_cpu_s", "trimesh_imported",
            "target")
 
 
@@ -93,13 +93,16 @@ def _corner_error(source, positions, faces) -> float | None:
 
 _CHILD = ("import sys, time\nt = time.perf_counter()\nfrom bakekit.io.meshes import read_mesh\n"
           "read_mesh(sys.argv[1])\nprint(time.perf_counter() - t, time.process_time(), 'trimesh' in sys.modules)\n")
+_PEER_CHILD = ("import sys, time\nt = time.perf_counter()\nimport trimesh\n"
+               "trimesh.load(sys.argv[1], process=False, force='mesh')\n"
+               "print(time.perf_counter() - t, time.process_time(), 'trimesh' in sys.modules)\n")
 
 
-def _whole_process(path: Path) -> tuple[float, float, float, bool]:
-    """A fresh interpreter that imports bakekit and reads ``path``: (process wall s, import + read wall s,
-    the process's CPU s, whether trimesh was imported)."""
+def _whole_process(path: Path, child: str = _CHILD) -> tuple[float, float, float, bool]:
+    """A fresh interpreter that imports bakekit (or trimesh: ``_PEER_CHILD``) and reads ``path``: (process
+    wall s, import + read wall s, the process's CPU s, whether trimesh was imported)."""
     start = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(path)], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", child, str(path)], capture_output=True, text=True, check=True)
     elapsed = time.perf_counter() - start
     inner, cpu, imported = out.stdout.split()
     return elapsed, float(inner), float(cpu), imported == "True"
@@ -117,10 +120,11 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bakekit-meshio-") as tmp:
         paths = write_cases(Path(tmp), mesh)
-        process = {}
+        process, peer_process = {}, {}
         if not quick:  # first, before this process has touched the files' readers
             for label, path in paths.items():
                 process[label] = [_whole_process(path) for _ in range(3)]
+                peer_process[label] = [_whole_process(path, _PEER_CHILD)]
         ours = {}
         for label, path in paths.items():
             wall, cpu, read = _best(lambda: read_mesh(path), repeat)
@@ -137,15 +141,16 @@ def run(quick: bool = False) -> list[dict]:
                        "bytes": path.stat().st_size, "repeats": repeat if reader == "bakekit" else peer_repeat,
                        "load_average": round(os.getloadavg()[0], 2)}
                 if reader == "bakekit":
-                    row["vs_trimesh"] = round(theirs[0] / w, 1) if w > 0 else None
+                    row["vs_trimesh"] = round(theirs[0] / w, 1) if w > 0 else None  # wall, and CPU:
+                    row["vs_trimesh_cpu"] = round(theirs[1] / c, 1) if c > 0 else None
                     if label.startswith("OBJ") and not quick:
                         row["target"] = "<= 0.4 s"
-                    if label in process:
-                        runs = process[label]
-                        row["whole_process_s"] = round(min(r[0] for r in runs), 4)
-                        row["import_and_read_s"] = round(min(r[1] for r in runs), 4)
-                        row["whole_process_cpu_s"] = round(min(r[2] for r in runs), 4)
-                        row["trimesh_imported"] = any(r[3] for r in runs)
+                runs = (process if reader == "bakekit" else peer_process).get(label)
+                if runs:
+                    row["whole_process_s"] = round(min(r[0] for r in runs), 4)
+                    row["import_and_read_s"] = round(min(r[1] for r in runs), 4)
+                    row["whole_process_cpu_s"] = round(min(r[2] for r in runs), 4)
+                    row["trimesh_imported"] = any(r[3] for r in runs)
                 rows.append(row)
     return rows
 
