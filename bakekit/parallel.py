@@ -18,6 +18,7 @@ over blocks, by default row blocks ``(start, stop)`` of an image, on a thread po
 from __future__ import annotations
 
 import os
+import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
@@ -52,6 +53,21 @@ def pool_size(n_blocks: int, threads: int | None = None) -> int:
     """Threads a pool over ``n_blocks`` blocks uses: ``threads`` (default :func:`available_cpus`), at most
     one per block, at least 1."""
     return max(1, min(n_blocks, threads if threads else available_cpus()))
+
+
+_INTERRUPTS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
+
+
+def _leave_signals_to_main() -> None:
+    """Block SIGINT, SIGTERM and SIGHUP in a pool thread, so the kernel hands them to the main thread.
+
+    A signal sent to the process goes to any one thread that does not block it. Python acts on it only in
+    the main thread, and only when that thread next runs bytecode: delivered to a pool thread, it would
+    not wake a main thread asleep in a long call, and Ctrl-C would wait for the call to end. Threads the
+    libraries start from a pool thread (OpenImageIO's, Embree's) inherit the mask.
+    """
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
 
 
 class _Cancelled(Exception):
@@ -95,7 +111,7 @@ def imap_blocks(fn: Callable[..., object], blocks: int | Sequence[tuple], block_
             stop.set()  # the blocks still queued are dropped as soon as a thread reaches them
             raise
 
-    pool = ThreadPoolExecutor(workers, thread_name_prefix="bakekit-block")
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="bakekit-block", initializer=_leave_signals_to_main)
     futures = [pool.submit(run, block) for block in blocks]
     try:
         # the queue is first in, first out: when block k fails, every block before it has started, so

@@ -154,3 +154,18 @@ def test_bump_and_height_do_not_depend_on_the_thread_count(rng):
                                threads=threads, block_rows=16)
         outs.append(out)
     np.testing.assert_array_equal(*outs)
+
+
+def test_pool_threads_leave_interrupts_to_the_main_thread():
+    """A signal sent to the process must reach the main thread (where Python acts on it): pool threads
+    block SIGINT, SIGTERM and SIGHUP; the caller's own mask is untouched."""
+    import signal
+
+    from bakekit.parallel import map_blocks
+
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    masks = map_blocks(lambda i: signal.pthread_sigmask(signal.SIG_BLOCK, []), [(i,) for i in range(4)], threads=2)
+    for mask in masks:
+        assert {signal.SIGINT, signal.SIGTERM, signal.SIGHUP} <= set(mask)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+    assert signal.SIGINT not in before
