@@ -127,6 +127,17 @@ def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tu
     return dx, dy
 
 
+def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32):
+    """``(sx (h[c+1] - h[c-1]), sy (h[r-1] - h[r+1]))`` for rows ``r0:r1``: central differences, each
+    already times its slope factor (``-S/2`` and ``y_sign S/2``), ``(r1 - r0, W) float32`` each."""
+    p = _padded_rows(h, r0, r1, 1, edges)
+    x = np.subtract(p[1:-1, 2:], p[1:-1, :-2])
+    x *= sx
+    y = np.subtract(p[:-2, 1:-1], p[2:, 1:-1])
+    y *= sy
+    return x, y
+
+
 def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray, np.ndarray]:
     """Per-texel (dh/dx, dh/dy) by the FFT: exact for a tileable band-limited map.
 
@@ -387,29 +398,16 @@ def height_to_normals(
 def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, progress=None):
     """Normals written (encoded and quantised if ``depth``) into ``out``, one row block at a time.
 
-    ``gradient(r0, r1) -> (dh_dx, dh_dy)`` for rows ``r0:r1``: derivatives, encoding and quantisation
-    happen block by block on a thread per core, so no full-size temporaries are made.
+    ``gradient(r0, r1) -> (dh_dx, dh_dy)`` for rows ``r0:r1`` (or a :func:`normal_rows` function already
+    bound to its height map, strength and y convention, when ``strength`` is None): derivatives, encoding
+    and quantisation happen block by block on a thread per core, so no full-size temporaries are made.
     """
     rows = out.shape[0]
-    y_sign = np.float32(1.0 if y_down else -1.0)
+    unit_rows = gradient if strength is None else _unit_rows(gradient, strength, y_down)
     done = [0]
 
     def block(r0: int, r1: int) -> None:
-        dx, dy = gradient(r0, r1)
-        nx = dx * (-strength)
-        ny = dy * (y_sign * strength)
-        inv = nx * nx
-        inv += ny * ny
-        inv += np.float32(1.0)
-        overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
-        np.sqrt(inv, out=inv)
-        np.divide(np.float32(1.0), inv, out=inv)
-        nx *= inv
-        ny *= inv
-        if overflow is not None:
-            nx[overflow], ny[overflow], inv[overflow] = _range_safe_normals(
-                dx[overflow], dy[overflow], float(strength), float(y_sign))
-        for k, comp in enumerate((nx, ny, inv)[:channels]):
+        for k, comp in enumerate(unit_rows(r0, r1)[:channels]):
             if not signed:
                 encode.encode_into(comp)  # 0.5 n + 0.5 (CONVENTIONS.md §2)
             if depth in encode.INTEGER_MAX:
@@ -419,6 +417,60 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         report(progress, done[0] / rows)
 
     _run_row_blocks(rows, block)
+
+
+UnitRows = Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""``(r0, r1) -> (x, y, z)``: the unit normals of rows ``r0:r1``, three ``(r1 - r0, W) float32`` arrays
+(fresh, the caller may overwrite them)."""
+
+
+def normal_rows(height: np.ndarray, method: str = "central", strength: float = 1.0, edges: str | None = None,
+                y_down: bool = False) -> UnitRows:
+    """The normals of :func:`height_to_normals`, row block by row block: a :data:`UnitRows` function.
+
+    For code that consumes normals as they are made (the mip chain, :func:`bakekit.mips.box_normal_mips`)
+    and never holds the ``(H, W, 3)`` array. Same arithmetic, same values.
+    """
+    h = np.ascontiguousarray(height, dtype=np.float32)
+    if h.ndim != 2 or h.size == 0:
+        raise InputError(f"a height map is a non-empty (H, W) array, not shape {h.shape}")
+    edges = resolve_edges(method, edges)
+    return _unit_rows(_gradient_source(h, method, edges), np.float32(strength), y_down)
+
+
+def _unit_rows(gradient, strength: np.float32, y_down: bool) -> UnitRows:
+    """``normalize(-S dh/dx, y_sign S dh/dy, 1)`` per row block from ``gradient(r0, r1)``."""
+    y_sign = np.float32(1.0 if y_down else -1.0)
+    scaled = getattr(gradient, "scaled_slopes", None)
+    half = np.float32(0.5)
+    # central differences fold their 1/2 into S: fl(fl(a - b) (S / 2)) is fl(fl(b / 2 - a / 2) (-S)) exactly
+    # (halving is exact for normal floats), so the fast path gives the generic path's bits
+    fast = scaled is not None and (strength == 0 or np.float32(1e-30) < abs(strength) < np.float32(1e30))
+
+    def rows(r0: int, r1: int):
+        if fast:
+            dx, dy = None, None
+            nx, ny = scaled(r0, r1, -strength * half, y_sign * strength * half)
+        else:
+            dx, dy = gradient(r0, r1)
+            nx = dx * (-strength)
+            ny = dy * (y_sign * strength)
+        inv = nx * nx
+        inv += ny * ny
+        inv += np.float32(1.0)
+        overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
+        np.sqrt(inv, out=inv)
+        np.divide(np.float32(1.0), inv, out=inv)
+        nx *= inv
+        ny *= inv
+        if overflow is not None:
+            if dx is None:
+                dx, dy = gradient(r0, r1)
+            nx[overflow], ny[overflow], inv[overflow] = _range_safe_normals(
+                dx[overflow], dy[overflow], float(strength), float(y_sign))
+        return nx, ny, inv
+
+    return rows
 
 
 def _range_safe_normals(dx: np.ndarray, dy: np.ndarray, strength: float, y_sign: float):
@@ -445,7 +497,12 @@ def _gradient_source(h: np.ndarray, method: str, edges: str):
     fn = get_method(method)
     stencil = getattr(fn, "stencil", None)
     if stencil is not None:
-        return lambda r0, r1: _stencil_block(h, r0, r1, stencil, edges)
+        def gradient(r0: int, r1: int):
+            return _stencil_block(h, r0, r1, stencil, edges)
+
+        if stencil == "central":
+            gradient.scaled_slopes = lambda r0, r1, sx, sy: _central_scaled(h, r0, r1, edges, sx, sy)
+        return gradient
     dx, dy = fn(h, edges)
     return lambda r0, r1: (dx[r0:r1], dy[r0:r1])
 

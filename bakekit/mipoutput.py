@@ -207,20 +207,59 @@ def _encoded(n: np.ndarray, nch: int, signed: bool, depth: str | None) -> np.nda
     return out
 
 
-def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: str | None = None,
+def _normal_store(sizes: list[tuple[int, int]], nch: int, signed: bool, depth: str | None,
+                  bottom_up: bool = False):
+    """Per-level stored arrays ``[(H_k, W_k, nch)]`` and the :data:`bakekit.mips.EmitRows` that fills them:
+    ``0.5 n + 0.5`` (or as they are if ``signed``), quantised for an integer ``depth``, the arithmetic of
+    :func:`_encoded`. ``bottom_up``: each array is the row-reversed view of its memory, so the memory holds
+    the rows bottom row first, as a KTX2 file stores a 2-D level (:func:`bakekit.io.textures.stores_bottom_up`):
+    the writer's flip is then the memory itself, and no copy is made."""
+    integer = depth in encode.INTEGER_MAX and not signed
+    dtype = encode.INTEGER_DTYPE[depth] if integer else np.float32
+    levels = [np.empty((hk, wk, nch), dtype=dtype) for wk, hk in sizes]
+    if bottom_up:
+        levels = [a[::-1] for a in levels]
+
+    def emit(k: int, r0: int, r1: int, *planes: np.ndarray) -> None:
+        for c, comp in enumerate(planes[:nch]):
+            if not signed:
+                encode.encode_into(comp)
+                if integer:
+                    encode.quantise_into(comp, depth)
+            levels[k][r0:r1, :, c] = comp
+
+    return levels, emit
+
+
+def _array_rows(normals: np.ndarray, assume_unit: bool) -> mp.UnitRows:
+    """A :data:`bakekit.mips.UnitRows` over an ``(H, W, 3)`` array (normalised per block unless
+    ``assume_unit``, as :func:`bakekit.mips.normal_mips` does on entry)."""
+    def rows(r0: int, r1: int):
+        block = np.asarray(normals[r0:r1], dtype=np.float32)
+        unit = block.copy() if assume_unit else mp._normalise(block)
+        return unit[..., 0], unit[..., 1], unit[..., 2]
+
+    return rows
+
+
+def write_normal_output(output, normals, opts: MipOptions, depth: str | None = None,
                         compression: str | None = None, channels: str = "rgb", signed: bool = False,
                         assume_unit: bool = True, data: str = "normal") -> tuple[list[dict], dict]:
-    """Write a normal map ``(H, W, 3)`` (unit vectors in the output's y convention) with ``opts``.
+    """Write a normal map with ``opts``: ``normals`` an ``(H, W, 3)`` array of unit vectors in the output's
+    y convention, or a :class:`bakekit.mips.NormalRows` giving them row block by row block (a height map's
+    normals as they are computed, never held whole).
 
     ``data="vector"`` for other unit-vector maps (light vectors): mipped the same way, no roughness.
+    Power-of-two maps with the box filter stream (:func:`bakekit.mips.box_normal_mips`); others build the
+    chain whole (:func:`bakekit.mips.normal_mips`); both give the same bits.
 
     Returns ``(outputs, stats)``: the files written and per-level figures (mean length ``r`` and roughness).
     """
     opts = _for_channels(opts, output, channels)
     texture_format = check_options(output, opts, data, signed)
-    h, w = normals.shape[:2]
-    chain = mp.normal_mips(normals, levels=level_count_for(output, opts, w, h), filter=opts.mip_filter,
-                           assume_unit=assume_unit)
+    source = normals if isinstance(normals, mp.NormalRows) else None
+    h, w = (source.height, source.width) if source is not None else np.shape(normals)[:2]
+    count = level_count_for(output, opts, w, h)
     nch = 2 if channels == "rg" or texture_format in ("rg8", "bc5") else 3
     if texture_format in ("rgba8", "rg8", "bc5", "bc7"):
         stored_depth = "8"
@@ -230,7 +269,7 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
         stored_depth = resolve_output_format(output, depth, compression)[1]
     else:
         stored_depth = None
-    rough = None
+    base = None
     if opts.roughness_out is not None:  # everything that can fail before the first file is written
         base = roughness_base(opts)
         if base is None:
@@ -242,8 +281,20 @@ def write_normal_output(output, normals: np.ndarray, opts: MipOptions, depth: st
                                   f"{w}x{h} map", "roughness")
             if not np.isfinite(base).all() or base.min() < 0 or base.max() > 1:
                 raise OptionError(f"{opts.roughness}: roughness values must be finite and in [0, 1]", "roughness")
-        rough = mp.roughness_mips(chain.mean_length, base, opts.variance, opts.mip_filter)
-    levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
+    if mp.streams(w, h, opts.mip_filter):
+        unit_rows = source.rows if source is not None else _array_rows(normals, assume_unit)
+        from .io.textures import stores_bottom_up
+
+        levels, emit = _normal_store(mp.level_sizes(w, h, count), nch, signed, stored_depth,
+                                     bottom_up=stores_bottom_up(output))
+        mean_length = mp.box_normal_mips(unit_rows, w, h, count, emit, lengths=base is not None)
+    else:
+        if source is not None:
+            normals, assume_unit = source.whole(), True
+        chain = mp.normal_mips(normals, levels=count, filter=opts.mip_filter, assume_unit=assume_unit)
+        levels = [_encoded(n, nch, signed, stored_depth) for n in chain.normals]
+        mean_length = chain.mean_length
+    rough = mp.roughness_mips(mean_length, base, opts.variance, opts.mip_filter) if base is not None else None
     outputs = _write_chain(output, levels, depth, compression, texture_format)
     stats = {"levels": len(levels)}
     if rough is not None:

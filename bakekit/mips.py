@@ -40,6 +40,7 @@ is folded into the level's roughness, from ``r``:
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,6 +249,136 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
         out_r.append(np.minimum(length / weight, np.float32(1.0)))
         out_n.append(_normalise(total, length, fallback=(0.0, 0.0, 0.0)))
     return NormalMips(out_n, out_r)
+
+
+UnitRows = Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""``(r0, r1) -> (x, y, z)``: level 0's unit vectors of rows ``r0:r1``, three ``(r1 - r0, W) float32`` arrays
+the caller may overwrite (:func:`bakekit.height.normal_rows` is one)."""
+EmitRows = Callable[[int, int, int, np.ndarray, np.ndarray, np.ndarray], None]
+"""``(k, r0, r1, x, y, z)``: rows ``r0:r1`` of level ``k`` are done, its unit vectors (renormalised footprint
+means) as three ``(r1 - r0, W_k) float32`` arrays the receiver may overwrite."""
+@dataclass(frozen=True)
+class NormalRows:
+    """Level 0 of a normal map given row block by row block: ``rows`` a :data:`UnitRows`, ``height x width``."""
+
+    rows: UnitRows
+    height: int
+    width: int
+
+    def whole(self, block_rows: int = 64) -> np.ndarray:
+        """The whole ``(height, width, 3) float32`` array, filled block by block on the pool."""
+        out = np.empty((self.height, self.width, 3), dtype=np.float32)
+
+        def block(r0: int, r1: int) -> None:
+            for c, plane in enumerate(self.rows(r0, r1)):
+                out[r0:r1, :, c] = plane
+
+        map_blocks(block, self.height, block_rows)
+        return out
+
+
+STREAM_LEVELS = 5
+"""Levels a row block of :func:`box_normal_mips` finishes on its own: blocks of ``2^5 = 32`` level-0 rows."""
+
+
+def is_power_of_two(n: int) -> bool:
+    return n >= 1 and n & (n - 1) == 0
+
+
+def streams(width: int, height: int, filter: str = "box") -> bool:
+    """Whether :func:`box_normal_mips` builds this chain: the ``box`` filter on power-of-two sides, where
+    every footprint is an aligned ``2^k`` block and sums of sums are footprint sums."""
+    return filter == "box" and is_power_of_two(int(width)) and is_power_of_two(int(height))
+
+
+def box_normal_mips(unit_rows: UnitRows, width: int, height: int, levels: int | None, emit: EmitRows,
+                    lengths: bool = False) -> list[np.ndarray] | None:
+    """The box-filtered normal mip chain of a power-of-two map, made row block by row block.
+
+    The same chain as :func:`normal_mips` with ``assume_unit`` (the same sums, in the same order, so the same
+    bits), without holding level 0 or any level's float vectors whole: each block of ``2^b`` level-0 rows
+    (``b = min(5, levels - 1, log2 of the shorter side)``) takes its unit vectors from ``unit_rows``, sums
+    them over 2 x 2 footprints (rows first, then columns) into level 1's sums, those into level 2's, and so
+    on to level ``b``, renormalising each level's sums as it goes; the levels below ``b`` are built the same
+    way from level ``b``'s sums once every block is done. Every level's sums are exact sums over its
+    ``2^k`` footprint in level 0, accumulated hierarchically. Blocks run on the one pool
+    (:func:`bakekit.parallel.map_blocks`); each is computed alone, so nothing depends on the thread count.
+
+    Each level's rows go to ``emit`` as soon as they are done (level 0 first within a block). Zero sums (a
+    footprint of zero vectors) give zero vectors. Returns, with ``lengths``, the mean lengths ``r``
+    ``[(H_k, W_k) float32]`` (1 at level 0) as :attr:`NormalMips.mean_length`; else None.
+    """
+    width, height = int(width), int(height)
+    if not streams(width, height):
+        raise OptionError(f"{width}x{height}: the streamed chain needs power-of-two sides", "width, height")
+    sizes = level_sizes(width, height, levels)
+    b = min(STREAM_LEVELS, len(sizes) - 1, min(width, height).bit_length() - 1)
+    block_rows = 1 << b
+    wb, hb = sizes[b]
+    tail = np.empty((3, hb, wb), dtype=np.float32) if len(sizes) > b + 1 else None
+    means = [np.ones((height, width), dtype=np.float32)] + [np.empty((hk, wk), dtype=np.float32)
+                                                            for wk, hk in sizes[1:]] if lengths else None
+
+    def level_done(k: int, r0: int, r1: int, sums: tuple[np.ndarray, ...]) -> None:
+        length = _plane_length(sums)
+        if means is not None:
+            np.minimum(length / np.float32((width // sizes[k][0]) * (height // sizes[k][1])), np.float32(1.0),
+                       out=means[k][r0:r1])
+        emit(k, r0, r1, *_plane_normalise(sums, length))
+
+    def block(r0: int, r1: int) -> None:
+        planes = unit_rows(r0, r1)
+        sums = tuple(_pair_plane(p, True, True) for p in planes) if b else None
+        emit(0, r0, r1, *planes)
+        for k in range(1, b + 1):
+            if k < b:
+                next_sums = tuple(_pair_plane(p, True, True) for p in sums)
+            elif tail is not None:
+                for c in range(3):
+                    tail[c, r0 >> b:r1 >> b] = sums[c]
+            level_done(k, r0 >> k, r1 >> k, sums)
+            if k < b:
+                sums = next_sums
+
+    map_blocks(block, height, block_rows)
+    if tail is not None:
+        sums = tuple(tail)
+        for k in range(b + 1, len(sizes)):
+            (wp, hp), (wk, hk) = sizes[k - 1], sizes[k]
+            sums = tuple(_pair_plane(p, hk < hp, wk < wp) for p in sums)
+            level_done(k, 0, hk, sums)
+    return means
+
+
+def _pair_plane(a: np.ndarray, rows: bool, cols: bool) -> np.ndarray:
+    """Sums over pairs of rows and/or columns of a ``(H, W)`` plane: rows first, then columns, as
+    :func:`_pair_sums` and :func:`_bin_sums` add them."""
+    if rows:
+        a = a[0::2] + a[1::2]
+    if cols:
+        a = a[:, 0::2] + a[:, 1::2]
+    return a
+
+
+def _plane_length(v: tuple[np.ndarray, ...]) -> np.ndarray:
+    """``|v|`` of vectors held as three planes, computed as :func:`_length` does."""
+    length = v[0] * v[0]
+    length += v[1] * v[1]
+    length += v[2] * v[2]
+    return np.sqrt(length, out=length)
+
+
+def _plane_normalise(v: tuple[np.ndarray, ...], length: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``v / |v|`` per plane (fresh arrays), zero where ``|v|`` is zero or not finite, as :func:`_normalise`
+    with the zero fallback."""
+    ok = np.isfinite(length) & (length > 0)
+    whole = bool(ok.all())
+    divisor = length if whole else np.where(ok, length, np.float32(1.0))
+    out = tuple(p / divisor for p in v)
+    if not whole:
+        for p in out:
+            p[~ok] = 0.0
+    return out
 
 
 def _length(v: np.ndarray) -> np.ndarray:

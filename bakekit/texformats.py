@@ -113,7 +113,7 @@ def _stored_channels(stored: np.ndarray, want: int) -> np.ndarray:
     """``uint8`` ``(H, W, C)`` to ``want`` channels: extra dropped, missing colour 0, missing alpha 255."""
     h, w, c = stored.shape
     if c == want:
-        return np.ascontiguousarray(stored)
+        return stored
     if c > want:
         return np.ascontiguousarray(stored[..., :want])
     out = np.zeros((h, w, want), dtype=np.uint8)
@@ -204,8 +204,16 @@ def unpack_rgb9e5(words: np.ndarray) -> np.ndarray:
     return np.stack([w & 511, (w >> 9) & 511, (w >> 18) & 511], axis=-1) * scale
 
 
-def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes:
+def _buffer(a: np.ndarray) -> memoryview:
+    """The bytes of ``a`` in C order as a flat byte ``memoryview`` (no copy when ``a`` is C-contiguous)."""
+    return memoryview(np.ascontiguousarray(a)).cast("B")
+
+
+def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes | memoryview:
     """One image ``(H, W, C)`` as the bytes of ``fmt``, rows in the order given, tightly packed.
+
+    Returns a bytes-like object (``len`` is its byte count): a view of ``pixels`` itself for ``uint8`` values
+    already in the stored layout (C-contiguous), else new bytes.
 
     Unsigned normalised formats take values in [0, 1] (an encoded normal map, ``0.5 n + 0.5``) and round
     (:func:`bakekit.encode.quantise`), or ``uint8`` values already quantised; float formats take linear values. ``bc5`` takes the first two channels,
@@ -214,7 +222,7 @@ def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes:
     """
     fmt = texel_format(fmt) if isinstance(fmt, str) else fmt
     if fmt.name in ("rgba8", "rg8") and getattr(pixels, "dtype", None) == np.uint8:
-        return _stored_channels(pixels, fmt.channels).tobytes()
+        return _buffer(_stored_channels(pixels, fmt.channels))
     if fmt.name in ("rgba8", "rg8"):
         return quantise(_channels(pixels, fmt.channels, (0.0, 0.0, 0.0, 1.0)), "8").tobytes()
     if fmt.name == "rgba16f":

@@ -186,9 +186,9 @@ def test_roughness_image_is_checked_before_anything_is_written(invoke, heights):
 
 
 def test_missing_encoder_names_the_extra(invoke, heights, monkeypatch):
-    monkeypatch.setitem(sys.modules, "quicktex", None)  # importing the BC5 encoder now raises ImportError
+    monkeypatch.setitem(sys.modules, "etcpak", None)  # importing the BC7 encoder now raises ImportError
     d = heights
-    r = invoke("normal", d / "bumpy.png", "-o", d / "x.ktx2", "--texture-format", "bc5")
+    r = invoke("normal", d / "bumpy.png", "-o", d / "x.ktx2", "--texture-format", "bc7")
     assert_one_line_error(r, 2, "--texture-format", "pip install 'bakekit[textures]'")
     assert not (d / "x.ktx2").exists()
 

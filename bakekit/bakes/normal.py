@@ -5,8 +5,9 @@ from ..errors import OptionError
 from ..height import (
     DEFAULT_TOLERANCE_DEG, NAN_POLICIES, NOISE_NEGLIGIBLE, check_finite_heights, choose_method,
     dequantise_heights, noise_error_deg, noise_sigma,
-    encode_normal_map, get_method, height_to_normals, resolve_edges, slope_multiplier,
+    encode_normal_map, get_method, normal_rows, resolve_edges, slope_multiplier,
 )
+from ..mips import NormalRows
 from ..progress import ProgressFn
 from ..io.publish import publishes
 
@@ -105,8 +106,9 @@ def bake_normal(
             summary.note(f"`method` auto chose {method}: estimated mean error {estimate:.3g} deg "
                          f"(`tolerance` {tolerance:g})" + (f"; the heights are noisy (sigma {sigma:.3g}, "
                                                            f"{noise_deg:.3g} deg through central)" if noisy else ""))
-        if mipped:
-            normals = height_to_normals(h, method=method, strength=s, edges=edges_used, y_down=y_down)
+        if mipped:  # computed row block by row block as the mip chain consumes them (in the "write" timer)
+            normals = NormalRows(normal_rows(h, method=method, strength=s, edges=edges_used, y_down=y_down),
+                                 h.shape[0], h.shape[1])
         else:
             stored = encode_normal_map(h, method=method, strength=s, edges=edges_used, y_down=y_down, depth=depth,
                                        signed=signed, channels=channels,

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 from ..errors import OptionError
 from ..texformats import TexelFormat, level_byte_length
-from .paths import write_bytes_atomic
+from .ktx2 import write_chunks_atomic
 
 MAGIC = b"DDS "
 DDSD_CAPS, DDSD_HEIGHT, DDSD_WIDTH, DDSD_PITCH = 0x1, 0x2, 0x4, 0x8
@@ -31,8 +31,8 @@ D3D10_RESOURCE_DIMENSION_TEXTURE2D = 3
 D3D10_RESOURCE_MISC_TEXTURECUBE = 0x4
 
 
-def dds_bytes(fmt: TexelFormat, width: int, height: int, faces: Sequence[Sequence[bytes]]) -> bytes:
-    """A whole DDS file. ``faces[f][k]``: face f's level k bytes (one face for a 2-D texture, six for a cube
+def dds_chunks(fmt: TexelFormat, width: int, height: int, faces: Sequence[Sequence[bytes]]) -> list:
+    """A whole DDS file as the list of bytes-like pieces to write one after the other. ``faces[f][k]``: face f's level k bytes (one face for a 2-D texture, six for a cube
     map in the order +X, -X, +Y, -Y, +Z, -Z), rows already in the order to store."""
     cube = len(faces) == 6
     if len(faces) not in (1, 6):
@@ -61,10 +61,15 @@ def dds_bytes(fmt: TexelFormat, width: int, height: int, faces: Sequence[Sequenc
     header += pixel_format + struct.pack("<5I", caps, caps2, 0, 0, 0)
     dx10 = struct.pack("<5I", fmt.dxgi_format, D3D10_RESOURCE_DIMENSION_TEXTURE2D,
                        D3D10_RESOURCE_MISC_TEXTURECUBE if cube else 0, 1, 0)
-    return MAGIC + header + dx10 + b"".join(b"".join(face) for face in faces)
+    return [MAGIC + header + dx10, *(level for face in faces for level in face)]
+
+
+def dds_bytes(fmt: TexelFormat, width: int, height: int, faces: Sequence[Sequence[bytes]]) -> bytes:
+    """A whole DDS file as one ``bytes`` (:func:`dds_chunks` joined)."""
+    return b"".join(dds_chunks(fmt, width, height, faces))
 
 
 def write_dds(path: str | os.PathLike, fmt: TexelFormat, width: int, height: int,
               faces: Sequence[Sequence[bytes]]) -> None:
-    """Write :func:`dds_bytes` to ``path`` atomically."""
-    write_bytes_atomic(path, dds_bytes(fmt, width, height, faces))
+    """Write the file of :func:`dds_chunks` to ``path`` atomically, piece by piece."""
+    write_chunks_atomic(path, dds_chunks(fmt, width, height, faces))

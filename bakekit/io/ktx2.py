@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 from ..errors import OptionError
 from ..texformats import TexelFormat, level_byte_length
-from .paths import write_bytes_atomic
+from .paths import atomic_path
 
 IDENTIFIER = bytes([0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A])
 HEADER_BYTES = 80  # identifier, 9 header words, index (4 words + 2 longs)
@@ -93,11 +93,12 @@ def key_value_data(pairs: dict[str, str]) -> bytes:
     return out
 
 
-def ktx2_bytes(fmt: TexelFormat, width: int, height: int, levels: Sequence[bytes], cube: bool = False,
-               writer: str = "bakekit") -> bytes:
-    """A whole KTX2 file.
+def ktx2_chunks(fmt: TexelFormat, width: int, height: int, levels: Sequence[bytes], cube: bool = False,
+                writer: str = "bakekit") -> list:
+    """A whole KTX2 file as the list of bytes-like pieces to write one after the other (the levels are
+    not copied).
 
-    ``levels[k]``: level k's bytes, rows already in upload order, for a cube map the six faces concatenated
+    ``levels[k]``: level k's bytes (any bytes-like object whose ``len`` is its byte count), rows already in upload order, for a cube map the six faces concatenated
     (+X, -X, +Y, -Y, +Z, -Z). Each must have the length :func:`bakekit.texformats.level_byte_length` gives
     (times 6 for a cube map); ``width x height`` is level 0's size, the levels follow GL's floor rule.
     """
@@ -128,10 +129,24 @@ def ktx2_bytes(fmt: TexelFormat, width: int, height: int, levels: Sequence[bytes
     header = IDENTIFIER + struct.pack("<9I", fmt.vk_format, fmt.type_size, width, height, 0, 0, faces, len(levels), 0)
     header += struct.pack("<4I2Q", dfd_offset, len(dfd), kvd_offset if kvd else 0, len(kvd), 0, 0)
     index = b"".join(struct.pack("<3Q", offsets[k], len(levels[k]), len(levels[k])) for k in range(len(levels)))
-    return header + index + dfd + kvd + b"".join(chunks)
+    return [header + index + dfd + kvd, *chunks]
+
+
+def ktx2_bytes(fmt: TexelFormat, width: int, height: int, levels: Sequence[bytes], cube: bool = False,
+               writer: str = "bakekit") -> bytes:
+    """A whole KTX2 file as one ``bytes`` (:func:`ktx2_chunks` joined)."""
+    return b"".join(ktx2_chunks(fmt, width, height, levels, cube=cube, writer=writer))
 
 
 def write_ktx2(path: str | os.PathLike, fmt: TexelFormat, width: int, height: int, levels: Sequence[bytes],
                cube: bool = False, writer: str = "bakekit") -> None:
-    """Write :func:`ktx2_bytes` to ``path`` atomically."""
-    write_bytes_atomic(path, ktx2_bytes(fmt, width, height, levels, cube=cube, writer=writer))
+    """Write the file of :func:`ktx2_chunks` to ``path`` atomically, piece by piece."""
+    write_chunks_atomic(path, ktx2_chunks(fmt, width, height, levels, cube=cube, writer=writer))
+
+
+def write_chunks_atomic(path: str | os.PathLike, chunks) -> None:
+    """Write the bytes-like ``chunks`` one after the other to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            for chunk in chunks:
+                fh.write(chunk)

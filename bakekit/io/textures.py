@@ -27,6 +27,12 @@ def container_for(path: str | os.PathLike) -> str | None:
     return CONTAINERS.get(Path(path).suffix.lower())
 
 
+def stores_bottom_up(path: str | os.PathLike, cube: bool = False) -> bool:
+    """Whether :func:`write_texture` stores a level's rows bottom row first (a 2-D level in a KTX2 file), so a
+    caller may hold them that way (a row-reversed view) and spare the writer a copy."""
+    return container_for(path) == "ktx2" and not cube
+
+
 def write_texture(path: str | os.PathLike, levels: Sequence[np.ndarray], texture_format: str,
                   cube: bool = False) -> None:
     """Write a mip chain to a KTX2 or DDS file chosen by the extension of ``path``.
@@ -58,7 +64,7 @@ def write_texture(path: str | os.PathLike, levels: Sequence[np.ndarray], texture
         if cube:
             data = [b"".join(pack_level(face, fmt) for face in a) for a in arrays]
         else:
-            data = [pack_level(a[::-1], fmt) for a in arrays]  # bottom row (t = 0) first
+            data = [pack_level(a[::-1], fmt) for a in arrays]  # bottom row (t = 0) first (stores_bottom_up)
         write_ktx2(path, fmt, width, height, data, cube=cube, writer=writer)
     else:
         faces = [[pack_level(a[f], fmt) for a in arrays] for f in range(6)] if cube else [[pack_level(a, fmt)
