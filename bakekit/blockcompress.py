@@ -9,8 +9,11 @@
   is fast but adds 0.57 deg mean, past the 0.5 deg target. This one runs on the row-block pool, and its
   error is measured by ``bakekit bench mips`` against both.
 * ``bc7`` (BPTC): etcpak's BC7 encoder (bc7enc's, default parameters), RGBA 8-bit colour or data.
-* ``bc6h``: no encoder with a clear licence installs here (etcpak, quicktex and bc7enc have none), so it
-  is refused with a message saying so.
+* ``bc6h`` (BPTC unsigned float, ``BC6H_UF16``): encoded here in numpy, mode 11 only (one region, 10-bit
+  endpoints, 4-bit indices; :func:`bc6h_encode_blocks`), for HDR cube maps. No maintained encoder with a
+  clear licence installs here (etcpak, quicktex and bc7enc_rdo's bindings have no BC6H; NVTT and
+  Compressonator are not on PyPI or Debian with one). The format is unsigned: negative values (and NaN)
+  are stored as 0, values past 65504 as 65504 (:func:`half_bits`).
 
 The BC4 block (Khronos Data Format Specification 1.3, "RGTC"; D3D11 functional specification, "BC4"):
 bytes 0 and 1 are the endpoints ``red0``, ``red1``; bytes 2-7 a little-endian 48-bit word holding texel
@@ -57,9 +60,6 @@ def check_encoder(name: str) -> None:
     """Raise :class:`OptionError` (exit 2) if no encoder for block format ``name`` is available here."""
     if name not in BLOCK_FORMATS:
         raise OptionError(f"unknown block format {name!r}; valid: {', '.join(BLOCK_FORMATS)}", "texture_format")
-    if name == "bc6h":
-        raise OptionError("bc6h: no BC6H encoder with a clear licence installs here (etcpak, quicktex and bc7enc "
-                          "have none); use rgba16f, b10g11r11 or rgb9e5 for HDR data", "texture_format")
     if name == "bc7":
         _etcpak()
 
@@ -74,15 +74,18 @@ def pad_to_blocks(pixels: np.ndarray, block: int = 4) -> np.ndarray:
 
 
 def compress(pixels: np.ndarray, name: str) -> bytes | memoryview:
-    """One image ``(H, W, C)`` in [0, 1] (or ``uint8``, already quantised) as BCn blocks, block rows in the order of the image rows.
+    """One image ``(H, W, C)`` in [0, 1] (or ``uint8``, already quantised; linear radiance for ``bc6h``) as BCn blocks, block rows in the order of the image rows.
 
-    ``bc5``: channels 0 and 1 (more are ignored). ``bc7``: RGBA (alpha 1 where absent). Returns
+    ``bc5``: channels 0 and 1 (more are ignored). ``bc7``: RGBA (alpha 1 where absent). ``bc6h``: linear RGB
+    (float values, not quantised; :func:`bc6h_encode`). Returns
     ``ceil(H/4) ceil(W/4) 16`` bytes (a bytes-like object).
     """
     check_encoder(name)
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
+    if name == "bc6h":
+        return bc6h_encode(pixels)
     if name == "bc5":
         if pixels.shape[2] < 2:
             raise OptionError(f"bc5 needs two channels, got {pixels.shape[2]}", "texture_format")
@@ -163,4 +166,191 @@ def bc5_encode(rg: np.ndarray) -> memoryview:
             block[..., 5:8] = high.astype("<u4").view(np.uint8).reshape(b1 - b0, bw, 4)[..., :3]
 
     map_blocks(rows, bh, BC5_BLOCK_ROWS)
+    return memoryview(out).cast("B")
+
+
+# ---------------------------------------------------------------------------------------------------
+# BC6H (BPTC unsigned float), mode 11: one region, 10-bit endpoints, 4-bit indices
+# ---------------------------------------------------------------------------------------------------
+
+BC6H_WEIGHTS = np.array([0, 4, 9, 13, 17, 21, 26, 30, 34, 38, 43, 47, 51, 55, 60, 64], dtype=np.int64)
+"""The 4-bit index weights (in 64ths) of BPTC's one-region modes."""
+BC6H_MODE11 = 0b00011
+"""Mode 11's five mode bits (D3D numbering; ``0x03`` as decoders read bits 0-4)."""
+HALF_MAX = 65504.0
+"""The largest finite half float, 0x7BFF: the most a BC6H_UF16 texel holds."""
+_BC6H_FIT_STEPS = 8  # power iterations for the principal axis
+
+
+def half_bits(rgb: np.ndarray) -> np.ndarray:
+    """Linear RGB ``(..., 3)`` to unsigned half-float bit patterns ``(..., 3) uint16`` in [0, 0x7BFF], as BC6H's
+    unsigned format stores them: negatives, -0 and NaN become 0, values past 65504 (and +inf) 65504, the
+    rest round to the nearest half (ties to even). For non-negative halves the bit pattern grows with the
+    value (it is close to ``1024 (log2 x + 15)``): the "integer domain" the format interpolates in."""
+    v = np.asarray(rgb, dtype=np.float32)
+    v = np.nan_to_num(v, nan=0.0, posinf=HALF_MAX, neginf=0.0)
+    v = np.clip(v, 0.0, HALF_MAX)
+    return v.astype(np.float16).view(np.uint16)
+
+
+def bc6h_unquantise(code: np.ndarray) -> np.ndarray:
+    """A 10-bit unsigned BC6H endpoint code to the 16-bit interpolation domain: 0 -> 0, 1023 -> 0xFFFF, else
+    ``((code << 16) + 0x8000) >> 10 = 64 code + 32`` (the specification's ``unquantize``), ``int64``."""
+    c = np.asarray(code, dtype=np.int64)
+    return np.where(c == 0, 0, np.where(c == 1023, 0xFFFF, 64 * c + 32))
+
+
+def bc6h_palette(code0: np.ndarray, code1: np.ndarray) -> np.ndarray:
+    """The 16 half-float bit patterns a mode-11 block's endpoint codes ``(..., 3)`` decode to, ``(..., 16, 3)
+    int64``: ``interp = ((64 - w) e0 + w e1 + 32) >> 6`` on the unquantised endpoints, then the unsigned
+    ``finish_unquantize``, ``(interp * 31) >> 6``."""
+    e0 = bc6h_unquantise(code0)[..., None, :]
+    e1 = bc6h_unquantise(code1)[..., None, :]
+    w = BC6H_WEIGHTS[:, None]
+    return ((((64 - w) * e0 + w * e1 + 32) >> 6) * 31) >> 6
+
+
+def _code_below(u: np.ndarray) -> np.ndarray:
+    """The largest 10-bit code whose unquantised value is at most ``u`` (``u >= 0``)."""
+    code = np.clip(np.floor((u - 32.0) / 64.0), 0, 1022)
+    return np.where(u >= 65535.0, 1023, code).astype(np.int64)
+
+
+def _code_above(u: np.ndarray) -> np.ndarray:
+    """The smallest 10-bit code whose unquantised value is at least ``u`` (``u <= 65535``)."""
+    code = np.clip(np.ceil((u - 32.0) / 64.0), 1, 1023)
+    code = np.where(u > 65440.0, 1023, code)
+    return np.where(u <= 0.0, 0, code).astype(np.int64)
+
+
+def _quantise_endpoint(u: np.ndarray) -> np.ndarray:
+    """The 10-bit code whose unquantised value is nearest ``u`` (the 16-bit interpolation domain)."""
+    code = np.clip(np.floor((u - 32.0) / 64.0 + 0.5), 1, 1022)
+    code = np.where(u < 48.0, 0, code)  # nearer 0 than 96
+    code = np.where(u > 65487.5, 1023, code)  # nearer 0xFFFF than 65440
+    return code.astype(np.int64)
+
+
+_WEIGHT_MIDPOINTS = (BC6H_WEIGHTS[1:] + BC6H_WEIGHTS[:-1]) / 2.0
+
+
+def _nearest_indices(bits: np.ndarray, code0: np.ndarray, code1: np.ndarray):
+    """Per texel the palette index of least squared error in half bits among the three entries nearest its
+    projection onto the palette's line (the palette is that line up to rounding), and each block's total
+    error. ``bits`` ``(N, 16, 3)``; returns ``(N, 16) int64`` and ``(N,) int64``."""
+    e0, e1 = bc6h_unquantise(code0), bc6h_unquantise(code1)  # (N, 3)
+    first = (((e0 * 64 + 32) >> 6) * 31) >> 6  # the palette's ends, entries 0 and 15
+    direction = (((e1 * 64 + 32) >> 6) * 31) >> 6
+    direction -= first
+    h = bits.astype(np.int64)
+    length2 = (direction * direction).sum(axis=1)
+    along = np.einsum("nti,ni->nt", h - first[:, None, :], direction) * (64.0 / np.maximum(length2, 1))[:, None]
+    centre = np.clip(np.searchsorted(_WEIGHT_MIDPOINTS, along), 1, 14)  # (N, 16)
+    candidates = centre[..., None] + np.arange(-1, 2)  # (N, 16, 3), ascending
+    w = BC6H_WEIGHTS[candidates][..., None]  # (N, 16, 3, 1)
+    entries = ((((64 - w) * e0[:, None, None, :] + w * e1[:, None, None, :] + 32) >> 6) * 31) >> 6
+    d = h[:, :, None, :] - entries
+    err = (d * d).sum(axis=3)
+    best = err.argmin(axis=2)  # the lowest of equal errors: deterministic
+    index = np.take_along_axis(candidates, best[..., None], axis=2)[..., 0]
+    return index, np.take_along_axis(err, best[..., None], axis=2)[..., 0].sum(axis=1)
+
+
+def bc6h_encode_blocks(bits: np.ndarray) -> np.ndarray:
+    """Mode-11 BC6H blocks of ``(N, 16, 3) uint16`` half bit patterns (texel ``4 y + x``, from
+    :func:`half_bits`), ``(N, 16) uint8``.
+
+    The fit, in the domain the format interpolates in (the 16-bit unquantised endpoint domain, where a half
+    pattern ``h`` decodes from ``u = 64 (h + 1/2) / 31``): the line through the texels' mean along their
+    principal axis (power iteration on the 3 x 3 covariance), the endpoints at the extreme projections;
+    the endpoints are quantised to the nearest 10-bit codes or to the codes just outside them (whichever
+    gives the lower error), and then refitted once by least squares given the chosen indices (kept where
+    the error in half bits is lower). Each texel takes, of the three palette
+    entries nearest its projection onto the palette's line, the one of least squared error in half bits,
+    from the exact decode (:func:`bc6h_palette`). The anchor (texel 0)
+    has a 3-bit index: where its index is 8 or more the endpoints swap and every index ``i`` becomes
+    ``15 - i`` (the weights are symmetric), which decodes to the same values.
+    """
+    h = np.asarray(bits, dtype=np.uint16)
+    u = (h.astype(np.float64) + 0.5) * (64.0 / 31.0)  # (N, 16, 3)
+    mean = u.mean(axis=1)
+    c = u - mean[:, None, :]
+    cov = np.einsum("nti,ntj->nij", c, c)
+    axis = np.take_along_axis(cov, cov.diagonal(axis1=1, axis2=2).argmax(axis=1)[:, None, None], axis=1)[:, 0]
+    for _ in range(_BC6H_FIT_STEPS):
+        axis = np.einsum("nij,nj->ni", cov, axis)
+        norm = np.sqrt((axis * axis).sum(axis=1, keepdims=True))
+        axis = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), 1.0 / np.sqrt(3.0))
+    s = np.einsum("nti,ni->nt", c, axis)
+    end0 = np.clip(mean + s.min(axis=1)[:, None] * axis, 0.0, 65535.0)
+    end1 = np.clip(mean + s.max(axis=1)[:, None] * axis, 0.0, 65535.0)
+    code0, code1 = _quantise_endpoint(end0), _quantise_endpoint(end1)
+    index, error = _nearest_indices(h, code0, code1)
+    # the codes just outside the ends instead (a flat channel then spans one code step, which the
+    # indices divide finely)
+    rising = end0 <= end1
+    out0 = np.where(rising, _code_below(end0), _code_above(end0))
+    out1 = np.where(rising, _code_above(end1), _code_below(end1))
+    out_index, out_error = _nearest_indices(h, out0, out1)
+    outward = out_error < error
+    code0, code1 = np.where(outward[:, None], out0, code0), np.where(outward[:, None], out1, code1)
+    index, error = np.where(outward[:, None], out_index, index), np.where(outward, out_error, error)
+    # least squares: u ~ ((64 - w) e0 + w e1) / 64 per channel, for the chosen weights
+    w = BC6H_WEIGHTS[index] / 64.0  # (N, 16)
+    a, b = 1.0 - w, w
+    aa, ab, bb = (a * a).sum(1), (a * b).sum(1), (b * b).sum(1)
+    au, bu = np.einsum("nt,nti->ni", a, u), np.einsum("nt,nti->ni", b, u)
+    det = aa * bb - ab * ab
+    ok = np.abs(det) > 1e-9
+    safe = np.where(ok, det, 1.0)[:, None]
+    fit0 = np.clip((bb[:, None] * au - ab[:, None] * bu) / safe, 0.0, 65535.0)
+    fit1 = np.clip((aa[:, None] * bu - ab[:, None] * au) / safe, 0.0, 65535.0)
+    refit0, refit1 = _quantise_endpoint(fit0), _quantise_endpoint(fit1)
+    refit_index, refit_error = _nearest_indices(h, refit0, refit1)
+    better = ok & (refit_error < error)
+    code0 = np.where(better[:, None], refit0, code0)
+    code1 = np.where(better[:, None], refit1, code1)
+    index = np.where(better[:, None], refit_index, index)
+    swap = index[:, 0] >= 8
+    code0, code1 = np.where(swap[:, None], code1, code0), np.where(swap[:, None], code0, code1)
+    index = np.where(swap[:, None], 15 - index, index)
+    return _bc6h_mode11_bytes(code0, code1, index)
+
+
+def _bc6h_mode11_bytes(code0: np.ndarray, code1: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Pack mode-11 blocks, ``(N, 16) uint8``. Bits (little-endian 128-bit word): 0-4 mode 00011, 5-14 rw,
+    15-24 gw, 25-34 bw (endpoint 0), 35-44 rx, 45-54 gx, 55-64 bx (endpoint 1), 65-67 texel 0's index
+    (3 bits, the anchor), then 4 bits per texel 1 .. 15."""
+    e0, e1 = code0.astype(np.uint64), code1.astype(np.uint64)
+    idx = index.astype(np.uint64)
+    low = (np.uint64(BC6H_MODE11) | e0[:, 0] << np.uint64(5) | e0[:, 1] << np.uint64(15) | e0[:, 2] << np.uint64(25)
+           | e1[:, 0] << np.uint64(35) | e1[:, 1] << np.uint64(45) | (e1[:, 2] & np.uint64(0x1FF)) << np.uint64(55))
+    high = (e1[:, 2] >> np.uint64(9)) | idx[:, 0] << np.uint64(1)
+    for t in range(1, 16):
+        high |= idx[:, t] << np.uint64(4 * t)
+    out = np.empty((len(low), 2), dtype="<u8")
+    out[:, 0], out[:, 1] = low, high
+    return out.view(np.uint8).reshape(-1, 16)
+
+
+BC6H_BLOCK_ROWS = 8
+"""Block rows (of 4 texel rows) per task of :func:`bc6h_encode`."""
+
+
+def bc6h_encode(rgb: np.ndarray) -> memoryview:
+    """BC6H_UF16 blocks (mode 11, :func:`bc6h_encode_blocks`) of linear RGB ``(H, W, C >= 3)``, block rows in
+    the order of the image rows: ``ceil(H/4) ceil(W/4) 16`` bytes. Values as :func:`half_bits` takes them
+    (negatives clamp to 0: the format is unsigned). Row blocks run on the one pool."""
+    p = np.asarray(rgb, dtype=np.float32)
+    if p.ndim != 3 or p.shape[2] < 3:
+        raise OptionError(f"bc6h needs RGB, got shape {p.shape}", "texture_format")
+    bits = pad_to_blocks(half_bits(p[..., :3]))
+    bh, bw = bits.shape[0] // 4, bits.shape[1] // 4
+    out = np.empty((bh, bw, 16), dtype=np.uint8)
+
+    def rows(b0: int, b1: int) -> None:
+        texels = bits[4 * b0:4 * b1].reshape(b1 - b0, 4, bw, 4, 3).transpose(0, 2, 1, 3, 4).reshape(-1, 16, 3)
+        out[b0:b1] = bc6h_encode_blocks(texels).reshape(b1 - b0, bw, 16)
+
+    map_blocks(rows, bh, BC6H_BLOCK_ROWS)
     return memoryview(out).cast("B")

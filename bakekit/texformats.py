@@ -217,7 +217,7 @@ def pack_level(pixels: np.ndarray, fmt: TexelFormat | str) -> bytes | memoryview
 
     Unsigned normalised formats take values in [0, 1] (an encoded normal map, ``0.5 n + 0.5``) and round
     (:func:`bakekit.encode.quantise`), or ``uint8`` values already quantised; float formats take linear values. ``bc5`` takes the first two channels,
-    ``bc7`` RGBA (alpha 1 if absent), ``bc6h`` RGB; they need the ``textures`` extra
+    ``bc7`` RGBA (alpha 1 if absent), ``bc6h`` RGB (linear); bc5 and bc6h are encoded by bakekit, bc7 needs the ``textures`` extra
     (:mod:`bakekit.blockcompress`).
     """
     fmt = texel_format(fmt) if isinstance(fmt, str) else fmt

@@ -367,7 +367,7 @@ def texture_options(f):
                   help="--mips: each level from level 0 over its footprint, box or kaiser (NVTT's windowed sinc).")
     @click.option("--texture-format", type=click.Choice(TEXTURE_FORMATS), default=None,
                   help=".ktx2/.dds outputs: texel format [default: rgba8, rg8 for --layout rg, rgba16f for HDR]; "
-                       "bc5/bc7 need pip install 'bakekit[textures]'.")
+                       "bc7 needs pip install 'bakekit[textures]'.")
     @click.option("--roughness-out", type=click.Path(dir_okay=False), default=None,
                   help="Also write the roughness of each level with the normals' lost spread folded in (needs --mips).")
     @click.option("--roughness", default="0.5", show_default=True, metavar="BASE|FILE",

@@ -2,9 +2,10 @@
 
 Each level is uploaded exactly as the file stores it, with ``glTexImage2D`` (uncompressed formats: GL_RGBA8,
 GL_RG8, GL_RGBA16F, GL_R11F_G11F_B10F, GL_RGB9_E5) or ``glCompressedTexImage2D`` (RGTC2 for BC5, BPTC for
-BC7), read by the test's own parser (``test_textures.parse_ktx2``, written from the specification), then
-sampled with ``textureLod`` and NEAREST filtering at every texel centre of every level. The result must
-equal the CPU decode of the same bytes (texture2ddecoder for BCn, the packed-float unpackers otherwise),
+BC7 and BC6H), read by the test's own parser (``test_textures.parse_ktx2``, written from the specification),
+then sampled with ``textureLod`` and NEAREST filtering at every texel centre of every level. The result must
+equal the CPU decode of the same bytes (texture2ddecoder for BC5 and BC7, the test's own BPTC decoder for
+BC6H, the packed-float unpackers otherwise),
 and for 2-D textures the texel at (u, v) must be bakekit's image texel at (u, v) with v up.
 
 moderngl exposes neither compressed uploads nor packed-float upload types, so these GL calls are made
@@ -147,7 +148,8 @@ def sample_levels(ctx, gl, fmt, path, cube=False):
 
 
 def cpu_decode(fmt, raw, w, h):
-    """The CPU decode of one image's bytes, ``(h, w, 4) float64`` (missing channels 0, alpha 1)."""
+    """The CPU decode of one image's bytes, ``(h, w, 4) float64`` (missing channels 0, alpha 1): texture2ddecoder
+    for BC5 and BC7, the test's own BPTC decoder for BC6H (texture2ddecoder's clamps to 8 bits)."""
     out = np.zeros((h, w, 4))
     out[..., 3] = 1.0
     if fmt.name in ("rgba8", "rg8"):
@@ -157,6 +159,10 @@ def cpu_decode(fmt, raw, w, h):
     elif fmt.name in ("b10g11r11", "rgb9e5"):
         words = np.frombuffer(raw, "<u4").reshape(h, w)
         out[..., :3] = tf.unpack_b10g11r11(words) if fmt.name == "b10g11r11" else tf.unpack_rgb9e5(words)
+    elif fmt.name == "bc6h":  # the test's own decoder, from the BPTC definition: half floats, unclamped
+        from test_textures import bc6h_decode_mode11, bc6h_image
+
+        out[..., :3] = bc6h_image(bc6h_decode_mode11(raw), h, w)
     else:
         import texture2ddecoder as t2d
 
@@ -237,10 +243,10 @@ def chain(shape, channels, rng, scale=1.0):
             for k in range(max(h, w).bit_length())]
 
 
-@pytest.mark.parametrize("name", ["rgba8", "rg8", "rgba16f", "b10g11r11", "rgb9e5", "bc5", "bc7"])
+@pytest.mark.parametrize("name", ["rgba8", "rg8", "rgba16f", "b10g11r11", "rgb9e5", "bc5", "bc7", "bc6h"])
 def test_gl_samples_every_level_as_the_cpu_decodes_it(gl_context, gl, tmp_path, rng, name):
     fmt = tf.FORMATS[name]
-    if fmt.compressed:
+    if fmt.compressed and name != "bc6h":
         pytest.importorskip("texture2ddecoder")
     levels = chain((16, 12), fmt.channels, rng, 30.0 if fmt.hdr else 1.0)
     path = tmp_path / "t.ktx2"
@@ -266,12 +272,13 @@ def test_gl_samples_every_level_as_the_cpu_decodes_it(gl_context, gl, tmp_path, 
         assert not (np.round(sampled[0] * 255).astype(np.uint8) == quantise(levels[0], "8")).all()
 
 
-@pytest.mark.parametrize("name", ["rgba16f", "bc7"])
+@pytest.mark.parametrize("name", ["rgba16f", "bc7", "bc6h"])
 def test_gl_cube_map_faces_and_levels(gl_context, gl, tmp_path, rng, name):
     fmt = tf.FORMATS[name]
-    if fmt.compressed:
+    if name == "bc7":
         pytest.importorskip("texture2ddecoder")
-    levels = [rng.random((6, 16 >> k, 16 >> k, 4)).astype(np.float32) for k in range(5)]
+    levels = [(rng.random((6, 16 >> k, 16 >> k, 4)) * (50.0 if fmt.hdr else 1.0)).astype(np.float32)
+              for k in range(5)]
     path = tmp_path / "c.ktx2"
     write_texture(path, levels, name, cube=True)
     info, data, sampled = sample_levels(gl_context, gl, fmt, path, cube=True)
@@ -305,12 +312,9 @@ def dds_as_ktx2_layout(data: bytes, fmt, cube: bool):
     return {"w": w, "h": h, "levels": levels}, blob
 
 
-@pytest.mark.parametrize("name, cube", [("bc5", False), ("rgba16f", True), ("rgb9e5", False)])
+@pytest.mark.parametrize("name, cube", [("bc5", False), ("rgba16f", True), ("rgb9e5", False), ("bc6h", True)])
 def test_gl_loads_dds_levels_and_faces(gl_context, gl, tmp_path, rng, name, cube):
     fmt = tf.FORMATS[name]
-    if fmt.compressed:
-        pytest.importorskip("quicktex")
-        pytest.importorskip("texture2ddecoder")
     if cube:
         levels = [rng.random((6, 8 >> k, 8 >> k, 4)).astype(np.float32) for k in range(4)]
     else:

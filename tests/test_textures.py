@@ -16,9 +16,9 @@ from bakekit.io.textures import write_texture
 KTX2_ID = b"\xabKTX 20\xbb\r\n\x1a\n"
 BLOCK = {"rgba8": (1, 4), "rg8": (1, 2), "rgba16f": (1, 8), "b10g11r11": (1, 4), "rgb9e5": (1, 4),
          "bc5": (4, 16), "bc7": (4, 16), "bc6h": (4, 16)}
-VK = {"rgba8": 37, "rg8": 16, "rgba16f": 97, "b10g11r11": 122, "rgb9e5": 123, "bc5": 141, "bc7": 145}
+VK = {"rgba8": 37, "rg8": 16, "rgba16f": 97, "b10g11r11": 122, "rgb9e5": 123, "bc5": 141, "bc7": 145, "bc6h": 143}
 TYPE_SIZE = {"rgba8": 1, "rg8": 1, "rgba16f": 2, "b10g11r11": 4, "rgb9e5": 4, "bc5": 1, "bc7": 1}
-DXGI = {"rgba8": 28, "rg8": 49, "rgba16f": 10, "b10g11r11": 26, "rgb9e5": 67, "bc5": 83, "bc7": 98}
+DXGI = {"rgba8": 28, "rg8": 49, "rgba16f": 10, "b10g11r11": 26, "rgb9e5": 67, "bc5": 83, "bc7": 98, "bc6h": 95}
 
 
 def parse_ktx2(data: bytes) -> dict:
@@ -137,8 +137,6 @@ def test_bad_chains_are_refused(tmp_path, rng):
         write_texture(tmp_path / "x.png", [rng.random((8, 8, 4))], "rgba8")
     with pytest.raises(OptionError, match="texture_format"):
         write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 4))], "astc")
-    with pytest.raises(OptionError, match="no BC6H encoder"):
-        write_texture(tmp_path / "x.ktx2", [rng.random((8, 8, 3))], "bc6h")
     assert not list(tmp_path.iterdir())
 
 
@@ -284,3 +282,214 @@ def test_dfd_samples_describe_the_texels(tmp_path, rng):
         assert model == models[name]
         assert [(s[0], s[1], s[2], s[7], s[8]) for s in got] == samples, name
         assert all(s[3:7] == (0, 0, 0, 0) for s in got)
+
+
+# ---------------------------------------------------------------------------------------------------
+# bakekit's BC5 (RGTC2) encoder, against the RGTC definition
+# ---------------------------------------------------------------------------------------------------
+
+
+def bc4_palettes(raw: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Every BC4 block of ``raw`` (red, green, red, ... for BC5) decoded from the definition (Khronos DFS,
+    RGTC; exact arithmetic): ``(palette (N, 8), indices (N, 16))``."""
+    b = np.frombuffer(bytes(raw), np.uint8).reshape(-1, 8).astype(np.int64)
+    r0, r1 = b[:, 0].astype(float), b[:, 1].astype(float)
+    bits = sum(b[:, 2 + i] << (8 * i) for i in range(6))
+    idx = np.stack([(bits >> (3 * i)) & 7 for i in range(16)], 1)
+    eight = np.stack([r0, r1] + [((8 - i) * r0 + (i - 1) * r1) / 7 for i in range(2, 8)], 1)
+    six = np.stack([r0, r1] + [((6 - i) * r0 + (i - 1) * r1) / 5 for i in range(2, 6)] + [0 * r0, 0 * r0 + 255], 1)
+    return np.where((r0 > r1)[:, None], eight, six), idx
+
+
+def bc5_blocks_of(rg: np.ndarray) -> np.ndarray:
+    """``(H, W, 2)`` (multiples of 4) as BC4 source blocks in file order: ``(N, 16)``, red then green per block."""
+    h, w = rg.shape[:2]
+    return rg.reshape(h // 4, 4, w // 4, 4, 2).transpose(0, 2, 4, 1, 3).reshape(-1, 16)
+
+
+def test_bc5_encoder_is_lossless_on_narrow_blocks_and_nearest_otherwise(rng):
+    from bakekit.blockcompress import bc5_encode
+
+    h, w = 64, 64
+    spread = rng.integers(0, 256, (h // 4, w // 4, 2))  # a range per block and channel, 0 .. 255
+    base = rng.integers(0, 256, (h // 4, w // 4, 2))
+    offsets = rng.random((h // 4, 4, w // 4, 4, 2)) * spread[:, None, :, None, :]
+    rg = np.clip(base[:, None, :, None, :] + offsets - spread[:, None, :, None, :] // 2, 0, 255)
+    rg = rg.reshape(h, w, 2).astype(np.uint8)
+    rg[:8, :8] = 128  # flat blocks (the flat normal)
+    rg[8:12, :4] = [250, 3]  # narrow blocks at both ends of the range
+    rg[9, 1] = [255, 0]
+    raw = bc5_encode(rg)
+    assert len(raw) == (h // 4) * (w // 4) * 16
+    palette, idx = bc4_palettes(raw)
+    values = bc5_blocks_of(rg).astype(float)
+    decoded = np.take_along_axis(palette, idx, 1)
+    err = np.abs(decoded - values)
+    span = values.max(1) - values.min(1)
+    narrow = span <= 7
+    assert narrow.sum() > 20 and (~narrow).sum() > 200
+    assert (err[narrow] == 0).all()  # eight consecutive integers hold every value exactly
+    best = np.abs(values[:, :, None] - palette[:, None, :]).min(2)  # the nearest entry of the block's palette
+    assert np.allclose(err, best)
+    assert (err <= span[:, None] / 14 + 1e-9).all()
+    assert (palette[:, 0] > palette[:, 1]).all()  # always the eight-value mode
+    assert (decoded.reshape(-1, 2, 16)[[0, 1, 16, 17]] == 128).all()  # the flat blocks stay exactly 128
+
+
+def test_bc5_bytes_do_not_depend_on_the_thread_count(rng, monkeypatch):
+    from bakekit import parallel
+    from bakekit.blockcompress import bc5_encode
+
+    rg = rng.integers(0, 256, (260, 36, 2)).astype(np.uint8)  # many row blocks, padded
+    many = bytes(bc5_encode(rg))
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 1)
+    assert bytes(bc5_encode(rg)) == many
+
+
+def test_bc5_texture2ddecoder_reads_the_blocks_as_the_definition_does(rng):
+    t2d = pytest.importorskip("texture2ddecoder")
+    from bakekit.blockcompress import bc5_encode
+
+    rg = rng.integers(0, 256, (32, 48, 2)).astype(np.uint8)
+    raw = bytes(bc5_encode(rg))
+    palette, idx = bc4_palettes(raw)
+    exact = np.take_along_axis(palette, idx, 1).reshape(8, 12, 2, 4, 4).transpose(0, 3, 1, 4, 2).reshape(32, 48, 2)
+    got = bgra_to_rgba(t2d.decode_bc5(raw, 48, 32), 32, 48)[..., :2]
+    assert (got == np.floor(exact)).all()  # texture2ddecoder truncates the interpolation
+
+
+# ---------------------------------------------------------------------------------------------------
+# bakekit's BC6H encoder, against a decoder written here from the BPTC definition
+# ---------------------------------------------------------------------------------------------------
+
+BPTC_WEIGHTS_4 = [0, 4, 9, 13, 17, 21, 26, 30, 34, 38, 43, 47, 51, 55, 60, 64]
+
+
+def bc6h_decode_mode11(raw: bytes) -> np.ndarray:
+    """Unsigned BC6H blocks of mode 11 decoded bit by bit (Khronos DFS "BC6H"; D3D11 "BC6H format"), to half
+    bit patterns ``(N, 16, 3)``: any other mode is a failure here."""
+    out = []
+    for k in range(len(raw) // 16):
+        v = int.from_bytes(bytes(raw[16 * k:16 * k + 16]), "little")
+
+        def bits(start, n):
+            return (v >> start) & ((1 << n) - 1)
+
+        assert bits(0, 2) == 3 and bits(2, 3) == 0, "mode 11 is 00011"
+        e0 = [bits(5 + 10 * c, 10) for c in range(3)]
+        e1 = [bits(35 + 10 * c, 10) for c in range(3)]
+        index = [bits(65, 3)] + [bits(68 + 4 * (t - 1), 4) for t in range(1, 16)]
+
+        def unquantise(x):
+            return 0 if x == 0 else 0xFFFF if x == 1023 else ((x << 16) + 0x8000) >> 10
+
+        block = []
+        for i in index:
+            wgt = BPTC_WEIGHTS_4[i]
+            block.append([((((64 - wgt) * unquantise(a) + wgt * unquantise(b) + 32) >> 6) * 31) >> 6
+                          for a, b in zip(e0, e1)])
+        out.append(block)
+    return np.array(out, dtype=np.uint16)
+
+
+def bc6h_image(blocks: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Decoded blocks ``(N, 16, 3)`` in file order to an ``(h, w, 3) float32`` image."""
+    bh, bw = -(-h // 4), -(-w // 4)
+    pattern = blocks.reshape(bh, bw, 4, 4, 3).transpose(0, 2, 1, 3, 4).reshape(4 * bh, 4 * bw, 3)[:h, :w]
+    return np.ascontiguousarray(pattern).view(np.float16).astype(np.float32)
+
+
+def test_bc6h_decodes_to_the_source_halves_within_the_mode_11_bound(rng):
+    """Texels on a line in half-bit space (grey ramps: r = g = b) are what one region represents; the error
+    then comes from the 10-bit endpoints (at most 48 of the 16-bit interpolation domain, 48 * 31/64 half
+    steps) and the nearest of 16 weights (the widest gap is 5/64 of the span), plus one step of rounding:
+    the block's RMS error in half bits is within that."""
+    from bakekit.blockcompress import bc6h_encode, half_bits
+
+    n = 4 * 16
+    grey = 10.0 ** rng.uniform(-3, 3.5, (n // 4, n // 4))[:, None, :, None] * (1 + 0.3 * rng.random((n // 4, 4, n // 4, 4)))
+    img = np.repeat(grey.reshape(n, n)[..., None], 3, axis=2).astype(np.float32)
+    decoded = bc6h_decode_mode11(bytes(bc6h_encode(img)))
+    source = bc5_blocks_of_rgb(half_bits(img))
+    d = decoded.astype(float) - source
+    span = (source.max(1) - source.min(1)).max(1) * 64 / 31  # in the interpolation domain
+    bound = (48 + 2.5 * span / 64 + 1) * 31 / 64 + 1
+    rms = np.sqrt((d * d).mean(axis=(1, 2)))
+    assert (rms <= bound).all(), (rms / bound).max()
+    rel = np.abs(bc6h_image(decoded, n, n) - img.astype(np.float16)) / img.astype(np.float16)
+    assert rel.mean() < 0.01  # figures for the record: about 0.3 % here
+
+
+def bc5_blocks_of_rgb(a: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` (multiples of 4) as ``(N, 16, 3)`` blocks in file order, texel ``4 y + x``."""
+    h, w = a.shape[:2]
+    return a.reshape(h // 4, 4, w // 4, 4, 3).transpose(0, 2, 1, 3, 4).reshape(-1, 16, 3)
+
+
+def test_bc6h_flat_blocks_and_the_unsigned_range():
+    """Flat grey blocks: the codes just outside the value span one code step (64 in the 16-bit domain), which
+    the 16 weights divide into gaps of at most 5: within 2.5 + 1/2 (rounding) there, 3 * 31/64 + 1 half steps
+    after the final scaling and its floor, so at most 2. Flat colours share one index over three channels
+    whose codes each span one step: up to half a step (32) apart, (32 + 3) * 31/64 + 1 half steps, at most 17.
+    0 and 65504 are endpoints exactly. Negatives, NaN and -inf store 0, +inf and values past 65504 store
+    65504 (the format is unsigned)."""
+    from bakekit.blockcompress import bc6h_encode
+
+    values = [0.0, 1e-5, 0.018, 0.5, 1.0, 3.3, 250.0, 4096.5, 65504.0, -2.0, np.nan, np.inf, -np.inf, 1e6]
+    row = np.repeat(np.array(values, np.float32), 4)  # one flat 4 x 4 block per value
+    grey = np.broadcast_to(row[None, :, None], (4, row.size, 3)).copy()
+    colour = grey * np.array([1.0, 0.5, 0.8], np.float32)
+    for img, bound in ((grey, 2), (colour, 17)):
+        decoded = bc6h_image(bc6h_decode_mode11(bytes(bc6h_encode(img))), 4, 4 * len(values))
+        want = np.nan_to_num(img, nan=0.0, posinf=65504.0, neginf=0.0).clip(0, 65504).astype(np.float16)
+        got_bits = decoded.astype(np.float16).view(np.uint16).astype(int)
+        assert np.abs(got_bits - want.view(np.uint16).astype(int)).max() <= bound
+        assert (decoded[:, :4] == 0).all() and (decoded[:, 32:36, 0] == 65504).all()
+        assert (decoded[:, 36:44] == 0).all() and (decoded[:, 48:52] == 0).all()  # -2, NaN; -inf
+        assert (decoded[:, 44:48, 0] == 65504).all() and (decoded[:, 52:, 0] == 65504).all()  # +inf; 1e6
+
+
+def test_bc6h_anchor_index_fits_three_bits_and_bytes_are_deterministic(rng, monkeypatch):
+    from bakekit import parallel
+    from bakekit.blockcompress import bc6h_encode
+
+    img = (rng.random((44, 20, 3)) * 10.0 ** rng.uniform(-2, 2, (44, 20, 1))).astype(np.float32)
+    raw = bytes(bc6h_encode(img))
+    assert len(raw) == 11 * 5 * 16
+    blocks = bc6h_decode_mode11(raw)  # asserts mode 11 in every block
+    assert blocks.shape == (55, 16, 3)
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 1)
+    assert bytes(bc6h_encode(img)) == raw
+
+
+def test_bc6h_texture2ddecoder_agrees_on_the_low_range(rng):
+    """texture2ddecoder's BC6H decode gives 8-bit values (its own tone clamp at 1): within one step of
+    the definition's decode, clamped, for values in [0, 1]."""
+    t2d = pytest.importorskip("texture2ddecoder")
+    from bakekit.blockcompress import bc6h_encode
+
+    img = rng.random((16, 24, 3)).astype(np.float32)
+    raw = bytes(bc6h_encode(img))
+    exact = bc6h_image(bc6h_decode_mode11(raw), 16, 24)
+    got = bgra_to_rgba(t2d.decode_bc6(raw, 24, 16), 16, 24)[..., :3].astype(float)
+    assert np.abs(got - np.clip(exact, 0, 1) * 255).max() <= 1.0
+
+
+@pytest.mark.parametrize("container", ["ktx2", "dds"])
+def test_bc6h_containers(tmp_path, rng, container):
+    from bakekit.blockcompress import bc6h_encode
+
+    levels = [(rng.random((6, 16 >> k, 16 >> k, 3)) * 20).astype(np.float32) for k in range(5)]
+    path = tmp_path / f"c.{container}"
+    write_texture(path, levels, "bc6h", cube=True)
+    data = path.read_bytes()
+    if container == "ktx2":
+        info = parse_ktx2(data)
+        assert (info["vk"], info["faces"], info["dfd"][0]) == (VK["bc6h"], 6, 133)
+        check_level_layout(info, data, 4, 16)
+        offset, length, _ = info["levels"][1]
+        assert data[offset:offset + length] == b"".join(bytes(bc6h_encode(f)) for f in levels[1])
+    else:
+        info = parse_dds(data)
+        assert (info["dxgi"], info["mips"], info["misc"]) == (DXGI["bc6h"], 5, 0x4)
+        assert data[148:148 + 256] == bytes(bc6h_encode(levels[0][0]))
