@@ -329,6 +329,9 @@ def box_normal_mips(unit_rows: UnitRows, width: int, height: int, levels: int | 
     def block(r0: int, r1: int) -> None:
         planes = unit_rows(r0, r1)
         sums = tuple(_pair_plane(p, True, True) for p in planes) if b else None
+        if b == 0 and tail is not None:  # a side of 1: the later levels sum level 0 itself
+            for c in range(3):
+                tail[c, r0:r1] = planes[c]
         emit(0, r0, r1, *planes)
         for k in range(1, b + 1):
             if k < b:

@@ -181,3 +181,66 @@ def test_zero_background_stays_zero_and_shortens_its_neighbours():
     assert (chain.normals[0] == n).all()
     assert (chain.normals[1][2:, 2:] == 0).all() and (chain.mean_length[1][2:, 2:] == 0).all()
     assert (chain.normals[3] == [0, 0, 1]).all() and chain.mean_length[3][0, 0] == 0.25
+
+
+def _streamed(n, levels=None, lengths=True):
+    """``box_normal_mips`` over the array ``n`` (unit vectors), collected per level: (normals, lengths)."""
+    h, w = n.shape[:2]
+    sizes = mips.level_sizes(w, h, levels)
+    out = [np.full((hk, wk, 3), np.nan, np.float32) for wk, hk in sizes]
+
+    def rows(r0, r1):
+        block = np.array(n[r0:r1], dtype=np.float32)
+        return block[..., 0], block[..., 1], block[..., 2]
+
+    def emit(k, r0, r1, x, y, z):
+        assert np.isnan(out[k][r0:r1]).all()  # each row once
+        out[k][r0:r1] = np.stack([x, y, z], -1)
+
+    r = mips.box_normal_mips(rows, w, h, levels, emit, lengths=lengths)
+    return out, r
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (32, 128), (256, 8), (1, 16), (4, 1), (128, 128)])
+def test_streamed_chain_has_the_bits_of_the_whole_chain(shape, rng):
+    """Built row block by row block from sums of sums, the chain is bit for bit the whole-array chain (the
+    same footprint sums, added in the same order), lengths included; also with fewer levels, and with
+    zero vectors (a mesh bake's background) in it."""
+    n = unit(rng.normal(size=shape + (3,)) + [0, 0, 2]).astype(np.float32)
+    n[: shape[0] // 3, : shape[1] // 2] = 0.0
+    whole = mips.normal_mips(n, assume_unit=True)
+    got, lengths = _streamed(n)
+    assert len(got) == len(whole.normals)
+    for k, (a, b) in enumerate(zip(got, whole.normals)):
+        assert a.tobytes() == b.tobytes(), k
+        assert lengths[k].tobytes() == whole.mean_length[k].tobytes(), k
+    few, none = _streamed(n, levels=2, lengths=False)
+    assert none is None and len(few) == 2 and few[1].tobytes() == whole.normals[1].tobytes()
+
+
+def test_streamed_chain_does_not_depend_on_the_thread_count(rng, monkeypatch):
+    from bakekit import parallel
+
+    n = unit(rng.normal(size=(256, 64, 3)) + [0, 0, 1]).astype(np.float32)
+    many, _ = _streamed(n)
+    monkeypatch.setattr(parallel, "available_cpus", lambda: 1)
+    one, _ = _streamed(n)
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(many, one))
+
+
+def test_streamed_chain_needs_power_of_two_sides():
+    assert mips.streams(64, 16) and not mips.streams(48, 16) and not mips.streams(64, 16, "kaiser")
+    with pytest.raises(OptionError, match="power-of-two"):
+        mips.box_normal_mips(lambda r0, r1: None, 48, 16, None, lambda *a: None)
+
+
+def test_height_rows_are_the_height_normals(rng):
+    """``normal_rows`` (the streamed source) gives height_to_normals' values, bit for bit, per method."""
+    from bakekit.height import height_to_normals, normal_rows
+
+    h = rng.random((40, 24)).astype(np.float32)
+    for method, edges in (("central", "clamp"), ("central", "wrap"), ("sobel", "mirror"), ("spectral", "wrap")):
+        whole = height_to_normals(h, method=method, strength=7.5, edges=edges, y_down=True)
+        rows = normal_rows(h, method=method, strength=7.5, edges=edges, y_down=True)
+        got = np.concatenate([np.stack(rows(r0, min(40, r0 + 16)), -1) for r0 in range(0, 40, 16)])
+        assert got.tobytes() == whole.tobytes(), method
