@@ -129,19 +129,19 @@ def bc4_rows(plane: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     red1 = np.where(small, np.minimum(lo, 248), lo)
     red0 = np.where(small, red1 + 7, hi)
     steps_per_level = np.repeat(_SEVEN / (red0 - red1).astype(np.float32), 4, axis=1)  # (R, W)
-    t = (np.repeat(red0, 4, axis=1)[:, None, :] - v).astype(np.float32)
+    t = np.subtract(np.repeat(red0, 4, axis=1)[:, None, :], v, dtype=np.float32)  # d = red0 - value
     t *= steps_per_level[:, None, :]
     t += _HALF
     code = t.astype(np.uint8)  # floor: t >= 1/2
     code += 1
     code &= 7  # t = 1 .. 6 -> 2 .. 7, t = 7 -> 0, t = 0 -> 1 ...
     code ^= (code < 2).view(np.uint8)  # ... and 0 <-> 1: t = 0 -> 0, t = 7 -> 1
-    code = code.astype(np.uint16)
-    for x in (1, 2, 3):
-        code[..., x::4] <<= 3 * x
-    row_bits = ((code[..., 0::4] | code[..., 1::4]) | (code[..., 2::4] | code[..., 3::4])).astype(np.uint32)
-    row_bits[:, 1::2] <<= 12  # (R, 4, W/4): 12 bits per texel row of a block
-    return red0, red1, row_bits[:, 0] | row_bits[:, 1], row_bits[:, 2] | row_bits[:, 3]
+    c = code.reshape(r, 4, w // 4, 4)  # (block row, texel row, block, texel column)
+    pairs = c[..., 0::2] | (c[..., 1::2] << 3)  # texel columns 0-1 and 2-3: 6 bits each
+    row_bits = pairs[..., 0].astype(np.uint16) | (pairs[..., 1].astype(np.uint16) << 6)  # 12 bits a texel row
+    low = row_bits[:, 0].astype(np.uint32) | (row_bits[:, 1].astype(np.uint32) << 12)
+    high = row_bits[:, 2].astype(np.uint32) | (row_bits[:, 3].astype(np.uint32) << 12)
+    return red0, red1, low, high
 
 
 BC5_BLOCK_ROWS = 16
@@ -162,8 +162,8 @@ def bc5_encode(rg: np.ndarray) -> memoryview:
             block = out[b0:b1, :, channel]
             block[..., 0] = red0
             block[..., 1] = red1
-            block[..., 2:5] = low.astype("<u4").view(np.uint8).reshape(b1 - b0, bw, 4)[..., :3]
-            block[..., 5:8] = high.astype("<u4").view(np.uint8).reshape(b1 - b0, bw, 4)[..., :3]
+            block[..., 2:5] = low.astype("<u4", copy=False).view(np.uint8).reshape(b1 - b0, bw, 4)[..., :3]
+            block[..., 5:8] = high.astype("<u4", copy=False).view(np.uint8).reshape(b1 - b0, bw, 4)[..., :3]
 
     map_blocks(rows, bh, BC5_BLOCK_ROWS)
     return memoryview(out).cast("B")

@@ -82,15 +82,18 @@ def edge_index(index: np.ndarray, n: int, edges: str) -> np.ndarray:
     return np.where(j < n, j, 2 * n - 1 - j)
 
 
-def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str) -> np.ndarray:
-    """Rows ``r0 - margin : r1 + margin`` of ``h`` with ``margin`` columns either side, edges applied."""
+def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str, scale=None) -> np.ndarray:
+    """Rows ``r0 - margin : r1 + margin`` of ``h`` with ``margin`` columns either side, edges applied,
+    ``float32``: integer heights times ``scale`` (:func:`integer_height_scale`)."""
     rows, cols = h.shape
-    out = np.empty((r1 - r0 + 2 * margin, cols + 2 * margin), dtype=h.dtype)
+    out = np.empty((r1 - r0 + 2 * margin, cols + 2 * margin), dtype=np.float32)
     lo, hi = r0 - margin, r1 + margin
     if lo >= 0 and hi <= rows:
         out[:, margin:margin + cols] = h[lo:hi]
     else:
         out[:, margin:margin + cols] = h[edge_index(np.arange(lo, hi), rows, edges)]
+    if scale is not None:
+        out[:, margin:margin + cols] *= scale
     if margin:
         left = edge_index(np.arange(-margin, 0), cols, edges)
         right = edge_index(np.arange(cols, cols + margin), cols, edges)
@@ -99,11 +102,12 @@ def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str) -> np
     return out
 
 
-def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tuple[np.ndarray, np.ndarray]:
+def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str,
+                   scale=None) -> tuple[np.ndarray, np.ndarray]:
     """(dh/dx, dh/dy) for rows ``r0:r1`` by the named separable stencil, ``(r1 - r0, W) float32`` each."""
     deriv, smooth = _STENCILS[name]
     margin = max(len(deriv), len(smooth)) // 2
-    p = _padded_rows(h, r0, r1, margin, edges)
+    p = _padded_rows(h, r0, r1, margin, edges, scale)
     n_rows, cols = r1 - r0, h.shape[1]
     kd, ks = len(deriv) // 2, len(smooth) // 2
 
@@ -127,10 +131,10 @@ def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tu
     return dx, dy
 
 
-def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32):
+def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32, scale=None):
     """``(sx (h[c+1] - h[c-1]), sy (h[r-1] - h[r+1]))`` for rows ``r0:r1``: central differences, each
     already times its slope factor (``-S/2`` and ``y_sign S/2``), ``(r1 - r0, W) float32`` each."""
-    p = _padded_rows(h, r0, r1, 1, edges)
+    p = _padded_rows(h, r0, r1, 1, edges, scale)
     x = np.subtract(p[1:-1, 2:], p[1:-1, :-2])
     x *= sx
     y = np.subtract(p[:-2, 1:-1], p[2:, 1:-1])
@@ -334,10 +338,11 @@ def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "heigh
     """
     if nan not in NAN_POLICIES:
         raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
-    bad = ~np.isfinite(h)
-    count = int(np.count_nonzero(bad))
+    counts = map_blocks(lambda r0, r1: int(np.count_nonzero(~np.isfinite(h[r0:r1]))), h.shape[0], 256)
+    count = sum(counts)
     if count == 0:
         return h
+    bad = ~np.isfinite(h)
     if nan == "error":
         r, c = np.argwhere(bad)[0]
         raise InputError(
@@ -429,13 +434,39 @@ def normal_rows(height: np.ndarray, method: str = "central", strength: float = 1
     """The normals of :func:`height_to_normals`, row block by row block: a :data:`UnitRows` function.
 
     For code that consumes normals as they are made (the mip chain, :func:`bakekit.mips.box_normal_mips`)
-    and never holds the ``(H, W, 3)`` array. Same arithmetic, same values.
+    and never holds the ``(H, W, 3)`` array. Same arithmetic, same values. ``height`` may also be the
+    ``uint8``/``uint16`` samples of an integer image: they become ``float32`` block by block, exactly as
+    :func:`heights_as_float` makes them (a stencil method; the spectral one converts the whole map).
     """
-    h = np.ascontiguousarray(height, dtype=np.float32)
+    h = np.ascontiguousarray(height)
     if h.ndim != 2 or h.size == 0:
         raise InputError(f"a height map is a non-empty (H, W) array, not shape {h.shape}")
+    scale = integer_height_scale(h.dtype)
+    if scale is None:
+        h = h.astype(np.float32, copy=False)
+    elif method == "spectral":
+        h, scale = heights_as_float(h), None
     edges = resolve_edges(method, edges)
-    return _unit_rows(_gradient_source(h, method, edges), np.float32(strength), y_down)
+    return _unit_rows(_gradient_source(h, method, edges, scale), np.float32(strength), y_down)
+
+
+INTEGER_HEIGHT_SCALES = {np.dtype(np.uint8): np.float32(1.0 / 255.0), np.dtype(np.uint16): np.float32(1.0 / 65535.0)}
+"""Integer samples to [0, 1]: ``float32(x) * float32(1 / max)``, OpenImageIO's conversion to float (the same
+bits as reading the image as float; checked on every 8- and 16-bit value)."""
+
+
+def integer_height_scale(dtype) -> np.float32 | None:
+    """The factor of :data:`INTEGER_HEIGHT_SCALES` for an integer sample type, None for floats."""
+    return INTEGER_HEIGHT_SCALES.get(np.dtype(dtype))
+
+
+def heights_as_float(h: np.ndarray) -> np.ndarray:
+    """Heights as ``float32``: integer samples scaled to [0, 1] (:data:`INTEGER_HEIGHT_SCALES`), floats as
+    they are."""
+    scale = integer_height_scale(h.dtype)
+    if scale is None:
+        return np.asarray(h, dtype=np.float32)
+    return np.multiply(h, scale, dtype=np.float32)
 
 
 def _unit_rows(gradient, strength: np.float32, y_down: bool) -> UnitRows:
@@ -492,16 +523,16 @@ def _range_safe_normals(dx: np.ndarray, dy: np.ndarray, strength: float, y_sign:
     return x / length, y / length, z / length
 
 
-def _gradient_source(h: np.ndarray, method: str, edges: str):
+def _gradient_source(h: np.ndarray, method: str, edges: str, scale=None):
     """A ``gradient(r0, r1)`` function for :func:`_normals_into`: stencils per block, spectral precomputed."""
     fn = get_method(method)
     stencil = getattr(fn, "stencil", None)
     if stencil is not None:
         def gradient(r0: int, r1: int):
-            return _stencil_block(h, r0, r1, stencil, edges)
+            return _stencil_block(h, r0, r1, stencil, edges, scale)
 
         if stencil == "central":
-            gradient.scaled_slopes = lambda r0, r1, sx, sy: _central_scaled(h, r0, r1, edges, sx, sy)
+            gradient.scaled_slopes = lambda r0, r1, sx, sy: _central_scaled(h, r0, r1, edges, sx, sy, scale)
         return gradient
     dx, dy = fn(h, edges)
     return lambda r0, r1: (dx[r0:r1], dy[r0:r1])

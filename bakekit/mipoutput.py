@@ -84,6 +84,9 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
         fmt = texel_format(name)
         if signed and not fmt.name == "rgba16f":
             raise OptionError(f"signed vectors need rgba16f, not {fmt.name}", "signed")
+        if fmt.name == "bc6h" and data in ("normal", "vector"):
+            raise OptionError("bc6h holds unsigned HDR colour; a vector map goes to bc5, rg8 or rgba8",
+                              "texture_format")
         if data == "hdr" and not fmt.hdr and fmt.name != "bc6h":
             raise OptionError(f"{fmt.name} cannot store HDR radiance; use rgba16f, b10g11r11 or rgb9e5",
                               "texture_format")
@@ -220,12 +223,17 @@ def _normal_store(sizes: list[tuple[int, int]], nch: int, signed: bool, depth: s
     if bottom_up:
         levels = [a[::-1] for a in levels]
 
+    top = np.float32(encode.INTEGER_MAX[depth]) if integer else None
+
     def emit(k: int, r0: int, r1: int, *planes: np.ndarray) -> None:
         for c, comp in enumerate(planes[:nch]):
             if not signed:
                 encode.encode_into(comp)
-                if integer:
-                    encode.quantise_into(comp, depth)
+                if integer:  # encode.quantise_into's clamp(floor(max x + 1/2)) with the floor left to the
+                    comp *= top  # cast to the integer type (they agree on values >= 0): the same bits
+                    comp += np.float32(0.5)
+                    np.maximum(comp, np.float32(0.0), out=comp)
+                    np.minimum(comp, top, out=comp)
             levels[k][r0:r1, :, c] = comp
 
     return levels, emit

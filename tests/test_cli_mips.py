@@ -150,7 +150,7 @@ def test_same_command_same_bytes(invoke, heights):
 
 @pytest.mark.parametrize("args, fragments", [
     (["-o", "{d}/x.png", "--texture-format", "bc5"], ["--texture-format", ".ktx2 and .dds"]),
-    (["-o", "{d}/x.ktx2", "--texture-format", "bc6h"], ["--texture-format", "no BC6H encoder"]),
+    (["-o", "{d}/x.ktx2", "--texture-format", "bc6h"], ["--texture-format", "HDR colour", "bc5"]),
     (["-o", "{d}/x.png", "--roughness-out", "{d}/r.png"], ["--roughness-out", "needs --mips"]),
     (["-o", "{d}/x.png", "--mips", "--roughness-out", "{d}/r.ktx2"], ["--roughness-out", ".png, .tif or .exr"]),
     (["-o", "{d}/x.png", "--roughness", "0.2"], ["--roughness", "with --roughness-out"]),

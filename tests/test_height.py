@@ -235,3 +235,23 @@ def test_auto_method_takes_the_cheapest_within_tolerance():
     assert interior_error(height_to_normals(busy, method="central4", edges="wrap"), n_busy).mean() <= 2 * estimate
     with pytest.raises(OptionError, match="tolerance"):
         choose_method(smooth, 1.0, "clamp", tolerance=float("nan"))
+
+
+@pytest.mark.parametrize("depth, dtype", [("8", np.uint8), ("16", np.uint16)])
+def test_integer_heights_convert_as_the_reader_does(tmp_path, depth, dtype):
+    """``bakekit normal`` reads the stored samples and makes them float32 itself (block by block when it
+    streams): the same bits as OpenImageIO's float read, for every sample value; and normal_rows on the
+    integers gives the normals of the float heights."""
+    from bakekit.height import heights_as_float, height_to_normals, normal_rows
+    from bakekit.io.images import read_image, write_image
+
+    top = np.iinfo(dtype).max
+    v = np.arange(top + 1, dtype=np.float64).reshape(-1, 16 if top == 255 else 256) / top
+    write_image(tmp_path / "h.png", v.astype(np.float32), depth=depth)
+    as_float = read_image(tmp_path / "h.png").pixels[..., 0]
+    native = read_image(tmp_path / "h.png", native=True).pixels[..., 0]
+    assert native.dtype == dtype
+    assert heights_as_float(native).tobytes() == as_float.tobytes()
+    rows = normal_rows(native, strength=40.0, edges="wrap")
+    got = np.concatenate([np.stack(rows(r0, min(len(native), r0 + 5)), -1) for r0 in range(0, len(native), 5)])
+    assert got.tobytes() == height_to_normals(as_float, strength=40.0, edges="wrap").tobytes()

@@ -1,11 +1,16 @@
 """``bakekit normal`` file to file: read a height image, bake its normal map (:mod:`bakekit.height`), write it."""
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
+
 from ..errors import OptionError
 from ..height import (
     DEFAULT_TOLERANCE_DEG, NAN_POLICIES, NOISE_NEGLIGIBLE, check_finite_heights, choose_method,
     dequantise_heights, noise_error_deg, noise_sigma,
-    encode_normal_map, get_method, normal_rows, resolve_edges, slope_multiplier,
+    encode_normal_map, get_method, heights_as_float, integer_height_scale, normal_rows, resolve_edges,
+    slope_multiplier,
 )
 from ..mips import NormalRows
 from ..progress import ProgressFn
@@ -68,7 +73,11 @@ def bake_normal(
                   [height_path])
 
     with summary.timer("read"):
-        image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS)
+        # the stored samples, made float32 here exactly as the reader would (heights_as_float), so a
+        # streamed bake converts them block by block on the pool and never holds a float copy
+        image = read_image(height_path, max_pixels=max_pixels or DEFAULT_MAX_PIXELS, native=True)
+        if image.pixels.dtype == np.float16 or (channel == "luma" and image.pixels.shape[2] >= 3):
+            image = replace(image, pixels=heights_as_float(image.pixels))  # luma mixes channels as floats
         h = select_channel(image, channel)
     summary.add_input(height_path)
     if mipped:
@@ -83,7 +92,11 @@ def bake_normal(
         summary.choices["note"] = "spectral implies --edges wrap"
 
     with summary.timer("compute"):
-        h = check_finite_heights(h, nan, source=str(height_path))
+        streamed = mipped and method not in ("auto", "spectral") and not (dequantize and image.depth == "8")
+        if integer_height_scale(h.dtype) is None:
+            h = check_finite_heights(h, nan, source=str(height_path))
+        elif not streamed:
+            h = heights_as_float(h)  # integer samples are finite
         if image.depth == "8" or (image.is_integer and image.depth.isdigit() and int(image.depth) < 8):
             if dequantize:
                 h = dequantise_heights(h, levels=(1 << int(image.depth)) - 1, edges=edges_used)
