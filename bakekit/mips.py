@@ -22,6 +22,13 @@ renormalising (the "mip from mip" that shortens normals twice and lets 8-bit val
   texel; outside the image the edge texel repeats (clamp). Separable. It has negative lobes: colour
   results clamp at 0 (radiance is not negative), normal averages are renormalised as with ``box``.
 
+Streaming. For the box filter on power-of-two sides (every footprint an aligned ``2^k`` block),
+:func:`box_normal_mips` builds the normal chain row block by row block from a function that gives level
+0's unit vectors (a height map's normals as they are computed): each block of 32 level-0 rows finishes
+levels 1 to 5 itself, the rest follow from level 5's sums. The sums are the same sums added in the same
+order as :func:`normal_mips`' (rows first, then columns, level by level), so the chain has the same bits,
+and no level's float vectors are ever held whole.
+
 Normal maps are averaged as vectors: level 0's unit vectors are averaged over the footprint, the mean
 length ``r = |mean|`` (1 where all agree, less where they spread) is kept for roughness, and the mean is
 renormalised. Quantisation happens once, at the writer, by rounding (:mod:`bakekit.encode`), so the flat

@@ -9,7 +9,7 @@ stored as a 16-bit PNG height map):
    (the targets: <= 1.5 s and <= 1.0 s), each the best and worst of ``--repeat`` runs;
 2. the angular error BC5 adds over the 8-bit (rg8) map, level 0 and the whole chain (mean, p99), decoded
    by texture2ddecoder, z rebuilt as the consumer does; and each against the float truth;
-3. encoder speed (Mpx/s) for etcpak BC5 and BC7 and quicktex BC5 (if installed) with its error;
+3. encoder speed (Mpx/s) for bakekit's BC5, etcpak BC5 and BC7 and quicktex BC5 (if installed) with its error;
 4. per level: the mean length r of the footprint means (the shortening), the vMF term 2/kappa, Toksvig's
    (1 - r)/r, and the footprint's true spread E[theta^2] about its mean direction (which 2/kappa approximates
    for concentrated lobes), from the float normals;
@@ -134,6 +134,14 @@ def main() -> None:
             err = angular_error_deg(decode_rg(bc5_decode(bytes(blocks), side, side)), n8)
             chart.append(("etcpak", side * side / 1e6 / dt, err.mean(), np.percentile(err, 99)))
             print(f"  etcpak bc5 added over 8-bit: {stats(err)}")
+    from bakekit.blockcompress import bc5_encode
+
+    t0 = time.perf_counter()
+    blocks = bc5_encode(rgba[..., :2])
+    dt = time.perf_counter() - t0
+    err = angular_error_deg(decode_rg(bc5_decode(bytes(blocks), args.size, args.size)), n8)
+    print(f"bakekit bc5 (the default): {mpx / dt:.1f} Mpx/s on the pool; added over 8-bit: {stats(err)}")
+    chart.append(("bakekit", mpx / dt, err.mean(), np.percentile(err, 99)))
     try:
         from quicktex.s3tc.bc5 import BC5Encoder
         from quicktex import RawTexture
