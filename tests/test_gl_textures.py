@@ -68,6 +68,13 @@ def gl(gl_context):
     return GL()
 
 
+@pytest.fixture(autouse=True)
+def plain_state(gl_context):
+    """The context is shared by the session: another test file may leave depth testing (or blending) on,
+    which would discard these draws into framebuffers whose depth was never cleared."""
+    gl_context.disable(gl_context.DEPTH_TEST | gl_context.BLEND | gl_context.CULL_FACE)
+
+
 def upload(gl, fmt, info, data, cube):
     """A texture object holding every level (and face) of the parsed file, bound to unit 0."""
     name = ctypes.c_uint()
