@@ -3,17 +3,20 @@
 * ``bc5`` (RGTC2: two BC4 channels, each a 4x4 block of two 8-bit endpoints and 16 3-bit indices), encoded
   here in numpy (:func:`bc4_rows`). For normal maps it stores x and y of ``0.5 n + 0.5``; the consumer
   rebuilds ``z = sqrt(1 - x^2 - y^2)`` (CONVENTIONS.md §9) and so cannot see a mip's shortened mean: fold
-  the variance into roughness at bake time (:mod:`bakekit.mips`). Why not a library: quicktex's encoder
-  (0.12 deg added over the 8-bit map on the bench field, decoded by texture2ddecoder) runs at about
-  40 Mpx/s on one core holding the GIL, a third of the 1.5 s budget of a 4096² chain on its own; etcpak's
-  is fast but adds 0.57 deg mean, past the 0.5 deg target. This one runs on the row-block pool, and its
-  error is measured by ``bakekit bench mips`` against both.
+  the variance into roughness at bake time (:mod:`bakekit.mips`). Why not a library (``bakekit bench
+  mips``, 4096² level 0 of the bench field, added over the 8-bit map, mean by the exact decode / by
+  texture2ddecoder's truncating one): quicktex 0.24 / 0.12 deg at about 21 Mpx/s, single-threaded and
+  holding the GIL (two threads run slower than one), a third of the 1.5 s budget on its own; etcpak
+  0.31 / 0.56 deg at about 70 Mpx/s (it releases the GIL), past the 0.5 deg target by the second measure.
+  This encoder: 0.15 / 0.23 deg at about 110 Mpx/s on the row-block pool.
 * ``bc7`` (BPTC): etcpak's BC7 encoder (bc7enc's, default parameters), RGBA 8-bit colour or data.
 * ``bc6h`` (BPTC unsigned float, ``BC6H_UF16``): encoded here in numpy, mode 11 only (one region, 10-bit
   endpoints, 4-bit indices; :func:`bc6h_encode_blocks`), for HDR cube maps. No maintained encoder with a
-  clear licence installs here (etcpak, quicktex and bc7enc_rdo's bindings have no BC6H; NVTT and
-  Compressonator are not on PyPI or Debian with one). The format is unsigned: negative values (and NaN)
-  are stored as 0, values past 65504 as 65504 (:func:`half_bits`).
+  clear licence installs here: etcpak and quicktex have no BC6H, bc7enc-py (bc7enc_rdo's bindings, an
+  alpha) none either, pynvtt only wraps NVIDIA's NVTT 3 (its own licence, installed apart), and Debian
+  packages none. The format is unsigned: negative values (and NaN) are stored as 0, values past 65504 as
+  65504 (:func:`half_bits`). Error (``bakekit bench mips``, a smooth analytic environment, 256² faces):
+  0.3 % mean, 1.2 % p99 relative to the half-float source, about B10G11R11's at a quarter of its bytes.
 
 The BC4 block (Khronos Data Format Specification 1.3, "RGTC"; D3D11 functional specification, "BC4"):
 bytes 0 and 1 are the endpoints ``red0``, ``red1``; bytes 2-7 a little-endian 48-bit word holding texel
