@@ -291,3 +291,61 @@ def test_cubemap_to_ktx2_holds_the_plain_faces_and_their_means(invoke, tmp_path)
         np.testing.assert_allclose(got, want, rtol=2 ** -10, atol=1e-7)
     r = invoke("cubemap", sky, "-o", d / "x", "--size", "16", "--mips")
     assert_one_line_error(r, 2, "--mips", ".ktx2 or .dds")
+
+
+def test_flat_power_of_two_map_stays_flat_in_rg8_and_bc5(invoke, tmp_path):
+    """The streamed chain (power-of-two sides) and bakekit's BC5 encoder: a flat height map gives (128, 128)
+    at every level, read back by the RGTC definition and by texture2ddecoder."""
+    from test_textures import bc4_palettes
+
+    write_image(tmp_path / "flat.png", np.full((64, 128), 0.5, np.float32), depth="16")
+    for fmt in ("rg8", "bc5"):
+        r = invoke("normal", tmp_path / "flat.png", "-o", tmp_path / f"f_{fmt}.ktx2", "--mips", "--texture-format",
+                   fmt)
+        assert r.exit_code == 0, r.stderr
+    _, levels = ktx2_levels(tmp_path / "f_rg8.ktx2", 2)
+    assert len(levels) == 8 and all((level == [128, 128]).all() for level in levels)
+    data = (tmp_path / "f_bc5.ktx2").read_bytes()
+    info = parse_ktx2(data)
+    for k, (offset, length, _) in enumerate(info["levels"]):
+        palette, idx = bc4_palettes(data[offset:offset + length])
+        assert (np.take_along_axis(palette, idx, 1) == 128).all(), k
+    t2d = pytest.importorskip("texture2ddecoder")
+    offset, length, _ = info["levels"][0]
+    got = np.frombuffer(t2d.decode_bc5(data[offset:offset + length], 128, 64), np.uint8).reshape(64, 128, 4)
+    assert (got[..., [2, 1]] == 128).all()
+
+
+def test_cubemap_to_bc6h_ktx2_decodes_to_the_faces(invoke, tmp_path):
+    """``cubemap --mips --texture-format bc6h``: level 0 of each face, decoded by the test's BPTC decoder, is
+    the plain bake's face within BC6H's error (measured 0.74 % mean relative on these 32² faces of the
+    sample sky; the bound is 2 %, while a face flipped, transposed or out of order is off by more than
+    10 %); the file is what the encoder makes of the faces; the format's clamp of negative radiance is
+    tested in test_textures."""
+    from pathlib import Path
+
+    from bakekit.blockcompress import bc6h_encode
+    from bakekit.io.envmaps import read_cube_folder
+    from test_textures import bc6h_decode_mode11, bc6h_image
+
+    sky = Path(__file__).resolve().parents[1] / "samples" / "sky-latlong.exr"
+    r = invoke("cubemap", sky, "-o", tmp_path / "sky.ktx2", "--size", "32", "--mips", "--texture-format", "bc6h")
+    assert r.exit_code == 0, r.stderr
+    r = invoke("cubemap", sky, "-o", tmp_path / "faces", "--size", "32", "--format", "exr", "--depth", "float")
+    assert r.exit_code == 0, r.stderr
+    faces = read_cube_folder(tmp_path / "faces").pixels[..., :3].astype(np.float32)
+    data = (tmp_path / "sky.ktx2").read_bytes()
+    info = parse_ktx2(data)
+    assert (info["vk"], info["faces"], len(info["levels"]), info["kv"]["KTXorientation"]) == (143, 6, 6, b"rd\0")
+    offset, length, _ = info["levels"][0]
+    per_face = length // 6
+    source = faces.astype(np.float16).astype(np.float64)
+    errors = []
+    for f in range(6):
+        raw = data[offset + f * per_face: offset + (f + 1) * per_face]
+        assert raw == bytes(bc6h_encode(faces[f]))
+        got = bc6h_image(bc6h_decode_mode11(raw), 32, 32).astype(np.float64)
+        errors.append(np.abs(got - source[f]) / np.maximum(source[f], 1e-3))
+        wrong = np.abs(got[::-1] - source[f]) / np.maximum(source[f], 1e-3)
+        assert wrong.mean() > 0.1 or f in (2, 3)  # a flipped side face is far off (the poles are near uniform)
+    assert np.mean(errors) < 0.02
