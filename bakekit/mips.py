@@ -460,7 +460,7 @@ def roughness_mips(mean_length: list[np.ndarray], roughness: float | np.ndarray 
         r = float(roughness)
         if not 0.0 <= r <= 1.0:
             raise OptionError(f"{roughness!r} is not in [0, 1]", "roughness")
-        base = [np.full(m.shape, (r * r) ** 2, dtype=np.float64) for m in mean_length]
+        base = [np.float64((r * r) ** 2)] * len(mean_length)  # one alpha^2 for every texel
     else:
         rmap = np.asarray(roughness, dtype=np.float32)
         if rmap.shape != (h0, w0):
@@ -471,6 +471,14 @@ def roughness_mips(mean_length: list[np.ndarray], roughness: float | np.ndarray 
                 for m in filtered_means(rmap.astype(np.float64) ** 4, len(mean_length), filter)]
     out = []
     for alpha2, r in zip(base, mean_length):
-        a2 = np.minimum(1.0, alpha2 + added_alpha_squared(r, model))
-        out.append(np.sqrt(np.sqrt(a2)).astype(np.float32))
+        level = np.empty(r.shape, dtype=np.float32)
+
+        def rows(r0: int, r1: int, alpha2=alpha2, r=r, level=level) -> None:
+            # per texel, so row blocks give the whole array's values (and a 4096² level no float64 copies)
+            a = alpha2 if np.ndim(alpha2) == 0 else alpha2[r0:r1]
+            a2 = np.minimum(1.0, a + added_alpha_squared(r[r0:r1], model))
+            level[r0:r1] = np.sqrt(np.sqrt(a2))
+
+        map_blocks(rows, r.shape[0], 128)
+        out.append(level)
     return out
