@@ -33,8 +33,9 @@ import numpy as np
 
 from . import encode
 from .errors import InputError, OptionError
-from .progress import ProgressFn, report
+from .mips import UnitRows
 from .parallel import available_cpus, map_blocks
+from .progress import ProgressFn, report
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
 NAN_POLICIES = ("error", "fill")
@@ -403,12 +404,11 @@ def height_to_normals(
 def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, progress=None):
     """Normals written (encoded and quantised if ``depth``) into ``out``, one row block at a time.
 
-    ``gradient(r0, r1) -> (dh_dx, dh_dy)`` for rows ``r0:r1`` (or a :func:`normal_rows` function already
-    bound to its height map, strength and y convention, when ``strength`` is None): derivatives, encoding
-    and quantisation happen block by block on a thread per core, so no full-size temporaries are made.
+    ``gradient(r0, r1) -> (dh_dx, dh_dy)`` for rows ``r0:r1``: derivatives, encoding and quantisation
+    happen block by block on a thread per core, so no full-size temporaries are made.
     """
     rows = out.shape[0]
-    unit_rows = gradient if strength is None else _unit_rows(gradient, strength, y_down)
+    unit_rows = _unit_rows(gradient, strength, y_down)
     done = [0]
 
     def block(r0: int, r1: int) -> None:
@@ -422,11 +422,6 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         report(progress, done[0] / rows)
 
     _run_row_blocks(rows, block)
-
-
-UnitRows = Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
-"""``(r0, r1) -> (x, y, z)``: the unit normals of rows ``r0:r1``, three ``(r1 - r0, W) float32`` arrays
-(fresh, the caller may overwrite them)."""
 
 
 def normal_rows(height: np.ndarray, method: str = "central", strength: float = 1.0, edges: str | None = None,
