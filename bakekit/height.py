@@ -27,6 +27,7 @@ is periodic by nature: it implies ``wrap`` and refuses the others.
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -132,13 +133,28 @@ def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str,
     return dx, dy
 
 
-def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32, scale=None):
+_scratch = threading.local()
+
+
+def _scratch_planes(rows: int, cols: int, count: int) -> list[np.ndarray]:
+    """``count`` ``(rows, cols) float32`` arrays of this thread, the same ones on every call of that shape:
+    the streamed chain's per-block temporaries reused instead of allocated and freed 128 times (each free
+    of a half-megabyte array let the allocator hand its pages back, each new one fault them in again)."""
+    key = (rows, cols, count)
+    if getattr(_scratch, "key", None) != key:  # one shape kept per thread: the latest
+        _scratch.key, _scratch.planes = key, [np.empty((rows, cols), dtype=np.float32) for _ in range(count)]
+    return _scratch.planes
+
+
+def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32, scale=None,
+                    out=None):
     """``(sx (h[c+1] - h[c-1]), sy (h[r-1] - h[r+1]))`` for rows ``r0:r1``: central differences, each
-    already times its slope factor (``-S/2`` and ``y_sign S/2``), ``(r1 - r0, W) float32`` each."""
+    already times its slope factor (``-S/2`` and ``y_sign S/2``), ``(r1 - r0, W) float32`` each (into the
+    two arrays ``out`` if given)."""
     p = _padded_rows(h, r0, r1, 1, edges, scale)
-    x = np.subtract(p[1:-1, 2:], p[1:-1, :-2])
+    x = np.subtract(p[1:-1, 2:], p[1:-1, :-2], out=None if out is None else out[0])
     x *= sx
-    y = np.subtract(p[:-2, 1:-1], p[2:, 1:-1])
+    y = np.subtract(p[:-2, 1:-1], p[2:, 1:-1], out=None if out is None else out[1])
     y *= sy
     return x, y
 
@@ -465,7 +481,11 @@ def heights_as_float(h: np.ndarray) -> np.ndarray:
 
 
 def _unit_rows(gradient, strength: np.float32, y_down: bool) -> UnitRows:
-    """``normalize(-S dh/dx, y_sign S dh/dy, 1)`` per row block from ``gradient(r0, r1)``."""
+    """``normalize(-S dh/dx, y_sign S dh/dy, 1)`` per row block from ``gradient(r0, r1)``.
+
+    The central-difference path returns this thread's scratch arrays (:func:`_scratch_planes`): valid until
+    the next call from the same thread, as every consumer here uses them (a block at a time)."""
+    width = getattr(gradient, "width", None)
     y_sign = np.float32(1.0 if y_down else -1.0)
     scaled = getattr(gradient, "scaled_slopes", None)
     half = np.float32(0.5)
@@ -476,12 +496,14 @@ def _unit_rows(gradient, strength: np.float32, y_down: bool) -> UnitRows:
     def rows(r0: int, r1: int):
         if fast:
             dx, dy = None, None
-            nx, ny = scaled(r0, r1, -strength * half, y_sign * strength * half)
+            nx, ny, inv = _scratch_planes(r1 - r0, width, 3)
+            scaled(r0, r1, -strength * half, y_sign * strength * half, (nx, ny))
         else:
             dx, dy = gradient(r0, r1)
             nx = dx * (-strength)
             ny = dy * (y_sign * strength)
-        inv = nx * nx
+            inv = np.empty_like(nx)
+        np.multiply(nx, nx, out=inv)
         inv += ny * ny
         inv += np.float32(1.0)
         overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
@@ -527,7 +549,9 @@ def _gradient_source(h: np.ndarray, method: str, edges: str, scale=None):
             return _stencil_block(h, r0, r1, stencil, edges, scale)
 
         if stencil == "central":
-            gradient.scaled_slopes = lambda r0, r1, sx, sy: _central_scaled(h, r0, r1, edges, sx, sy, scale)
+            gradient.scaled_slopes = lambda r0, r1, sx, sy, out: _central_scaled(h, r0, r1, edges, sx, sy, scale,
+                                                                                 out)
+            gradient.width = h.shape[1]
         return gradient
     dx, dy = fn(h, edges)
     return lambda r0, r1: (dx[r0:r1], dy[r0:r1])

@@ -260,7 +260,8 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
 
 UnitRows = Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
 """``(r0, r1) -> (x, y, z)``: level 0's unit vectors of rows ``r0:r1``, three ``(r1 - r0, W) float32`` arrays
-the caller may overwrite (:func:`bakekit.height.normal_rows` is one)."""
+the caller may overwrite, valid until its next call from the same thread (they may be that thread's
+scratch arrays; :func:`bakekit.height.normal_rows` is one)."""
 EmitRows = Callable[[int, int, int, np.ndarray, np.ndarray, np.ndarray], None]
 """``(k, r0, r1, x, y, z)``: rows ``r0:r1`` of level ``k`` are done, its unit vectors (renormalised footprint
 means) as three ``(r1 - r0, W_k) float32`` arrays the receiver may overwrite."""
