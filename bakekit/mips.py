@@ -47,6 +47,7 @@ is folded into the level's roughness, from ``r``:
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -336,7 +337,7 @@ def box_normal_mips(unit_rows: UnitRows, width: int, height: int, levels: int | 
 
     def block(r0: int, r1: int) -> None:
         planes = unit_rows(r0, r1)
-        sums = tuple(_pair_plane(p, True, True) for p in planes) if b else None
+        sums = _level1_sums(planes) if b else None
         if b == 0 and tail is not None:  # a side of 1: the later levels sum level 0 itself
             for c in range(3):
                 tail[c, r0:r1] = planes[c]
@@ -359,6 +360,24 @@ def box_normal_mips(unit_rows: UnitRows, width: int, height: int, levels: int | 
             sums = tuple(_pair_plane(p, hk < hp, wk < wp) for p in sums)
             level_done(k, 0, hk, sums)
     return means
+
+
+_scratch = threading.local()
+
+
+def _level1_sums(planes: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    """:func:`_pair_plane` of level 0's three planes over 2 x 2, into this thread's scratch arrays (the largest
+    per-block temporaries, reused rather than allocated for every block; valid until the thread's next call)."""
+    rows, cols = planes[0].shape
+    key = (rows, cols)
+    if getattr(_scratch, "key", None) != key:
+        _scratch.key = key
+        _scratch.rows = [np.empty((rows // 2, cols), dtype=np.float32) for _ in range(3)]
+        _scratch.sums = [np.empty((rows // 2, cols // 2), dtype=np.float32) for _ in range(3)]
+    for p, pair, total in zip(planes, _scratch.rows, _scratch.sums):
+        np.add(p[0::2], p[1::2], out=pair)
+        np.add(pair[:, 0::2], pair[:, 1::2], out=total)
+    return tuple(_scratch.sums)
 
 
 def _pair_plane(a: np.ndarray, rows: bool, cols: bool) -> np.ndarray:
