@@ -22,6 +22,13 @@ renormalising (the "mip from mip" that shortens normals twice and lets 8-bit val
   texel; outside the image the edge texel repeats (clamp). Separable. It has negative lobes: colour
   results clamp at 0 (radiance is not negative), normal averages are renormalised as with ``box``.
 
+Streaming. For the box filter on power-of-two sides (every footprint an aligned ``2^k`` block),
+:func:`box_normal_mips` builds the normal chain row block by row block from a function that gives level
+0's unit vectors (a height map's normals as they are computed): each block of 32 level-0 rows finishes
+levels 1 to 5 itself, the rest follow from level 5's sums. The sums are the same sums added in the same
+order as :func:`normal_mips`' (rows first, then columns, level by level), so the chain has the same bits,
+and no level's float vectors are ever held whole.
+
 Normal maps are averaged as vectors: level 0's unit vectors are averaged over the footprint, the mean
 length ``r = |mean|`` (1 where all agree, less where they spread) is kept for roughness, and the mean is
 renormalised. Quantisation happens once, at the writer, by rounding (:mod:`bakekit.encode`), so the flat
@@ -40,6 +47,8 @@ is folded into the level's roughness, from ``r``:
 """
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -250,6 +259,158 @@ def normal_mips(normals: np.ndarray, levels: int | None = None, filter: str = "b
     return NormalMips(out_n, out_r)
 
 
+UnitRows = Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""``(r0, r1) -> (x, y, z)``: level 0's unit vectors of rows ``r0:r1``, three ``(r1 - r0, W) float32`` arrays
+the caller may overwrite, valid until its next call from the same thread (they may be that thread's
+scratch arrays; :func:`bakekit.height.normal_rows` is one)."""
+EmitRows = Callable[[int, int, int, np.ndarray, np.ndarray, np.ndarray], None]
+"""``(k, r0, r1, x, y, z)``: rows ``r0:r1`` of level ``k`` are done, its unit vectors (renormalised footprint
+means) as three ``(r1 - r0, W_k) float32`` arrays the receiver may overwrite."""
+@dataclass(frozen=True)
+class NormalRows:
+    """Level 0 of a normal map given row block by row block: ``rows`` a :data:`UnitRows`, ``height x width``."""
+
+    rows: UnitRows
+    height: int
+    width: int
+
+    def whole(self, block_rows: int = 64) -> np.ndarray:
+        """The whole ``(height, width, 3) float32`` array, filled block by block on the pool."""
+        out = np.empty((self.height, self.width, 3), dtype=np.float32)
+
+        def block(r0: int, r1: int) -> None:
+            for c, plane in enumerate(self.rows(r0, r1)):
+                out[r0:r1, :, c] = plane
+
+        map_blocks(block, self.height, block_rows)
+        return out
+
+
+STREAM_LEVELS = 5
+"""Levels a row block of :func:`box_normal_mips` finishes on its own: blocks of ``2^5 = 32`` level-0 rows."""
+
+
+def is_power_of_two(n: int) -> bool:
+    return n >= 1 and n & (n - 1) == 0
+
+
+def streams(width: int, height: int, filter: str = "box") -> bool:
+    """Whether :func:`box_normal_mips` builds this chain: the ``box`` filter on power-of-two sides, where
+    every footprint is an aligned ``2^k`` block and sums of sums are footprint sums."""
+    return filter == "box" and is_power_of_two(int(width)) and is_power_of_two(int(height))
+
+
+def box_normal_mips(unit_rows: UnitRows, width: int, height: int, levels: int | None, emit: EmitRows,
+                    lengths: bool = False) -> list[np.ndarray] | None:
+    """The box-filtered normal mip chain of a power-of-two map, made row block by row block.
+
+    The same chain as :func:`normal_mips` with ``assume_unit`` (the same sums, in the same order, so the same
+    bits), without holding level 0 or any level's float vectors whole: each block of ``2^b`` level-0 rows
+    (``b = min(5, levels - 1, log2 of the shorter side)``) takes its unit vectors from ``unit_rows``, sums
+    them over 2 x 2 footprints (rows first, then columns) into level 1's sums, those into level 2's, and so
+    on to level ``b``, renormalising each level's sums as it goes; the levels below ``b`` are built the same
+    way from level ``b``'s sums once every block is done. Every level's sums are exact sums over its
+    ``2^k`` footprint in level 0, accumulated hierarchically. Blocks run on the one pool
+    (:func:`bakekit.parallel.map_blocks`); each is computed alone, so nothing depends on the thread count.
+
+    Each level's rows go to ``emit`` as soon as they are done (level 0 first within a block). Zero sums (a
+    footprint of zero vectors) give zero vectors. Returns, with ``lengths``, the mean lengths ``r``
+    ``[(H_k, W_k) float32]`` (1 at level 0) as :attr:`NormalMips.mean_length`; else None.
+    """
+    width, height = int(width), int(height)
+    if not streams(width, height):
+        raise OptionError(f"{width}x{height}: the streamed chain needs power-of-two sides", "width, height")
+    sizes = level_sizes(width, height, levels)
+    b = min(STREAM_LEVELS, len(sizes) - 1, min(width, height).bit_length() - 1)
+    block_rows = 1 << b
+    wb, hb = sizes[b]
+    tail = np.empty((3, hb, wb), dtype=np.float32) if len(sizes) > b + 1 else None
+    means = [np.ones((height, width), dtype=np.float32)] + [np.empty((hk, wk), dtype=np.float32)
+                                                            for wk, hk in sizes[1:]] if lengths else None
+
+    def level_done(k: int, r0: int, r1: int, sums: tuple[np.ndarray, ...]) -> None:
+        length = _plane_length(sums)
+        if means is not None:
+            np.minimum(length / np.float32((width // sizes[k][0]) * (height // sizes[k][1])), np.float32(1.0),
+                       out=means[k][r0:r1])
+        emit(k, r0, r1, *_plane_normalise(sums, length))
+
+    def block(r0: int, r1: int) -> None:
+        planes = unit_rows(r0, r1)
+        sums = _level1_sums(planes) if b else None
+        if b == 0 and tail is not None:  # a side of 1: the later levels sum level 0 itself
+            for c in range(3):
+                tail[c, r0:r1] = planes[c]
+        emit(0, r0, r1, *planes)
+        for k in range(1, b + 1):
+            if k < b:
+                next_sums = tuple(_pair_plane(p, True, True) for p in sums)
+            elif tail is not None:
+                for c in range(3):
+                    tail[c, r0 >> b:r1 >> b] = sums[c]
+            level_done(k, r0 >> k, r1 >> k, sums)
+            if k < b:
+                sums = next_sums
+
+    map_blocks(block, height, block_rows)
+    if tail is not None:
+        sums = tuple(tail)
+        for k in range(b + 1, len(sizes)):
+            (wp, hp), (wk, hk) = sizes[k - 1], sizes[k]
+            sums = tuple(_pair_plane(p, hk < hp, wk < wp) for p in sums)
+            level_done(k, 0, hk, sums)
+    return means
+
+
+_scratch = threading.local()
+
+
+def _level1_sums(planes: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+    """:func:`_pair_plane` of level 0's three planes over 2 x 2, into this thread's scratch arrays (the largest
+    per-block temporaries, reused rather than allocated for every block; valid until the thread's next call)."""
+    rows, cols = planes[0].shape
+    key = (rows, cols)
+    if getattr(_scratch, "key", None) != key:
+        _scratch.key = key
+        _scratch.rows = [np.empty((rows // 2, cols), dtype=np.float32) for _ in range(3)]
+        _scratch.sums = [np.empty((rows // 2, cols // 2), dtype=np.float32) for _ in range(3)]
+    for p, pair, total in zip(planes, _scratch.rows, _scratch.sums):
+        np.add(p[0::2], p[1::2], out=pair)
+        np.add(pair[:, 0::2], pair[:, 1::2], out=total)
+    return tuple(_scratch.sums)
+
+
+def _pair_plane(a: np.ndarray, rows: bool, cols: bool) -> np.ndarray:
+    """Sums over pairs of rows and/or columns of a ``(H, W)`` plane: rows first, then columns, as
+    :func:`_pair_sums` and :func:`_bin_sums` add them."""
+    if rows:
+        a = a[0::2] + a[1::2]
+    if cols:
+        a = a[:, 0::2] + a[:, 1::2]
+    return a
+
+
+def _plane_length(v: tuple[np.ndarray, ...]) -> np.ndarray:
+    """``|v|`` of vectors held as three planes, computed as :func:`_length` does."""
+    length = v[0] * v[0]
+    length += v[1] * v[1]
+    length += v[2] * v[2]
+    return np.sqrt(length, out=length)
+
+
+def _plane_normalise(v: tuple[np.ndarray, ...], length: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``v / |v|`` per plane (fresh arrays), zero where ``|v|`` is zero or not finite, as :func:`_normalise`
+    with the zero fallback."""
+    ok = np.isfinite(length) & (length > 0)
+    whole = bool(ok.all())
+    divisor = length if whole else np.where(ok, length, np.float32(1.0))
+    out = tuple(p / divisor for p in v)
+    if not whole:
+        for p in out:
+            p[~ok] = 0.0
+    return out
+
+
 def _length(v: np.ndarray) -> np.ndarray:
     """``|v|`` of ``(H, W, 3) float32`` vectors, ``(H, W) float32``."""
     length = v[..., 0] * v[..., 0]
@@ -319,7 +480,7 @@ def roughness_mips(mean_length: list[np.ndarray], roughness: float | np.ndarray 
         r = float(roughness)
         if not 0.0 <= r <= 1.0:
             raise OptionError(f"{roughness!r} is not in [0, 1]", "roughness")
-        base = [np.full(m.shape, (r * r) ** 2, dtype=np.float64) for m in mean_length]
+        base = [np.float64((r * r) ** 2)] * len(mean_length)  # one alpha^2 for every texel
     else:
         rmap = np.asarray(roughness, dtype=np.float32)
         if rmap.shape != (h0, w0):
@@ -330,6 +491,14 @@ def roughness_mips(mean_length: list[np.ndarray], roughness: float | np.ndarray 
                 for m in filtered_means(rmap.astype(np.float64) ** 4, len(mean_length), filter)]
     out = []
     for alpha2, r in zip(base, mean_length):
-        a2 = np.minimum(1.0, alpha2 + added_alpha_squared(r, model))
-        out.append(np.sqrt(np.sqrt(a2)).astype(np.float32))
+        level = np.empty(r.shape, dtype=np.float32)
+
+        def rows(r0: int, r1: int, alpha2=alpha2, r=r, level=level) -> None:
+            # per texel, so row blocks give the whole array's values (and a 4096² level no float64 copies)
+            a = alpha2 if np.ndim(alpha2) == 0 else alpha2[r0:r1]
+            a2 = np.minimum(1.0, a + added_alpha_squared(r[r0:r1], model))
+            level[r0:r1] = np.sqrt(np.sqrt(a2))
+
+        map_blocks(rows, r.shape[0], 128)
+        out.append(level)
     return out
