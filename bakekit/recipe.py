@@ -23,13 +23,10 @@ the same argument words whatever the number of jobs, so the outputs are the same
 """
 from __future__ import annotations
 
-import difflib
 import os
 import signal
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -298,6 +295,8 @@ def _find_cycle(remaining: list[Entry], by_index: dict[int, Entry]) -> list[int]
 
 
 def _did_you_mean(word: str, options: list[str]) -> str:
+    import difflib
+
     close = difflib.get_close_matches(word, options, n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -322,6 +321,9 @@ def run_entries(entries: list[Entry], cwd: str, execute, jobs: int = 1, pool_fac
     entries (they discard their outputs) and re-raises ``KeyboardInterrupt`` with the results so far in
     its ``results`` attribute and the exit code to use (130, 143 or 129) in ``exit_code``. ``always_pool`` runs even one entry in the pool (a cluster).
     """
+    from concurrent.futures import FIRST_COMPLETED, Future, wait  # here: planning alone needs neither
+    from concurrent.futures.process import BrokenProcessPool
+
     by_index = {e.index: e for e in entries}
     results: dict[int, EntryResult] = {}
     failed: set[int] = set()

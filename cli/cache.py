@@ -7,7 +7,6 @@ by the hash of its bytes) and restores or stores the outputs around the command'
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import click
 
@@ -29,12 +28,17 @@ def _norm_path(value: str, cwd: str | None = None) -> str:
     return os.path.normpath(os.path.relpath(os.path.abspath(os.path.join(cwd, value)), cwd))
 
 
-def key_words(params: dict, roles: dict[str, str], cwd: str | None = None) -> tuple[list[str], list[str], list[str]]:
+def key_words(params: dict, roles: dict[str, str], cwd: str | None = None, known: dict | None = None,
+              probes: dict | None = None) -> tuple[list[str], list[str], list[str]]:
     """``(words, inputs, outputs)``: the normalised words of one invocation (see :mod:`bakekit.io.cache`),
     and the input and output paths it names (relative paths are relative to ``cwd``, default the current
-    folder; no ``chdir``, so threads may key entries of different folders at once)."""
+    folder; no ``chdir``, so threads may key entries of different folders at once).
+
+    ``known`` remembers file hashes across calls (:func:`bakekit.io.cache.hashed`); ``probes``, if given,
+    receives every input path the words hashed (as written) with its hash, ``None`` for a path that is not
+    there: the words, hence the key, are the same exactly when these are (a recipe's plan keeps them)."""
     cwd = cwd or os.getcwd()
-    from bakekit.io.cache import path_sha256
+    from bakekit.io.cache import hashed
 
     words, inputs, outputs = [], [], []
     for name in sorted(params):
@@ -49,8 +53,10 @@ def key_words(params: dict, roles: dict[str, str], cwd: str | None = None) -> tu
                 if v is None:
                     shown.append("None")
                     continue
-                full = os.path.join(cwd, str(v))
-                digest = path_sha256(full) if os.path.exists(full) else None
+                full = os.path.normpath(os.path.join(cwd, str(v)))
+                digest = hashed(full, known)  # None: not there
+                if probes is not None:
+                    probes[str(v)] = digest
                 if digest is None:
                     shown.append(f"name:{v}")  # a built-in name (teapot) or a file that is not there
                 else:
@@ -163,18 +169,8 @@ def run_cached(cache_dir: str, report, call):
 
 def restore_outputs(cache, hit, cwd: str | None = None) -> None:
     """Write a hit's outputs (relative to ``cwd``) as one set through the publish step
-    (:mod:`bakekit.io.publish`): files atomically, each folder staged and swapped in whole. The set is
-    published when this returns, not with the set of the command restoring it (``bakekit run``)."""
-    from bakekit.io.paths import write_bytes_atomic
-    from bakekit.io.publish import OutputSet
-
-    with OutputSet() as outputs:
-        for out in hit.outputs:
-            target = Path(cwd or ".", out.path)
-            if out.kind == "folder":
-                outputs.folder(target)
-            for rel, digest in out.files.items():
-                write_bytes_atomic(target / rel if rel else target, cache.blob_bytes(digest))
+    (:meth:`bakekit.io.cache.BakeCache.restore`)."""
+    cache.restore([(hit, cwd)])
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -186,15 +182,18 @@ class ClientCache:
     The words are parsed by the command's own click parameters (as the command would parse them), in
     ``cwd``, so the key is the one the command itself would compute."""
 
-    def __init__(self, cache_dir: str):
+    def __init__(self, cache_dir: str, stable=()):
         import threading
 
-        from bakekit.io.cache import BakeCache
+        from bakekit.io.cache import BakeCache, KnownHashes
 
         self.cache = BakeCache(cache_dir)
         self.lock = threading.Lock()  # looked up from the submitting thread, filled from Dask's
+        # the hashes of inputs no entry writes (``stable``: normalised absolute paths), read once per run
+        self.known = KnownHashes(stable)
+        self.keys: dict[tuple, tuple[str, dict]] = {}  # (command, argv) -> (command key, probes) looked up
 
-    def _key(self, command: str, argv: list[str], cwd: str):
+    def _key(self, command: str, argv: list[str], cwd: str, probes: dict | None = None):
         from bakekit import __version__
         from bakekit.io.cache import command_key
 
@@ -202,16 +201,19 @@ class ClientCache:
 
         cmd = cli.get_command(None, command)
         ctx = cmd.make_context(command, list(argv), resilient_parsing=False)
-        words, declared, outputs = key_words(ctx.params, _roles(command), cwd)
+        words, declared, outputs = key_words(ctx.params, _roles(command), cwd, known=self.known, probes=probes)
         return command_key(__version__, command, words), declared, outputs
 
     def lookup(self, command: str, argv: list[str], cwd: str):
-        """``(0, summary JSON, "")`` after restoring a hit's outputs into ``cwd``, else ``None``."""
+        """``(0, summary JSON, "")`` after restoring a hit's outputs into ``cwd``, else ``None``. The key
+        and its probes stay in ``keys`` (a recipe's plan, :func:`bakekit_cli.rerun.store_plan`)."""
         import json
 
         with self.lock:
-            key, _, _ = self._key(command, argv, cwd)
-            hit = self.cache.lookup(key, cwd=cwd)
+            probes: dict = {}
+            key, _, _ = self._key(command, argv, cwd, probes)
+            self.keys[(command, tuple(argv))] = (key, probes)
+            hit = self.cache.lookup(key, cwd=cwd, known=self.known)
             if hit is None:
                 return None
             restore_outputs(self.cache, hit, cwd)

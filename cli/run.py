@@ -358,6 +358,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     from .main import COMMANDS
 
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
+    recipe_bytes = _read_or_none(recipe)  # the plan is kept under these bytes (bakekit_cli.rerun)
     tables = load_recipe(recipe)
     entries = plan_entries(recipe, tables, command_spec, commands)
     _check_up_front(recipe, entries, tables)
@@ -366,17 +367,19 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     applies_only("--ship", not ship or cluster is not None, "with --cluster")
     applies_only("--cluster-timeout", cluster is not None or not _given("cluster_timeout"), "with --cluster")
     _pass_max_pixels(entries, tables, report.max_pixels)
+    argv_before_cache = {e.index: list(e.argv) for e in entries}  # the plan's words (rerun.store_plan)
     if report.cache_dir is not None and not ship:  # --ship: the client's cache, looked up before sending
         for e in entries:
             if "cache" in command_spec(e.command).params:
                 e.argv += ["--cache", os.path.abspath(report.cache_dir)]
     pool_factory = _pool_factory(sorted({e.command for e in entries}))
     execute = execute_entry
+    client_cache = None
     if report.cache_dir is not None and cluster is None:
         # hits are restored here, before any worker starts (a recipe of hits starts none)
         from .cache import ClientCache
 
-        client_cache = ClientCache(report.cache_dir)
+        client_cache = ClientCache(report.cache_dir, stable=_stable_inputs(recipe, entries))
         pool_factory = _cache_first(pool_factory, client_cache)
         execute = functools.partial(_cached_execute, client_cache)
     cluster_pool = None
@@ -453,6 +456,8 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     if report.cache_dir is not None:
         summary.stats["cache_hits"] = sum(1 for d in details if d.get("cache") == "hit")
         summary.stats["cache_misses"] = sum(1 for d in details if d["exit_code"] != -1 and d.get("cache") != "hit")
+    if client_cache is not None and not failed and not skipped and not _given("max_pixels"):
+        _keep_plan(client_cache, recipe, recipe_bytes, entries, argv_before_cache)
     report.finish(summary)
     if failed:
         names = ", ".join(by_index[r.index].label for r in failed)
@@ -508,6 +513,46 @@ def _as_keys(exc) -> str:
     """An OptionError's message with the parameters it names spelled as recipe keys (``key 'depth'``)."""
     name = lambda n: n if n.startswith("-") or not n[:1].islower() else f"key '{n.replace('_', '-')}'"  # noqa: E731
     return exc.render(name) if hasattr(exc, "render") else str(exc)
+
+
+def _read_or_none(path: str) -> bytes | None:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read()
+    except OSError:
+        return None
+
+
+def _stable_inputs(recipe: str, entries) -> set[str]:
+    """The entries' inputs (normalised absolute paths) that no entry writes: their hashes are read once
+    per run, however many entries name them."""
+    base = os.path.dirname(os.path.abspath(recipe))
+    written = {k for e in entries for k in e.output_keys}
+    stable = set()
+    for e in entries:
+        for path in e.inputs:
+            full = os.path.normpath(os.path.join(base, path))
+            real = os.path.realpath(full)
+            if not any(real == k or real.startswith(k + os.sep) for k in written):
+                stable.add(full)
+    return stable
+
+
+def _keep_plan(client_cache, recipe: str, recipe_bytes, entries, argv_before_cache: dict) -> None:
+    """After a run in which every entry succeeded, keep the recipe's plan in the cache so that an unchanged
+    re-run restores it without planning (:mod:`bakekit_cli.rerun`). Only if the recipe did not change while
+    it ran and every entry was looked up; a plan that cannot be written is no loss."""
+    from .rerun import store_plan
+
+    keys = {e.index: client_cache.keys.get((e.command, tuple(e.argv))) for e in entries}
+    if recipe_bytes is None or None in keys.values() or _read_or_none(recipe) != recipe_bytes:
+        return
+    cache_option = {e.index: e.argv[len(argv_before_cache[e.index]):] != [] for e in entries}
+    try:
+        store_plan(client_cache.cache, recipe_bytes, os.path.dirname(os.path.abspath(recipe)), entries, argv_before_cache,
+                   cache_option, keys)
+    except OSError:
+        pass
 
 
 def _cached_execute(client_cache, command: str, argv: list[str], cwd: str):

@@ -13,12 +13,24 @@ A bake is keyed in two steps, the way ccache's direct mode keys a compilation:
    files and takes the entry whose every hash matches. The entry key hashes the command key and that
    read list with its hashes.
 
+A recipe (``bakekit run --cache``) also leaves a **plan** under the *run key*, the hash of bakekit's
+version and the recipe's bytes: its entries as run planned them (argument words, declared files, order)
+and, per entry, the command keys seen with the hashes of the files the key hashed (its *probes*). A
+re-run reads the plan instead of parsing the recipe with the commands' own options, re-hashes the probes
+and, where they match, has the command key without importing any bake: an all-hits re-run costs the
+hashing of its inputs and the copying of its outputs (see :mod:`bakekit_cli.rerun`). The plan only
+finds a command key; the entry it leads to is checked exactly as above.
+
 On disk (every file written atomically: a temporary beside it, then ``os.replace``)::
 
     DIR/v1/blobs/<sha256>                 output bytes, by their own hash (shared between entries)
     DIR/v1/manifests/<command key>.json   [{"reads": {path: sha256}, "entry": <entry key>}, ...]
     DIR/v1/entries/<entry key>.json       {"outputs": [{"path", "kind", "files": {rel: sha256}}],
                                            "summary": {...}, "sha256": <hash of the rest>}
+    DIR/v1/runs/<run key>.json            {"plan": {"entries": [...]}, "sha256": <hash of the plan>}
+
+SHA-256 because it is the fastest of hashlib's hashes on a CPU with SHA extensions (OpenSSL uses
+them): 1.35 GB/s here against 0.69 GB/s for BLAKE2b, measured on the cluster bench's 16 MB of inputs.
 
 A corrupt or truncated entry (its stored hash does not match, a blob's bytes do not hash to its name, a
 file missing) is a miss: it is deleted and the bake runs again, never used. Concurrent writers are safe:
@@ -29,14 +41,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import OptionError
 
 FORMAT = "v1"
-_CHUNK = 1 << 20
+_SUBFOLDERS = ("blobs", "manifests", "entries", "runs")
+_UNKNOWN = object()
 
 
 class CacheError(OptionError):
@@ -47,15 +58,10 @@ class CacheError(OptionError):
 
 
 def file_sha256(path: str | os.PathLike) -> str:
-    """The SHA-256 of a file's bytes, hex."""
-    h = hashlib.sha256()
+    """The SHA-256 of a file's bytes, hex (``hashlib.file_digest``: read into one reused buffer, 25 % faster
+    here than reading 1 MB blocks)."""
     with open(path, "rb") as fh:
-        while True:
-            block = fh.read(_CHUNK)
-            if not block:
-                break
-            h.update(block)
-    return h.hexdigest()
+        return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
 def path_sha256(path: str | os.PathLike) -> str | None:
@@ -82,40 +88,80 @@ def command_key(version: str, command: str, words: list[str]) -> str:
     return _digest({"bakekit": version, "command": command, "words": list(words)})
 
 
-@dataclass
+class KnownHashes(dict):
+    """``path -> hash`` of the files read so far in one run (for :func:`hashed`), keeping only the paths
+    in ``keep``: a file the run itself writes is hashed again after it is written."""
+
+    def __init__(self, keep):
+        super().__init__()
+        self.keep = frozenset(keep)
+
+    def __setitem__(self, path, digest):
+        if path in self.keep:
+            super().__setitem__(path, digest)
+
+
+def run_key(version: str, recipe_bytes: bytes) -> str:
+    """The key of a recipe's plan: bakekit's version and the recipe's bytes (see the module)."""
+    return _digest({"bakekit": version, "recipe": hashlib.sha256(recipe_bytes).hexdigest()})
+
+
+def hashed(path: str, known: dict | None) -> str | None:
+    """:func:`path_sha256` of ``path``, remembered in ``known`` (a dict of path -> hash, or ``None``): each
+    file is read once per run, however many entries name it. ``known`` may decline to keep a path (a
+    file the run itself writes)."""
+    if known is None:
+        return path_sha256(path)
+    digest = known.get(path, _UNKNOWN)
+    if digest is _UNKNOWN:
+        digest = path_sha256(path)
+        known[path] = digest
+    return digest
+
+
 class CachedOutput:
     """One output of a cached bake: ``path`` as the command wrote it, a ``file`` or a ``folder`` of files
-    (``files`` maps each file's path relative to the output, ``""`` for a plain file, to its blob hash)."""
+    (``files`` maps each file's path relative to the output, ``""`` for a plain file, to its blob hash).
+    (Plain classes, not dataclasses: an all-hits re-run imports this module, and ``dataclasses`` costs
+    more to import than the re-run's whole restore.)"""
 
-    path: str
-    kind: str
-    files: dict[str, str] = field(default_factory=dict)
+    __slots__ = ("path", "kind", "files")
+
+    def __init__(self, path: str, kind: str, files: dict[str, str] | None = None):
+        self.path, self.kind, self.files = path, kind, dict(files or {})
 
 
-@dataclass
 class CacheHit:
-    entry_key: str
-    outputs: list[CachedOutput]
-    summary: dict
-    reads: dict[str, str]
+    """A verified entry: its key, its outputs, the summary its bake printed, the files it read and their hashes."""
+
+    __slots__ = ("entry_key", "outputs", "summary", "reads")
+
+    def __init__(self, entry_key: str, outputs: list[CachedOutput], summary: dict, reads: dict[str, str]):
+        self.entry_key, self.outputs, self.summary, self.reads = entry_key, outputs, summary, reads
 
 
 class BakeCache:
     """The cache in folder ``root`` (created on first use)."""
 
-    def __init__(self, root: str | os.PathLike):
+    def __init__(self, root: str | os.PathLike, create: bool = True):
         self.root = Path(root)
         if self.root.exists() and not self.root.is_dir():
             raise CacheError(f"{self.root}: the cache is not a folder")
         self.base = self.root / FORMAT
+        if not create:
+            if not all((self.base / sub).is_dir() for sub in _SUBFOLDERS):
+                raise CacheError(f"{self.root}: not a bake cache (yet)")
+            return
         try:
-            for sub in ("blobs", "manifests", "entries"):
+            for sub in _SUBFOLDERS:
                 (self.base / sub).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise CacheError(f"{self.root}: cannot use as a cache: {exc.strerror or exc}") from None
 
     # ------------------------------------------------------------------------------------------------
     def _write(self, target: Path, data: bytes) -> None:
+        import tempfile
+
         fd, tmp = tempfile.mkstemp(prefix=".bkc.", dir=target.parent)
         try:
             with os.fdopen(fd, "wb") as fh:
@@ -145,22 +191,22 @@ class BakeCache:
             return None
 
     # ------------------------------------------------------------------------------------------------
-    def lookup(self, key: str, cwd: str | os.PathLike = ".") -> CacheHit | None:
+    def lookup(self, key: str, cwd: str | os.PathLike = ".", known: dict | None = None) -> CacheHit | None:
         """The entry stored under command ``key`` whose read list still hashes the same, its blobs
-        verified; ``None`` on a miss (a corrupt entry found on the way is deleted)."""
+        verified; ``None`` on a miss (a corrupt entry found on the way is deleted). ``known`` remembers
+        the hashes of files already read, by ``os.path.normpath(os.path.join(cwd, path))`` (see
+        :func:`hashed`)."""
         manifest = self._read_json(self.base / "manifests" / f"{key}.json")
         if not isinstance(manifest, list):
             return None
-        current: dict[str, str | None] = {}
+        current = {} if known is None else known
         for candidate in manifest:
             if not isinstance(candidate, dict) or not isinstance(candidate.get("reads"), dict):
                 continue
             reads = candidate["reads"]
             ok = True
             for path, digest in reads.items():
-                if path not in current:
-                    current[path] = path_sha256(os.path.join(cwd, path))
-                if current[path] != digest:
+                if hashed(os.path.normpath(os.path.join(cwd, path)), current) != digest:
                     ok = False
                     break
             if not ok:
@@ -224,3 +270,37 @@ class BakeCache:
 
     def blob_bytes(self, digest: str) -> bytes:
         return self._blob(digest).read_bytes()
+
+    def restore(self, hits: list[tuple[CacheHit, str | os.PathLike | None]]) -> None:
+        """Write the outputs of ``hits`` (each ``(hit, cwd)``: its paths are relative to ``cwd``) as one set
+        through the publish step (:mod:`bakekit.io.publish`): files atomically, each folder staged and
+        swapped in whole, all published together when this returns (not with the set of the command
+        restoring them: ``bakekit run``)."""
+        from .paths import write_bytes_atomic
+        from .publish import OutputSet
+
+        with OutputSet() as outputs:
+            for hit, cwd in hits:
+                for out in hit.outputs:
+                    target = Path(cwd or ".", out.path)
+                    if out.kind == "folder":
+                        outputs.folder(target)
+                    for rel, digest in out.files.items():
+                        write_bytes_atomic(target / rel if rel else target, self.blob_bytes(digest))
+
+    # -- plans of recipes -----------------------------------------------------------------------------
+    def load_plan(self, key: str) -> dict | None:
+        """The plan stored under run ``key`` (see the module), or ``None``; a corrupt one is deleted."""
+        path = self.base / "runs" / f"{key}.json"
+        data = self._read_json(path)
+        if data is None:
+            return None
+        if not isinstance(data, dict) or not isinstance(data.get("plan"), dict) \
+                or data.get("sha256") != _digest(data["plan"]):
+            self._discard(path)
+            return None
+        return data["plan"]
+
+    def store_plan(self, key: str, plan: dict) -> None:
+        self._write(self.base / "runs" / f"{key}.json",
+                    json.dumps({"plan": plan, "sha256": _digest(plan)}, sort_keys=True).encode())
