@@ -31,6 +31,9 @@ from pathlib import Path
 
 INSTALL = "pip install 'bakekit[cluster]'"
 DEFAULT_TIMEOUT = 10.0
+IN_FLIGHT_PER_THREAD = 2  # tasks sent per worker thread: one running, one on its way
+BATCH_SECONDS = 0.05  # work per task to aim for: Dask's own cost per task (~5 ms of CPU) is then ~10 %
+MAX_BATCH = 32
 
 
 class ClusterUnavailable(Exception):
@@ -72,6 +75,31 @@ def _require_distributed():
     return distributed
 
 
+WORKER_PRELOAD = ("distributed", "bakekit_cli.main", "bakekit_cli.group", "bakekit_cli.run", "bakekit_cli.cluster",
+                  "bakekit.io.images", "numpy", "OpenImageIO")
+
+
+def prestart_local_workers(preload: list[str] | tuple[str, ...] = ()) -> bool:
+    """Start now, in its own process, the forkserver that a ``local[:N]`` cluster's worker processes fork
+    from, importing Dask, bakekit and ``preload`` (the recipe's bake modules) there while this process
+    goes on planning the recipe and starting the scheduler. Each worker then starts in a few
+    milliseconds with everything imported, instead of a fresh interpreter importing it all (spawn, ~1 s
+    of CPU each). False where there is no forkserver (the cluster then spawns its workers).
+
+    Only the first call in a process starts it (a forkserver is one per process); a single-threaded
+    server process that has imported OpenImageIO but never used it is safe to fork, as for run's pool."""
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return False
+    from multiprocessing import forkserver
+
+    if getattr(forkserver._forkserver, "_forkserver_pid", None) is None:
+        multiprocessing.get_context("forkserver").set_forkserver_preload([*WORKER_PRELOAD, *preload])
+    forkserver.ensure_running()
+    return True
+
+
 def connect(address: ClusterAddress, timeout: float = DEFAULT_TIMEOUT, default_workers: int = 2):
     """A ``distributed.Client`` on the scheduler at ``address`` (or on a new LocalCluster), and the cluster
     to close afterwards (``None`` for a remote one). Raises ``ConnectionError`` naming the address when
@@ -87,7 +115,14 @@ def connect(address: ClusterAddress, timeout: float = DEFAULT_TIMEOUT, default_w
 
         import warnings
 
-        dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s"})
+        method = "forkserver" if prestart_local_workers() else "spawn"
+        dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
+                         "distributed.worker.multiprocessing-method": method})
+        import distributed.utils
+
+        # distributed would otherwise set its own preload on first use (importing every optional package
+        # it knows of, here); the forkserver is already running with ours
+        distributed.utils._forkserver_preload_set = True
         with warnings.catch_warnings():  # "port 8787 in use" and the like: a run prints nothing of Dask's
             warnings.simplefilter("ignore")
             cluster = distributed.LocalCluster(n_workers=address.workers or default_workers, threads_per_worker=1,
@@ -182,16 +217,38 @@ def probe_paths(inputs: list[str], folders: list[str]) -> list[str]:
 # ---------------------------------------------------------------------------------------------------
 # The executor the recipe runner uses
 # ---------------------------------------------------------------------------------------------------
+def _run_batch(items: list[dict]) -> list[dict]:
+    """On a worker: run a batch of entries one after another (each as :func:`_timed` or :func:`_shipped`
+    would), so that a run of many small bakes pays Dask's per-task cost once per batch, not per entry."""
+    return [_shipped(**item) if "files" in item else _timed(**item) for item in items]
+
+
+class _Queued:
+    __slots__ = ("key", "item", "result", "cwd")
+
+    def __init__(self, key, item, result, cwd):
+        self.key, self.item, self.result, self.cwd = key, item, result, cwd
+
+
 class ClusterPool:
     """A ``concurrent.futures``-style executor over a Dask client: ``submit(execute, command, argv, cwd)``.
 
     With ``ship``, ``entries_by_argv`` maps each entry's ``(command, tuple(argv))`` to its ``(inputs,
     outputs)`` (paths relative to ``cwd``) so the pool knows which bytes to send and which to take back.
     ``details`` collects, per entry, the worker and the queue and run times for the run's ``--json``.
+
+    Entries wait here and go out as Dask tasks of one or more entries (:func:`_run_batch`), at most
+    :data:`IN_FLIGHT_PER_THREAD` tasks per worker thread at a time, each as big as fills about
+    :data:`BATCH_SECONDS` of work at the median entry time seen so far (one entry until there is one): a
+    recipe of 200 small bakes pays Dask's ~5 ms of CPU per task (client, scheduler and worker) a dozen
+    times instead of 200, while one of big bakes still sends one entry per task, which balances best.
+    A worker that dies costs a retry of its batch (Dask reschedules it; the outputs are the same bytes).
     """
 
     def __init__(self, client, cluster=None, ship: bool = False, entries_by_argv=None, write_output=None,
                  client_cache=None):
+        import threading
+
         self.client_cache = client_cache  # --ship with --cache: looked up here before anything is sent
         self.client = client
         self.cluster = cluster
@@ -200,6 +257,17 @@ class ClusterPool:
         self.write_output = write_output
         self.details: dict[tuple, dict] = {}
         self._futures: list = []
+        self._lock = threading.RLock()
+        self._queue: list[_Queued] = []
+        self._in_flight = 0
+        self._entry_seconds: list[float] = []
+        self._stopped = False
+        self.close_seconds = 0.0
+        try:
+            threads = sum(client.nthreads().values())
+        except Exception:  # noqa: BLE001 - a scheduler that does not say: assume a small cluster
+            threads = 2
+        self._slots = IN_FLIGHT_PER_THREAD * max(1, threads)
 
     def submit(self, execute, command: str, argv: list[str], cwd: str) -> Future:
         result: Future = Future()
@@ -223,27 +291,61 @@ class ClusterPool:
                     for f in sorted(p.rglob("*")):
                         if f.is_file():
                             files[str(Path(rel, f.relative_to(p)))] = f.read_bytes()
-            task = self.client.submit(_shipped, execute, command, list(argv), files, list(outputs), submitted,
-                                      pure=False)
+            item = {"execute": execute, "command": command, "argv": list(argv), "files": files,
+                    "outputs": list(outputs), "submitted": submitted}
         else:
-            task = self.client.submit(_timed, execute, command, list(argv), cwd, submitted, pure=False)
-        self._futures.append(task)
-
-        def done(task_future):
-            try:
-                value = task_future.result()
-                if self.ship and value["result"][0] == 0:
-                    self.write_output(cwd, value["outputs"], self.entries_by_argv[key][1])
-                    if self.client_cache is not None:
-                        self.client_cache.store(command, list(argv), cwd, value["result"][1])
-                self.details[key] = {"worker": value["worker"], "queued_seconds": round(value["queued"], 6),
-                                     "run_seconds": round(value["ran"], 6)}
-                result.set_result(value["result"])
-            except BaseException as exc:  # noqa: BLE001 - handed to the runner, which reports the entry
-                result.set_exception(exc if isinstance(exc, Exception) else RuntimeError(str(exc)))
-
-        task.add_done_callback(done)
+            item = {"execute": execute, "command": command, "argv": list(argv), "cwd": cwd, "submitted": submitted}
+        with self._lock:
+            self._queue.append(_Queued(key, item, result, cwd))
+        self._send()
         return result
+
+    def _batch_size(self) -> int:
+        if not self._entry_seconds:
+            return 1
+        seen = sorted(self._entry_seconds)
+        median = seen[len(seen) // 2]
+        return max(1, min(MAX_BATCH, int(BATCH_SECONDS / max(median, 1e-4))))
+
+    def _send(self) -> None:
+        """Send queued entries while there are free slots (from ``submit`` and as each task finishes)."""
+        with self._lock:
+            while self._queue and self._in_flight < self._slots and not self._stopped:
+                size = self._batch_size()
+                # spread what is left over the free slots rather than leaving one worker the tail
+                free = self._slots - self._in_flight
+                size = max(1, min(size, -(-len(self._queue) // free)))
+                batch, self._queue = self._queue[:size], self._queue[size:]
+                task = self.client.submit(_run_batch, [q.item for q in batch], pure=False)
+                self._in_flight += 1
+                self._futures.append(task)
+                task.add_done_callback(lambda f, batch=batch: self._done(f, batch))
+
+    def _done(self, task_future, batch: list[_Queued]) -> None:
+        try:
+            values = task_future.result()
+        except BaseException as exc:  # noqa: BLE001 - handed to the runner, which reports each entry
+            values = None
+            error = exc if isinstance(exc, Exception) else RuntimeError(str(exc))
+        with self._lock:
+            self._in_flight -= 1
+            if values is not None:
+                self._entry_seconds.extend(v["ran"] for v in values)
+        for q, value in zip(batch, values or [None] * len(batch)):
+            if value is None:
+                q.result.set_exception(error)
+                continue
+            try:
+                if self.ship and value["result"][0] == 0:
+                    self.write_output(q.cwd, value["outputs"], self.entries_by_argv[q.key][1])
+                    if self.client_cache is not None:
+                        self.client_cache.store(q.item["command"], q.item["argv"], q.cwd, value["result"][1])
+                self.details[q.key] = {"worker": value["worker"], "queued_seconds": round(value["queued"], 6),
+                                       "run_seconds": round(value["ran"], 6)}
+                q.result.set_result(value["result"])
+            except BaseException as exc:  # noqa: BLE001
+                q.result.set_exception(exc if isinstance(exc, Exception) else RuntimeError(str(exc)))
+        self._send()
 
     def probe(self, inputs: list[str], folders: list[str]) -> list[str]:
         """``worker: problem`` for every worker that cannot see a path (shared-filesystem mode)."""
@@ -251,10 +353,25 @@ class ClusterPool:
         return [f"worker {w}: {problem}" for w, problems in sorted(answers.items()) for problem in problems]
 
     def interrupt(self) -> None:
+        """Cancel the tasks sent; the entries still waiting here fail as cancelled (they wrote nothing)."""
+        from concurrent.futures import CancelledError
+
+        with self._lock:
+            self._stopped = True
+            queued, self._queue = self._queue, []
         for task in self._futures:
             task.cancel()
+        for q in queued:
+            q.result.set_exception(CancelledError("interrupted before it was sent"))
 
     def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        started = time.perf_counter()
+        try:
+            self._shutdown(cancel_futures)
+        finally:
+            self.close_seconds = time.perf_counter() - started
+
+    def _shutdown(self, cancel_futures: bool) -> None:
         if cancel_futures:
             self.interrupt()
         try:

@@ -360,6 +360,8 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
     commands = [c for c in COMMANDS if c not in NOT_IN_RECIPES and command_spec(c) is not None]
     recipe_bytes = _read_or_none(recipe)  # the plan is kept under these bytes (bakekit_cli.rerun)
     tables = load_recipe(recipe)
+    if cluster is not None and (cluster.strip() == "local" or cluster.strip().startswith("local:")):
+        _prestart_local_cluster(tables)
     entries = plan_entries(recipe, tables, command_spec, commands)
     _check_up_front(recipe, entries, tables)
     from .options import applies_only
@@ -384,7 +386,9 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
         execute = functools.partial(_cached_execute, client_cache)
     cluster_pool = None
     if cluster is not None:
+        started = time.perf_counter()
         cluster_pool = _cluster_pool(cluster, cluster_timeout, ship, entries, recipe)
+        cluster_start = time.perf_counter() - started  # connect (a LocalCluster: start it) and probe
         pool_factory = lambda workers: cluster_pool  # noqa: E731
         jobs = jobs or max(2, len(entries))
     jobs = jobs or available_cpus()
@@ -421,6 +425,9 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
                    f"(their outputs are complete), the others wrote nothing", err=True)
         click.get_current_context().exit(code)
     summary.timings["total"] = round(time.perf_counter() - t0, 6)
+    if cluster_pool is not None:  # the cluster's own costs, apart: its start before, its close within total
+        summary.timings["cluster_start"] = round(cluster_start, 6)
+        summary.timings["cluster_close"] = round(cluster_pool.close_seconds, 6)
     by_index = {e.index: e for e in entries}
     produced = {os.path.realpath(os.path.join(base, o)) for x in entries for o in x.outputs}  # once, not per input
     details = []
@@ -513,6 +520,22 @@ def _as_keys(exc) -> str:
     """An OptionError's message with the parameters it names spelled as recipe keys (``key 'depth'``)."""
     name = lambda n: n if n.startswith("-") or not n[:1].islower() else f"key '{n.replace('_', '-')}'"  # noqa: E731
     return exc.render(name) if hasattr(exc, "render") else str(exc)
+
+
+def _prestart_local_cluster(tables) -> None:
+    """``--cluster local[:N]``: start the process its workers fork from now, importing the recipe's bake
+    modules there while this process validates the recipe (:func:`bakekit_cli.cluster.prestart_local_workers`).
+    Without Dask nothing starts (the cluster step says how to install it)."""
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        return
+    from .cluster import prestart_local_workers
+    from .main import COMMANDS
+
+    names = sorted({t.get("command") for t in tables if t.get("command") in COMMANDS and t.get("command") not in
+                    NOT_IN_RECIPES})
+    prestart_local_workers(_library_modules(names))
 
 
 def _read_or_none(path: str) -> bytes | None:

@@ -79,7 +79,8 @@ def test_rerun_reports_what_the_full_run_reports(baked, tmp_path, capsys, invoke
     full = invoke("run", "r.toml", "--cache", "c", *words, prog_name="bakekit")
     assert full.exit_code == 0, full.stderr
     assert _without_times(fast_out) == _without_times(full.stdout)
-    assert _without_times(fast_err) == _without_times(full.stderr)
+    # the same lines (the full run says "done" as entries finish: with --jobs 2, in either order)
+    assert sorted(_without_times(fast_err).splitlines()) == sorted(_without_times(full.stderr).splitlines())
     if fast_dep is not None:
         assert fast_dep == (tmp_path / "run.d").read_text()
 
