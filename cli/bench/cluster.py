@@ -1,11 +1,24 @@
 """``bakekit run --cluster`` and ``--cache``: overhead per entry, speed-up, and a cached re-run.
 
-Three jobs, each run whole-process in the same session (so the ratios compare like with like):
+Every figure comes from whole-process runs of ``bakekit run`` in this session, repeated (3 times, once with
+``--quick``); rows give the median and the range. The subprocesses keep their bytecode in a temporary
+``PYTHONPYCACHEPREFIX`` (as an installed package has its ``.pyc``; a checkout run with
+``PYTHONDONTWRITEBYTECODE`` would compile bakekit on every start, ~20 ms) after one warm-up run.
 
-* 200 small bakes (64² normal maps) with ``--jobs 1`` and on ``--cluster local:2``: the cluster's overhead
-  per entry beyond the bake = (cluster wall − cluster start − the bakes' own run time / workers) / entries;
-* 20 bakes of 1024² height maps, ``--jobs 1`` against ``--cluster local:2`` (target ≥ 1.7× faster);
-* the same 20-entry recipe re-run unchanged with ``--cache`` (target ≤ 5 % of the first run's time).
+1. **Overhead per entry** (target ≤ 10 ms): 200 small bakes (64² normal maps) on ``--cluster local:2``.
+   ``overhead_ms_per_entry`` = (the run phase − the entries' own run times on their workers / 2) / entries,
+   the run phase being the run's ``timings.total`` less ``cluster_close`` (the JSON reports the cluster's
+   start and close apart, and the process's own start and planning are paid by ``--jobs 1`` alike).
+   Also shown: the same against the entries' in-process time in ``--jobs 1`` (``_vs_jobs1_bakes``:
+   contention between two busy workers on two shared cores counts as overhead there), and the previous
+   session's whole-run figure (``_whole_run``: process wall − a separately measured LocalCluster start −
+   worker run times / 2, which also charges this process's own start and planning to the entries).
+2. **Speed-up** (target: ``local:2`` ≥ 1.7× faster than ``--jobs 1``): 20 bakes of 1024² height maps, with
+   ``--jobs 2`` (the local pool) as a peer; ``bake_phase_speedup`` compares the run phases only (no cluster
+   start), which is what a long-lived cluster (``--cluster tcp://...``) gives. The same at an amortised
+   size (``AMORTISED`` entries), where the cluster's start is a smaller share.
+3. **Cached re-run** (target ≤ 5 %): the 20-entry 1024² recipe re-run unchanged with ``--cache`` against
+   its first run (``--jobs 1 --cache``); ``rerun_fraction`` = re-run wall / first-run wall.
 
 Every row also says whether the outputs are byte-identical to ``--jobs 1`` (error = outputs that differ).
 Needs the ``cluster`` extra; without it the suite returns no rows and says how to install it.
@@ -14,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -25,6 +39,7 @@ import numpy as np
 from bakekit.io.images import write_image
 
 ENTRY = '[[bake]]\ncommand = "normal"\ninput = "h{i}.png"\noutput = "{out}/n{i}.png"\nstrength = {s}\n\n'
+AMORTISED = 100
 
 
 def _heights(folder: Path, n: int, size: int) -> None:
@@ -41,10 +56,16 @@ def _recipe(folder: Path, n: int, out: str) -> Path:
     return path
 
 
-def _run(folder: Path, recipe: Path, *args) -> tuple[float, dict]:
+def _env(pycache: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(pycache)
+    return env
+
+
+def _run(folder: Path, recipe: Path, env: dict, *args) -> tuple[float, dict]:
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "bakekit_cli", "run", recipe.name, "--json", *map(str, args)],
-                          cwd=folder, capture_output=True, text=True)
+                          cwd=folder, capture_output=True, text=True, env=env)
     elapsed = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"bakekit run {' '.join(map(str, args))} failed: {proc.stderr.strip()}")
@@ -55,8 +76,8 @@ def _differ(folder: Path, a: str, b: str, n: int) -> int:
     return sum((folder / a / f"n{i}.png").read_bytes() != (folder / b / f"n{i}.png").read_bytes() for i in range(n))
 
 
-def _cluster_start() -> float:
-    """Seconds to start and stop a 2-worker process LocalCluster (what ``local:2`` pays once per run)."""
+def _cluster_start(env: dict) -> float:
+    """Seconds to start and stop a 2-worker process LocalCluster in a process of its own (Dask's defaults)."""
     code = ("import time, logging, warnings; warnings.simplefilter('ignore'); t = time.perf_counter();"
             "from distributed import LocalCluster, Client\n"
             "if __name__ == '__main__':\n"
@@ -66,8 +87,18 @@ def _cluster_start() -> float:
         script = Path(tmp, "start.py")
         script.write_text(code)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, str(script)], capture_output=True, check=True)
+        subprocess.run([sys.executable, str(script)], capture_output=True, check=True, env=env)
         return time.perf_counter() - t0
+
+
+def _spread(values: list[float], digits: int = 3) -> tuple[float, list[float]]:
+    return round(statistics.median(values), digits), [round(min(values), digits), round(max(values), digits)]
+
+
+def _phase(summary: dict) -> float:
+    """The run phase of a ``--cluster`` run: the entries, without the cluster's start and close."""
+    t = summary["timings"]
+    return t["total"] - t.get("cluster_close", 0.0)
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -76,42 +107,85 @@ def run(quick: bool = False) -> list[dict]:
     except ImportError:
         print("bench cluster: skipped (pip install 'bakekit[cluster]')", file=sys.stderr)
         return []
-    small_n, big_n, big_size = (20, 4, 256) if quick else (200, 20, 1024)
+    small_n, big_n, big_size, amortised = (20, 4, 256, 12) if quick else (200, 20, 1024, AMORTISED)
+    repeats = 1 if quick else 3
     rows = []
     with tempfile.TemporaryDirectory(prefix="bakekit-bench-cluster-") as tmp:
         folder = Path(tmp)
+        env = _env(folder / "pycache")
         _heights(folder, small_n, 64)
-        one, s_one = _run(folder, _recipe(folder, small_n, "one"), "--jobs", "1")
-        start = _cluster_start()
-        wall, s_cl = _run(folder, _recipe(folder, small_n, "cl"), "--cluster", "local:2")
-        ran = sum(e.get("run_seconds", 0.0) for e in s_cl["entries"])
-        overhead = max(0.0, (wall - start - ran / 2) / small_n)
+        one_recipe, cl_recipe = _recipe(folder, small_n, "one"), _recipe(folder, small_n, "cl")
+        _run(folder, cl_recipe, env, "--cluster", "local:2")  # warm-up: bytecode, page cache
+        start = _cluster_start(env)
+        ones, walls, over, over_j1, over_whole, starts = [], [], [], [], [], []
+        for _ in range(repeats):
+            one, s_one = _run(folder, one_recipe, env, "--jobs", "1")
+            wall, s_cl = _run(folder, cl_recipe, env, "--cluster", "local:2")
+            ran = sum(e["run_seconds"] for e in s_cl["entries"])
+            baked = sum(e["seconds"] for e in s_one["entries"])
+            ones.append(one)
+            walls.append(wall)
+            starts.append(s_cl["timings"]["cluster_start"])
+            over.append(1e3 * (_phase(s_cl) - ran / 2) / small_n)
+            over_j1.append(1e3 * (_phase(s_cl) - baked / 2) / small_n)
+            over_whole.append(1e3 * max(0.0, wall - start - ran / 2) / small_n)
+        overhead, overhead_range = _spread(over, 2)
         rows.append({
             "suite": "cluster", "method": f"{small_n} x 64² on --cluster local:2", "size": 64,
-            "compute_s": round(wall, 4), "encode_s": None, "mpix": small_n * 64 * 64 / 1e6,
+            "compute_s": _spread(walls)[0], "encode_s": None, "mpix": small_n * 64 * 64 / 1e6,
             "error": float(_differ(folder, "one", "cl", small_n)), "error_unit": "outputs differing from --jobs 1",
-            "jobs1_s": round(one, 4), "cluster_start_s": round(start, 4),
-            "overhead_ms_per_entry": round(1e3 * overhead, 2), "target": "overhead <= 10 ms per entry",
+            "jobs1_s": _spread(ones)[0], "cluster_start_s": _spread(starts)[0],
+            "cluster_start_own_process_s": round(start, 3),
+            "overhead_ms_per_entry": overhead, "overhead_ms_range": overhead_range,
+            "overhead_ms_per_entry_vs_jobs1_bakes": _spread(over_j1, 2)[0],
+            "overhead_ms_per_entry_whole_run": _spread(over_whole, 2)[0],
+            "target": "overhead <= 10 ms per entry",
         })
         big = folder / "big"
         big.mkdir()
-        _heights(big, big_n, big_size)
-        one, _ = _run(big, _recipe(big, big_n, "one"), "--jobs", "1")
-        wall, _ = _run(big, _recipe(big, big_n, "cl"), "--cluster", "local:2")
-        rows.append({
-            "suite": "cluster", "method": f"{big_n} x {big_size}² on --cluster local:2", "size": big_size,
-            "compute_s": round(wall, 4), "encode_s": None, "mpix": big_n * big_size ** 2 / 1e6,
-            "error": float(_differ(big, "one", "cl", big_n)), "error_unit": "outputs differing from --jobs 1",
-            "jobs1_s": round(one, 4), "speedup": round(one / wall, 3), "target": "speed-up >= 1.7x",
-        })
+        _heights(big, max(big_n, amortised), big_size)
+        for n, label in ((big_n, ""), (amortised, " (amortised)")):
+            recipes = {name: _recipe(big, n, f"{name}{n}") for name in ("one", "two", "cl")}
+            ones, twos, cls, phases, one_phase, starts = [], [], [], [], [], []
+            for _ in range(repeats if n == big_n else 1):
+                one, s_one = _run(big, recipes["one"], env, "--jobs", "1")
+                two, _ = _run(big, recipes["two"], env, "--jobs", "2")
+                wall, s_cl = _run(big, recipes["cl"], env, "--cluster", "local:2")
+                ones.append(one)
+                twos.append(two)
+                cls.append(wall)
+                phases.append(_phase(s_cl))
+                one_phase.append(s_one["timings"]["total"])
+                starts.append(s_cl["timings"]["cluster_start"])
+            speedups = [o / c for o, c in zip(ones, cls)]
+            rows.append({
+                "suite": "cluster", "method": f"{n} x {big_size}² on --cluster local:2{label}", "size": big_size,
+                "compute_s": _spread(cls)[0], "encode_s": None, "mpix": n * big_size ** 2 / 1e6,
+                "error": float(_differ(big, f"one{n}", f"cl{n}", n)), "error_unit": "outputs differing from --jobs 1",
+                "jobs1_s": _spread(ones)[0], "jobs2_s": _spread(twos)[0], "cluster_start_s": _spread(starts)[0],
+                "speedup": _spread(speedups)[0], "speedup_range": _spread(speedups)[1],
+                "jobs2_speedup": round(statistics.median(o / t for o, t in zip(ones, twos)), 3),
+                "bake_phase_speedup": round(statistics.median(o / p for o, p in zip(one_phase, phases)), 3),
+                "target": "speed-up >= 1.7x",
+            })
         recipe = _recipe(big, big_n, "cached")
-        first, _ = _run(big, recipe, "--jobs", "1", "--cache", big / "cache")
-        again, summary = _run(big, recipe, "--jobs", "1", "--cache", big / "cache")
+        firsts, agains = [], []
+        for r in range(repeats):
+            cache = big / f"cache{r}"
+            first, _ = _run(big, recipe, env, "--jobs", "1", "--cache", cache)
+            again = []
+            for _ in range(3):
+                t, summary = _run(big, recipe, env, "--jobs", "1", "--cache", cache)
+                again.append(t)
+            firsts.append(first)
+            agains.append(statistics.median(again))
+        fractions = [a / f for a, f in zip(agains, firsts)]
         rows.append({
             "suite": "cluster", "method": f"{big_n} x {big_size}² re-run with --cache", "size": big_size,
-            "compute_s": round(again, 4), "encode_s": None, "mpix": big_n * big_size ** 2 / 1e6,
-            "error": float(_differ(big, "one", "cached", big_n)), "error_unit": "outputs differing from --jobs 1",
-            "first_run_s": round(first, 4), "rerun_fraction": round(again / first, 4),
+            "compute_s": _spread(agains)[0], "encode_s": None, "mpix": big_n * big_size ** 2 / 1e6,
+            "error": float(_differ(big, f"one{big_n}", "cached", big_n)), "error_unit": "outputs differing from --jobs 1",
+            "first_run_s": _spread(firsts)[0], "rerun_fraction": _spread(fractions, 4)[0],
+            "rerun_fraction_range": _spread(fractions, 4)[1],
             "cache_hits": summary["stats"].get("cache_hits"), "target": "re-run <= 5 % of the first run",
         })
     return rows
