@@ -171,3 +171,26 @@ def test_words_it_does_not_know_go_to_the_full_run(words):
 def test_words_it_knows():
     assert parse_words(["run", "r.toml", "--cache=c", "-j", "3", "--json", "-q", "--depfile", "d"]) == {
         "recipe": "r.toml", "cache": "c", "jobs": 3, "as_json": True, "quiet": True, "verbose": False, "depfile": "d"}
+
+
+def test_an_output_already_holding_the_bytes_is_kept_and_touched(baked, tmp_path, capsys):
+    """Replacing a file costs an ext4 flush: one that already holds the cached bytes stays (same inode), with
+    its time set to now as a write would; one with other bytes, or another mode, is replaced."""
+    same, other, mode = (tmp_path / "out" / n for n in ("n0.png", "n1.png", "n2.png"))
+    other.write_bytes(b"stale")
+    os.chmod(mode, 0o600)
+    past = 1_000_000_000
+    for p in (same, other, mode):
+        os.utime(p, (past, past))
+    inodes = {p: p.stat().st_ino for p in (same, other, mode)}
+    assert _fast(capsys)[0] == 0
+    assert _outputs(tmp_path) == baked
+    assert same.stat().st_ino == inodes[same] and same.stat().st_mtime > past
+    assert other.stat().st_ino != inodes[other] and mode.stat().st_ino != inodes[mode]
+    assert (mode.stat().st_mode & 0o777) == 0o644 & ~_umask()
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

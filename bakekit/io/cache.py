@@ -88,6 +88,28 @@ def command_key(version: str, command: str, words: list[str]) -> str:
     return _digest({"bakekit": version, "command": command, "words": list(words)})
 
 
+def _holds(path: Path, digest: str) -> bool:
+    """``path`` is a plain file (not a link) with the bytes hashing to ``digest`` and a published file's mode."""
+    import stat
+
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode) or stat.S_IMODE(st.st_mode) != 0o644 & ~_umask():
+        return False
+    try:
+        return file_sha256(path) == digest
+    except OSError:
+        return False
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class KnownHashes(dict):
     """``path -> hash`` of the files read so far in one run (for :func:`hashed`), keeping only the paths
     in ``keep``: a file the run itself writes is hashed again after it is written."""
@@ -275,7 +297,12 @@ class BakeCache:
         """Write the outputs of ``hits`` (each ``(hit, cwd)``: its paths are relative to ``cwd``) as one set
         through the publish step (:mod:`bakekit.io.publish`): files atomically, each folder staged and
         swapped in whole, all published together when this returns (not with the set of the command
-        restoring them: ``bakekit run``)."""
+        restoring them: ``bakekit run``).
+
+        A file output that already holds the cached bytes (its hash), as a plain file with the mode a
+        publish gives, is left as it is and only has its modification time set to now, as a write would:
+        replacing a file by rename makes ext4 flush the new one first (~2 ms a file here), which was half
+        of an unchanged recipe's re-run."""
         from .paths import write_bytes_atomic
         from .publish import OutputSet
 
@@ -283,6 +310,9 @@ class BakeCache:
             for hit, cwd in hits:
                 for out in hit.outputs:
                     target = Path(cwd or ".", out.path)
+                    if out.kind == "file" and _holds(target, out.files.get("", "")):
+                        os.utime(target)
+                        continue
                     if out.kind == "folder":
                         outputs.folder(target)
                     for rel, digest in out.files.items():
