@@ -22,6 +22,7 @@ doubt, falls through to the group). ``from bakekit_cli.main import cli`` still w
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 
@@ -41,7 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_MESSAGE = 400  # characters of an error message shown; the middle of a longer one is elided
-NOT_STAGED = ("bench",)  # writes its report folder file by file and reads the files back as it goes
+EXIT_GRACE_S = 15.0  # after an interrupt, seconds the normal shutdown may take before the process ends anyway
+NOT_STAGED = ("bench",)  # its suites run bakes that publish as they go; the report itself is one set (bench.report)
 
 
 @contextlib.contextmanager
@@ -72,6 +74,28 @@ def _signals_as_interrupts():
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
+
+
+def _end_anyway_after(seconds: float, code: int) -> None:
+    """Make sure an interrupted process ends: if the normal shutdown (joining pool threads, a library's exit
+    hooks) has not finished ``seconds`` after the interrupt was handled, exit with ``code`` at once.
+
+    A KeyboardInterrupt can land between a lock's acquire and the ``with`` that releases it (inside
+    ``concurrent.futures`` or a library), and the interpreter's exit then waits on that lock for ever. By
+    the time this runs, the command's temporaries are removed and its error line is about to be printed;
+    the daemon timer only cuts a hung exit short. Normal exits never wait for it.
+    """
+    import threading
+
+    def end():
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    timer = threading.Timer(seconds, end)
+    timer.daemon = True
+    timer.start()
 
 
 _GROUP_NAMES = ("cli", "BakekitGroup", "_available", "_staged", "_fail")
