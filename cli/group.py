@@ -23,8 +23,9 @@ import click
 from bakekit import __version__
 from bakekit.errors import BakeError, OptionError
 
-from .main import (COMMANDS, EXIT_FAILED, EXIT_GRACE_S, EXIT_OK, EXIT_USAGE, MAX_MESSAGE, NOT_STAGED,
-                   _end_anyway_after, _signals_as_interrupts)
+from . import main as _main  # EXIT_GRACE_S read when needed (a test shortens it)
+from .main import (COMMANDS, EXIT_FAILED, EXIT_OK, EXIT_USAGE, MAX_MESSAGE, NOT_STAGED, _end_anyway_after,
+                   _signals_as_interrupts)
 
 
 def _available(name: str) -> bool:
@@ -82,7 +83,7 @@ class BakekitGroup(click.Group):
             what = "interrupted" if signum == signal.SIGINT else f"interrupted by {signal.Signals(signum).name}"
             tail = ("; its outputs had been written, complete" if getattr(cause, "published", False)
                     else "; no output was written")
-            _end_anyway_after(EXIT_GRACE_S, 128 + signum)
+            _end_anyway_after(_main.EXIT_GRACE_S, 128 + signum)
             _fail(self._where(prefix), what + tail, 128 + signum)
         except click.ClickException as exc:
             _fail(self._where(prefix), exc.format_message(), exc.exit_code)
