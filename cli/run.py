@@ -234,7 +234,10 @@ def _worker_init(commands: list[str], parent: int | None = None) -> None:
         _die_with_parent()
         set_publish_guard(_parent_alive)  # nothing publishes after the run has died
         threading.Thread(target=_watch_parent, name="bakekit-run-parent", daemon=True).start()
-    for module in _library_modules(commands):  # once per worker, not once per entry
+    # once per worker, not once per entry; OpenImageIO too (the bakes import it on their first read): an
+    # interrupt during its import inside an entry aborts in its C++ bindings with a traceback, while here,
+    # between entries, SIGINT is ignored
+    for module in [*_library_modules(commands), "OpenImageIO"]:
         try:
             importlib.import_module(module)
         except Exception:  # noqa: BLE001 - the entry itself will report a broken command
