@@ -164,8 +164,9 @@ def _timed(execute, command: str, argv: list[str], cwd: str, submitted: float) -
     """Run one entry on a worker; the result says where and when."""
     import socket
 
-    start = time.time()
+    start, cpu = time.time(), time.thread_time()
     code, out, err = execute(command, argv, cwd)
+    cpu = time.thread_time() - cpu
     try:
         from distributed import get_worker
 
@@ -173,7 +174,7 @@ def _timed(execute, command: str, argv: list[str], cwd: str, submitted: float) -
     except Exception:  # noqa: BLE001 - outside a worker (tests): the host
         worker = socket.gethostname()
     return {"result": (code, out, err), "worker": worker, "queued": max(0.0, start - submitted),
-            "ran": time.time() - start}
+            "ran": time.time() - start, "cpu": cpu}
 
 
 def _shipped(execute, command: str, argv: list[str], files: dict[str, bytes], outputs: list[str],
@@ -239,7 +240,8 @@ class ClusterPool:
 
     Entries wait here and go out as Dask tasks of one or more entries (:func:`_run_batch`), at most
     :data:`IN_FLIGHT_PER_THREAD` tasks per worker thread at a time, each as big as fills about
-    :data:`BATCH_SECONDS` of work at the median entry time seen so far (one entry until there is one): a
+    :data:`BATCH_SECONDS` of work at the median CPU time of the entries seen so far (one entry until there
+    is one; CPU, not wall time, which a loaded machine stretches while Dask's cost per task stays CPU): a
     recipe of 200 small bakes pays Dask's ~5 ms of CPU per task (client, scheduler and worker) a dozen
     times instead of 200, while one of big bakes still sends one entry per task, which balances best.
     A worker that dies costs a retry of its batch (Dask reschedules it; the outputs are the same bytes).
@@ -330,7 +332,7 @@ class ClusterPool:
         with self._lock:
             self._in_flight -= 1
             if values is not None:
-                self._entry_seconds.extend(v["ran"] for v in values)
+                self._entry_seconds.extend(v["cpu"] for v in values)
         for q, value in zip(batch, values or [None] * len(batch)):
             if value is None:
                 q.result.set_exception(error)
