@@ -239,3 +239,76 @@ def test_killed_worker_costs_a_retry_not_the_run(tmp_path, invoke, scheduler):
     assert result.exit_code == 0, result.stderr
     assert _outputs(tmp_path, n) == reference
     assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
+
+
+class _FakeTask:
+    def __init__(self, fn, items):
+        self.fn, self.items, self.callbacks, self.cancelled = fn, items, [], False
+
+    def add_done_callback(self, cb):
+        self.callbacks.append(cb)
+
+    def result(self):
+        return self.fn(self.items)
+
+    def cancel(self):
+        self.cancelled = True
+
+    def finish(self):
+        for cb in self.callbacks:
+            cb(self)
+
+
+class _FakeClient:
+    """Two one-thread workers; tasks run only when the test finishes them."""
+
+    def __init__(self):
+        self.tasks = []
+
+    def nthreads(self):
+        return {"tcp://a": 1, "tcp://b": 1}
+
+    def submit(self, fn, items, pure=True):
+        task = _FakeTask(fn, items)
+        self.tasks.append(task)
+        return task
+
+
+def _quick_entry(command, argv, cwd):
+    return 0, json.dumps({"argv": argv}), ""
+
+
+def test_small_entries_go_out_in_batches_and_every_entry_once():
+    from bakekit_cli.cluster import IN_FLIGHT_PER_THREAD, ClusterPool
+
+    client = _FakeClient()
+    pool = ClusterPool(client)
+    results = [pool.submit(_quick_entry, "normal", [f"h{i}.png"], "/tmp") for i in range(60)]
+    # nothing is known about the entries yet: one each, two per worker thread
+    assert [len(t.items) for t in client.tasks] == [1] * (2 * IN_FLIGHT_PER_THREAD)
+    finished = 0
+    while finished < len(client.tasks):
+        client.tasks[finished].finish()
+        finished += 1
+    sizes = [len(t.items) for t in client.tasks]
+    assert max(sizes) > 1 and len(client.tasks) < 60  # a fast entry's Dask task carries several
+    sent = [item["argv"][0] for t in client.tasks for item in t.items]
+    assert sorted(sent) == sorted(f"h{i}.png" for i in range(60)) and len(sent) == 60
+    assert [json.loads(r.result()[1])["argv"] for r in results] == [[f"h{i}.png"] for i in range(60)]
+    assert all(pool.details[("normal", (f"h{i}.png",))]["run_seconds"] >= 0 for i in range(60))
+
+
+def test_interrupt_cancels_what_was_sent_and_fails_what_waits():
+    from concurrent.futures import CancelledError
+
+    from bakekit_cli.cluster import ClusterPool
+
+    client = _FakeClient()
+    pool = ClusterPool(client)
+    results = [pool.submit(_quick_entry, "normal", [f"h{i}.png"], "/tmp") for i in range(10)]
+    pool.interrupt()
+    assert all(t.cancelled for t in client.tasks)
+    waiting = results[len(client.tasks):]
+    assert waiting and all(isinstance(r.exception(), CancelledError) for r in waiting)
+    client.tasks[0].finish()  # a task that still ends sends nothing more
+    assert len(client.tasks) == 4
