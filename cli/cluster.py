@@ -116,8 +116,11 @@ def connect(address: ClusterAddress, timeout: float = DEFAULT_TIMEOUT, default_w
         import warnings
 
         method = "forkserver" if prestart_local_workers() else "spawn"
+        # no statistical profiler on the workers: it samples the running bake's stack every 10 ms on the
+        # worker's event loop, for a dashboard a local run does not start (~1 ms of CPU per small entry)
         dask.config.set({"distributed.worker.daemon": False, "distributed.admin.tick.limit": "60s",
-                         "distributed.worker.multiprocessing-method": method})
+                         "distributed.worker.multiprocessing-method": method,
+                         "distributed.worker.profile.enabled": False})
         import distributed.utils
 
         # distributed would otherwise set its own preload on first use (importing every optional package
@@ -343,7 +346,7 @@ class ClusterPool:
                     if self.client_cache is not None:
                         self.client_cache.store(q.item["command"], q.item["argv"], q.cwd, value["result"][1])
                 self.details[q.key] = {"worker": value["worker"], "queued_seconds": round(value["queued"], 6),
-                                       "run_seconds": round(value["ran"], 6)}
+                                       "run_seconds": round(value["ran"], 6), "cpu_seconds": round(value["cpu"], 6)}
                 q.result.set_result(value["result"])
             except BaseException as exc:  # noqa: BLE001
                 q.result.set_exception(exc if isinstance(exc, Exception) else RuntimeError(str(exc)))

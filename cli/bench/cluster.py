@@ -13,6 +13,10 @@ Every figure comes from whole-process runs of ``bakekit run`` in this session, r
    contention between two busy workers on two shared cores counts as overhead there), and the previous
    session's whole-run figure (``_whole_run``: process wall − a separately measured LocalCluster start −
    worker run times / 2, which also charges this process's own start and planning to the entries).
+   Wall time on a shared two-core machine mostly measures the other sessions, so the row also gives the
+   **CPU** the cluster spends per entry beyond the bake (``cpu_overhead_ms_per_entry``: client, scheduler
+   and workers, less the same entries run one after another in one process), from a probe that runs the
+   recipe runner on a LocalCluster in-process (:data:`CPU_PROBE`).
 2. **Speed-up** (target: ``local:2`` ≥ 1.7× faster than ``--jobs 1``): 20 bakes of 1024² height maps, with
    ``--jobs 2`` (the local pool) as a peer; ``bake_phase_speedup`` compares the run phases only (no cluster
    start), which is what a long-lived cluster (``--cluster tcp://...``) gives. The same at an amortised
@@ -91,6 +95,49 @@ def _cluster_start(env: dict) -> float:
         return time.perf_counter() - t0
 
 
+CPU_PROBE = r"""
+import json, os, sys, time, warnings
+warnings.simplefilter("ignore")
+from bakekit_cli import cluster as cl
+from bakekit_cli.run import execute_entry
+from bakekit.recipe import Entry, run_entries
+
+if __name__ == "__main__":
+    n = int(sys.argv[1])
+    entries = [Entry(i + 1, f"e{i}", "normal", [f"h{i}.png", "-o", f"cpu/n{i}.png", "--strength", str(1 + i % 3)],
+                     [f"h{i}.png"], [f"cpu/n{i}.png"]) for i in range(n)]
+    os.makedirs("cpu", exist_ok=True)
+    for e in entries[:4]:
+        execute_entry(e.command, e.argv, os.getcwd())  # warm: imports, page cache
+    c0 = time.process_time()
+    for e in entries:
+        execute_entry(e.command, e.argv, os.getcwd())
+    serial = time.process_time() - c0
+    client, cluster = cl.connect(cl.ClusterAddress(True, 2), 30)
+    pool = cl.ClusterPool(client, cluster)
+    w0, c0 = client.run(time.process_time), time.process_time()
+    pool_shutdown, pool.shutdown = pool.shutdown, lambda **kw: None
+    run_entries(entries, os.getcwd(), execute_entry, jobs=n, pool_factory=lambda w: pool, always_pool=True)
+    w1, c1 = client.run(time.process_time), time.process_time()
+    pool_shutdown()
+    print(json.dumps({"serial_cpu": serial, "client_cpu": c1 - c0,
+                      "workers_cpu": sum(w1[k] - w0[k] for k in w0),
+                      "entries_cpu": sum(d["cpu_seconds"] for d in pool.details.values())}))
+"""
+
+
+def _cpu_overhead(folder: Path, n: int, env: dict) -> dict:
+    """CPU seconds of a cluster run of ``n`` entries (client and scheduler, workers, the entries themselves)
+    and of the same entries run one after another in one process: wall time on a loaded two-core machine
+    mostly measures the other sessions, CPU time what this code costs."""
+    script = folder / "cpu_probe.py"
+    script.write_text(CPU_PROBE)
+    proc = subprocess.run([sys.executable, str(script), str(n)], cwd=folder, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"cpu probe failed: {proc.stderr.strip()[-500:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def _spread(values: list[float], digits: int = 3) -> tuple[float, list[float]]:
     return round(statistics.median(values), digits), [round(min(values), digits), round(max(values), digits)]
 
@@ -130,6 +177,8 @@ def run(quick: bool = False) -> list[dict]:
             over_j1.append(1e3 * (_phase(s_cl) - baked / 2) / small_n)
             over_whole.append(1e3 * max(0.0, wall - start - ran / 2) / small_n)
         overhead, overhead_range = _spread(over, 2)
+        cpu = [_cpu_overhead(folder, small_n, env) for _ in range(repeats)]
+        cpu_over = [1e3 * (c["client_cpu"] + c["workers_cpu"] - c["serial_cpu"]) / small_n for c in cpu]
         rows.append({
             "suite": "cluster", "method": f"{small_n} x 64² on --cluster local:2", "size": 64,
             "compute_s": _spread(walls)[0], "encode_s": None, "mpix": small_n * 64 * 64 / 1e6,
@@ -139,6 +188,8 @@ def run(quick: bool = False) -> list[dict]:
             "overhead_ms_per_entry": overhead, "overhead_ms_range": overhead_range,
             "overhead_ms_per_entry_vs_jobs1_bakes": _spread(over_j1, 2)[0],
             "overhead_ms_per_entry_whole_run": _spread(over_whole, 2)[0],
+            "cpu_overhead_ms_per_entry": _spread(cpu_over, 2)[0], "cpu_overhead_ms_range": _spread(cpu_over, 2)[1],
+            "cpu_ms_per_entry_in_process": round(1e3 * statistics.median(c["serial_cpu"] for c in cpu) / small_n, 2),
             "target": "overhead <= 10 ms per entry",
         })
         big = folder / "big"
