@@ -1,8 +1,13 @@
 """``bakekit run --cluster``: a recipe's entries as tasks on a Dask distributed cluster.
 
-Each entry becomes one Dask task running the same argument words a local worker would run, so the outputs
-are the same bytes. The recipe runner (:func:`bakekit.recipe.run_entries`) sees an ordinary
-``concurrent.futures`` executor: :class:`ClusterPool` wraps a ``distributed.Client``.
+Each entry runs the same argument words a local worker would run, so the outputs are the same bytes.
+The recipe runner (:func:`bakekit.recipe.run_entries`) sees an ordinary ``concurrent.futures`` executor:
+:class:`ClusterPool` wraps a ``distributed.Client`` and sends the entries as Dask tasks of one or more
+entries each (small bakes share a task: Dask's cost per task is ~5 ms of CPU; see :class:`ClusterPool`).
+
+``local[:N]`` starts a process ``LocalCluster`` whose workers fork from a forkserver started as soon as
+the recipe is read (:func:`prestart_local_workers`), with Dask and the recipe's bakes imported there once,
+while this process validates the recipe and imports Dask itself; the workers run no statistical profiler.
 
 Two ways for workers to reach the files:
 
