@@ -312,3 +312,25 @@ def test_interrupt_cancels_what_was_sent_and_fails_what_waits():
     assert waiting and all(isinstance(r.exception(), CancelledError) for r in waiting)
     client.tasks[0].finish()  # a task that still ends sends nothing more
     assert len(client.tasks) == 4
+
+
+def _worker_state():
+    import dask
+
+    return {"imported": all(m in sys.modules for m in ("OpenImageIO", "bakekit_cli.run", "bakekit.io.images")),
+            "profiler": dask.config.get("distributed.worker.profile.enabled"), "pid": os.getpid()}
+
+
+def test_local_workers_start_with_the_bakes_imported_and_no_profiler():
+    """local:N workers fork from a forkserver that imported bakekit and OpenImageIO once: their first entry
+    imports nothing, and they run no statistical profiler (it sampled every bake for a dashboard)."""
+    from bakekit_cli import cluster as cl
+
+    client, cluster = cl.connect(cl.ClusterAddress(True, 1), 30)
+    try:
+        state = list(client.run(_worker_state).values())
+    finally:
+        client.close()
+        cluster.close()
+    assert len(state) == 1 and state[0]["imported"] and state[0]["profiler"] is False
+    assert state[0]["pid"] != os.getpid()
