@@ -56,7 +56,6 @@ import contextlib
 import errno
 import os
 import re
-import shutil
 import signal
 import threading
 import time
@@ -293,6 +292,8 @@ class OutputSet:
 
     def discard(self) -> None:
         """Remove every temporary of the set (signals blocked meanwhile); the targets stay as they were."""
+        import shutil  # here, not at the top: shutil imports bz2 and lzma (~3 ms of every start)
+
         real = self._real()
         if real is not self or self._state != "open":
             return
@@ -422,6 +423,8 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
 
     A dead process's publish journal (:func:`_write_journals`) is acted on first: the renames it did not
     get to are done, so the set it was publishing ends complete (:func:`_roll_forward`)."""
+    import shutil  # here, not at the top: shutil imports bz2 and lzma (~3 ms of every start)
+
     removed = []
     try:
         with os.scandir(folder) as it:
@@ -514,6 +517,8 @@ def _roll_forward(journal: Path) -> None:
     old folder it was exchanged with is removed). A journal cut short (the process died writing it, before
     any rename) is just removed.
     """
+    import shutil  # here, not at the top: shutil imports bz2 and lzma (~3 ms of every start)
+
     import json
 
     try:
@@ -591,6 +596,8 @@ def _libc_renameat2():
 
 def _swap_in(tmp: Path, target: Path) -> None:
     """Put the folder ``tmp`` at ``target`` in one step; remove what was there."""
+    import shutil  # here, not at the top: shutil imports bz2 and lzma (~3 ms of every start)
+
     for _ in range(10):
         if os.path.isdir(target) and not os.path.islink(target):
             if _renameat2(tmp, target, _RENAME_EXCHANGE):
