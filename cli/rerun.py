@@ -93,7 +93,7 @@ def all_hits(args: list[str]) -> int | None:
         print(f"{_PROG}: error: interrupted{by}; {done} of {total} entries had finished (their outputs are "
               "complete), the others wrote nothing", file=sys.stderr)
         return 128 + signum
-    except (_NotAllHits, BakeError, OSError, ValueError, KeyError, TypeError):
+    except (_NotAllHits, BakeError, OSError, ValueError, KeyError, TypeError, AttributeError, IndexError):
         return None  # the full run does it all, and says what is wrong if anything is
 
 
