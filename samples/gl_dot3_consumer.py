@@ -379,6 +379,7 @@ def render(ctx, mesh: dict, normal_map=None, color_map=None, *, eye=(0, 0, 5), t
     fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
     vao.render()
     rgba = np.frombuffer(fbo.read(components=4, alignment=1), dtype=np.uint8).reshape(height, width, 4)[::-1]
+    ctx.disable(ctx.DEPTH_TEST)  # leave a shared context as found (a later draw without a cleared depth buffer)
     for obj in (vao, vbo, ibo, prog, fbo, *textures):
         obj.release()
     return np.ascontiguousarray(rgba[..., :3]), rgba[..., 3] > 0
