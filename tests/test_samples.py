@@ -48,7 +48,8 @@ def test_changing_an_input_rebakes_only_what_read_it(baked):
     os.utime(height, (now - 60, now - 60))
     dry = _make(baked, "-n", "all").stdout
     assert "rivets-height.png" in dry
-    assert "normal rivets-height.png" in dry and "cubemap" not in dry and "lightvec" not in dry
+    commands = {line.split()[1] for line in dry.splitlines() if len(line.split()) > 1 and line.split()[0].endswith("bakekit")}
+    assert "normal rivets-height.png" in dry and commands == {"normal"}, dry  # the words, not the venv's path
     _make(baked, "all")
     assert _make(baked, "-q", "all", check=False).returncode == 0
 
