@@ -151,6 +151,23 @@ class HighScene:
             skipped[idx] = hits.skipped
         return triangle, bary, t, skipped
 
+    def kernel_ready(self) -> bool:
+        """Whether :mod:`bakekit._meshkernels` can cast into this scene (and its group scenes): Embree's packet
+        path, whose function and scene addresses the kernel calls."""
+        return self.rays.kernel_handles is not None and all(
+            rays is None or rays.kernel_handles is not None for _, rays in self.group_rays)
+
+    def kernel_arrays(self) -> tuple:
+        """HIGH as :mod:`bakekit._meshkernels` reads it: face count, ``corner_normals (F, 3, 3) float64`` or None
+        (face normals), ``positions (V, 3) float64``, vertex count, ``faces (F, 3) int64`` checked in range,
+        face-normal mode. Built once."""
+        if getattr(self, "_kernel_arrays", None) is None:
+            faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
+            positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
+            cn = None if self.corner_normals is None else np.ascontiguousarray(self.corner_normals, dtype=np.float64)
+            self._kernel_arrays = (len(faces), cn, positions, len(positions), faces, int(cn is None))
+        return self._kernel_arrays
+
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""
         return face_normals(self.positions, self.faces[triangle])[0]
@@ -514,8 +531,87 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b)
 
 
+_SPACE_CODES = {("object", "per-pixel"): 0, ("object", "per-vertex"): 0, ("tangent", "per-pixel"): 1,
+                ("tangent", "per-vertex"): 2}
+
+
 def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
                 backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """Shade one band of samples into ``normals_out (H*W, 3) float32``, ``covered_out``, ``missed_out``
+    ``(H*W,) float32``; returns the band's counters. The compiled kernel when there is one (and Embree runs
+    through the packet path), else the numpy reference; the two give the same bits."""
+    from .raycast import compiled_kernels
+
+    kernels = compiled_kernels()
+    if kernels is not None and scene.kernel_ready():
+        return _shade_band_kernel(kernels, r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
+                                  normals_out, covered_out, missed_out, low_face_group)
+    return _shade_band_numpy(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
+                             normals_out, covered_out, missed_out, low_face_group)
+
+
+def _shade_band_kernel(kernels, r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front,
+                       rear, backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """:func:`_shade_band_numpy` in :mod:`bakekit._meshkernels`: one C pass per sample (interpolation, ray,
+    Embree, backface skips, HIGH's normal, encoding) with the GIL released, then one pass per texel.
+
+    ``kernels.shade_samples`` takes, in order: the band's sample count; ``triangle (N,) int64``, ``bary (N, 3)
+    float64``; the samples to shade, ``rows (M,) int64`` or None (all); LOW's face count, the attribute count
+    K and ``corner_attr (F, 3, K) float64``; the output space (0 object, 1 tangent per-pixel B, 2 per-vertex B),
+    the cage's first attribute (-1 none), front, rear, ``low_face_normals (F, 3) float64``; Embree's
+    ``rtcIntersect16`` and scene addresses (scene 0: every ray misses), the scene's centre, magnitude and
+    smallest skip step, whether backfaces are skipped; the face map of a group scene (its size, or -1, and
+    ``(K,) int64`` or None); HIGH's face count, ``corner_normals (F, 3, 3) float64`` (None for face normals),
+    ``positions (V, 3) float64``, the vertex count, ``faces (F, 3) int64``, face-normal mode; and writes
+    ``value (N, 3) float64``, ``hit (N,) bool``, ``skipped (N,) int64``, ``degenerate (N,) bool``."""
+    n = len(r)
+    tri = np.ascontiguousarray(r.triangle, dtype=np.int64)
+    bary = np.ascontiguousarray(r.bary, dtype=np.float64)
+    value = np.empty((n, 3))
+    hit = np.empty(n, dtype=bool)
+    skipped = np.empty(n, dtype=np.int64)
+    degenerate = np.empty(n, dtype=bool)
+    sl_c = layout.slices()[3]
+    high = scene.kernel_arrays()
+    common = (n, tri, bary)
+    tail = (len(corner_attr), corner_attr.shape[2], corner_attr, _SPACE_CODES[layout.space, layout.bitangent],
+            -1 if sl_c is None else sl_c.start, float(front), float(rear), low_face_normals)
+    out = (value, hit, skipped, degenerate)
+
+    def run(rows, rays, face_map):
+        handles = rays.kernel_handles if rays is not None else (0, 0)
+        centre = rays.centre if rays is not None else scene.centre
+        magnitude = rays.magnitude if rays is not None else scene.magnitude
+        epsilon = rays.epsilon if rays is not None else scene.rays.epsilon
+        kernels.shade_samples(*common, rows, *tail, *handles, tuple(float(c) for c in centre), float(magnitude),
+                              float(epsilon), int(backfaces == "skip"), -1 if face_map is None else len(face_map),
+                              face_map, *high, *out)
+
+    group = None if low_face_group is None else low_face_group[tri]
+    if group is None or not scene.group_rays or np.all(group < 0):
+        run(None, scene.rays, None)
+    else:
+        for g in np.unique(group).tolist():
+            rows = np.flatnonzero(group == g)
+            if g < 0:
+                run(rows, scene.rays, None)
+            else:
+                faces, rays = scene.group_rays[g]
+                run(rows, rays, None if rays is None else np.ascontiguousarray(faces, dtype=np.int64))
+    inside = np.ascontiguousarray(r.inside, dtype=bool)
+    texel = np.ascontiguousarray(r.texel, dtype=np.int64)
+    kernels.accumulate_texels(n, texel, value, hit, inside, r.samples, len(covered_out), normals_out, covered_out,
+                              missed_out)
+    misses = n - int(np.count_nonzero(hit))
+    return {"samples": n, "misses": misses, "backface_skips": int(skipped.sum()),
+            "backface_first_hits": int(np.count_nonzero(skipped)), "hits": n - misses,
+            "degenerate_frames": int(np.count_nonzero(degenerate)), "overlapped_samples": r.overlapped,
+            "extrapolated_samples": n - int(np.count_nonzero(inside))}
+
+
+def _shade_band_numpy(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
+                      backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """The numpy reference of :func:`_shade_band` (the steps of the module docstring, array by array)."""
     tri, bary = r.triangle, r.bary
     attr = np.einsum("nk,nkc->nc", bary, corner_attr[tri])  # every interpolated attribute at once
     sl_t, sl_w, sl_bv, sl_c = layout.slices()

@@ -174,6 +174,11 @@ class Rasteriser:
         total = int(count.sum())
         if total == 0:
             return _empty(self, row0, row1)
+        from .raycast import compiled_kernels
+
+        kernels = compiled_kernels()
+        if kernels is not None:  # the rest in one C pass (bakekit._meshkernels.raster_emit), the same bits
+            return self._emit_compiled(kernels, row0, row1, band_keys, t_of, r, j, c_first, c_last, flat_ok)
         span = np.repeat(np.arange(len(count)), count)
         c = np.repeat(c_first.reshape(-1), count) + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
         pair = span // n if n > 1 else span
@@ -214,6 +219,28 @@ class Rasteriser:
         return RasterSamples(width=width, height=self.height, samples=samples, row0=row0, row1=row1,
                              texel=tex_local + row0 * width, sample=s, triangle=owner[shaded], bary=bary,
                              inside=ins, overlapped=overlapped)
+
+    def _emit_compiled(self, kernels, row0, row1, band_keys, t_of, r, j, c_first, c_last, flat_ok) -> RasterSamples:
+        """The rest of :meth:`band` (ownership, overlaps, extrapolation, weights) in one C pass over the band's
+        (triangle, sample row) pairs ``t_of``, ``r``, ``j`` and their column spans ``c_first``, ``c_last``
+        ``(P, n)``; the numpy code after the call in :meth:`band` is its reference."""
+        def i64(a):
+            return np.ascontiguousarray(a, dtype=np.int64)
+
+        texel = np.empty(band_keys, dtype=np.int64)
+        sample = np.empty(band_keys, dtype=np.int64)
+        triangle = np.empty(band_keys, dtype=np.int64)
+        bary = np.empty((band_keys, 3))
+        inside = np.empty(band_keys, dtype=bool)
+        if not hasattr(self, "_planes"):
+            self._planes = tuple(np.ascontiguousarray(p, dtype=np.float64) for p in (self.a, self.b, self.g, self.sub))
+        count, overlapped = kernels.raster_emit(
+            len(t_of), self.n, self.samples, self.width, row0, band_keys, len(self.tri), len(self.slot_of), i64(t_of),
+            i64(self.tri[t_of]), i64(r), i64(j), i64(c_first), i64(c_last), np.ascontiguousarray(flat_ok, dtype=bool),
+            *self._planes, i64(self.slot_of), texel, sample, triangle, bary, inside)
+        return RasterSamples(width=self.width, height=self.height, samples=self.samples, row0=row0, row1=row1,
+                             texel=texel[:count], sample=sample[:count], triangle=triangle[:count], bary=bary[:count],
+                             inside=inside[:count], overlapped=overlapped)
 
     def _weights(self, slot: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Barycentric weights ``(N, 3)`` of points (x, y) on the planes of triangles ``slot``."""

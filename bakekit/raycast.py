@@ -125,6 +125,12 @@ class _EmbreePackets:
         self.lib, self.device, self.handle = lib, device, scene
         self._valid = (ctypes.c_int * 16)(*([-1] * 16))
 
+    def kernel_handles(self) -> tuple[int, int]:
+        """The addresses of ``rtcIntersect16`` and of this scene, for :mod:`bakekit._meshkernels`."""
+        import ctypes
+
+        return ctypes.cast(self.lib.rtcIntersect16, ctypes.c_void_p).value, self.handle
+
     def __del__(self):
         if getattr(self, "lib", None):
             self.lib.rtcReleaseScene(self.handle)
@@ -147,8 +153,23 @@ class _EmbreePackets:
 
     def run(self, origins, directions, dists, output=1, tnear=None) -> dict:
         """Closest hits of float32 rays ``origins (n, 3)``, ``directions (n, 3)``, ``tnear (n,)`` (default 0)
-        to ``dists (n,)`` (tfar): a dict of ``primID`` (-1 miss), ``u``, ``v``, ``tfar``, ``Ng`` as embreex's."""
+        to ``dists (n,)`` (tfar): a dict of ``primID`` (-1 miss), ``u``, ``v``, ``tfar``, ``Ng`` as embreex's.
+
+        With :mod:`bakekit._meshkernels` built, its ``trace16`` fills the same packets (the same 16 consecutive
+        rays each, padded alike) in C without the GIL; else the packets are filled by numpy below."""
         n = len(origins)
+        kernels = compiled_kernels()
+        if kernels is not None:
+            f32 = np.float32
+            out = {"primID": np.empty(n, np.int32), "u": np.empty(n, f32), "v": np.empty(n, f32),
+                   "tfar": np.empty(n, f32), "Ng": np.empty((n, 3), f32)}
+            kernels.trace16(*self.kernel_handles(), n, np.ascontiguousarray(origins, f32),
+                            np.ascontiguousarray(directions, f32),
+                            None if tnear is None else np.ascontiguousarray(tnear, f32),
+                            np.ascontiguousarray(dists, f32), out["primID"], out["u"], out["v"], out["tfar"], out["Ng"])
+            return out
+        import ctypes
+
         packets = max(1, -(-n // 16))
         full = n // 16
         raw = np.empty(packets * self.STRIDE * 16 + 16, dtype=np.float32)
@@ -180,8 +201,6 @@ class _EmbreePackets:
         ibuf[:, 10:12] = 0  # id, flags
         buf[:, 12:17] = 0.0  # Ng, u, v: Embree leaves a miss's untouched (no garbage, no NaN)
         ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
-        import ctypes
-
         fn, scene = self.lib.rtcIntersect16, self.handle
         base, step = buf.ctypes.data, self.STRIDE * 16 * 4
         valid_ptr = ctypes.addressof(self._valid)
@@ -194,6 +213,24 @@ class _EmbreePackets:
         ng = buf[:, 12:15, :].transpose(0, 2, 1).reshape(-1, 3)[:n]
         return {"primID": ibuf[:, 17, :].reshape(-1)[:n].view(np.int32), "u": get(15), "v": get(16),
                 "tfar": get(8), "Ng": ng}
+
+
+_KERNELS: list = []
+
+
+def compiled_kernels():
+    """:mod:`bakekit._meshkernels` (the mesh bake's compiled kernels, built from ``bakekit/_meshkernels.c`` at
+    install), or None when it is not built or ``BAKEKIT_KERNELS=numpy`` asks for the numpy reference paths
+    (the two give the same bits; the tests compare them). Read once per process."""
+    if not _KERNELS:
+        module = None
+        if os.environ.get("BAKEKIT_KERNELS", "") != "numpy":
+            try:
+                from . import _meshkernels as module
+            except ImportError:
+                module = None
+        _KERNELS.append(module)
+    return _KERNELS[0]
 
 
 @dataclass
@@ -249,6 +286,9 @@ class RayScene:
         if _backend_choice(backend) != "embreex":
             self.backend = _EmbreePackets.build(shifted, self.faces)
         self.path = "packets"
+        self.kernel_handles = None  # (rtcIntersect16, scene) addresses for bakekit._meshkernels, or None
+        if self.backend is not None and compiled_kernels() is not None:
+            self.kernel_handles = self.backend.kernel_handles()
         if self.backend is None:  # embreex's own bindings: slower to build (a per-element copy), same hits
             from embreex import mesh_construction, rtcore_scene
 
