@@ -6,7 +6,7 @@ results are bit-identical to those paths on any CPU.
 """
 from setuptools import Extension, setup
 
-FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math"]
+FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno"]
 
 setup(ext_modules=[
     Extension("bakekit._meshkernels", ["bakekit/_meshkernels.c"], extra_compile_args=FLAGS),

@@ -3,7 +3,7 @@
  * Why C: a texel's shading is ~200 floating-point operations spread over ~40 numpy passes, and Embree is fed
  * 16 rays a call through ctypes (about 1 us of Python a call, holding the GIL), so two threads could not run
  * the bake at once and each sample paid for many passes through memory. Here one call shades a band of
- * samples: interpolation of LOW's corner attributes, the ray set-up, Embree's rtcIntersect16 (the function and
+ * samples: interpolation of LOW's corner attributes, the ray set-up, Embree's rtcIntersect8 (the function and
  * the scene are handed over as addresses by bakekit.raycast, from the Embree library embreex ships), the
  * backface skips, HIGH's normal and the tangent-space encoding, all with the GIL released.
  *
@@ -21,29 +21,29 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define LANES 16
-#define STRIDE 24 /* lanes-arrays per RTCRayHit16 packet: 21 used, padded to a multiple of 64 bytes */
+#define LANES 8
+#define STRIDE 24 /* lanes-arrays per RTCRayHit8 packet: 21 used (the padding keeps the numpy path's layout) */
 #define MAX_ATTR 32
 #define MAX_BACKFACE_SKIPS 4
 #define SKIP_ULPS 16.0
 
-/* RTCRayHit16 (Embree 4) as lanes-arrays: ray org x y z, tnear, dir x y z, time, tfar, mask, id, flags;
+/* RTCRayHit8 (Embree 4) as lanes-arrays: ray org x y z, tnear, dir x y z, time, tfar, mask, id, flags;
  * hit Ng x y z, u, v, primID, geomID, instID, instPrimID. */
 enum { F_OX = 0, F_TNEAR = 3, F_DX = 4, F_TIME = 7, F_TFAR = 8, F_MASK = 9, F_ID = 10, F_FLAGS = 11,
        F_NGX = 12, F_U = 15, F_V = 16, F_PRIM = 17 };
 
-typedef void (*intersect16_fn)(const int *valid, void *scene, void *rayhit, void *args);
+typedef void (*intersect_fn)(const int *valid, void *scene, void *rayhit, void *args);
 
 typedef struct {
     float f[STRIDE][LANES];
 } __attribute__((aligned(64))) packet_t;
 
-/* Closest hits of n float32 rays, 16 consecutive rays a packet (the grouping bakekit.raycast uses, so the
+/* Closest hits of n float32 rays, 8 consecutive rays a packet (the grouping bakekit.raycast uses, so the
  * same rays share a packet); padding lanes as there (origin 0, direction 1, tfar -1: inactive). */
-static void trace(intersect16_fn fn, void *scene, int64_t n, const float *org, const float *dir, const float *tnear,
+static void trace(intersect_fn fn, void *scene, int64_t n, const float *org, const float *dir, const float *tnear,
                   const float *tfar, int32_t *prim, float *u, float *v, float *t, float *ng)
 {
-    static const int valid[LANES] = {-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1};
+    static const int valid[LANES] = {-1, -1, -1, -1, -1, -1, -1, -1};
     packet_t p;
     for (int64_t base = 0; base < n; base += LANES) {
         int m = (int)((n - base) < LANES ? (n - base) : LANES);
@@ -195,7 +195,7 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
              && get_buffer(o_attr, &bufs[3], n_low_faces * 3 * k * 8, 0, 0, "corner_attr") == 0
              && get_buffer(o_lfn, &bufs[4], n_low_faces * 24, 0, 0, "low_face_normals") == 0
              && get_buffer(o_fmap, &bufs[5], n_map * 8, n_map < 0, 0, "face_map") == 0
-             && get_buffer(o_hcn, &bufs[6], n_high_faces * 72, face_mode, 0, "high_corner_normals") == 0
+             && get_buffer(o_hcn, &bufs[6], n_high_vertices * 24, face_mode, 0, "high_normals") == 0
              && get_buffer(o_hpos, &bufs[7], n_high_vertices * 24, 0, 0, "high_positions") == 0
              && get_buffer(o_hfaces, &bufs[8], n_high_faces * 24, 0, 0, "high_faces") == 0
              && get_buffer(o_value, &bufs[9], n_all * 24, 0, 1, "value") == 0
@@ -250,7 +250,7 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
         }
         centre_v = centre;
     }
-    intersect16_fn fn = (intersect16_fn)(uintptr_t)fn_addr;
+    intersect_fn fn = (intersect_fn)(uintptr_t)fn_addr;
     void *scene = (void *)(uintptr_t)scene_addr;
     const int64_t n_limit = scene ? (n_map >= 0 ? n_map : n_high_faces) : 0;
 
@@ -440,7 +440,12 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
             double nn[3];
             int fallback = face_mode;
             if (!face_mode) {
-                interpolate(b, hcn + 9 * h, 3, nn);
+                const int64_t *hf = hfaces + 3 * h;
+                double corner[9];
+                for (int q = 0; q < 3; q++)
+                    for (int c = 0; c < 3; c++)
+                        corner[3 * q + c] = hcn[3 * hf[q] + c];
+                interpolate(b, corner, 3, nn);
                 double length = sqrt(dot3(nn, nn));
                 int okl = length > 1e-12;
                 for (int c = 0; c < 3; c++)
@@ -578,10 +583,10 @@ static PyObject *accumulate_texels(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-/* trace16(fn, scene, n, origins f32 (n, 3), directions f32 (n, 3), tnear f32 (n,) or None, tfar f32 (n,),
+/* trace8(fn, scene, n, origins f32 (n, 3), directions f32 (n, 3), tnear f32 (n,) or None, tfar f32 (n,),
  *         out primID i32 (n,), u f32, v f32, tfar f32 (n,), Ng f32 (n, 3)): bakekit.raycast._EmbreePackets.run's
  * packet loop, without the GIL. */
-static PyObject *trace16(PyObject *self, PyObject *args)
+static PyObject *trace8(PyObject *self, PyObject *args)
 {
     unsigned long long fn_addr, scene_addr;
     Py_ssize_t n;
@@ -594,7 +599,7 @@ static PyObject *trace16(PyObject *self, PyObject *args)
     static const char *names[9] = {"origins", "directions", "tnear", "tfar", "primID", "u", "v", "t", "Ng"};
     Py_ssize_t sizes[9] = {n * 12, n * 12, n * 4, n * 4, n * 4, n * 4, n * 4, n * 4, n * 12};
     if (!fn_addr || !scene_addr || n < 0) {
-        PyErr_SetString(PyExc_ValueError, "trace16: no Embree function or scene");
+        PyErr_SetString(PyExc_ValueError, "trace8: no Embree function or scene");
         return NULL;
     }
     for (int i = 0; i < 9; i++)
@@ -603,7 +608,7 @@ static PyObject *trace16(PyObject *self, PyObject *args)
             return NULL;
         }
     Py_BEGIN_ALLOW_THREADS
-    trace((intersect16_fn)(uintptr_t)fn_addr, (void *)(uintptr_t)scene_addr, n, b[0].b.buf, b[1].b.buf,
+    trace((intersect_fn)(uintptr_t)fn_addr, (void *)(uintptr_t)scene_addr, n, b[0].b.buf, b[1].b.buf,
           b[2].held ? b[2].b.buf : NULL, b[3].b.buf, b[4].b.buf, b[5].b.buf, b[6].b.buf, b[7].b.buf, b[8].b.buf);
     Py_END_ALLOW_THREADS
     release(b, 9);
@@ -760,7 +765,7 @@ static PyObject *raster_emit(PyObject *self, PyObject *args)
 
 static PyMethodDef methods[] = {
     {"raster_emit", raster_emit, METH_VARARGS, "The samples of a band of the UV rasteriser (see bakekit.raster)."},
-    {"trace16", trace16, METH_VARARGS, "Closest hits of float32 rays in 16-ray packets (see bakekit.raycast)."},
+    {"trace8", trace8, METH_VARARGS, "Closest hits of float32 rays in 8-ray packets (see bakekit.raycast)."},
     {"shade_samples", shade_samples, METH_VARARGS, "Shade a band of mesh-bake samples (see bakekit.meshbake)."},
     {"accumulate_texels", accumulate_texels, METH_VARARGS, "Average each texel's samples into the maps."},
     {NULL, NULL, 0, NULL},

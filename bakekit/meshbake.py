@@ -97,7 +97,6 @@ class HighScene:
                 n[bad] = smooth_normals(high.positions, high.faces)[bad]
                 length = np.linalg.norm(n, axis=1, keepdims=True)
             self.normals = n / length
-        self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
         # Embree (bakekit.raycast) works in float32 on HIGH shifted to its bounding-box centre (rays follow),
         # so a mesh far from the origin keeps the precision of one at the origin; BAKEKIT_EMBREE=embreex
         # selects embreex's own bindings over the ctypes packet path
@@ -151,6 +150,16 @@ class HighScene:
             skipped[idx] = hits.skipped
         return triangle, bary, t, skipped
 
+    @property
+    def corner_normals(self) -> np.ndarray | None:
+        """``(F, 3, 3) float64``: each face's corner normals (smooth mode; None in face mode), built on first use
+        (the numpy path's gather; the compiled kernel reads :attr:`normals` through the faces instead)."""
+        if self.normals is None:
+            return None
+        if getattr(self, "_corner_normals", None) is None:
+            self._corner_normals = self.normals[self.faces]
+        return self._corner_normals
+
     def kernel_ready(self) -> bool:
         """Whether :mod:`bakekit._meshkernels` can cast into this scene (and its group scenes): Embree's packet
         path, whose function and scene addresses the kernel calls."""
@@ -158,14 +167,14 @@ class HighScene:
             rays is None or rays.kernel_handles is not None for _, rays in self.group_rays)
 
     def kernel_arrays(self) -> tuple:
-        """HIGH as :mod:`bakekit._meshkernels` reads it: face count, ``corner_normals (F, 3, 3) float64`` or None
-        (face normals), ``positions (V, 3) float64``, vertex count, ``faces (F, 3) int64`` checked in range,
-        face-normal mode. Built once."""
+        """HIGH as :mod:`bakekit._meshkernels` reads it: face count, unit vertex ``normals (V, 3) float64`` or None
+        (face normals), ``positions (V, 3) float64``, vertex count, ``faces (F, 3) int64``, face-normal mode.
+        Built once."""
         if getattr(self, "_kernel_arrays", None) is None:
             faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
             positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
-            cn = None if self.corner_normals is None else np.ascontiguousarray(self.corner_normals, dtype=np.float64)
-            self._kernel_arrays = (len(faces), cn, positions, len(positions), faces, int(cn is None))
+            normals = None if self.normals is None else np.ascontiguousarray(self.normals, dtype=np.float64)
+            self._kernel_arrays = (len(faces), normals, positions, len(positions), faces, int(normals is None))
         return self._kernel_arrays
 
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
@@ -559,9 +568,9 @@ def _shade_band_kernel(kernels, r: RasterSamples, scene: HighScene, corner_attr,
     float64``; the samples to shade, ``rows (M,) int64`` or None (all); LOW's face count, the attribute count
     K and ``corner_attr (F, 3, K) float64``; the output space (0 object, 1 tangent per-pixel B, 2 per-vertex B),
     the cage's first attribute (-1 none), front, rear, ``low_face_normals (F, 3) float64``; Embree's
-    ``rtcIntersect16`` and scene addresses (scene 0: every ray misses), the scene's centre, magnitude and
+    ``rtcIntersect8`` and scene addresses (scene 0: every ray misses), the scene's centre, magnitude and
     smallest skip step, whether backfaces are skipped; the face map of a group scene (its size, or -1, and
-    ``(K,) int64`` or None); HIGH's face count, ``corner_normals (F, 3, 3) float64`` (None for face normals),
+    ``(K,) int64`` or None); HIGH's face count, unit vertex ``normals (V, 3) float64`` (None for face normals),
     ``positions (V, 3) float64``, the vertex count, ``faces (F, 3) int64``, face-normal mode; and writes
     ``value (N, 3) float64``, ``hit (N,) bool``, ``skipped (N,) int64``, ``degenerate (N,) bool``."""
     n = len(r)

@@ -360,5 +360,6 @@ def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,
         flat_values[front] = total / np.maximum(count, 1)
         flat_filled[front] = True
         candidates = idx[inside]
-        front = np.unique(candidates[~flat_filled[candidates]])
+        fresh = np.sort(candidates[~flat_filled[candidates]])  # np.unique's answer, without its numpy.ma import
+        front = fresh[np.r_[True, fresh[1:] != fresh[:-1]]] if len(fresh) else fresh
     return out, grown

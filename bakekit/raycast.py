@@ -9,7 +9,7 @@
   sits.
 - **Robust (watertight) mode:** a ray through a shared edge hits one of its triangles.
 - **Fastest path available.** Embree 4 through ctypes on the library embreex ships (:class:`_EmbreePackets`:
-  memcpy build, 16-ray packets, GIL released), verified once per process on known rays; else embreex's own
+  memcpy build, 8-ray packets, GIL released), verified once per process on known rays; else embreex's own
   bindings (one ray per call, no tnear: the ray is advanced to tnear in float64 first). ``BAKEKIT_EMBREE=embreex``
   forces embreex.
 - Embree's barycentrics (u, v) weigh corners 1 and 2: ``hit = (1-u-v) p0 + u p1 + v p2``; ``Ng`` is
@@ -35,11 +35,11 @@ CHUNK = 1 << 18  # rays per Embree call: bounds the packet buffer (96 bytes a ra
 
 
 class _EmbreePackets:
-    """Embree 4 through ctypes on the library embreex ships: a memcpy-fast build and 16-ray packets.
+    """Embree 4 through ctypes on the library embreex ships: a memcpy-fast build and 8-ray packets.
 
     embreex's ``TriangleMesh`` copies the buffers element by element (about 0.4 s for 500k triangles) and
     its ``run`` traces one ray per call; here the vertex and index buffers are filled by numpy and rays go
-    to ``rtcIntersect16`` in 64-byte-aligned SoA packets (``RTCRayHit16``: 12 ray fields of 16 lanes, then
+    to ``rtcIntersect8`` in 64-byte-aligned SoA packets (``RTCRayHit8``: 12 ray fields of 8 lanes, then
     Ng x, y, z, u, v, primID, geomID, instID...), the GIL released inside each call so bands run in
     parallel. :meth:`build` checks the layout on a known ray and returns None (use embreex) on any doubt.
     ``run`` answers like embreex's ``run(..., output=1)`` and takes a tnear.
@@ -47,7 +47,8 @@ class _EmbreePackets:
 
     _lib = None
     _verified = None
-    STRIDE = 24  # lanes-arrays per packet: 21 used by RTCRayHit16, padded to a multiple of 64 bytes
+    STRIDE = 24  # lanes-arrays per packet: 21 used by RTCRayHit8, padded to a multiple of 64 bytes
+    LANES = 8  # AVX2's width: 8-ray packets trace ~15 % faster here than 16-ray ones (emulated as 2 x 8)
 
     @classmethod
     def _load(cls):
@@ -72,8 +73,8 @@ class _EmbreePackets:
                 ("rtcCommitGeometry", None, [vp]), ("rtcAttachGeometry", ctypes.c_uint, [vp, vp]),
                 ("rtcReleaseGeometry", None, [vp]), ("rtcCommitScene", None, [vp]),
                 ("rtcReleaseScene", None, [vp]), ("rtcReleaseDevice", None, [vp]),
-                ("rtcGetDeviceError", ctypes.c_int, [vp]), ("rtcIntersect16", None, [vp, vp, vp, vp]),
-                ("rtcSetSceneFlags", None, [vp, ctypes.c_int]),
+                ("rtcGetDeviceError", ctypes.c_int, [vp]), ("rtcIntersect8", None, [vp, vp, vp, vp]),
+                ("rtcSetSceneFlags", None, [vp, ctypes.c_int]), ("rtcSetSceneBuildQuality", None, [vp, ctypes.c_int]),
             ):
                 fn = getattr(lib, name)
                 fn.restype, fn.argtypes = restype, argtypes
@@ -101,6 +102,10 @@ class _EmbreePackets:
             return None
         scene = lib.rtcNewScene(device)
         lib.rtcSetSceneFlags(scene, 1 << 2)  # RTC_SCENE_FLAG_ROBUST: watertight, no rays through shared edges
+        # RTC_BUILD_QUALITY_LOW (Morton): half the build's CPU time of the default (0.10 s against 0.20 s for
+        # 517k triangles) for ~10 % slower rays, a gain up to ~4M rays; hits differ from the default's only
+        # where a ray ties exactly on a shared edge (2 rays in 10^6 on the bench's case, the same PNG bytes)
+        lib.rtcSetSceneBuildQuality(scene, 0)
         geometry = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
         nv, nf = len(positions), len(faces)
         vb = lib.rtcSetNewGeometryBuffer(geometry, 1, 0, 0x9003, 12, nv)  # VERTEX, FLOAT3
@@ -123,13 +128,13 @@ class _EmbreePackets:
         import ctypes
 
         self.lib, self.device, self.handle = lib, device, scene
-        self._valid = (ctypes.c_int * 16)(*([-1] * 16))
+        self._valid = (ctypes.c_int * self.LANES)(*([-1] * self.LANES))
 
     def kernel_handles(self) -> tuple[int, int]:
-        """The addresses of ``rtcIntersect16`` and of this scene, for :mod:`bakekit._meshkernels`."""
+        """The addresses of ``rtcIntersect8`` and of this scene, for :mod:`bakekit._meshkernels`."""
         import ctypes
 
-        return ctypes.cast(self.lib.rtcIntersect16, ctypes.c_void_p).value, self.handle
+        return ctypes.cast(self.lib.rtcIntersect8, ctypes.c_void_p).value, self.handle
 
     def __del__(self):
         if getattr(self, "lib", None):
@@ -155,7 +160,7 @@ class _EmbreePackets:
         """Closest hits of float32 rays ``origins (n, 3)``, ``directions (n, 3)``, ``tnear (n,)`` (default 0)
         to ``dists (n,)`` (tfar): a dict of ``primID`` (-1 miss), ``u``, ``v``, ``tfar``, ``Ng`` as embreex's.
 
-        With :mod:`bakekit._meshkernels` built, its ``trace16`` fills the same packets (the same 16 consecutive
+        With :mod:`bakekit._meshkernels` built, its ``trace8`` fills the same packets (the same 8 consecutive
         rays each, padded alike) in C without the GIL; else the packets are filled by numpy below."""
         n = len(origins)
         kernels = compiled_kernels()
@@ -163,18 +168,19 @@ class _EmbreePackets:
             f32 = np.float32
             out = {"primID": np.empty(n, np.int32), "u": np.empty(n, f32), "v": np.empty(n, f32),
                    "tfar": np.empty(n, f32), "Ng": np.empty((n, 3), f32)}
-            kernels.trace16(*self.kernel_handles(), n, np.ascontiguousarray(origins, f32),
+            kernels.trace8(*self.kernel_handles(), n, np.ascontiguousarray(origins, f32),
                             np.ascontiguousarray(directions, f32),
                             None if tnear is None else np.ascontiguousarray(tnear, f32),
                             np.ascontiguousarray(dists, f32), out["primID"], out["u"], out["v"], out["tfar"], out["Ng"])
             return out
         import ctypes
 
-        packets = max(1, -(-n // 16))
-        full = n // 16
-        raw = np.empty(packets * self.STRIDE * 16 + 16, dtype=np.float32)
+        lanes = self.LANES
+        packets = max(1, -(-n // lanes))
+        full = n // lanes
+        raw = np.empty(packets * self.STRIDE * lanes + 16, dtype=np.float32)
         offset = (-raw.ctypes.data % 64) // 4
-        buf = raw[offset: offset + packets * self.STRIDE * 16].reshape(packets, self.STRIDE, 16)
+        buf = raw[offset: offset + packets * self.STRIDE * lanes].reshape(packets, self.STRIDE, lanes)
         ibuf = buf.view(np.uint32)
 
         def put(first: int, values: np.ndarray, fill: float) -> None:
@@ -183,10 +189,10 @@ class _EmbreePackets:
             k = values.shape[1]
             target = buf[:, first:first + k, :]
             if full:
-                target[:full] = values[: full * 16].reshape(full, 16, k).transpose(0, 2, 1)
+                target[:full] = values[: full * lanes].reshape(full, lanes, k).transpose(0, 2, 1)
             if full < packets:
-                tail = np.full((16, k), fill, dtype=np.float32)
-                tail[: n - full * 16] = values[full * 16:]
+                tail = np.full((lanes, k), fill, dtype=np.float32)
+                tail[: n - full * lanes] = values[full * lanes:]
                 target[full] = tail.T
 
         put(0, origins, 0.0)
@@ -201,8 +207,8 @@ class _EmbreePackets:
         ibuf[:, 10:12] = 0  # id, flags
         buf[:, 12:17] = 0.0  # Ng, u, v: Embree leaves a miss's untouched (no garbage, no NaN)
         ibuf[:, 17:] = 0xFFFFFFFF  # primID, geomID, instID...: invalid
-        fn, scene = self.lib.rtcIntersect16, self.handle
-        base, step = buf.ctypes.data, self.STRIDE * 16 * 4
+        fn, scene = self.lib.rtcIntersect8, self.handle
+        base, step = buf.ctypes.data, self.STRIDE * lanes * 4
         valid_ptr = ctypes.addressof(self._valid)
         for address in range(base, base + packets * step, step):  # ~1 us of Python a packet: keep it bare
             fn(valid_ptr, scene, address, None)
@@ -286,7 +292,7 @@ class RayScene:
         if _backend_choice(backend) != "embreex":
             self.backend = _EmbreePackets.build(shifted, self.faces)
         self.path = "packets"
-        self.kernel_handles = None  # (rtcIntersect16, scene) addresses for bakekit._meshkernels, or None
+        self.kernel_handles = None  # (rtcIntersect8, scene) addresses for bakekit._meshkernels, or None
         if self.backend is not None and compiled_kernels() is not None:
             self.kernel_handles = self.backend.kernel_handles()
         if self.backend is None:  # embreex's own bindings: slower to build (a per-element copy), same hits
