@@ -78,23 +78,15 @@ static void trace(intersect_fn fn, void *scene, int64_t n, const float *org, con
     }
 }
 
-/* numpy's einsum("ij,ij->i") over three components: ((0 + a0 b0) + a1 b1) + a2 b2 */
+/* bakekit.raycast.dot3: (a0 b0 + a1 b1) + a2 b2 */
 static inline double dot3(const double *a, const double *b)
 {
-    double s = 0.0;
-    s += a[0] * b[0];
-    s += a[1] * b[1];
-    s += a[2] * b[2];
-    return s;
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
 static inline float dot3f(const float *a, const float *b)
 {
-    float s = 0.0f;
-    s += a[0] * b[0];
-    s += a[1] * b[1];
-    s += a[2] * b[2];
-    return s;
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
 /* bakekit.meshbake._cross */

@@ -55,7 +55,7 @@ from .io.meshes import MeshData
 from .parallel import map_blocks
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, pad_texels
-from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
+from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets, dot3  # noqa: F401 (re-exported)
 
 SPACES = ("tangent", "object")
 BITANGENTS = ("per-pixel", "per-vertex")
@@ -188,7 +188,7 @@ class HighScene:
         if self.corner_normals is None:
             return self.face_normals(triangle)
         n = np.einsum("nk,nkc->nc", bary, self.corner_normals[triangle])
-        length = np.sqrt(np.einsum("ij,ij->i", n, n))
+        length = np.sqrt(_dot(n, n))
         ok = length > 1e-12
         n /= np.where(ok, length, 1.0)[:, None]
         if not ok.all():
@@ -537,7 +537,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("ij,ij->i", a, b)
+    """Row-wise dot products of ``(N, 3)`` arrays in the kernels' fixed order (:func:`bakekit.raycast.dot3`)."""
+    return dot3(a, b)
 
 
 _SPACE_CODES = {("object", "per-pixel"): 0, ("object", "per-vertex"): 0, ("tangent", "per-pixel"): 1,

@@ -221,6 +221,13 @@ class _EmbreePackets:
                 "tfar": get(8), "Ng": ng}
 
 
+def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of ``(N, 3)`` arrays, summed in one fixed order, ``(a0 b0 + a1 b1) + a2 b2``
+    (einsum's float64 order is its SIMD's, ``(a0 b0 + a2 b2) + a1 b1`` here, and may differ elsewhere): the
+    order :mod:`bakekit._meshkernels` uses, so the two paths agree bit for bit on any machine."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
 _KERNELS: list = []
 
 
@@ -361,7 +368,7 @@ class RayScene:
         ng = np.array(result["Ng"], dtype=np.float32)  # a copy: updated after each skip
         skipped = np.zeros(n, dtype=np.int64)
         if backfaces == "skip":
-            back = (triangle >= 0) & (np.einsum("ij,ij->i", ng, d) > 0)
+            back = (triangle >= 0) & (dot3(ng, d) > 0)
             eps32 = float(np.finfo(np.float32).eps)
             for attempt in range(MAX_BACKFACE_SKIPS + 1):
                 if not back.any():
@@ -384,7 +391,7 @@ class RayScene:
                 t[idx] = travelled + again["tfar"]
                 ng[idx] = again["Ng"]
                 back = np.zeros(n, dtype=bool)
-                back[idx] = (triangle[idx] >= 0) & (np.einsum("ij,ij->i", again["Ng"], d[idx]) > 0)
+                back[idx] = (triangle[idx] >= 0) & (dot3(again["Ng"], d[idx]) > 0)
         u64 = u.astype(np.float64)
         v64 = v.astype(np.float64)
         bary = np.column_stack([1.0 - u64 - v64, u64, v64])
@@ -403,7 +410,7 @@ class RayScene:
         rounding to float32 (half an ulp per coordinate) and Embree's error in t (a few ulps) are far
         below that, so the next cast cannot re-hit the face it skipped."""
         ng = ng.astype(np.float64)
-        cos = np.abs(np.einsum("ij,ij->i", ng, d)) / np.maximum(np.sqrt(np.einsum("ij,ij->i", ng, ng)), 1e-300)
+        cos = np.abs(dot3(ng, d.astype(np.float64))) / np.maximum(np.sqrt(dot3(ng, ng)), 1e-300)
         return np.maximum(self.epsilon, SKIP_ULPS * ulp / np.maximum(cos, 1e-3))
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray, tfar=1e37) -> np.ndarray:

@@ -535,3 +535,131 @@ def test_unwrap_welds_a_triangle_soup_first():
     np.testing.assert_array_equal(prepared.positions, soup.positions[vmapping])
     # far fewer vertices than corners: charts span many triangles
     assert prepared.n_vertices < 0.6 * len(p)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The compiled kernels (bakekit/_meshkernels.c) against the numpy reference, bit for bit
+# ---------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def kernel_case():
+    """A displaced sphere with every 7th face turned inwards inside four inward-facing shells (backface
+    skips, up to the limit and past it) and a short ray reach (plain misses too), baked onto a 16 x 8 sphere."""
+    surface = displaced_sphere(120, 60)
+    surface.faces[::7] = surface.faces[::7, ::-1].copy()
+    parts = [surface] + [uv_sphere(96, 48, radius=r) for r in (1.012, 1.016, 1.020, 1.024)]
+    for shell in parts[1:]:
+        shell.faces = shell.faces[:, ::-1].copy()
+    offsets = np.cumsum([0] + [len(p.positions) for p in parts[:-1]])
+    high = MeshData(np.concatenate([p.positions for p in parts]),
+                    np.concatenate([p.faces + o for p, o in zip(parts, offsets)]),
+                    normals=np.concatenate([p.normals for p in parts]))
+    low = uv_sphere(16, 8)
+    return high, low, mikktspace(low.positions, low.normals, low.uvs, low.faces)
+
+
+def _both_paths(monkeypatch, bake):
+    """``bake()`` through the compiled kernels, then through the numpy reference (``_KERNELS`` = [None])."""
+    import bakekit._meshkernels  # noqa: F401 (setup.py builds it at install: its absence is a failure)
+    from bakekit import raycast
+
+    monkeypatch.setattr(raycast, "_KERNELS", [])
+    assert raycast.compiled_kernels() is not None
+    compiled = bake()
+    monkeypatch.setattr(raycast, "_KERNELS", [None])
+    return compiled, bake()
+
+
+def _assert_same_bits(a, b):
+    for name in ("normals", "coverage", "misses"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert np.array_equal(x.view(np.uint32), y.view(np.uint32)), (name, np.abs(x - y).max())
+    assert a.stats == b.stats
+
+
+@pytest.mark.parametrize("options", [
+    dict(samples=1), dict(samples=4), dict(samples=16), dict(space="object"), dict(bitangent="per-vertex"),
+    dict(backfaces="accept"), dict(high_normals="face"), dict(cage=1.06), dict(samples=4, space="object", cage=1.06),
+], ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()))
+def test_compiled_kernels_match_the_numpy_reference(monkeypatch, kernel_case, options):
+    high, low, tangents = kernel_case
+    options = dict(options)
+    scene = HighScene(high, options.pop("high_normals", "smooth"))
+    if "cage" in options:
+        options["cage"] = low.positions * options["cage"]
+    compiled, reference = _both_paths(monkeypatch, lambda: bake_normals(
+        low, scene, 48, 40, front=0.03, rear=0.03, corner_tangents=tangents, threads=2, **options))
+    _assert_same_bits(compiled, reference)
+    stats = compiled.stats
+    assert stats["misses"] > 0 and stats["hits"] > 0
+    if options.get("backfaces") != "accept":
+        assert stats["backface_skips"] > 4 * 0.1 * stats["backface_first_hits"] > 0  # some rays skip 4 times
+
+
+def test_compiled_kernels_match_with_groups_masks_and_tiles(monkeypatch, kernel_case):
+    """Bake groups (one empty, the rest of LOW against everything), the adaptive second pass's texel mask and
+    UDIM tiles go through the same kernels."""
+    from bakekit.groups import BakeGroups
+    from bakekit.meshbake import bake_normals_adaptive, bake_udim_tiles
+
+    high, low, tangents = kernel_case
+    centres = high.positions[high.faces].mean(axis=1)
+    low_centres = low.positions[low.faces].mean(axis=1)
+    group = np.where(low_centres[:, 2] > 0.3, 0, np.where(low_centres[:, 2] < -0.3, 1, -1))
+    group[::5] = 2  # rays from these faces can hit nothing
+    groups = BakeGroups(names=("north", "south", "none"), low_face_group=group.astype(np.int64),
+                        high_faces=[np.flatnonzero(centres[:, 2] > 0), np.flatnonzero(centres[:, 2] < 0),
+                                    np.zeros(0, dtype=np.int64)])
+    scene = HighScene(high)
+    common = dict(front=0.03, rear=0.03, corner_tangents=tangents, threads=2)
+    compiled, reference = _both_paths(monkeypatch, lambda: bake_normals(low, scene, 40, 40, groups=groups, **common))
+    _assert_same_bits(compiled, reference)
+    compiled, reference = _both_paths(monkeypatch, lambda: bake_normals_adaptive(low, scene, 40, 40, tolerance=1.0,
+                                                                                 **common))
+    assert compiled.stats["resampled_texels"] > 0
+    _assert_same_bits(compiled, reference)
+    tiled = MeshData(low.positions, low.faces, normals=low.normals, uvs=low.uvs * [2.0, 1.0])
+    compiled, reference = _both_paths(monkeypatch, lambda: bake_udim_tiles(
+        tiled, scene, 24, 24, front=0.03, rear=0.03, threads=2))
+    assert [t for t, _ in compiled] == [t for t, _ in reference] == [1001, 1002]
+    for (_, a), (_, b) in zip(compiled, reference):
+        _assert_same_bits(a, b)
+
+
+@pytest.mark.parametrize("samples", [1, 4, 16])
+def test_compiled_rasteriser_matches_the_numpy_reference(monkeypatch, rng, samples):
+    """Overlapping, out-of-range, zero-area and edge-sharing triangles: the same samples, weights and overlaps."""
+    from bakekit.raster import Rasteriser
+
+    uv = rng.uniform(-0.2, 1.2, (120, 2))
+    faces = rng.integers(0, 120, (80, 3))
+    faces[:4, 1] = faces[:4, 0]  # zero uv area
+    grid = grid_plane(6)
+    uv = np.concatenate([uv, grid.uvs])
+    faces = np.concatenate([faces, grid.faces + 120])  # shared edges through texel centres
+    for rows in (5, 64):
+        raster = Rasteriser(uv, faces, 37, 24, samples, band_rows=rows)
+        compiled, reference = _both_paths(monkeypatch, lambda: [raster.band(*b) for b in raster.bands()])
+        assert sum(b.overlapped for b in compiled) > 0
+        for a, b in zip(compiled, reference):
+            for name in ("texel", "sample", "triangle", "inside"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), name
+            assert np.array_equal(a.bary.view(np.uint64), b.bary.view(np.uint64))
+            assert a.overlapped == b.overlapped
+
+
+def test_compiled_kernels_refuse_bad_buffers():
+    """The C side checks what it is handed: lengths, index ranges, ascending texels (no out-of-bounds access)."""
+    from bakekit import _meshkernels
+
+    z = np.zeros
+    with pytest.raises(ValueError, match="texel"):
+        _meshkernels.accumulate_texels(2, np.array([1, 0]), z((2, 3)), z(2, bool), z(2, bool), 1, 4,
+                                       z((4, 3), np.float32), z(4, np.float32), z(4, np.float32))
+    with pytest.raises(ValueError, match="bytes"):
+        _meshkernels.accumulate_texels(3, np.array([0, 1]), z((2, 3)), z(2, bool), z(2, bool), 1, 4,
+                                       z((4, 3), np.float32), z(4, np.float32), z(4, np.float32))
+    with pytest.raises(ValueError, match="no Embree"):
+        _meshkernels.trace8(0, 0, 1, z((1, 3), np.float32), z((1, 3), np.float32), None, z(1, np.float32),
+                            z(1, np.int32), z(1, np.float32), z(1, np.float32), z(1, np.float32),
+                            z((1, 3), np.float32))
