@@ -755,7 +755,127 @@ static PyObject *raster_emit(PyObject *self, PyObject *args)
     return Py_BuildValue("LL", (long long)count, (long long)overlapped);
 }
 
+static int compare_int64(const void *a, const void *b)
+{
+    int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
+    return (x > y) - (x < y);
+}
+
+/* dilate(values f32 (H*W*C) in place, filled bool (H*W) in place, H, W, C, iterations, front int64 (K,)):
+ * bakekit.raster.dilate's rings (its numpy code is the reference): each ring gives every front texel the
+ * mean of its filled 8-neighbours (sum_n w_n v_n in the neighbour order, w_n 0 or 1, out-of-map neighbours
+ * read texel 0 with weight 0, as there), all computed before any is written; the next front is the sorted
+ * set of the ring's unfilled in-map neighbours. */
+static PyObject *dilate(PyObject *self, PyObject *args)
+{
+    PyObject *o_values, *o_filled, *o_front;
+    Py_ssize_t h, w, c, iterations;
+    if (!PyArg_ParseTuple(args, "OOnnnnO", &o_values, &o_filled, &h, &w, &c, &iterations, &o_front))
+        return NULL;
+    if (h < 1 || w < 1 || c < 1 || c > 64 || iterations < 0) {
+        PyErr_SetString(PyExc_ValueError, "dilate: bad sizes");
+        return NULL;
+    }
+    buf_t b[3];
+    memset(b, 0, sizeof(b));
+    if (get_buffer(o_values, &b[0], h * w * c * 4, 0, 1, "values") < 0
+        || get_buffer(o_filled, &b[1], h * w, 0, 1, "filled") < 0
+        || get_buffer(o_front, &b[2], -1, 0, 0, "front") < 0) {
+        release(b, 3);
+        return NULL;
+    }
+    Py_ssize_t k = b[2].b.len / 8;
+    const int64_t *first = b[2].b.buf;
+    for (Py_ssize_t i = 0; i < k; i++)
+        if (first[i] < 0 || first[i] >= h * w || (i && first[i] <= first[i - 1])) {
+            PyErr_SetString(PyExc_ValueError, "dilate: the front must be ascending texels of the map");
+            release(b, 3);
+            return NULL;
+        }
+    float *values = b[0].b.buf;
+    uint8_t *filled = b[1].b.buf;
+    size_t cap = (size_t)(k > 0 ? k : 1);
+    int64_t *front = malloc(sizeof(int64_t) * cap);
+    float *fresh = malloc(sizeof(float) * cap * (size_t)c);
+    int64_t *next = malloc(sizeof(int64_t) * cap * 8);
+    if (!front || !fresh || !next) {
+        free(front); free(fresh); free(next);
+        release(b, 3);
+        return PyErr_NoMemory();
+    }
+    memcpy(front, first, sizeof(int64_t) * (size_t)k);
+    static const int dr[8] = {-1, -1, -1, 0, 0, 1, 1, 1}, dc[8] = {-1, 0, 1, -1, 1, -1, 0, 1};
+    int failed = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t ring = 0; ring < iterations && k > 0 && !failed; ring++) {
+        if ((size_t)k > cap) { /* grow the ring buffers */
+            cap = (size_t)k;
+            float *f2 = realloc(fresh, sizeof(float) * cap * (size_t)c);
+            int64_t *n2 = realloc(next, sizeof(int64_t) * cap * 8);
+            if (!f2 || !n2) {
+                fresh = f2 ? f2 : fresh;
+                next = n2 ? n2 : next;
+                failed = 1;
+                break;
+            }
+            fresh = f2, next = n2;
+        }
+        Py_ssize_t m = 0;
+        for (Py_ssize_t i = 0; i < k; i++) {
+            int64_t t = front[i], r = t / w, col = t % w;
+            float total[64], count = 0.0f;
+            for (Py_ssize_t q = 0; q < c; q++)
+                total[q] = 0.0f;
+            for (int n = 0; n < 8; n++) {
+                int64_t nr = r + dr[n], nc = col + dc[n];
+                int in = nr >= 0 && nr < h && nc >= 0 && nc < w;
+                int64_t idx = in ? nr * w + nc : 0;
+                float weight = (filled[idx] && in) ? 1.0f : 0.0f;
+                for (Py_ssize_t q = 0; q < c; q++)
+                    total[q] += weight * values[idx * c + q];
+                count += weight;
+                if (in)
+                    next[m++] = idx;
+            }
+            float denominator = count > 1.0f ? count : 1.0f;
+            for (Py_ssize_t q = 0; q < c; q++)
+                fresh[i * c + q] = total[q] / denominator;
+        }
+        for (Py_ssize_t i = 0; i < k; i++) {
+            memcpy(values + front[i] * c, fresh + i * c, sizeof(float) * (size_t)c);
+            filled[front[i]] = 1;
+        }
+        /* the next front: the unfilled neighbours, sorted, once each */
+        Py_ssize_t kept = 0;
+        for (Py_ssize_t i = 0; i < m; i++)
+            if (!filled[next[i]])
+                next[kept++] = next[i];
+        qsort(next, (size_t)kept, sizeof(int64_t), compare_int64);
+        Py_ssize_t unique = 0;
+        for (Py_ssize_t i = 0; i < kept; i++)
+            if (i == 0 || next[i] != next[i - 1])
+                next[unique++] = next[i];
+        if ((size_t)unique > cap) {
+            int64_t *f2 = realloc(front, sizeof(int64_t) * (size_t)unique);
+            if (!f2) {
+                failed = 1;
+                break;
+            }
+            front = f2;
+        }
+        memcpy(front, next, sizeof(int64_t) * (size_t)unique);
+        k = unique;
+    }
+    Py_END_ALLOW_THREADS
+    free(front); free(fresh); free(next);
+    release(b, 3);
+    if (failed)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"dilate", dilate, METH_VARARGS, "Edge padding's rings on a float32 image, in place (see bakekit.raster)."},
     {"raster_emit", raster_emit, METH_VARARGS, "The samples of a band of the UV rasteriser (see bakekit.raster)."},
     {"trace8", trace8, METH_VARARGS, "Closest hits of float32 rays in 8-ray packets (see bakekit.raycast)."},
     {"shade_samples", shade_samples, METH_VARARGS, "Shade a band of mesh-bake samples (see bakekit.meshbake)."},

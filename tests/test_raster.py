@@ -200,3 +200,28 @@ def test_pad_texels_fills_ring_by_ring_with_the_renormalised_mean():
     assert reached1.sum() == 18 and (one[~reached1] == (0, 0, 1)).all()  # two 3 x 3 rings; the rest background
     same, _ = pad_texels(values, filled, 0, background=(0, 0, 1))
     assert (same[~filled] == (0, 0, 1)).all() and (same[filled] == values[filled]).all()
+
+
+@pytest.mark.parametrize("channels", [2, 3, 4])
+@pytest.mark.parametrize("padding", [1, 5, None])
+def test_compiled_padding_matches_the_numpy_reference(monkeypatch, rng, channels, padding):
+    """bakekit._meshkernels.dilate against the numpy rings, bit for bit: islands touching the map's edges,
+    meeting fronts, a texel reached from both, random values; float64 images stay on the numpy path."""
+    import bakekit._meshkernels  # noqa: F401 (built at install: its absence is a failure)
+    from bakekit import raycast
+    from bakekit.raster import pad_texels
+
+    h, w = 37, 53
+    filled = rng.uniform(size=(h, w)) < 0.03
+    filled[0, :5] = filled[-3:, -1] = True
+    values = rng.normal(size=(h, w, channels)).astype(np.float32)
+    results = []
+    for kernels in ([], [None]):
+        monkeypatch.setattr(raycast, "_KERNELS", list(kernels))
+        results.append(pad_texels(values, filled, padding, renormalise=channels == 3,
+                                  background=np.linspace(0.1, 0.5, channels)))
+    (a, grown_a), (b, grown_b) = results
+    assert np.array_equal(grown_a, grown_b) and grown_a.sum() > filled.sum()
+    assert np.array_equal(a.view(np.uint32), b.view(np.uint32))
+    with pytest.raises(ValueError, match="ascending"):
+        bakekit._meshkernels.dilate(values.copy(), filled.copy(), h, w, channels, 1, np.array([5, 3]))

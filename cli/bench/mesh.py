@@ -11,11 +11,16 @@ sphere with unit radial normals, so the interpolated normal at p is p / |p| and 
 the analytic hit is ``r(theta, phi) p / |p|`` with theta, phi those of p. Errors are measured on the
 float bake, before quantisation (8-bit storage alone adds about 0.17 deg, CONVENTIONS.md §2).
 
-Speed: ``bakekit mesh`` runs in a subprocess, whole process (interpreter start to exit), and its peak
-resident memory is the child's own VmHWM at exit (the harness's recipe; ``ru_maxrss`` would carry the
-parent's high-water mark into the child). Rows follow the
-harness's schema (``suite``, ``method``, ``size``, ``compute_s``, ``encode_s``, ``mpix``, ``error``,
-``error_unit``) plus ``whole_process_s``, ``peak_mb``, ``rays_per_s``, ``p99_deg``, ``max_deg``.
+Speed (issue 12's targets): rays per second of the in-process bake at 1024^2, 1 sample (rays over the
+bake's wall time, the median of :data:`RAY_REPEATS`, with the range and the CPU ns per ray); and
+``bakekit mesh`` in a subprocess, whole process (interpreter start to exit), HIGH as binary PLY or OBJ,
+LOW as OBJ, at 1024^2 and 2048^2: wall and CPU time as (min, median, max) of
+:data:`WHOLE_PROCESS_REPEATS` runs after a warm-up, its peak resident memory (the child's own VmHWM at
+exit: the harness's recipe; ``ru_maxrss`` would carry the parent's high-water mark into the child), and
+Blender 5.2's bake step alone (:data:`BLENDER_BAKE_S`) over it. The machine has 2 shared cores: read the
+ranges, and the CPU time when the wall time is noisy. Rows follow the harness's schema (``suite``,
+``method``, ``size``, ``compute_s``, ``encode_s``, ``mpix``, ``error``, ``error_unit``) plus the keys
+in :data:`COLUMNS` and ``timings`` (the CLI's stages: read, build, compute, pad, write).
 """
 from __future__ import annotations
 
@@ -28,6 +33,9 @@ import numpy as np
 from bakekit.io.meshes import MeshData
 
 AMPLITUDE, FREQUENCY = 0.05, 8
+RAY_REPEATS = 3  # in-process 1-sample bakes per size for the rays/s range (compute: the median wall of these)
+COLUMNS = ("error", "p99_deg", "rays_per_s", "rays_per_s_range", "cpu_ns_per_ray", "whole_process_s", "wall_range_s",
+           "cpu_range_s", "peak_mb", "blender_bake_step_over_this", "target")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -190,6 +198,93 @@ def _cli_run(args: list[str]) -> tuple[float, float, dict]:
     return elapsed, peak / 2**20, summary
 
 
+WHOLE_PROCESS_REPEATS = 3
+BLENDER_BAKE_S = (3.3, 3.9)
+"""Blender 5.2's bake step alone on this case (bpy, the same machine; issue 12): the issue's targets are
+about 4x faster than it, whole process."""
+WHOLE_PROCESS_TARGETS = {1024: "<= 0.8 s", 2048: "<= 2.0 s, <= 600 MB"}
+RAYS_TARGET = ">= 4e6 rays/s (1 spp, 1024^2)"
+
+
+class _bytecode_cached:
+    """Whole-process runs as an installed bakekit runs: with the bytecode cache (``__pycache__``) on even when
+    this process was started with ``PYTHONDONTWRITEBYTECODE`` (otherwise every child recompiles bakekit's
+    sources, ~0.1 s that no installed copy pays)."""
+
+    def __enter__(self):
+        import os
+
+        self.saved = os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+        return self
+
+    def __exit__(self, *exc):
+        import os
+
+        if self.saved is not None:
+            os.environ["PYTHONDONTWRITEBYTECODE"] = self.saved
+
+
+def _spread(values, digits: int | None = 3) -> tuple:
+    """``(min, median, max)`` of ``values``, rounded to ``digits`` (None: whole numbers)."""
+    values = sorted(values)
+    return tuple(round(v, digits) for v in (values[0], values[len(values) // 2], values[-1]))
+
+
+def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS) -> dict:
+    """``repeats`` whole-process runs of ``bakekit mesh ARGS`` (after one warm-up run that fills the bytecode
+    and file caches): wall and CPU seconds (the child's user + system time, from ``RUSAGE_CHILDREN``) as
+    ``(min, median, max)``, the largest peak RSS in MB, rays/s as reported, and the median-wall run's summary."""
+    import resource
+
+    runs = []
+    with _bytecode_cached():
+        _cli_run(args)
+        for _ in range(repeats):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            elapsed, peak_mb, summary = _cli_run(args)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+            runs.append((elapsed, cpu, peak_mb, summary))
+    runs.sort(key=lambda r: r[0])
+    return {"wall": _spread(r[0] for r in runs), "cpu": _spread(r[1] for r in runs),
+            "peak_mb": max(r[2] for r in runs), "rays_per_s": _spread((r[3]["stats"].get("rays_per_s") or 0 for r in runs), None),
+            "summary": runs[len(runs) // 2][3]}
+
+
+def whole_process_rows(folder: Path, high_ply: Path, low_ply: Path, quick: bool = False) -> list[dict]:
+    """The issue's whole-process targets: HIGH as binary PLY (1024^2, 2048^2) and as OBJ (1024^2), LOW as OBJ,
+    1 sample, PNG 8-bit; and LOW as PLY at 4 samples. Wall and CPU as (min, median, max) of
+    :data:`WHOLE_PROCESS_REPEATS` runs (1 when quick), and Blender's bake step alone
+    (:data:`BLENDER_BAKE_S`) over the median wall time."""
+    from bakekit.io.meshes import read_mesh, write_mesh
+
+    low_obj, high_obj = folder / "low.obj", folder / "high.obj"
+    write_mesh(low_obj, uv_sphere(32, 16))
+    cases = [(high_ply, low_obj, 1024, 1), (high_ply, low_obj, 2048, 1)]
+    if not quick:
+        write_mesh(high_obj, read_mesh(high_ply))
+        cases += [(high_obj, low_obj, 1024, 1), (high_ply, low_ply, 1024, 4)]
+    rows = []
+    for high_path, low_path, size, samples in cases:
+        measured = _cli_runs([str(high_path), str(low_path), "-o", str(folder / f"w{size}.png"), "--size", str(size),
+                              "--samples", str(samples), "--front", "0.1", "--rear", "0.1"],
+                             repeats=1 if quick else WHOLE_PROCESS_REPEATS)
+        stats, timings = measured["summary"]["stats"], measured["summary"]["timings"]
+        wall = measured["wall"]
+        rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, HIGH {high_path.suffix[1:].upper()}, "
+                                                f"LOW {low_path.suffix[1:].upper()}, {samples} spp", "size": size,
+                     "compute_s": timings.get("compute"), "encode_s": timings.get("write"), "mpix": size * size / 1e6,
+                     "error": None, "error_unit": "mean angular error, deg", "whole_process_s": wall[1],
+                     "wall_range_s": wall, "cpu_range_s": measured["cpu"], "peak_mb": round(measured["peak_mb"], 1),
+                     "rays_per_s": measured["rays_per_s"][1], "rays_per_s_range": measured["rays_per_s"],
+                     "rays": stats.get("rays"), "misses": stats.get("misses"), "timings": timings,
+                     "samples": samples, "high_faces": stats.get("high_faces"),
+                     "blender_bake_step_over_this": (round(BLENDER_BAKE_S[0] / wall[1], 2),
+                                                     round(BLENDER_BAKE_S[1] / wall[1], 2)),
+                     "target": WHOLE_PROCESS_TARGETS.get(size) if samples == 1 and low_path == low_obj else None})
+    return rows
+
+
 def run(quick: bool = False) -> list[dict]:
     """Rows for the harness: error against samples (in process) and whole-process speed and memory (CLI).
 
@@ -213,10 +308,14 @@ def run(quick: bool = False) -> list[dict]:
     build = time.perf_counter() - start
     for size in error_sizes:
         for samples in sample_counts:
-            start = time.perf_counter()
-            result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1,
-                                  corner_tangents=tangents)
-            compute = time.perf_counter() - start
+            walls, cpus = [], []
+            for _ in range(RAY_REPEATS if samples == 1 else 1):  # the rays/s target: a range of runs
+                start, cpu_start = time.perf_counter(), time.process_time()
+                result = bake_normals(low, scene, size, size, samples=samples, front=0.1, rear=0.1,
+                                      corner_tangents=tangents)
+                walls.append(time.perf_counter() - start)
+                cpus.append(time.process_time() - cpu_start)
+            compute = sorted(walls)[len(walls) // 2]
             point = error_summary(sphere_errors(low, result.normals, tangents))
             box = error_summary(sphere_errors(low, result.normals, tangents, reference="box",
                                               box_samples=16 if quick else 64))
@@ -226,33 +325,20 @@ def run(quick: bool = False) -> list[dict]:
                          "max_deg": point["max_deg"], "box_mean_deg": box["mean_deg"], "box_p99_deg": box["p99_deg"],
                          "box_max_deg": box["max_deg"], "samples": samples, "rays": result.stats["rays"],
                          "rays_per_s": result.stats["rays"] / compute, "misses": result.stats["misses"],
-                         "high_faces": high.n_faces, "build_s": build})
+                         "rays_per_s_range": _spread((result.stats["rays"] / w for w in walls), None),
+                         "cpu_range_s": _spread(cpus), "cpu_ns_per_ray": round(1e9 * min(cpus) / result.stats["rays"]),
+                         "high_faces": high.n_faces, "build_s": build,
+                         "target": RAYS_TARGET if samples == 1 and size == 1024 else None})
     rows += adaptive_rows(low, scene, tangents, error_sizes, quick)
     with tempfile.TemporaryDirectory() as tmp:
         rows += _reader_rows(Path(tmp), high)
-    if quick:
-        return rows
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         high_path, low_path = write_case(folder, high_segments)
-        rows += _artist_format_rows(folder, high_path)
-        for size, samples in ((1024, 1), (2048, 1), (1024, 4)):
-            out = folder / f"n{size}.png"
-            elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_path), "-o", str(out), "--size", str(size),
-                                                  "--samples", str(samples), "--front", "0.1", "--rear", "0.1"])
-            stats, timings = summary["stats"], summary["timings"]
-            rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, {samples} spp", "size": size,
-                         "compute_s": timings.get("compute"), "encode_s": timings.get("write"),
-                         "mpix": size * size / 1e6, "error": None, "error_unit": "mean angular error, deg",
-                         "whole_process_s": elapsed, "peak_mb": peak_mb, "rays_per_s": stats.get("rays_per_s"),
-                         "rays": stats.get("rays"), "misses": stats.get("misses"), "timings": timings,
-                         "samples": samples, "high_faces": stats.get("high_faces"),
-                         "target": {1024: "<= 1.5 s", 2048: "<= 4 s, <= 800 MB"}.get(size) if samples == 1 else None})
+        rows += whole_process_rows(folder, high_path, low_path, quick)
     return rows
 
 
-# --------------------------------------------------------------------------------------------------
-# The stability atlas: ray distance (misses when too short, another surface when too long) and samples
 def _reader_rows(folder: Path, high) -> list[dict]:
     """Read time of HIGH (the displaced sphere) as OBJ, binary PLY and GLB, in process (best of 2):
     bakekit's own readers (issue 12: a 517k-triangle OBJ in <= 0.4 s, no trimesh)."""
@@ -275,28 +361,8 @@ def _timed(fn, *args) -> float:
     return time.perf_counter() - start
 
 
-def _artist_format_rows(folder: Path, high_ply: Path) -> list[dict]:
-    """Whole process with the formats artists export (issue 12): HIGH as binary PLY or OBJ, LOW as OBJ."""
-    from bakekit.io.meshes import read_mesh, write_mesh
-
-    low_obj, high_obj = folder / "low.obj", folder / "high.obj"
-    write_mesh(low_obj, uv_sphere(32, 16))
-    write_mesh(high_obj, read_mesh(high_ply))
-    rows = []
-    for high_path, size in ((high_ply, 1024), (high_ply, 2048), (high_obj, 1024)):
-        out = folder / f"a{size}.png"
-        elapsed, peak_mb, summary = _cli_run([str(high_path), str(low_obj), "-o", str(out), "--size", str(size),
-                                              "--front", "0.1", "--rear", "0.1"])
-        stats, timings = summary["stats"], summary["timings"]
-        rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, HIGH {high_path.suffix[1:].upper()}, "
-                                                "LOW OBJ", "size": size, "compute_s": timings.get("compute"),
-                     "encode_s": timings.get("write"), "mpix": size * size / 1e6, "error": None,
-                     "error_unit": "mean angular error, deg", "whole_process_s": elapsed, "peak_mb": peak_mb,
-                     "rays_per_s": stats.get("rays_per_s"), "timings": timings, "samples": 1,
-                     "target": {1024: "<= 0.8 s", 2048: "<= 2.0 s, <= 600 MB"}[size]})
-    return rows
-
-
+# --------------------------------------------------------------------------------------------------
+# The stability atlas: ray distance (misses when too short, another surface when too long) and samples
 # --------------------------------------------------------------------------------------------------
 # mesh has no tolerance of its own yet: half a degree (about three 8-bit steps of a normal map) is the
 # bench's choice until `mesh --samples auto` brings one
