@@ -557,10 +557,20 @@ def kernel_case():
     return high, low, mikktspace(low.positions, low.normals, low.uvs, low.faces)
 
 
+def require_compiled_kernels():
+    """bakekit._meshkernels, built by setup.py at install: its absence fails (it is what makes the bake fast)."""
+    try:
+        from bakekit import _meshkernels
+    except ImportError as error:
+        pytest.fail(f"bakekit._meshkernels is not built ({error}): reinstall bakekit (make .venv/.installed-test)")
+    return _meshkernels
+
+
 def _both_paths(monkeypatch, bake):
     """``bake()`` through the compiled kernels, then through the numpy reference (``_KERNELS`` = [None])."""
-    import bakekit._meshkernels  # noqa: F401 (setup.py builds it at install: its absence is a failure)
     from bakekit import raycast
+
+    require_compiled_kernels()
 
     monkeypatch.setattr(raycast, "_KERNELS", [])
     assert raycast.compiled_kernels() is not None
@@ -650,7 +660,7 @@ def test_compiled_rasteriser_matches_the_numpy_reference(monkeypatch, rng, sampl
 
 def test_compiled_kernels_refuse_bad_buffers():
     """The C side checks what it is handed: lengths, index ranges, ascending texels (no out-of-bounds access)."""
-    from bakekit import _meshkernels
+    _meshkernels = require_compiled_kernels()
 
     z = np.zeros
     with pytest.raises(ValueError, match="texel"):

@@ -207,9 +207,12 @@ def test_pad_texels_fills_ring_by_ring_with_the_renormalised_mean():
 def test_compiled_padding_matches_the_numpy_reference(monkeypatch, rng, channels, padding):
     """bakekit._meshkernels.dilate against the numpy rings, bit for bit: islands touching the map's edges,
     meeting fronts, a texel reached from both, random values; float64 images stay on the numpy path."""
-    import bakekit._meshkernels  # noqa: F401 (built at install: its absence is a failure)
+    from test_meshbake import require_compiled_kernels
+
     from bakekit import raycast
     from bakekit.raster import pad_texels
+
+    compiled = require_compiled_kernels()
 
     h, w = 37, 53
     filled = rng.uniform(size=(h, w)) < 0.03
@@ -224,4 +227,4 @@ def test_compiled_padding_matches_the_numpy_reference(monkeypatch, rng, channels
     assert np.array_equal(grown_a, grown_b) and grown_a.sum() > filled.sum()
     assert np.array_equal(a.view(np.uint32), b.view(np.uint32))
     with pytest.raises(ValueError, match="ascending"):
-        bakekit._meshkernels.dilate(values.copy(), filled.copy(), h, w, channels, 1, np.array([5, 3]))
+        compiled.dilate(values.copy(), filled.copy(), h, w, channels, 1, np.array([5, 3]))
