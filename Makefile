@@ -14,11 +14,11 @@ $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade "pip>=23.2"
 
-$(STAMP): pyproject.toml requirements.lock | $(VENV)/bin/python
+$(STAMP): pyproject.toml requirements.lock setup.py bakekit/_meshkernels.c | $(VENV)/bin/python
 	$(PIP) install --quiet -c requirements.lock -e .
 	touch $@
 
-$(TEST_STAMP): pyproject.toml requirements.lock | $(VENV)/bin/python
+$(TEST_STAMP): pyproject.toml requirements.lock setup.py bakekit/_meshkernels.c | $(VENV)/bin/python
 	$(PIP) install --quiet -c requirements.lock -e ".[test]"
 	touch $(STAMP) $@
 
