@@ -42,6 +42,13 @@ The pipeline (``bakekit mesh``), one concept per step:
    outward by ``padding`` texels; texels beyond it are flat (0, 0, 1) in either space. Never NaN anywhere.
 
 Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
+
+Implementation: steps 3-8 run per band of rows on :func:`bakekit.parallel.map_blocks`, each band in one call
+of the compiled kernel :mod:`bakekit._meshkernels` (``bakekit/_meshkernels.c``: interpolation, the rays,
+Embree's 8-ray packets, the skips, HIGH's normal, the encoding and the texel average, without the GIL), and
+the rasteriser's samples come from the same module. :func:`_shade_band_numpy` is the reference it is
+tested against bit for bit (``BAKEKIT_KERNELS=numpy`` runs it); dot products are summed in one fixed order
+in both (:func:`bakekit.raycast.dot3`).
 """
 from __future__ import annotations
 
