@@ -75,6 +75,7 @@ class _EmbreePackets:
                 ("rtcReleaseScene", None, [vp]), ("rtcReleaseDevice", None, [vp]),
                 ("rtcGetDeviceError", ctypes.c_int, [vp]), ("rtcIntersect8", None, [vp, vp, vp, vp]),
                 ("rtcSetSceneFlags", None, [vp, ctypes.c_int]), ("rtcSetSceneBuildQuality", None, [vp, ctypes.c_int]),
+                ("rtcSetGeometryBuildQuality", None, [vp, ctypes.c_int]),
             ):
                 fn = getattr(lib, name)
                 fn.restype, fn.argtypes = restype, argtypes
@@ -102,11 +103,13 @@ class _EmbreePackets:
             return None
         scene = lib.rtcNewScene(device)
         lib.rtcSetSceneFlags(scene, 1 << 2)  # RTC_SCENE_FLAG_ROBUST: watertight, no rays through shared edges
-        # RTC_BUILD_QUALITY_LOW (Morton): half the build's CPU time of the default (0.10 s against 0.20 s for
-        # 517k triangles) for ~10 % slower rays, a gain up to ~4M rays; hits differ from the default's only
-        # where a ray ties exactly on a shared edge (2 rays in 10^6 on the bench's case, the same PNG bytes)
+        # RTC_BUILD_QUALITY_LOW (Morton) for the scene and its geometry (the geometry's is the one that counts):
+        # half the build's CPU time of the default (0.13 s against 0.24-0.31 s for 517k triangles) for ~10 %
+        # slower rays, a gain up to ~4M rays; hits differ from the default's only where a ray ties exactly on
+        # a shared edge (2 rays in 10^6 on the bench's case)
         lib.rtcSetSceneBuildQuality(scene, 0)
         geometry = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
+        lib.rtcSetGeometryBuildQuality(geometry, 0)
         nv, nf = len(positions), len(faces)
         vb = lib.rtcSetNewGeometryBuffer(geometry, 1, 0, 0x9003, 12, nv)  # VERTEX, FLOAT3
         ib = lib.rtcSetNewGeometryBuffer(geometry, 0, 0, 0x5003, 12, nf)  # INDEX, UINT3
