@@ -673,3 +673,14 @@ def test_compiled_kernels_refuse_bad_buffers():
         _meshkernels.trace8(0, 0, 1, z((1, 3), np.float32), z((1, 3), np.float32), None, z(1, np.float32),
                             z(1, np.int32), z(1, np.float32), z(1, np.float32), z(1, np.float32),
                             z((1, 3), np.float32))
+
+
+def test_compiled_bake_is_the_same_on_any_thread_count(kernel_case):
+    """Bands are fixed by rows and each band's packets by its samples, so 1, 2 or 3 threads give the same bits."""
+    require_compiled_kernels()
+    high, low, tangents = kernel_case
+    scene = HighScene(high)
+    results = [bake_normals(low, scene, 40, 40, samples=4, front=0.03, rear=0.03, corner_tangents=tangents,
+                            threads=threads) for threads in (1, 2, 3)]
+    for other in results[1:]:
+        _assert_same_bits(results[0], other)
