@@ -675,9 +675,13 @@ def test_compiled_kernels_refuse_bad_buffers():
                             z((1, 3), np.float32))
 
 
-def test_compiled_bake_is_the_same_on_any_thread_count(kernel_case):
-    """Bands are fixed by rows and each band's packets by its samples, so 1, 2 or 3 threads give the same bits."""
+def test_compiled_bake_is_the_same_on_any_thread_count(monkeypatch, kernel_case):
+    """Bands are fixed by rows and each band's packets by its samples, so 1, 2 or 3 threads give the same bits
+    (bands of 2 rows here, so the threads share 20 of them)."""
+    from bakekit import meshbake
+
     require_compiled_kernels()
+    monkeypatch.setattr(meshbake, "_SAMPLES_PER_BAND", 2 * 40 * 4)
     high, low, tangents = kernel_case
     scene = HighScene(high)
     results = [bake_normals(low, scene, 40, 40, samples=4, front=0.03, rear=0.03, corner_tangents=tangents,
