@@ -1,16 +1,18 @@
 /* bakekit._meshkernels: the per-sample work of the mesh bake (bakekit/meshbake.py) in one pass, without the GIL.
  *
- * Why C: a texel's shading is ~200 floating-point operations spread over ~40 numpy passes, and Embree is fed
+ * Why C: a texel's shading is ~200 floating-point operations spread over ~40 numpy passes, and Embree was fed
  * 16 rays a call through ctypes (about 1 us of Python a call, holding the GIL), so two threads could not run
- * the bake at once and each sample paid for many passes through memory. Here one call shades a band of
- * samples: interpolation of LOW's corner attributes, the ray set-up, Embree's rtcIntersect8 (the function and
- * the scene are handed over as addresses by bakekit.raycast, from the Embree library embreex ships), the
- * backface skips, HIGH's normal and the tangent-space encoding, all with the GIL released.
+ * the bake at once (CPU time = wall time, ~1.2 M rays/s) and each sample paid for many passes through memory.
+ * Here one call shades a band of samples (shade_samples): interpolation of LOW's corner attributes, the ray
+ * set-up, Embree's rtcIntersect8 (the function and the scene are handed over as addresses by bakekit.raycast,
+ * from the Embree library embreex ships), the backface skips, HIGH's normal and the tangent-space encoding,
+ * all with the GIL released; accumulate_texels averages a band's samples into the maps; raster_emit is the
+ * per-sample half of the UV rasteriser, dilate the edge padding's rings, trace8 the bare packet loop.
  *
- * Every formula is the numpy reference's (bakekit.meshbake: _shade_band, HighScene.cast/shade,
- * encode_tangent_space*, bakekit.raycast.RayScene.cast/_skip_step), operation for operation and in the same
- * order, and built with -ffp-contract=off (setup.py), so the results are bit-identical to it; the tests
- * compare the two on every option. Only the CPython C API and the buffer protocol are used (no numpy
+ * Every formula is the numpy reference's (bakekit.meshbake: _shade_band_numpy, HighScene.cast/shade,
+ * encode_tangent_space*; bakekit.raycast.RayScene.cast/_skip_step; bakekit.raster.Rasteriser.band, dilate),
+ * operation for operation and in the same order, and built with -ffp-contract=off (setup.py), so the results
+ * are bit-identical to it; the tests compare the two on every option. Only the CPython C API and the buffer protocol are used (no numpy
  * headers): arrays arrive as C-contiguous buffers whose dtypes and lengths the Python caller fixes; the
  * lengths are checked here again.
  */
