@@ -104,9 +104,9 @@ class _EmbreePackets:
         scene = lib.rtcNewScene(device)
         lib.rtcSetSceneFlags(scene, 1 << 2)  # RTC_SCENE_FLAG_ROBUST: watertight, no rays through shared edges
         # RTC_BUILD_QUALITY_LOW (Morton) for the scene and its geometry (the geometry's is the one that counts):
-        # half the build's CPU time of the default (0.13 s against 0.24-0.31 s for 517k triangles) for ~10 %
-        # slower rays, a gain up to ~4M rays; hits differ from the default's only where a ray ties exactly on
-        # a shared edge (2 rays in 10^6 on the bench's case)
+        # a quarter to a half of the default build's CPU time (0.05-0.14 s against 0.18-0.31 s for 517k
+        # triangles) for 5-10 % slower rays, a net gain up to ~10^7 rays; hits differ from the default's only
+        # where a ray ties exactly on a shared edge (2 rays in 10^6 on the bench's case)
         lib.rtcSetSceneBuildQuality(scene, 0)
         geometry = lib.rtcNewGeometry(device, 0)  # RTC_GEOMETRY_TYPE_TRIANGLE
         lib.rtcSetGeometryBuildQuality(geometry, 0)
