@@ -230,7 +230,7 @@ def _spread(values, digits: int | None = 3) -> tuple:
     return tuple(round(v, digits) for v in (values[0], values[len(values) // 2], values[-1]))
 
 
-def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS) -> dict:
+def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS, warm_up: bool = True) -> dict:
     """``repeats`` whole-process runs of ``bakekit mesh ARGS`` (after one warm-up run that fills the bytecode
     and file caches): wall and CPU seconds (the child's user + system time, from ``RUSAGE_CHILDREN``) as
     ``(min, median, max)``, the largest peak RSS in MB, rays/s as reported, and the median-wall run's summary."""
@@ -238,7 +238,8 @@ def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS) -> dict:
 
     runs = []
     with _bytecode_cached():
-        _cli_run(args)
+        if warm_up:
+            _cli_run(args)
         for _ in range(repeats):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             elapsed, peak_mb, summary = _cli_run(args)
@@ -260,15 +261,15 @@ def whole_process_rows(folder: Path, high_ply: Path, low_ply: Path, quick: bool 
 
     low_obj, high_obj = folder / "low.obj", folder / "high.obj"
     write_mesh(low_obj, uv_sphere(32, 16))
-    cases = [(high_ply, low_obj, 1024, 1), (high_ply, low_obj, 2048, 1)]
-    if not quick:
+    cases = [(high_ply, low_obj, 1024, 1)]
+    if not quick:  # quick: one run of the first case, a smoke test of this code within --quick's minute
         write_mesh(high_obj, read_mesh(high_ply))
-        cases += [(high_obj, low_obj, 1024, 1), (high_ply, low_ply, 1024, 4)]
+        cases += [(high_ply, low_obj, 2048, 1), (high_obj, low_obj, 1024, 1), (high_ply, low_ply, 1024, 4)]
     rows = []
     for high_path, low_path, size, samples in cases:
         measured = _cli_runs([str(high_path), str(low_path), "-o", str(folder / f"w{size}.png"), "--size", str(size),
                               "--samples", str(samples), "--front", "0.1", "--rear", "0.1"],
-                             repeats=1 if quick else WHOLE_PROCESS_REPEATS)
+                             repeats=1 if quick else WHOLE_PROCESS_REPEATS, warm_up=not quick)
         stats, timings = measured["summary"]["stats"], measured["summary"]["timings"]
         wall = measured["wall"]
         rows.append({"suite": "mesh", "method": f"bakekit mesh, whole process, HIGH {high_path.suffix[1:].upper()}, "
