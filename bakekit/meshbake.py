@@ -42,6 +42,13 @@ The pipeline (``bakekit mesh``), one concept per step:
    outward by ``padding`` texels; texels beyond it are flat (0, 0, 1) in either space. Never NaN anywhere.
 
 Defaults: ``front = rear = 0.05 x`` the diagonal of LOW's bounding box.
+
+Implementation: steps 3-8 run per band of rows on :func:`bakekit.parallel.map_blocks`, each band in one call
+of the compiled kernel :mod:`bakekit._meshkernels` (``bakekit/_meshkernels.c``: interpolation, the rays,
+Embree's 8-ray packets, the skips, HIGH's normal, the encoding and the texel average, without the GIL), and
+the rasteriser's samples come from the same module. :func:`_shade_band_numpy` is the reference it is
+tested against bit for bit (``BAKEKIT_KERNELS=numpy`` runs it); dot products are summed in one fixed order
+in both (:func:`bakekit.raycast.dot3`).
 """
 from __future__ import annotations
 
@@ -55,7 +62,7 @@ from .io.meshes import MeshData
 from .parallel import map_blocks
 from .progress import ProgressFn, report
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, pad_texels
-from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets  # noqa: F401 (re-exported)
+from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets, dot3  # noqa: F401 (re-exported)
 
 SPACES = ("tangent", "object")
 BITANGENTS = ("per-pixel", "per-vertex")
@@ -97,7 +104,6 @@ class HighScene:
                 n[bad] = smooth_normals(high.positions, high.faces)[bad]
                 length = np.linalg.norm(n, axis=1, keepdims=True)
             self.normals = n / length
-        self.corner_normals = None if self.normals is None else self.normals[self.faces]  # (F, 3, 3)
         # Embree (bakekit.raycast) works in float32 on HIGH shifted to its bounding-box centre (rays follow),
         # so a mesh far from the origin keeps the precision of one at the origin; BAKEKIT_EMBREE=embreex
         # selects embreex's own bindings over the ctypes packet path
@@ -151,6 +157,33 @@ class HighScene:
             skipped[idx] = hits.skipped
         return triangle, bary, t, skipped
 
+    @property
+    def corner_normals(self) -> np.ndarray | None:
+        """``(F, 3, 3) float64``: each face's corner normals (smooth mode; None in face mode), built on first use
+        (the numpy path's gather; the compiled kernel reads :attr:`normals` through the faces instead)."""
+        if self.normals is None:
+            return None
+        if getattr(self, "_corner_normals", None) is None:
+            self._corner_normals = self.normals[self.faces]
+        return self._corner_normals
+
+    def kernel_ready(self) -> bool:
+        """Whether :mod:`bakekit._meshkernels` can cast into this scene (and its group scenes): Embree's packet
+        path, whose function and scene addresses the kernel calls."""
+        return self.rays.kernel_handles is not None and all(
+            rays is None or rays.kernel_handles is not None for _, rays in self.group_rays)
+
+    def kernel_arrays(self) -> tuple:
+        """HIGH as :mod:`bakekit._meshkernels` reads it: face count, unit vertex ``normals (V, 3) float64`` or None
+        (face normals), ``positions (V, 3) float64``, vertex count, ``faces (F, 3) int64``, face-normal mode.
+        Built once."""
+        if getattr(self, "_kernel_arrays", None) is None:
+            faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
+            positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
+            normals = None if self.normals is None else np.ascontiguousarray(self.normals, dtype=np.float64)
+            self._kernel_arrays = (len(faces), normals, positions, len(positions), faces, int(normals is None))
+        return self._kernel_arrays
+
     def face_normals(self, triangle: np.ndarray) -> np.ndarray:
         """Unit geometric normals ``(N, 3)`` of HIGH's faces ``triangle`` (zero for a degenerate face)."""
         return face_normals(self.positions, self.faces[triangle])[0]
@@ -162,7 +195,7 @@ class HighScene:
         if self.corner_normals is None:
             return self.face_normals(triangle)
         n = np.einsum("nk,nkc->nc", bary, self.corner_normals[triangle])
-        length = np.sqrt(np.einsum("ij,ij->i", n, n))
+        length = np.sqrt(_dot(n, n))
         ok = length > 1e-12
         n /= np.where(ok, length, 1.0)[:, None]
         if not ok.all():
@@ -511,11 +544,91 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("ij,ij->i", a, b)
+    """Row-wise dot products of ``(N, 3)`` arrays in the kernels' fixed order (:func:`bakekit.raycast.dot3`)."""
+    return dot3(a, b)
+
+
+_SPACE_CODES = {("object", "per-pixel"): 0, ("object", "per-vertex"): 0, ("tangent", "per-pixel"): 1,
+                ("tangent", "per-vertex"): 2}
 
 
 def _shade_band(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
                 backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """Shade one band of samples into ``normals_out (H*W, 3) float32``, ``covered_out``, ``missed_out``
+    ``(H*W,) float32``; returns the band's counters. The compiled kernel when there is one (and Embree runs
+    through the packet path), else the numpy reference; the two give the same bits."""
+    from .raycast import compiled_kernels
+
+    kernels = compiled_kernels()
+    if kernels is not None and scene.kernel_ready():
+        return _shade_band_kernel(kernels, r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
+                                  normals_out, covered_out, missed_out, low_face_group)
+    return _shade_band_numpy(r, scene, corner_attr, layout, low_face_normals, front, rear, backfaces,
+                             normals_out, covered_out, missed_out, low_face_group)
+
+
+def _shade_band_kernel(kernels, r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front,
+                       rear, backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """:func:`_shade_band_numpy` in :mod:`bakekit._meshkernels`: one C pass per sample (interpolation, ray,
+    Embree, backface skips, HIGH's normal, encoding) with the GIL released, then one pass per texel.
+
+    ``kernels.shade_samples`` takes, in order: the band's sample count; ``triangle (N,) int64``, ``bary (N, 3)
+    float64``; the samples to shade, ``rows (M,) int64`` or None (all); LOW's face count, the attribute count
+    K and ``corner_attr (F, 3, K) float64``; the output space (0 object, 1 tangent per-pixel B, 2 per-vertex B),
+    the cage's first attribute (-1 none), front, rear, ``low_face_normals (F, 3) float64``; Embree's
+    ``rtcIntersect8`` and scene addresses (scene 0: every ray misses), the scene's centre, magnitude and
+    smallest skip step, whether backfaces are skipped; the face map of a group scene (its size, or -1, and
+    ``(K,) int64`` or None); HIGH's face count, unit vertex ``normals (V, 3) float64`` (None for face normals),
+    ``positions (V, 3) float64``, the vertex count, ``faces (F, 3) int64``, face-normal mode; and writes
+    ``value (N, 3) float64``, ``hit (N,) bool``, ``skipped (N,) int64``, ``degenerate (N,) bool``."""
+    n = len(r)
+    tri = np.ascontiguousarray(r.triangle, dtype=np.int64)
+    bary = np.ascontiguousarray(r.bary, dtype=np.float64)
+    value = np.empty((n, 3))
+    hit = np.empty(n, dtype=bool)
+    skipped = np.empty(n, dtype=np.int64)
+    degenerate = np.empty(n, dtype=bool)
+    sl_c = layout.slices()[3]
+    high = scene.kernel_arrays()
+    common = (n, tri, bary)
+    tail = (len(corner_attr), corner_attr.shape[2], corner_attr, _SPACE_CODES[layout.space, layout.bitangent],
+            -1 if sl_c is None else sl_c.start, float(front), float(rear), low_face_normals)
+    out = (value, hit, skipped, degenerate)
+
+    def run(rows, rays, face_map):
+        handles = rays.kernel_handles if rays is not None else (0, 0)
+        centre = rays.centre if rays is not None else scene.centre
+        magnitude = rays.magnitude if rays is not None else scene.magnitude
+        epsilon = rays.epsilon if rays is not None else scene.rays.epsilon
+        kernels.shade_samples(*common, rows, *tail, *handles, tuple(float(c) for c in centre), float(magnitude),
+                              float(epsilon), int(backfaces == "skip"), -1 if face_map is None else len(face_map),
+                              face_map, *high, *out)
+
+    group = None if low_face_group is None else low_face_group[tri]
+    if group is None or not scene.group_rays or np.all(group < 0):
+        run(None, scene.rays, None)
+    else:
+        for g in np.unique(group).tolist():
+            rows = np.flatnonzero(group == g)
+            if g < 0:
+                run(rows, scene.rays, None)
+            else:
+                faces, rays = scene.group_rays[g]
+                run(rows, rays, None if rays is None else np.ascontiguousarray(faces, dtype=np.int64))
+    inside = np.ascontiguousarray(r.inside, dtype=bool)
+    texel = np.ascontiguousarray(r.texel, dtype=np.int64)
+    kernels.accumulate_texels(n, texel, value, hit, inside, r.samples, len(covered_out), normals_out, covered_out,
+                              missed_out)
+    misses = n - int(np.count_nonzero(hit))
+    return {"samples": n, "misses": misses, "backface_skips": int(skipped.sum()),
+            "backface_first_hits": int(np.count_nonzero(skipped)), "hits": n - misses,
+            "degenerate_frames": int(np.count_nonzero(degenerate)), "overlapped_samples": r.overlapped,
+            "extrapolated_samples": n - int(np.count_nonzero(inside))}
+
+
+def _shade_band_numpy(r: RasterSamples, scene: HighScene, corner_attr, layout, low_face_normals, front, rear,
+                      backfaces, normals_out, covered_out, missed_out, low_face_group=None) -> dict:
+    """The numpy reference of :func:`_shade_band` (the steps of the module docstring, array by array)."""
     tri, bary = r.triangle, r.bary
     attr = np.einsum("nk,nkc->nc", bary, corner_attr[tri])  # every interpolated attribute at once
     sl_t, sl_w, sl_bv, sl_c = layout.slices()

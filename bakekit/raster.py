@@ -174,6 +174,11 @@ class Rasteriser:
         total = int(count.sum())
         if total == 0:
             return _empty(self, row0, row1)
+        from .raycast import compiled_kernels
+
+        kernels = compiled_kernels()
+        if kernels is not None:  # the rest in one C pass (bakekit._meshkernels.raster_emit), the same bits
+            return self._emit_compiled(kernels, row0, row1, band_keys, t_of, r, j, c_first, c_last, flat_ok)
         span = np.repeat(np.arange(len(count)), count)
         c = np.repeat(c_first.reshape(-1), count) + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
         pair = span // n if n > 1 else span
@@ -214,6 +219,28 @@ class Rasteriser:
         return RasterSamples(width=width, height=self.height, samples=samples, row0=row0, row1=row1,
                              texel=tex_local + row0 * width, sample=s, triangle=owner[shaded], bary=bary,
                              inside=ins, overlapped=overlapped)
+
+    def _emit_compiled(self, kernels, row0, row1, band_keys, t_of, r, j, c_first, c_last, flat_ok) -> RasterSamples:
+        """The rest of :meth:`band` (ownership, overlaps, extrapolation, weights) in one C pass over the band's
+        (triangle, sample row) pairs ``t_of``, ``r``, ``j`` and their column spans ``c_first``, ``c_last``
+        ``(P, n)``; the numpy code after the call in :meth:`band` is its reference."""
+        def i64(a):
+            return np.ascontiguousarray(a, dtype=np.int64)
+
+        texel = np.empty(band_keys, dtype=np.int64)
+        sample = np.empty(band_keys, dtype=np.int64)
+        triangle = np.empty(band_keys, dtype=np.int64)
+        bary = np.empty((band_keys, 3))
+        inside = np.empty(band_keys, dtype=bool)
+        if not hasattr(self, "_planes"):
+            self._planes = tuple(np.ascontiguousarray(p, dtype=np.float64) for p in (self.a, self.b, self.g, self.sub))
+        count, overlapped = kernels.raster_emit(
+            len(t_of), self.n, self.samples, self.width, row0, band_keys, len(self.tri), len(self.slot_of), i64(t_of),
+            i64(self.tri[t_of]), i64(r), i64(j), i64(c_first), i64(c_last), np.ascontiguousarray(flat_ok, dtype=bool),
+            *self._planes, i64(self.slot_of), texel, sample, triangle, bary, inside)
+        return RasterSamples(width=self.width, height=self.height, samples=self.samples, row0=row0, row1=row1,
+                             texel=texel[:count], sample=sample[:count], triangle=triangle[:count], bary=bary[:count],
+                             inside=inside[:count], overlapped=overlapped)
 
     def _weights(self, slot: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Barycentric weights ``(N, 3)`` of points (x, y) on the planes of triangles ``slot``."""
@@ -270,22 +297,47 @@ def pad_texels(values: np.ndarray, filled: np.ndarray, padding: int | None = Non
     """
     out = values if inplace else values.copy()
     if background is not None:
-        out[~filled] = background
+        _texel_rows(out)[np.flatnonzero(~filled)] = background  # a quarter of out[~filled]'s time
     rings = max(filled.shape) if padding is None else int(padding)
     if rings <= 0:
         return out, filled.copy()
     out, grown = dilate(out, filled, rings, inplace=True)
     if renormalise:
-        new = grown & ~filled
-        v = out[new]
+        new = np.flatnonzero(grown & ~filled)
+        flat = _texel_rows(out)
+        v = flat[new]
         length = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
         ok = length > 1e-12
         fallback = np.zeros(out.shape[-1], dtype=out.dtype) if background is None else \
             np.asarray(background, dtype=out.dtype)
-        out[new] = np.where(ok, v / np.where(ok, length, 1.0), fallback)
+        flat[new] = np.where(ok, v / np.where(ok, length, 1.0), fallback)
     if background is not None:
-        out[~grown] = background
+        _texel_rows(out)[np.flatnonzero(~grown)] = background
     return out, grown
+
+
+class _TexelRows:
+    """``values (H, W, C)`` indexed by flat texel number (rows of ``(H * W, C)``), written through to
+    ``values`` whether or not it is contiguous."""
+
+    def __init__(self, values: np.ndarray):
+        self.values = values
+        self.rows = values.reshape(-1, values.shape[-1]) if values.flags.c_contiguous else None
+
+    def __getitem__(self, texels):
+        if self.rows is not None:
+            return self.rows[texels]
+        return self.values[np.unravel_index(texels, self.values.shape[:2])]
+
+    def __setitem__(self, texels, value):
+        if self.rows is not None:
+            self.rows[texels] = value
+        else:
+            self.values[np.unravel_index(texels, self.values.shape[:2])] = value
+
+
+def _texel_rows(values: np.ndarray) -> _TexelRows:
+    return _TexelRows(values)
 
 
 def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,
@@ -318,6 +370,15 @@ def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,
     near[:-1, 1:] |= grown[1:, :-1]
     near[:-1, :-1] |= grown[1:, 1:]
     front = np.flatnonzero(near & ~grown)
+    from .raycast import compiled_kernels
+
+    kernels = compiled_kernels()
+    if (kernels is not None and out.dtype == np.float32 and c >= 2 and out.flags.c_contiguous
+            and grown.flags.c_contiguous):
+        # the rings below in one C pass (bakekit._meshkernels.dilate), the same bits: the neighbours summed in
+        # order, as einsum sums them when C >= 2 (with C = 1 it takes its SIMD order: kept on numpy)
+        kernels.dilate(out, grown, h, w, c, int(iterations), np.ascontiguousarray(front, dtype=np.int64))
+        return out, grown
     for _ in range(int(iterations)):
         if len(front) == 0:
             break
@@ -333,5 +394,6 @@ def dilate(values: np.ndarray, filled: np.ndarray, iterations: int,
         flat_values[front] = total / np.maximum(count, 1)
         flat_filled[front] = True
         candidates = idx[inside]
-        front = np.unique(candidates[~flat_filled[candidates]])
+        fresh = np.sort(candidates[~flat_filled[candidates]])  # np.unique's answer, without its numpy.ma import
+        front = fresh[np.r_[True, fresh[1:] != fresh[:-1]]] if len(fresh) else fresh
     return out, grown
