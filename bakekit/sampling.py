@@ -15,7 +15,8 @@ Addressing of taps off the image (:data:`ADDRESS_MODES`), per axis: ``clamp`` (G
 
 Panoramas (:func:`sample_latlong`, CONVENTIONS.md §6) wrap their columns and continue across a pole at the
 opposite longitude; cube maps (:func:`sample_cube`, §4, Table 8.19) select faces as GL does and, with
-``seamless=True``, reach across face edges as GL_TEXTURE_CUBE_MAP_SEAMLESS does.
+``seamless=True``, reach across face edges by the cube's texel topology as GL_TEXTURE_CUBE_MAP_SEAMLESS
+does, for bicubic's two-texel reach too (the rules at corners: the comment above :func:`check_faces`).
 
 The precision rule (one, for every lookup):
 
@@ -33,6 +34,8 @@ The precision rule (one, for every lookup):
 So one panorama gives one answer whoever asks (a cube-map resampling or a scene's background).
 """
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -203,6 +206,42 @@ def sample_image(image: np.ndarray, x: np.ndarray, y: np.ndarray, filter: str = 
 # ---------------------------------------------------------------------------------------------------
 # Cube maps (Table 8.19), as GL samples them
 # ---------------------------------------------------------------------------------------------------
+#
+# Seamless taps. A filter tap (face f, column i, row j) may lie up to two texels off its face (bicubic's
+# outer taps). Off one edge only, it is the texel of the face across that edge that the cube's surface puts
+# there: unfold the two faces flat about their shared edge, and the tap k texels past the edge, at texel
+# m along it, is the neighbour's texel k - 1 in from the edge, at the same place along it (the edge's own
+# texel grid, as GL_TEXTURE_CUBE_MAP_SEAMLESS does for bilinear's one-texel reach; Table 8.19 says which
+# edge of the neighbour it is and which way it runs: :func:`cube_edge_table`). This is exact texel
+# topology, not a projection of the tap's direction, so the 4 x 4 neighbourhood of a point on an edge is
+# the same set of texels seen from either face, and both faces give one value there.
+#
+# Corners. Off two edges at once (the quadrant past a cube corner) there is no texel: three faces meet at
+# a cube vertex, not four. The rules:
+#
+#   bilinear: the quadrant's one tap is the mean of the three texels that meet at the vertex (GL's rule for
+#             GL_TEXTURE_CUBE_MAP_SEAMLESS, what Mesa does, checked against it in test_gl_cubemap).
+#   bicubic:  the quadrant's first tap (one past both edges) likewise; its three deeper taps are filled by
+#             turning one neighbour's strip through 90 degrees about the vertex, the way the cube's surface
+#             continues past the *edge the sample is near*:
+#
+#                      H-strip | quadrant            tap (a, b): a texels past the s edge (to face G),
+#                      --------+---------                        b texels past the t edge (to face H)
+#                         F    | G-strip             via H: F's H-strip tap b - 1 in from the s edge,
+#                                                           a past the t edge (the quadrant as G's H-strip)
+#                                                    via G: F's G-strip tap a - 1 in from the t edge,
+#                                                           b past the s edge (the quadrant as H's G-strip)
+#
+#             value = lam (via H) + (1 - lam) (via G), lam = q / (p + q), p and q the sample's distances
+#             (texels) to the s edge and to the t edge (lam = 1/2 at the vertex itself). On the F|G edge
+#             (p = 0) the quadrant is exactly G's H-strip, as G itself sees it, so F and G agree there; on
+#             the F|H edge likewise with H. The lookup is continuous on every face and across every edge;
+#             only at the eight vertex points do the three faces' values differ, through the deeper taps'
+#             weights alone (at most 2 x 9/256 + 1/256 of the local texel spread).
+#   nearest:  never leaves its face (GL: seamless filtering changes linear filters only).
+
+# sides of a face, by where a tap lies: column i < 0, i >= N, row j < 0, j >= N
+_SIDE_S0, _SIDE_S1, _SIDE_T0, _SIDE_T1 = range(4)
 
 
 def check_faces(faces: np.ndarray) -> np.ndarray:
@@ -215,53 +254,120 @@ def check_faces(faces: np.ndarray) -> np.ndarray:
     return faces
 
 
-def extended_texel(face: np.ndarray, i: np.ndarray, j: np.ndarray, n: int) -> tuple:
-    """Texel (face, i, j) with i or j up to a few texels outside the face, moved onto the face that holds it.
+@functools.lru_cache(maxsize=32)
+def cube_edge_table(n: int) -> tuple[np.ndarray, ...]:
+    """Where each face's edges lead on an ``n x n`` cube (§4, Table 8.19): arrays indexed ``[face, side]``
+    (sides: column < 0, column >= n, row < 0, row >= n), plus ``along`` ``[face, side, m]``.
 
-    The centre of the extended texel, on the plane of ``face``, is projected back onto the cube (§4): this is
-    how seamless filtering reaches across an edge. At a corner (both outside) the tap lands on whichever of
-    the two other faces the projected direction selects.
+    Returns ``(neighbour (6, 4), across_is_column (6, 4) bool, from_far_edge (6, 4) bool, along (6, 4, n))``
+    int64/bool: a tap ``k >= 1`` texels past side ``side`` of ``face``, at texel ``m`` along that side, is
+    the neighbour's texel ``k - 1`` in from the shared edge (counted from column/row ``n - 1`` when
+    ``from_far_edge``), in its column (``across_is_column``) or row, and at ``along[face, side, m]`` along it.
+    Derived from the table itself: the centre of edge texel m, on the edge, is looked up on the neighbour.
     """
-    outside = (i < 0) | (i >= n) | (j < 0) | (j >= n)
-    if not np.any(outside):
-        return face, i, j
-    face = face.copy()
-    i = i.copy()
-    j = j.copy()
-    fo, io, jo = face[outside], i[outside], j[outside]
-    sc = (io + 0.5) / n * 2.0 - 1.0
-    tc = (jo + 0.5) / n * 2.0 - 1.0
-    d = np.empty(sc.shape + (3,))
-    for k, f in enumerate(CUBE_FACES):
-        m = fo == k
-        if np.any(m):
-            d[m] = cube_face_direction(k, sc[m], tc[m])
-    # a tap on the extended plane beyond the edge projects just inside the neighbour face
-    f2, s2, t2 = direction_to_cube_face(d)
-    face[outside] = f2
-    i[outside] = np.clip(np.floor(s2 * n), 0, n - 1).astype(i.dtype)
-    j[outside] = np.clip(np.floor(t2 * n), 0, n - 1).astype(j.dtype)
-    return face, i, j
+    neighbour = np.empty((6, 4), dtype=np.int64)
+    across_is_column = np.empty((6, 4), dtype=bool)
+    from_far_edge = np.empty((6, 4), dtype=bool)
+    along = np.empty((6, 4, n), dtype=np.int64)
+    centre = (np.arange(n) + 0.5) / n * 2.0 - 1.0  # texel centres: floor(coordinate * n) gives m back
+    for f in range(6):
+        for side in range(4):
+            edge = np.full(n, -1.0 if side in (_SIDE_S0, _SIDE_T0) else 1.0)
+            sc, tc = (edge, centre) if side in (_SIDE_S0, _SIDE_S1) else (centre, edge)
+            d = cube_face_direction(f, sc, tc)  # (n, 3): on the edge, two components of magnitude 1
+            own = CUBE_FACES[f].major_axis
+            axis = next(a for a in range(3) if a != own and abs(abs(d[0, a]) - 1.0) < 1e-12
+                        and np.all(np.abs(np.abs(d[:, a]) - 1.0) < 1e-12))
+            g = 2 * axis + int(d[0, axis] < 0)
+            cg = CUBE_FACES[g]
+            s = (cg.sc_sign * d[:, cg.sc_axis] + 1.0) * 0.5
+            t = (cg.tc_sign * d[:, cg.tc_axis] + 1.0) * 0.5
+            s_on_edge = bool(np.all((s == 0.0) | (s == 1.0)))
+            neighbour[f, side] = g
+            across_is_column[f, side] = s_on_edge
+            from_far_edge[f, side] = bool((s if s_on_edge else t)[0] == 1.0)
+            other = t if s_on_edge else s
+            along[f, side] = np.clip(np.floor(other * n), 0, n - 1).astype(np.int64)
+    for a in (neighbour, across_is_column, from_far_edge, along):
+        a.setflags(write=False)
+    return neighbour, across_is_column, from_far_edge, along
 
 
-def _fetch_cube(flat: np.ndarray, n: int, face, i, j, seamless: bool) -> np.ndarray:
-    """Texels ``(M, C)`` at (face, column i, row j); off the face: clamped to its edge, or (``seamless``)
-    taken from the neighbour face, and at a corner the mean of the three texels that meet there."""
+def edge_texel(n: int, face: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple:
+    """Taps ``(face, i, j)`` that lie off their face across one side only (and within it along that side),
+    moved onto the face across it (:func:`cube_edge_table`); ``(M,)`` int64 each."""
+    neighbour, across_is_column, from_far_edge, along = cube_edge_table(n)
+    side = np.where(i < 0, _SIDE_S0, np.where(i >= n, _SIDE_S1, np.where(j < 0, _SIDE_T0, _SIDE_T1)))
+    depth = np.where(i < 0, -i, np.where(i >= n, i - n + 1, np.where(j < 0, -j, j - n + 1)))
+    m = np.where(side <= _SIDE_S1, j, i)
+    inward = np.minimum(depth - 1, n - 1)  # faces under 2 texels: a tap two deep stops at the far side
+    inward = np.where(from_far_edge[face, side], n - 1 - inward, inward)
+    m2 = along[face, side, m]
+    col = across_is_column[face, side]
+    return neighbour[face, side], np.where(col, inward, m2), np.where(col, m2, inward)
+
+
+def _cube_index(n: int, face, i, j) -> np.ndarray:
+    return (face.astype(np.int64) * n + j) * n + i
+
+
+def _fetch_cube(flat: np.ndarray, n: int, face, i, j, seamless: bool, corner_st=None) -> np.ndarray:
+    """Texels ``(M, C)`` at (face, column i, row j), ``(M,)`` int64 each, i and j at most 2 off the face.
+
+    Off the face: clamped to its edge, or (``seamless``) the neighbour's texel across the edge; in the
+    quadrant past a corner the rule of the section comment above: the mean of the three texels that meet
+    there for the first tap, and (bicubic, ``corner_st`` given) the blend of the two turned strips for the
+    deeper ones, weighted by where the sample lies: ``corner_st = (s N, t N)``, its ``(M,)`` float64 coordinates in texels from the s = 0
+    and t = 0 edges.
+    """
     if not seamless:
-        i = np.clip(i, 0, n - 1)
-        j = np.clip(j, 0, n - 1)
-        return np.take(flat, (face.astype(np.int64) * n + j) * n + i, axis=0)
-    ic = np.clip(i, 0, n - 1)
-    jc = np.clip(j, 0, n - 1)
-    corner = (i != ic) & (j != jc)
-    f1, i1, j1 = extended_texel(face, np.where(corner, ic, i), j, n)  # off in j only (or on the face)
-    out = np.take(flat, (f1.astype(np.int64) * n + j1) * n + i1, axis=0)
+        return np.take(flat, _cube_index(n, face, np.clip(i, 0, n - 1), np.clip(j, 0, n - 1)), axis=0)
+    off_i = (i < 0) | (i >= n)
+    off_j = (j < 0) | (j >= n)
+    out = np.empty((len(face), flat.shape[1]), dtype=flat.dtype)
+    inside = ~(off_i | off_j)
+    out[inside] = np.take(flat, _cube_index(n, face[inside], i[inside], j[inside]), axis=0)
+    edge = off_i ^ off_j
+    if np.any(edge):
+        g, gi, gj = edge_texel(n, face[edge], i[edge], j[edge])
+        out[edge] = np.take(flat, _cube_index(n, g, gi, gj), axis=0)
+    corner = off_i & off_j
     if np.any(corner):
-        m = np.flatnonzero(corner)
-        f2, i2, j2 = extended_texel(face[m], i[m], jc[m], n)  # off in i only
-        own = np.take(flat, (face[m].astype(np.int64) * n + jc[m]) * n + ic[m], axis=0)
-        other = np.take(flat, (f2.astype(np.int64) * n + j2) * n + i2, axis=0)
-        out[m] = (out[m] + own + other) * np.float32(1.0 / 3.0)
+        fc, ic, jc = face[corner], i[corner], j[corner]
+        a = np.where(ic < 0, -ic, ic - n + 1)  # texels past the s edge, >= 1
+        b = np.where(jc < 0, -jc, jc - n + 1)  # texels past the t edge, >= 1
+        s_edge = np.where(ic < 0, 0, n - 1)  # the face's last column before the s edge
+        t_edge = np.where(jc < 0, 0, n - 1)
+        s_out = np.where(ic < 0, -1, 1)  # outward along i and along j
+        t_out = np.where(jc < 0, -1, 1)
+        # the quadrant's first tap (a = b = 1): the mean of the three texels that meet at the vertex
+        own = np.take(flat, _cube_index(n, fc, s_edge, t_edge), axis=0)
+        g, gi, gj = edge_texel(n, fc, s_edge + s_out, t_edge)
+        h, hi, hj = edge_texel(n, fc, s_edge, t_edge + t_out)
+        vals = np.take(flat, _cube_index(n, h, hi, hj), axis=0)
+        vals += own
+        vals += np.take(flat, _cube_index(n, g, gi, gj), axis=0)
+        vals *= np.float32(1.0 / 3.0)
+        deeper = (a > 1) | (b > 1)  # bicubic's outer quadrant taps
+        if corner_st is not None and np.any(deeper):
+            a, b, fd = a[deeper], b[deeper], fc[deeper]
+            s_edge, t_edge, s_out, t_out = s_edge[deeper], t_edge[deeper], s_out[deeper], t_out[deeper]
+            # via H: the H-strip tap (b - 1) in from the s edge, a past the t edge; via G: the G-strip tap
+            # (a - 1) in from the t edge, b past the s edge (the quadrant turned onto each strip)
+            h, hi, hj = edge_texel(n, fd, np.clip(s_edge - s_out * (b - 1), 0, n - 1), t_edge + t_out * a)
+            g, gi, gj = edge_texel(n, fd, s_edge + s_out * b, np.clip(t_edge - t_out * (a - 1), 0, n - 1))
+            sn, tn = corner_st[0][corner][deeper], corner_st[1][corner][deeper]
+            p = np.where(s_out < 0, sn, n - sn)  # the sample's distance to the s edge, texels
+            q = np.where(t_out < 0, tn, n - tn)
+            total = p + q
+            lam = np.where(total > 0, q / np.where(total > 0, total, 1.0), 0.5).astype(flat.dtype)[:, None]
+            via_g = np.take(flat, _cube_index(n, g, gi, gj), axis=0)
+            blend = np.take(flat, _cube_index(n, h, hi, hj), axis=0)
+            blend -= via_g
+            blend *= lam
+            blend += via_g
+            vals[deeper] = blend
+        out[corner] = vals
     return out
 
 
@@ -272,13 +378,18 @@ def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "biline
     ``faces``: ``(6, N, N, C)``; ``directions``: ``(..., 3)``, any non-zero length. Returns ``(..., C) float32``.
     ``filter``: ``nearest`` (the texel containing (s, t)), ``bilinear`` (GL_LINEAR: the four texels around
     ``(s N - 0.5, t N - 0.5)``) or ``bicubic`` (Keys, clamped to its taps). Without ``seamless`` taps beyond
-    a face's edge clamp to that edge (GL_CLAMP_TO_EDGE, GL's default); with ``seamless=True`` they come from
-    the adjacent face, corners averaging their three texels (as GL_TEXTURE_CUBE_MAP_SEAMLESS does in Mesa).
-    Ties on edges and corners pick z, then y, then x, as Mesa does (§4).
+    a face's edge clamp to that edge (GL_CLAMP_TO_EDGE, GL's default); with ``seamless=True`` they are the
+    adjacent face's texels by the cube's texel topology, as GL_TEXTURE_CUBE_MAP_SEAMLESS takes them, so
+    bilinear and bicubic lookups agree on both sides of every edge; past a corner, bilinear averages the three
+    texels that meet there (GL, Mesa) and bicubic follows the rule in the comment above :func:`check_faces`.
+    Seamless bicubic needs faces of at least 2 x 2 (its taps reach two texels across an edge); 1 x 1 faces
+    are looked up bilinearly. Ties on edges and corners pick z, then y, then x, as Mesa does (§4).
     """
     faces = check_faces(faces)
     filter = _check_filter(filter)
     n, c = faces.shape[1], faces.shape[3]
+    if filter == "bicubic" and seamless and n < 2:
+        filter = "bilinear"  # a 1 x 1 face has no two texels to cross into
     d = np.asarray(directions, dtype=np.float64)
     shape = d.shape[:-1]
     d = d.reshape(-1, 3)
@@ -301,7 +412,8 @@ def sample_cube(faces: np.ndarray, directions: np.ndarray, filter: str = "biline
                     _fetch_cube(flat, n, face, i0, j0 + 1, seamless),
                     _fetch_cube(flat, n, face, i0 + 1, j0 + 1, seamless), fu, fv)
         return out.reshape(shape + (c,))
-    out = keys_sum(lambda da, db: _fetch_cube(flat, n, face, i0 + da, j0 + db, seamless),
+    st = (s * n, t * n)
+    out = keys_sum(lambda da, db: _fetch_cube(flat, n, face, i0 + da, j0 + db, seamless, st),
                    keys_weights(fu[:, 0]), keys_weights(fv[:, 0]), c)
     return out.reshape(shape + (c,))
 

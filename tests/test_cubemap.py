@@ -89,7 +89,7 @@ def test_ties_on_edges_and_corners_go_z_then_y_then_x():
 
 def _edge_partner(k, i, j, n):
     """Where the texel one step off face k's edge lands: the neighbour's (face, i, j)."""
-    f2, i2, j2 = sampling.extended_texel(np.array([k]), np.array([i]), np.array([j]), n)
+    f2, i2, j2 = sampling.edge_texel(n, np.array([k]), np.array([i]), np.array([j]))
     return int(f2[0]), int(i2[0]), int(j2[0])
 
 

@@ -5,7 +5,8 @@
 - wrap is periodic and continuous across the seam, mirror is symmetric about each edge, clamp is flat
   beyond the edge texel's centre;
 - a panorama is continuous across the meridian and across the poles;
-- seamless cube lookups agree on both sides of every shared edge (a property over random edge points);
+- seamless cube lookups (bilinear and bicubic) agree on both sides of every shared edge (a property over
+  random edge points), and follow their stated rules at the cube's vertices;
 - one panorama gives one answer: a scene's background and a cube-map resampling read the same values.
 """
 from __future__ import annotations
@@ -242,10 +243,150 @@ def test_seamless_bilinear_cube_lookups_agree_across_every_edge(seed, n):
     _check_edges_agree(seed, "bilinear", n)
 
 
-@pytest.mark.xfail(strict=True, reason="known: seamless bicubic projects its outer taps onto the neighbour face "
-                   "texel by texel, so the 4 x 4 neighbourhoods seen from the two faces differ (a seam)")
-def test_seamless_bicubic_cube_lookups_agree_across_every_edge():
-    _check_edges_agree(0, "bicubic", 8)
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 12))
+def test_seamless_bicubic_cube_lookups_agree_across_every_edge(seed, n):
+    """Bicubic's taps reach two texels across an edge; they are the neighbour's texels by the cube's texel
+    topology, so the 4 x 4 neighbourhood of an edge point is one set of texels from either face (the old
+    projection of each tap's direction gave two different sets: a seam)."""
+    _check_edges_agree(seed, "bicubic", n)
+
+
+def test_seamless_bicubic_agrees_on_edges_right_next_to_the_corners():
+    """Points within a thousandth of a texel of a cube vertex, on each of the 24 (edge, end) pairs: their
+    taps fill the quadrant past the corner, which both faces must fill alike."""
+    n = 8
+    faces = np.random.default_rng(3).random((6, n, n, 3)).astype(np.float32)
+    eps = 1e-10
+    for (a, b) in _EDGE_AXES:
+        free = 3 - a - b
+        for sa in (-1, 1):
+            for sb in (-1, 1):
+                for end in (-1, 1):
+                    d = np.zeros((3, 3))
+                    d[:, a], d[:, b] = sa, sb
+                    d[:, free] = end * (1 - np.array([1e-4, 2.5e-3, 0.2]) * 2 / n)  # 0.0001 to 0.2 texels away
+                    on_a, on_b = d.copy(), d.copy()
+                    on_a[:, a] += sa * eps
+                    on_b[:, b] += sb * eps
+                    np.testing.assert_allclose(sampling.sample_cube(faces, on_a, "bicubic", seamless=True),
+                                               sampling.sample_cube(faces, on_b, "bicubic", seamless=True),
+                                               atol=1e-5)
+
+
+def _taps_past_every_side(n):
+    """Every texel along every side of every face, one and two texels past it: (face, i, j, side, k)."""
+    face = np.repeat(np.arange(6), 4 * n * 2)
+    side = np.tile(np.repeat(np.arange(4), n * 2), 6)
+    m = np.tile(np.repeat(np.arange(n), 2), 24)
+    k = np.tile(np.array([1, 2]), 24 * n)
+    i = np.where(side == 0, -k, np.where(side == 1, n - 1 + k, m))
+    j = np.where(side == 2, -k, np.where(side == 3, n - 1 + k, m))
+    return face, i, j, side, k
+
+
+def _step_past(n, side, depth, i, j):
+    """The tap ``depth`` texels past ``side`` of a face, level with texel (i, j)."""
+    return (np.where(side == 0, -depth, np.where(side == 1, n - 1 + depth, i)),
+            np.where(side == 2, -depth, np.where(side == 3, n - 1 + depth, j)))
+
+
+def test_cube_edge_table_round_trips_and_matches_the_projection():
+    """A tap k texels past an edge is the neighbour's texel k - 1 in from the shared edge; k texels past that
+    edge from the neighbour's side is the face's own texel k - 1 in; for k = 1 it is the texel the tap's
+    direction projects into (GL's bilinear reach)."""
+    for n in (2, 3, 8):
+        face, i, j, side, k = _taps_past_every_side(n)
+        g, gi, gj = sampling.edge_texel(n, face, i, j)
+        assert ((0 <= gi) & (gi < n) & (0 <= gj) & (gj < n)).all() and (g != face).all()
+        neighbour = sampling.cube_edge_table(n)[0]
+        back = np.array([list(neighbour[a]).index(f) for a, f in zip(g, face)])  # g's side facing the face
+        depth_in = np.select([back == 0, back == 1, back == 2], [gi, n - 1 - gi, gj], n - 1 - gj)
+        assert (depth_in == k - 1).all()
+        f2, i2, j2 = sampling.edge_texel(n, g, *_step_past(n, back, k, gi, gj))
+        own_i = np.select([side == 0, side == 1], [k - 1, n - k], i)
+        own_j = np.select([side == 2, side == 3], [k - 1, n - k], j)
+        assert (f2 == face).all() and (i2 == own_i).all() and (j2 == own_j).all()
+        one = k == 1
+        d = np.stack([cv.cube_face_direction(f, (a + 0.5) / n * 2 - 1, (b + 0.5) / n * 2 - 1)
+                      for f, a, b in zip(face[one], i[one], j[one])])
+        pf, ps, pt = cv.direction_to_cube_face(d)
+        assert (pf == g[one]).all() and (np.floor(ps * n) == gi[one]).all() and (np.floor(pt * n) == gj[one]).all()
+    # a 1 x 1 face: two texels past an edge stops at the neighbour's one texel
+    face, i, j, side, k = _taps_past_every_side(1)
+    g, gi, gj = sampling.edge_texel(1, face, i, j)
+    assert (gi == 0).all() and (gj == 0).all() and (g == sampling.cube_edge_table(1)[0][face, side]).all()
+
+
+def _vertex_lookups(faces, filter, nudge=1e-7):
+    """Each cube vertex, looked up just inside each of its three faces: ``(8, 3, C)`` and the faces' corner
+    texels ``(8, 3, C)`` (the texel of each face at that vertex)."""
+    n = faces.shape[1]
+    values, corners = [], []
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            for sz in (-1, 1):
+                v = np.array([sx, sy, sz], dtype=np.float64)
+                looks, texels = [], []
+                for axis in range(3):
+                    d = v * (1 - nudge)
+                    d[axis] = v[axis]  # just inside the face whose major axis this is
+                    f, s, t = cv.direction_to_cube_face(d[None])
+                    assert f[0] == 2 * axis + (v[axis] < 0)
+                    looks.append(d)
+                    texels.append(faces[f[0], min(int(t[0] * n), n - 1), min(int(s[0] * n), n - 1)])
+                values.append(sampling.sample_cube(faces, np.array(looks), filter, seamless=True))
+                corners.append(texels)
+    return np.array(values), np.array(corners)
+
+
+def test_nearest_at_cube_vertices_is_each_faces_corner_texel_seamless_or_not():
+    faces = np.random.default_rng(4).random((6, 5, 5, 2)).astype(np.float32)
+    got, corners = _vertex_lookups(faces, "nearest")
+    np.testing.assert_array_equal(got, corners)
+    d = np.random.default_rng(5).normal(size=(3000, 3))
+    np.testing.assert_array_equal(sampling.sample_cube(faces, d, "nearest", seamless=True),
+                                  sampling.sample_cube(faces, d, "nearest", seamless=False))
+
+
+def test_seamless_bilinear_at_cube_vertices_is_the_mean_of_the_three_corner_texels():
+    """GL's rule past a corner: from each of the three faces the vertex reads the mean of the three
+    texels that meet there (so the lookup is continuous through the vertex)."""
+    for n in (1, 2, 6):
+        faces = np.random.default_rng(n).random((6, n, n, 2)).astype(np.float32)
+        got, corners = _vertex_lookups(faces, "bilinear")
+        np.testing.assert_allclose(got, np.repeat(corners.mean(axis=1, keepdims=True), 3, axis=1), atol=1e-5)
+
+
+def test_seamless_bicubic_at_cube_vertices_differs_only_by_the_deeper_corner_taps():
+    """At a vertex itself the three faces' bicubic values differ only through the three deeper taps past the
+    corner (weights 9/256, 9/256, 1/256 there): by at most 19/256 of the spread of the texels involved."""
+    n = 6
+    faces = np.random.default_rng(6).random((6, n, n, 2)).astype(np.float32)
+    got, _ = _vertex_lookups(faces, "bicubic", nudge=1e-9)
+    spread = float(faces.max() - faces.min())
+    assert np.ptp(got, axis=1).max() <= 19 / 256 * spread + 1e-6
+    assert np.ptp(got, axis=1).max() > 0  # the bound is not vacuous: the vertex is a point of its own
+
+
+def test_seamless_bicubic_is_continuous_in_the_corner_regions():
+    """The deeper corner taps blend two turned strips by where the sample lies (lam = q / (p + q)): a small
+    step gives a small change everywhere but at the vertex itself."""
+    n = 6
+    rng = np.random.default_rng(7)
+    faces = rng.random((6, n, n, 1)).astype(np.float32)
+    # points within two texels of a corner of every face, not within 0.01 texel of the vertex
+    p = rng.uniform(0.01, 2.0, 3000) / n * 2
+    q = rng.uniform(0.01, 2.0, 3000) / n * 2
+    face = rng.integers(0, 6, 3000)
+    sgn_s, sgn_t = rng.choice([-1, 1], 3000), rng.choice([-1, 1], 3000)
+    sc, tc = sgn_s * (1 - p), sgn_t * (1 - q)
+    d = np.stack([cv.cube_face_direction(f, a, b) for f, a, b in zip(face, sc, tc)])
+    step = 1e-6 / n * 2  # a millionth of a texel
+    d2 = np.stack([cv.cube_face_direction(f, a + step, b - step) for f, a, b in zip(face, sc, tc)])
+    jump = np.abs(sampling.sample_cube(faces, d, "bicubic", seamless=True)
+                  - sampling.sample_cube(faces, d2, "bicubic", seamless=True))
+    assert jump.max() < 1e-3  # lam's gradient is 1 / (p + q) <= 100 per texel here: 1e-4 per step at most
 
 
 def test_clamped_cube_lookups_do_not_agree_across_edges():
