@@ -147,7 +147,61 @@ def test_failed_image_write_leaves_no_temporary(tmp_path, monkeypatch):
     real_create = oiio.ImageOutput.create
     monkeypatch.setattr(oiio.ImageOutput, "create", lambda name: FailingOutput(real_create(name)))
     with pytest.raises(ImageIOError, match="No space left on device"):
+        write_image(tmp_path / "x.tif", np.zeros((2, 2, 3), np.float32), depth="16")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ImageIOError, match="No space left on device"):  # an EXR OpenImageIO writes (attributes)
+        write_image(tmp_path / "x.exr", np.zeros((2, 2, 3), np.float32), attributes={"bakekit:note": "x"})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_openexr_write_leaves_no_temporary(tmp_path, monkeypatch):
+    import OpenEXR
+
+    class FailingFile:
+        def __init__(self, *a):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            return False
+
+        def write(self, name):
+            with open(name, "wb") as fh:
+                fh.write(b"v/1\x01")  # a few bytes, then the disk is full
+            raise OSError("No space left on device")
+
+    monkeypatch.setattr(OpenEXR, "File", FailingFile)
+    with pytest.raises(ImageIOError, match="x.exr: cannot write OpenEXR: No space left on device"):
         write_image(tmp_path / "x.exr", np.zeros((2, 2, 3), np.float32))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_exr_cut_short_is_refused_not_published(tmp_path, monkeypatch):
+    """The OpenEXR module does not report a failure of its last flush (a full disk at close): bakekit checks
+    that every chunk the offset table lists is in the file."""
+    import OpenEXR
+
+    real = OpenEXR.File
+
+    class ShortFile:
+        def __init__(self, *a):
+            self.real = real(*a)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            return False
+
+        def write(self, name):
+            self.real.write(name)
+            os.truncate(name, os.path.getsize(name) - 5)
+
+    monkeypatch.setattr(OpenEXR, "File", ShortFile)
+    with pytest.raises(ImageIOError, match="x.exr: cannot write pixels: the file came out incomplete"):
+        write_image(tmp_path / "x.exr", np.random.default_rng(0).random((40, 40, 3)).astype(np.float32))
     assert list(tmp_path.iterdir()) == []
 
 
@@ -244,3 +298,132 @@ def test_reads_what_openimageio_writes(tmp_path, name, oiio_type, exactness):
     assert img.pixels.shape == (8, 16, 3) and img.pixels.dtype == np.float32
     assert np.abs(img.pixels - px).max() <= exactness
     assert img.is_integer == (oiio_type.startswith("uint"))
+
+
+# ---------------------------------------------------------------------------------------------------
+# EXR through the OpenEXR module: the same values and bytes OpenImageIO reads and writes
+# ---------------------------------------------------------------------------------------------------
+
+
+def _exr_attributes(data: bytes):
+    """The header attributes of a single-part EXR, ``[(name, start, end)]``, and where the header ends."""
+    import struct
+
+    pos, out = 8, []
+    while data[pos] != 0:
+        start = pos
+        name = data[pos:data.index(b"\0", pos)]
+        type_end = data.index(b"\0", pos + len(name) + 1)
+        pos = type_end + 5 + struct.unpack_from("<i", data, type_end + 1)[0]
+        out.append((name, start, pos))
+    return out, pos + 1
+
+
+def _without_type_attribute(data: bytes) -> bytes:
+    """The file without its ``type`` attribute, every offset in the chunk table moved back to match."""
+    import struct
+
+    attrs, end = _exr_attributes(data)
+    (_, start, stop), = [a for a in attrs if a[0] == b"type"]
+    cut = stop - start
+    data = data[:start] + data[stop:]
+    end -= cut
+    count = (struct.unpack_from("<Q", data, end)[0] - cut - end) // 8
+    offsets = struct.unpack_from(f"<{count}Q", data, end)
+    return data[:end] + struct.pack(f"<{count}Q", *[o - cut for o in offsets]) + data[end + 8 * count:]
+
+
+@pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip", "piz", "pxr24", "b44", "b44a", "dwaa", "dwab"])
+def test_openexr_writes_the_file_openimageio_would(tmp_path, monkeypatch, compression):
+    """Same header (but OpenEXR's standard ``type`` attribute, which the module always adds) and the same
+    pixel chunks, byte for byte, for every channel count, depth and colour space."""
+    from bakekit.io import images
+
+    rng = np.random.default_rng(0)
+    for depth in ("half", "float"):
+        for c in (1, 2, 3, 4, 5):
+            cs = ("data", "linear", "srgb")[c % 3]
+            px = (rng.random((70, 37, c)) * 4).astype(np.float32)
+            write_image(tmp_path / "new.exr", px, depth=depth, compression=compression, colorspace=cs)
+            with monkeypatch.context() as m:
+                m.setattr(images, "_openexr_writes", lambda *a: False)
+                write_image(tmp_path / "oiio.exr", px, depth=depth, compression=compression, colorspace=cs)
+            new = (tmp_path / "new.exr").read_bytes()
+            assert b"type\0string\0" in new
+            assert _without_type_attribute(new) == (tmp_path / "oiio.exr").read_bytes(), (depth, c, cs)
+
+
+def test_openexr_reads_what_openimageio_reads(tmp_path, monkeypatch):
+    from bakekit.io import images
+    from bakekit.io.envmaps import write_exr_envmap
+
+    rng = np.random.default_rng(1)
+    files = []
+    for c in (1, 2, 3, 4, 5):
+        for depth in ("half", "float"):
+            px = (rng.random((13, 21, c)) * 5).astype(np.float32)
+            px[0, 0, 0], px[1, 2, 0], px[2, 1, 0] = np.nan, np.inf, -3.0
+            files.append(tmp_path / f"{c}{depth}.exr")
+            write_image(files[-1], px, depth=depth, attributes={"bakekit:note": "x"} if c == 4 else None)
+    files.append(tmp_path / "env.exr")
+    write_exr_envmap(files[-1], rng.random((8, 16, 3)).astype(np.float32), "latlong")
+    used = []
+    real = images._read_exr_pixels
+    monkeypatch.setattr(images, "_read_exr_pixels", lambda *a: used.append(real(*a) is not None) or real(*a))
+    for path in files:
+        for native in (False, True):
+            ours = read_image(path, native=native)
+            with monkeypatch.context() as m:
+                m.setattr(images, "_read_exr_pixels", lambda *a: None)
+                theirs = read_image(path, native=native)
+            assert ours.pixels.dtype == theirs.pixels.dtype and ours.pixels.shape == theirs.pixels.shape
+            np.testing.assert_array_equal(ours.pixels, theirs.pixels)
+            assert (ours.depth, ours.channel_names, ours.attributes) == (theirs.depth, theirs.channel_names,
+                                                                        theirs.attributes)
+    assert all(used)  # every one of these went through the OpenEXR module
+    assert read_image(files[-1]).attributes["textureformat"].startswith("LatLong")
+
+
+def test_exr_files_openexr_does_not_read_plainly_go_to_openimageio(tmp_path, monkeypatch):
+    """Tiled files and data windows off the origin are OpenImageIO's; a truncated file keeps its message."""
+    import OpenImageIO as oiio
+
+    from bakekit.io import images
+
+    px = np.random.default_rng(2).random((20, 24, 3)).astype(np.float32)
+    tiled = tmp_path / "tiled.exr"
+    spec = oiio.ImageSpec(24, 20, 3, "float")
+    spec.tile_width = spec.tile_height = 16
+    out = oiio.ImageOutput.create(str(tiled))
+    assert out.open(str(tiled), spec) and out.write_image(px) and out.close()
+    window = tmp_path / "window.exr"
+    spec = oiio.ImageSpec(24, 20, 3, "float")
+    spec.x, spec.y = 3, 2
+    out = oiio.ImageOutput.create(str(window))
+    assert out.open(str(window), spec) and out.write_image(px) and out.close()
+    used = []
+    real = images._read_exr_pixels
+    monkeypatch.setattr(images, "_read_exr_pixels", lambda *a: used.append(real(*a) is not None) or real(*a))
+    for path in (tiled, window):
+        np.testing.assert_array_equal(read_image(path).pixels, px)
+    assert used == [False, False]
+    good = tmp_path / "good.exr"
+    write_image(good, px, depth="float")
+    (tmp_path / "cut.exr").write_bytes(good.read_bytes()[:-100])
+    with pytest.raises(ImageIOError, match="cut.exr: cannot read"):
+        read_image(tmp_path / "cut.exr")
+
+
+def test_a_damaged_exr_is_one_error_and_nothing_on_stdout_or_stderr(tmp_path, capfd):
+    """The OpenEXR module prints a warning on stdout for a damaged file and OpenEXR's core writes to fd 2:
+    neither may reach the user (a --json summary is on stdout); the error is OpenImageIO's one line."""
+    good = tmp_path / "good.exr"
+    write_image(good, np.random.default_rng(4).random((200, 64, 3)).astype(np.float32), depth="float")
+    data = good.read_bytes()
+    for name, damaged in (("cut.exr", data[: len(data) // 2]), ("short.exr", data[:-100])):
+        (tmp_path / name).write_bytes(damaged)
+        capfd.readouterr()
+        with pytest.raises(ImageIOError, match=f"{name}: cannot read"):
+            read_image(tmp_path / name)
+        out, err = capfd.readouterr()
+        assert out == "" and err == ""

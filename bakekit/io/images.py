@@ -130,8 +130,10 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
             fmt = {"8": "uint8", "16": "uint16"}[depth]
         elif native and depth == "half" and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
             fmt = "half"
-        with _quiet_stderr():
-            pixels = inp.read_image(0, 0, 0, c, fmt)
+        pixels = _read_exr_pixels(path, spec, inp.format_name(), native) if depth in ("half", "float") else None
+        if pixels is None:
+            with _quiet_stderr():
+                pixels = inp.read_image(0, 0, 0, c, fmt)
         if pixels is None:
             raise ImageIOError(f"{path}: cannot read pixels: {_error_text(inp)}")
         err = inp.geterror()
@@ -146,6 +148,52 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
         with _quiet_stderr():
             inp.close()
     return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+
+
+def _read_exr_pixels(path: Path, spec, format_name: str, native: bool) -> np.ndarray | None:
+    """The pixels of a plain OpenEXR file through the OpenEXR module: ``(H, W, C)`` float32 (float16 for
+    ``native`` half), the same values OpenImageIO reads, in the channel order of its ``spec``; None for a
+    file it should read itself.
+
+    Why: OpenImageIO spends about 2.8 times the CPU time of the OpenEXR module on the same file (measured
+    here on a 4096 x 2048 float ZIP panorama: 0.8-0.9 s against 0.30 s, one thread each), and reading is most
+    of a panorama-to-cube conversion. Plain means: one part, scanlines, the data window is the display
+    window at the origin, every channel of one type (half or float) at full resolution. Anything else, and
+    any error, goes to OpenImageIO, whose messages and conversions are the reference.
+    """
+    if (format_name != "openexr" or spec.tile_width or spec.get_int_attribute("oiio:subimages", 1) != 1
+            or (spec.x, spec.y, spec.full_x, spec.full_y) != (0, 0, 0, 0)
+            or (spec.full_width, spec.full_height) != (spec.width, spec.height) or spec.deep
+            or len(set(spec.channelformats)) > 1):
+        return None
+    names = tuple(spec.channelnames)
+    try:
+        import OpenEXR
+
+        merged = names in (("R", "G", "B"), ("R", "G", "B", "A"))
+        # a damaged file makes the module print a warning on sys.stdout and OpenEXR's core on fd 2
+        with _quiet_stderr(), _quiet_stdout(), OpenEXR.File(str(path), separate_channels=not merged) as exr:
+            if len(exr.parts) != 1:
+                return None
+            channels = exr.channels()
+            if merged:
+                planes = [channels.get("".join(names))]
+            else:
+                planes = [channels.get(n) for n in names]
+            if any(p is None or p.xSampling != 1 or p.ySampling != 1 for p in planes):
+                return None
+            arrays = [p.pixels for p in planes]
+    except Exception:  # noqa: BLE001 - any trouble: OpenImageIO reads it and words the error
+        return None
+    want = np.float16 if native and spec.format == _oiio().TypeDesc("half") else np.float32
+    if any(a.dtype not in (np.float16, np.float32) or a.shape[:2] != (spec.height, spec.width) for a in arrays):
+        return None
+    if merged:
+        return np.ascontiguousarray(arrays[0], dtype=want)
+    out = np.empty((spec.height, spec.width, len(arrays)), dtype=want)
+    for k, a in enumerate(arrays):
+        out[..., k] = a
+    return out
 
 
 _quiet_lock = threading.Lock()
@@ -179,6 +227,33 @@ def _quiet_stderr():
                 os.dup2(_quiet["saved"], 2)
                 os.close(_quiet["saved"])
                 _quiet["saved"] = None
+
+
+_stdout_lock = threading.Lock()
+_stdout = {"depth": 0, "saved": None}
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send Python's ``sys.stdout`` to a sink for the ``with`` block (the OpenEXR module prints its warnings
+    there, which would corrupt a command's ``--json``). Thread-safe as :func:`_quiet_stderr` is: the first of
+    several concurrent readers swaps it, the last one puts it back."""
+    import io
+    import sys
+
+    with _stdout_lock:
+        if _stdout["depth"] == 0:
+            _stdout["saved"] = sys.stdout
+            sys.stdout = io.StringIO()
+        _stdout["depth"] += 1
+    try:
+        yield
+    finally:
+        with _stdout_lock:
+            _stdout["depth"] -= 1
+            if _stdout["depth"] == 0:
+                sys.stdout = _stdout["saved"]
+                _stdout["saved"] = None
 
 
 def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None, progress=None) -> dict:
@@ -337,6 +412,8 @@ def write_image(
         stored = np.ascontiguousarray(quantise(px, depth))
     if fmt == "png":  # bakekit's own two-core encoder (bakekit/io/png.py)
         return _write_png(path, stored, colorspace, int(compression), attributes, progress)
+    if fmt == "exr" and _openexr_writes(attributes, channel_names, c):
+        return _write_exr(path, stored, compression, colorspace, progress)
     oiio = _oiio()
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
     spec.channelnames = channel_names or default_channel_names(c)
@@ -378,6 +455,84 @@ def write_image(
     if progress is not None:
         progress(1.0)
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
+
+
+_EXR_COMPRESSION_NAMES = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION",
+                          "zip": "ZIP_COMPRESSION", "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION",
+                          "b44": "B44_COMPRESSION", "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION",
+                          "dwab": "DWAB_COMPRESSION"}
+_EXR_COLOR_INTEROP = {"data": "data", "srgb": "srgb_rec709_scene", "linear": "lin_rec709_scene"}
+
+
+def _openexr_writes(attributes, channel_names, nchannels: int) -> bool:
+    """Whether an EXR goes through :func:`_write_exr`: no extra attributes, the default channel names."""
+    return not attributes and channel_names in (None, default_channel_names(nchannels))
+
+
+def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, progress=None) -> dict:
+    """A scanline EXR of ``stored`` ``(H, W, C)`` float16/float32 through the OpenEXR module, atomically.
+
+    The file OpenImageIO would write, less its cost: the same channels (Y / R G / R G B / R G B A / channel0...),
+    compression and ``colorInteropID``, and pixel chunks byte for byte the same (tests/test_images.py checks
+    it); the header also carries OpenEXR's standard ``type`` attribute (``scanlineimage``), which the module
+    always writes. Why: the OpenEXR module encodes a 1024^2 half RGB face in about half the CPU time of
+    OpenImageIO's writer (0.05 s against 0.10 s here), and six faces are a third of a panorama-to-cube run.
+    """
+    import OpenEXR
+
+    h, w, c = stored.shape
+    names = default_channel_names(c)
+    if names in (("R", "G", "B"), ("R", "G", "B", "A")):
+        channels = {"".join(names): stored}
+    else:
+        channels = {name: np.ascontiguousarray(stored[..., k]) for k, name in enumerate(names)}
+    header = {"compression": getattr(OpenEXR, _EXR_COMPRESSION_NAMES[compression]),
+              "colorInteropID": _EXR_COLOR_INTEROP[colorspace]}
+    with atomic_path(path) as tmp:
+        try:
+            with OpenEXR.File(header, channels) as exr:
+                exr.write(str(tmp))
+        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
+            raise ImageIOError(f"{path}: cannot write OpenEXR: {str(exc).replace(str(tmp), str(path))}") from None
+        size = tmp.stat().st_size
+        if not _exr_chunks_complete(tmp, size):
+            # the module flushes its last buffer on close and does not report a failure there (a full disk)
+            raise ImageIOError(f"{path}: cannot write pixels: the file came out incomplete ({size} bytes; disk full?)")
+    if progress is not None:
+        progress(1.0)
+    return {"path": str(path), "width": w, "height": h, "channels": c,
+            "depth": "half" if stored.dtype == np.float16 else "float", "bytes": size}
+
+
+def _exr_chunks_complete(path, size: int) -> bool:
+    """Whether a single-part scanline EXR of ``size`` bytes holds its whole offset table and every chunk it
+    lists, the last one ending at the end of the file (OpenEXR file layout: magic, version, header
+    attributes ``name\0 type\0 int32 size, value``, a null byte, one uint64 offset per chunk, then chunks
+    of ``int32 y, int32 data size, data``)."""
+    import struct
+
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(min(size, 1 << 16))
+            pos = 8
+            while data[pos] != 0:
+                type_end = data.index(b"\0", data.index(b"\0", pos) + 1)
+                pos = type_end + 5 + struct.unpack_from("<i", data, type_end + 1)[0]
+            table = pos + 1
+            first = struct.unpack_from("<Q", data, table)[0]
+            count = (first - table) // 8
+            if count < 1 or first > size:
+                return False
+            fh.seek(table)
+            offsets = struct.unpack(f"<{count}Q", fh.read(8 * count))
+            last = max(offsets)
+            if any(o < first or o + 8 > size for o in offsets):
+                return False
+            fh.seek(last)
+            _, length = struct.unpack("<ii", fh.read(8))
+            return last + 8 + length == size
+    except (OSError, IndexError, ValueError, struct.error):
+        return False
 
 
 __all__ = [

@@ -10,6 +10,9 @@ Rows (see ``cli/bench/__init__.py`` for the shared keys):
   Table 8.19 exactly buys.
 * ``target:latlong4096-faces1024``: the whole process in a subprocess (``bakekit cubemap`` on a generated
   4096 x 2048 float EXR, six 1024^2 half EXR faces, bilinear); target <= 1.0 s.
+* ``item5:run<k>`` and ``target:item5 ...`` (issue 11, item 5): the same job through ``bakekit cubemap`` and
+  through py360convert + OpenImageIO (:data:`PEER_SCRIPT`), both whole processes on the same file, alternating,
+  five runs: wall and CPU seconds of each, ratio bakekit / peer per run (target <= 0.5), then the ranges.
 * ``target:scene100k-faces512``: scene capture of a ~100k-triangle scene to six 512^2 faces; target <= 2 s.
 """
 from __future__ import annotations
@@ -127,6 +130,134 @@ def _target_latlong(quick):
                 note="whole process in a subprocess; compute overlaps write")
 
 
+# The peer of the issue's item 5, a whole process of its own that imports nothing of bakekit: OpenImageIO reads
+# the panorama, py360convert.e2c resamples it bilinearly (through OpenCV's remap when OpenCV is installed, as
+# the bench-peers extra does), OpenImageIO writes six half-float ZIP EXR faces, each call checked.
+PEER_SCRIPT = r"""
+import os, sys
+import numpy as np
+import OpenImageIO as oiio
+import py360convert
+src, out, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+inp = oiio.ImageInput.open(src)
+if inp is None:
+    sys.exit("cannot open " + src + ": " + oiio.geterror())
+pano = inp.read_image(0, 0, 0, 3, "float")
+inp.close()
+if pano is None:
+    sys.exit("cannot read " + src)
+faces = py360convert.e2c(pano, face_w=n, mode="bilinear", cube_format="list")
+os.makedirs(out, exist_ok=True)
+for k, face in enumerate(faces):
+    path = os.path.join(out, "face%d.exr" % k)
+    spec = oiio.ImageSpec(n, n, 3, "half")
+    spec.attribute("compression", "zip")
+    o = oiio.ImageOutput.create(path)
+    if o is None or not o.open(path, spec) or not o.write_image(face.astype(np.float16)) or not o.close():
+        sys.exit("cannot write " + path + ": " + oiio.geterror())
+"""
+ITEM5_METHOD = "target:item5 bakekit / (py360convert + OpenImageIO)"
+ITEM5_TARGET = 0.5
+
+
+def _timed_child(cmd: list[str]) -> tuple[float, float]:
+    """Run ``cmd`` to completion; its wall seconds and CPU seconds (user + system, the child and every
+    process it waited for, from ``getrusage(RUSAGE_CHILDREN)``)."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise BakeError(f"{' '.join(cmd[:3])} ... failed: {proc.stderr.strip()[-400:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def _exr_faces_kind(folder: str) -> set:
+    """(width, height, pixel type, compression) of every EXR in ``folder``, to check both sides wrote alike."""
+    import OpenImageIO as oiio
+
+    kinds = set()
+    for name in sorted(os.listdir(folder)):
+        if name.endswith(".exr"):
+            inp = oiio.ImageInput.open(os.path.join(folder, name))
+            spec = inp.spec()
+            kinds.add((spec.width, spec.height, str(spec.format), spec.get_string_attribute("compression")))
+            inp.close()
+    return kinds
+
+
+def item5_rows(quick: bool = False, runs: int | None = None) -> list[dict]:
+    """Issue 11 item 5: a 4096 x 2048 float panorama (one EXR file, ZIP) to six 1024^2 half-float ZIP EXR faces,
+    bilinear, ``bakekit cubemap`` against py360convert + OpenImageIO, both whole processes, alternating which
+    goes first, ``runs`` times (5; 2 when quick, at 512 x 256 -> 128^2). One row per run: both wall times,
+    ``ratio`` = bakekit / peer (target <= 0.5), and the same for CPU seconds (user + system); then one row with
+    the ranges. Both sides' faces are checked to be the same size, pixel type and compression."""
+    try:
+        import py360convert  # noqa: F401
+    except ImportError:
+        return [{"suite": SUITE, "method": ITEM5_METHOD, "size": None, "compute_s": None, "encode_s": None,
+                 "mpix": None, "error": None, "error_unit": None,
+                 "skipped": "py360convert not installed: pip install 'bakekit[bench-peers]'"}]
+    from bakekit.io.images import write_image
+
+    from .peers import _best_match_error
+
+    h, w, n = (256, 512, 128) if quick else (2048, 4096, 1024)
+    runs = runs or (2 if quick else 5)
+    exe = os.path.join(os.path.dirname(sys.executable), "bakekit")
+    ours_cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "bakekit_cli.main"]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bakekit-bench-item5-") as tmp:
+        src = os.path.join(tmp, "pano.exr")
+        write_image(src, analytic_panorama(h, w), depth="float", compression="zip")
+        for k in range(runs):
+            ours_out, peer_out = os.path.join(tmp, f"ours{k}"), os.path.join(tmp, f"peer{k}")
+            ours = ours_cmd + ["cubemap", src, "-o", ours_out, "--from", "latlong", "--size", str(n),
+                               "--filter", "bilinear", "--depth", "half", "--compression", "zip"]
+            peer = [sys.executable, "-c", PEER_SCRIPT, src, peer_out, str(n)]
+            if k % 2 == 0:
+                ours_t, peer_t = _timed_child(ours), _timed_child(peer)
+            else:
+                peer_t, ours_t = _timed_child(peer), _timed_child(ours)
+            if k == 0:
+                kinds = _exr_faces_kind(ours_out) | _exr_faces_kind(peer_out)
+                if len(kinds) != 1:
+                    raise BakeError(f"item 5: the two sides wrote different faces: {sorted(kinds)}")
+                from bakekit.bakes.cubemap import read_cube
+                from bakekit.io.images import read_image
+
+                truth = analytic_faces(n)
+                error = float(np.abs(read_cube(ours_out) - truth).max())
+                peer_faces = np.stack([read_image(os.path.join(peer_out, f"face{f}.exr")).pixels for f in range(6)])
+                peer_error = _best_match_error(peer_faces, truth)
+            ratio, cpu_ratio = ours_t[0] / peer_t[0], ours_t[1] / peer_t[1]
+            rows.append({"suite": SUITE, "method": f"item5:run{k + 1}", "size": n, "compute_s": None,
+                         "encode_s": None, "mpix": 6 * n * n / 1e6, "error": error,
+                         "error_unit": "max abs error (radiance ~1)", "whole_process_s": round(ours_t[0], 3),
+                         "bakekit_s": round(ours_t[0], 3), "peer_s": round(peer_t[0], 3), "ratio": round(ratio, 3),
+                         "bakekit_cpu_s": round(ours_t[1], 3), "peer_cpu_s": round(peer_t[1], 3),
+                         "cpu_ratio": round(cpu_ratio, 3), "peer_error": peer_error,
+                         "summary": f"bakekit {ours_t[0]:.2f} s, peer {peer_t[0]:.2f} s, ratio {ratio:.2f} (wall); "
+                                    f"CPU {ours_t[1]:.2f} s against {peer_t[1]:.2f} s, ratio {cpu_ratio:.2f}"})
+    walls = [r["ratio"] for r in rows]
+    cpus = [r["cpu_ratio"] for r in rows]
+    met = max(walls) <= ITEM5_TARGET
+    rows.append({"suite": SUITE, "method": ITEM5_METHOD, "size": n, "compute_s": None, "encode_s": None,
+                 "mpix": 6 * n * n / 1e6, "error": error, "error_unit": "max abs error (radiance ~1)",
+                 "ratio_min": min(walls), "ratio_max": max(walls), "cpu_ratio_min": min(cpus),
+                 "cpu_ratio_max": max(cpus), "target": ITEM5_TARGET, "met": met, "peer_error": peer_error,
+                 "summary": f"{w}x{h} float EXR -> 6 x {n}^2 half ZIP EXR, whole processes, {runs} alternating runs: "
+                            f"bakekit / peer {min(walls):.2f}-{max(walls):.2f} wall, {min(cpus):.2f}-{max(cpus):.2f} "
+                            f"CPU (target <= {ITEM5_TARGET}: {'met' if met else 'NOT met'} on every run's wall time)",
+                 "note": "peer: OpenImageIO read, py360convert.e2c bilinear (OpenCV remap), OpenImageIO write, "
+                         "same input file, same face size, pixel type and compression (checked)"})
+    return rows
+
+
 def _target_scene(quick):
     from bakekit.scene import benchmark_scene, capture_faces
 
@@ -143,6 +274,7 @@ def _target_scene(quick):
 def run(quick: bool = False) -> list[dict]:
     rows = _filter_rows(128, 256, 32) if quick else _filter_rows(1024, 2048, 256)
     rows.append(_target_latlong(quick))
+    rows.extend(item5_rows(quick))
     try:
         rows.append(_target_scene(quick))
     except ImportError:  # scene capture not available
