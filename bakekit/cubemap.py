@@ -17,6 +17,7 @@ extremes (no ringing below 0 next to a bright sun).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +27,11 @@ from .conventions import CUBE_FACES, cube_face_direction
 from .errors import InputError, OptionError
 from .parallel import map_blocks, row_blocks
 from .progress import report
-from .sampling import (bilinear_latlong_grid, check_faces, latlong_side_face_coordinates,  # noqa: F401
-                       pad_panorama, sample_cube, sample_latlong, sample_latlong_frac)
+from .sampling import (bilinear_latlong, bilinear_latlong_grid, check_faces,  # noqa: F401
+                       latlong_cap_face_coordinates, latlong_row_taps, latlong_side_face_coordinates, pad_panorama,
+                       sample_cube, sample_latlong, sample_latlong_frac)
 
+_CACHE_LOCK = threading.Lock()  # an Environment's lazily made tables, shared by the pool's threads
 _BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
 FILTERS = ("nearest", "bilinear", "bicubic", "area")
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
@@ -177,6 +180,22 @@ class Environment:
             self._padded = pad_panorama(self.pixels, 2)
         return self._padded
 
+    def side_face_rows(self, n: int):
+        """The row half of the bilinear lookups of the four side faces (±X, ±Z) at ``n`` per side, which they
+        share (a side face's latitude depends on its row and on |s| only, alike on all four): ``(y_frac (n, n)
+        float32, then y0, fy, polar``: :func:`~bakekit.sampling.latlong_row_taps`). Made once per size,
+        whichever thread asks first."""
+        with _CACHE_LOCK:
+            cache = self.__dict__.setdefault("_side_rows", {})
+            if n not in cache:
+                f = CUBE_FACES[0]
+                sc = conv.texel_centres(n) * 2.0 - 1.0
+                _, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
+                                                          (f.sc_sign * sc).astype(np.float32),
+                                                          (f.tc_sign * sc).astype(np.float32), self.convention)
+                cache[n] = (y_frac, *latlong_row_taps(self.pixels.shape[0], y_frac))
+            return cache[n]
+
     def coarser(self) -> Environment | None:
         """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
         covers (a panorama's rows weighted by cos(latitude), a face's texels by their solid angle); None
@@ -252,11 +271,13 @@ def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.
 class FaceGrid:
     """The output grid of cube face ``face`` at ``size`` per side: ``grid(rows, offsets)`` is
     :func:`_face_grid`; ``side_face`` (the face, or None for the caps ±Y) lets a resampling take the
-    per-column path (:func:`_side_face_bilinear`) where it gives the same values."""
+    per-column path (:func:`_side_face_bilinear`) where it gives the same values, ``cap_face`` (±Y, else
+    None) the mirrored-half path (:func:`_cap_face_bilinear`)."""
 
     def __init__(self, face: int, size: int):
         self.face, self.size = int(face), int(size)
         self.side_face = None if CUBE_FACES[self.face].major_axis == 1 else self.face
+        self.cap_face = self.face if CUBE_FACES[self.face].major_axis == 1 else None
 
     def __call__(self, rows: slice, offsets: np.ndarray):
         return _face_grid(self.face, self.size, rows, offsets)
@@ -341,18 +362,35 @@ def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.
     f = CUBE_FACES[face]
     sc = conv.texel_centres(n) * 2.0 - 1.0
     tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
-    x_frac, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
-                                                   (f.sc_sign * sc).astype(np.float32),
-                                                   (f.tc_sign * tc).astype(np.float32), env.convention)
-    return bilinear_latlong_grid(env.pixels, x_frac, y_frac)
+    x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
+                                              (f.sc_sign * sc).astype(np.float32),
+                                              (f.tc_sign * tc[:1]).astype(np.float32), env.convention)
+    y_frac, y0, fy, polar = env.side_face_rows(n)
+    return bilinear_latlong_grid(env.pixels, x_frac, y_frac[rows], (y0[rows], fy[rows], polar[rows]))
+
+
+def _cap_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
+    """The caps (±Y) of panorama -> faces, bilinear, one sample per texel, no yaw: the same values as
+    ``env.sample`` on :func:`_face_grid`'s directions, with the coordinates of :func:`latlong_cap_face_coordinates`
+    (half the arctangents, by the mirror symmetry of a face's columns)."""
+    f = CUBE_FACES[face]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
+    x_frac, y_frac = latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
+                                                  (f.tc_sign * tc).astype(np.float32), env.convention)
+    c = env.channels
+    return bilinear_latlong(env.pixels, x_frac.reshape(-1), y_frac.reshape(-1)).reshape(len(tc), n, c)
 
 
 def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, filter: str) -> np.ndarray:
     """``env`` on output rows ``rows`` of ``grid(rows, offsets) -> (dirs, weights)``: ``(R, W, C) float32``."""
     face = getattr(grid, "side_face", None)
-    if (face is not None and offsets.shape[0] == 1 and filter in ("bilinear", "area") and env.kind == "latlong"
-            and not env.yaw_deg):
+    plain = offsets.shape[0] == 1 and filter in ("bilinear", "area") and env.kind == "latlong" and not env.yaw_deg
+    if plain and face is not None:
         return _side_face_bilinear(env, face, grid.size, rows)
+    cap = getattr(grid, "cap_face", None)
+    if plain and cap is not None:
+        return _cap_face_bilinear(env, cap, grid.size, rows)
     d, wgt = grid(rows, offsets)
     vals = env.sample(d, filter)  # (R, W, K, C)
     if offsets.shape[0] == 1:
@@ -364,7 +402,8 @@ def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, fil
 def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
               progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
     """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows, in this
-    thread (a caller that runs one of these per thread: the pipelined face writer)."""
+    thread (a caller that runs one of these per thread: the pipelined face writer). ``out``: the array to
+    fill, float32 or float16 (each row block then rounded to half as it is stored)."""
     env, offsets = _resample_plan(env, out_angle, filter)
     blocks = row_blocks(height, _block_rows(height, offsets.shape[0]))
     for r0, r1 in blocks:

@@ -619,27 +619,75 @@ def latlong_side_face_coordinates(major_axis: int, major_sign: int, s_axis: int,
     return x_frac, y_frac
 
 
-def bilinear_latlong_grid(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray) -> np.ndarray:
+def latlong_row_taps(height: int, y_frac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The row half of a bilinear panorama lookup at ``y/H`` fractions ``y_frac`` (any shape, float32), for a
+    panorama of ``height`` rows: ``(y0 intp, fy float32 (..., 1), polar bool)``, the first row, the fraction
+    towards the next and whether the taps cross a pole (those samples take the general path). The operations
+    of :func:`bilinear_latlong`, so a caller may compute them once for several lookups that share rows."""
+    y = y_frac * height
+    y -= 0.5
+    polar = (y < 0) | (y > height - 1)
+    np.clip(y, 0, height - 1, out=y)
+    y0 = y.astype(np.intp)
+    fy = (y - y0).astype(np.float32)[..., None]
+    return y0, fy, polar
+
+
+def bilinear_latlong_grid(pano: np.ndarray, x_frac: np.ndarray, y_frac: np.ndarray, row_taps=None) -> np.ndarray:
     """:func:`bilinear_latlong` on a grid whose ``x/W`` depends on the column only: ``x_frac (W,)``, ``y_frac
     (R, W)`` float32; returns ``(R, W, C) float32``, the same values as :func:`bilinear_latlong` on the
-    broadcast grid (every per-column quantity is computed once, by the same operations)."""
+    broadcast grid (every per-column quantity is computed once, by the same operations). ``row_taps``:
+    :func:`latlong_row_taps` of ``y_frac`` when the caller has them (the four side faces share them)."""
     h, w, c = pano.shape
     flat = pano.reshape(-1, c)
     x = x_frac * w
     x -= 0.5
     x[x < 0] += w
     x[x >= w] -= w
-    y = y_frac * h
-    y -= 0.5
-    polar = (y < 0) | (y > h - 1)
-    np.clip(y, 0, h - 1, out=y)
+    y0, fy, polar = latlong_row_taps(h, y_frac) if row_taps is None else row_taps
     x0 = x.astype(np.intp)
-    y0 = y.astype(np.intp)
     fx = (x - x0).astype(np.float32)[None, :, None]
-    fy = (y - y0).astype(np.float32)[..., None]
     top = _wrapped_bilinear(flat, w, h, x0, y0, fx, fy)
     if np.any(polar):
         xb = np.broadcast_to(x_frac, y_frac.shape)
         top[polar] = sample_latlong_frac(pano, xb[polar].astype(np.float64), y_frac[polar].astype(np.float64),
                                          "bilinear")
     return top
+
+
+def latlong_cap_face_coordinates(major_sign: int, s_values: np.ndarray, t_values: np.ndarray,
+                                 convention: str = "openexr") -> tuple[np.ndarray, np.ndarray]:
+    """Panorama coordinates of a cap face's texel grid (±Y: directions ``(s_values[c], major_sign, t_values[r])``,
+    ``s_values (W,)``, ``t_values (R,)`` float32): ``(x_frac, y_frac)``, each ``(R, W) float32``.
+
+    Bit for bit what :func:`~bakekit.conventions.direction_to_latlong` gives for the full grid in float32,
+    with half the arctangents and hypotenuses when the columns are mirror images (``s[c] = -s[W-1-c]``
+    exactly, true of texel centres whenever ``W`` divides evenly, as powers of two do): ``hypot`` is even
+    and ``arctan2(-x, z) = -arctan2(x, z)`` in IEEE arithmetic, so the left half is the right half mirrored,
+    its longitude negated, before the same final operations. Other conventions and grids: the general path.
+    """
+    s = np.asarray(s_values, dtype=np.float32)
+    t = np.asarray(t_values, dtype=np.float32)
+    w, half = len(s), len(s) // 2
+    if convention not in ("openexr", "mirrored") or w % 2 or not np.array_equal(s[:half], -s[::-1][:half]) \
+            or not np.all(s[half:] > 0):
+        d = np.empty((len(t), w, 3), dtype=np.float32)
+        d[..., 0], d[..., 1], d[..., 2] = s[None, :], major_sign, t[:, None]
+        return conv.direction_to_latlong(d, convention, dtype=np.float32)
+    dx = np.broadcast_to(s[None, half:], (len(t), w - half))
+    dz = np.broadcast_to(t[:, None], dx.shape)
+    horizontal = np.hypot(dx, dz)
+    lat_half = np.arctan2(np.full(dx.shape, major_sign, dtype=np.float32), horizontal)
+    lon_half = np.arctan2(dx, dz)
+    lat = np.empty((len(t), w), dtype=np.float32)
+    lon = np.empty((len(t), w), dtype=np.float32)
+    lat[:, half:] = lat_half
+    lat[:, :half] = lat_half[:, ::-1]
+    lon[:, half:] = lon_half
+    np.negative(lon_half[:, ::-1], out=lon[:, :half])
+    # the last operations of direction_to_latlong, on the whole grid
+    x_frac = 0.5 - lon / (2.0 * np.pi) if convention == "openexr" else 0.5 + lon / (2.0 * np.pi)
+    y_frac = 0.5 - lat * (1.0 / np.pi)
+    x_frac = np.mod(x_frac, 1.0)
+    x_frac[x_frac >= 1.0] = 0.0
+    return x_frac, y_frac

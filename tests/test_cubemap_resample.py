@@ -1,4 +1,5 @@
-"""The panorama -> faces hot path: side faces resampled per column give bit for bit the per-texel lookup."""
+"""The panorama -> faces hot path: side faces resampled per column, caps by their mirror symmetry, give bit for
+bit the per-texel lookup."""
 from __future__ import annotations
 
 import numpy as np
@@ -30,3 +31,33 @@ def test_faces_use_the_per_column_path_only_where_it_applies(rng):
     faces = cm.environment_to_faces(turned, 8, "bilinear")
     d = np.stack([cm._face_grid(f, 8, slice(0, 8), cm._subsample_offsets(1))[0] for f in range(6)])
     np.testing.assert_array_equal(faces, turned.sample(d, "bilinear").reshape(6, 8, 8, 3))
+
+
+@pytest.mark.parametrize("convention", ["openexr", "mirrored", "x-centre", "z-up"])
+@pytest.mark.parametrize("h, w, n", [(64, 128, 32), (31, 63, 16), (3, 4, 7), (100, 200, 64), (50, 100, 33)])
+def test_caps_by_mirrored_halves_are_bit_identical_to_the_per_texel_lookup(convention, h, w, n, rng):
+    """±Y: longitude and latitude computed on half the columns and mirrored (hypot is even, arctan2 odd in its
+    first argument); other conventions and odd sizes take the general coordinates, with the same result."""
+    pano = (rng.random((h, w, 3)) * 5).astype(np.float32)
+    pano[0] = 7.0
+    env = cm.Environment("latlong", pano, convention)
+    offsets = cm._subsample_offsets(1)
+    for face in (2, 3):
+        grid = cm.FaceGrid(face, n)
+        assert grid.cap_face == face and grid.side_face is None
+        d, _ = grid(slice(0, n), offsets)
+        per_texel = env.sample(d, "bilinear").reshape(n, n, 3)
+        for rows in (slice(0, n), slice(1, max(2, n // 2))):
+            by_halves = cm._cap_face_bilinear(env, face, n, rows)
+            np.testing.assert_array_equal(by_halves.view(np.uint32), per_texel[rows].view(np.uint32))
+    assert all(cm.FaceGrid(f, n).cap_face is None for f in (0, 1, 4, 5))
+
+
+def test_side_faces_share_their_rows_and_caps_their_halves_in_environment_to_faces(rng):
+    """The whole resampling through the hot paths equals the per-texel lookup on every face."""
+    pano = (rng.random((64, 128, 3)) * 3).astype(np.float32)
+    env = cm.Environment("latlong", pano)
+    faces = cm.environment_to_faces(env, 32, "bilinear")
+    d = np.stack([cm._face_grid(f, 32, slice(0, 32), cm._subsample_offsets(1))[0] for f in range(6)])
+    np.testing.assert_array_equal(faces.view(np.uint32),
+                                  cm.Environment("latlong", pano).sample(d, "bilinear").reshape(6, 32, 32, 3).view(np.uint32))

@@ -377,15 +377,25 @@ def bake_cubemap(
             face_seconds = [0.0] * 6
             done = [0]
 
+            # Half EXR faces are rounded to half block by block as they are resampled (no float32 face to
+            # convert afterwards; the same rounding, so the same bytes). Nothing needs the clamp of
+            # _encode_for there: the source is sanitised to [0, 65504] and every filter's result lies within
+            # its taps' range (bilinear's lerps and area's positive weights cannot leave it; bicubic is
+            # clamped to its taps), which float16 holds.
+            half_faces = ff == "exr" and d == "half"
+
             def write_one(k):
                 if result is None:
                     start = time.perf_counter()
-                    face = np.empty((n, n, env.channels), dtype=np.float32)
+                    face = np.empty((n, n, env.channels), dtype=np.float16 if half_faces else np.float32)
                     _resample(env, FaceGrid(k, n), n, 2.0 / n, filter, out=face)
                     face_seconds[k] = time.perf_counter() - start
                 else:
                     face = result[k]
-                px, cs = _encode_for(face, ff, d, linear)
+                if face.dtype == np.float16:
+                    px, cs = face, "linear"
+                else:
+                    px, cs = _encode_for(face, ff, d, linear)
                 written = write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
                 done[0] += 1
                 report(progress, done[0] / 6.0)

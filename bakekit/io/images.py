@@ -387,9 +387,9 @@ def write_image(
 
     ``pixels``: ``(H, W)`` or ``(H, W, C)``, values in [0, 1] for integer depths (quantised by rounding,
     CONVENTIONS.md §2) or as they should be stored for half and float; ``uint8``/``uint16`` arrays are
-    taken as already quantised for depth 8/16. ``colorspace``: ``"data"`` (no
-    colour chunks, the default, for normal maps), ``"srgb"`` (values already sRGB-encoded; PNG gets the sRGB
-    chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
+    taken as already quantised for depth 8/16, ``float16`` arrays as already rounded for depth half.
+    ``colorspace``: ``"data"`` (no colour chunks, the default, for normal maps), ``"srgb"`` (values already
+    sRGB-encoded; PNG gets the sRGB chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
     ``progress(fraction)``: called as the file is written (PNG block by block; other formats at the end).
     """
     fmt, depth, compression = resolve_output_format(path, depth, compression)
@@ -407,6 +407,8 @@ def write_image(
         # already quantised by the caller (e.g. a fused bake): it must be the stored type exactly
         if INTEGER_DTYPE.get(depth) != px.dtype:
             raise ImageIOError(f"{path}: {px.dtype} pixels cannot be stored at depth {depth}")
+        stored = np.ascontiguousarray(px)
+    elif px.dtype == np.float16 and depth == "half":  # already half (a bake that rounded as it went)
         stored = np.ascontiguousarray(px)
     else:
         stored = np.ascontiguousarray(quantise(px, depth))
