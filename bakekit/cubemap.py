@@ -399,6 +399,33 @@ def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, fil
     return np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
 
 
+def round_to_half(values: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``values`` (float32, finite, >= 0) rounded to half into ``out`` (float16, the same shape): bit for
+    bit ``values.astype(np.float16)`` (IEEE round to nearest even), at about half its cost here (numpy's
+    cast is a scalar loop; this is a few integer passes over cache-sized blocks). Returns ``out``.
+
+    On the float32 bits ``b``: a value of at least 2^-14 (a normal half) keeps 10 of its 23 mantissa bits,
+    rounded by adding 0x0fff plus the lowest kept bit (ties to even) before the shift by 13, and its
+    exponent rebased from 127 to 15 (minus 112 << 10); from 65520 up that gives infinity (0x7c00). Below
+    2^-14 (a subnormal half, a multiple of 2^-24) the float32 sum ``value + 0.5`` rounds to that multiple,
+    and its bits less those of 0.5 are the half's. Checked against numpy on every 7th float32 up to 65504.
+    """
+    f = np.ascontiguousarray(values, dtype=np.float32)
+    b = f.view(np.uint32)
+    h = b >> 13
+    h &= 1  # the lowest mantissa bit kept: ties go to even
+    h += b
+    h += np.uint32(0x0FFF)
+    h >>= 13
+    h -= np.uint32(112 << 10)
+    np.minimum(h, np.uint32(0x7C00), out=h)
+    small = b < np.uint32(0x38800000)  # below 2^-14
+    if small.any():
+        h[small] = (f[small] + np.float32(0.5)).view(np.uint32) - np.uint32(0x3F000000)
+    np.copyto(out.view(np.uint16), h, casting="unsafe")
+    return out
+
+
 def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
               progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
     """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows, in this
@@ -410,7 +437,10 @@ def _resample(env: Environment, grid, height: int, out_angle: float, filter: str
         block_out = _resample_rows(env, grid, slice(r0, r1), offsets, filter)
         if out is None:
             out = np.empty((height,) + block_out.shape[1:], dtype=np.float32)
-        out[r0:r1] = block_out
+        if out.dtype == np.float16:
+            round_to_half(block_out, out[r0:r1])
+        else:
+            out[r0:r1] = block_out
         lo, hi = progress_range
         report(progress, lo + (hi - lo) * r1 / height)
     return out

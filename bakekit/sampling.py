@@ -679,15 +679,19 @@ def latlong_cap_face_coordinates(major_sign: int, s_values: np.ndarray, t_values
     horizontal = np.hypot(dx, dz)
     lat_half = np.arctan2(np.full(dx.shape, major_sign, dtype=np.float32), horizontal)
     lon_half = np.arctan2(dx, dz)
-    lat = np.empty((len(t), w), dtype=np.float32)
-    lon = np.empty((len(t), w), dtype=np.float32)
-    lat[:, half:] = lat_half
-    lat[:, :half] = lat_half[:, ::-1]
-    lon[:, half:] = lon_half
-    np.negative(lon_half[:, ::-1], out=lon[:, :half])
-    # the last operations of direction_to_latlong, on the whole grid
-    x_frac = 0.5 - lon / (2.0 * np.pi) if convention == "openexr" else 0.5 + lon / (2.0 * np.pi)
-    y_frac = 0.5 - lat * (1.0 / np.pi)
-    x_frac = np.mod(x_frac, 1.0)
+    # the last operations of direction_to_latlong, each half from its own values: (-a) / b is -(a / b) and
+    # 0.5 - (-q) is 0.5 + q exactly, so the left half needs no arctangent and no division of its own
+    turn = lon_half / (2.0 * np.pi)
+    x_frac = np.empty((len(t), w), dtype=np.float32)
+    right, left = (np.subtract, np.add) if convention == "openexr" else (np.add, np.subtract)
+    right(np.float32(0.5), turn, out=x_frac[:, half:])
+    left(np.float32(0.5), turn[:, ::-1], out=x_frac[:, :half])
+    # np.mod(x, 1.0) for these x (within a rounding of [0, 1]): x + 1 below 0, x - 1 from 1 up, else x itself
+    x_frac[x_frac < 0.0] += np.float32(1.0)
+    x_frac[x_frac >= 1.0] -= np.float32(1.0)
     x_frac[x_frac >= 1.0] = 0.0
+    y_half = np.float32(0.5) - lat_half * np.float32(1.0 / np.pi)
+    y_frac = np.empty((len(t), w), dtype=np.float32)
+    y_frac[:, half:] = y_half
+    y_frac[:, :half] = y_half[:, ::-1]
     return x_frac, y_frac

@@ -61,3 +61,19 @@ def test_side_faces_share_their_rows_and_caps_their_halves_in_environment_to_fac
     d = np.stack([cm._face_grid(f, 32, slice(0, 32), cm._subsample_offsets(1))[0] for f in range(6)])
     np.testing.assert_array_equal(faces.view(np.uint32),
                                   cm.Environment("latlong", pano).sample(d, "bilinear").reshape(6, 32, 32, 3).view(np.uint32))
+
+
+def test_round_to_half_is_numpys_cast_bit_for_bit(rng):
+    """Every rounding boundary of half (the midpoints between neighbouring halves, one float32 step either
+    side), the subnormal range, the top of the range up to infinity, and random values."""
+    halves = np.arange(0, 0x7C00, dtype=np.uint16).view(np.float16).astype(np.float32)  # 0 .. 65504
+    mids = ((halves[:-1].astype(np.float64) + halves[1:]) / 2).astype(np.float32)
+    around = np.concatenate([mids, np.nextafter(mids, 0), np.nextafter(mids, np.inf), halves])
+    top = np.array([65504, 65519.996, 65520, 65536, 1e30], dtype=np.float32)
+    tiny = np.abs(rng.normal(0, 1e-5, 200_000)).astype(np.float32)
+    wide = (rng.random(500_000) ** 4 * 70_000).astype(np.float32)
+    values = np.concatenate([around, top, tiny, wide, np.zeros(3, np.float32)])
+    got = cm.round_to_half(values, np.empty(values.shape, np.float16))
+    with np.errstate(over="ignore"):  # numpy warns as values from 65520 up become infinity
+        expected = values.astype(np.float16)
+    np.testing.assert_array_equal(got.view(np.uint16), expected.view(np.uint16))
