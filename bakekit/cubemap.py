@@ -547,12 +547,13 @@ def exr_cube_to_faces(image: np.ndarray, name: str = "image") -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------
 
 
-def guess_kind(width: int, height: int, attributes: dict | None = None) -> str | None:
-    """The layout of a ``width x height`` image from its envmap attribute or aspect ratio, else None."""
+def guess_kind(width: int, height: int, attributes: dict | None = None, envmap: str | None = None) -> str | None:
+    """The layout of a ``width x height`` image from its envmap (``envmap`` "latlong"/"cube", or OpenImageIO's
+    ``textureformat`` in ``attributes``) or its aspect ratio, else None."""
     tf = str((attributes or {}).get("textureformat", ""))
-    if tf.startswith("CubeFace"):
+    if envmap == "cube" or tf.startswith("CubeFace"):
         return "exr-cube"
-    if tf.startswith("LatLong"):
+    if envmap == "latlong" or tf.startswith("LatLong"):
         return "latlong"
     ratios = {(2, 1): "latlong", (4, 3): "hcross", (3, 4): "vcross", (6, 1): "hstrip", (1, 6): "vstrip"}
     for (a, b), kind in ratios.items():

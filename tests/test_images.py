@@ -368,20 +368,23 @@ def test_openexr_reads_what_openimageio_reads(tmp_path, monkeypatch):
     files.append(tmp_path / "env.exr")
     write_exr_envmap(files[-1], rng.random((8, 16, 3)).astype(np.float32), "latlong")
     used = []
-    real = images._read_exr_pixels
-    monkeypatch.setattr(images, "_read_exr_pixels", lambda *a: used.append(real(*a) is not None) or real(*a))
+    real = images._read_plain_exr
+    monkeypatch.setattr(images, "_read_plain_exr", lambda *a: used.append(real(*a) is not None) or real(*a))
     for path in files:
         for native in (False, True):
             ours = read_image(path, native=native)
             with monkeypatch.context() as m:
-                m.setattr(images, "_read_exr_pixels", lambda *a: None)
+                m.setattr(images, "_read_plain_exr", lambda *a: None)
                 theirs = read_image(path, native=native)
             assert ours.pixels.dtype == theirs.pixels.dtype and ours.pixels.shape == theirs.pixels.shape
             np.testing.assert_array_equal(ours.pixels, theirs.pixels)
-            assert (ours.depth, ours.channel_names, ours.attributes) == (theirs.depth, theirs.channel_names,
-                                                                        theirs.attributes)
-    assert all(used)  # every one of these went through the OpenEXR module
-    assert read_image(files[-1]).attributes["textureformat"].startswith("LatLong")
+            assert (ours.depth, ours.channel_names, ours.envmap) == (theirs.depth, theirs.channel_names, theirs.envmap)
+            assert ours.attributes == theirs.attributes and dict(ours.attributes) == theirs.attributes
+    # Y, R G, R G B, R G B A (with an attribute of its own) through the OpenEXR module; five channels not
+    assert used == [c != 5 for c in (1, 2, 3, 4, 5) for _ in ("half", "float") for _ in (False, True)] + [True, True]
+    env = read_image(files[-1])
+    assert env.envmap == "latlong" and env.attributes["textureformat"].startswith("LatLong")
+    assert read_image(files[7]).attributes["bakekit:note"] == "x" and "DateTime" not in read_image(files[7]).attributes
 
 
 def test_exr_files_openexr_does_not_read_plainly_go_to_openimageio(tmp_path, monkeypatch):
@@ -402,8 +405,8 @@ def test_exr_files_openexr_does_not_read_plainly_go_to_openimageio(tmp_path, mon
     out = oiio.ImageOutput.create(str(window))
     assert out.open(str(window), spec) and out.write_image(px) and out.close()
     used = []
-    real = images._read_exr_pixels
-    monkeypatch.setattr(images, "_read_exr_pixels", lambda *a: used.append(real(*a) is not None) or real(*a))
+    real = images._read_plain_exr
+    monkeypatch.setattr(images, "_read_plain_exr", lambda *a: used.append(real(*a) is not None) or real(*a))
     for path in (tiled, window):
         np.testing.assert_array_equal(read_image(path).pixels, px)
     assert used == [False, False]

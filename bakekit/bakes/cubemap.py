@@ -74,14 +74,14 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
     else:
         image = read_image(p, max_pixels=max_pixels)
         if kind is None:
-            kind = guess_kind(image.width, image.height, image.attributes)
+            kind = guess_kind(image.width, image.height, envmap=image.envmap)
             if kind is None:
                 raise OptionError(
                     f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
                     f"say `source_kind` latlong|hcross|vcross|hstrip|vstrip|exr-cube", "source_kind"
                 )
             # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
-            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
+            guessed = image.envmap is None
         px = image.pixels
         if kind == "latlong":
             pixels = px

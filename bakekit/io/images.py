@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,14 +49,17 @@ class Image:
 
     ``pixels``: ``(H, W, C) float32``; integer formats scaled to [0, 1]. ``depth``: the stored depth, one of
     ``"8"``, ``"16"``, ``"half"``, ``"float"`` (or ``"32"`` for 32-bit integers, another number of bits
-    for odd integer files). ``channel_names``: as the file names them.
+    for odd integer files). ``channel_names``: as the file names them. ``attributes``: the header as
+    OpenImageIO names it (for a plain EXR read through the OpenEXR module, OpenImageIO reads it when it is
+    first looked at). ``envmap``: an OpenEXR environment map's layout.
     """
 
     pixels: np.ndarray
     depth: str
     channel_names: tuple[str, ...]
     path: Path
-    attributes: dict = field(default_factory=dict)
+    attributes: Mapping = field(default_factory=dict)  # the header, by OpenImageIO's names
+    envmap: str | None = None  # OpenEXR's envmap attribute: "latlong", "cube" or None
 
     @property
     def is_integer(self) -> bool:
@@ -108,6 +112,9 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     if declared is not None and declared[0] * declared[1] > max_pixels:
         w, h = declared
         raise ImageIOError(f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (`max_pixels`)")
+    plain = _read_plain_exr(path, max_pixels, native)
+    if plain is not None:
+        return plain
     oiio = _oiio()
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
@@ -130,10 +137,8 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
             fmt = {"8": "uint8", "16": "uint16"}[depth]
         elif native and depth == "half" and all(f == oiio.TypeDesc("half") for f in spec.channelformats):
             fmt = "half"
-        pixels = _read_exr_pixels(path, spec, inp.format_name(), native) if depth in ("half", "float") else None
-        if pixels is None:
-            with _quiet_stderr():
-                pixels = inp.read_image(0, 0, 0, c, fmt)
+        with _quiet_stderr():
+            pixels = inp.read_image(0, 0, 0, c, fmt)
         if pixels is None:
             raise ImageIOError(f"{path}: cannot read pixels: {_error_text(inp)}")
         err = inp.geterror()
@@ -147,53 +152,102 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     finally:
         with _quiet_stderr():
             inp.close()
-    return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+    textureformat = str(attributes.get("textureformat", ""))
+    envmap = "latlong" if textureformat.startswith("LatLong") else "cube" if textureformat.startswith("CubeFace") else None
+    return Image(np.ascontiguousarray(pixels), depth, names, path, attributes, envmap)
 
 
-def _read_exr_pixels(path: Path, spec, format_name: str, native: bool) -> np.ndarray | None:
-    """The pixels of a plain OpenEXR file through the OpenEXR module: ``(H, W, C)`` float32 (float16 for
-    ``native`` half), the same values OpenImageIO reads, in the channel order of its ``spec``; None for a
-    file it should read itself.
+_EXR_MAGIC = b"v/1\x01"
+# a plain EXR's channels (sorted, as the file lists them) -> the order OpenImageIO gives them
+_PLAIN_EXR_CHANNELS = {("B", "G", "R"): ("R", "G", "B"), ("A", "B", "G", "R"): ("R", "G", "B", "A"), ("Y",): ("Y",),
+                       ("G", "R"): ("R", "G")}
+
+
+class _HeaderAttributes(Mapping):
+    """The header attributes of ``path`` as OpenImageIO names them, read by OpenImageIO when first looked at
+    (a plain EXR read through the OpenEXR module needs neither OpenImageIO nor its header otherwise)."""
+
+    def __init__(self, path: Path):
+        self._path, self._items = path, None
+
+    def _load(self) -> dict:
+        if self._items is None:
+            oiio = _oiio()
+            with _quiet_stderr():
+                inp = oiio.ImageInput.open(str(self._path))
+            if inp is None:
+                raise ImageIOError(f"{self._path}: cannot read image: {_error_text()}")
+            self._items = {a.name: a.value for a in inp.spec().extra_attribs}
+            with _quiet_stderr():
+                inp.close()
+        return self._items
+
+    def __getitem__(self, key):
+        return self._load()[key]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __len__(self):
+        return len(self._load())
+
+
+def _read_plain_exr(path: Path, max_pixels: int, native: bool) -> Image | None:
+    """A plain OpenEXR file read through the OpenEXR module, or None for a file OpenImageIO should read.
 
     Why: OpenImageIO spends about 2.8 times the CPU time of the OpenEXR module on the same file (measured
     here on a 4096 x 2048 float ZIP panorama: 0.8-0.9 s against 0.30 s, one thread each), and reading is most
-    of a panorama-to-cube conversion. Plain means: one part, scanlines, the data window is the display
-    window at the origin, every channel of one type (half or float) at full resolution. Anything else, and
-    any error, goes to OpenImageIO, whose messages and conversions are the reference.
+    of a panorama-to-cube conversion; nor is OpenImageIO imported. Plain means: one part, scanlines, the data
+    window is the display window at the origin, channels R G B, R G B A, Y or R G of one type (half or float)
+    at full resolution. Everything :func:`read_image` returns is what OpenImageIO gives for such a file (the
+    pixels, in its channel order, the depth, the attributes, looked up by OpenImageIO when wanted; tested).
+    Anything else, and any error, goes to OpenImageIO, whose messages and conversions are the reference.
     """
-    if (format_name != "openexr" or spec.tile_width or spec.get_int_attribute("oiio:subimages", 1) != 1
-            or (spec.x, spec.y, spec.full_x, spec.full_y) != (0, 0, 0, 0)
-            or (spec.full_width, spec.full_height) != (spec.width, spec.height) or spec.deep
-            or len(set(spec.channelformats)) > 1):
-        return None
-    names = tuple(spec.channelnames)
+    with open(path, "rb") as fh:
+        if fh.read(4) != _EXR_MAGIC:
+            return None
     try:
         import OpenEXR
 
-        merged = names in (("R", "G", "B"), ("R", "G", "B", "A"))
         # a damaged file makes the module print a warning on sys.stdout and OpenEXR's core on fd 2
-        with _quiet_stderr(), _quiet_stdout(), OpenEXR.File(str(path), separate_channels=not merged) as exr:
-            if len(exr.parts) != 1:
+        with _quiet_stderr(), _quiet_stdout():
+            head = OpenEXR.File(str(path), header_only=True)
+            if len(head.parts) != 1:
                 return None
-            channels = exr.channels()
-            if merged:
-                planes = [channels.get("".join(names))]
-            else:
-                planes = [channels.get(n) for n in names]
-            if any(p is None or p.xSampling != 1 or p.ySampling != 1 for p in planes):
+            header = head.header()
+            (x0, y0), (x1, y1) = (tuple(int(v) for v in corner) for corner in header["dataWindow"])
+            display = tuple(tuple(int(v) for v in corner) for corner in header["displayWindow"])
+            names = tuple(sorted(c.name for c in header["channels"]))
+            order = _PLAIN_EXR_CHANNELS.get(names)
+            if (header.get("type") != OpenEXR.scanlineimage or (x0, y0) != (0, 0) or display != ((0, 0), (x1, y1))
+                    or order is None or any(c.xSampling != 1 or c.ySampling != 1 for c in header["channels"])):
                 return None
-            arrays = [p.pixels for p in planes]
+            w, h = x1 + 1, y1 + 1
+            if w * h > max_pixels:
+                return None  # OpenImageIO refuses it, in the words every reader uses
+            envmap = {OpenEXR.ENVMAP_LATLONG: "latlong", OpenEXR.ENVMAP_CUBE: "cube"}.get(header.get("envmap"))
+            merged = order in (("R", "G", "B"), ("R", "G", "B", "A"))
+            with OpenEXR.File(str(path), separate_channels=not merged) as exr:
+                channels = exr.channels()
+                planes = [channels.get("".join(order))] if merged else [channels.get(n) for n in order]
+                if any(p is None for p in planes):
+                    return None
+                arrays = [p.pixels for p in planes]
     except Exception:  # noqa: BLE001 - any trouble: OpenImageIO reads it and words the error
         return None
-    want = np.float16 if native and spec.format == _oiio().TypeDesc("half") else np.float32
-    if any(a.dtype not in (np.float16, np.float32) or a.shape[:2] != (spec.height, spec.width) for a in arrays):
+    kinds = {a.dtype for a in arrays}
+    if len(kinds) != 1 or kinds - {np.dtype(np.float16), np.dtype(np.float32)} \
+            or any(a.shape[:2] != (h, w) for a in arrays):
         return None
+    half = kinds == {np.dtype(np.float16)}
+    want = np.float16 if native and half else np.float32
     if merged:
-        return np.ascontiguousarray(arrays[0], dtype=want)
-    out = np.empty((spec.height, spec.width, len(arrays)), dtype=want)
-    for k, a in enumerate(arrays):
-        out[..., k] = a
-    return out
+        pixels = np.ascontiguousarray(arrays[0], dtype=want)
+    else:
+        pixels = np.empty((h, w, len(arrays)), dtype=want)
+        for k, a in enumerate(arrays):
+            pixels[..., k] = a
+    return Image(pixels, "half" if half else "float", order, path, _HeaderAttributes(path), envmap)
 
 
 _quiet_lock = threading.Lock()
