@@ -28,8 +28,9 @@ from .errors import InputError, OptionError
 from .parallel import map_blocks, row_blocks
 from .progress import report
 from .sampling import (bilinear_latlong, bilinear_latlong_grid, check_faces,  # noqa: F401
-                       latlong_cap_face_coordinates, latlong_row_taps, latlong_side_face_coordinates, pad_panorama,
-                       sample_cube, sample_latlong, sample_latlong_frac)
+                       latlong_cap_face_coordinates, latlong_column_taps, latlong_row_taps,
+                       latlong_side_face_coordinates, pad_panorama, sample_cube, sample_latlong, sample_latlong_frac,
+                       spread_channels)
 
 _CACHE_LOCK = threading.Lock()  # an Environment's lazily made tables, shared by the pool's threads
 _BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
@@ -183,8 +184,9 @@ class Environment:
     def side_face_rows(self, n: int):
         """The row half of the bilinear lookups of the four side faces (±X, ±Z) at ``n`` per side, which they
         share (a side face's latitude depends on its row and on |s| only, alike on all four): ``(y_frac (n, n)
-        float32, then y0, fy, polar``: :func:`~bakekit.sampling.latlong_row_taps`). Made once per size,
-        whichever thread asks first."""
+        float32, then y0, fy spread over the channels, polar``: :func:`~bakekit.sampling.latlong_row_taps`;
+        then the rows' offsets ``y0 W`` and ``min(y0 + 1, H - 1) W``). Made once per size, whichever thread
+        asks first."""
         with _CACHE_LOCK:
             cache = self.__dict__.setdefault("_side_rows", {})
             if n not in cache:
@@ -193,8 +195,25 @@ class Environment:
                 _, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
                                                           (f.sc_sign * sc).astype(np.float32),
                                                           (f.tc_sign * sc).astype(np.float32), self.convention)
-                cache[n] = (y_frac, *latlong_row_taps(self.pixels.shape[0], y_frac))
+                h, w = self.pixels.shape[:2]
+                y0, fy, polar = latlong_row_taps(h, y_frac)
+                cache[n] = (y_frac, y0, spread_channels(fy, self.channels), polar, y0 * w,
+                            np.minimum(y0 + 1, h - 1) * w)
             return cache[n]
+
+    def side_face_columns(self, face: int, n: int):
+        """The column half of side face ``face``'s bilinear lookups at ``n`` per side, made once:
+        ``(x_frac (n,) float32, (x0, x1, fx))`` (:func:`~bakekit.sampling.latlong_column_taps`)."""
+        with _CACHE_LOCK:
+            cache = self.__dict__.setdefault("_side_columns", {})
+            if (face, n) not in cache:
+                f = CUBE_FACES[face]
+                sc = conv.texel_centres(n) * 2.0 - 1.0
+                x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
+                                                          (f.sc_sign * sc).astype(np.float32),
+                                                          (f.tc_sign * sc[:1]).astype(np.float32), self.convention)
+                cache[face, n] = (x_frac, latlong_column_taps(self.pixels.shape[1], x_frac, self.channels))
+            return cache[face, n]
 
     def coarser(self) -> Environment | None:
         """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
@@ -362,11 +381,10 @@ def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.
     f = CUBE_FACES[face]
     sc = conv.texel_centres(n) * 2.0 - 1.0
     tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
-    x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
-                                              (f.sc_sign * sc).astype(np.float32),
-                                              (f.tc_sign * tc[:1]).astype(np.float32), env.convention)
-    y_frac, y0, fy, polar = env.side_face_rows(n)
-    return bilinear_latlong_grid(env.pixels, x_frac, y_frac[rows], (y0[rows], fy[rows], polar[rows]))
+    x_frac, column_taps = env.side_face_columns(face, n)
+    y_frac, y0, fy, polar, row0, row1 = env.side_face_rows(n)
+    return bilinear_latlong_grid(env.pixels, x_frac, y_frac[rows],
+                                 (y0[rows], fy[rows], polar[rows], row0[rows], row1[rows]), column_taps)
 
 
 def _cap_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
