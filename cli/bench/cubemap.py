@@ -13,6 +13,7 @@ Rows (see ``cli/bench/__init__.py`` for the shared keys):
 * ``item5:run<k>`` and ``target:item5 ...`` (issue 11, item 5): the same job through ``bakekit cubemap`` and
   through py360convert + OpenImageIO (:data:`PEER_SCRIPT`), both whole processes on the same file, alternating,
   five runs: wall and CPU seconds of each, ratio bakekit / peer per run (target <= 0.5), then the ranges.
+  ``python -m bakekit_cli.bench.cubemap [RUNS]`` runs this comparison alone.
 * ``target:scene100k-faces512``: scene capture of a ~100k-triangle scene to six 512^2 faces; target <= 2 s.
 """
 from __future__ import annotations
@@ -249,10 +250,12 @@ def item5_rows(quick: bool = False, runs: int | None = None) -> list[dict]:
     rows.append({"suite": SUITE, "method": ITEM5_METHOD, "size": n, "compute_s": None, "encode_s": None,
                  "mpix": 6 * n * n / 1e6, "error": error, "error_unit": "max abs error (radiance ~1)",
                  "ratio_min": min(walls), "ratio_max": max(walls), "cpu_ratio_min": min(cpus),
-                 "cpu_ratio_max": max(cpus), "target": ITEM5_TARGET, "met": met, "peer_error": peer_error,
+                 "cpu_ratio_max": max(cpus), "target": ITEM5_TARGET, "met": met,
+                 "cpu_met": max(cpus) <= ITEM5_TARGET, "peer_error": peer_error,
                  "summary": f"{w}x{h} float EXR -> 6 x {n}^2 half ZIP EXR, whole processes, {runs} alternating runs: "
                             f"bakekit / peer {min(walls):.2f}-{max(walls):.2f} wall, {min(cpus):.2f}-{max(cpus):.2f} "
-                            f"CPU (target <= {ITEM5_TARGET}: {'met' if met else 'NOT met'} on every run's wall time)",
+                            f"CPU (target <= {ITEM5_TARGET}: {'met' if met else 'NOT met'} on every run's wall time, "
+                            f"{'met' if max(cpus) <= ITEM5_TARGET else 'NOT met'} on every run's CPU time)",
                  "note": "peer: OpenImageIO read, py360convert.e2c bilinear (OpenCV remap), OpenImageIO write, "
                          "same input file, same face size, pixel type and compression (checked)"})
     return rows
@@ -335,3 +338,14 @@ def atlas(quick: bool = False) -> list[dict]:
                             note=f"{w}x{h} panorama of a smooth environment with detail at {DETAIL:g} rad^-1; "
                                  "below 1 the faces minify (point filters alias), above 1 they magnify"))
     return curves
+
+
+if __name__ == "__main__":  # python -m bakekit_cli.bench.cubemap [RUNS] [--quick]: issue 11 item 5 alone
+    import json
+
+    quick = "--quick" in sys.argv
+    counts = [int(a) for a in sys.argv[1:] if a.isdigit()]
+    for row in item5_rows(quick=quick, runs=counts[0] if counts else None):
+        print(row.get("summary") or row.get("skipped"))
+        if "--json" in sys.argv:
+            print(json.dumps(row))
