@@ -377,10 +377,8 @@ def _block_rows(height: int, k2: int) -> int:
 def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
     """The hot path of panorama -> faces: bilinear, one sample per texel, no yaw, a side face (±X, ±Z).
     The same values as ``env.sample`` on :func:`_face_grid`'s directions (the same float32 operations per
-    texel), with the longitude and ``hypot`` computed once per column instead of once per texel."""
-    f = CUBE_FACES[face]
-    sc = conv.texel_centres(n) * 2.0 - 1.0
-    tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
+    texel), with the longitude and ``hypot`` computed once per column instead of once per texel, and the
+    rows' half of the lookup once for all four side faces (:meth:`Environment.side_face_rows`)."""
     x_frac, column_taps = env.side_face_columns(face, n)
     y_frac, y0, fy, polar, row0, row1 = env.side_face_rows(n)
     return bilinear_latlong_grid(env.pixels, x_frac, y_frac[rows],
