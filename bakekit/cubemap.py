@@ -215,6 +215,19 @@ class Environment:
                 cache[face, n] = (x_frac, latlong_column_taps(self.pixels.shape[1], x_frac, self.channels))
             return cache[face, n]
 
+    def cap_face_coordinates(self, face: int, n: int):
+        """Panorama coordinates ``(x_frac, y_frac)``, each ``(n, n) float32``, of cap face ``face`` (±Y) at ``n``
+        per side: :func:`~bakekit.sampling.latlong_cap_face_coordinates` on the whole face (its mirror
+        symmetries need all of it), made once, whichever thread asks first."""
+        with _CACHE_LOCK:
+            cache = self.__dict__.setdefault("_cap_coordinates", {})
+            if (face, n) not in cache:
+                f = CUBE_FACES[face]
+                sc = conv.texel_centres(n) * 2.0 - 1.0
+                cache[face, n] = latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
+                                                              (f.tc_sign * sc).astype(np.float32), self.convention)
+            return cache[face, n]
+
     def coarser(self) -> Environment | None:
         """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
         covers (a panorama's rows weighted by cos(latitude), a face's texels by their solid angle); None
@@ -387,15 +400,11 @@ def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.
 
 def _cap_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
     """The caps (±Y) of panorama -> faces, bilinear, one sample per texel, no yaw: the same values as
-    ``env.sample`` on :func:`_face_grid`'s directions, with the coordinates of :func:`latlong_cap_face_coordinates`
-    (half the arctangents, by the mirror symmetry of a face's columns)."""
-    f = CUBE_FACES[face]
-    sc = conv.texel_centres(n) * 2.0 - 1.0
-    tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
-    x_frac, y_frac = latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
-                                                  (f.tc_sign * tc).astype(np.float32), env.convention)
-    c = env.channels
-    return bilinear_latlong(env.pixels, x_frac.reshape(-1), y_frac.reshape(-1)).reshape(len(tc), n, c)
+    ``env.sample`` on :func:`_face_grid`'s directions, with the coordinates of :meth:`Environment.cap_face_coordinates`
+    (a quarter of the latitudes and half the longitudes, by the mirror symmetries of a face)."""
+    x_frac, y_frac = env.cap_face_coordinates(face, n)
+    r = len(range(*rows.indices(n)))
+    return bilinear_latlong(env.pixels, x_frac[rows].reshape(-1), y_frac[rows].reshape(-1)).reshape(r, n, env.channels)
 
 
 def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, filter: str) -> np.ndarray:

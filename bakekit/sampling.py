@@ -702,7 +702,8 @@ def latlong_cap_face_coordinates(major_sign: int, s_values: np.ndarray, t_values
     with half the arctangents and hypotenuses when the columns are mirror images (``s[c] = -s[W-1-c]``
     exactly, true of texel centres whenever ``W`` divides evenly, as powers of two do): ``hypot`` is even
     and ``arctan2(-x, z) = -arctan2(x, z)`` in IEEE arithmetic, so the left half is the right half mirrored,
-    its longitude negated, before the same final operations. Other conventions and grids: the general path.
+    its longitude negated, before the same final operations; when the rows are mirror images as well (a
+    whole face) the latitude takes a quarter. Other conventions and grids: the general path.
     """
     s = np.asarray(s_values, dtype=np.float32)
     t = np.asarray(t_values, dtype=np.float32)
@@ -714,8 +715,13 @@ def latlong_cap_face_coordinates(major_sign: int, s_values: np.ndarray, t_values
         return conv.direction_to_latlong(d, convention, dtype=np.float32)
     dx = np.broadcast_to(s[None, half:], (len(t), w - half))
     dz = np.broadcast_to(t[:, None], dx.shape)
-    horizontal = np.hypot(dx, dz)
-    lat_half = np.arctan2(np.full(dx.shape, major_sign, dtype=np.float32), horizontal)
+    r, mid = len(t), len(t) // 2
+    if r % 2 == 0 and np.array_equal(t[:mid], -t[::-1][:mid]):
+        # the rows are mirror images too (a whole face): the latitude of a quarter, mirrored
+        quarter = np.arctan2(np.full((r - mid, w - half), major_sign, dtype=np.float32), np.hypot(dx[mid:], dz[mid:]))
+        lat_half = np.concatenate([quarter[::-1], quarter])
+    else:
+        lat_half = np.arctan2(np.full(dx.shape, major_sign, dtype=np.float32), np.hypot(dx, dz))
     lon_half = np.arctan2(dx, dz)
     # the last operations of direction_to_latlong, each half from its own values: (-a) / b is -(a / b) and
     # 0.5 - (-q) is 0.5 + q exactly, so the left half needs no arctangent and no division of its own
