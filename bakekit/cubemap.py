@@ -16,6 +16,7 @@ extremes (no ringing below 0 next to a bright sun).
 """
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from dataclasses import dataclass
@@ -190,11 +191,7 @@ class Environment:
         with _CACHE_LOCK:
             cache = self.__dict__.setdefault("_side_rows", {})
             if n not in cache:
-                f = CUBE_FACES[0]
-                sc = conv.texel_centres(n) * 2.0 - 1.0
-                _, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
-                                                          (f.sc_sign * sc).astype(np.float32),
-                                                          (f.tc_sign * sc).astype(np.float32), self.convention)
+                y_frac = side_face_latitudes(n, self.convention)
                 h, w = self.pixels.shape[:2]
                 y0, fy, polar = latlong_row_taps(h, y_frac)
                 cache[n] = (y_frac, y0, spread_channels(fy, self.channels), polar, y0 * w,
@@ -207,26 +204,14 @@ class Environment:
         with _CACHE_LOCK:
             cache = self.__dict__.setdefault("_side_columns", {})
             if (face, n) not in cache:
-                f = CUBE_FACES[face]
-                sc = conv.texel_centres(n) * 2.0 - 1.0
-                x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
-                                                          (f.sc_sign * sc).astype(np.float32),
-                                                          (f.tc_sign * sc[:1]).astype(np.float32), self.convention)
+                x_frac = side_face_longitudes(face, n, self.convention)
                 cache[face, n] = (x_frac, latlong_column_taps(self.pixels.shape[1], x_frac, self.channels))
             return cache[face, n]
 
     def cap_face_coordinates(self, face: int, n: int):
         """Panorama coordinates ``(x_frac, y_frac)``, each ``(n, n) float32``, of cap face ``face`` (±Y) at ``n``
-        per side: :func:`~bakekit.sampling.latlong_cap_face_coordinates` on the whole face (its mirror
-        symmetries need all of it), made once, whichever thread asks first."""
-        with _CACHE_LOCK:
-            cache = self.__dict__.setdefault("_cap_coordinates", {})
-            if (face, n) not in cache:
-                f = CUBE_FACES[face]
-                sc = conv.texel_centres(n) * 2.0 - 1.0
-                cache[face, n] = latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
-                                                              (f.tc_sign * sc).astype(np.float32), self.convention)
-            return cache[face, n]
+        per side: :func:`cap_face_coordinates`."""
+        return cap_face_coordinates(face, n, self.convention)
 
     def coarser(self) -> Environment | None:
         """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
@@ -298,6 +283,68 @@ def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.
     r2 = 1.0 + sc * sc + tc * tc
     weight = 1.0 / (r2 * np.sqrt(r2))  # d(solid angle) / d(sc) d(tc)
     return d, weight
+
+
+# The panorama coordinates of a face's texel grid depend on the face, its size and the panorama convention
+# only, not on the panorama: made once each (read-only, shared by threads), and made while the panorama is
+# being read when the bake knows the size beforehand (:func:`prepare_face_coordinates`).
+
+
+def _read_only(*arrays):
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays if len(arrays) > 1 else arrays[0]
+
+
+@functools.lru_cache(maxsize=16)
+def side_face_latitudes(n: int, convention: str) -> np.ndarray:
+    """``y/H`` of the side faces' texels at ``n`` per side, ``(n, n) float32``, alike on all four
+    (:func:`~bakekit.sampling.latlong_side_face_coordinates`)."""
+    f = CUBE_FACES[0]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    _, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis, (f.sc_sign * sc).astype(np.float32),
+                                              (f.tc_sign * sc).astype(np.float32), convention)
+    return _read_only(y_frac)
+
+
+@functools.lru_cache(maxsize=64)
+def side_face_longitudes(face: int, n: int, convention: str) -> np.ndarray:
+    """``x/W`` of side face ``face``'s texel columns at ``n`` per side, ``(n,) float32``."""
+    f = CUBE_FACES[face]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis, (f.sc_sign * sc).astype(np.float32),
+                                              (f.tc_sign * sc[:1]).astype(np.float32), convention)
+    return _read_only(x_frac)
+
+
+@functools.lru_cache(maxsize=16)
+def cap_face_coordinates(face: int, n: int, convention: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(x/W, y/H)`` of cap face ``face``'s (±Y) texels at ``n`` per side, each ``(n, n) float32``:
+    :func:`~bakekit.sampling.latlong_cap_face_coordinates` on the whole face (its mirror symmetries need
+    all of it)."""
+    f = CUBE_FACES[face]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    return _read_only(*latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
+                                                    (f.tc_sign * sc).astype(np.float32), convention))
+
+
+def prepare_face_coordinates(n: int, convention: str) -> threading.Thread:
+    """Start making every face's panorama coordinates at ``n`` per side on a thread of its own and return
+    it (join it before resampling): a bake that reads a panorama on one core has the other for this (the
+    OpenEXR module releases the GIL while it decodes). The values are those made on demand."""
+    def make():
+        try:
+            side_face_latitudes(n, convention)
+            for face in (0, 1, 4, 5):
+                side_face_longitudes(face, n, convention)
+            for face in (2, 3):
+                cap_face_coordinates(face, n, convention)
+        except Exception:  # noqa: BLE001 - only a head start: the resampling makes what is missing itself
+            pass
+
+    thread = threading.Thread(target=make, name="bakekit-face-coordinates", daemon=True)
+    thread.start()
+    return thread
 
 
 class FaceGrid:
