@@ -286,8 +286,8 @@ def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.
 
 
 # The panorama coordinates of a face's texel grid depend on the face, its size and the panorama convention
-# only, not on the panorama: made once each (read-only, shared by threads), and made while the panorama is
-# being read when the bake knows the size beforehand (:func:`prepare_face_coordinates`).
+# only, not on the panorama: made once each (read-only, shared by threads). (Making them on the other core
+# while the panorama is decoded was tried: no gain measured here, more page-fault time; not kept.)
 
 
 def _read_only(*arrays):
@@ -326,25 +326,6 @@ def cap_face_coordinates(face: int, n: int, convention: str) -> tuple[np.ndarray
     sc = conv.texel_centres(n) * 2.0 - 1.0
     return _read_only(*latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
                                                     (f.tc_sign * sc).astype(np.float32), convention))
-
-
-def prepare_face_coordinates(n: int, convention: str) -> threading.Thread:
-    """Start making every face's panorama coordinates at ``n`` per side on a thread of its own and return
-    it (join it before resampling): a bake that reads a panorama on one core has the other for this (the
-    OpenEXR module releases the GIL while it decodes). The values are those made on demand."""
-    def make():
-        try:
-            side_face_latitudes(n, convention)
-            for face in (0, 1, 4, 5):
-                side_face_longitudes(face, n, convention)
-            for face in (2, 3):
-                cap_face_coordinates(face, n, convention)
-        except Exception:  # noqa: BLE001 - only a head start: the resampling makes what is missing itself
-            pass
-
-    thread = threading.Thread(target=make, name="bakekit-face-coordinates", daemon=True)
-    thread.start()
-    return thread
 
 
 class FaceGrid:

@@ -79,18 +79,13 @@ def test_round_to_half_is_numpys_cast_bit_for_bit(rng):
     np.testing.assert_array_equal(got.view(np.uint16), expected.view(np.uint16))
 
 
-def test_face_coordinates_made_ahead_are_the_ones_made_on_demand(rng):
-    """prepare_face_coordinates fills the same caches the resampling reads (read-only arrays), so faces
-    made after it are bit-identical to faces made without it."""
+def test_face_coordinates_are_made_once_read_only_and_the_same_as_fresh(rng):
+    """The faces' panorama coordinates are cached by (face, size, convention), read-only; faces made with
+    warm caches are bit-identical to faces made with cold ones."""
     pano = (rng.random((48, 96, 3)) * 2).astype(np.float32)
-    cm.side_face_latitudes.cache_clear()
-    cm.side_face_longitudes.cache_clear()
-    cm.cap_face_coordinates.cache_clear()
+    for cache in (cm.side_face_latitudes, cm.side_face_longitudes, cm.cap_face_coordinates):
+        cache.cache_clear()
     cold = cm.environment_to_faces(cm.Environment("latlong", pano, "mirrored"), 24, "bilinear")
-    cm.side_face_latitudes.cache_clear()
-    cm.side_face_longitudes.cache_clear()
-    cm.cap_face_coordinates.cache_clear()
-    cm.prepare_face_coordinates(24, "mirrored").join()
     assert cm.cap_face_coordinates.cache_info().currsize == 2 and cm.side_face_longitudes.cache_info().currsize == 4
     assert not cm.cap_face_coordinates(2, 24, "mirrored")[0].flags.writeable
     warm = cm.environment_to_faces(cm.Environment("latlong", pano, "mirrored"), 24, "bilinear")

@@ -221,17 +221,6 @@ def bake_cubemap(
             raise OptionError(f"{out.name}: `to` exr-cube writes an OpenEXR file (.exr)", "-o")
 
     # --- the source ---------------------------------------------------------------------------------
-    # Faces of a known size from what looks like a panorama: their lookup coordinates are made on the other
-    # core while this one decodes the file (bit-identical to making them later; if the file turns out to be
-    # a cube, about 0.1 s of one core's time at 1024 per side is spent for nothing).
-    coordinates = None
-    if (scene is None and to in ("faces", "hcross", "vcross", "hstrip", "vstrip", "exr-cube") and filter == "bilinear"
-            and not yaw_deg and container is None and isinstance(size, int) and size > 0
-            and (source_kind == "latlong" or (source_kind is None and Path(source).suffix.lower() in (".exr", ".hdr")
-                                              and Path(source).is_file()))):
-        from ..cubemap import prepare_face_coordinates
-
-        coordinates = prepare_face_coordinates(int(size), pano_convention)
     with summary.timer("read"):
         if scene is not None:
             from ..io.scene import load_scene
@@ -336,8 +325,6 @@ def bake_cubemap(
                 raise OptionError(f"{o}: output would overwrite the input {o}")
 
     # --- compute ------------------------------------------------------------------------------------
-    if coordinates is not None:
-        coordinates.join()
     with summary.timer("compute"):
         if scene is not None:
             from ..scene import capture_faces
