@@ -27,14 +27,16 @@ is periodic by nature: it implies ``wrap`` and refuses the others.
 """
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
 
 from . import encode
 from .errors import InputError, OptionError
-from .progress import ProgressFn, report
+from .mips import UnitRows
 from .parallel import available_cpus, map_blocks
+from .progress import ProgressFn, report
 
 EDGE_MODES = ("clamp", "wrap", "mirror")
 NAN_POLICIES = ("error", "fill")
@@ -82,15 +84,18 @@ def edge_index(index: np.ndarray, n: int, edges: str) -> np.ndarray:
     return np.where(j < n, j, 2 * n - 1 - j)
 
 
-def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str) -> np.ndarray:
-    """Rows ``r0 - margin : r1 + margin`` of ``h`` with ``margin`` columns either side, edges applied."""
+def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str, scale=None) -> np.ndarray:
+    """Rows ``r0 - margin : r1 + margin`` of ``h`` with ``margin`` columns either side, edges applied,
+    ``float32``: integer heights times ``scale`` (:func:`integer_height_scale`)."""
     rows, cols = h.shape
-    out = np.empty((r1 - r0 + 2 * margin, cols + 2 * margin), dtype=h.dtype)
+    out = np.empty((r1 - r0 + 2 * margin, cols + 2 * margin), dtype=np.float32)
     lo, hi = r0 - margin, r1 + margin
     if lo >= 0 and hi <= rows:
         out[:, margin:margin + cols] = h[lo:hi]
     else:
         out[:, margin:margin + cols] = h[edge_index(np.arange(lo, hi), rows, edges)]
+    if scale is not None:
+        out[:, margin:margin + cols] *= scale
     if margin:
         left = edge_index(np.arange(-margin, 0), cols, edges)
         right = edge_index(np.arange(cols, cols + margin), cols, edges)
@@ -99,11 +104,12 @@ def _padded_rows(h: np.ndarray, r0: int, r1: int, margin: int, edges: str) -> np
     return out
 
 
-def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tuple[np.ndarray, np.ndarray]:
+def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str,
+                   scale=None) -> tuple[np.ndarray, np.ndarray]:
     """(dh/dx, dh/dy) for rows ``r0:r1`` by the named separable stencil, ``(r1 - r0, W) float32`` each."""
     deriv, smooth = _STENCILS[name]
     margin = max(len(deriv), len(smooth)) // 2
-    p = _padded_rows(h, r0, r1, margin, edges)
+    p = _padded_rows(h, r0, r1, margin, edges, scale)
     n_rows, cols = r1 - r0, h.shape[1]
     kd, ks = len(deriv) // 2, len(smooth) // 2
 
@@ -125,6 +131,32 @@ def _stencil_block(h: np.ndarray, r0: int, r1: int, name: str, edges: str) -> tu
     dx = combine((wd * ws, window(j - ks, i - kd)) for i, wd in enumerate(deriv) for j, ws in enumerate(smooth))
     dy = combine((-wd * ws, window(i - kd, j - ks)) for i, wd in enumerate(deriv) for j, ws in enumerate(smooth))
     return dx, dy
+
+
+_scratch = threading.local()
+
+
+def _scratch_planes(rows: int, cols: int, count: int) -> list[np.ndarray]:
+    """``count`` ``(rows, cols) float32`` arrays of this thread, the same ones on every call of that shape:
+    the streamed chain's per-block temporaries reused instead of allocated and freed 128 times (each free
+    of a half-megabyte array let the allocator hand its pages back, each new one fault them in again)."""
+    key = (rows, cols, count)
+    if getattr(_scratch, "key", None) != key:  # one shape kept per thread: the latest
+        _scratch.key, _scratch.planes = key, [np.empty((rows, cols), dtype=np.float32) for _ in range(count)]
+    return _scratch.planes
+
+
+def _central_scaled(h: np.ndarray, r0: int, r1: int, edges: str, sx: np.float32, sy: np.float32, scale=None,
+                    out=None):
+    """``(sx (h[c+1] - h[c-1]), sy (h[r-1] - h[r+1]))`` for rows ``r0:r1``: central differences, each
+    already times its slope factor (``-S/2`` and ``y_sign S/2``), ``(r1 - r0, W) float32`` each (into the
+    two arrays ``out`` if given)."""
+    p = _padded_rows(h, r0, r1, 1, edges, scale)
+    x = np.subtract(p[1:-1, 2:], p[1:-1, :-2], out=None if out is None else out[0])
+    x *= sx
+    y = np.subtract(p[:-2, 1:-1], p[2:, 1:-1], out=None if out is None else out[1])
+    y *= sy
+    return x, y
 
 
 def derivative_spectral(h: np.ndarray, edges: str = "wrap") -> tuple[np.ndarray, np.ndarray]:
@@ -323,10 +355,11 @@ def check_finite_heights(h: np.ndarray, nan: str = "error", source: str = "heigh
     """
     if nan not in NAN_POLICIES:
         raise OptionError(f"unknown policy {nan!r}; valid: {', '.join(NAN_POLICIES)}", "nan")
-    bad = ~np.isfinite(h)
-    count = int(np.count_nonzero(bad))
+    counts = map_blocks(lambda r0, r1: int(np.count_nonzero(~np.isfinite(h[r0:r1]))), h.shape[0], 256)
+    count = sum(counts)
     if count == 0:
         return h
+    bad = ~np.isfinite(h)
     if nan == "error":
         r, c = np.argwhere(bad)[0]
         raise InputError(
@@ -391,25 +424,11 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
     happen block by block on a thread per core, so no full-size temporaries are made.
     """
     rows = out.shape[0]
-    y_sign = np.float32(1.0 if y_down else -1.0)
+    unit_rows = _unit_rows(gradient, strength, y_down)
     done = [0]
 
     def block(r0: int, r1: int) -> None:
-        dx, dy = gradient(r0, r1)
-        nx = dx * (-strength)
-        ny = dy * (y_sign * strength)
-        inv = nx * nx
-        inv += ny * ny
-        inv += np.float32(1.0)
-        overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
-        np.sqrt(inv, out=inv)
-        np.divide(np.float32(1.0), inv, out=inv)
-        nx *= inv
-        ny *= inv
-        if overflow is not None:
-            nx[overflow], ny[overflow], inv[overflow] = _range_safe_normals(
-                dx[overflow], dy[overflow], float(strength), float(y_sign))
-        for k, comp in enumerate((nx, ny, inv)[:channels]):
+        for k, comp in enumerate(unit_rows(r0, r1)[:channels]):
             if not signed:
                 encode.encode_into(comp)  # 0.5 n + 0.5 (CONVENTIONS.md §2)
             if depth in encode.INTEGER_MAX:
@@ -419,6 +438,87 @@ def _normals_into(gradient, strength, y_down, out, depth, signed, channels=3, pr
         report(progress, done[0] / rows)
 
     _run_row_blocks(rows, block)
+
+
+def normal_rows(height: np.ndarray, method: str = "central", strength: float = 1.0, edges: str | None = None,
+                y_down: bool = False) -> UnitRows:
+    """The normals of :func:`height_to_normals`, row block by row block: a :data:`UnitRows` function.
+
+    For code that consumes normals as they are made (the mip chain, :func:`bakekit.mips.box_normal_mips`)
+    and never holds the ``(H, W, 3)`` array. Same arithmetic, same values. ``height`` may also be the
+    ``uint8``/``uint16`` samples of an integer image: they become ``float32`` block by block, exactly as
+    :func:`heights_as_float` makes them (a stencil method; the spectral one converts the whole map).
+    """
+    h = np.ascontiguousarray(height)
+    if h.ndim != 2 or h.size == 0:
+        raise InputError(f"a height map is a non-empty (H, W) array, not shape {h.shape}")
+    scale = integer_height_scale(h.dtype)
+    if scale is None:
+        h = h.astype(np.float32, copy=False)
+    elif method == "spectral":
+        h, scale = heights_as_float(h), None
+    edges = resolve_edges(method, edges)
+    return _unit_rows(_gradient_source(h, method, edges, scale), np.float32(strength), y_down)
+
+
+INTEGER_HEIGHT_SCALES = {np.dtype(np.uint8): np.float32(1.0 / 255.0), np.dtype(np.uint16): np.float32(1.0 / 65535.0)}
+"""Integer samples to [0, 1]: ``float32(x) * float32(1 / max)``, OpenImageIO's conversion to float (the same
+bits as reading the image as float; checked on every 8- and 16-bit value)."""
+
+
+def integer_height_scale(dtype) -> np.float32 | None:
+    """The factor of :data:`INTEGER_HEIGHT_SCALES` for an integer sample type, None for floats."""
+    return INTEGER_HEIGHT_SCALES.get(np.dtype(dtype))
+
+
+def heights_as_float(h: np.ndarray) -> np.ndarray:
+    """Heights as ``float32``: integer samples scaled to [0, 1] (:data:`INTEGER_HEIGHT_SCALES`), floats as
+    they are."""
+    scale = integer_height_scale(h.dtype)
+    if scale is None:
+        return np.asarray(h, dtype=np.float32)
+    return np.multiply(h, scale, dtype=np.float32)
+
+
+def _unit_rows(gradient, strength: np.float32, y_down: bool) -> UnitRows:
+    """``normalize(-S dh/dx, y_sign S dh/dy, 1)`` per row block from ``gradient(r0, r1)``.
+
+    The central-difference path returns this thread's scratch arrays (:func:`_scratch_planes`): valid until
+    the next call from the same thread, as every consumer here uses them (a block at a time)."""
+    width = getattr(gradient, "width", None)
+    y_sign = np.float32(1.0 if y_down else -1.0)
+    scaled = getattr(gradient, "scaled_slopes", None)
+    half = np.float32(0.5)
+    # central differences fold their 1/2 into S: fl(fl(a - b) (S / 2)) is fl(fl(b / 2 - a / 2) (-S)) exactly
+    # (halving is exact for normal floats), so the fast path gives the generic path's bits
+    fast = scaled is not None and (strength == 0 or np.float32(1e-30) < abs(strength) < np.float32(1e30))
+
+    def rows(r0: int, r1: int):
+        if fast:
+            dx, dy = None, None
+            nx, ny, inv = _scratch_planes(r1 - r0, width, 3)
+            scaled(r0, r1, -strength * half, y_sign * strength * half, (nx, ny))
+        else:
+            dx, dy = gradient(r0, r1)
+            nx = dx * (-strength)
+            ny = dy * (y_sign * strength)
+            inv = np.empty_like(nx)
+        np.multiply(nx, nx, out=inv)
+        inv += ny * ny
+        inv += np.float32(1.0)
+        overflow = None if np.isfinite(inv.max()) else ~np.isfinite(inv)  # slopes of 1e19 and more
+        np.sqrt(inv, out=inv)
+        np.divide(np.float32(1.0), inv, out=inv)
+        nx *= inv
+        ny *= inv
+        if overflow is not None:
+            if dx is None:
+                dx, dy = gradient(r0, r1)
+            nx[overflow], ny[overflow], inv[overflow] = _range_safe_normals(
+                dx[overflow], dy[overflow], float(strength), float(y_sign))
+        return nx, ny, inv
+
+    return rows
 
 
 def _range_safe_normals(dx: np.ndarray, dy: np.ndarray, strength: float, y_sign: float):
@@ -440,12 +540,19 @@ def _range_safe_normals(dx: np.ndarray, dy: np.ndarray, strength: float, y_sign:
     return x / length, y / length, z / length
 
 
-def _gradient_source(h: np.ndarray, method: str, edges: str):
+def _gradient_source(h: np.ndarray, method: str, edges: str, scale=None):
     """A ``gradient(r0, r1)`` function for :func:`_normals_into`: stencils per block, spectral precomputed."""
     fn = get_method(method)
     stencil = getattr(fn, "stencil", None)
     if stencil is not None:
-        return lambda r0, r1: _stencil_block(h, r0, r1, stencil, edges)
+        def gradient(r0: int, r1: int):
+            return _stencil_block(h, r0, r1, stencil, edges, scale)
+
+        if stencil == "central":
+            gradient.scaled_slopes = lambda r0, r1, sx, sy, out: _central_scaled(h, r0, r1, edges, sx, sy, scale,
+                                                                                 out)
+            gradient.width = h.shape[1]
+        return gradient
     dx, dy = fn(h, edges)
     return lambda r0, r1: (dx[r0:r1], dy[r0:r1])
 
