@@ -16,7 +16,9 @@ extremes (no ringing below 0 next to a bright sun).
 """
 from __future__ import annotations
 
+import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +28,12 @@ from .conventions import CUBE_FACES, cube_face_direction
 from .errors import InputError, OptionError
 from .parallel import map_blocks, row_blocks
 from .progress import report
-from .sampling import (bilinear_latlong_grid, check_faces, latlong_side_face_coordinates,  # noqa: F401
-                       pad_panorama, sample_cube, sample_latlong, sample_latlong_frac)
+from .sampling import (bilinear_latlong, bilinear_latlong_grid, check_faces,  # noqa: F401
+                       latlong_cap_face_coordinates, latlong_column_taps, latlong_row_taps,
+                       latlong_side_face_coordinates, pad_panorama, sample_cube, sample_latlong, sample_latlong_frac,
+                       spread_channels)
 
+_CACHE_LOCK = threading.Lock()  # an Environment's lazily made tables, shared by the pool's threads
 _BLOCK = 32_768  # samples per block of a resampling loop: small temporaries, reused, no page faults
 FILTERS = ("nearest", "bilinear", "bicubic", "area")
 SOURCE_KINDS = ("latlong", "hcross", "vcross", "hstrip", "vstrip", "faces", "exr-cube")
@@ -177,6 +182,37 @@ class Environment:
             self._padded = pad_panorama(self.pixels, 2)
         return self._padded
 
+    def side_face_rows(self, n: int):
+        """The row half of the bilinear lookups of the four side faces (±X, ±Z) at ``n`` per side, which they
+        share (a side face's latitude depends on its row and on |s| only, alike on all four): ``(y_frac (n, n)
+        float32, then y0, fy spread over the channels, polar``: :func:`~bakekit.sampling.latlong_row_taps`;
+        then the rows' offsets ``y0 W`` and ``min(y0 + 1, H - 1) W``). Made once per size, whichever thread
+        asks first."""
+        with _CACHE_LOCK:
+            cache = self.__dict__.setdefault("_side_rows", {})
+            if n not in cache:
+                y_frac = side_face_latitudes(n, self.convention)
+                h, w = self.pixels.shape[:2]
+                y0, fy, polar = latlong_row_taps(h, y_frac)
+                cache[n] = (y_frac, y0, spread_channels(fy, self.channels), polar, y0 * w,
+                            np.minimum(y0 + 1, h - 1) * w)
+            return cache[n]
+
+    def side_face_columns(self, face: int, n: int):
+        """The column half of side face ``face``'s bilinear lookups at ``n`` per side, made once:
+        ``(x_frac (n,) float32, (x0, x1, fx))`` (:func:`~bakekit.sampling.latlong_column_taps`)."""
+        with _CACHE_LOCK:
+            cache = self.__dict__.setdefault("_side_columns", {})
+            if (face, n) not in cache:
+                x_frac = side_face_longitudes(face, n, self.convention)
+                cache[face, n] = (x_frac, latlong_column_taps(self.pixels.shape[1], x_frac, self.channels))
+            return cache[face, n]
+
+    def cap_face_coordinates(self, face: int, n: int):
+        """Panorama coordinates ``(x_frac, y_frac)``, each ``(n, n) float32``, of cap face ``face`` (±Y) at ``n``
+        per side: :func:`cap_face_coordinates`."""
+        return cap_face_coordinates(face, n, self.convention)
+
     def coarser(self) -> Environment | None:
         """The environment at half the resolution, each texel the solid-angle-weighted mean of the 2 x 2 it
         covers (a panorama's rows weighted by cos(latitude), a face's texels by their solid angle); None
@@ -249,14 +285,59 @@ def _face_grid(face: int, n: int, rows: slice, offsets: np.ndarray) -> tuple[np.
     return d, weight
 
 
+# The panorama coordinates of a face's texel grid depend on the face, its size and the panorama convention
+# only, not on the panorama: made once each (read-only, shared by threads). (Making them on the other core
+# while the panorama is decoded was tried: no gain measured here, more page-fault time; not kept.)
+
+
+def _read_only(*arrays):
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays if len(arrays) > 1 else arrays[0]
+
+
+@functools.lru_cache(maxsize=16)
+def side_face_latitudes(n: int, convention: str) -> np.ndarray:
+    """``y/H`` of the side faces' texels at ``n`` per side, ``(n, n) float32``, alike on all four
+    (:func:`~bakekit.sampling.latlong_side_face_coordinates`)."""
+    f = CUBE_FACES[0]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    _, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis, (f.sc_sign * sc).astype(np.float32),
+                                              (f.tc_sign * sc).astype(np.float32), convention)
+    return _read_only(y_frac)
+
+
+@functools.lru_cache(maxsize=64)
+def side_face_longitudes(face: int, n: int, convention: str) -> np.ndarray:
+    """``x/W`` of side face ``face``'s texel columns at ``n`` per side, ``(n,) float32``."""
+    f = CUBE_FACES[face]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    x_frac, _ = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis, (f.sc_sign * sc).astype(np.float32),
+                                              (f.tc_sign * sc[:1]).astype(np.float32), convention)
+    return _read_only(x_frac)
+
+
+@functools.lru_cache(maxsize=16)
+def cap_face_coordinates(face: int, n: int, convention: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(x/W, y/H)`` of cap face ``face``'s (±Y) texels at ``n`` per side, each ``(n, n) float32``:
+    :func:`~bakekit.sampling.latlong_cap_face_coordinates` on the whole face (its mirror symmetries need
+    all of it)."""
+    f = CUBE_FACES[face]
+    sc = conv.texel_centres(n) * 2.0 - 1.0
+    return _read_only(*latlong_cap_face_coordinates(f.major_sign, (f.sc_sign * sc).astype(np.float32),
+                                                    (f.tc_sign * sc).astype(np.float32), convention))
+
+
 class FaceGrid:
     """The output grid of cube face ``face`` at ``size`` per side: ``grid(rows, offsets)`` is
     :func:`_face_grid`; ``side_face`` (the face, or None for the caps ±Y) lets a resampling take the
-    per-column path (:func:`_side_face_bilinear`) where it gives the same values."""
+    per-column path (:func:`_side_face_bilinear`) where it gives the same values, ``cap_face`` (±Y, else
+    None) the mirrored-half path (:func:`_cap_face_bilinear`)."""
 
     def __init__(self, face: int, size: int):
         self.face, self.size = int(face), int(size)
         self.side_face = None if CUBE_FACES[self.face].major_axis == 1 else self.face
+        self.cap_face = self.face if CUBE_FACES[self.face].major_axis == 1 else None
 
     def __call__(self, rows: slice, offsets: np.ndarray):
         return _face_grid(self.face, self.size, rows, offsets)
@@ -337,22 +418,32 @@ def _block_rows(height: int, k2: int) -> int:
 def _side_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
     """The hot path of panorama -> faces: bilinear, one sample per texel, no yaw, a side face (±X, ±Z).
     The same values as ``env.sample`` on :func:`_face_grid`'s directions (the same float32 operations per
-    texel), with the longitude and ``hypot`` computed once per column instead of once per texel."""
-    f = CUBE_FACES[face]
-    sc = conv.texel_centres(n) * 2.0 - 1.0
-    tc = conv.texel_centres(n)[rows] * 2.0 - 1.0
-    x_frac, y_frac = latlong_side_face_coordinates(f.major_axis, f.major_sign, f.sc_axis,
-                                                   (f.sc_sign * sc).astype(np.float32),
-                                                   (f.tc_sign * tc).astype(np.float32), env.convention)
-    return bilinear_latlong_grid(env.pixels, x_frac, y_frac)
+    texel), with the longitude and ``hypot`` computed once per column instead of once per texel, and the
+    rows' half of the lookup once for all four side faces (:meth:`Environment.side_face_rows`)."""
+    x_frac, column_taps = env.side_face_columns(face, n)
+    y_frac, y0, fy, polar, row0, row1 = env.side_face_rows(n)
+    return bilinear_latlong_grid(env.pixels, x_frac, y_frac[rows],
+                                 (y0[rows], fy[rows], polar[rows], row0[rows], row1[rows]), column_taps)
+
+
+def _cap_face_bilinear(env: Environment, face: int, n: int, rows: slice) -> np.ndarray:
+    """The caps (±Y) of panorama -> faces, bilinear, one sample per texel, no yaw: the same values as
+    ``env.sample`` on :func:`_face_grid`'s directions, with the coordinates of :meth:`Environment.cap_face_coordinates`
+    (a quarter of the latitudes and half the longitudes, by the mirror symmetries of a face)."""
+    x_frac, y_frac = env.cap_face_coordinates(face, n)
+    r = len(range(*rows.indices(n)))
+    return bilinear_latlong(env.pixels, x_frac[rows].reshape(-1), y_frac[rows].reshape(-1)).reshape(r, n, env.channels)
 
 
 def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, filter: str) -> np.ndarray:
     """``env`` on output rows ``rows`` of ``grid(rows, offsets) -> (dirs, weights)``: ``(R, W, C) float32``."""
     face = getattr(grid, "side_face", None)
-    if (face is not None and offsets.shape[0] == 1 and filter in ("bilinear", "area") and env.kind == "latlong"
-            and not env.yaw_deg):
+    plain = offsets.shape[0] == 1 and filter in ("bilinear", "area") and env.kind == "latlong" and not env.yaw_deg
+    if plain and face is not None:
         return _side_face_bilinear(env, face, grid.size, rows)
+    cap = getattr(grid, "cap_face", None)
+    if plain and cap is not None:
+        return _cap_face_bilinear(env, cap, grid.size, rows)
     d, wgt = grid(rows, offsets)
     vals = env.sample(d, filter)  # (R, W, K, C)
     if offsets.shape[0] == 1:
@@ -361,17 +452,48 @@ def _resample_rows(env: Environment, grid, rows: slice, offsets: np.ndarray, fil
     return np.einsum("rwkc,rwk->rwc", vals, wgt) / wgt.sum(axis=-1)[..., None]
 
 
+def round_to_half(values: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``values`` (float32, finite, >= 0) rounded to half into ``out`` (float16, the same shape): bit for
+    bit ``values.astype(np.float16)`` (IEEE round to nearest even), at about half its cost here (numpy's
+    cast is a scalar loop; this is a few integer passes over cache-sized blocks). Returns ``out``.
+
+    On the float32 bits ``b``: a value of at least 2^-14 (a normal half) keeps 10 of its 23 mantissa bits,
+    rounded by adding 0x0fff plus the lowest kept bit (ties to even) before the shift by 13, and its
+    exponent rebased from 127 to 15 (minus 112 << 10); from 65520 up that gives infinity (0x7c00). Below
+    2^-14 (a subnormal half, a multiple of 2^-24) the float32 sum ``value + 0.5`` rounds to that multiple,
+    and its bits less those of 0.5 are the half's. Checked against numpy on every 7th float32 up to 65504.
+    """
+    f = np.ascontiguousarray(values, dtype=np.float32)
+    b = f.view(np.uint32)
+    h = b >> 13
+    h &= 1  # the lowest mantissa bit kept: ties go to even
+    h += b
+    h += np.uint32(0x0FFF)
+    h >>= 13
+    h -= np.uint32(112 << 10)
+    np.minimum(h, np.uint32(0x7C00), out=h)
+    small = b < np.uint32(0x38800000)  # below 2^-14
+    if small.any():
+        h[small] = (f[small] + np.float32(0.5)).view(np.uint32) - np.uint32(0x3F000000)
+    np.copyto(out.view(np.uint16), h, casting="unsafe")
+    return out
+
+
 def _resample(env: Environment, grid, height: int, out_angle: float, filter: str, progress=None,
               progress_range=(0.0, 1.0), out: np.ndarray | None = None) -> np.ndarray:
     """Evaluate ``env`` on an output ``grid(rows, offsets) -> (dirs, weights)`` of ``height`` rows, in this
-    thread (a caller that runs one of these per thread: the pipelined face writer)."""
+    thread (a caller that runs one of these per thread: the pipelined face writer). ``out``: the array to
+    fill, float32 or float16 (each row block then rounded to half as it is stored)."""
     env, offsets = _resample_plan(env, out_angle, filter)
     blocks = row_blocks(height, _block_rows(height, offsets.shape[0]))
     for r0, r1 in blocks:
         block_out = _resample_rows(env, grid, slice(r0, r1), offsets, filter)
         if out is None:
             out = np.empty((height,) + block_out.shape[1:], dtype=np.float32)
-        out[r0:r1] = block_out
+        if out.dtype == np.float16:
+            round_to_half(block_out, out[r0:r1])
+        else:
+            out[r0:r1] = block_out
         lo, hi = progress_range
         report(progress, lo + (hi - lo) * r1 / height)
     return out
@@ -478,12 +600,13 @@ def exr_cube_to_faces(image: np.ndarray, name: str = "image") -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------
 
 
-def guess_kind(width: int, height: int, attributes: dict | None = None) -> str | None:
-    """The layout of a ``width x height`` image from its envmap attribute or aspect ratio, else None."""
+def guess_kind(width: int, height: int, attributes: dict | None = None, envmap: str | None = None) -> str | None:
+    """The layout of a ``width x height`` image from its envmap (``envmap`` "latlong"/"cube", or OpenImageIO's
+    ``textureformat`` in ``attributes``) or its aspect ratio, else None."""
     tf = str((attributes or {}).get("textureformat", ""))
-    if tf.startswith("CubeFace"):
+    if envmap == "cube" or tf.startswith("CubeFace"):
         return "exr-cube"
-    if tf.startswith("LatLong"):
+    if envmap == "latlong" or tf.startswith("LatLong"):
         return "latlong"
     ratios = {(2, 1): "latlong", (4, 3): "hcross", (3, 4): "vcross", (6, 1): "hstrip", (1, 6): "vstrip"}
     for (a, b), kind in ratios.items():

@@ -74,14 +74,14 @@ def load_source(path: str | os.PathLike, kind: str | None = None, names: str | N
     else:
         image = read_image(p, max_pixels=max_pixels)
         if kind is None:
-            kind = guess_kind(image.width, image.height, image.attributes)
+            kind = guess_kind(image.width, image.height, envmap=image.envmap)
             if kind is None:
                 raise OptionError(
                     f"{p}: cannot tell the layout of a {image.width}x{image.height} image from its shape; "
                     f"say `source_kind` latlong|hcross|vcross|hstrip|vstrip|exr-cube", "source_kind"
                 )
             # a layout the file declares (OpenEXR's envmap attribute) is read, not guessed
-            guessed = not str(image.attributes.get("textureformat", "")).startswith(("CubeFace", "LatLong"))
+            guessed = image.envmap is None
         px = image.pixels
         if kind == "latlong":
             pixels = px
@@ -377,15 +377,25 @@ def bake_cubemap(
             face_seconds = [0.0] * 6
             done = [0]
 
+            # Half EXR faces are rounded to half block by block as they are resampled (no float32 face to
+            # convert afterwards; the same rounding, so the same bytes). Nothing needs the clamp of
+            # _encode_for there: the source is sanitised to [0, 65504] and every filter's result lies within
+            # its taps' range (bilinear's lerps and area's positive weights cannot leave it; bicubic is
+            # clamped to its taps), which float16 holds.
+            half_faces = ff == "exr" and d == "half"
+
             def write_one(k):
                 if result is None:
                     start = time.perf_counter()
-                    face = np.empty((n, n, env.channels), dtype=np.float32)
+                    face = np.empty((n, n, env.channels), dtype=np.float16 if half_faces else np.float32)
                     _resample(env, FaceGrid(k, n), n, 2.0 / n, filter, out=face)
                     face_seconds[k] = time.perf_counter() - start
                 else:
                     face = result[k]
-                px, cs = _encode_for(face, ff, d, linear)
+                if face.dtype == np.float16:
+                    px, cs = face, "linear"
+                else:
+                    px, cs = _encode_for(face, ff, d, linear)
                 written = write_image(paths[k], px, depth=d, compression=comp, colorspace=cs)
                 done[0] += 1
                 report(progress, done[0] / 6.0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,14 +49,17 @@ class Image:
 
     ``pixels``: ``(H, W, C) float32``; integer formats scaled to [0, 1]. ``depth``: the stored depth, one of
     ``"8"``, ``"16"``, ``"half"``, ``"float"`` (or ``"32"`` for 32-bit integers, another number of bits
-    for odd integer files). ``channel_names``: as the file names them.
+    for odd integer files). ``channel_names``: as the file names them. ``attributes``: the header as
+    OpenImageIO names it (for a plain EXR read through the OpenEXR module, OpenImageIO reads it when it is
+    first looked at). ``envmap``: an OpenEXR environment map's layout.
     """
 
     pixels: np.ndarray
     depth: str
     channel_names: tuple[str, ...]
     path: Path
-    attributes: dict = field(default_factory=dict)
+    attributes: Mapping = field(default_factory=dict)  # the header, by OpenImageIO's names
+    envmap: str | None = None  # OpenEXR's envmap attribute: "latlong", "cube" or None
 
     @property
     def is_integer(self) -> bool:
@@ -108,6 +112,9 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     if declared is not None and declared[0] * declared[1] > max_pixels:
         w, h = declared
         raise ImageIOError(f"{path}: image is {w}x{h} = {w * h} pixels, over the limit of {max_pixels} (`max_pixels`)")
+    plain = _read_plain_exr(path, max_pixels, native)
+    if plain is not None:
+        return plain
     oiio = _oiio()
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)  # keep stored values: a 2-channel data PNG is not "Y + alpha"
@@ -145,7 +152,102 @@ def read_image(path: str | os.PathLike, max_pixels: int = DEFAULT_MAX_PIXELS, na
     finally:
         with _quiet_stderr():
             inp.close()
-    return Image(np.ascontiguousarray(pixels), depth, names, path, attributes)
+    textureformat = str(attributes.get("textureformat", ""))
+    envmap = "latlong" if textureformat.startswith("LatLong") else "cube" if textureformat.startswith("CubeFace") else None
+    return Image(np.ascontiguousarray(pixels), depth, names, path, attributes, envmap)
+
+
+_EXR_MAGIC = b"v/1\x01"
+# a plain EXR's channels (sorted, as the file lists them) -> the order OpenImageIO gives them
+_PLAIN_EXR_CHANNELS = {("B", "G", "R"): ("R", "G", "B"), ("A", "B", "G", "R"): ("R", "G", "B", "A"), ("Y",): ("Y",),
+                       ("G", "R"): ("R", "G")}
+
+
+class _HeaderAttributes(Mapping):
+    """The header attributes of ``path`` as OpenImageIO names them, read by OpenImageIO when first looked at
+    (a plain EXR read through the OpenEXR module needs neither OpenImageIO nor its header otherwise)."""
+
+    def __init__(self, path: Path):
+        self._path, self._items = path, None
+
+    def _load(self) -> dict:
+        if self._items is None:
+            oiio = _oiio()
+            with _quiet_stderr():
+                inp = oiio.ImageInput.open(str(self._path))
+            if inp is None:
+                raise ImageIOError(f"{self._path}: cannot read image: {_error_text()}")
+            self._items = {a.name: a.value for a in inp.spec().extra_attribs}
+            with _quiet_stderr():
+                inp.close()
+        return self._items
+
+    def __getitem__(self, key):
+        return self._load()[key]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __len__(self):
+        return len(self._load())
+
+
+def _read_plain_exr(path: Path, max_pixels: int, native: bool) -> Image | None:
+    """A plain OpenEXR file read through the OpenEXR module, or None for a file OpenImageIO should read.
+
+    Why: OpenImageIO spends about 2.8 times the CPU time of the OpenEXR module on the same file (measured
+    here on a 4096 x 2048 float ZIP panorama: 0.8-0.9 s against 0.30 s, one thread each), and reading is most
+    of a panorama-to-cube conversion; nor is OpenImageIO imported. Plain means: one part, scanlines, the data
+    window is the display window at the origin, channels R G B, R G B A, Y or R G of one type (half or float)
+    at full resolution. Everything :func:`read_image` returns is what OpenImageIO gives for such a file (the
+    pixels, in its channel order, the depth, the attributes, looked up by OpenImageIO when wanted; tested).
+    Anything else, and any error, goes to OpenImageIO, whose messages and conversions are the reference.
+    """
+    with open(path, "rb") as fh:
+        if fh.read(4) != _EXR_MAGIC:
+            return None
+    try:
+        import OpenEXR
+
+        # a damaged file makes the module print a warning on sys.stdout and OpenEXR's core on fd 2
+        with _quiet_stderr(), _quiet_stdout():
+            head = OpenEXR.File(str(path), header_only=True)
+            if len(head.parts) != 1:
+                return None
+            header = head.header()
+            (x0, y0), (x1, y1) = (tuple(int(v) for v in corner) for corner in header["dataWindow"])
+            display = tuple(tuple(int(v) for v in corner) for corner in header["displayWindow"])
+            names = tuple(sorted(c.name for c in header["channels"]))
+            order = _PLAIN_EXR_CHANNELS.get(names)
+            if (header.get("type") != OpenEXR.scanlineimage or (x0, y0) != (0, 0) or display != ((0, 0), (x1, y1))
+                    or order is None or any(c.xSampling != 1 or c.ySampling != 1 for c in header["channels"])):
+                return None
+            w, h = x1 + 1, y1 + 1
+            if w * h > max_pixels:
+                return None  # OpenImageIO refuses it, in the words every reader uses
+            envmap = {OpenEXR.ENVMAP_LATLONG: "latlong", OpenEXR.ENVMAP_CUBE: "cube"}.get(header.get("envmap"))
+            merged = order in (("R", "G", "B"), ("R", "G", "B", "A"))
+            with OpenEXR.File(str(path), separate_channels=not merged) as exr:
+                channels = exr.channels()
+                planes = [channels.get("".join(order))] if merged else [channels.get(n) for n in order]
+                if any(p is None for p in planes):
+                    return None
+                arrays = [p.pixels for p in planes]
+    except Exception:  # noqa: BLE001 - any trouble: OpenImageIO reads it and words the error
+        return None
+    kinds = {a.dtype for a in arrays}
+    if len(kinds) != 1 or kinds - {np.dtype(np.float16), np.dtype(np.float32)} \
+            or any(a.shape[:2] != (h, w) for a in arrays):
+        return None
+    half = kinds == {np.dtype(np.float16)}
+    want = np.float16 if native and half else np.float32
+    if merged:
+        pixels = np.ascontiguousarray(arrays[0], dtype=want)
+    else:
+        pixels = np.empty((h, w, len(arrays)), dtype=want)
+        for k, a in enumerate(arrays):
+            pixels[..., k] = a
+    return Image(pixels, "half" if half else "float", order, path, _HeaderAttributes(path), envmap)
 
 
 _quiet_lock = threading.Lock()
@@ -179,6 +281,33 @@ def _quiet_stderr():
                 os.dup2(_quiet["saved"], 2)
                 os.close(_quiet["saved"])
                 _quiet["saved"] = None
+
+
+_stdout_lock = threading.Lock()
+_stdout = {"depth": 0, "saved": None}
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send Python's ``sys.stdout`` to a sink for the ``with`` block (the OpenEXR module prints its warnings
+    there, which would corrupt a command's ``--json``). Thread-safe as :func:`_quiet_stderr` is: the first of
+    several concurrent readers swaps it, the last one puts it back."""
+    import io
+    import sys
+
+    with _stdout_lock:
+        if _stdout["depth"] == 0:
+            _stdout["saved"] = sys.stdout
+            sys.stdout = io.StringIO()
+        _stdout["depth"] += 1
+    try:
+        yield
+    finally:
+        with _stdout_lock:
+            _stdout["depth"] -= 1
+            if _stdout["depth"] == 0:
+                sys.stdout = _stdout["saved"]
+                _stdout["saved"] = None
 
 
 def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None, progress=None) -> dict:
@@ -312,9 +441,9 @@ def write_image(
 
     ``pixels``: ``(H, W)`` or ``(H, W, C)``, values in [0, 1] for integer depths (quantised by rounding,
     CONVENTIONS.md §2) or as they should be stored for half and float; ``uint8``/``uint16`` arrays are
-    taken as already quantised for depth 8/16. ``colorspace``: ``"data"`` (no
-    colour chunks, the default, for normal maps), ``"srgb"`` (values already sRGB-encoded; PNG gets the sRGB
-    chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
+    taken as already quantised for depth 8/16, ``float16`` arrays as already rounded for depth half.
+    ``colorspace``: ``"data"`` (no colour chunks, the default, for normal maps), ``"srgb"`` (values already
+    sRGB-encoded; PNG gets the sRGB chunk) or ``"linear"``. ``attributes``: extra header attributes (name -> int, float or str).
     ``progress(fraction)``: called as the file is written (PNG block by block; other formats at the end).
     """
     fmt, depth, compression = resolve_output_format(path, depth, compression)
@@ -333,10 +462,14 @@ def write_image(
         if INTEGER_DTYPE.get(depth) != px.dtype:
             raise ImageIOError(f"{path}: {px.dtype} pixels cannot be stored at depth {depth}")
         stored = np.ascontiguousarray(px)
+    elif px.dtype == np.float16 and depth == "half":  # already half (a bake that rounded as it went)
+        stored = np.ascontiguousarray(px)
     else:
         stored = np.ascontiguousarray(quantise(px, depth))
     if fmt == "png":  # bakekit's own two-core encoder (bakekit/io/png.py)
         return _write_png(path, stored, colorspace, int(compression), attributes, progress)
+    if fmt == "exr" and _openexr_writes(attributes, channel_names, c):
+        return _write_exr(path, stored, compression, colorspace, progress)
     oiio = _oiio()
     spec = oiio.ImageSpec(w, h, c, _OIIO_TYPE[depth])
     spec.channelnames = channel_names or default_channel_names(c)
@@ -378,6 +511,84 @@ def write_image(
     if progress is not None:
         progress(1.0)
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size}
+
+
+_EXR_COMPRESSION_NAMES = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION",
+                          "zip": "ZIP_COMPRESSION", "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION",
+                          "b44": "B44_COMPRESSION", "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION",
+                          "dwab": "DWAB_COMPRESSION"}
+_EXR_COLOR_INTEROP = {"data": "data", "srgb": "srgb_rec709_scene", "linear": "lin_rec709_scene"}
+
+
+def _openexr_writes(attributes, channel_names, nchannels: int) -> bool:
+    """Whether an EXR goes through :func:`_write_exr`: no extra attributes, the default channel names."""
+    return not attributes and channel_names in (None, default_channel_names(nchannels))
+
+
+def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, progress=None) -> dict:
+    """A scanline EXR of ``stored`` ``(H, W, C)`` float16/float32 through the OpenEXR module, atomically.
+
+    The file OpenImageIO would write, less its cost: the same channels (Y / R G / R G B / R G B A / channel0...),
+    compression and ``colorInteropID``, and pixel chunks byte for byte the same (tests/test_images.py checks
+    it); the header also carries OpenEXR's standard ``type`` attribute (``scanlineimage``), which the module
+    always writes. Why: the OpenEXR module encodes a 1024^2 half RGB face in about half the CPU time of
+    OpenImageIO's writer (0.05 s against 0.10 s here), and six faces are a third of a panorama-to-cube run.
+    """
+    import OpenEXR
+
+    h, w, c = stored.shape
+    names = default_channel_names(c)
+    if names in (("R", "G", "B"), ("R", "G", "B", "A")):
+        channels = {"".join(names): stored}
+    else:
+        channels = {name: np.ascontiguousarray(stored[..., k]) for k, name in enumerate(names)}
+    header = {"compression": getattr(OpenEXR, _EXR_COMPRESSION_NAMES[compression]),
+              "colorInteropID": _EXR_COLOR_INTEROP[colorspace]}
+    with atomic_path(path) as tmp:
+        try:
+            with OpenEXR.File(header, channels) as exr:
+                exr.write(str(tmp))
+        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
+            raise ImageIOError(f"{path}: cannot write OpenEXR: {str(exc).replace(str(tmp), str(path))}") from None
+        size = tmp.stat().st_size
+        if not _exr_chunks_complete(tmp, size):
+            # the module flushes its last buffer on close and does not report a failure there (a full disk)
+            raise ImageIOError(f"{path}: cannot write pixels: the file came out incomplete ({size} bytes; disk full?)")
+    if progress is not None:
+        progress(1.0)
+    return {"path": str(path), "width": w, "height": h, "channels": c,
+            "depth": "half" if stored.dtype == np.float16 else "float", "bytes": size}
+
+
+def _exr_chunks_complete(path, size: int) -> bool:
+    """Whether a single-part scanline EXR of ``size`` bytes holds its whole offset table and every chunk it
+    lists, the last one ending at the end of the file (OpenEXR file layout: magic, version, header
+    attributes ``name\0 type\0 int32 size, value``, a null byte, one uint64 offset per chunk, then chunks
+    of ``int32 y, int32 data size, data``)."""
+    import struct
+
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(min(size, 1 << 16))
+            pos = 8
+            while data[pos] != 0:
+                type_end = data.index(b"\0", data.index(b"\0", pos) + 1)
+                pos = type_end + 5 + struct.unpack_from("<i", data, type_end + 1)[0]
+            table = pos + 1
+            first = struct.unpack_from("<Q", data, table)[0]
+            count = (first - table) // 8
+            if count < 1 or first > size:
+                return False
+            fh.seek(table)
+            offsets = struct.unpack(f"<{count}Q", fh.read(8 * count))
+            last = max(offsets)
+            if any(o < first or o + 8 > size for o in offsets):
+                return False
+            fh.seek(last)
+            _, length = struct.unpack("<ii", fh.read(8))
+            return last + 8 + length == size
+    except (OSError, IndexError, ValueError, struct.error):
+        return False
 
 
 __all__ = [
