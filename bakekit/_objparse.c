@@ -32,9 +32,13 @@ typedef struct {
 } Buf;
 
 static int buf_reserve(Buf *b, size_t extra) {
+    if (extra > SIZE_MAX - b->len) return -1; /* no size_t wrap: reported as out of memory */
     if (b->len + extra <= b->cap) return 0;
     size_t cap = b->cap ? b->cap : 4096;
-    while (cap < b->len + extra) cap *= 2;
+    while (cap < b->len + extra) {
+        if (cap > SIZE_MAX / 2) return -1;
+        cap *= 2;
+    }
     char *data = realloc(b->data, cap);
     if (!data) return -1;
     b->data = data;
@@ -232,9 +236,9 @@ static int parse_int(const unsigned char **pq, const unsigned char *e, int64_t *
     const unsigned char *first = t;
     int64_t value = 0;
     while (t < e && IS_DIGIT(*t)) {
+        if (t - first >= 18) return -1; /* a 19th digit: hand over, before it could overflow */
         value = value * 10 + (*t - '0');
         t++;
-        if (t - first > 18) return -1;
     }
     if (t == first) return -1;
     *out = negative ? -value : value;
@@ -578,18 +582,23 @@ static PyObject *ply_records(PyObject *self, PyObject *args) {
             PyBuffer_Release(&view);
             return NULL;
         }
-        Py_DECREF(item);
         if (width <= 0 || width > 8 || strlen(kind) > 1 || (kind[0] && !strchr("bBhHiI", kind[0]))) {
+            Py_DECREF(item);
             PyBuffer_Release(&view);
             Py_RETURN_NONE;
         }
         kinds[i] = kind[0];
+        Py_DECREF(item); /* kind points into item's string: used up to here */
         widths[i] = width;
         n_lists += kind[0] != 0;
     }
     const unsigned char *data = view.buf;
     const Py_ssize_t size = view.len;
     Buf offsets = {0}, lengths = {0};
+    if (n_lists > 0 && count > size - offset) { /* each record holds at least one list length byte */
+        PyBuffer_Release(&view);
+        return Py_BuildValue("(in)", 1, size > offset ? size - offset : 0);
+    }
     if (buf_reserve(&offsets, (size_t)count * sizeof(int64_t)) < 0 ||
         buf_reserve(&lengths, (size_t)count * (size_t)n_lists * sizeof(int64_t)) < 0)
         goto nomemory;

@@ -192,7 +192,7 @@ def half_bits(rgb: np.ndarray) -> np.ndarray:
     value (it is close to ``1024 (log2 x + 15)``): the "integer domain" the format interpolates in."""
     v = np.asarray(rgb, dtype=np.float32)
     v = np.nan_to_num(v, nan=0.0, posinf=HALF_MAX, neginf=0.0)
-    v = np.clip(v, 0.0, HALF_MAX)
+    v = np.clip(v, 0.0, HALF_MAX) + np.float32(0.0)  # + 0 turns -0 (which clip keeps) into +0: not 0x8000
     return v.astype(np.float16).view(np.uint16)
 
 

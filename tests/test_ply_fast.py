@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -91,3 +92,19 @@ def test_mixed_triangles_and_quads_are_walked_not_run_by_run(tmp_path, monkeypat
     mesh = ply.read_ply(tmp_path / "mixed.ply")
     assert not calls and mesh.n_faces == 3000
     np.testing.assert_array_equal(mesh.faces[:3], [[0, 1, 2], [0, 1, 2], [0, 2, 3]])
+
+
+@pytest.mark.parametrize("count", [2**61, 2**61 - 1, 2**63, 10**11, 10**6])
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "ascii"])
+def test_a_record_count_the_file_cannot_hold_is_refused(tmp_path, count, fmt):
+    """A hostile element count (one that wraps a size computation, or asks for terabytes) is a one-line
+    truncated-file error before anything is sized by it: never a crash, a hang or an internal error."""
+    from bakekit.io.meshes import MeshError
+    from bakekit.io.ply import read_ply
+
+    path = tmp_path / "hostile.ply"
+    path.write_bytes(f"ply\nformat {fmt} 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                     f"property float z\nelement face {count}\nproperty list uchar int vertex_indices\n"
+                     f"end_header\n".encode() + bytes(60))
+    with pytest.raises(MeshError, match="truncated"):
+        read_ply(path)

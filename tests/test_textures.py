@@ -435,18 +435,19 @@ def test_bc6h_flat_blocks_and_the_unsigned_range():
     65504 (the format is unsigned)."""
     from bakekit.blockcompress import bc6h_encode
 
-    values = [0.0, 1e-5, 0.018, 0.5, 1.0, 3.3, 250.0, 4096.5, 65504.0, -2.0, np.nan, np.inf, -np.inf, 1e6]
+    values = [0.0, 1e-5, 0.018, 0.5, 1.0, 3.3, 250.0, 4096.5, 65504.0, -2.0, np.nan, np.inf, -np.inf, 1e6, -0.0]
     row = np.repeat(np.array(values, np.float32), 4)  # one flat 4 x 4 block per value
     grey = np.broadcast_to(row[None, :, None], (4, row.size, 3)).copy()
     colour = grey * np.array([1.0, 0.5, 0.8], np.float32)
     for img, bound in ((grey, 2), (colour, 17)):
         decoded = bc6h_image(bc6h_decode_mode11(bytes(bc6h_encode(img))), 4, 4 * len(values))
-        want = np.nan_to_num(img, nan=0.0, posinf=65504.0, neginf=0.0).clip(0, 65504).astype(np.float16)
+        want = (np.nan_to_num(img, nan=0.0, posinf=65504.0, neginf=0.0).clip(0, 65504) + 0.0).astype(np.float16)
         got_bits = decoded.astype(np.float16).view(np.uint16).astype(int)
         assert np.abs(got_bits - want.view(np.uint16).astype(int)).max() <= bound
         assert (decoded[:, :4] == 0).all() and (decoded[:, 32:36, 0] == 65504).all()
         assert (decoded[:, 36:44] == 0).all() and (decoded[:, 48:52] == 0).all()  # -2, NaN; -inf
-        assert (decoded[:, 44:48, 0] == 65504).all() and (decoded[:, 52:, 0] == 65504).all()  # +inf; 1e6
+        assert (decoded[:, 44:48, 0] == 65504).all() and (decoded[:, 52:56, 0] == 65504).all()  # +inf; 1e6
+        assert (decoded[:, 56:60] == 0).all()  # -0 stores 0 (its half pattern 0x8000 would decode as 65504)
 
 
 def test_bc6h_anchor_index_fits_three_bits_and_bytes_are_deterministic(rng, monkeypatch):

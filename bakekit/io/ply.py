@@ -119,6 +119,9 @@ def _header(p: Path, data: bytes) -> tuple[str, list, int]:
                 count = int(words[2])
                 if count < 0:
                     raise ValueError(count)
+                if count > len(data):  # a record takes at least a byte, in either format
+                    raise MeshError(f"{p}: PLY element '{words[1]}' declares {count} records, more than the "
+                                    f"file's {len(data)} bytes could hold (truncated or corrupt)")
                 elements.append(_Element(words[1], count, []))
             elif words[0] == "property" and elements:
                 if words[1] == "list":
@@ -153,6 +156,12 @@ def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order:
     if n == 0:
         return ({q.name: np.zeros(0) if q.count_type is None else (np.zeros(0), np.zeros(0, np.int64))
                  for q in props} if want else None), offset
+    # every record holds at least its scalars and its lists' lengths: a count the rest of the file cannot
+    # hold is a truncated (or hostile) file, refused before anything is sized by it
+    least = sum(np.dtype(q.type if q.count_type is None else q.count_type).itemsize for q in props)
+    if least * n > len(data) - offset:
+        raise MeshError(f"{p}: PLY file is truncated in element '{element.name}' ({len(data)} bytes; its {n} "
+                        f"records need at least {offset + least * n})")
     walked = _walk_records(p, data, offset, element, order)
     if walked is not None and not want:
         return None, walked[2]
