@@ -14,6 +14,6 @@ from setuptools import Extension, setup
 MESH_KERNEL_FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno"]
 
 setup(ext_modules=[
-    Extension("bakekit._objparse", ["bakekit/_objparse.c"]),
+    Extension("bakekit._objparse", ["bakekit/_objparse.c"], optional=True),
     Extension("bakekit._meshkernels", ["bakekit/_meshkernels.c"], extra_compile_args=MESH_KERNEL_FLAGS, optional=True),
 ])

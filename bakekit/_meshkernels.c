@@ -45,7 +45,7 @@ typedef struct {
 static void trace(intersect_fn fn, void *scene, int64_t n, const float *org, const float *dir, const float *tnear,
                   const float *tfar, int32_t *prim, float *u, float *v, float *t, float *ng)
 {
-    static const int valid[LANES] = {-1, -1, -1, -1, -1, -1, -1, -1};
+    static const int valid[LANES] __attribute__((aligned(32))) = {-1, -1, -1, -1, -1, -1, -1, -1}; /* Embree: 32-byte aligned */
     packet_t p;
     for (int64_t base = 0; base < n; base += LANES) {
         int m = (int)((n - base) < LANES ? (n - base) : LANES);
@@ -175,8 +175,12 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
                           &epsilon, &skip, &n_map, &o_fmap, &n_high_faces, &o_hcn, &o_hpos, &n_high_vertices,
                           &o_hfaces, &face_mode, &o_value, &o_hit, &o_skipped, &o_degen))
         return NULL;
-    if (k < 6 || k > MAX_ATTR || n_all < 0) {
-        PyErr_SetString(PyExc_ValueError, "shade_samples: bad attribute count or sample count");
+    /* the attributes each space reads: position, normal (6); tangent and its sign (10); per-vertex B (13) */
+    const Py_ssize_t k_needed = space == SPACE_OBJECT ? 6 : space == SPACE_PER_PIXEL ? 10 : 13;
+    if (k < k_needed || k > MAX_ATTR || n_all < 0 || space < SPACE_OBJECT || space > SPACE_PER_VERTEX
+        || (cage_at >= 0 && cage_at + 3 > k) || (n_map < 0 && o_fmap != Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "shade_samples: bad attribute count, space, cage columns, sample count "
+                                          "or face map");
         return NULL;
     }
     buf_t bufs[13];
@@ -625,7 +629,8 @@ static PyObject *raster_emit(PyObject *self, PyObject *args)
                           &o[2], &o[3], &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13],
                           &o[14], &o[15], &o[16]))
         return NULL;
-    if (n < 1 || S != n * n || width < 1 || P < 0 || slots < 0 || T < 0 || F < 0 || row0 < 0) {
+    if (n < 1 || n > 64 || S != n * n || width < 1 || P < 0 || slots < 0 || slots % S != 0 || T < 0 || F < 0
+        || row0 < 0 || width > INT32_MAX) {
         PyErr_SetString(PyExc_ValueError, "raster_emit: bad sizes");
         return NULL;
     }
@@ -650,6 +655,7 @@ static PyObject *raster_emit(PyObject *self, PyObject *args)
     /* validate */
     for (Py_ssize_t p = 0; p < P; p++) {
         if (slot[p] < 0 || slot[p] >= T || jj[p] < 0 || jj[p] >= n || row[p] < row0
+            || row[p] - row0 >= slots / S / width
             || triangle[p] < 0 || triangle[p] >= F || slot_of[triangle[p]] != slot[p]) {
             PyErr_SetString(PyExc_IndexError, "raster_emit: a pair outside the band or the triangles");
             release(b, 17);

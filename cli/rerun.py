@@ -75,12 +75,10 @@ def all_hits(args: list[str]) -> int | None:
     opts = parse_words(args)
     if opts is None:
         return None
-    from bakekit.errors import BakeError
-
-    from .main import _signals_as_interrupts
-
     restored: list = []
     try:
+        from .main import _signals_as_interrupts
+
         with _signals_as_interrupts():
             return _restore(opts, restored)
     except KeyboardInterrupt as exc:  # SIGINT, SIGTERM, SIGHUP: each restored entry is complete
@@ -93,7 +91,7 @@ def all_hits(args: list[str]) -> int | None:
         print(f"{_PROG}: error: interrupted{by}; {done} of {total} entries had finished (their outputs are "
               "complete), the others wrote nothing", file=sys.stderr)
         return 128 + signum
-    except (_NotAllHits, BakeError, OSError, ValueError, KeyError, TypeError, AttributeError, IndexError):
+    except Exception:  # noqa: BLE001 - any doubt (a miss, damage, an error of any kind) goes to the full run
         return None  # the full run does it all, and says what is wrong if anything is
 
 
@@ -187,7 +185,12 @@ def _publish(cache, hits: dict, waiting: list, base: str, restored: list) -> Non
     if not waiting:
         return
     t = time.perf_counter()
-    cache.restore([(hits[i][0], base) for i in waiting])
+    try:
+        cache.restore([(hits[i][0], base) for i in waiting])
+    except KeyboardInterrupt as exc:
+        if getattr(exc, "published", False):  # the signal came inside the final step: these are complete
+            restored.extend(waiting)
+        raise
     share = (time.perf_counter() - t) / len(waiting)
     for i in waiting:
         hits[i][1] += share

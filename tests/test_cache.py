@@ -178,3 +178,14 @@ def test_run_cache_rerun_is_all_hits(tmp_path, invoke, height):
     stats = json.loads(second.stdout)["stats"]
     assert stats["cache_hits"] == 3 and stats["cache_misses"] == 0
     assert [(tmp_path / f"n{i}.png").read_bytes() for i in range(3)] == baked
+
+
+def test_keys_change_with_the_output_revision(monkeypatch):
+    """A change to what bakes write (OUTPUT_REVISION) invalidates every cached entry and plan, whatever the
+    version string says: a cache never restores bytes this bakekit would no longer write."""
+    from bakekit.io import cache
+
+    before = cache.command_key("0.1.0", "normal", ["h.png", "-o", "n.png"]), cache.run_key("0.1.0", b"[[bake]]")
+    monkeypatch.setattr(cache, "OUTPUT_REVISION", cache.OUTPUT_REVISION + 1)
+    after = cache.command_key("0.1.0", "normal", ["h.png", "-o", "n.png"]), cache.run_key("0.1.0", b"[[bake]]")
+    assert before[0] != after[0] and before[1] != after[1]

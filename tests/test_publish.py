@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -230,3 +231,24 @@ def test_a_journal_cut_short_is_removed_and_changes_nothing(tmp_path):
     (tmp_path / ".bk999999-ghijkl.publish").write_bytes(b'{"format": "bakekit-publish-jou')
     remove_stale_temporaries(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png"] and (tmp_path / "a.png").read_bytes() == b"old"
+
+
+def test_roll_forward_leaves_a_target_touched_since(tmp_path):
+    """A target that something kept and touched after the kill (a cache restore that found it already
+    holding the wanted bytes refreshes its time) is never replaced by the dead process's temporary, even
+    though its inode is the one the journal recorded."""
+    from bakekit.io.publish import _roll_forward, _write_journals
+
+    t1, t2 = tmp_path / "a.png", tmp_path / "b.png"
+    x1, x2 = tmp_path / ".bk999999-xaaaaa.png", tmp_path / ".bk999999-xbbbbb.png"
+    t1.write_bytes(b"W1")
+    t2.write_bytes(b"W2")
+    x1.write_bytes(b"X1")
+    x2.write_bytes(b"X2")
+    journal, = _write_journals([(x1, t1), (x2, t2)], [])
+    os.replace(x1, t1)  # the killed publish got this far
+    time.sleep(0.02)  # a later process (the file system's change clock may tick every few milliseconds)
+    t1.write_bytes(b"W1")  # a later restore rewrote a.png ...
+    os.utime(t2)  # ... and kept b.png, which already held W2, refreshing its time
+    _roll_forward(journal)
+    assert (t1.read_bytes(), t2.read_bytes()) == (b"W1", b"W2")

@@ -83,9 +83,16 @@ def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+# What a bake writes for the same inputs, beyond the version string: bump it with every change to output
+# bytes (an encoder, a sampling rule, a rounding), so no cache, shared or old, restores what this bakekit
+# would no longer write. 2: bakekit's own BC5/BC6H encoders, seamless bicubic cube edges, the Morton BVH.
+OUTPUT_REVISION = 2
+
+
 def command_key(version: str, command: str, words: list[str]) -> str:
-    """The first-level key: bakekit's version, the command and its normalised words (see the module)."""
-    return _digest({"bakekit": version, "command": command, "words": list(words)})
+    """The first-level key: bakekit's version and :data:`OUTPUT_REVISION`, the command and its normalised
+    words (see the module)."""
+    return _digest({"bakekit": version, "outputs": OUTPUT_REVISION, "command": command, "words": list(words)})
 
 
 def _holds(path: Path, digest: str) -> bool:
@@ -124,8 +131,9 @@ class KnownHashes(dict):
 
 
 def run_key(version: str, recipe_bytes: bytes) -> str:
-    """The key of a recipe's plan: bakekit's version and the recipe's bytes (see the module)."""
-    return _digest({"bakekit": version, "recipe": hashlib.sha256(recipe_bytes).hexdigest()})
+    """The key of a recipe's plan: bakekit's version and :data:`OUTPUT_REVISION`, and the recipe's bytes."""
+    return _digest({"bakekit": version, "outputs": OUTPUT_REVISION,
+                    "recipe": hashlib.sha256(recipe_bytes).hexdigest()})
 
 
 def hashed(path: str, known: dict | None) -> str | None:

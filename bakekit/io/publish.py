@@ -464,13 +464,15 @@ def is_temporary_name(name: str) -> bool:
 JOURNAL_EXT = ".publish"
 
 
-def _identity(path) -> tuple[int, int] | None:
-    """``(st_dev, st_ino)`` of ``path`` itself (not a link's target), or None if nothing is there."""
+def _identity(path) -> tuple[int, int, int, int] | None:
+    """``(st_dev, st_ino, st_size, st_ctime_ns)`` of ``path`` itself (not a link's target), or None if
+    nothing is there. The change time moves with every rename, write, chmod or utime of the file, so an
+    equal identity means untouched since it was taken (an inode number alone can be reused)."""
     try:
         st = os.lstat(path)
     except OSError:
         return None
-    return st.st_dev, st.st_ino
+    return st.st_dev, st.st_ino, st.st_size, st.st_ctime_ns
 
 
 def _write_journals(files, folders) -> list[Path]:
@@ -502,23 +504,27 @@ def _write_journals(files, folders) -> list[Path]:
         except OSError:
             continue  # no journal here: the other copies still cover the set
         try:
-            os.write(fd, text)
+            complete = os.write(fd, text) == len(text)
+        except OSError:
+            complete = False  # a full disk: this copy is dropped, the renames go on
         finally:
             os.close(fd)
-        written.append(copy)
+        if complete:
+            written.append(copy)
+        else:
+            _remove_all([copy])
     return written
 
 
 def _roll_forward(journal: Path) -> None:
     """Finish the renames a dead process's journal lists, then remove every copy of the journal.
 
-    A pair is renamed only if its temporary is still the file or folder the journal names and its target
-    is still what it was (nothing has replaced it since); a pair already done is left (for a folder, the
-    old folder it was exchanged with is removed). A journal cut short (the process died writing it, before
-    any rename) is just removed.
+    A pair is renamed only if its temporary is still exactly what the journal recorded and its target too
+    (:func:`_identity`: nothing has renamed, written or touched either since); anything else is left as
+    it is: a pair already done (its old folder, exchanged to the temporary's name, goes with the dead
+    process's other temporaries), or a target something else replaced or touched since. A journal cut
+    short (the process died writing it, before any rename) is just removed.
     """
-    import shutil  # here, not at the top: shutil imports bz2 and lzma (~3 ms of every start)
-
     import json
 
     try:
@@ -533,14 +539,9 @@ def _roll_forward(journal: Path) -> None:
             tmp, target = Path(p["tmp"]), Path(p["target"])
             new = tuple(p["new"]) if p.get("new") else None
             old = tuple(p["old"]) if p.get("old") else None
-            now = _identity(target)
             try:
-                if now == new:  # renamed before the process died
-                    if p["folder"] and _identity(tmp) is not None:
-                        shutil.rmtree(tmp, ignore_errors=True)  # the old folder it was exchanged with
-                    continue
-                if new is None or now != old or _identity(tmp) != new:
-                    continue  # replaced since, or the temporary is gone: nothing to finish
+                if new is None or _identity(target) != old or _identity(tmp) != new:
+                    continue  # done already, replaced or touched since, or the temporary is gone
                 if p["folder"]:
                     _swap_in(tmp, target)
                 else:
