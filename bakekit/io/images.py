@@ -207,7 +207,7 @@ def _read_plain_exr(path: Path, max_pixels: int, native: bool) -> Image | None:
         if fh.read(4) != _EXR_MAGIC:
             return None
     try:
-        import OpenEXR
+        OpenEXR = _openexr()
 
         # a damaged file makes the module print a warning on sys.stdout and OpenEXR's core on fd 2
         with _quiet_stderr(), _quiet_stdout():
@@ -285,6 +285,23 @@ def _quiet_stderr():
 
 _stdout_lock = threading.Lock()
 _stdout = {"depth": 0, "saved": None}
+
+
+_OPENEXR: list = []
+
+
+def _openexr():
+    """The OpenEXR module, its thread pool sized to this process's CPUs (once): chunks of a file are
+    (de)compressed on every core, each chunk alone, so the bytes do not depend on the thread count. A
+    4096x2048 float ZIP panorama decodes in 0.11 s on two threads against 0.18 s on one."""
+    if not _OPENEXR:
+        import OpenEXR
+
+        from ..parallel import available_cpus
+
+        OpenEXR.set_global_thread_count(available_cpus())
+        _OPENEXR.append(OpenEXR)
+    return _OPENEXR[0]
 
 
 @contextlib.contextmanager
@@ -534,7 +551,7 @@ def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, prog
     always writes. Why: the OpenEXR module encodes a 1024^2 half RGB face in about half the CPU time of
     OpenImageIO's writer (0.05 s against 0.10 s here), and six faces are a third of a panorama-to-cube run.
     """
-    import OpenEXR
+    OpenEXR = _openexr()
 
     h, w, c = stored.shape
     names = default_channel_names(c)

@@ -166,9 +166,12 @@ def _timed_child(cmd: list[str]) -> tuple[float, float]:
     process it waited for, from ``getrusage(RUSAGE_CHILDREN)``)."""
     import resource
 
+    from .harness import bytecode_cached
+
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    with bytecode_cached():  # both sides as installed copies run: with their .pyc files
+        proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:

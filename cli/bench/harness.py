@@ -48,6 +48,20 @@ def whole_process(args: list[str], summary: bool = False):
     return elapsed, peak
 
 
+class bytecode_cached:
+    """Whole-process runs as an installed bakekit runs: with the bytecode cache (``__pycache__``) on even when
+    this process was started with ``PYTHONDONTWRITEBYTECODE`` (otherwise every child recompiles bakekit's
+    sources, ~0.1 s that no installed copy pays, and a peer with fewer modules looks faster than it is)."""
+
+    def __enter__(self):
+        self.saved = os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+        return self
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            os.environ["PYTHONDONTWRITEBYTECODE"] = self.saved
+
+
 def best_time(fn, repeat: int = 3) -> float:
     """The shortest of ``repeat`` wall-clock runs of ``fn()``, in seconds."""
     best = float("inf")

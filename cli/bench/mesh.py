@@ -206,24 +206,6 @@ WHOLE_PROCESS_TARGETS = {1024: "<= 0.8 s", 2048: "<= 2.0 s, <= 600 MB"}
 RAYS_TARGET = ">= 4e6 rays/s (1 spp, 1024^2)"
 
 
-class _bytecode_cached:
-    """Whole-process runs as an installed bakekit runs: with the bytecode cache (``__pycache__``) on even when
-    this process was started with ``PYTHONDONTWRITEBYTECODE`` (otherwise every child recompiles bakekit's
-    sources, ~0.1 s that no installed copy pays)."""
-
-    def __enter__(self):
-        import os
-
-        self.saved = os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
-        return self
-
-    def __exit__(self, *exc):
-        import os
-
-        if self.saved is not None:
-            os.environ["PYTHONDONTWRITEBYTECODE"] = self.saved
-
-
 def _spread(values, digits: int | None = 3) -> tuple:
     """``(min, median, max)`` of ``values``, rounded to ``digits`` (None: whole numbers)."""
     values = sorted(values)
@@ -236,8 +218,10 @@ def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS, warm_up: bo
     ``(min, median, max)``, the largest peak RSS in MB, rays/s as reported, and the median-wall run's summary."""
     import resource
 
+    from .harness import bytecode_cached
+
     runs = []
-    with _bytecode_cached():
+    with bytecode_cached():
         if warm_up:
             _cli_run(args)
         for _ in range(repeats):
