@@ -20,6 +20,7 @@ from contextlib import redirect_stderr, redirect_stdout
 import click
 
 from .options import BakeCommand, report_options
+from .rerun import _rel  # the one rule for a recipe path relative to the current folder (rerun stays click-free)
 from bakekit.parallel import available_cpus
 
 EPILOG = """Examples:
@@ -735,10 +736,3 @@ def _last_error(stderr: str) -> str:
     return lines[-1] if lines else ""
 
 
-def _rel(base: str, path: str) -> str:
-    full = os.path.normpath(os.path.join(base, path))
-    try:
-        rel = os.path.relpath(full)
-    except ValueError:
-        return full
-    return rel if not rel.startswith("..") else full

@@ -20,7 +20,7 @@ import numpy as np
 from ..conventions import CUBE_FACE_NAMES, CUBE_FACES
 from ..errors import BakeError, InputError
 from .images import DEFAULT_MAX_PIXELS, read_image
-from .paths import atomic_path, check_readable_file, write_bytes_atomic
+from .paths import check_readable_file, write_bytes_atomic
 
 FACE_FORMATS = ("exr", "png", "hdr")
 FACE_EXTENSIONS = {"exr": ".exr", "png": ".png", "hdr": ".hdr"}
@@ -174,14 +174,13 @@ def write_exr_envmap(path: str | os.PathLike, pixels: np.ndarray, envmap: str, d
     """
     import OpenEXR
 
+    from .images import exr_compression, write_exr_file
+
 
     px = np.asarray(pixels, dtype=np.float32)
     h, w, c = px.shape
     dtype = np.float16 if depth == "half" else np.float32
-    comp = {"none": "NO_COMPRESSION", "rle": "RLE_COMPRESSION", "zips": "ZIPS_COMPRESSION", "zip": "ZIP_COMPRESSION",
-            "piz": "PIZ_COMPRESSION", "pxr24": "PXR24_COMPRESSION", "b44": "B44_COMPRESSION",
-            "b44a": "B44A_COMPRESSION", "dwaa": "DWAA_COMPRESSION", "dwab": "DWAB_COMPRESSION"}[compression]
-    header = {"compression": getattr(OpenEXR, comp), "type": OpenEXR.scanlineimage,
+    header = {"compression": exr_compression(compression), "type": OpenEXR.scanlineimage,
               "envmap": OpenEXR.ENVMAP_CUBE if envmap == "cube" else OpenEXR.ENVMAP_LATLONG}
     names = {1: "Y", 2: "YA", 3: "RGB", 4: "RGBA"}.get(c)
     if names is None:
@@ -189,13 +188,7 @@ def write_exr_envmap(path: str | os.PathLike, pixels: np.ndarray, envmap: str, d
     data = np.ascontiguousarray(px.astype(dtype))
     channels = {"RGB" if c == 3 else "RGBA": data} if c in (3, 4) else {n: np.ascontiguousarray(data[..., k])
                                                                         for k, n in enumerate(names)}
-    with atomic_path(path) as tmp:
-        try:
-            with OpenEXR.File(header, channels) as f:
-                f.write(str(tmp))
-        except Exception as exc:  # noqa: BLE001 - the OpenEXR module raises plain exceptions
-            raise BakeError(f"{path}: cannot write OpenEXR: {exc}") from None
-        size = tmp.stat().st_size
+    size = write_exr_file(path, header, channels)
     return {"path": str(path), "width": w, "height": h, "channels": c, "depth": depth, "bytes": size,
             "envmap": envmap}
 

@@ -559,8 +559,25 @@ def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, prog
         channels = {"".join(names): stored}
     else:
         channels = {name: np.ascontiguousarray(stored[..., k]) for k, name in enumerate(names)}
-    header = {"compression": getattr(OpenEXR, _EXR_COMPRESSION_NAMES[compression]),
-              "colorInteropID": _EXR_COLOR_INTEROP[colorspace]}
+    header = {"compression": exr_compression(compression), "colorInteropID": _EXR_COLOR_INTEROP[colorspace]}
+    size = write_exr_file(path, header, channels)
+    if progress is not None:
+        progress(1.0)
+    return {"path": str(path), "width": w, "height": h, "channels": c,
+            "depth": "half" if stored.dtype == np.float16 else "float", "bytes": size}
+
+
+def exr_compression(name: str):
+    """The OpenEXR module's compression constant for bakekit's name of it (``zip``, ``piz``, ...)."""
+    return getattr(_openexr(), _EXR_COMPRESSION_NAMES[name])
+
+
+def write_exr_file(path, header: dict, channels: dict) -> int:
+    """Write ``channels`` (name -> ``(H, W)`` or, for ``"RGB"``/``"RGBA"``, ``(H, W, 3|4)`` arrays) with
+    ``header`` to ``path`` through the OpenEXR module, atomically (the one publish step); return the bytes
+    written. The module flushes its last buffer on close without reporting a failure there (a full disk),
+    so the file's chunk table is checked (:func:`_exr_chunks_complete`)."""
+    OpenEXR = _openexr()
     with atomic_path(path) as tmp:
         try:
             with OpenEXR.File(header, channels) as exr:
@@ -569,12 +586,8 @@ def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, prog
             raise ImageIOError(f"{path}: cannot write OpenEXR: {str(exc).replace(str(tmp), str(path))}") from None
         size = tmp.stat().st_size
         if not _exr_chunks_complete(tmp, size):
-            # the module flushes its last buffer on close and does not report a failure there (a full disk)
             raise ImageIOError(f"{path}: cannot write pixels: the file came out incomplete ({size} bytes; disk full?)")
-    if progress is not None:
-        progress(1.0)
-    return {"path": str(path), "width": w, "height": h, "channels": c,
-            "depth": "half" if stored.dtype == np.float16 else "float", "bytes": size}
+    return size
 
 
 def _exr_chunks_complete(path, size: int) -> bool:
