@@ -250,41 +250,69 @@ def _read_plain_exr(path: Path, max_pixels: int, native: bool) -> Image | None:
     return Image(pixels, "half" if half else "float", order, path, _HeaderAttributes(path), envmap)
 
 
-_quiet_lock = threading.Lock()
-_quiet = {"depth": 0, "saved": None}  # threads reading at once share one redirection
+class _SharedRedirect:
+    """A process-wide redirection that threads reading at once share (compare reads both files together):
+    the first to enter applies it, the last to leave undoes it. Two threads saving and restoring on their
+    own could leave it applied for good, and every later message would be lost. Use: ``with redirect():``.
+    """
+
+    def __init__(self, apply, undo):
+        self._apply, self._undo = apply, undo  # apply() -> what undo(saved) needs
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._saved = None
+
+    @contextlib.contextmanager
+    def __call__(self):
+        with self._lock:
+            if self._depth == 0:
+                self._saved = self._apply()
+            self._depth += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._depth -= 1
+                if self._depth == 0:
+                    self._undo(self._saved)
+                    self._saved = None
 
 
-@contextlib.contextmanager
-def _quiet_stderr():
-    """Send file descriptor 2 to /dev/null for the ``with`` block (C libraries write there directly).
-
-    Thread-safe: file descriptor 2 belongs to the process, so the first of several concurrent readers (compare
-    reads both files at once) redirects it and the last one restores it; two threads saving and restoring
-    it on their own could leave it on /dev/null, and every later message would be lost."""
-    with _quiet_lock:
-        if _quiet["depth"] == 0:
-            try:
-                saved = os.dup(2)
-                null = os.open(os.devnull, os.O_WRONLY)
-                os.dup2(null, 2)
-                os.close(null)
-            except OSError:
-                saved = None
-            _quiet["saved"] = saved
-        _quiet["depth"] += 1
+def _fd2_to_devnull() -> int | None:
     try:
-        yield
-    finally:
-        with _quiet_lock:
-            _quiet["depth"] -= 1
-            if _quiet["depth"] == 0 and _quiet["saved"] is not None:
-                os.dup2(_quiet["saved"], 2)
-                os.close(_quiet["saved"])
-                _quiet["saved"] = None
+        saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 2)
+        os.close(null)
+    except OSError:
+        return None
+    return saved
 
 
-_stdout_lock = threading.Lock()
-_stdout = {"depth": 0, "saved": None}
+def _fd2_back(saved: int | None) -> None:
+    if saved is not None:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _stdout_to_sink():
+    import io
+    import sys
+
+    saved, sys.stdout = sys.stdout, io.StringIO()
+    return saved
+
+
+def _stdout_back(saved) -> None:
+    import sys
+
+    sys.stdout = saved
+
+
+# file descriptor 2 to /dev/null for the block: C libraries (libpng, OpenEXR's core) write there directly
+_quiet_stderr = _SharedRedirect(_fd2_to_devnull, _fd2_back)
+# Python's sys.stdout to a sink: the OpenEXR module prints its warnings there, which would corrupt --json
+_quiet_stdout = _SharedRedirect(_stdout_to_sink, _stdout_back)
 
 
 _OPENEXR: list = []
@@ -302,29 +330,6 @@ def _openexr():
         OpenEXR.set_global_thread_count(available_cpus())
         _OPENEXR.append(OpenEXR)
     return _OPENEXR[0]
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Send Python's ``sys.stdout`` to a sink for the ``with`` block (the OpenEXR module prints its warnings
-    there, which would corrupt a command's ``--json``). Thread-safe as :func:`_quiet_stderr` is: the first of
-    several concurrent readers swaps it, the last one puts it back."""
-    import io
-    import sys
-
-    with _stdout_lock:
-        if _stdout["depth"] == 0:
-            _stdout["saved"] = sys.stdout
-            sys.stdout = io.StringIO()
-        _stdout["depth"] += 1
-    try:
-        yield
-    finally:
-        with _stdout_lock:
-            _stdout["depth"] -= 1
-            if _stdout["depth"] == 0:
-                sys.stdout = _stdout["saved"]
-                _stdout["saved"] = None
 
 
 def _write_png(path, stored: np.ndarray, colorspace: str, level: int, attributes: dict | None, progress=None) -> dict:
