@@ -26,7 +26,7 @@ def binary_ply(draw):
     extra_list = draw(st.booleans())
     flags = draw(st.booleans())
     faces = draw(st.lists(st.lists(st.integers(0, n_vertices - 1), max_size=7), min_size=1, max_size=30))
-    header = [f"ply", f"format binary_{'little' if order == '<' else 'big'}_endian 1.0",
+    header = ["ply", f"format binary_{'little' if order == '<' else 'big'}_endian 1.0",
               f"element vertex {n_vertices}", "property float x", "property float y", "property float z",
               f"element face {len(faces)}"]
     header += ["property uchar flags"] if flags else []

@@ -556,8 +556,6 @@ def _write_exr(path, stored: np.ndarray, compression: str, colorspace: str, prog
     always writes. Why: the OpenEXR module encodes a 1024^2 half RGB face in about half the CPU time of
     OpenImageIO's writer (0.05 s against 0.10 s here), and six faces are a third of a panorama-to-cube run.
     """
-    OpenEXR = _openexr()
-
     h, w, c = stored.shape
     names = default_channel_names(c)
     if names in (("R", "G", "B"), ("R", "G", "B", "A")):

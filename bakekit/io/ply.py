@@ -180,7 +180,7 @@ def _binary_element(p: Path, data: bytes, offset: int, element: _Element, order:
     for q in props:
         parts, lengths_of = [], []
         for start, run, lengths, size in runs:
-            fields, position = [], 0
+            fields = []
             for r, k in zip(props, lengths):
                 if r.count_type is None:
                     fields.append((r.name, order + r.type))

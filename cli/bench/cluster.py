@@ -30,7 +30,6 @@ Needs the ``cluster`` extra; without it the suite returns no rows and says how t
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -41,6 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from bakekit.io.images import write_image
+
+from .harness import child_env
 
 ENTRY = '[[bake]]\ncommand = "normal"\ninput = "h{i}.png"\noutput = "{out}/n{i}.png"\nstrength = {s}\n\n'
 AMORTISED = 100
@@ -58,12 +59,6 @@ def _recipe(folder: Path, n: int, out: str) -> Path:
     path = folder / f"{out}.toml"
     path.write_text("".join(ENTRY.format(i=i, out=out, s=1 + i % 3) for i in range(n)))
     return path
-
-
-def _env(pycache: Path) -> dict:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    env["PYTHONPYCACHEPREFIX"] = str(pycache)
-    return env
 
 
 def _run(folder: Path, recipe: Path, env: dict, *args) -> tuple[float, dict]:
@@ -159,7 +154,7 @@ def run(quick: bool = False) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bakekit-bench-cluster-") as tmp:
         folder = Path(tmp)
-        env = _env(folder / "pycache")
+        env = child_env(PYTHONPYCACHEPREFIX=str(folder / "pycache"))
         _heights(folder, small_n, 64)
         one_recipe, cl_recipe = _recipe(folder, small_n, "one"), _recipe(folder, small_n, "cl")
         _run(folder, cl_recipe, env, "--cluster", "local:2")  # warm-up: bytecode, page cache

@@ -164,19 +164,16 @@ ITEM5_TARGET = 0.5
 def _timed_child(cmd: list[str]) -> tuple[float, float]:
     """Run ``cmd`` to completion; its wall seconds and CPU seconds (user + system, the child and every
     process it waited for, from ``getrusage(RUSAGE_CHILDREN)``)."""
-    import resource
+    from .harness import child_cpu_seconds, child_env
 
-    from .harness import bytecode_cached
-
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    before = child_cpu_seconds()
     t = time.perf_counter()
-    with bytecode_cached():  # both sides as installed copies run: with their .pyc files
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+    # both sides as installed copies run: with their .pyc files
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=child_env())
     wall = time.perf_counter() - t
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = child_cpu_seconds() - before
     if proc.returncode != 0:
         raise BakeError(f"{' '.join(cmd[:3])} ... failed: {proc.stderr.strip()[-400:]}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
 
 

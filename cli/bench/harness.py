@@ -34,7 +34,7 @@ def whole_process(args: list[str], summary: bool = False):
     args = [*map(str, args), *(["--json"] if summary else [])]
     with tempfile.TemporaryDirectory() as tmp:
         peak_file = os.path.join(tmp, "peak")
-        env = dict(os.environ, BAKEKIT_BENCH_PEAK=peak_file)
+        env = child_env(BAKEKIT_BENCH_PEAK=peak_file)
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, *args], env=env,
                               stdout=subprocess.PIPE if summary else subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -48,18 +48,23 @@ def whole_process(args: list[str], summary: bool = False):
     return elapsed, peak
 
 
-class bytecode_cached:
-    """Whole-process runs as an installed bakekit runs: with the bytecode cache (``__pycache__``) on even when
-    this process was started with ``PYTHONDONTWRITEBYTECODE`` (otherwise every child recompiles bakekit's
-    sources, ~0.1 s that no installed copy pays, and a peer with fewer modules looks faster than it is)."""
+def child_env(**extra: str) -> dict:
+    """The environment of a timed child: this process's, with the bytecode cache (``__pycache__``) on, as an
+    installed bakekit runs, plus ``extra``. A checkout run with ``PYTHONDONTWRITEBYTECODE`` would recompile
+    bakekit's sources in every child (~0.1 s that no installed copy pays, and a peer with fewer modules would
+    look faster than it is)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(extra)
+    return env
 
-    def __enter__(self):
-        self.saved = os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
-        return self
 
-    def __exit__(self, *exc):
-        if self.saved is not None:
-            os.environ["PYTHONDONTWRITEBYTECODE"] = self.saved
+def child_cpu_seconds() -> float:
+    """User + system CPU seconds of every child process this one has waited for (``getrusage``
+    ``RUSAGE_CHILDREN``): the difference around a run is that run's CPU time, its threads included."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def best_time(fn, repeat: int = 3) -> float:

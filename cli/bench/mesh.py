@@ -216,20 +216,15 @@ def _cli_runs(args: list[str], repeats: int = WHOLE_PROCESS_REPEATS, warm_up: bo
     """``repeats`` whole-process runs of ``bakekit mesh ARGS`` (after one warm-up run that fills the bytecode
     and file caches): wall and CPU seconds (the child's user + system time, from ``RUSAGE_CHILDREN``) as
     ``(min, median, max)``, the largest peak RSS in MB, rays/s as reported, and the median-wall run's summary."""
-    import resource
-
-    from .harness import bytecode_cached
+    from .harness import child_cpu_seconds
 
     runs = []
-    with bytecode_cached():
-        if warm_up:
-            _cli_run(args)
-        for _ in range(repeats):
-            before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            elapsed, peak_mb, summary = _cli_run(args)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-            runs.append((elapsed, cpu, peak_mb, summary))
+    if warm_up:
+        _cli_run(args)
+    for _ in range(repeats):
+        before = child_cpu_seconds()
+        elapsed, peak_mb, summary = _cli_run(args)
+        runs.append((elapsed, child_cpu_seconds() - before, peak_mb, summary))
     runs.sort(key=lambda r: r[0])
     return {"wall": _spread(r[0] for r in runs), "cpu": _spread(r[1] for r in runs),
             "peak_mb": max(r[2] for r in runs), "rays_per_s": _spread((r[3]["stats"].get("rays_per_s") or 0 for r in runs), None),

@@ -68,15 +68,15 @@ def _bc5_decode(raw: bytes, w: int, h: int) -> np.ndarray:
 def _timed_runs(args: list, repeats: int) -> dict:
     """``repeats`` fresh ``bakekit`` processes: wall and child CPU seconds (user + system), best/median/worst."""
     import os
-    import resource
+
+    from .harness import child_cpu_seconds
 
     walls, cpus = [], []
     for _ in range(repeats):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        before = child_cpu_seconds()
         wall, _ = whole_process(args)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(child_cpu_seconds() - before)
         walls.append(wall)
-        cpus.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
     walls.sort()
     cpus.sort()
     return {"compute_s": walls[0], "wall_median_s": walls[len(walls) // 2], "wall_max_s": walls[-1],
@@ -128,7 +128,6 @@ def _bc5_rows(size: int, levels: int, field, strength, d: Path, repeats: int) ->
     """BC5's added error per encoder and decoder, and each encoder's speed on level 0."""
     import os
 
-    from bakekit import mips
     from bakekit.blockcompress import bc5_encode
     from bakekit.encode import angular_error_deg, decode_vectors
 
@@ -235,7 +234,6 @@ def _bc6h_rows(quick: bool, d: Path, repeats: int) -> list[dict]:
 
 def run(quick: bool = False) -> list[dict]:
     from bakekit import mips
-    from bakekit.encode import angular_error_deg, encode_vectors, quantise
     from bakekit.height import height_to_normals
     from bakekit.io.images import write_image
 
