@@ -29,12 +29,13 @@ def _norm_path(value: str, cwd: str | None = None) -> str:
 
 
 def key_words(params: dict, roles: dict[str, str], cwd: str | None = None, known: dict | None = None,
-              probes: dict | None = None) -> tuple[list[str], list[str], list[str]]:
+              probes: dict | None = None, memo=None) -> tuple[list[str], list[str], list[str]]:
     """``(words, inputs, outputs)``: the normalised words of one invocation (see :mod:`bakekit.io.cache`),
     and the input and output paths it names (relative paths are relative to ``cwd``, default the current
     folder; no ``chdir``, so threads may key entries of different folders at once).
 
-    ``known`` remembers file hashes across calls (:func:`bakekit.io.cache.hashed`); ``probes``, if given,
+    ``known`` remembers file hashes across calls (:func:`bakekit.io.cache.hashed`), ``memo`` across runs
+    (a :class:`bakekit.io.cache.DigestMemo`); ``probes``, if given,
     receives every input path the words hashed (as written) with its hash, ``None`` for a path that is not
     there: the words, hence the key, are the same exactly when these are (a recipe's plan keeps them)."""
     cwd = cwd or os.getcwd()
@@ -54,7 +55,7 @@ def key_words(params: dict, roles: dict[str, str], cwd: str | None = None, known
                     shown.append("None")
                     continue
                 full = os.path.normpath(os.path.join(cwd, str(v)))
-                digest = hashed(full, known)  # None: not there
+                digest = hashed(full, known, memo)  # None: not there
                 if probes is not None:
                     probes[str(v)] = digest
                 if digest is None:
@@ -113,21 +114,27 @@ def run_cached(cache_dir: str, report, call):
     A hit restores the outputs atomically, writes the depfile and prints the summary the bake printed
     (its ``cache`` field ``hit``); a miss runs the bake and, when it succeeds, stores what it wrote and
     read (``cache``: ``miss``)."""
+    from pathlib import Path
+
     from bakekit import __version__
-    from bakekit.io.cache import BakeCache, command_key, path_sha256
+    from bakekit.io.cache import FORMAT, BakeCache, DigestMemo, command_key, path_sha256
     from bakekit.summary import BakeSummary
 
     import time
 
     ctx = click.get_current_context()
-    words, declared, declared_outputs = key_words(ctx.params, _roles(ctx.info_name))
+    memo = DigestMemo(Path(cache_dir, FORMAT))  # writes nothing until saved: the place is checked first
+    words, declared, declared_outputs = key_words(ctx.params, _roles(ctx.info_name), memo=memo)
     _check_cache_place(cache_dir, declared, declared_outputs, os.getcwd())
     cache = BakeCache(cache_dir)
+    cache.memo = memo
     key = command_key(__version__, ctx.info_name, words)
     t0 = time.perf_counter()
     hit = cache.lookup(key)
+    if hit is not None and not restore_outputs(cache, hit):
+        hit = None  # a blob found damaged while restoring: bake it again
     if hit is not None:
-        restore_outputs(cache, hit)
+        cache.save_memo()
         fields = {k: v for k, v in hit.summary.items() if k in BakeSummary.__dataclass_fields__}
         # the summary in this invocation's spelling of its paths
         spelling = {_norm_path(str(v)): str(v) for v in _path_values(ctx.params)}
@@ -138,7 +145,7 @@ def run_cached(cache_dir: str, report, call):
         summary.cache = "hit"
         report.finish(summary)
         return None
-    before = {p: path_sha256(p) for p in declared}
+    before = {p: path_sha256(p, memo) for p in declared}
     captured = []
     finish = report.finish
 
@@ -153,7 +160,7 @@ def run_cached(cache_dir: str, report, call):
         summary = captured[-1]
         reads = {}
         for p in dict.fromkeys([*declared, *summary.inputs]):
-            digest = path_sha256(p)
+            digest = path_sha256(p, memo)  # a file written during the bake has a new identity: hashed again
             if digest is None or (p in before and before[p] != digest):
                 return result  # an input changed (or vanished) during the bake: do not store
             reads[_norm_path(p)] = digest
@@ -164,13 +171,19 @@ def run_cached(cache_dir: str, report, call):
         data["inputs"] = [_norm_path(p) for p in data["inputs"]]
         data["outputs"] = [{**o, "path": _norm_path(o["path"])} for o in data["outputs"]]
         cache.store(key, reads, outputs, data)
+    cache.save_memo()
     return result
 
 
-def restore_outputs(cache, hit, cwd: str | None = None) -> None:
+def restore_outputs(cache, hit, cwd: str | None = None, newer_than=()) -> bool:
     """Write a hit's outputs (relative to ``cwd``) as one set through the publish step
-    (:meth:`bakekit.io.cache.BakeCache.restore`)."""
-    cache.restore([(hit, cwd)])
+    (:meth:`bakekit.io.cache.BakeCache.restore`); False (nothing written) if a blob the lookup had not
+    needed to read turns out damaged: the caller bakes instead."""
+    try:
+        cache.restore([(hit, cwd)], newer_than=newer_than)
+    except ValueError:
+        return False
+    return True
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -182,7 +195,7 @@ class ClientCache:
     The words are parsed by the command's own click parameters (as the command would parse them), in
     ``cwd``, so the key is the one the command itself would compute."""
 
-    def __init__(self, cache_dir: str, stable=()):
+    def __init__(self, cache_dir: str, stable=(), newer_than=()):
         import threading
 
         from bakekit.io.cache import BakeCache, KnownHashes
@@ -191,6 +204,7 @@ class ClientCache:
         self.lock = threading.Lock()  # looked up from the submitting thread, filled from Dask's
         # the hashes of inputs no entry writes (``stable``: normalised absolute paths), read once per run
         self.known = KnownHashes(stable)
+        self.newer_than = tuple(newer_than)  # the recipe: restored outputs older than it are touched
         self.keys: dict[tuple, tuple[str, dict]] = {}  # (command, argv) -> (command key, probes) looked up
 
     def _key(self, command: str, argv: list[str], cwd: str, probes: dict | None = None):
@@ -201,7 +215,8 @@ class ClientCache:
 
         cmd = cli.get_command(None, command)
         ctx = cmd.make_context(command, list(argv), resilient_parsing=False)
-        words, declared, outputs = key_words(ctx.params, _roles(command), cwd, known=self.known, probes=probes)
+        words, declared, outputs = key_words(ctx.params, _roles(command), cwd, known=self.known, probes=probes,
+                                             memo=self.cache.memo)
         return command_key(__version__, command, words), declared, outputs
 
     def lookup(self, command: str, argv: list[str], cwd: str):
@@ -214,9 +229,8 @@ class ClientCache:
             key, _, _ = self._key(command, argv, cwd, probes)
             self.keys[(command, tuple(argv))] = (key, probes)
             hit = self.cache.lookup(key, cwd=cwd, known=self.known)
-            if hit is None:
+            if hit is None or not restore_outputs(self.cache, hit, cwd, self.newer_than):
                 return None
-            restore_outputs(self.cache, hit, cwd)
         summary = dict(hit.summary)
         summary["cache"] = "hit"
         summary["timings"] = {}
@@ -236,10 +250,15 @@ class ClientCache:
             key, declared, declared_outputs = self._key(command, argv, cwd)
             reads = {}
             for p in dict.fromkeys([*declared, *summary.get("inputs", [])]):
-                digest = path_sha256(os.path.join(cwd, p))
+                digest = path_sha256(os.path.join(cwd, p), self.cache.memo)
                 if digest is None:
                     return
                 reads[_norm_path(p, cwd)] = digest
             outputs = _outputs_to_store(summary.get("outputs", []), declared_outputs, cwd)
             summary.pop("cache", None)
             self.cache.store(key, reads, outputs, summary, cwd=cwd)
+
+    def save_memo(self) -> None:
+        """Keep the hashes this run computed for the next (:meth:`bakekit.io.cache.BakeCache.save_memo`)."""
+        with self.lock:
+            self.cache.save_memo()

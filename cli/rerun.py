@@ -114,15 +114,25 @@ class _Planned:
         return f'entry {self.index} ("{self.name}")'
 
 
+_REAL: dict[str, str] = {}  # realpath within one re-run (a file is resolved up to four times; emptied per run)
+
+
+def _realpath(path: str) -> str:
+    real = _REAL.get(path)
+    if real is None:
+        real = _REAL[path] = os.path.realpath(path)
+    return real
+
+
 def _resolve(base: str, path: str) -> str:
     """As :func:`bakekit.recipe._resolve`: the real path of a recipe path."""
-    return os.path.realpath(os.path.join(base, os.path.expanduser(path)))
+    return _realpath(os.path.join(base, os.path.expanduser(path)))
 
 
 def _linked(base: str, real: str) -> str:
     """A resolved path relative to the recipe's real folder: two entries' files are linked (one reads what
     the other writes) the same way wherever the recipe's folder is, exactly when these are the same."""
-    return os.path.relpath(real, os.path.realpath(base))
+    return os.path.relpath(real, _realpath(base))
 
 
 def _restore(opts: dict, restored: list) -> int:
@@ -130,6 +140,7 @@ def _restore(opts: dict, restored: list) -> int:
     from bakekit.io.cache import BakeCache, KnownHashes, hashed, run_key
 
     t0 = time.perf_counter()
+    _REAL.clear()
     recipe = opts["recipe"]
     with open(recipe, "rb") as fh:
         recipe_bytes = fh.read()
@@ -154,7 +165,7 @@ def _restore(opts: dict, restored: list) -> int:
             raise _NotAllHits
 
     def written_by_the_run(path: str) -> bool:
-        real = os.path.realpath(path)
+        real = _realpath(path)
         return any(real == k or real.startswith(k + os.sep) for k in produced)
 
     probed = {os.path.normpath(os.path.join(base, p)) for e in entries for c in e.keys for p in c["probes"]}
@@ -164,29 +175,31 @@ def _restore(opts: dict, restored: list) -> int:
     waiting: list[int] = []  # hits found, not yet restored: restored together, as one set
     for e in entries:
         if any(i in waiting for i in e.after):  # it reads another entry's outputs: restore those first
-            _publish(cache, hits, waiting, base, restored)
+            _publish(cache, hits, waiting, base, restored, recipe)
         t = time.perf_counter()
         key = next((c["key"] for c in e.keys
-                    if all(hashed(os.path.normpath(os.path.join(base, p)), known) == d
+                    if all(hashed(os.path.normpath(os.path.join(base, p)), known, cache.memo) == d
                            for p, d in c["probes"].items())), None)
         hit = cache.lookup(key, cwd=base, known=known) if key is not None else None
         if hit is None:
             raise _NotAllHits
         hits[e.index] = [hit, time.perf_counter() - t]
         waiting.append(e.index)
-    _publish(cache, hits, waiting, base, restored)
+    _publish(cache, hits, waiting, base, restored, recipe)
+    cache.save_memo()
     total = time.perf_counter() - t0
     _report(opts, entries, hits, base, total)
     return 0
 
 
-def _publish(cache, hits: dict, waiting: list, base: str, restored: list) -> None:
-    """Restore every waiting hit as one set (each entry's share of the time added to its own)."""
+def _publish(cache, hits: dict, waiting: list, base: str, restored: list, recipe: str) -> None:
+    """Restore every waiting hit as one set (each entry's share of the time added to its own); an output
+    older than the recipe or its entry's inputs has its time set to now, as the full run does."""
     if not waiting:
         return
     t = time.perf_counter()
     try:
-        cache.restore([(hits[i][0], base) for i in waiting])
+        cache.restore([(hits[i][0], base) for i in waiting], newer_than=(recipe,))
     except KeyboardInterrupt as exc:
         if getattr(exc, "published", False):  # the signal came inside the final step: these are complete
             restored.extend(waiting)
@@ -211,7 +224,7 @@ def _report(opts: dict, entries, hits: dict, base: str, total: float) -> None:
         jobs = available_cpus()
     cache_dir = os.path.abspath(opts["cache"])
     inputs, outputs = [opts["recipe"]], []
-    produced = {os.path.realpath(os.path.join(base, o)) for e in entries for o in e.outputs}
+    produced = {_realpath(os.path.join(base, o)) for e in entries for o in e.outputs}
     details = []
     verbose = opts["verbose"] and not opts["quiet"]
     for e in entries:
@@ -225,7 +238,7 @@ def _report(opts: dict, entries, hits: dict, base: str, total: float) -> None:
         for out in entry_summary.get("outputs", []):
             outputs.append({**out, "path": _rel(base, out["path"])})
         for path in entry_summary.get("inputs", []):
-            if os.path.realpath(os.path.join(base, path)) not in produced and _rel(base, path) not in inputs:
+            if _realpath(os.path.join(base, path)) not in produced and _rel(base, path) not in inputs:
                 inputs.append(_rel(base, path))
         if verbose:
             print(f"{_PROG}: {e.label}: done in {seconds:.2f} s", file=sys.stderr)

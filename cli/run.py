@@ -385,7 +385,7 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
         # hits are restored here, before any worker starts (a recipe of hits starts none)
         from .cache import ClientCache
 
-        client_cache = ClientCache(report.cache_dir, stable=_stable_inputs(recipe, entries))
+        client_cache = ClientCache(report.cache_dir, stable=_stable_inputs(recipe, entries), newer_than=(recipe,))
         pool_factory = _cache_first(pool_factory, client_cache)
         execute = functools.partial(_cached_execute, client_cache)
     cluster_pool = None
@@ -429,6 +429,9 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
                    f"(their outputs are complete), the others wrote nothing", err=True)
         click.get_current_context().exit(code)
     summary.timings["total"] = round(time.perf_counter() - t0, 6)
+    for kept in (client_cache, getattr(cluster_pool, "client_cache", None)):
+        if kept is not None:
+            kept.save_memo()  # the hashes of this run's files, for the next (bakekit.io.cache.DigestMemo)
     if cluster_pool is not None:  # the cluster's own costs, apart: its start before, its close within total
         summary.timings["cluster_start"] = round(cluster_start, 6)
         summary.timings["cluster_close"] = round(cluster_pool.close_seconds, 6)
@@ -673,7 +676,7 @@ def _cluster_pool(address_text: str, timeout: float, ship: bool, entries, recipe
     if ship and click.get_current_context().params.get("cache") is not None:
         from .cache import ClientCache
 
-        client_cache = ClientCache(click.get_current_context().params["cache"])
+        client_cache = ClientCache(click.get_current_context().params["cache"], newer_than=(recipe,))
     pool = cl.ClusterPool(client, local, ship=ship, write_output=write_output, client_cache=client_cache,
                           entries_by_argv={(e.command, tuple(e.argv)): (e.inputs, e.outputs) for e in entries})
     if not ship:
