@@ -110,6 +110,26 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def _exit_now(code: int) -> None:
+    """End the process after an all-hits re-run: stdout and stderr flushed, then ``os._exit(code)``, which
+    skips the interpreter's teardown (freeing every module and object it loaded: ~5 ms, a tenth of the
+    re-run), but only when nothing else would run at exit: this is the only thread and no exit handler is
+    registered (a coverage tool's, a sitecustomize's). Otherwise, or if a flush fails (a closed pipe), the
+    ordinary ``sys.exit``, which reports that as it always has."""
+    import atexit
+    import threading
+
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(code)
+    handlers = getattr(atexit, "_ncallbacks", None)  # CPython's count of registered handlers
+    if threading.active_count() == 1 and handlers is not None and handlers() == 0:
+        os._exit(code)
+    sys.exit(code)
+
+
 def main() -> None:  # the console script
     args = sys.argv[1:]
     if args[:1] == ["run"] and any(a == "--cache" or a.startswith("--cache=") for a in args):
@@ -117,7 +137,7 @@ def main() -> None:  # the console script
 
         code = all_hits(args)
         if code is not None:
-            sys.exit(code)
+            _exit_now(code)
     from .group import cli
 
     cli.main()

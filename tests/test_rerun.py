@@ -87,9 +87,10 @@ def test_rerun_reports_what_the_full_run_reports(baked, tmp_path, capsys, invoke
 
 def test_an_all_hits_rerun_imports_no_bake_numpy_or_click(baked, tmp_path):
     """The console script in a fresh process: the modules loaded at its end."""
-    probe = ("import sys, json\nfrom bakekit_cli.main import main\nsys.argv = ['bakekit', 'run', 'r.toml', '--cache', 'c']\n"
-             "try:\n    main()\nexcept SystemExit as exc:\n    code = exc.code\n"
-             "json.dump({'code': code, 'modules': sorted(sys.modules)}, open('mods.json', 'w'))\n")
+    probe = ("import os, sys, json\nfrom bakekit_cli.main import main\nsys.argv = ['bakekit', 'run', 'r.toml', '--cache', 'c']\n"
+             "def seen(code):\n    json.dump({'code': code, 'modules': sorted(sys.modules)}, open('mods.json', 'w'))\n"
+             "end = os._exit\nos._exit = lambda code: (seen(code), end(code))  # the all-hits path ends so\n"
+             "try:\n    main()\nexcept SystemExit as exc:\n    seen(exc.code)\n")
     subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, check=True, timeout=60)
     seen = json.loads((tmp_path / "mods.json").read_text())
     assert seen["code"] == 0
@@ -101,6 +102,22 @@ def test_an_all_hits_rerun_imports_no_bake_numpy_or_click(baked, tmp_path):
     subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, check=True, timeout=120)
     seen = json.loads((tmp_path / "mods.json").read_text())
     assert seen["code"] == 0 and "numpy" in seen["modules"] and "click" in seen["modules"]
+
+
+def test_an_all_hits_rerun_ends_with_its_output_whole_and_exit_handlers_run(baked, tmp_path):
+    """The all-hits path skips the interpreter's teardown (os._exit) only after flushing, and only when no
+    exit handler is registered: its --json arrives whole through a pipe, and a registered handler still runs."""
+    proc = subprocess.run([sys.executable, "-m", "bakekit_cli", "run", "r.toml", "--cache", "c", "--json"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["stats"]["cache_hits"] == 4
+    probe = ("import atexit, pathlib, sys\nfrom bakekit_cli.main import main\n"
+             "atexit.register(lambda: pathlib.Path('handled').write_text('yes'))\n"
+             "sys.argv = ['bakekit', 'run', 'r.toml', '--cache', 'c', '--json']\nmain()\n")
+    proc = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["stats"]["cache_hits"] == 4
+    assert (tmp_path / "handled").read_text() == "yes"
 
 
 def test_a_changed_input_hands_over_to_the_full_run(baked, tmp_path, capsys, invoke):

@@ -220,7 +220,8 @@ class DigestMemo:
        ``ctime`` exactly as it was. A file last changed at least the margin before the hash began was not
        written during the read (that write would show in the ``fstat``), and any later write stamps a time
        no earlier than ``hashed_at - MEMO_MARGIN_NS``, so it changes ``ctime``. A file too new to trust is
-       hashed again next time, with a new ``hashed_at``, and trusted from then on.
+       hashed again next time, with a new ``hashed_at``, and trusted from then on (it is not even
+       remembered: an entry that fails this rule when it is made would fail it for ever).
 
     The rule assumes the file system's clock is not behind this machine's by more than the margin (a network
     file system's server with a wrong clock: its files then only look newer, which costs hashing, when it is
@@ -274,10 +275,11 @@ class DigestMemo:
         with open(full, "rb") as fh:
             digest = hashlib.file_digest(fh, "sha256").hexdigest()
             st = os.fstat(fh.fileno())
-        with self.lock:
-            fresh = [*_identity(st), hashed_at, digest]
-            self._entries(folder)[name] = fresh
-            self.fresh.setdefault(folder, {})[name] = fresh
+        if max(st.st_mtime_ns, st.st_ctime_ns) < hashed_at - MEMO_MARGIN_NS:  # else it could never be trusted
+            with self.lock:
+                fresh = [*_identity(st), hashed_at, digest]
+                self._entries(folder)[name] = fresh
+                self.fresh.setdefault(folder, {})[name] = fresh
         return digest
 
     def save(self) -> None:
@@ -329,10 +331,18 @@ class CacheHit:
 
 
 def _write_atomic(target: Path, data: bytes) -> None:
-    """Replace ``target`` by ``data`` whole: a temporary beside it, then ``os.replace``."""
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(prefix=".bkc.", dir=target.parent)
+    """Replace ``target`` by ``data`` whole: a temporary beside it (created exclusively, mode 0600, as
+    ``tempfile.mkstemp`` makes one; named here, which spares a re-run importing ``tempfile``), then
+    ``os.replace``."""
+    for attempt in range(100):
+        tmp = os.path.join(target.parent, f".bkc.{os.getpid()}.{time.monotonic_ns()}.{attempt}")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o600)
+            break
+        except FileExistsError:
+            continue
+    else:
+        raise FileExistsError(f"{target.parent}: no free temporary name")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)

@@ -21,8 +21,18 @@ Every figure comes from whole-process runs of ``bakekit run`` in this session, r
    ``--jobs 2`` (the local pool) as a peer; ``bake_phase_speedup`` compares the run phases only (no cluster
    start), which is what a long-lived cluster (``--cluster tcp://...``) gives. The same at an amortised
    size (``AMORTISED`` entries), where the cluster's start is a smaller share.
+   **On a long-lived cluster**: the same 20 entries on a cluster started before the timed runs and kept
+   (``dask scheduler`` and two ``dask worker --nworkers 1 --nthreads 1``, as the README starts one;
+   :func:`long_lived_cluster`), warmed by one run, against ``--jobs 1`` in the same repeats: what a
+   build farm's client sees, whose cluster is up already (``speedup`` whole runs, ``bake_phase_speedup``
+   without the client's own time, ``client_own_s``: the run's wall time outside its run phase, i.e. the
+   process's start, Dask's import, planning, connecting, the probe, closing).
 3. **Cached re-run** (target ≤ 5 %): the 20-entry 1024² recipe re-run unchanged with ``--cache`` against
-   its first run (``--jobs 1 --cache``); ``rerun_fraction`` = re-run wall / first-run wall.
+   its first run (``--jobs 1 --cache``); ``rerun_fraction`` = re-run wall / first-run wall (each repeat: a
+   new cache, one first run, the median of three re-runs straight after it), ``rerun_cpu_fraction`` the same
+   in CPU seconds (``child_cpu_seconds``). The inputs were written long before (as a build's are), so the
+   digest memo trusts them; the outputs are seconds old, so the re-runs hash them again
+   (:class:`bakekit.io.cache.DigestMemo`). :func:`cached_rerun` measures this row alone.
 
 Every row also says whether the outputs are byte-identical to ``--jobs 1`` (error = outputs that differ).
 Needs the ``cluster`` extra; without it the suite returns no rows and says how to install it.
@@ -41,7 +51,7 @@ import numpy as np
 
 from bakekit.io.images import write_image
 
-from .harness import child_env
+from .harness import child_cpu_seconds, child_env
 
 ENTRY = '[[bake]]\ncommand = "normal"\ninput = "h{i}.png"\noutput = "{out}/n{i}.png"\nstrength = {s}\n\n'
 AMORTISED = 100
@@ -61,11 +71,15 @@ def _recipe(folder: Path, n: int, out: str) -> Path:
     return path
 
 
-def _run(folder: Path, recipe: Path, env: dict, *args) -> tuple[float, dict]:
+def _run(folder: Path, recipe: Path, env: dict, *args, cpu: list | None = None) -> tuple[float, dict]:
+    """Wall seconds and the ``--json`` summary of one ``bakekit run``; its CPU seconds appended to ``cpu``."""
+    c0 = child_cpu_seconds()
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "bakekit_cli", "run", recipe.name, "--json", *map(str, args)],
                           cwd=folder, capture_output=True, text=True, env=env)
     elapsed = time.perf_counter() - t0
+    if cpu is not None:
+        cpu.append(child_cpu_seconds() - c0)
     if proc.returncode != 0:
         raise RuntimeError(f"bakekit run {' '.join(map(str, args))} failed: {proc.stderr.strip()}")
     return elapsed, json.loads(proc.stdout)
@@ -214,24 +228,135 @@ def run(quick: bool = False) -> list[dict]:
                 "bake_phase_speedup": round(statistics.median(o / p for o, p in zip(one_phase, phases)), 3),
                 "target": "speed-up >= 1.7x",
             })
-        recipe = _recipe(big, big_n, "cached")
-        firsts, agains = [], []
-        for r in range(repeats):
-            cache = big / f"cache{r}"
-            first, _ = _run(big, recipe, env, "--jobs", "1", "--cache", cache)
-            again = []
-            for _ in range(3):
-                t, summary = _run(big, recipe, env, "--jobs", "1", "--cache", cache)
-                again.append(t)
-            firsts.append(first)
-            agains.append(statistics.median(again))
-        fractions = [a / f for a, f in zip(agains, firsts)]
-        rows.append({
-            "suite": "cluster", "method": f"{big_n} x {big_size}² re-run with --cache", "size": big_size,
-            "compute_s": _spread(agains)[0], "encode_s": None, "mpix": big_n * big_size ** 2 / 1e6,
-            "error": float(_differ(big, f"one{big_n}", "cached", big_n)), "error_unit": "outputs differing from --jobs 1",
-            "first_run_s": _spread(firsts)[0], "rerun_fraction": _spread(fractions, 4)[0],
-            "rerun_fraction_range": _spread(fractions, 4)[1],
-            "cache_hits": summary["stats"].get("cache_hits"), "target": "re-run <= 5 % of the first run",
-        })
+        rows.append(_long_lived_row(big, env, big_n, big_size, repeats))
+        rows.append(_rerun_row(big, env, big_n, big_size, repeats))
     return rows
+
+
+def _rerun_row(big: Path, env: dict, n: int, size: int, repeats: int) -> dict:
+    """Row 3: an unchanged ``n``-entry recipe re-run with ``--cache`` against its first run (inputs ``h{i}.png``
+    in ``big``, written earlier; the ``one{n}`` outputs of ``--jobs 1`` to compare with, if there)."""
+    recipe = _recipe(big, n, "cached")
+    firsts, agains, first_cpu, again_cpu, every = [], [], [], [], []
+    for r in range(repeats):
+        cache = big / f"cache{r}"
+        cpu: list[float] = []
+        first, _ = _run(big, recipe, env, "--jobs", "1", "--cache", cache, cpu=cpu)
+        again = []
+        for _ in range(3):
+            t, summary = _run(big, recipe, env, "--jobs", "1", "--cache", cache, cpu=cpu)
+            again.append(t)
+        firsts.append(first)
+        agains.append(statistics.median(again))
+        first_cpu.append(cpu[0])
+        again_cpu.append(statistics.median(cpu[1:]))
+        every += again
+    fractions = [a / f for a, f in zip(agains, firsts)]
+    cpu_fractions = [a / f for a, f in zip(again_cpu, first_cpu)]
+    compared = (big / f"one{n}").is_dir()
+    return {
+        "suite": "cluster", "method": f"{n} x {size}² re-run with --cache", "size": size,
+        "compute_s": _spread(agains)[0], "encode_s": None, "mpix": n * size ** 2 / 1e6,
+        "error": float(_differ(big, f"one{n}", "cached", n)) if compared else None,
+        "error_unit": "outputs differing from --jobs 1",
+        "first_run_s": _spread(firsts)[0], "first_run_range": _spread(firsts)[1],
+        "rerun_s_range": _spread(every, 4)[1], "rerun_cpu_s": _spread(again_cpu, 4)[0],
+        "rerun_fraction": _spread(fractions, 4)[0], "rerun_fraction_range": _spread(fractions, 4)[1],
+        "rerun_cpu_fraction": _spread(cpu_fractions, 4)[0], "rerun_cpu_fraction_range": _spread(cpu_fractions, 4)[1],
+        "cache_hits": summary["stats"].get("cache_hits"), "target": "re-run <= 5 % of the first run",
+    }
+
+
+def cached_rerun(quick: bool = False, repeats: int = 3) -> dict:
+    """Row 3 alone, in a folder of its own (the inputs written first, as the full suite has them long before
+    it gets to this row: :data:`INPUT_AGE_S` earlier)."""
+    n, size = (4, 256) if quick else (20, 1024)
+    with tempfile.TemporaryDirectory(prefix="bakekit-bench-rerun-") as tmp:
+        folder = Path(tmp)
+        env = child_env(PYTHONPYCACHEPREFIX=str(folder / "pycache"))
+        _heights(folder, n, size)
+        one = _recipe(folder, n, f"one{n}")
+        _run(folder, one, env, "--jobs", "1")  # the outputs to compare with; also warms bytecode and page cache
+        time.sleep(max(0.0, INPUT_AGE_S - (time.time() - (folder / "h0.png").stat().st_mtime)))
+        return _rerun_row(folder, env, n, size, repeats)
+
+
+INPUT_AGE_S = 3.0  # cached_rerun's inputs are at least this old when first hashed (the memo's margin is 2 s)
+
+
+# ---------------------------------------------------------------------------------------------------
+# A cluster that is up before the run (row 2, long-lived)
+# ---------------------------------------------------------------------------------------------------
+class long_lived_cluster:  # noqa: N801 - used as a context manager, like open()
+    """``with long_lived_cluster(folder, env) as address:`` a scheduler and ``workers`` worker processes
+    started as the README starts a real cluster (``dask scheduler``; ``dask worker --nworkers 1 --nthreads 1``
+    per machine, here all on this one), all stopped again at the end (only the processes started here)."""
+
+    def __init__(self, folder: Path, env: dict, workers: int = 2, timeout: float = 60.0):
+        self.folder, self.env, self.workers, self.timeout = folder, env, workers, timeout
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> str:
+        import distributed
+
+        info = self.folder / "scheduler.json"
+        quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": self.env, "cwd": self.folder}
+        try:
+            self.procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--port", "0",
+                                                "--no-dashboard", "--scheduler-file", str(info)], **quiet))
+            deadline = time.monotonic() + self.timeout
+            while not info.is_file() or not info.read_text().strip():
+                if time.monotonic() > deadline or self.procs[0].poll() is not None:
+                    raise RuntimeError("dask scheduler did not start")
+                time.sleep(0.05)
+            time.sleep(0.1)  # the file is written whole, but give it its moment
+            address = json.loads(info.read_text())["address"]
+            for _ in range(self.workers):
+                self.procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                                    "--nworkers", "1", "--nthreads", "1", "--no-dashboard"], **quiet))
+            with distributed.Client(address, timeout=self.timeout, set_as_default=False) as client:
+                client.wait_for_workers(self.workers, timeout=self.timeout)
+            return address
+        except BaseException:
+            self.__exit__()
+            raise
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)  # dask's own clean stop (a worker's nanny stops its worker)
+        for proc in reversed(self.procs):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _long_lived_row(big: Path, env: dict, n: int, size: int, repeats: int) -> dict:
+    """Row 2, long-lived: ``n`` entries on a running 2-worker cluster (``--cluster tcp://...``) against
+    ``--jobs 1``, in the same repeats."""
+    recipes = {name: _recipe(big, n, f"{name}{n}") for name in ("one", "tcp")}
+    ones, tcps, phases, one_phase, starts = [], [], [], [], []
+    with long_lived_cluster(big, env) as address:
+        _run(big, recipes["tcp"], env, "--cluster", address)  # warm: the workers import bakekit once, as a farm's have
+        for _ in range(repeats):
+            one, s_one = _run(big, recipes["one"], env, "--jobs", "1")
+            wall, s_tcp = _run(big, recipes["tcp"], env, "--cluster", address)
+            ones.append(one)
+            tcps.append(wall)
+            phases.append(_phase(s_tcp))
+            one_phase.append(s_one["timings"]["total"])
+            starts.append(wall - _phase(s_tcp))  # the client's own time: all but the run phase
+    speedups = [o / t for o, t in zip(ones, tcps)]
+    return {
+        "suite": "cluster", "method": f"{n} x {size}² on a running cluster (tcp://, 2 workers)", "size": size,
+        "compute_s": _spread(tcps)[0], "encode_s": None, "mpix": n * size ** 2 / 1e6,
+        "error": float(_differ(big, f"one{n}", f"tcp{n}", n)), "error_unit": "outputs differing from --jobs 1",
+        "jobs1_s": _spread(ones)[0], "client_own_s": _spread(starts)[0],
+        "speedup": _spread(speedups)[0], "speedup_range": _spread(speedups)[1],
+        "bake_phase_speedup": round(statistics.median(o / p for o, p in zip(one_phase, phases)), 3),
+        "target": "speed-up >= 1.7x",
+    }
