@@ -179,9 +179,11 @@ def restore_outputs(cache, hit, cwd: str | None = None, newer_than=()) -> bool:
     """Write a hit's outputs (relative to ``cwd``) as one set through the publish step
     (:meth:`bakekit.io.cache.BakeCache.restore`); False (nothing written) if a blob the lookup had not
     needed to read turns out damaged: the caller bakes instead."""
+    from bakekit.io.cache import CacheDamaged
+
     try:
         cache.restore([(hit, cwd)], newer_than=newer_than)
-    except ValueError:
+    except CacheDamaged:
         return False
     return True
 

@@ -122,6 +122,23 @@ def test_a_damaged_memo_file_is_ignored(tmp_path, monkeypatch, damage):
     assert DigestMemo(tmp_path / "c").sha256(f) == _sha(b"x" * 1000)
 
 
+def test_memos_of_earlier_boots_are_forgotten_after_a_month(tmp_path, monkeypatch):
+    f = tmp_path / "in.bin"
+    f.write_bytes(b"x")
+    digests = tmp_path / "c" / "digests"
+    stale, recent = digests / "an-earlier-boot", digests / "another-machine"
+    for scope in (stale, recent):
+        scope.mkdir(parents=True)
+        (scope / "0.json").write_text("{}")
+    month = cache_mod.MEMO_KEEP_DAYS * 86400
+    os.utime(stale, (os.path.getmtime(stale) - month - 60,) * 2)
+    _later(monkeypatch)
+    memo = DigestMemo(tmp_path / "c")
+    memo.sha256(f)
+    memo.save()
+    assert not stale.exists() and recent.is_dir() and memo.folder.is_dir()
+
+
 # ---------------------------------------------------------------------------------------------------
 # Through the all-hits re-run (cli/rerun.py)
 # ---------------------------------------------------------------------------------------------------
@@ -241,7 +258,7 @@ def test_a_blob_damaged_after_the_lookup_is_never_written(tmp_path):
     (tmp_path / "out").write_bytes(b"stale!")  # changed between lookup and restore
     blob = next((tmp_path / "c" / "v1" / "blobs").iterdir())
     blob.write_bytes(b"rotten")
-    with pytest.raises(ValueError):
+    with pytest.raises(cache_mod.CacheDamaged):
         cache.restore([(hit, tmp_path)])
     assert (tmp_path / "out").read_bytes() == b"stale!"  # nothing published
 

@@ -179,6 +179,7 @@ def hashed(path: str, known: dict | None, memo: DigestMemo | None = None) -> str
 MEMO_MARGIN_NS = 2_000_000_000  # a file changed less than this before it was hashed is not trusted (see DigestMemo)
 MEMO_FORMAT = 1
 MEMO_PER_FOLDER = 4096  # entries kept per folder (the newest hashed): a memo file stays quick to read
+MEMO_KEEP_DAYS = 30  # a memo scope (a boot, a machine) not written for this long is removed
 
 
 def _now() -> int:
@@ -282,6 +283,23 @@ class DigestMemo:
                 self.fresh.setdefault(folder, {})[name] = fresh
         return digest
 
+    def _forget_old_scopes(self) -> None:
+        """Remove the memos of earlier boots (or other machines) that no run has written for
+        :data:`MEMO_KEEP_DAYS` days: a machine that comes back only hashes its files again."""
+        import shutil
+
+        old = time.time() - MEMO_KEEP_DAYS * 86400
+        try:
+            scopes = list(os.scandir(self.folder.parent))
+        except OSError:
+            return
+        for scope in scopes:
+            try:
+                if scope.is_dir(follow_symlinks=False) and scope.stat(follow_symlinks=False).st_mtime < old:
+                    shutil.rmtree(scope.path, ignore_errors=True)
+            except OSError:
+                pass
+
     def save(self) -> None:
         """Write the entries hashed since the last save, each folder's file merged with what is on disk now.
         A memo that cannot be written is no loss (the next run hashes again)."""
@@ -289,6 +307,8 @@ class DigestMemo:
             return
         with self.lock:
             fresh, self.fresh = self.fresh, {}
+        if fresh and not self.folder.is_dir():  # this machine's first memo since it booted
+            self._forget_old_scopes()
         for folder, names in fresh.items():
             target = self._file(folder)
             data = _read_json_file(target)
@@ -363,7 +383,7 @@ def _read_json_file(path: Path):
         return None
 
 
-class _Damaged(ValueError):
+class CacheDamaged(ValueError):
     """A cache file whose bytes do not hash as stored."""
 
 
@@ -497,11 +517,11 @@ class BakeCache:
         return entry_key
 
     def blob_bytes(self, digest: str, verify: bool = False) -> bytes:
-        """The bytes of blob ``digest``; with ``verify``, checked against the name (:class:`_Damaged` if not)."""
+        """The bytes of blob ``digest``; with ``verify``, checked against the name (:class:`CacheDamaged` if not)."""
         data = self._blob(digest).read_bytes()
         if verify and hashlib.sha256(data).hexdigest() != digest:
             self._discard(self._blob(digest))
-            raise _Damaged(f"blob {digest}")
+            raise CacheDamaged(f"blob {digest}")
         return data
 
     def restore(self, hits: list[tuple[CacheHit, str | os.PathLike | None]], newer_than=()) -> None:
@@ -509,7 +529,7 @@ class BakeCache:
         through the publish step (:mod:`bakekit.io.publish`): files atomically, each folder staged and
         swapped in whole, all published together when this returns (not with the set of the command
         restoring them: ``bakekit run``). Bytes from a blob the lookup did not hash are hashed before they
-        are written (a :class:`ValueError` if they do not match: nothing is published).
+        are written (:class:`CacheDamaged` if they do not match: nothing is published).
 
         A file output that the lookup found holding the cached bytes, and that is still that file (the same
         identity: :func:`_identity`), is left as it is: replacing a file by rename makes ext4 flush the new

@@ -26,7 +26,8 @@ Every figure comes from whole-process runs of ``bakekit run`` in this session, r
    :func:`long_lived_cluster`), warmed by one run, against ``--jobs 1`` in the same repeats: what a
    build farm's client sees, whose cluster is up already (``speedup`` whole runs, ``bake_phase_speedup``
    without the client's own time, ``client_own_s``: the run's wall time outside its run phase, i.e. the
-   process's start, Dask's import, planning, connecting, the probe, closing).
+   process's start, Dask's import, planning, connecting, the probe, closing), and the CPU seconds of
+   ``--jobs 1``, of the client and of the two workers (their processes' CPU time before and after).
 3. **Cached re-run** (target ≤ 5 %): the 20-entry 1024² recipe re-run unchanged with ``--cache`` against
    its first run (``--jobs 1 --cache``); ``rerun_fraction`` = re-run wall / first-run wall (each repeat: a
    new cache, one first run, the median of three re-runs straight after it), ``rerun_cpu_fraction`` the same
@@ -338,13 +339,19 @@ class long_lived_cluster:  # noqa: N801 - used as a context manager, like open()
 def _long_lived_row(big: Path, env: dict, n: int, size: int, repeats: int) -> dict:
     """Row 2, long-lived: ``n`` entries on a running 2-worker cluster (``--cluster tcp://...``) against
     ``--jobs 1``, in the same repeats."""
+    import distributed
+
     recipes = {name: _recipe(big, n, f"{name}{n}") for name in ("one", "tcp")}
-    ones, tcps, phases, one_phase, starts = [], [], [], [], []
-    with long_lived_cluster(big, env) as address:
+    ones, tcps, phases, one_phase, starts, one_cpu, client_cpu, workers_cpu = [], [], [], [], [], [], [], []
+    with long_lived_cluster(big, env) as address, \
+            distributed.Client(address, timeout=60, set_as_default=False) as watcher:
         _run(big, recipes["tcp"], env, "--cluster", address)  # warm: the workers import bakekit once, as a farm's have
         for _ in range(repeats):
-            one, s_one = _run(big, recipes["one"], env, "--jobs", "1")
-            wall, s_tcp = _run(big, recipes["tcp"], env, "--cluster", address)
+            one, s_one = _run(big, recipes["one"], env, "--jobs", "1", cpu=one_cpu)
+            before = watcher.run(time.process_time)
+            wall, s_tcp = _run(big, recipes["tcp"], env, "--cluster", address, cpu=client_cpu)
+            after = watcher.run(time.process_time)
+            workers_cpu.append(sum(after[w] - before[w] for w in before if w in after))
             ones.append(one)
             tcps.append(wall)
             phases.append(_phase(s_tcp))
@@ -358,5 +365,8 @@ def _long_lived_row(big: Path, env: dict, n: int, size: int, repeats: int) -> di
         "jobs1_s": _spread(ones)[0], "client_own_s": _spread(starts)[0],
         "speedup": _spread(speedups)[0], "speedup_range": _spread(speedups)[1],
         "bake_phase_speedup": round(statistics.median(o / p for o, p in zip(one_phase, phases)), 3),
+        "bake_phase_speedup_range": _spread([o / p for o, p in zip(one_phase, phases)])[1],
+        "jobs1_cpu_s": _spread(one_cpu)[0], "client_cpu_s": _spread(client_cpu)[0],
+        "workers_cpu_s": _spread(workers_cpu)[0],
         "target": "speed-up >= 1.7x",
     }
