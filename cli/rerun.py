@@ -7,8 +7,11 @@ hashed. :func:`all_hits` is what the console script tries first for ``run ... --
 plan, hashes each input once (SHA-256, the cache's hash), takes the command key whose hashes match,
 checks the cache entry exactly as the command would (its stored hash, every blob's hash, every file it
 read) and restores the outputs through the one publish step, each entry as one set, in dependency order.
-It imports neither click nor numpy nor OpenImageIO nor any bake, so a re-run costs the hashing and the
-copying; ``--json``, ``-v``, ``-q`` and ``--depfile`` say and write what the full run would.
+It imports neither click nor numpy nor OpenImageIO nor any bake, and the cache's digest memo
+(:class:`bakekit.io.cache.DigestMemo`) stands for files unchanged since they were hashed, so an unchanged
+re-run costs a ``stat`` per input and output, the checks of its cache entries and the copying of outputs
+that are not in place; ``--json``, ``-v``, ``-q`` and ``--depfile`` say and write what the full run would.
+The process then ends without the interpreter's teardown (:func:`bakekit_cli.main._exit_now`).
 
 Anything it does not know for sure hands over to the full run, which then does everything itself: words
 it does not parse (any option but ``--cache``, ``--jobs``, ``--json``, ``-q``, ``-v``, ``--depfile``; so

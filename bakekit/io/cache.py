@@ -17,9 +17,16 @@ A recipe (``bakekit run --cache``) also leaves a **plan** under the *run key*, t
 version and the recipe's bytes: its entries as run planned them (argument words, declared files, order)
 and, per entry, the command keys seen with the hashes of the files the key hashed (its *probes*). A
 re-run reads the plan instead of parsing the recipe with the commands' own options, re-hashes the probes
-and, where they match, has the command key without importing any bake: an all-hits re-run costs the
-hashing of its inputs and the copying of its outputs (see :mod:`bakekit_cli.rerun`). The plan only
-finds a command key; the entry it leads to is checked exactly as above.
+and, where they match, has the command key without importing any bake (see :mod:`bakekit_cli.rerun`).
+The plan only finds a command key; the entry it leads to is checked exactly as above.
+
+Hashing a file that has not changed since the last run is what a **digest memo** saves
+(:class:`DigestMemo`): a file's hash is remembered with its identity (device, inode, size, mtime, ctime)
+and used again only while the identity is the same and the file had not changed for a safe margin
+before it was hashed (git's "racy clean" rule). Inputs and the outputs already in place are checked
+through it, so an unchanged all-hits re-run opens none of them; blobs and entries, the cache's own
+files, are always hashed when they are used, and a blob not needed (its output already holds its bytes)
+is not read at all.
 
 On disk (every file written atomically: a temporary beside it, then ``os.replace``)::
 
@@ -28,6 +35,9 @@ On disk (every file written atomically: a temporary beside it, then ``os.replace
     DIR/v1/entries/<entry key>.json       {"outputs": [{"path", "kind", "files": {rel: sha256}}],
                                            "summary": {...}, "sha256": <hash of the rest>}
     DIR/v1/runs/<run key>.json            {"plan": {"entries": [...]}, "sha256": <hash of the plan>}
+    DIR/v1/digests/<boot id>/<hash of a folder>.json
+                                          {"format", "folder", "files": {name: [dev, ino, size, mtime_ns,
+                                           ctime_ns, hashed_at_ns, sha256]}, "sha256": <hash of the rest>}
 
 SHA-256 because it is the fastest of hashlib's hashes on a CPU with SHA extensions (OpenSSL uses
 them): 1.35 GB/s here against 0.69 GB/s for BLAKE2b, measured on the cluster bench's 16 MB of inputs.
