@@ -8,8 +8,15 @@
  *
  * Numbers: a float token is [+-]? (d+ [. d*] | . d+) ([eE] [+-]? d+)?; its value is correctly rounded:
  * Clinger's fast path (an exact mantissa m < 2^53 and a power 10^k, |k| <= 22, both exact in binary64,
- * one IEEE multiplication or division, which rounds once) and otherwise CPython's own correctly rounded
- * PyOS_string_to_double on the token (the same value as float(token)). Integers: [+-]? d{1,18}.
+ * one IEEE multiplication or division, which rounds once), an x87 extended-precision product checked
+ * against the midpoints, and otherwise the C library's correctly rounded strtod_l in the C locale (glibc's
+ * is exact, as CPython's float(token) is: both give the nearest double, ties to even). Integers:
+ * [+-]? d{1,18}.
+ *
+ * scan_obj runs without the GIL and, on a large file, on several threads: the bytes are cut into chunks
+ * at line ends, each chunk is scanned on its own (line numbers and v/vt/vn counts local to it, a negative
+ * face index kept relative to the chunk's own count) and the chunks are joined in file order, so the
+ * result is the same whatever the thread count.
  *
  * Only the CPython C API and the buffer protocol; results are handed back as read-only buffers (Block) of
  * native float64 / int64 / uint8 values that numpy views without copying.
@@ -20,6 +27,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <float.h>
+#include <locale.h>
+#include <pthread.h>
+#include <sys/mman.h>
 
 #define STATUS_INDENTED 1
 #define STATUS_FALLBACK 2
@@ -31,6 +41,13 @@ typedef struct {
     size_t len, cap; /* in bytes */
 } Buf;
 
+#define HUGE_PAGE ((uintptr_t)2 << 20)
+#define HUGE_BUF_BYTES ((size_t)8 << 20)
+
+/* Room for extra more bytes (capacity doubling); 0, or -1 when memory ran out. A large array (the values
+ * and indices of a big file: ~70 MB for 500k triangles) is advised to use transparent huge pages, where
+ * the system has them in "madvise" mode, as numpy does for its own large arrays: its first touch of fresh
+ * memory was about a third of the scan's time in 4 kB page faults. */
 static int buf_reserve(Buf *b, size_t extra) {
     if (extra > SIZE_MAX - b->len) return -1; /* no size_t wrap: reported as out of memory */
     if (b->len + extra <= b->cap) return 0;
@@ -43,12 +60,19 @@ static int buf_reserve(Buf *b, size_t extra) {
     if (!data) return -1;
     b->data = data;
     b->cap = cap;
+#ifdef MADV_HUGEPAGE
+    if (cap >= HUGE_BUF_BYTES) { /* transparent huge pages: one fault per 2 MB instead of one per 4 kB */
+        uintptr_t first = ((uintptr_t)data + HUGE_PAGE - 1) & ~(uintptr_t)(HUGE_PAGE - 1);
+        uintptr_t last = ((uintptr_t)data + cap) & ~(uintptr_t)(HUGE_PAGE - 1);
+        if (last > first) madvise((void *)first, last - first, MADV_HUGEPAGE); /* advice: failure is harmless */
+    }
+#endif
     return 0;
 }
 
 #define PUSH(b, type, value)                                                                  \
     do {                                                                                       \
-        if (buf_reserve(&(b), sizeof(type)) < 0) goto nomemory;                                \
+        if ((b).cap - (b).len < sizeof(type) && buf_reserve(&(b), sizeof(type)) < 0) goto nomemory; \
         *(type *)((b).data + (b).len) = (value);                                               \
         (b).len += sizeof(type);                                                               \
     } while (0)
@@ -106,6 +130,81 @@ static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7, 
 
 #define IS_DIGIT(c) ((unsigned char)((c) - '0') <= 9)
 
+/* Digits eight at a time, in one little-endian 64-bit word v of the bytes at t (byte i is t[i]).
+ * digit_count8: how many of them, from the first, are ASCII digits (0..8): a byte is one when its high
+ * nibble is 3 and still 3 after adding 6 (0x30..0x39); adding 6 carries only out of a non-digit byte, so
+ * the lowest flagged byte is the first non-digit. digits_value: the value of the first n (1..8) as a
+ * decimal number: shifted up so they end the word (the bytes below become zeros, leading zeros of the
+ * number), then three multiply-shift steps combine neighbours in pairs (d0 * 10 + d1), quads (* 100) and
+ * the whole (* 10^4), each product's carries staying inside its lane. */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__ && defined(__GNUC__)
+#define WORD_DIGITS 1
+static inline int digit_count8(uint64_t v) {
+    uint64_t flagged = ((v & 0xF0F0F0F0F0F0F0F0ULL) ^ 0x3030303030303030ULL) |
+                       (((v + 0x0606060606060606ULL) & 0xF0F0F0F0F0F0F0F0ULL) ^ 0x3030303030303030ULL);
+    return flagged ? __builtin_ctzll(flagged) >> 3 : 8;
+}
+
+static inline uint64_t digits_value(uint64_t v, int n) {
+    v <<= 8 * (8 - n);
+    v = ((v & 0x0F0F0F0F0F0F0F0FULL) * (10 * 256 + 1)) >> 8;
+    v = ((v & 0x00FF00FF00FF00FFULL) * (100 * 65536 + 1)) >> 16;
+    return (uint32_t)(((v & 0x0000FFFF0000FFFFULL) * (10000ULL * ((uint64_t)1 << 32) + 1)) >> 32);
+}
+#else
+#define WORD_DIGITS 0
+#endif
+
+static const uint64_t POW10_INT[9] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
+
+/* The significant digits of one digit run at t (not beyond e; the word reads stay before limit, the end
+ * of the buffer) folded into *mantissa (at most 19 digits; the rest only move the exponent (integer
+ * part) or are dropped (fraction), and set *truncated). Leading zeros are not significant: in a fraction
+ * each moves the exponent. Returns the first byte after the run. */
+static inline const unsigned char *digit_run(const unsigned char *t, const unsigned char *e,
+                                             const unsigned char *limit, int fraction, uint64_t *mantissa,
+                                             int *digits, long *exponent, int *any, int *truncated) {
+    while (*mantissa == 0 && t < e && *t == '0') {
+        *any = 1;
+        if (fraction) (*exponent)--;
+        t++;
+    }
+#if WORD_DIGITS
+    while (limit - t >= 8) {
+        uint64_t v;
+        memcpy(&v, t, 8);
+        int n = digit_count8(v);
+        if (n > e - t) n = (int)(e - t);
+        if (n == 0) return t;
+        if (*digits + n > 19) break; /* the byte loop below counts what is kept */
+        *mantissa = *mantissa * POW10_INT[n] + digits_value(v, n);
+        *digits += n;
+        *any = 1;
+        if (fraction) *exponent -= n;
+        t += n;
+        if (n < 8) return t;
+    }
+#else
+    (void)limit;
+#endif
+    while (t < e && IS_DIGIT(*t)) {
+        int d = *t - '0';
+        *any = 1;
+        if (*mantissa == 0 && d == 0) {
+            if (fraction) (*exponent)--; /* a leading zero */
+        } else if (*digits < 19) {
+            *mantissa = *mantissa * 10 + (uint64_t)d;
+            (*digits)++;
+            if (fraction) (*exponent)--;
+        } else {
+            if (!fraction) (*exponent)++;
+            *truncated = 1;
+        }
+        t++;
+    }
+    return t;
+}
+
 #if LDBL_MANT_DIG == 64
 /* m 10^k (|k| <= 27) rounded to binary64 through one x87 extended operation: m < 2^64 and 10^k (5^27 <
  * 2^64) are exact in the 64-bit significand, so q = m 10^k (or m / 10^-k) is correctly rounded to 64
@@ -129,9 +228,14 @@ static int extended_quotient(uint64_t mantissa, long exponent, double *out) {
 }
 #endif
 
-/* The float64 value of the token [q, e): 0 on success, -1 when it is not a plain decimal number (or
- * its value is not finite), -2 on a Python error (memory). */
-static int parse_float(const unsigned char *q, const unsigned char *e, double *out) {
+/* The C locale, for strtod_l: the decimal point is '.' whatever locale the process has set. */
+static locale_t c_numeric;
+
+/* The float64 value of the number at q (it ends before e; the word reads stay before limit): 0 with *stop
+ * the byte after it, -1 when there is no plain decimal number there (or its value is not finite), -2 when
+ * memory ran out. No Python API (scan threads run without the GIL). */
+static int parse_number(const unsigned char *q, const unsigned char *e, const unsigned char *limit,
+                        double *out, const unsigned char **stop) {
     const unsigned char *t = q;
     int negative = 0;
     if (t < e && (*t == '-' || *t == '+')) {
@@ -141,36 +245,10 @@ static int parse_float(const unsigned char *q, const unsigned char *e, double *o
     uint64_t mantissa = 0;
     int digits = 0, any = 0, truncated = 0;
     long exponent = 0;
-    while (t < e && IS_DIGIT(*t)) {
-        int d = *t - '0';
-        any = 1;
-        if (mantissa == 0 && d == 0) {
-            /* a leading zero */
-        } else if (digits < 19) {
-            mantissa = mantissa * 10 + (uint64_t)d;
-            digits++;
-        } else {
-            exponent++;
-            truncated = 1;
-        }
-        t++;
-    }
+    t = digit_run(t, e, limit, 0, &mantissa, &digits, &exponent, &any, &truncated);
     if (t < e && *t == '.') {
         t++;
-        while (t < e && IS_DIGIT(*t)) {
-            int d = *t - '0';
-            any = 1;
-            if (mantissa == 0 && d == 0) {
-                exponent--;
-            } else if (digits < 19) {
-                mantissa = mantissa * 10 + (uint64_t)d;
-                digits++;
-                exponent--;
-            } else {
-                truncated = 1;
-            }
-            t++;
-        }
+        t = digit_run(t, e, limit, 1, &mantissa, &digits, &exponent, &any, &truncated);
     }
     if (!any) return -1;
     if (t < e && (*t == 'e' || *t == 'E')) {
@@ -188,7 +266,8 @@ static int parse_float(const unsigned char *q, const unsigned char *e, double *o
         }
         exponent += exp_negative ? -power : power;
     }
-    if (t != e) return -1;
+    *stop = t;
+    e = t; /* the token, for the exact conversion below */
     double value;
     if (mantissa == 0) {
         value = 0.0;
@@ -202,20 +281,13 @@ static int parse_float(const unsigned char *q, const unsigned char *e, double *o
         char small[128];
         size_t n = (size_t)(e - q);
         char *text = n < sizeof(small) ? small : malloc(n + 1);
-        if (!text) {
-            PyErr_NoMemory();
-            return -2;
-        }
+        if (!text) return -2;
         memcpy(text, q, n);
         text[n] = 0;
         char *stop = NULL;
-        value = PyOS_string_to_double(text, &stop, NULL);
+        value = strtod_l(text, &stop, c_numeric);
         int whole = stop == text + n;
         if (text != small) free(text);
-        if (value == -1.0 && PyErr_Occurred()) {
-            PyErr_Clear();
-            return -1;
-        }
         if (!whole) return -1;
         if (value != value || value - value != 0.0) return -1; /* NaN or inf: the reference decides */
         *out = value;
@@ -225,8 +297,17 @@ static int parse_float(const unsigned char *q, const unsigned char *e, double *o
     return 0;
 }
 
-/* The integer at *pq (advanced past it): 0 on success, -1 when there is none or it has over 18 digits. */
-static int parse_int(const unsigned char **pq, const unsigned char *e, int64_t *out) {
+/* The float64 value of the whole token [q, e): parse_number's answers, -1 also when the number ends
+ * before the token does. */
+static int parse_float(const unsigned char *q, const unsigned char *e, const unsigned char *limit, double *out) {
+    const unsigned char *stop = q;
+    int status = parse_number(q, e, limit, out, &stop);
+    return status ? status : stop == e ? 0 : -1;
+}
+
+/* The integer at *pq (advanced past it; not beyond e, word reads before limit): 0 on success, -1 when
+ * there is none or it has over 18 digits. */
+static int parse_int(const unsigned char **pq, const unsigned char *e, const unsigned char *limit, int64_t *out) {
     const unsigned char *t = *pq;
     int negative = 0;
     if (t < e && (*t == '-' || *t == '+')) {
@@ -235,12 +316,31 @@ static int parse_int(const unsigned char **pq, const unsigned char *e, int64_t *
     }
     const unsigned char *first = t;
     int64_t value = 0;
+#if WORD_DIGITS
+    if (limit - t >= 8) { /* the usual index, under 8 digits: one word */
+        uint64_t v;
+        memcpy(&v, t, 8);
+        int n = digit_count8(v);
+        if (n > e - t) n = (int)(e - t);
+        if (n == 0) return -1;
+        if (n < 8) {
+            value = (int64_t)digits_value(v, n);
+            t += n;
+            goto done;
+        }
+    }
+#else
+    (void)limit;
+#endif
     while (t < e && IS_DIGIT(*t)) {
         if (t - first >= 18) return -1; /* a 19th digit: hand over, before it could overflow */
         value = value * 10 + (*t - '0');
         t++;
     }
     if (t == first) return -1;
+#if WORD_DIGITS
+done:
+#endif
     *out = negative ? -value : value;
     *pq = t;
     return 0;
@@ -258,23 +358,23 @@ typedef struct {
     Buf lines;  /* int64: line index */
 } Rows;
 
-/* Parse the numbers of one v/vt/vn line [q, le) into rows: 0, -1 (fallback) or -2 (Python error). */
-static int float_line(const unsigned char *q, const unsigned char *le, Rows *rows, int lo, int hi,
-                      int64_t line) {
+/* Parse the numbers of one v/vt/vn line [q, le) into rows (word reads before limit, the buffer's end): 0,
+ * -1 (fallback) or -2 (out of memory). */
+static int float_line(const unsigned char *q, const unsigned char *le, const unsigned char *limit, Rows *rows,
+                      int lo, int hi, int64_t line) {
     if (buf_reserve(&rows->values, (size_t)hi * sizeof(double)) < 0) goto nomemory;
     double *values = (double *)(rows->values.data + rows->values.len);
     int count = 0;
     for (;;) {
         while (q < le && IS_SEPARATOR(*q)) q++;
         if (q == le) break;
-        const unsigned char *t = q;
-        while (t < le && *t > ' ') t++;
-        if (t == q) return -1; /* a control byte */
         if (count == hi) return -1;
-        int status = parse_float(q, t, &values[count]);
+        const unsigned char *stop = q;
+        int status = parse_number(q, le, limit, &values[count], &stop); /* -1 on a control byte too */
         if (status) return status;
+        if (stop < le && !IS_SEPARATOR(*stop)) return -1; /* the token goes on: not a plain number */
         count++;
-        q = t;
+        q = stop;
     }
     if (count < lo) return -1;
     rows->values.len += (size_t)count * sizeof(double);
@@ -282,7 +382,6 @@ static int float_line(const unsigned char *q, const unsigned char *le, Rows *row
     PUSH(rows->lines, int64_t, line);
     return 0;
 nomemory:
-    PyErr_NoMemory();
     return -2;
 }
 
@@ -291,20 +390,26 @@ typedef struct {
     Buf counts;    /* int64: corners of each face */
     Buf codes;     /* uint8: 0 v, 1 v/vt, 2 v/vt/vn, 3 v//vn */
     Buf column[3]; /* int64: every corner's 0-based v, vt, vn index (zero where the corner has none) */
-    int64_t largest[3];
+    int64_t largest[3];  /* the largest positive (1-based) index resolved, -1 for none */
+    int negative[3];     /* some corner's index is negative (tagged: see resolve_index) */
 } Faces;
 
-/* A face index made 0-based: 1-based, or negative counting back from the ``seen`` lines read so far;
- * 0 on success, -1 for 0 or a negative index reaching before the first line (the reference names it). */
+/* A negative face index counts back from the v/vt/vn lines read so far, which a chunk knows only from its
+ * own start: it is stored as (chunk-local count + index) + NEGATIVE_TAG (a value below -2^61, since
+ * |index| < 10^18 < 2^60), and made absolute when the chunks are joined (join_chunks). */
+#define NEGATIVE_TAG (-((int64_t)1 << 62))
+
+/* A face index made 0-based: 1-based, or negative (tagged, above); 0 on success, -1 for 0 (the reference
+ * names it). */
 static inline int resolve_index(int64_t index, int64_t seen, int64_t *out) {
     if (index > 0) *out = index - 1;
-    else if (index < 0 && seen + index >= 0) *out = seen + index;
+    else if (index < 0) *out = seen + index + NEGATIVE_TAG;
     else return -1;
     return 0;
 }
 
-static int face_line(const unsigned char *q, const unsigned char *le, Faces *faces, const int64_t seen[3],
-                     int64_t line) {
+static int face_line(const unsigned char *q, const unsigned char *le, const unsigned char *limit, Faces *faces,
+                     const int64_t seen[3], int64_t line) {
     int64_t count = 0;
     int form = -1;
     for (;;) {
@@ -312,19 +417,19 @@ static int face_line(const unsigned char *q, const unsigned char *le, Faces *fac
         if (q == le) break;
         int64_t index[3] = {0, 0, 0}, resolved[3] = {0, 0, 0};
         int code = 0;
-        if (parse_int(&q, le, &index[0])) return -1;
+        if (parse_int(&q, le, limit, &index[0])) return -1;
         if (q < le && *q == '/') {
             q++;
             if (q < le && *q == '/') {
                 q++;
-                if (parse_int(&q, le, &index[2])) return -1;
+                if (parse_int(&q, le, limit, &index[2])) return -1;
                 code = 3;
             } else {
-                if (parse_int(&q, le, &index[1])) return -1;
+                if (parse_int(&q, le, limit, &index[1])) return -1;
                 code = 1;
                 if (q < le && *q == '/') {
                     q++;
-                    if (parse_int(&q, le, &index[2])) return -1;
+                    if (parse_int(&q, le, limit, &index[2])) return -1;
                     code = 2;
                 }
             }
@@ -336,7 +441,8 @@ static int face_line(const unsigned char *q, const unsigned char *le, Faces *fac
         for (int k = 0; k < 3; k++) {
             if (!present[k]) continue;
             if (resolve_index(index[k], seen[k], &resolved[k])) return -1;
-            if (resolved[k] > faces->largest[k]) faces->largest[k] = resolved[k];
+            if (index[k] < 0) faces->negative[k] = 1;
+            else if (resolved[k] > faces->largest[k]) faces->largest[k] = resolved[k];
         }
         for (int k = 0; k < 3; k++) PUSH(faces->column[k], int64_t, resolved[k]);
         count++;
@@ -347,7 +453,6 @@ static int face_line(const unsigned char *q, const unsigned char *le, Faces *fac
     PUSH(faces->codes, uint8_t, (uint8_t)form);
     return 0;
 nomemory:
-    PyErr_NoMemory();
     return -2;
 }
 
@@ -364,37 +469,39 @@ static void free_rows(Rows *r) {
     free(r->lines.data);
 }
 
-PyDoc_STRVAR(scan_obj_doc,
-"scan_obj(buffer) -> int | tuple\n\n"
-"One pass over an OBJ file's bytes (CR-free, backslash continuations joined, ending with a newline).\n"
-"Returns 1 when a line is indented (the caller strips the lines and scans again), 2 when the reference\n"
-"parser must read the file, or a tuple of read-only buffers: for v, vt and vn each (values float64, numbers\n"
-"per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
-"form per face uint8, and the 0-based v, vt, vn index of every corner (int64 each, zero where absent;\n"
-"negative ones resolved, all in range)), then o/g lines (line indices, starts, ends; int64).");
-
-static PyObject *scan_obj(PyObject *self, PyObject *arg) {
-    Py_buffer view;
-    if (PyObject_GetBuffer(arg, &view, PyBUF_SIMPLE) < 0) return NULL;
-    const unsigned char *s = view.buf, *end = s + view.len;
+/* One chunk of an OBJ file's lines and what its scan found: line indices and v/vt/vn counts local to it. */
+typedef struct {
+    const unsigned char *begin, *end, *file, *limit; /* the chunk [begin, end), whole lines; the file's bytes
+                                                        [file, limit) */
     Rows rows[3];
     Faces faces;
-    Buf name_lines = {0}, name_starts = {0}, name_ends = {0};
-    memset(rows, 0, sizeof(rows));
-    memset(&faces, 0, sizeof(faces));
-    faces.largest[0] = faces.largest[1] = faces.largest[2] = -1; /* no corner has the field yet */
-    int status = 0;
-    if (view.len == 0 || end[-1] != '\n') status = STATUS_FALLBACK;
-    const unsigned char *p = s;
-    int64_t line = 0, seen[3] = {0, 0, 0}; /* v, vt, vn lines read so far */
-    while (!status && p < end) {
+    Buf name_lines, name_starts, name_ends; /* starts and ends: offsets in the file */
+    int64_t lines, seen[3];                 /* lines, and v, vt, vn lines, in this chunk */
+    int status;                             /* 0, STATUS_INDENTED, STATUS_FALLBACK, or -2: out of memory */
+} Chunk;
+
+static void free_chunk(Chunk *c) {
+    for (int i = 0; i < 3; i++) free_rows(&c->rows[i]);
+    free_faces(&c->faces);
+    free(c->name_lines.data);
+    free(c->name_starts.data);
+    free(c->name_ends.data);
+}
+
+/* Scan one chunk (no Python API: runs without the GIL); the first finding that ends it is its status. */
+static void *scan_chunk(void *arg) {
+    Chunk *c = arg;
+    const unsigned char *p = c->begin, *end = c->end;
+    int64_t line = 0;
+    c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
+    while (p < end) {
         const unsigned char *le = memchr(p, '\n', (size_t)(end - p));
         Py_ssize_t n = le - p;
         unsigned char c0 = n > 0 ? p[0] : '\n', c1 = n > 1 ? p[1] : '\n', c2 = n > 2 ? p[2] : '\n';
 #define BLANK(c) ((c) == ' ' || (c) == '\t' || (c) == '\n')
         int kind = KIND_OTHER;
         if ((c0 == ' ' || c0 == '\t') && n > 1) {
-            status = STATUS_INDENTED;
+            c->status = STATUS_INDENTED;
             break;
         }
         if (c0 == 'v') {
@@ -409,70 +516,197 @@ static PyObject *scan_obj(PyObject *self, PyObject *arg) {
 #undef BLANK
         int result = 0;
         switch (kind) {
-        case KIND_V: result = float_line(p + 1, le, &rows[0], 3, 7, line); seen[0]++; break;
-        case KIND_VT: result = float_line(p + 2, le, &rows[1], 1, 3, line); seen[1]++; break;
-        case KIND_VN: result = float_line(p + 2, le, &rows[2], 3, 3, line); seen[2]++; break;
-        case KIND_F: result = face_line(p + 1, le, &faces, seen, line); break;
+        case KIND_V: result = float_line(p + 1, le, c->limit, &c->rows[0], 3, 7, line); c->seen[0]++; break;
+        case KIND_VT: result = float_line(p + 2, le, c->limit, &c->rows[1], 1, 3, line); c->seen[1]++; break;
+        case KIND_VN: result = float_line(p + 2, le, c->limit, &c->rows[2], 3, 3, line); c->seen[2]++; break;
+        case KIND_F: result = face_line(p + 1, le, c->limit, &c->faces, c->seen, line); break;
         case KIND_NAME:
-            PUSH(name_lines, int64_t, line);
-            PUSH(name_starts, int64_t, (int64_t)(p - s));
-            PUSH(name_ends, int64_t, (int64_t)(le - s));
+            PUSH(c->name_lines, int64_t, line);
+            PUSH(c->name_starts, int64_t, (int64_t)(p - c->file));
+            PUSH(c->name_ends, int64_t, (int64_t)(le - c->file));
             break;
         default: break;
         }
-        if (result == -2) goto error;
-        if (result == -1) status = STATUS_FALLBACK;
+        if (result) {
+            c->status = result == -2 ? -2 : STATUS_FALLBACK;
+            break;
+        }
         p = le + 1;
         line++;
     }
+    c->lines = line;
+    return NULL;
+nomemory:
+    c->status = -2;
+    return NULL;
+}
+
+/* Append src to dst (src is emptied); 0, or -1 when memory ran out. A large dst grows by realloc, which
+ * for a mapped block moves pages rather than bytes, so only the later chunks' bytes are copied. */
+static int append(Buf *dst, Buf *src) {
+    if (buf_reserve(dst, src->len) < 0) return -1;
+    if (src->len) memcpy(dst->data + dst->len, src->data, src->len);
+    dst->len += src->len;
+    free(src->data);
+    src->data = NULL;
+    src->len = src->cap = 0;
+    return 0;
+}
+
+/* Add base to the int64 values [from, len) of b (a chunk's line indices, made the file's). */
+static void shift(Buf *b, size_t from, int64_t base) {
+    int64_t *v = (int64_t *)b->data;
+    for (size_t i = from / sizeof(int64_t), n = b->len / sizeof(int64_t); i < n; i++) v[i] += base;
+}
+
+/* Join the chunks into chunks[0], in file order: line indices and face indices made the file's. Returns 0,
+ * STATUS_FALLBACK (a face index outside its table: the reference names it) or -2 (out of memory). */
+static int join_chunks(Chunk *chunks, int n_chunks) {
+    Chunk *first = &chunks[0];
+    int64_t line_base = 0, seen_base[3] = {0, 0, 0};
+    for (int c = 0; c < n_chunks; c++) {
+        Chunk *chunk = &chunks[c];
+        Faces *f = &chunk->faces;
+        /* face indices: a tagged negative one counts back from this chunk's start */
+        for (int k = 0; k < 3; k++) {
+            if (!f->negative[k]) continue;
+            int64_t *index = (int64_t *)f->column[k].data;
+            for (size_t i = 0, n = f->column[k].len / sizeof(int64_t); i < n; i++) {
+                if (index[i] >= 0) continue;
+                index[i] = index[i] - NEGATIVE_TAG + seen_base[k];
+                if (index[i] < 0) return STATUS_FALLBACK; /* reaching before the first line */
+            }
+        }
+        if (c > 0) {
+            Buf *pairs[][2] = {
+                {&first->rows[0].values, &chunk->rows[0].values}, {&first->rows[0].counts, &chunk->rows[0].counts},
+                {&first->rows[1].values, &chunk->rows[1].values}, {&first->rows[1].counts, &chunk->rows[1].counts},
+                {&first->rows[2].values, &chunk->rows[2].values}, {&first->rows[2].counts, &chunk->rows[2].counts},
+                {&first->faces.counts, &f->counts}, {&first->faces.codes, &f->codes},
+                {&first->faces.column[0], &f->column[0]}, {&first->faces.column[1], &f->column[1]},
+                {&first->faces.column[2], &f->column[2]}, {&first->name_starts, &chunk->name_starts},
+                {&first->name_ends, &chunk->name_ends}};
+            for (size_t i = 0; i < sizeof(pairs) / sizeof(pairs[0]); i++)
+                if (append(pairs[i][0], pairs[i][1]) < 0) return -2;
+            Buf *line_pairs[][2] = {{&first->rows[0].lines, &chunk->rows[0].lines},
+                                    {&first->rows[1].lines, &chunk->rows[1].lines},
+                                    {&first->rows[2].lines, &chunk->rows[2].lines},
+                                    {&first->faces.lines, &f->lines},
+                                    {&first->name_lines, &chunk->name_lines}};
+            for (size_t i = 0; i < sizeof(line_pairs) / sizeof(line_pairs[0]); i++) {
+                size_t from = line_pairs[i][0]->len;
+                if (append(line_pairs[i][0], line_pairs[i][1]) < 0) return -2;
+                shift(line_pairs[i][0], from, line_base);
+            }
+            for (int k = 0; k < 3; k++)
+                if (f->largest[k] > first->faces.largest[k]) first->faces.largest[k] = f->largest[k];
+        }
+        line_base += chunk->lines;
+        for (int k = 0; k < 3; k++) seen_base[k] += chunk->seen[k];
+    }
+    for (int k = 0; k < 3; k++) { /* an index beyond the last line: the reference names it */
+        first->seen[k] = seen_base[k];
+        if (first->faces.largest[k] >= seen_base[k]) return STATUS_FALLBACK;
+    }
+    first->lines = line_base;
+    return 0;
+}
+
+#define MAX_CHUNKS 64
+#define MIN_CHUNK_BYTES ((Py_ssize_t)1 << 22) /* below 4 MB a thread costs more than it saves */
+
+PyDoc_STRVAR(scan_obj_doc,
+"scan_obj(buffer, threads=1, min_chunk=4 MiB) -> int | tuple\n\n"
+"One pass over an OBJ file's bytes (CR-free, backslash continuations joined, ending with a newline),\n"
+"without the GIL, in up to threads chunks of at least min_chunk bytes, each on its own thread (the\n"
+"result does not depend on either: the tests cut small files into many chunks).\n"
+"Returns 1 when a line is indented (the caller strips the lines and scans again), 2 when the reference\n"
+"parser must read the file, or a tuple of read-only buffers: for v, vt and vn each (values float64, numbers\n"
+"per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
+"form per face uint8, and the 0-based v, vt, vn index of every corner (int64 each, zero where absent;\n"
+"negative ones resolved, all in range)), then o/g lines (line indices, starts, ends; int64).");
+
+static PyObject *scan_obj(PyObject *self, PyObject *args) {
+    PyObject *source;
+    int threads = 1;
+    Py_ssize_t min_chunk = MIN_CHUNK_BYTES;
+    if (!PyArg_ParseTuple(args, "O|in:scan_obj", &source, &threads, &min_chunk)) return NULL;
+    if (min_chunk < 1) min_chunk = 1;
+    Py_buffer view;
+    if (PyObject_GetBuffer(source, &view, PyBUF_SIMPLE) < 0) return NULL;
+    const unsigned char *s = view.buf, *end = s + view.len;
+    if (view.len == 0 || end[-1] != '\n') {
+        PyBuffer_Release(&view);
+        return PyLong_FromLong(STATUS_FALLBACK);
+    }
+    int n_chunks = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
+    if (view.len / min_chunk < n_chunks) n_chunks = view.len / min_chunk > 1 ? (int)(view.len / min_chunk) : 1;
+    Chunk chunks[MAX_CHUNKS];
+    memset(chunks, 0, sizeof(chunks));
+    const unsigned char *begin = s;
+    for (int c = 0; c < n_chunks; c++) { /* cut after the first line end at or past each equal share */
+        const unsigned char *cut = end;
+        if (c + 1 < n_chunks) {
+            const unsigned char *target = s + (size_t)view.len / (size_t)n_chunks * (size_t)(c + 1);
+            if (target < begin) target = begin;
+            if (target < end) cut = (const unsigned char *)memchr(target, '\n', (size_t)(end - target)) + 1;
+            /* (found: end[-1] is a line end) */
+        }
+        chunks[c].begin = begin;
+        chunks[c].end = cut;
+        chunks[c].file = s;
+        chunks[c].limit = end;
+        begin = cut;
+    }
+    int status = 0;
+    Py_BEGIN_ALLOW_THREADS
+    pthread_t workers[MAX_CHUNKS];
+    int started[MAX_CHUNKS] = {0};
+    for (int c = 1; c < n_chunks; c++)
+        started[c] = pthread_create(&workers[c], NULL, scan_chunk, &chunks[c]) == 0;
+    scan_chunk(&chunks[0]);
+    for (int c = 1; c < n_chunks; c++) {
+        if (started[c]) pthread_join(workers[c], NULL);
+        else scan_chunk(&chunks[c]); /* no thread to be had: scan it here */
+    }
+    for (int c = 0; c < n_chunks && !status; c++) status = chunks[c].status; /* the first finding in file order */
+    if (!status) status = join_chunks(chunks, n_chunks);
+    Py_END_ALLOW_THREADS
     PyBuffer_Release(&view);
-    for (int k = 0; k < 3 && !status; k++)  /* an index beyond the last line: the reference names it */
-        if (faces.largest[k] >= seen[k]) status = STATUS_FALLBACK;
     if (status) {
-        for (int i = 0; i < 3; i++) free_rows(&rows[i]);
-        free_faces(&faces);
-        free(name_lines.data);
-        free(name_starts.data);
-        free(name_ends.data);
+        for (int c = 0; c < n_chunks; c++) free_chunk(&chunks[c]);
+        if (status == -2) return PyErr_NoMemory();
         return PyLong_FromLong(status);
     }
-    {
-        Buf *all[] = {&rows[0].values, &rows[0].counts, &rows[0].lines, &rows[1].values, &rows[1].counts,
-                      &rows[1].lines, &rows[2].values, &rows[2].counts, &rows[2].lines, &faces.lines,
-                      &faces.counts, &faces.codes, &faces.column[0], &faces.column[1], &faces.column[2], &name_lines, &name_starts, &name_ends};
-        const int n = (int)(sizeof(all) / sizeof(all[0]));
-        PyObject *out = PyTuple_New(n);
-        if (!out) {
-            for (int i = 0; i < n; i++) free(all[i]->data);
-            return NULL;
-        }
-        int failed = 0;
-        for (int i = 0; i < n; i++) {
-            PyObject *item = failed ? NULL : buf_to_bytes(all[i]);
-            if (!item) {
-                failed = 1;
-                free(all[i]->data);
-                all[i]->data = NULL;
-                continue;
-            }
-            PyTuple_SET_ITEM(out, i, item);
-        }
-        if (failed) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        return out;
+    for (int c = 1; c < n_chunks; c++) free_chunk(&chunks[c]); /* emptied by the join */
+    Chunk *first = &chunks[0];
+    Buf *all[] = {&first->rows[0].values, &first->rows[0].counts, &first->rows[0].lines, &first->rows[1].values,
+                  &first->rows[1].counts, &first->rows[1].lines, &first->rows[2].values, &first->rows[2].counts,
+                  &first->rows[2].lines, &first->faces.lines, &first->faces.counts, &first->faces.codes,
+                  &first->faces.column[0], &first->faces.column[1], &first->faces.column[2], &first->name_lines,
+                  &first->name_starts, &first->name_ends};
+    const int n = (int)(sizeof(all) / sizeof(all[0]));
+    PyObject *out = PyTuple_New(n);
+    if (!out) {
+        free_chunk(first);
+        return NULL;
     }
-nomemory:
-    PyErr_NoMemory();
-error:
-    PyBuffer_Release(&view);
-    for (int i = 0; i < 3; i++) free_rows(&rows[i]);
-    free_faces(&faces);
-    free(name_lines.data);
-    free(name_starts.data);
-    free(name_ends.data);
-    return NULL;
+    int failed = 0;
+    for (int i = 0; i < n; i++) {
+        PyObject *item = failed ? NULL : buf_to_bytes(all[i]);
+        if (!item) {
+            failed = 1;
+            free(all[i]->data);
+            all[i]->data = NULL;
+            continue;
+        }
+        PyTuple_SET_ITEM(out, i, item);
+    }
+    if (failed) {
+        Py_DECREF(out);
+        return NULL;
+    }
+    return out;
 }
 
 /* ------------------------------------------------------------------------------------------------ */
@@ -513,8 +747,8 @@ static PyObject *scan_numbers(PyObject *self, PyObject *arg) {
         const unsigned char *t = q;
         while (t < end && *t > ' ') t++;
         double value;
-        int status = parse_float(q, t, &value);
-        if (status == -2) goto error;
+        int status = parse_float(q, t, end, &value);
+        if (status == -2) goto nomemory;
         if (status) {
             fallback = 1;
             break;
@@ -542,7 +776,6 @@ static PyObject *scan_numbers(PyObject *self, PyObject *arg) {
     }
 nomemory:
     PyErr_NoMemory();
-error:
     PyBuffer_Release(&view);
     free(values.data);
     free(counts.data);
@@ -668,7 +901,7 @@ nomemory:
 
 /* ------------------------------------------------------------------------------------------------ */
 static PyMethodDef methods[] = {
-    {"scan_obj", scan_obj, METH_O, scan_obj_doc},
+    {"scan_obj", scan_obj, METH_VARARGS, scan_obj_doc},
     {"scan_numbers", scan_numbers, METH_O, scan_numbers_doc},
     {"ply_records", ply_records, METH_VARARGS, ply_records_doc},
     {NULL, NULL, 0, NULL},
@@ -681,5 +914,7 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__objparse(void) {
     if (PyType_Ready(&BlockType) < 0) return NULL;
+    c_numeric = newlocale(LC_ALL_MASK, "C", (locale_t)0);
+    if (!c_numeric) return PyErr_NoMemory();
     return PyModule_Create(&module);
 }

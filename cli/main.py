@@ -16,7 +16,9 @@ Every error is one line on stderr, ``bakekit CMD: error: MESSAGE``; no traceback
 The click group itself is :mod:`bakekit_cli.group`, imported when a command is parsed. ``main`` first
 offers the words to :func:`bakekit_cli.rerun.all_hits`: a ``bakekit run --cache`` whose every entry is a
 cache hit is restored without importing click, numpy, OpenImageIO or any bake (anything else, or any
-doubt, falls through to the group). ``from bakekit_cli.main import cli`` still works (module
+doubt, falls through to the group). For ``bakekit mesh`` (without ``--cache``, whose hit reads no mesh)
+it first starts reading the leading HIGH and LOW words ahead (:mod:`bakekit.io.readahead`: a large OBJ is
+read and scanned while the imports run). ``from bakekit_cli.main import cli`` still works (module
 ``__getattr__``).
 """
 from __future__ import annotations
@@ -118,6 +120,10 @@ def main() -> None:  # the console script
         code = all_hits(args)
         if code is not None:
             sys.exit(code)
+    if args[:1] == ["mesh"] and "--cache" not in args and not any(a.startswith("--cache=") for a in args):
+        from bakekit.io import readahead  # HIGH (and LOW) read while click, numpy and the bake import
+
+        readahead.start(readahead.leading_words(args[1:]))
     from .group import cli
 
     cli.main()

@@ -231,11 +231,106 @@ def test_generated_files_take_the_compiled_path():
     data = (b"o A\r\nv 1e-5 1E+02 -0 0.5 0.25 1\r\nv\t1  2 3 1.0\r\nv 5. .5 +1.5\r\nvt 0.5\r\nvt 1 0 0\r\n"
             b"vn 0 0 1\r\nusemtl m\r\ns 1\r\nl 1 2\r\n# c\r\n\r\nf 1/1/1 2/2/1 3/1/1 -1/-1/-1\r\ng B\r\n"
             b"f 1//1 2//1 \\\r\n3//1\r\nf 1 2 3")
-    buf = obj._normalised(data.replace(b"\r\n", b"\n"))
+    buf = obj.normalised_lines(data.replace(b"\r\n", b"\n"))
     scan = obj._compiled_scan(buf)
     assert isinstance(scan, obj._Scan)
     assert _same_mesh(assert_readers_agree(data), obj._mesh(PATH, plain_scan(data)))
     assert scan.fields == (True, False, False)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the scan in chunks (one thread each): the same result whatever the cut
+# ---------------------------------------------------------------------------------------------------
+class _Chunked:
+    """``bakekit._objparse`` with ``scan_obj`` cutting every buffer into up to ``threads`` chunks of at least
+    one byte (the module's own floor is 4 MiB, which no generated file reaches)."""
+
+    def __init__(self, threads: int):
+        self.threads, self.real = threads, obj._objparse
+
+    def scan_obj(self, buf, threads=1):
+        return self.real.scan_obj(buf, self.threads, 1)
+
+    def __getattr__(self, name):
+        return getattr(self.real, name)
+
+
+def _read_chunked(data: bytes, threads: int):
+    real, obj._objparse = obj._objparse, _Chunked(threads)
+    try:
+        return _read(data, True)
+    finally:
+        obj._objparse = real
+
+
+def assert_chunks_agree(data: bytes, threads: int):
+    """The scan in ``threads`` chunks gives the one-chunk scan's buffers bit for bit when that reads the
+    file; when it hands the file over (indented lines, or to the reference parser) so does the chunked one,
+    and the reader's outcome (mesh or one-line error) is the same."""
+    buf = obj.normalised_lines(data)
+    whole = obj._objparse.scan_obj(buf, 1)
+    cut = obj._objparse.scan_obj(buf, threads, 1)
+    if isinstance(whole, int):
+        assert isinstance(cut, int), data[:400]
+        single, chunked = _read(data, True), _read_chunked(data, threads)
+        if isinstance(single, str) or isinstance(chunked, str):
+            assert single == chunked, data[:400]
+        else:
+            assert _same_mesh(single, chunked), data[:400]
+    else:
+        assert [bytes(a) for a in whole] == [bytes(b) for b in cut], data[:400]
+
+
+@SETTINGS
+@given(obj_file(), st.integers(2, 64))
+def test_chunked_scan_matches_one_chunk(data, threads):
+    assert_chunks_agree(data, threads)
+
+
+@SETTINGS
+@given(hostile_obj_file(), st.integers(2, 64))
+def test_chunked_scan_matches_one_chunk_on_hostile_files(data, threads):
+    assert_chunks_agree(data, threads)
+
+
+def _lines_obj(n_triangles: int) -> bytes:
+    """A strip of triangles, each written with its own v/vt/vn lines and negative indices, every tenth after
+    an ``o`` statement: negative indices and names fall on both sides of every cut."""
+    out = []
+    for t in range(n_triangles):
+        if t % 10 == 0:
+            out.append(f"o part{t // 10}\n")
+        for k in range(3):
+            out.append(f"v {t + 0.1 * k!r} {0.5 * k} {1.0 / (t + k + 1)!r}\nvt {0.25 * k} 0.5\nvn 0 0 1\n")
+        out.append("f -3/-3/-3 -2/-2/-2 -1/-1/-1\n" if t % 2 else f"f {3 * t + 1}/{3 * t + 1}/{3 * t + 1} "
+                   f"-2/-2/-2 {3 * t + 3}/-1/{3 * t + 3}\n")
+    return "".join(out).encode()
+
+
+@pytest.mark.parametrize("threads", [2, 3, 7, 64])
+def test_chunk_cuts_keep_negative_indices_lines_and_names(threads):
+    data = _lines_obj(200)
+    assert_chunks_agree(data, threads)
+    mesh = _read_chunked(data, threads)
+    assert _same_mesh(mesh, obj._mesh(PATH, plain_scan(data)))
+    assert len(mesh.part_names) == 20
+    # a negative index reaching before the first line, in a late chunk: handed to the reference, which names it
+    bad = data + b"f -3 -2 -99999\n"
+    message = _read_chunked(bad, threads)
+    assert isinstance(message, str) and f"line {bad.count(bytes([10]))}" in message
+    assert message == _read(bad, False)
+
+
+def test_a_large_file_is_scanned_in_chunks():
+    """Past the 4 MiB floor the module's own cut applies (two threads here): the same buffers as one chunk."""
+    positions = (np.arange(3 * 400_000, dtype=np.float64).reshape(-1, 3) / 7.0).tolist()
+    text = "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in positions)
+    faces = "".join(f"f {i + 1} {i + 2} -1\n" for i in range(0, 400_000 - 2, 2))
+    buf = obj.normalised_lines((text + faces).encode())
+    assert len(buf) > 2 * (1 << 22)
+    whole, cut = obj._objparse.scan_obj(buf, 1), obj._objparse.scan_obj(buf, 2)
+    assert not isinstance(whole, int)
+    assert [bytes(a) for a in whole] == [bytes(b) for b in cut]
 
 
 @pytest.mark.parametrize("text, fragment", [
@@ -248,6 +343,8 @@ def test_generated_files_take_the_compiled_path():
     (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3/\n", "line 4"),
     (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3 \\\n4\n", "line 4"),
     (b"v 0 0 0\nv 1 0 0\nv 0 1 0\r\rf 1 2 99999999999999999999\n", "line 5"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf\n", "line 4: a face needs at least 3 vertices, this one has 0"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf \n", "line 5: a face needs at least 3 vertices, this one has 0"),
 ])
 def test_faults_keep_their_one_line_errors(tmp_path, text, fragment):
     (tmp_path / "bad.obj").write_bytes(text)

@@ -28,14 +28,16 @@ GLB when the exact tangents must travel.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MeshError
 from ..geometry import fan_triangles
+from ..parallel import available_cpus
 from .meshdata import MeshData, _Part
+from .readahead import normalised_lines, set_assembler, take
 
 _V, _VT, _VN, _F, _NAME = 1, 2, 3, 4, 5
 _SPACE, _TAB, _NL, _SLASH = 32, 9, 10, 47
@@ -52,8 +54,15 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
     ``compiled``: scan the bytes with :mod:`bakekit._objparse` (when built) and fall back to the numpy
     reference scan for any file it cannot prove it reads the same way; False: the reference scan only
     (the property tests compare the two)."""
-    buf = _normalised(p.read_bytes() if data is None else data)
-    scan = _compiled_scan(buf) if compiled and _objparse is not None else None
+    ahead = take(p) if data is None and compiled else None  # read while the interpreter started (readahead)
+    if ahead is not None:
+        buf, result, mesh = ahead
+        if mesh is not None:
+            return replace(mesh, path=p)
+        scan = _as_scan(buf, result)
+    else:
+        buf = normalised_lines(p.read_bytes() if data is None else data)
+        scan = _compiled_scan(buf) if compiled and _objparse is not None else None
     if scan is _INDENTED:
         return read_obj(p, _stripped(buf), compiled)
     if scan is None:
@@ -61,18 +70,6 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
         if scan is _INDENTED:
             return read_obj(p, _stripped(buf), False)
     return _mesh(p, scan)
-
-
-def _normalised(data: bytes) -> bytes:
-    """``data`` with CR and CRLF line ends as LF, backslash continuations joined, ending with a newline
-    (``data`` itself when it is so already: no copy)."""
-    if b"\r" in data:
-        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-    if b"\\" in data and b"\\\n" in data:  # a backslash continues a line (memchr first: most files have none)
-        data = data.replace(b"\\\n", b" ")
-    if not data.endswith(b"\n"):
-        data += b"\n"
-    return bytes(data)
 
 
 def _stripped(buf: bytes) -> bytes:
@@ -127,7 +124,11 @@ def _compiled_scan(buf: bytes):
     """The compiled scan of ``buf`` (:mod:`bakekit._objparse`) as a :class:`_Scan`, ``_INDENTED``, or None
     when the reference scan must read the file (a token, corner or count it does not prove it reads the
     same way; every malformed file is one)."""
-    result = _objparse.scan_obj(buf)
+    return _as_scan(buf, _objparse.scan_obj(buf, available_cpus()))
+
+
+def _as_scan(buf: bytes, result):
+    """:func:`_compiled_scan`'s answer from ``result``, what ``_objparse.scan_obj(buf, ...)`` returned."""
     if result == 1:
         return _INDENTED
     if result == 2:
@@ -410,7 +411,9 @@ def _line_forms(block: np.ndarray, counts: np.ndarray, f_lines: np.ndarray, fail
     doubles = np.diff(np.searchsorted(np.flatnonzero(slash[:-1] & slash[1:]), bounds))
     code = np.where(slashes == 2, np.where(doubles == 1, 3, 2), slashes)  # per corner
     bad = (slashes > 2) | (doubles > 1)
-    if len(code) and not bad.any() and np.all(code == code[0]):
+    if not len(code):  # no face line has a corner: the first is the first fault
+        fail(f_lines[0], "a face needs at least 3 vertices, this one has 0")
+    if not bad.any() and np.all(code == code[0]):
         return np.full(len(counts), code[0])
     first = np.cumsum(counts) - counts
     line_of = np.repeat(np.arange(len(counts)), counts)
@@ -531,3 +534,11 @@ def mesh_bytes(mesh: MeshData) -> bytes:
 def _rows(tag: str, values: np.ndarray) -> str:
     return "\n".join(tag + " " + " ".join(repr(float(x)) for x in row) for row in values.tolist()) if len(values) \
         else ""
+
+
+def _assembled(path: str, buf: bytes, result) -> MeshData:
+    """The mesh of a read-ahead whose compiled scan read the file (:mod:`bakekit.io.readahead`)."""
+    return _mesh(Path(path), _as_scan(buf, result))
+
+
+set_assembler(_assembled)

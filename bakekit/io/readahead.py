@@ -1,0 +1,147 @@
+"""Reading a large OBJ ahead, while the interpreter is still starting.
+
+A whole ``bakekit mesh`` run spends its first ~0.25 s importing numpy, click and the bake modules, on one
+core; reading and scanning a 500k-triangle OBJ (74 MB) costs about as much, and the scan
+(:mod:`bakekit._objparse`) runs without the GIL. So the console script hands the command's leading words
+to :func:`start` before those imports: each one naming a large ``.obj`` file is read, scanned and
+assembled on a thread of its own (the scan on all but one core, which the imports keep), and
+:func:`bakekit.io.obj.read_obj` then takes the mesh (:func:`take`) instead of reading the file again.
+
+A read-ahead never changes what a command reads, only when: :func:`take` returns a result only for the
+same file, unchanged (its device, inode, size, modification and change times equal before the read, after
+it and at the take); for anything else (not read ahead, changed meanwhile, unreadable, the scan not built)
+it returns None and the reader reads the file itself, reporting its errors as always. The thread blocks
+SIGINT, SIGTERM and SIGHUP (they belong to the main thread) and is a daemon: a command that ends before it
+takes the result does not wait for it.
+
+This module imports neither numpy nor any bake: it runs before them.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import stat
+import threading
+
+try:
+    from .. import _objparse
+except ImportError:  # not built: nothing is read ahead (the reader's reference scan does everything)
+    _objparse = None
+
+MIN_BYTES = 8 << 20  # smaller files read faster than a thread starts to pay back
+_INTERRUPTS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
+_pending: dict[tuple, tuple[threading.Thread, list]] = {}  # (device, inode) -> (thread, its result)
+_assembler: list = []  # the OBJ reader's assembly (path, bytes, scan result) -> MeshData
+_assembler_known = threading.Event()
+
+
+def set_assembler(assemble) -> None:
+    """Called by :mod:`bakekit.io.obj` when it is imported: how a scan becomes a mesh (numpy's work, done on
+    the read-ahead thread once the main thread's imports have brought numpy in). This module imports no
+    reader, so the dependency runs one way."""
+    _assembler[:] = [assemble]
+    _assembler_known.set()
+
+
+def normalised_lines(data: bytes) -> bytes:
+    """``data`` with CR and CRLF line ends as LF, backslash continuations joined, ending with a newline
+    (``data`` itself when it is so already: no copy). The OBJ scan's input (:mod:`bakekit.io.obj`)."""
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if b"\\" in data and b"\\\n" in data:  # a backslash continues a line (memchr first: most files have none)
+        data = data.replace(b"\\\n", b" ")
+    if not data.endswith(b"\n"):
+        data += b"\n"
+    return bytes(data)
+
+
+def _identity(st: os.stat_result) -> tuple:
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+def _cpus() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def leading_words(words: list[str]) -> list[str]:
+    """The words before the first option (``bakekit mesh HIGH LOW -o ...``: HIGH and LOW)."""
+    leading = []
+    for word in words:
+        if word.startswith("-"):
+            break
+        leading.append(word)
+    return leading
+
+
+def start(paths: list[str]) -> None:
+    """Read and scan, each on a thread of its own, those of ``paths`` that are regular ``.obj`` files of at
+    least :data:`MIN_BYTES` bytes (anything else is left to the reader)."""
+    if _objparse is None:
+        return
+    for path in paths:
+        if not path.lower().endswith(".obj"):
+            continue
+        try:
+            st = os.stat(path)
+        except OSError:
+            continue
+        key = (st.st_dev, st.st_ino)  # the file, however the reader later names it
+        if not stat.S_ISREG(st.st_mode) or st.st_size < MIN_BYTES or key in _pending:
+            continue
+        holder: list = []
+        thread = threading.Thread(target=_read, args=(path, holder), name="bakekit-readahead", daemon=True)
+        _pending[key] = (thread, holder)
+        thread.start()
+
+
+def _read(path: str, holder: list) -> None:
+    """The thread: ``holder`` gets ``(identity, normalised bytes, scan result, mesh)``, or nothing on any
+    failure. ``mesh``: the :class:`MeshData` assembled from a scan that read the file (numpy's work, once
+    the main thread has imported it), else None (the reader then takes over from the scan's answer)."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
+    try:
+        with open(path, "rb") as f:
+            before = _identity(os.fstat(f.fileno()))
+            data = f.read()
+            if _identity(os.fstat(f.fileno())) != before:
+                return
+        buf = normalised_lines(data)
+        del data
+        result = _objparse.scan_obj(buf, max(1, _cpus() - 1))  # a core left to the imports
+        mesh = None
+        if not isinstance(result, int):
+            _assembler_known.wait()  # set when bakekit.io.obj is imported, which every take() follows
+            mesh = _assembler[0](path, buf, result)
+        holder.append((before, buf, result, mesh))
+    except Exception:  # noqa: BLE001 - the reader reads the file again and reports whatever this met
+        holder.clear()
+
+
+def take(path: str | os.PathLike) -> tuple[bytes, object, object] | None:
+    """The read-ahead of ``path``: ``(normalised bytes, the result of _objparse.scan_obj, the mesh or
+    None)``, if it was read ahead and is unchanged since; otherwise None. Waits for the thread when it is
+    still reading."""
+    if not _pending:
+        return None
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    entry = _pending.pop((st.st_dev, st.st_ino), None)
+    if entry is None:
+        return None
+    thread, holder = entry
+    thread.join()
+    if not holder:
+        return None
+    identity, buf, result, mesh = holder[0]
+    try:
+        if _identity(os.stat(path)) != identity:
+            return None
+    except OSError:
+        return None
+    return buf, result, mesh

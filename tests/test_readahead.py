@@ -1,0 +1,137 @@
+"""Reading a large OBJ ahead (bakekit/io/readahead.py): it changes when a file is read, never what is read.
+
+The reader's result with a read-ahead must be the one without (bit for bit, or the same one-line error);
+a file changed after the read-ahead began is read again; a command run through the console script gives
+the same bytes as the library call, which never reads ahead.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bakekit.errors import MeshError
+from bakekit.io import obj, readahead
+from bakekit.io.meshes import read_mesh, write_mesh
+from cli.bench.mesh import displaced_sphere, uv_sphere
+
+ARRAYS = ("positions", "faces", "normals", "uvs", "colors", "face_parts")
+
+
+@pytest.fixture
+def small_files_too(monkeypatch):
+    """Read ahead files of any size (the floor, 8 MB, would need large files in every test)."""
+    monkeypatch.setattr(readahead, "MIN_BYTES", 0)
+    yield
+    readahead._pending.clear()
+
+
+def _same(a, b):
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), name
+    assert a.part_names == b.part_names and a.path == b.path
+
+
+def _outcome(path: Path):
+    try:
+        return read_mesh(path)
+    except MeshError as exc:
+        return str(exc)
+
+
+def test_read_ahead_gives_the_same_mesh(tmp_path, small_files_too):
+    path = tmp_path / "high.obj"
+    text = obj.mesh_bytes(displaced_sphere(40, 20)).decode()
+    path.write_text(text.replace("\nf ", "\no part\nf ", 3))
+    plain = read_mesh(path)
+    readahead.start([str(path)])
+    assert readahead._pending, "the file was not read ahead"
+    ahead = read_mesh(path)
+    assert not readahead._pending  # taken
+    _same(ahead, plain)
+    _same(read_mesh(path), plain)  # taken once; the next read reads the file itself
+
+
+def test_a_file_changed_after_the_read_ahead_is_read_again(tmp_path, small_files_too):
+    path = tmp_path / "high.obj"
+    write_mesh(path, displaced_sphere(40, 20))
+    readahead.start([str(path)])
+    readahead._pending[next(iter(readahead._pending))][0].join()  # the read-ahead is complete
+    time.sleep(0.01)
+    changed = displaced_sphere(40, 20, a=0.07)
+    write_mesh(path, changed)  # new bytes (a new inode or, in place, new times)
+    assert readahead.take(path) is None
+    readahead._pending.clear()
+    readahead.start([str(path)])
+    data = path.read_bytes()
+    first = data.index(b"\nv ") + 3
+    new_data = data[:first] + b"9" + data[first + 1:]  # the first position's x, one byte, same size
+    with open(path, "r+b") as f:  # the same inode and size, rewritten in place after the read-ahead
+        readahead._pending[next(iter(readahead._pending))][0].join()
+        time.sleep(0.01)
+        f.write(new_data)
+    mesh = read_mesh(path)
+    expected = obj.read_obj(path, data=new_data)
+    assert mesh.positions.tobytes() == expected.positions.tobytes()
+    assert mesh.positions.tobytes() != obj.read_obj(path, data=data).positions.tobytes()
+
+
+def test_read_ahead_of_a_bad_file_keeps_its_error(tmp_path, small_files_too):
+    path = tmp_path / "bad.obj"
+    path.write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n")
+    plain = _outcome(path)
+    assert isinstance(plain, str) and "line 4" in plain
+    readahead.start([str(path)])
+    assert _outcome(path) == plain
+
+
+def test_only_leading_words_naming_large_obj_files_are_read_ahead(tmp_path):
+    small, large, other = tmp_path / "low.obj", tmp_path / "high.obj", tmp_path / "high.ply"
+    write_mesh(small, uv_sphere(8, 4))
+    large.write_bytes(b"# padding\n" * (readahead.MIN_BYTES // 10 + 1))
+    write_mesh(other, uv_sphere(8, 4))
+    assert readahead.leading_words([str(large), str(small), "-o", "n.png", str(other)]) == [str(large), str(small)]
+    try:
+        readahead.start([str(small), str(other), str(tmp_path / "missing.obj"), str(tmp_path)])
+        assert not readahead._pending
+        readahead.start([str(large)])
+        assert len(readahead._pending) == 1
+        with pytest.raises(MeshError, match="no triangles"):  # the reader's own error, after the read-ahead
+            read_mesh(large)
+    finally:
+        readahead._pending.clear()
+
+
+def test_console_script_reads_high_ahead_and_writes_the_library_bytes(tmp_path, monkeypatch):
+    """``bakekit mesh HIGH LOW`` with HIGH above the floor: HIGH is read ahead and taken, and the map has the
+    bytes ``bake_mesh`` (which never reads ahead) writes."""
+    from bakekit.bakes.mesh import bake_mesh
+    from cli import main as console
+
+    high, low = tmp_path / "high.obj", tmp_path / "low.obj"
+    write_mesh(high, displaced_sphere(260, 130))
+    write_mesh(low, uv_sphere(16, 8))
+    assert high.stat().st_size >= readahead.MIN_BYTES
+    taken = []
+    real_take = readahead.take
+
+    def spy(path):
+        found = real_take(path)
+        taken.append((Path(path).name, found is not None and found[2] is not None))
+        return found
+
+    monkeypatch.setattr(obj, "take", spy)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["bakekit", "mesh", "high.obj", "low.obj", "-o", "cli.png", "--size", "64",
+                                      "--front", "0.1", "--rear", "0.1", "-q"])
+    with pytest.raises(SystemExit) as info:
+        console.main()
+    assert info.value.code in (0, None)
+    assert ("high.obj", True) in taken and ("low.obj", False) in taken  # LOW is below the floor
+    bake_mesh(high, low, tmp_path / "lib.png", size=(64, 64), front=0.1, rear=0.1)
+    assert (tmp_path / "cli.png").read_bytes() == (tmp_path / "lib.png").read_bytes()
