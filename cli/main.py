@@ -112,7 +112,16 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+"""Set for the process unless the user set them: bakekit runs its own row-block pool on every core
+(:mod:`bakekit.parallel`), and the few large matrix products (the IBL convolution, Kaiser mips) run inside
+it, so BLAS threads of their own would only contend with it; starting OpenBLAS's threads also cost 40-60 ms
+of every command's start (numpy's import: 0.11-0.15 s with one thread, 0.18-0.19 s without the setting)."""
+
+
 def main() -> None:  # the console script
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)  # before anything imports numpy
     args = sys.argv[1:]
     if args[:1] == ["run"] and any(a == "--cache" or a.startswith("--cache=") for a in args):
         from .rerun import all_hits

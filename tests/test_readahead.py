@@ -1,4 +1,5 @@
-"""Reading a large OBJ ahead (bakekit/io/readahead.py): it changes when a file is read, never what is read.
+"""How the console script starts a command: reading a large OBJ ahead (bakekit/io/readahead.py: it changes
+when a file is read, never what is read) and BLAS kept to one thread.
 
 The reader's result with a read-ahead must be the one without (bit for bit, or the same one-line error);
 a file changed after the read-ahead began is read again; a command run through the console script gives
@@ -6,6 +7,7 @@ the same bytes as the library call, which never reads ahead.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -135,3 +137,19 @@ def test_console_script_reads_high_ahead_and_writes_the_library_bytes(tmp_path, 
     assert ("high.obj", True) in taken and ("low.obj", False) in taken  # LOW is below the floor
     bake_mesh(high, low, tmp_path / "lib.png", size=(64, 64), front=0.1, rear=0.1)
     assert (tmp_path / "cli.png").read_bytes() == (tmp_path / "lib.png").read_bytes()
+
+
+@pytest.mark.parametrize("preset", [None, "4"])
+def test_console_script_keeps_blas_to_one_thread_unless_told(monkeypatch, preset):
+    """The console script sets OPENBLAS_NUM_THREADS=1 before numpy loads (bakekit's own pool uses the cores),
+    and keeps a value the user set."""
+    from cli import main as console
+
+    if preset is None:
+        monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("OPENBLAS_NUM_THREADS", preset)
+    monkeypatch.setattr(sys, "argv", ["bakekit", "--version"])
+    with pytest.raises(SystemExit):
+        console.main()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == (preset or "1")
