@@ -16,7 +16,9 @@ Every error is one line on stderr, ``bakekit CMD: error: MESSAGE``; no traceback
 The click group itself is :mod:`bakekit_cli.group`, imported when a command is parsed. ``main`` first
 offers the words to :func:`bakekit_cli.rerun.all_hits`: a ``bakekit run --cache`` whose every entry is a
 cache hit is restored without importing click, numpy, OpenImageIO or any bake (anything else, or any
-doubt, falls through to the group). ``from bakekit_cli.main import cli`` still works (module
+doubt, falls through to the group). For ``bakekit mesh`` (without ``--cache``, whose hit reads no mesh)
+it first starts reading the leading HIGH and LOW words ahead (:mod:`bakekit.io.readahead`: a large OBJ is
+read and scanned while the imports run). ``from bakekit_cli.main import cli`` still works (module
 ``__getattr__``).
 """
 from __future__ import annotations
@@ -130,7 +132,16 @@ def _exit_now(code: int) -> None:
     sys.exit(code)
 
 
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+"""Set for the process unless the user set them: bakekit runs its own row-block pool on every core
+(:mod:`bakekit.parallel`), and the few large matrix products (the IBL convolution, Kaiser mips) run inside
+it, so BLAS threads of their own would only contend with it; starting OpenBLAS's threads also cost 40-60 ms
+of every command's start (numpy's import: 0.11-0.15 s with one thread, 0.18-0.19 s without the setting)."""
+
+
 def main() -> None:  # the console script
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)  # before anything imports numpy
     args = sys.argv[1:]
     if args[:1] == ["run"] and any(a == "--cache" or a.startswith("--cache=") for a in args):
         from .rerun import all_hits
@@ -138,6 +149,10 @@ def main() -> None:  # the console script
         code = all_hits(args)
         if code is not None:
             _exit_now(code)
+    if args[:1] == ["mesh"] and "--cache" not in args and not any(a.startswith("--cache=") for a in args):
+        from bakekit.io import readahead  # HIGH (and LOW) read while click, numpy and the bake import
+
+        readahead.start(readahead.leading_words(args[1:]))
     from .group import cli
 
     cli.main()
