@@ -463,6 +463,8 @@ def command(recipe, jobs, cluster, cluster_timeout, ship, report):  # noqa: C901
             detail["error"] = _last_error(res.stderr)
         details.append(detail)
     summary.entries = details
+    if cluster_pool is not None and not ship and report.cache_dir is not None:
+        _touch_restored(recipe, base, [by_index[d["index"]] for d in details if d.get("cache") == "hit"])
     failed = [r for r in results if r.exit_code not in (0, -1)]
     skipped = [r for r in results if r.exit_code == -1]
     summary.stats["failed"] = len(failed)
@@ -543,6 +545,25 @@ def _prestart_local_cluster(tables) -> None:
     names = sorted({t.get("command") for t in tables if t.get("command") in COMMANDS and t.get("command") not in
                     NOT_IN_RECIPES})
     prestart_local_workers(_library_modules(names))
+
+
+def _touch_restored(recipe: str, base: str, entries) -> None:
+    """On a cluster's shared filesystem the workers restore the hits (their commands' own ``--cache``),
+    knowing nothing of the recipe: an output a worker left in place that is older than the recipe has its
+    time set to now here, as this process's own restores do (:meth:`bakekit.io.cache.BakeCache.restore`),
+    so that make, reading run's depfile, sees it up to date."""
+    try:
+        newest = os.stat(recipe).st_mtime_ns
+    except OSError:
+        return
+    for e in entries:
+        for out in e.outputs:
+            path = os.path.join(base, out)
+            try:
+                if os.path.isfile(path) and not os.path.islink(path) and os.stat(path).st_mtime_ns < newest:
+                    os.utime(path)
+            except OSError:
+                pass
 
 
 def _read_or_none(path: str) -> bytes | None:

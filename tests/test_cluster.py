@@ -88,6 +88,24 @@ def test_ship_uses_the_clients_cache(tmp_path, invoke, scheduler):
     assert _outputs(tmp_path, 3) == baked
 
 
+def test_hits_restored_by_workers_are_not_left_older_than_the_recipe(tmp_path, invoke, scheduler):
+    """A worker's restore leaves an output that already holds the bytes alone when it is newer than its
+    input; the client sets the time of one older than the recipe (run's depfile names the recipe too)."""
+    _heights(tmp_path, 2)
+    r = _recipe(tmp_path, 2)
+    args = ("run", r, "--cluster", scheduler.scheduler_address, "--cache", tmp_path / "c", "--json")
+    assert invoke(*args).exit_code == 0
+    day = 86400
+    recipe_time = os.stat(r).st_mtime
+    for i in range(2):
+        os.utime(tmp_path / f"h{i}.png", (recipe_time - 2 * day,) * 2)
+        os.utime(tmp_path / "out" / f"n{i}.png", (recipe_time - day,) * 2)
+    second = invoke(*args)
+    assert json.loads(second.stdout)["stats"]["cache_hits"] == 2, second.stderr
+    for i in range(2):
+        assert os.stat(tmp_path / "out" / f"n{i}.png").st_mtime_ns >= os.stat(r).st_mtime_ns
+
+
 def test_shipped_folder_output_is_replaced_whole(tmp_path, invoke, scheduler):
     h, w = 16, 32
     y, x = np.mgrid[0:h, 0:w]
