@@ -473,3 +473,23 @@ def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed,
     np.testing.assert_array_equal(vertex, expected_vertex)
     for a, b in zip(rows, expected_rows):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("fields", [2, 3])
+def test_one_index_space_numbers_vertices_as_the_general_path(fields):
+    """``f 7/7/7`` corners take a shortcut (a vertex per position); it numbers them as the packed-key path."""
+    rng = np.random.default_rng(fields)
+    n_positions = 5000
+    v = rng.integers(0, n_positions, 30000)
+    v[:100] = n_positions - 1  # ties and an unused tail below it
+    columns = [v] + [v.copy() for _ in range(fields - 1)]
+    short_vertex, short_rows = obj._distinct_vertices(columns, n_positions)
+    general_vertex, general_rows = obj._distinct_combinations(columns, n_positions)
+    assert np.array_equal(short_vertex, general_vertex)
+    assert all(np.array_equal(a, b) for a, b in zip(short_rows, general_rows))
+    columns[-1] = columns[-1].copy()
+    columns[-1][5] = 0  # corner 5 (position n - 1, shared by 99 others) gets a combination of its own
+    vertex, rows = obj._distinct_vertices(columns, n_positions)
+    assert len(rows[0]) == len(general_rows[0]) + 1
+    expected_vertex, expected_rows = obj._distinct_combinations(columns, n_positions)
+    assert np.array_equal(vertex, expected_vertex) and all(np.array_equal(a, b) for a, b in zip(rows, expected_rows))

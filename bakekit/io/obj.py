@@ -453,6 +453,17 @@ def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.
     bits), then by v index (numpy's default sort on that sequence).
     """
     v = columns[0]
+    if len(columns) > 1 and all(np.array_equal(v, c) for c in columns[1:]):
+        # one index space (``f 7/7/7``: bakekit's own OBJs, and many exporters'): a combination per position,
+        # and the packed keys rise with v, so the numbering is v alone's (tested against the general path)
+        vertex_of_corner, (used,) = _distinct_vertices([v], n_positions)
+        return vertex_of_corner, [used] * len(columns)
+    return _distinct_combinations(columns, n_positions)
+
+
+def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """:func:`_distinct_vertices` for any columns (the general path)."""
+    v = columns[0]
     if len(columns) == 1:
         used = np.zeros(n_positions, dtype=bool)
         used[v] = True
