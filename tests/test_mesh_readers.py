@@ -173,8 +173,11 @@ def test_obj_ply_gltf_do_not_import_trimesh(tmp_path):
     assert out.strip() == "False"
 
 
-def test_obj_numbering_matches_trimesh(tmp_path):
-    """Vertices are numbered as trimesh numbered them (so bakes of existing OBJ files keep their bytes)."""
+def test_obj_numbering_is_trimesh_s_with_ties_in_a_stable_order(tmp_path):
+    """Vertices are numbered as trimesh numbers them (the distinct v/vt/vn combinations by position index),
+    except among the vertices of one position: trimesh orders those with numpy's default quicksort, which
+    depends on the CPU's sort kernels; bakekit keeps them in their key order, the same on every machine. So
+    every corner has trimesh's attributes, and vertex k comes from trimesh's vertex k's position."""
     trimesh = pytest.importorskip("trimesh")
     rng = np.random.default_rng(3)
     lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in rng.normal(size=(40, 3)).tolist()]
@@ -187,10 +190,11 @@ def test_obj_numbering_matches_trimesh(tmp_path):
     ours = read_mesh(tmp_path / "r.obj")
     with open(tmp_path / "r.obj", "rb") as fh:
         theirs = next(iter(trimesh.exchange.obj.load_obj(fh, resolver=None)["geometry"].values()))
-    np.testing.assert_array_equal(ours.faces, theirs["faces"])
+    for mine, their in ((ours.positions, theirs["vertices"]), (ours.uvs, theirs["visual"].uv),
+                        (ours.normals, theirs["vertex_normals"])):
+        np.testing.assert_array_equal(mine[ours.faces], their[theirs["faces"]])  # every corner's attribute
+    # vertex k comes from the same position as trimesh's vertex k (vertices of one position share it)
     np.testing.assert_array_equal(ours.positions, theirs["vertices"])
-    np.testing.assert_array_equal(ours.uvs, theirs["visual"].uv)
-    np.testing.assert_array_equal(ours.normals, theirs["vertex_normals"])
 
 
 def test_binary_ply_with_no_faces_is_a_mesh_without_triangles(tmp_path):

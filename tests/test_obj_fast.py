@@ -437,7 +437,8 @@ def test_ascii_ply_numbers_agree_with_numpy():
 # the distinct v/vt/vn combinations: the shortcut against np.unique, the numbering against the original
 # ---------------------------------------------------------------------------------------------------
 def _original_distinct(columns):
-    """The numbering as first written (np.unique over every packed key), which trimesh's matches."""
+    """The numbering as first written (np.unique over every packed key), with ties in key order (a stable
+    sort by v: trimesh's default quicksort orders them by the CPU's sort kernels)."""
     bits = 64 // len(columns)
     offset = 1 << (bits - 1)
     key = np.zeros(len(columns[0]), dtype=np.uint64)
@@ -446,7 +447,7 @@ def _original_distinct(columns):
     unique_keys, inverse = np.unique(key, return_inverse=True)
     mask = np.uint64((1 << bits) - 1)
     rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
-    order = rows[0].argsort()
+    order = rows[0].argsort(kind="stable")
     renumber = np.empty(len(order), dtype=np.int64)
     renumber[order] = np.arange(len(order))
     return renumber[inverse.reshape(-1)], [r[order] for r in rows]

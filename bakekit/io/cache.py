@@ -86,7 +86,8 @@ def _digest(obj) -> str:
 # What a bake writes for the same inputs, beyond the version string: bump it with every change to output
 # bytes (an encoder, a sampling rule, a rounding), so no cache, shared or old, restores what this bakekit
 # would no longer write. 2: bakekit's own BC5/BC6H encoders, seamless bicubic cube edges, the Morton BVH.
-OUTPUT_REVISION = 2
+# 3: an OBJ's vertices of one position in a stable order (meshes written from an OBJ with seams).
+OUTPUT_REVISION = 3
 
 
 def command_key(version: str, command: str, words: list[str]) -> str:

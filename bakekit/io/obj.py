@@ -14,9 +14,9 @@ hostile files. The **assembly** (shared) then builds the mesh: faces take ``v``,
 (faces may differ: an attribute some corners lack is dropped for the whole mesh); quads and n-gons are
 triangulated as a fan from their first corner, ``(0, i, i + 1)``, the way MikkTSpace consumers do. ``v``
 lines may carry ``w`` (ignored) and ``r g b`` colours, ``vt`` lines 1 to 3 numbers. A vertex of the mesh is
-one distinct ``v/vt/vn`` combination; they are numbered as trimesh 4/5 numbered them (``process=False``)
-for files it read (the distinct combinations in its hash order, then by position index), so existing bakes
-keep their bytes. ``o`` and ``g`` statements name the faces that follow (the latest of either wins): they
+one distinct ``v/vt/vn`` combination; they are numbered by position index as trimesh 4/5 numbered them
+(``process=False``), the vertices of one position in a stable order (trimesh's depends on the CPU: see
+:func:`_distinct_vertices`). ``o`` and ``g`` statements name the faces that follow (the latest of either wins): they
 become the mesh's named parts (:attr:`MeshData.face_parts`). Malformed lines raise one :class:`MeshError`
 naming the file and line number.
 
@@ -447,10 +447,12 @@ def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fa
 def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """One mesh vertex per distinct combination of corner indices ``columns`` (v, then vt and/or vn).
 
-    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])``. Numbering, the same
-    as trimesh's for the files it read: v alone keeps the referenced positions in file order; with vt or
-    vn, the distinct combinations ordered by the packed key ``v + vt << b + vn << 2b`` (b = 64 // fields
-    bits), then by v index (numpy's default sort on that sequence).
+    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])``. Numbering: v alone
+    keeps the referenced positions in file order; with vt or vn, the distinct combinations ordered by the
+    packed key ``v + vt << b + vn << 2b`` (b = 64 // fields bits), then by v index, stably: the vertices
+    of one position keep their key order. (trimesh, and bakekit before, sorted by v with numpy's default
+    quicksort, whose order among ties depends on the CPU's sort kernels: an OBJ with seams then numbered
+    its vertices differently from machine to machine.)
     """
     v = columns[0]
     if len(columns) > 1 and all(np.array_equal(v, c) for c in columns[1:]):
@@ -480,7 +482,7 @@ def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple
     unique_keys, inverse = _unique_keys(key, v, n_positions)
     mask = np.uint64((1 << bits) - 1)
     rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
-    order = rows[0].argsort()
+    order = rows[0].argsort(kind="stable")  # ties (one position, several vt/vn) keep their key order
     renumber = np.empty(len(order), dtype=np.int64)
     renumber[order] = np.arange(len(order))
     return renumber[inverse.reshape(-1)], [r[order] for r in rows]
