@@ -30,6 +30,8 @@
 #include <locale.h>
 #include <pthread.h>
 #include <sys/mman.h>
+#include <errno.h>
+#include <unistd.h>
 
 #define STATUS_INDENTED 1
 #define STATUS_FALLBACK 2
@@ -116,6 +118,10 @@ static PyObject *buf_to_bytes(Buf *b) {
         return NULL;
     }
     char *data = b->len && b->len < b->cap ? realloc(b->data, b->len) : b->data; /* give back the slack */
+    if (!b->len) { /* room reserved and never used */
+        free(b->data);
+        data = b->data = NULL;
+    }
     block->data = data ? data : b->data;
     block->len = (Py_ssize_t)b->len;
     b->data = NULL;
@@ -494,6 +500,18 @@ static void *scan_chunk(void *arg) {
     const unsigned char *p = c->begin, *end = c->end;
     int64_t line = 0;
     c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
+    /* The large arrays get room for a typical file at once, as many bytes as the chunk's text (a value or
+     * index takes 8 bytes, and about 4-20 of text): address space only, its pages come as they are
+     * written, in huge pages where the system allows (one fault per 2 MB, not per 4 kB: a third of the
+     * scan's time went to page faults while the arrays grew). Where that room cannot be had, or falls
+     * short, the arrays grow as usual. */
+    size_t text = (size_t)(end - p);
+    if (text >= HUGE_BUF_BYTES) {
+        for (int k = 0; k < 3; k++) {
+            (void)buf_reserve(&c->rows[k].values, text);
+            (void)buf_reserve(&c->faces.column[k], text);
+        }
+    }
     while (p < end) {
         const unsigned char *le = memchr(p, '\n', (size_t)(end - p));
         Py_ssize_t n = le - p;
@@ -900,10 +918,77 @@ nomemory:
 }
 
 /* ------------------------------------------------------------------------------------------------ */
+/* reading a file into memory the scan's way */
+PyDoc_STRVAR(read_file_doc,
+"read_file(fd, size) -> Block | None\n\n"
+"The first size bytes of the open file fd (read from offset 0, without the GIL) as a read-only buffer,\n"
+"with a newline appended when they do not end with one (an OBJ scan's input); None when the file holds\n"
+"fewer bytes (it changed). The memory is advised to use huge pages, like the scan's own arrays: a\n"
+"74 MB file cost 18k page faults read into a bytes object.");
+
+static PyObject *read_file(PyObject *self, PyObject *args) {
+    int fd;
+    Py_ssize_t size;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "in:read_file", &fd, &size)) return NULL;
+    if (size < 0) {
+        PyErr_SetString(PyExc_ValueError, "size must be >= 0");
+        return NULL;
+    }
+    Buf b = {0};
+    if (buf_reserve(&b, (size_t)size + 1) < 0) return PyErr_NoMemory();
+    size_t got = 0;
+    int error = 0;
+    Py_BEGIN_ALLOW_THREADS
+    while (got < (size_t)size) {
+        ssize_t n = pread(fd, b.data + got, (size_t)size - got, (off_t)got);
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) {
+            error = errno;
+            break;
+        }
+        if (n == 0) break;
+        got += (size_t)n;
+    }
+    Py_END_ALLOW_THREADS
+    if (error || got < (size_t)size) {
+        free(b.data);
+        if (!error) Py_RETURN_NONE;
+        errno = error;
+        return PyErr_SetFromErrno(PyExc_OSError);
+    }
+    if (got == 0 || b.data[got - 1] != '\n') b.data[got++] = '\n';
+    b.len = got;
+    return buf_to_bytes(&b);
+}
+
+PyDoc_STRVAR(plain_lines_doc,
+"plain_lines(buffer) -> bool\n\n"
+"True when buffer has no CR and no backslash before a newline: its lines need no normalising before a\n"
+"scan (bakekit.io.readahead.normalised_lines would return them as they are).");
+
+static PyObject *plain_lines(PyObject *self, PyObject *arg) {
+    (void)self;
+    Py_buffer view;
+    if (PyObject_GetBuffer(arg, &view, PyBUF_SIMPLE) < 0) return NULL;
+    const char *s = view.buf, *end = s + view.len;
+    int plain;
+    Py_BEGIN_ALLOW_THREADS
+    plain = memchr(s, '\r', (size_t)view.len) == NULL;
+    for (const char *q = s; plain && (q = memchr(q, '\\', (size_t)(end - q))) != NULL; q++)
+        if (q + 1 < end && q[1] == '\n') plain = 0;
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&view);
+    return PyBool_FromLong(plain);
+}
+
+/* ------------------------------------------------------------------------------------------------ */
 static PyMethodDef methods[] = {
     {"scan_obj", scan_obj, METH_VARARGS, scan_obj_doc},
     {"scan_numbers", scan_numbers, METH_O, scan_numbers_doc},
     {"ply_records", ply_records, METH_VARARGS, ply_records_doc},
+    {"read_file", read_file, METH_VARARGS, read_file_doc},
+    {"plain_lines", plain_lines, METH_O, plain_lines_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -153,3 +153,32 @@ def test_console_script_keeps_blas_to_one_thread_unless_told(monkeypatch, preset
     with pytest.raises(SystemExit):
         console.main()
     assert os.environ["OPENBLAS_NUM_THREADS"] == (preset or "1")
+
+
+def test_read_file_adds_the_final_newline_and_notices_a_shorter_file(tmp_path):
+    from bakekit import _objparse
+
+    path = tmp_path / "a.obj"
+    path.write_bytes(b"v 1 2 3")
+    with open(path, "rb") as f:
+        assert bytes(_objparse.read_file(f.fileno(), 7)) == b"v 1 2 3\n"
+        assert _objparse.read_file(f.fileno(), 8) is None  # the file is shorter than its size said
+    path.write_bytes(b"")
+    with open(path, "rb") as f:
+        assert bytes(_objparse.read_file(f.fileno(), 0)) == b"\n"
+    for text, plain in ((b"v 1 2 3\n", True), (b"v 1 2 3\r\n", False), (b"v 1 \\\n2 3\n", False),
+                        (b"# a \\ b\nv 1 2 3\n", True), (b"v 1 2 3\n\\", True)):
+        assert _objparse.plain_lines(text) is plain, text
+        assert (readahead.normalised_lines(text) == text) is plain or not text.endswith(b"\n"), text
+
+
+@pytest.mark.parametrize("ending", [b"\r\n", b"\n"])
+def test_read_ahead_of_crlf_and_continued_lines(tmp_path, small_files_too, ending):
+    path = tmp_path / "high.obj"
+    text = obj.mesh_bytes(displaced_sphere(30, 15)).replace(b"\nf ", b"\nf \\\n", 5)
+    path.write_bytes(text.replace(b"\n", ending).rstrip(b"\n\r"))  # no final line end either
+    plain = read_mesh(path)
+    readahead.start([str(path)])
+    assert readahead._pending
+    _same(read_mesh(path), plain)
+    assert not readahead._pending

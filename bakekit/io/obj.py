@@ -153,7 +153,8 @@ def _as_scan(buf: bytes, result):
 
 
 def _name_texts(buf: bytes, starts: list, ends: list) -> list:
-    return [bytes(buf[a + 1:b]).strip().decode("utf-8", "replace") for a, b in zip(starts, ends)]
+    view = memoryview(buf)  # bytes, or a read-ahead's buffer
+    return [bytes(view[a + 1:b]).strip().decode("utf-8", "replace") for a, b in zip(starts, ends)]
 
 
 def _reference_scan(p: Path, buf: bytes):

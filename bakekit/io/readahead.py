@@ -105,11 +105,12 @@ def _read(path: str, holder: list) -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
     try:
         with open(path, "rb") as f:
-            before = _identity(os.fstat(f.fileno()))
-            data = f.read()
-            if _identity(os.fstat(f.fileno())) != before:
+            st = os.fstat(f.fileno())
+            before = _identity(st)
+            data = _objparse.read_file(f.fileno(), st.st_size)  # a final newline added; huge pages
+            if data is None or _identity(os.fstat(f.fileno())) != before:
                 return
-        buf = normalised_lines(data)
+        buf = data if _objparse.plain_lines(data) else normalised_lines(bytes(data))
         del data
         result = _objparse.scan_obj(buf, max(1, _cpus() - 1))  # a core left to the imports
         mesh = None
@@ -121,9 +122,9 @@ def _read(path: str, holder: list) -> None:
         holder.clear()
 
 
-def take(path: str | os.PathLike) -> tuple[bytes, object, object] | None:
-    """The read-ahead of ``path``: ``(normalised bytes, the result of _objparse.scan_obj, the mesh or
-    None)``, if it was read ahead and is unchanged since; otherwise None. Waits for the thread when it is
+def take(path: str | os.PathLike) -> tuple[object, object, object] | None:
+    """The read-ahead of ``path``: ``(its normalised bytes (a bytes-like buffer), the result of
+    _objparse.scan_obj, the mesh or None)``, if it was read ahead and is unchanged since; otherwise None. Waits for the thread when it is
     still reading."""
     if not _pending:
         return None
