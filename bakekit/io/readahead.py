@@ -3,8 +3,9 @@
 A whole ``bakekit mesh`` run spends its first ~0.25 s importing numpy, click and the bake modules, on one
 core; reading and scanning a 500k-triangle OBJ (74 MB) costs about as much, and the scan
 (:mod:`bakekit._objparse`) runs without the GIL. So the console script hands the command's leading words
-to :func:`start` before those imports: each one naming a large ``.obj`` file is read, scanned and
-assembled on a thread of its own (the scan on all but one core, which the imports keep), and
+to :func:`start` before those imports: each one naming a large ``.obj`` file is read, scanned (on every
+core: leaving one to the imports measured slower, 0.60-0.93 s against 0.60-0.69 s for the whole 1024² bake
+of a 517k-triangle OBJ, since the main thread soon waits for the mesh) and assembled on a thread of its own, and
 :func:`bakekit.io.obj.read_obj` then takes the mesh (:func:`take`) instead of reading the file again.
 
 A read-ahead never changes what a command reads, only when: :func:`take` returns a result only for the
@@ -112,7 +113,7 @@ def _read(path: str, holder: list) -> None:
                 return
         buf = data if _objparse.plain_lines(data) else normalised_lines(bytes(data))
         del data
-        result = _objparse.scan_obj(buf, max(1, _cpus() - 1))  # a core left to the imports
+        result = _objparse.scan_obj(buf, _cpus())
         mesh = None
         if not isinstance(result, int):
             _assembler_known.wait()  # set when bakekit.io.obj is imported, which every take() follows
