@@ -241,3 +241,19 @@ def test_meshio_bench_cases_are_the_formats_they_claim(tmp_path):
     faces = [line.split()[1:] for line in paths["OBJ (Blender)"].read_text().splitlines() if line.startswith("f ")]
     v, vt, vn = zip(*(corner.split("/") for corner in faces[5]))
     assert v != vt and v != vn  # not the a/a/a of bakekit's writer
+
+
+def test_a_one_part_mesh_keeps_its_arrays_and_owns_them(tmp_path):
+    """One part (every OBJ and PLY) is not re-stacked: its arrays come through as the reader made them,
+    copied only where they were read-only views (an OBJ's faces view its scan's buffer), so every array of
+    the mesh is writable and C-contiguous, as the stacking made them."""
+    from cli.bench.mesh import uv_sphere
+
+    for ext in (".obj", ".ply", ".glb"):
+        path = tmp_path / f"m{ext}"
+        write_mesh(path, uv_sphere(8, 4))
+        mesh = read_mesh(path)
+        for name in ("positions", "faces", "normals", "uvs"):
+            a = getattr(mesh, name)
+            assert a.flags.writeable and a.flags.c_contiguous, (ext, name)
+        assert mesh.n_faces == uv_sphere(8, 4).n_faces

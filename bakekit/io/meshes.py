@@ -112,6 +112,12 @@ def _concatenate(parts: list[_Part], path: Path) -> MeshData:
     if not parts:
         raise MeshError(f"{path}: mesh has no triangles")
     meshes = [_transformed(q.mesh, q.matrix) for q in parts]
+    if len(meshes) == 1:  # one part (every OBJ and PLY): its arrays as they are, copied only to own them
+        face_parts, part_names = _named_parts(parts)
+        m = meshes[0]
+        return MeshData(positions=_owned(m.positions), faces=_owned(m.faces), normals=_owned(m.normals),
+                        uvs=_owned(m.uvs), tangents=_owned(m.tangents), colors=_owned(m.colors), path=path,
+                        face_parts=face_parts, part_names=part_names)
 
     def stack(name, fill=None):
         values = [getattr(m, name) for m in meshes]
@@ -137,6 +143,14 @@ def _concatenate(parts: list[_Part], path: Path) -> MeshData:
         normals=stack("normals"), uvs=stack("uvs"), tangents=stack("tangents"), colors=stack("colors", 1.0),
         path=path, face_parts=face_parts, part_names=part_names,
     )
+
+
+def _owned(a: np.ndarray | None) -> np.ndarray | None:
+    """``a`` when it is a writable C-contiguous array, else a copy that is (a reader's view of its scan's
+    read-only buffer, say): what :func:`_concatenate`'s stacking gave, without copying a fresh array."""
+    if a is None or (a.flags.writeable and a.flags.c_contiguous):
+        return a
+    return np.array(a, order="C")  # a copy
 
 
 def _named_parts(parts: list[_Part]) -> tuple[np.ndarray | None, tuple[str, ...] | None]:

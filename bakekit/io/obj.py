@@ -470,6 +470,8 @@ def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple
     if len(columns) == 1:
         used = np.zeros(n_positions, dtype=bool)
         used[v] = True
+        if used.all():  # every position referenced (the usual file): the numbering is v itself
+            return v, [np.arange(n_positions)]
         renumber = np.cumsum(used) - 1
         return renumber[v], [np.flatnonzero(used)]
     bits = 64 // len(columns)
