@@ -161,6 +161,20 @@ static inline uint64_t digits_value(uint64_t v, int n) {
 #define WORD_DIGITS 0
 #endif
 
+/* Clinger's fast path needs double arithmetic rounded once, in double (not x87's extended registers on
+ * 32-bit x86: FLT_EVAL_METHOD 2 would round twice). The extended-precision path reads the x87 80-bit
+ * layout (little-endian, the significand first): x86 only. Elsewhere those tokens take strtod_l. */
+#if !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD == 0
+#define CLINGER 1
+#else
+#define CLINGER 0
+#endif
+#if LDBL_MANT_DIG == 64 && (defined(__x86_64__) || defined(__i386__))
+#define X87_EXTENDED 1
+#else
+#define X87_EXTENDED 0
+#endif
+
 static const uint64_t POW10_INT[9] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
 
 /* The significant digits of one digit run at t (not beyond e; the word reads stay before limit, the end
@@ -211,7 +225,7 @@ static inline const unsigned char *digit_run(const unsigned char *t, const unsig
     return t;
 }
 
-#if LDBL_MANT_DIG == 64
+#if X87_EXTENDED
 /* m 10^k (|k| <= 27) rounded to binary64 through one x87 extended operation: m < 2^64 and 10^k (5^27 <
  * 2^64) are exact in the 64-bit significand, so q = m 10^k (or m / 10^-k) is correctly rounded to 64
  * bits, |q - v| <= half an extended ulp; rounding q to 53 bits then gives v's correctly rounded double
@@ -268,6 +282,7 @@ static int parse_number(const unsigned char *q, const unsigned char *e, const un
         long power = 0;
         while (t < e && IS_DIGIT(*t)) {
             if (power < 100000) power = power * 10 + (*t - '0');
+            else truncated = 1; /* capped: only the exact conversion below may judge the value */
             t++;
         }
         exponent += exp_negative ? -power : power;
@@ -277,9 +292,9 @@ static int parse_number(const unsigned char *q, const unsigned char *e, const un
     double value;
     if (mantissa == 0) {
         value = 0.0;
-    } else if (!truncated && mantissa <= ((uint64_t)1 << 53) && exponent >= -22 && exponent <= 22) {
+    } else if (CLINGER && !truncated && mantissa <= ((uint64_t)1 << 53) && exponent >= -22 && exponent <= 22) {
         value = exponent < 0 ? (double)mantissa / POW10[-exponent] : (double)mantissa * POW10[exponent];
-#if LDBL_MANT_DIG == 64
+#if X87_EXTENDED
     } else if (!truncated && exponent >= -27 && exponent <= 27 && extended_quotient(mantissa, exponent, &value)) {
         /* value set */
 #endif
@@ -500,16 +515,18 @@ static void *scan_chunk(void *arg) {
     const unsigned char *p = c->begin, *end = c->end;
     int64_t line = 0;
     c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
-    /* The large arrays get room for a typical file at once, as many bytes as the chunk's text (a value or
-     * index takes 8 bytes, and about 4-20 of text): address space only, its pages come as they are
+    /* The large arrays get room for a typical file at once, a quarter of the chunk's text in bytes each
+     * (rounded up to a power of two: 2-5 times the text in address space in all; a value or index takes
+     * 8 bytes and 4-20 of text: 517k triangles in 74 MB hold 6 MB of v values, 12 MB per face column):
+     * address space only, its pages come as they are
      * written, in huge pages where the system allows (one fault per 2 MB, not per 4 kB: a third of the
      * scan's time went to page faults while the arrays grew). Where that room cannot be had, or falls
      * short, the arrays grow as usual. */
     size_t text = (size_t)(end - p);
     if (text >= HUGE_BUF_BYTES) {
         for (int k = 0; k < 3; k++) {
-            (void)buf_reserve(&c->rows[k].values, text);
-            (void)buf_reserve(&c->faces.column[k], text);
+            (void)buf_reserve(&c->rows[k].values, text / 4);
+            (void)buf_reserve(&c->faces.column[k], text / 4);
         }
     }
     while (p < end) {

@@ -5,8 +5,8 @@ the hash of bakekit's version and the recipe's bytes; :mod:`bakekit.io.cache`): 
 words, declared files and, per entry, the command keys it had with the hashes of the inputs those keys
 hashed. :func:`all_hits` is what the console script tries first for ``run ... --cache``: it reads the
 plan, hashes each input once (SHA-256, the cache's hash), takes the command key whose hashes match,
-checks the cache entry exactly as the command would (its stored hash, every blob's hash, every file it
-read) and restores the outputs through the one publish step, each entry as one set, in dependency order.
+checks the cache entry exactly as the command would (its stored hash, every file it read; the hash of
+every blob it copies, and of every output already in place, by the memo or by reading it) and restores the outputs through the one publish step, each entry as one set, in dependency order.
 It imports neither click nor numpy nor OpenImageIO nor any bake, and the cache's digest memo
 (:class:`bakekit.io.cache.DigestMemo`) stands for files unchanged since they were hashed, so an unchanged
 re-run costs a ``stat`` per input and output, the checks of its cache entries and the copying of outputs

@@ -494,3 +494,36 @@ def test_one_index_space_numbers_vertices_as_the_general_path(fields):
     assert len(rows[0]) == len(general_rows[0]) + 1
     expected_vertex, expected_rows = obj._distinct_combinations(columns, n_positions)
     assert np.array_equal(vertex, expected_vertex) and all(np.array_equal(a, b) for a, b in zip(rows, expected_rows))
+
+
+def test_an_exponent_past_the_cap_is_judged_exactly():
+    """A huge exponent (past the scan's 100000 cap) with as many leading zeros is not cancelled out: the
+    exact conversion judges it (inf here, which read_mesh's validation refuses), never a finite value by
+    accident."""
+    token = b"0." + b"0" * 99999 + b"1e1000000"
+    assert float(token) == math.inf
+    data = b"v " + token + b" 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n"
+    assert obj._objparse.scan_obj(data) == 2  # handed to the reference parser
+    assert obj._objparse.scan_numbers(token) is None
+    assert assert_readers_agree(data).positions[0, 0] == math.inf
+    small = b"0." + b"0" * 99999 + b"1e100005"  # 1e5: finite, exactly
+    assert obj._objparse.scan_numbers(small) is None or \
+        np.frombuffer(obj._objparse.scan_numbers(small)[0])[0] == float(small)
+    mesh = assert_readers_agree(b"v " + small + b" 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n")
+    assert mesh.positions[0, 0] == float(small) == 1e5
+
+
+@pytest.mark.parametrize("fields", [2, 3])
+def test_indices_too_large_to_pack_number_vertices_in_the_packed_order(fields):
+    """Past 2^(64 // fields - 1) an index cannot be packed into one key; the lexicographic fallback numbers
+    the vertices as the packed path would (by v, the vertices of one position by vn, then vt)."""
+    rng = np.random.default_rng(7)
+    v = rng.integers(0, 50, 400)
+    others = [rng.integers(0, 4, 400) for _ in range(fields - 1)]
+    packed_vertex, packed_rows = obj._distinct_combinations([v, *others], 50)
+    far = 1 << (64 // fields)
+    shifted = [o + far for o in others]  # every vt/vn index far away: the same order among them
+    vertex, rows = obj._distinct_combinations([v, *shifted], 50)
+    assert np.array_equal(vertex, packed_vertex)
+    assert np.array_equal(rows[0], packed_rows[0])
+    assert all(np.array_equal(r - far, p) for r, p in zip(rows[1:], packed_rows[1:]))

@@ -24,8 +24,10 @@ ARRAYS = ("positions", "faces", "normals", "uvs", "colors", "face_parts")
 
 @pytest.fixture
 def small_files_too(monkeypatch):
-    """Read ahead files of any size (the floor, 8 MB, would need large files in every test)."""
+    """Read ahead files of any size (the floor, 8 MB, would need large files in every test) and just
+    written (the racy margin, 2 s, would need a wait in every test; its own test is below)."""
     monkeypatch.setattr(readahead, "MIN_BYTES", 0)
+    monkeypatch.setattr(readahead, "RACY_MARGIN_NS", 0)
     yield
     readahead._pending.clear()
 
@@ -53,6 +55,8 @@ def test_read_ahead_gives_the_same_mesh(tmp_path, small_files_too):
     plain = read_mesh(path)
     readahead.start([str(path)])
     assert readahead._pending, "the file was not read ahead"
+    readahead._pending[next(iter(readahead._pending))][0].join()
+    assert readahead._pending[next(iter(readahead._pending))][1], "the read-ahead read nothing"
     ahead = read_mesh(path)
     assert not readahead._pending  # taken
     _same(ahead, plain)
@@ -109,6 +113,36 @@ def test_only_leading_words_naming_large_obj_files_are_read_ahead(tmp_path):
         readahead._pending.clear()
 
 
+def test_a_file_changed_just_before_is_not_read_ahead(tmp_path, monkeypatch):
+    """The racy rule: a file whose last change is less than RACY_MARGIN_NS old is read by the reader itself
+    (a same-tick rewrite after the read-ahead would be invisible to its stat check)."""
+    monkeypatch.setattr(readahead, "MIN_BYTES", 0)
+    path = tmp_path / "high.obj"
+    write_mesh(path, displaced_sphere(20, 10))
+    try:
+        readahead.start([str(path)])
+        thread, holder, _ = readahead._pending[next(iter(readahead._pending))]
+        thread.join()
+        assert holder == []  # just written: not trusted
+        assert readahead.take(path) is None
+        monkeypatch.setattr(readahead, "RACY_MARGIN_NS", 0)
+        readahead.start([str(path)])
+        assert readahead.take(path) is not None
+    finally:
+        readahead._pending.clear()
+
+
+def test_a_read_ahead_of_a_file_replaced_since_is_dropped(tmp_path, small_files_too):
+    path = tmp_path / "high.obj"
+    write_mesh(path, displaced_sphere(20, 10))
+    readahead.start([str(path)])
+    replacement = tmp_path / "new.obj"
+    write_mesh(replacement, displaced_sphere(20, 10, a=0.07))
+    os.replace(replacement, path)  # another inode under the same name
+    assert readahead.take(path) is None
+    assert not readahead._pending  # the stale read-ahead is not kept
+
+
 def test_console_script_reads_high_ahead_and_writes_the_library_bytes(tmp_path, monkeypatch):
     """``bakekit mesh HIGH LOW`` with HIGH above the floor: HIGH is read ahead and taken, and the map has the
     bytes ``bake_mesh`` (which never reads ahead) writes."""
@@ -128,6 +162,7 @@ def test_console_script_reads_high_ahead_and_writes_the_library_bytes(tmp_path, 
         return found
 
     monkeypatch.setattr(obj, "take", spy)
+    monkeypatch.setattr(readahead, "RACY_MARGIN_NS", 0)  # written just now
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", ["bakekit", "mesh", "high.obj", "low.obj", "-o", "cli.png", "--size", "64",
                                       "--front", "0.1", "--rear", "0.1", "-q"])

@@ -267,3 +267,57 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_a_damaged_memo_file_is_dropped_when_merged_not_signed_again(tmp_path):
+    """save() merges with the memo file on disk only when that file checks out (its stored hash, every
+    entry's shape): a damaged entry is never re-signed into a file the next run would trust."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    a, b = folder / "a.txt", folder / "b.txt"
+    a.write_bytes(b"AAAA")
+    b.write_bytes(b"BBBB")
+    later = lambda: os.stat(b).st_ctime_ns + LATER  # noqa: E731 - hashed "long after" the writes
+    memo = DigestMemo(tmp_path / "cache")
+    memo.now = later
+    memo.sha256(a)
+    memo.save()
+    memo_file = next((tmp_path / "cache" / "digests").rglob("*.json"))
+    for damage in ("digest", "type"):
+        data = json.loads(memo_file.read_text())
+        if damage == "digest":
+            data["files"]["a.txt"][6] = hashlib.sha256(b"something else").hexdigest()
+        else:
+            data["files"]["a.txt"][5] = "x"
+        memo_file.write_text(json.dumps(data))
+        merging = DigestMemo(tmp_path / "cache")
+        merging.now = later
+        merging.sha256(b)
+        merging.save()  # merges with the damaged file on disk
+        assert DigestMemo(tmp_path / "cache").sha256(a) == hashlib.sha256(b"AAAA").hexdigest()
+        memo = DigestMemo(tmp_path / "cache")
+        memo.now = later
+        memo.sha256(a)
+        memo.save()
+
+
+def test_a_blob_gone_between_lookup_and_restore_is_a_miss(tmp_path):
+    """A blob the lookup did not read (its output was in place) but that is gone when the output, changed
+    since, must be restored: CacheDamaged (the command bakes again), never an OSError, nothing written."""
+    (tmp_path / "in").write_bytes(b"1")
+    (tmp_path / "out").write_bytes(b"result")
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path / "out", 0o644 & ~umask)
+    cache = BakeCache(tmp_path / "c")
+    key = cache_mod.command_key("0", "normal", ["x"])
+    cache.store(key, {"in": hashlib.sha256(b"1").hexdigest()}, [("out", "file")], {"command": "normal"},
+                cwd=tmp_path)
+    hit = cache.lookup(key, cwd=tmp_path)
+    (tmp_path / "out").write_bytes(b"stale!")
+    for blob in (tmp_path / "c" / "v1" / "blobs").rglob("*"):
+        if blob.is_file():
+            blob.unlink()
+    with pytest.raises(cache_mod.CacheDamaged):
+        cache.restore([(hit, tmp_path)])
+    assert (tmp_path / "out").read_bytes() == b"stale!"

@@ -258,16 +258,20 @@ class DigestMemo:
     def _file(self, folder: str) -> Path:
         return self.folder / f"{hashlib.sha256(folder.encode('utf-8', 'surrogateescape')).hexdigest()[:32]}.json"
 
+    def _on_disk(self, folder: str) -> dict:
+        """The entries of ``folder``'s memo file: {} when it is missing, damaged (its stored hash) or foreign,
+        and without any entry of the wrong shape."""
+        data = _read_json_file(self._file(folder))
+        if not (isinstance(data, dict) and data.get("format") == MEMO_FORMAT and data.get("folder") == folder
+                and isinstance(data.get("files"), dict)
+                and data.get("sha256") == _digest({"folder": folder, "files": data["files"]})):
+            return {}
+        return {name: entry for name, entry in data["files"].items() if _well_formed(entry)}
+
     def _entries(self, folder: str) -> dict:
         entries = self.folders.get(folder)
         if entries is None:
-            entries = {}
-            if self.folder is not None:
-                data = _read_json_file(self._file(folder))
-                if isinstance(data, dict) and data.get("format") == MEMO_FORMAT and data.get("folder") == folder \
-                        and isinstance(data.get("files"), dict) \
-                        and data.get("sha256") == _digest({"folder": folder, "files": data["files"]}):
-                    entries = data["files"]
+            entries = {} if self.folder is None else self._on_disk(folder)
             self.folders[folder] = entries
         return entries
 
@@ -280,7 +284,7 @@ class DigestMemo:
         st = os.stat(full)
         with self.lock:
             entry = self._entries(folder).get(name)
-        if isinstance(entry, list) and len(entry) == 7 and entry[:5] == _identity(st) \
+        if entry is not None and entry[:5] == _identity(st) \
                 and max(st.st_mtime_ns, st.st_ctime_ns) < entry[5] - MEMO_MARGIN_NS:
             return entry[6]
         hashed_at = self.now()
@@ -322,20 +326,25 @@ class DigestMemo:
             self._forget_old_scopes()
         for folder, names in fresh.items():
             target = self._file(folder)
-            data = _read_json_file(target)
-            files = data["files"] if isinstance(data, dict) and data.get("format") == MEMO_FORMAT \
-                and data.get("folder") == folder and isinstance(data.get("files"), dict) else {}
+            files = self._on_disk(folder)  # a damaged file is dropped, never merged and signed again
             files.update(names)
             if len(files) > MEMO_PER_FOLDER:
-                newest = sorted(files.items(), key=lambda kv: kv[1][5] if isinstance(kv[1], list) and len(kv[1]) == 7
-                                else 0)[-MEMO_PER_FOLDER:]
-                files = dict(newest)
+                files = dict(sorted(files.items(), key=lambda kv: kv[1][5])[-MEMO_PER_FOLDER:])
             try:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 _write_atomic(target, json.dumps({"format": MEMO_FORMAT, "folder": folder, "files": files,
                                                   "sha256": _digest({"folder": folder, "files": files})}).encode())
             except OSError:
                 pass
+
+
+def _well_formed(entry) -> bool:
+    """A memo entry as :meth:`DigestMemo.sha256` writes it: five identity integers, the time it was hashed
+    (integer nanoseconds) and a SHA-256 in hex."""
+    return (isinstance(entry, list) and len(entry) == 7
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in entry[:6])
+            and isinstance(entry[6], str) and len(entry[6]) == 64
+            and all(c in "0123456789abcdef" for c in entry[6]))
 
 
 class CachedOutput:
@@ -528,8 +537,12 @@ class BakeCache:
         return entry_key
 
     def blob_bytes(self, digest: str, verify: bool = False) -> bytes:
-        """The bytes of blob ``digest``; with ``verify``, checked against the name (:class:`CacheDamaged` if not)."""
-        data = self._blob(digest).read_bytes()
+        """The bytes of blob ``digest``; with ``verify``, checked against the name. :class:`CacheDamaged` if they
+        do not match, or the blob cannot be read."""
+        try:
+            data = self._blob(digest).read_bytes()
+        except OSError:  # pruned or removed since the lookup (which may not have read it): a miss
+            raise CacheDamaged(f"blob {digest} is gone") from None
         if verify and hashlib.sha256(data).hexdigest() != digest:
             self._discard(self._blob(digest))
             raise CacheDamaged(f"blob {digest}")
@@ -552,6 +565,7 @@ class BakeCache:
         from .publish import OutputSet
 
         with OutputSet() as outputs:
+            touch = []  # set last, once every blob has been read and checked
             for hit, cwd in hits:
                 base = cwd or "."
                 for out in hit.outputs:
@@ -559,13 +573,15 @@ class BakeCache:
                     if out.kind == "file" and out.in_place is not None and _still(target, out.in_place):
                         if out.in_place[3] < _newest_mtime_ns([os.path.join(base, p) for p in hit.reads],
                                                               newer_than):
-                            os.utime(target)
+                            touch.append(target)
                         continue
                     if out.kind == "folder":
                         outputs.folder(target)
                     for rel, digest in out.files.items():
                         data = self.blob_bytes(digest, verify=digest not in out.verified)
                         write_bytes_atomic(target / rel if rel else target, data)
+            for target in touch:
+                os.utime(target)
 
     # -- plans of recipes -----------------------------------------------------------------------------
     def load_plan(self, key: str) -> dict | None:

@@ -476,9 +476,14 @@ def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple
         return renumber[v], [np.flatnonzero(used)]
     bits = 64 // len(columns)
     offset = 1 << (bits - 1)
-    if max(int(c.max()) for c in columns) >= offset - 1:  # too many to pack: plain lexicographic rows
-        unique, inverse = np.unique(np.column_stack(columns), axis=0, return_inverse=True)
-        return inverse.reshape(-1), list(unique.T)
+    if max(int(c.max()) for c in columns) >= offset - 1:  # too many to pack: lexicographic rows, in the
+        # packed order (by v, then the vertices of one position by their last field first: vn, vt)
+        order = [0] + list(range(len(columns) - 1, 0, -1))
+        unique, inverse = np.unique(np.column_stack([columns[i] for i in order]), axis=0, return_inverse=True)
+        rows = [None] * len(columns)
+        for j, i in enumerate(order):
+            rows[i] = unique[:, j]
+        return inverse.reshape(-1), rows
     key = (v + offset).astype(np.uint64)
     for i, c in enumerate(columns[1:], start=1):
         key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)

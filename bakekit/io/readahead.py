@@ -10,7 +10,9 @@ of a 517k-triangle OBJ, since the main thread soon waits for the mesh) and assem
 
 A read-ahead never changes what a command reads, only when: :func:`take` returns a result only for the
 same file, unchanged (its device, inode, size, modification and change times equal before the read, after
-it and at the take); for anything else (not read ahead, changed meanwhile, unreadable, the scan not built)
+it and at the take). A file changed less than 2 s before the read-ahead began is not read ahead (git's
+"racy clean" rule: a rewrite within the same clock tick, 2 s on FAT, would keep every one of those numbers;
+after 2 s any change moves a time). For anything else (not read ahead, changed meanwhile, unreadable, the scan not built)
 it returns None and the reader reads the file itself, reporting its errors as always. The thread blocks
 SIGINT, SIGTERM and SIGHUP (they belong to the main thread) and is a daemon: a command that ends before it
 takes the result does not wait for it.
@@ -23,6 +25,7 @@ import os
 import signal
 import stat
 import threading
+import time
 
 try:
     from .. import _objparse
@@ -30,8 +33,9 @@ except ImportError:  # not built: nothing is read ahead (the reader's reference 
     _objparse = None
 
 MIN_BYTES = 8 << 20  # smaller files read faster than a thread starts to pay back
+RACY_MARGIN_NS = 2_000_000_000  # a file changed this close before its read-ahead is not read ahead (below)
 _INTERRUPTS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
-_pending: dict[tuple, tuple[threading.Thread, list]] = {}  # (device, inode) -> (thread, its result)
+_pending: dict[tuple, tuple[threading.Thread, list, str]] = {}  # (device, inode) -> (thread, result, path)
 _assembler: list = []  # the OBJ reader's assembly (path, bytes, scan result) -> MeshData
 _assembler_known = threading.Event()
 
@@ -94,7 +98,7 @@ def start(paths: list[str]) -> None:
             continue
         holder: list = []
         thread = threading.Thread(target=_read, args=(path, holder), name="bakekit-readahead", daemon=True)
-        _pending[key] = (thread, holder)
+        _pending[key] = (thread, holder, os.path.abspath(path))
         thread.start()
 
 
@@ -105,8 +109,11 @@ def _read(path: str, holder: list) -> None:
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
     try:
+        started_ns = time.time_ns()
         with open(path, "rb") as f:
             st = os.fstat(f.fileno())
+            if max(st.st_mtime_ns, st.st_ctime_ns) >= started_ns - RACY_MARGIN_NS:
+                return  # changed just now: a rewrite in the same clock tick would keep every stat number
             before = _identity(st)
             data = _objparse.read_file(f.fileno(), st.st_size)  # a final newline added; huge pages
             if data is None or _identity(os.fstat(f.fileno())) != before:
@@ -134,9 +141,12 @@ def take(path: str | os.PathLike) -> tuple[object, object, object] | None:
     except OSError:
         return None
     entry = _pending.pop((st.st_dev, st.st_ino), None)
+    where = os.path.abspath(os.fspath(path))
+    for key in [k for k, e in _pending.items() if e[2] == where]:  # read ahead, then replaced by another file
+        del _pending[key]
     if entry is None:
         return None
-    thread, holder = entry
+    thread, holder, _ = entry
     thread.join()
     if not holder:
         return None
