@@ -78,14 +78,20 @@ def test_a_fresh_hash_is_not_trusted_and_an_old_one_is(tmp_path, monkeypatch):
     assert str(f) not in reads  # an hour after the change: one stat, no read
 
 
-@pytest.mark.parametrize("change", ["same size, time put back", "replaced", "truncated"])
-def test_a_changed_file_is_hashed_again_whatever_its_times_say(tmp_path, monkeypatch, change):
+def _remembered(tmp_path, monkeypatch):
+    """A file of 1000 bytes hashed "an hour after" it was written, and the saved memo that trusts it."""
     f = tmp_path / "in.bin"
     f.write_bytes(b"x" * 1000)
     _later(monkeypatch)
     memo = DigestMemo(tmp_path / "c")
     memo.sha256(f)
     memo.save()
+    return f, memo
+
+
+@pytest.mark.parametrize("change", ["same size, time put back", "replaced", "truncated"])
+def test_a_changed_file_is_hashed_again_whatever_its_times_say(tmp_path, monkeypatch, change):
+    f, _ = _remembered(tmp_path, monkeypatch)
     st = os.stat(f)
     if change == "same size, time put back":  # ctime moves on: a write cannot hide behind utime
         with open(f, "r+b") as fh:
@@ -102,12 +108,7 @@ def test_a_changed_file_is_hashed_again_whatever_its_times_say(tmp_path, monkeyp
 
 @pytest.mark.parametrize("damage", ["truncated", "edited", "another folder's"])
 def test_a_damaged_memo_file_is_ignored(tmp_path, monkeypatch, damage):
-    f = tmp_path / "in.bin"
-    f.write_bytes(b"x" * 1000)
-    _later(monkeypatch)
-    memo = DigestMemo(tmp_path / "c")
-    memo.sha256(f)
-    memo.save()
+    f, memo = _remembered(tmp_path, monkeypatch)
     (memo_file,) = memo.folder.iterdir()
     text = memo_file.read_text()
     forged = _sha(b"something else")
