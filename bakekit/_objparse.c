@@ -79,8 +79,9 @@ static int buf_reserve(Buf *b, size_t extra) {
         (b).len += sizeof(type);                                                               \
     } while (0)
 
-/* A Block owns a finished array's memory and lends it through the buffer protocol (read-only), so numpy
- * views the scan's results where they were written, without a copy. */
+/* A Block owns a finished array's memory and lends it through the buffer protocol, writable (nothing else
+ * holds it), so numpy views the scan's results where they were written, without a copy, and the mesh's
+ * arrays made from them are its own. */
 typedef struct {
     PyObject_HEAD
     char *data;
@@ -93,7 +94,7 @@ static void block_dealloc(Block *self) {
 }
 
 static int block_getbuffer(Block *self, Py_buffer *view, int flags) {
-    return PyBuffer_FillInfo(view, (PyObject *)self, self->data ? self->data : (char *)"", self->len, 1, flags);
+    return PyBuffer_FillInfo(view, (PyObject *)self, self->data ? self->data : (char *)"", self->len, 0, flags);
 }
 
 static PyBufferProcs block_as_buffer = {(getbufferproc)block_getbuffer, NULL};
@@ -656,7 +657,7 @@ PyDoc_STRVAR(scan_obj_doc,
 "without the GIL, in up to threads chunks of at least min_chunk bytes, each on its own thread (the\n"
 "result does not depend on either: the tests cut small files into many chunks).\n"
 "Returns 1 when a line is indented (the caller strips the lines and scans again), 2 when the reference\n"
-"parser must read the file, or a tuple of read-only buffers: for v, vt and vn each (values float64, numbers\n"
+"parser must read the file, or a tuple of buffers (writable, each the only owner of its memory): for v, vt and vn each (values float64, numbers\n"
 "per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
 "form per face uint8, and the 0-based v, vt, vn index of every corner (int64 each, zero where absent;\n"
 "negative ones resolved, all in range)), then o/g lines (line indices, starts, ends; int64).");
@@ -938,7 +939,7 @@ nomemory:
 /* reading a file into memory the scan's way */
 PyDoc_STRVAR(read_file_doc,
 "read_file(fd, size) -> Block | None\n\n"
-"The first size bytes of the open file fd (read from offset 0, without the GIL) as a read-only buffer,\n"
+"The first size bytes of the open file fd (read from offset 0, without the GIL) as a buffer,\n"
 "with a newline appended when they do not end with one (an OBJ scan's input); None when the file holds\n"
 "fewer bytes (it changed). The memory is advised to use huge pages, like the scan's own arrays: a\n"
 "74 MB file cost 18k page faults read into a bytes object.");

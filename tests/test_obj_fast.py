@@ -473,7 +473,7 @@ def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed,
     expected_vertex, expected_rows = _original_distinct(columns)
     np.testing.assert_array_equal(vertex, expected_vertex)
     for a, b in zip(rows, expected_rows):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(np.arange(n_positions) if a is obj.EVERY_ROW else a, b)  # every position
 
 
 @pytest.mark.parametrize("fields", [2, 3])
@@ -484,15 +484,20 @@ def test_one_index_space_numbers_vertices_as_the_general_path(fields):
     v = rng.integers(0, n_positions, 30000)
     v[:100] = n_positions - 1  # ties and an unused tail below it
     columns = [v] + [v.copy() for _ in range(fields - 1)]
+    every = np.arange(n_positions)
     short_vertex, short_rows = obj._distinct_vertices(columns, n_positions)
+    short_rows = [every[r] for r in short_rows]  # EVERY_ROW (every position used, in order) as indices
     general_vertex, general_rows = obj._distinct_combinations(columns, n_positions)
+    general_rows = [every[r] for r in general_rows]
     assert np.array_equal(short_vertex, general_vertex)
     assert all(np.array_equal(a, b) for a, b in zip(short_rows, general_rows))
     columns[-1] = columns[-1].copy()
     columns[-1][5] = 0  # corner 5 (position n - 1, shared by 99 others) gets a combination of its own
     vertex, rows = obj._distinct_vertices(columns, n_positions)
+    rows = [every[r] for r in rows]
     assert len(rows[0]) == len(general_rows[0]) + 1
     expected_vertex, expected_rows = obj._distinct_combinations(columns, n_positions)
+    expected_rows = [every[r] for r in expected_rows]
     assert np.array_equal(vertex, expected_vertex) and all(np.array_equal(a, b) for a, b in zip(rows, expected_rows))
 
 

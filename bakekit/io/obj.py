@@ -209,7 +209,9 @@ def _mesh(p: Path, scan: _Scan) -> MeshData:
     if len(v.counts) and np.all(v.counts == v.counts[0]) and v.counts[0] in (6, 7):
         colors = _columns(v.values, v.offsets + v.counts[0] - 3, 3)
     uv_table = None
-    if len(vt.lines):
+    if len(vt.lines) and len(vt.values) == 2 * len(vt.lines):  # u v on every line: the numbers as they are
+        uv_table = vt.values.reshape(-1, 2)
+    elif len(vt.lines):
         uv_table = np.zeros((len(vt.lines), 2))
         offsets = vt.offsets
         uv_table[:, 0] = vt.values[offsets]
@@ -445,10 +447,14 @@ def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fa
     return corners
 
 
+EVERY_ROW = slice(None)  # a row index of _distinct_vertices: the whole table, in order
+
+
 def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """One mesh vertex per distinct combination of corner indices ``columns`` (v, then vt and/or vn).
 
-    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])``. Numbering: v alone
+    Returns ``(vertex of each corner (C,), [v, (vt), (vn) index of each vertex])`` (an index may be
+    :data:`EVERY_ROW`: the table itself, each row once, in order). Numbering: v alone
     keeps the referenced positions in file order; with vt or vn, the distinct combinations ordered by the
     packed key ``v + vt << b + vn << 2b`` (b = 64 // fields bits), then by v index, stably: the vertices
     of one position keep their key order. (trimesh, and bakekit before, sorted by v with numpy's default
@@ -470,8 +476,8 @@ def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple
     if len(columns) == 1:
         used = np.zeros(n_positions, dtype=bool)
         used[v] = True
-        if used.all():  # every position referenced (the usual file): the numbering is v itself
-            return v, [np.arange(n_positions)]
+        if used.all():  # every position referenced (the usual file): the numbering is v itself, and the
+            return v, [EVERY_ROW]  # tables are taken whole (a view, not a gather)
         renumber = np.cumsum(used) - 1
         return renumber[v], [np.flatnonzero(used)]
     bits = 64 // len(columns)
