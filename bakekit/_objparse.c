@@ -937,44 +937,77 @@ nomemory:
 
 /* ------------------------------------------------------------------------------------------------ */
 /* reading a file into memory the scan's way */
+/* One part of a file read by one thread: [offset, offset + len) into dst; got and error say how it went. */
+typedef struct {
+    int fd;
+    char *dst;
+    size_t offset, len, got;
+    int error;
+} ReadPart;
+
+static void *read_part(void *arg) {
+    ReadPart *r = arg;
+    while (r->got < r->len) {
+        ssize_t n = pread(r->fd, r->dst + r->got, r->len - r->got, (off_t)(r->offset + r->got));
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) {
+            r->error = errno;
+            break;
+        }
+        if (n == 0) break; /* the file ends early */
+        r->got += (size_t)n;
+    }
+    return NULL;
+}
+
 PyDoc_STRVAR(read_file_doc,
-"read_file(fd, size) -> Block | None\n\n"
-"The first size bytes of the open file fd (read from offset 0, without the GIL) as a buffer,\n"
-"with a newline appended when they do not end with one (an OBJ scan's input); None when the file holds\n"
-"fewer bytes (it changed). The memory is advised to use huge pages, like the scan's own arrays: a\n"
-"74 MB file cost 18k page faults read into a bytes object.");
+"read_file(fd, size, threads=1) -> Block | None\n\n"
+"The first size bytes of the open file fd (read from offset 0, without the GIL, in up to threads parts of\n"
+"at least 4 MiB read at once) as a buffer, with a newline appended when they do not end with one (an\n"
+"OBJ scan's input); None when the file holds fewer bytes (it changed). The memory is advised to use huge\n"
+"pages, like the scan's own arrays: a 74 MB file cost 18k page faults read into a bytes object.");
 
 static PyObject *read_file(PyObject *self, PyObject *args) {
-    int fd;
+    int fd, threads = 1;
     Py_ssize_t size;
     (void)self;
-    if (!PyArg_ParseTuple(args, "in:read_file", &fd, &size)) return NULL;
+    if (!PyArg_ParseTuple(args, "in|i:read_file", &fd, &size, &threads)) return NULL;
     if (size < 0) {
         PyErr_SetString(PyExc_ValueError, "size must be >= 0");
         return NULL;
     }
     Buf b = {0};
     if (buf_reserve(&b, (size_t)size + 1) < 0) return PyErr_NoMemory();
-    size_t got = 0;
-    int error = 0;
+    int n_parts = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
+    if (size / MIN_CHUNK_BYTES < n_parts) n_parts = size / MIN_CHUNK_BYTES > 1 ? (int)(size / MIN_CHUNK_BYTES) : 1;
+    ReadPart parts[MAX_CHUNKS];
+    size_t share = (size_t)size / (size_t)n_parts;
+    for (int i = 0; i < n_parts; i++) {
+        size_t offset = share * (size_t)i;
+        parts[i] = (ReadPart){fd, b.data + offset, offset, i + 1 < n_parts ? share : (size_t)size - offset, 0, 0};
+    }
+    int error = 0, short_read = 0;
     Py_BEGIN_ALLOW_THREADS
-    while (got < (size_t)size) {
-        ssize_t n = pread(fd, b.data + got, (size_t)size - got, (off_t)got);
-        if (n < 0 && errno == EINTR) continue;
-        if (n < 0) {
-            error = errno;
-            break;
-        }
-        if (n == 0) break;
-        got += (size_t)n;
+    pthread_t workers[MAX_CHUNKS];
+    int started[MAX_CHUNKS] = {0};
+    for (int i = 1; i < n_parts; i++) started[i] = pthread_create(&workers[i], NULL, read_part, &parts[i]) == 0;
+    read_part(&parts[0]);
+    for (int i = 1; i < n_parts; i++) {
+        if (started[i]) pthread_join(workers[i], NULL);
+        else read_part(&parts[i]); /* no thread to be had: read it here */
+    }
+    for (int i = 0; i < n_parts; i++) {
+        if (parts[i].error && !error) error = parts[i].error;
+        if (parts[i].got < parts[i].len) short_read = 1;
     }
     Py_END_ALLOW_THREADS
-    if (error || got < (size_t)size) {
+    if (error || short_read) {
         free(b.data);
         if (!error) Py_RETURN_NONE;
         errno = error;
         return PyErr_SetFromErrno(PyExc_OSError);
     }
+    size_t got = (size_t)size;
     if (got == 0 || b.data[got - 1] != '\n') b.data[got++] = '\n';
     b.len = got;
     return buf_to_bytes(&b);

@@ -201,6 +201,13 @@ def test_read_file_adds_the_final_newline_and_notices_a_shorter_file(tmp_path):
     path.write_bytes(b"")
     with open(path, "rb") as f:
         assert bytes(_objparse.read_file(f.fileno(), 0)) == b"\n"
+    big = tmp_path / "big.obj"
+    data = bytes(range(256)) * (3 * (1 << 22) // 256 + 7)  # three 4 MiB parts and a little
+    big.write_bytes(data)
+    with open(big, "rb") as f:
+        for threads in (1, 2, 3, 8):
+            assert bytes(_objparse.read_file(f.fileno(), len(data), threads)) == data + b"\n"
+        assert _objparse.read_file(f.fileno(), len(data) + 1, 3) is None
     for text, plain in ((b"v 1 2 3\n", True), (b"v 1 2 3\r\n", False), (b"v 1 \\\n2 3\n", False),
                         (b"# a \\ b\nv 1 2 3\n", True), (b"v 1 2 3\n\\", True)):
         assert _objparse.plain_lines(text) is plain, text

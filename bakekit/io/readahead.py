@@ -115,7 +115,7 @@ def _read(path: str, holder: list) -> None:
             if max(st.st_mtime_ns, st.st_ctime_ns) >= started_ns - RACY_MARGIN_NS:
                 return  # changed just now: a rewrite in the same clock tick would keep every stat number
             before = _identity(st)
-            data = _objparse.read_file(f.fileno(), st.st_size)  # a final newline added; huge pages
+            data = _objparse.read_file(f.fileno(), st.st_size, _cpus())  # a final newline added; huge pages
             if data is None or _identity(os.fstat(f.fileno())) != before:
                 return
         buf = data if _objparse.plain_lines(data) else normalised_lines(bytes(data))
