@@ -462,9 +462,9 @@ def test_distinct_vertices_match_np_unique(n_positions, n_corners, fields, seed,
     if seams_only:  # the usual mesh: the other indices follow v except at a few seam corners
         others = [np.where(rng.random(n_corners) < 0.9, v, o) for o in others]
     columns = [v, *others]
-    key = np.zeros(n_corners, dtype=np.uint64)
-    for i, c in enumerate(columns):
-        key |= (c + (1 << (64 // fields - 1))).astype(np.uint64) << np.uint64(i * (64 // fields))
+    key = np.zeros(n_corners, dtype=np.uint64)  # v leading, as _distinct_combinations packs them
+    for i, c in enumerate([v + 1, *columns[:0:-1]]):
+        key |= c.astype(np.uint64) << np.uint64((fields - 1 - i) * (64 // fields))
     unique_keys, inverse = obj._unique_keys(key, v, n_positions)
     expected_keys, expected_inverse = np.unique(key, return_inverse=True)
     np.testing.assert_array_equal(unique_keys, expected_keys)

@@ -490,16 +490,21 @@ def _distinct_combinations(columns: list[np.ndarray], n_positions: int) -> tuple
         for j, i in enumerate(order):
             rows[i] = unique[:, j]
         return inverse.reshape(-1), rows
-    key = (v + offset).astype(np.uint64)
-    for i, c in enumerate(columns[1:], start=1):
-        key |= (c + offset).astype(np.uint64) << np.uint64(i * bits)
+    # one key per corner, v the most significant field, then the last (vn), then vt: sorting the keys is
+    # the numbering itself (by v, the vertices of one position by vn, then vt), with no sort by v after
+    fields = [v + 1] + columns[:0:-1]  # v + 1: no key is zero (a position without a corner below)
+    key = np.zeros(len(v), dtype=np.uint64)
+    shifted = np.empty(len(v), dtype=np.uint64)
+    for i, c in enumerate(fields):  # indices are >= 0: their int64 bits are their uint64 value
+        np.left_shift(c.view(np.uint64), np.uint64((len(fields) - 1 - i) * bits), out=shifted)
+        np.bitwise_or(key, shifted, out=key)
+    del shifted
     unique_keys, inverse = _unique_keys(key, v, n_positions)
     mask = np.uint64((1 << bits) - 1)
-    rows = [((unique_keys >> np.uint64(i * bits)) & mask).astype(np.int64) - offset for i in range(len(columns))]
-    order = rows[0].argsort(kind="stable")  # ties (one position, several vt/vn) keep their key order
-    renumber = np.empty(len(order), dtype=np.int64)
-    renumber[order] = np.arange(len(order))
-    return renumber[inverse.reshape(-1)], [r[order] for r in rows]
+    decoded = [((unique_keys >> np.uint64((len(fields) - 1 - i) * bits)) & mask).astype(np.int64)
+               for i in range(len(fields))]
+    rows = [decoded[0] - 1] + decoded[:0:-1]  # back to v, vt, vn
+    return inverse, rows
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
@@ -513,28 +518,28 @@ def _sorted_unique(values: np.ndarray) -> np.ndarray:
 
 
 def _unique_keys(key: np.ndarray, v: np.ndarray, n_positions: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(key, return_inverse=True)`` for corner keys ``(C,) uint64`` (none zero) whose position
-    indices are ``v (C,)`` in ``[0, n_positions)``, without sorting all C of them: most positions are used
-    with one combination only, so the keys are those of one representative corner per position (a sort of
-    about V keys) plus the few corners that differ from their position's representative."""
+    """``np.unique(key, return_inverse=True)`` for corner keys ``(C,) uint64`` (none zero) whose most
+    significant field is their position index ``v (C,)`` in ``[0, n_positions)``, without sorting the C
+    keys: most positions are used with one combination only, so the keys are one representative corner's
+    per position (already in order, v leading) and the few keys of corners that differ from their
+    position's representative (seams), sorted apart and merged in. Which corner represents a position
+    does not change the answer."""
     representative = np.zeros(n_positions, dtype=np.uint64)
     representative[v] = key  # any corner of each position (0: unused)
     shared = representative[v] == key
-    not_shared = ~shared
     used = np.flatnonzero(representative)
-    candidates = np.concatenate([representative[used], key[not_shared]])
-    order = np.argsort(candidates, kind="stable")
-    ordered = candidates[order]
-    first = np.empty(len(ordered), dtype=bool)
-    first[:1] = True
-    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
-    rank = np.empty(len(candidates), dtype=np.int64)  # each candidate's index among the distinct keys
-    rank[order] = np.cumsum(first) - 1
+    ordered = representative[used]  # ascending: v leads every key
     rank_of_position = np.zeros(n_positions, dtype=np.int64)
-    rank_of_position[used] = rank[:len(used)]
+    if shared.all():
+        rank_of_position[used] = np.arange(len(used))
+        return ordered, rank_of_position[v]
+    seams = np.unique(key[~shared])  # none equals a representative's key (each differs from its own)
+    before = np.searchsorted(seams, ordered)  # seam keys sorting before each representative
+    rank_of_position[used] = np.arange(len(used)) + before
+    unique_keys = np.insert(ordered, np.searchsorted(ordered, seams), seams)
     inverse = rank_of_position[v]
-    inverse[not_shared] = rank[len(used):]
-    return ordered[first], inverse
+    inverse[~shared] = np.searchsorted(unique_keys, key[~shared])
+    return unique_keys, inverse
 
 
 def mesh_bytes(mesh: MeshData) -> bytes:
