@@ -252,43 +252,42 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
     void *scene = (void *)(uintptr_t)scene_addr;
     const int64_t n_limit = scene ? (n_map >= 0 ? n_map : n_high_faces) : 0;
 
-    /* per-sample working arrays */
-    double *attr = malloc(sizeof(double) * (size_t)(n ? n : 1) * (size_t)k);
-    double *nhat = malloc(sizeof(double) * 3 * (size_t)(n ? n : 1));
-    double *local = malloc(sizeof(double) * 3 * (size_t)(n ? n : 1));
-    double *dir64 = malloc(sizeof(double) * 3 * (size_t)(n ? n : 1));
-    double *len64 = malloc(sizeof(double) * (size_t)(n ? n : 1));
-    double *t64 = malloc(sizeof(double) * (size_t)(n ? n : 1));
-    float *org32 = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    float *dir32 = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    float *len32 = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *u32 = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *v32 = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *t32 = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *ng32 = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    int32_t *prim = malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
-    int64_t *back = malloc(sizeof(int64_t) * (size_t)(n ? n : 1));
-    /* skip rounds: compacted rays */
-    float *s_org = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    float *s_dir = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    float *s_len = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *s_u = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *s_v = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *s_t = malloc(sizeof(float) * (size_t)(n ? n : 1));
-    float *s_ng = malloc(sizeof(float) * 3 * (size_t)(n ? n : 1));
-    int32_t *s_prim = malloc(sizeof(int32_t) * (size_t)(n ? n : 1));
-    double *s_trav = malloc(sizeof(double) * (size_t)(n ? n : 1));
-    double *s_rem = malloc(sizeof(double) * (size_t)(n ? n : 1));
-    if (!attr || !nhat || !local || !dir64 || !len64 || !t64 || !org32 || !dir32 || !len32 || !u32 || !v32 || !t32
-        || !ng32 || !prim || !back || !s_org || !s_dir || !s_len || !s_u || !s_v || !s_t || !s_ng || !s_prim
-        || !s_trav || !s_rem) {
-        free(attr); free(nhat); free(local); free(dir64); free(len64); free(t64); free(org32); free(dir32);
-        free(len32); free(u32); free(v32); free(t32); free(ng32); free(prim); free(back); free(s_org);
-        free(s_dir); free(s_len); free(s_u); free(s_v); free(s_t); free(s_ng); free(s_prim); free(s_trav);
-        free(s_rem);
+    /* per-sample working arrays, carved from one block: the 8-byte types first, so every array is aligned */
+    const size_t m = (size_t)(n ? n : 1);
+    const size_t n_doubles = m * ((size_t)k + 3 + 3 + 3 + 1 + 1 + 1 + 1), n_int64 = m;
+    const size_t n_floats = m * (3 + 3 + 1 + 1 + 1 + 1 + 3 + 3 + 3 + 1 + 1 + 1 + 1 + 3), n_int32 = 2 * m;
+    char *work = malloc(8 * (n_doubles + n_int64) + 4 * (n_floats + n_int32));
+    if (!work) {
         release(bufs, nb);
         return PyErr_NoMemory();
     }
+    double *dp = (double *)work;
+    double *attr = dp; dp += m * (size_t)k;
+    double *nhat = dp; dp += 3 * m;
+    double *local = dp; dp += 3 * m;
+    double *dir64 = dp; dp += 3 * m;
+    double *len64 = dp; dp += m;
+    double *t64 = dp; dp += m;
+    double *s_trav = dp; dp += m; /* skip rounds: compacted rays */
+    double *s_rem = dp; dp += m;
+    int64_t *back = (int64_t *)dp;
+    float *fp = (float *)(back + m);
+    float *org32 = fp; fp += 3 * m;
+    float *dir32 = fp; fp += 3 * m;
+    float *len32 = fp; fp += m;
+    float *u32 = fp; fp += m;
+    float *v32 = fp; fp += m;
+    float *t32 = fp; fp += m;
+    float *ng32 = fp; fp += 3 * m;
+    float *s_org = fp; fp += 3 * m;
+    float *s_dir = fp; fp += 3 * m;
+    float *s_len = fp; fp += m;
+    float *s_u = fp; fp += m;
+    float *s_v = fp; fp += m;
+    float *s_t = fp; fp += m;
+    float *s_ng = fp; fp += 3 * m;
+    int32_t *prim = (int32_t *)fp;
+    int32_t *s_prim = prim + m;
     const double *bary = (const double *)bufs[1].b.buf;
     const double *corner_attr = (const double *)bufs[3].b.buf;
     const double *lfn = (const double *)bufs[4].b.buf;
@@ -498,10 +497,7 @@ static PyObject *shade_samples(PyObject *self, PyObject *args)
     }
     Py_END_ALLOW_THREADS
 
-    free(attr); free(nhat); free(local); free(dir64); free(len64); free(t64); free(org32); free(dir32);
-    free(len32); free(u32); free(v32); free(t32); free(ng32); free(prim); free(back); free(s_org);
-    free(s_dir); free(s_len); free(s_u); free(s_v); free(s_t); free(s_ng); free(s_prim); free(s_trav);
-    free(s_rem);
+    free(work);
     release(bufs, nb);
     if (bad_prim) {
         PyErr_SetString(PyExc_RuntimeError, "shade_samples: a hit outside HIGH (an Embree primitive or a face index out of range)");
