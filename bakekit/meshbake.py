@@ -60,7 +60,7 @@ from .errors import MeshError, OptionError
 from .geometry import face_normals, smooth_normals
 from .io.meshes import MeshData
 from .parallel import map_blocks
-from .progress import ProgressFn, report
+from .progress import ProgressFn
 from .raster import SAMPLE_COUNTS, RasterSamples, Rasteriser, pad_texels
 from .raycast import MAX_BACKFACE_SKIPS, SKIP_ULPS, RayScene, _EmbreePackets, dot3  # noqa: F401 (re-exported)
 

@@ -68,7 +68,6 @@ def check_options(output, opts: MipOptions, data: str = "normal", signed: bool =
     ``data``: ``"normal"`` (normal-map vectors, 0.5 n + 0.5), ``"vector"`` (other unit vectors, no roughness),
     ``"color"`` (linear colour in [0, 1]) or ``"hdr"`` (linear radiance).
     """
-    from .io.images import format_of
     from .io.textures import container_for
     from .texformats import texel_format
 

@@ -217,7 +217,7 @@ spread, both palette modes, test below) at most 1.6 8-bit steps from the exact v
 def test_gl_rgtc2_on_random_blocks_is_near_the_exact_decode(gl_context, gl):
     """Random bytes are valid BC5 blocks: both palette modes, every spread; GL and texture2ddecoder against
     the exact decode, and a transposed block order as the control that must fail."""
-    t2d = pytest.importorskip("texture2ddecoder")
+    pytest.importorskip("texture2ddecoder")  # cpu_decode below
     rng = np.random.default_rng(5)
     w = h = 64
     raw = rng.integers(0, 256, (h // 4) * (w // 4) * 16, dtype=np.uint8).tobytes()

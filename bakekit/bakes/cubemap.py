@@ -17,7 +17,7 @@ from ..cubemap import (
     faces_to_layout, guess_kind, layout_to_faces,
 )
 from ..encode import HALF_MAX, linear_to_srgb, sanitise_radiance, srgb_to_linear
-from ..errors import BakeError, InputError, OptionError
+from ..errors import InputError, OptionError
 from ..io.envmaps import (
     FACE_EXTENSIONS, FACE_FORMATS, MANIFEST, NAME_SCHEMES, READ_EXTENSIONS, read_cube_folder, write_exr_envmap,
     write_manifest,

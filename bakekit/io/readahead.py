@@ -22,7 +22,6 @@ This module imports neither numpy nor any bake: it runs before them.
 from __future__ import annotations
 
 import os
-import signal
 import stat
 import threading
 import time
@@ -34,7 +33,6 @@ except ImportError:  # not built: nothing is read ahead (the reader's reference 
 
 MIN_BYTES = 8 << 20  # smaller files read faster than a thread starts to pay back
 RACY_MARGIN_NS = 2_000_000_000  # a file changed this close before its read-ahead is not read ahead (below)
-_INTERRUPTS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
 _pending: dict[tuple, tuple[threading.Thread, list, str]] = {}  # (device, inode) -> (thread, result, path)
 _assembler: list = []  # the OBJ reader's assembly (path, bytes, scan result) -> MeshData
 _assembler_known = threading.Event()
@@ -62,13 +60,6 @@ def normalised_lines(data: bytes) -> bytes:
 
 def _identity(st: os.stat_result) -> tuple:
     return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
-
-
-def _cpus() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 def leading_words(words: list[str]) -> list[str]:
@@ -106,8 +97,10 @@ def _read(path: str, holder: list) -> None:
     """The thread: ``holder`` gets ``(identity, normalised bytes, scan result, mesh)``, or nothing on any
     failure. ``mesh``: the :class:`MeshData` assembled from a scan that read the file (numpy's work, once
     the main thread has imported it), else None (the reader then takes over from the scan's answer)."""
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_BLOCK, _INTERRUPTS)
+    from ..parallel import _leave_signals_to_main, available_cpus  # here: off the start-up path
+
+    _leave_signals_to_main()
+    cpus = available_cpus()
     try:
         started_ns = time.time_ns()
         with open(path, "rb") as f:
@@ -115,12 +108,12 @@ def _read(path: str, holder: list) -> None:
             if max(st.st_mtime_ns, st.st_ctime_ns) >= started_ns - RACY_MARGIN_NS:
                 return  # changed just now: a rewrite in the same clock tick would keep every stat number
             before = _identity(st)
-            data = _objparse.read_file(f.fileno(), st.st_size, _cpus())  # a final newline added; huge pages
+            data = _objparse.read_file(f.fileno(), st.st_size, cpus)  # a final newline added; huge pages
             if data is None or _identity(os.fstat(f.fileno())) != before:
                 return
         buf = data if _objparse.plain_lines(data) else normalised_lines(bytes(data))
         del data
-        result = _objparse.scan_obj(buf, _cpus())
+        result = _objparse.scan_obj(buf, cpus)
         mesh = None
         if not isinstance(result, int):
             _assembler_known.wait()  # set when bakekit.io.obj is imported, which every take() follows

@@ -160,7 +160,7 @@ def _phase(summary: dict) -> float:
 
 def run(quick: bool = False) -> list[dict]:
     try:
-        import distributed  # noqa: F401
+        import distributed  # noqa: F401 - only whether the extra is installed
     except ImportError:
         print("bench cluster: skipped (pip install 'bakekit[cluster]')", file=sys.stderr)
         return []
