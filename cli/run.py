@@ -180,7 +180,7 @@ def _converter(p: click.Parameter):
 # ---------------------------------------------------------------------------------------------------
 # Running one entry (in a worker process, or here with --jobs 1)
 # ---------------------------------------------------------------------------------------------------
-_STATE = {"active": False, "interrupted": False, "parent": None}
+_STATE = {"active": False, "interrupted": False, "parent": None, "forked_from_parent": False}
 
 
 def _on_sigint(signum, frame):
@@ -196,16 +196,17 @@ def _on_sigterm(signum, frame):
 
 
 def _parent_alive() -> bool:
+    """Whether the ``bakekit run`` process that started this worker still runs. Dead also when it is a
+    zombie (SIGKILLed, not yet reaped by its own parent: ``kill(pid, 0)`` still succeeds then) or when this
+    worker was forked from it and has been re-parented since."""
     parent = _STATE["parent"]
     if parent is None:
         return True
-    try:
-        os.kill(parent, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
+    if _STATE["forked_from_parent"] and os.getppid() != parent:
+        return False  # re-parented: the run has ended (this is known the moment it exits)
+    from bakekit.io.publish import process_alive
+
+    return process_alive(parent)
 
 
 def _watch_parent() -> None:
@@ -232,6 +233,7 @@ def _worker_init(commands: list[str], parent: int | None = None) -> None:
     signal.signal(signal.SIGHUP, _on_sigterm)
     if parent is not None:
         _STATE["parent"] = parent
+        _STATE["forked_from_parent"] = os.getppid() == parent  # fork, not the forkserver
         _die_with_parent()
         set_publish_guard(_parent_alive)  # nothing publishes after the run has died
         threading.Thread(target=_watch_parent, name="bakekit-run-parent", daemon=True).start()
@@ -266,6 +268,8 @@ def execute_entry(command: str, argv: list[str], cwd: str) -> tuple[int, str, st
     previous = os.getcwd()
     invoked = getattr(cli, "_invoked", None)  # the group remembers its subcommand; keep "run" for our errors
     code = 0
+    if not _parent_alive():  # the run died while this worker was busy: its other entries are not started
+        os._exit(128 + signal.SIGTERM)
     _STATE["active"], _STATE["interrupted"] = True, False
     try:
         os.chdir(cwd)

@@ -13,7 +13,7 @@ import pytest
 from bakekit.errors import BakeError, OptionError
 from bakekit.io.images import write_image
 from bakekit.io.paths import atomic_path, write_bytes_atomic
-from bakekit.io.publish import (OutputSet, check_output_folder, current, is_temporary_name,
+from bakekit.io.publish import (OutputSet, check_output_folder, current, is_temporary_name, process_alive,
                                 remove_stale_temporaries)
 
 
@@ -45,6 +45,56 @@ def test_a_failure_anywhere_discards_the_whole_set(tmp_path):
             raise RuntimeError("the second output's check failed")
     assert names(tmp_path) == ["a.png"]
     assert (tmp_path / "a.png").read_bytes() == b"old a"
+
+
+@pytest.mark.parametrize("via", ["exit", "publish"])
+def test_a_signal_before_the_first_rename_leaves_no_temporary(tmp_path, monkeypatch, via):
+    """SIGINT/SIGTERM between the checks of the final step and its renames (signals are not yet held
+    there): nothing replaced and nothing left, whether the set publishes on leaving its block or is
+    published by hand (a library caller, or a run worker's entry)."""
+    import bakekit.io.publish as publish
+
+    def interrupted_at(point):
+        if point == "written":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(publish, "_fault", interrupted_at)
+    (tmp_path / "a.png").write_bytes(b"old a")
+    outputs = OutputSet()
+    with pytest.raises(KeyboardInterrupt):
+        if via == "exit":
+            with outputs:
+                write_bytes_atomic(tmp_path / "a.png", b"new a")
+                write_bytes_atomic(tmp_path / "b.png", b"new b")
+        else:
+            for name in ("a.png", "b.png"):
+                outputs.file(tmp_path / name).write_bytes(b"new")
+            outputs.publish()
+    assert names(tmp_path) == ["a.png"]
+    assert (tmp_path / "a.png").read_bytes() == b"old a"
+    assert current() is None
+
+
+def test_a_zombie_is_not_alive():
+    """A process that ended but is not yet reaped (a SIGKILLed ``bakekit run`` whose shell has not waited
+    for it) still answers ``kill(pid, 0)``: its workers must not take it for a live run, and its temporaries
+    are stale."""
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            with open(f"/proc/{pid}/stat", "rb") as fh:
+                if fh.read().rpartition(b")")[2].split()[0] == b"Z":
+                    break
+            time.sleep(0.005)
+        os.kill(pid, 0)  # still there, as a zombie
+        assert not process_alive(pid)
+    finally:
+        os.waitpid(pid, 0)
+    assert not process_alive(pid)
+    assert process_alive(os.getpid()) and process_alive(os.getppid())
 
 
 def test_a_joined_set_publishes_with_its_owner(tmp_path):

@@ -241,6 +241,16 @@ class OutputSet:
         real = self._real()
         if real is not self or self._state != "open":
             return
+        try:
+            self._publish()
+        except BaseException:
+            # a signal (or any error) before the first rename: nothing was replaced, and no temporary may
+            # stay (after a rename has begun, _publish itself says what was replaced)
+            if self._state == "open":
+                self.discard()
+            raise
+
+    def _publish(self) -> None:
         with self._lock:
             if not self._files and not self._folders:
                 self._state = "published"
@@ -433,13 +443,13 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
         return removed
     for name in [n for n in names if n.endswith(JOURNAL_EXT)]:  # first: finish a set a SIGKILL cut short
         m = _TEMP_NAME.match(name)
-        if m is not None and not _alive(int(m.group(1))):
+        if m is not None and not process_alive(int(m.group(1))):
             _roll_forward(Path(folder) / name)
             removed.append(name)
     names = [n for n in names if not n.endswith(JOURNAL_EXT)]
     for name in names:
         m = _TEMP_NAME.match(name)
-        if m is None or _alive(int(m.group(1))):
+        if m is None or process_alive(int(m.group(1))):
             continue
         path = os.path.join(folder, name)
         try:
@@ -702,7 +712,9 @@ def _random6() -> str:
     return "".join(alphabet[b % 36] for b in os.urandom(6))
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs here. A zombie (ended, not yet reaped by its parent: ``kill(pid, 0)``
+    still succeeds on it) is not alive; another user's process is (not ours to judge)."""
     if pid <= 0 or pid == os.getpid():
         return pid == os.getpid()
     try:
@@ -710,8 +722,13 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except (PermissionError, OverflowError):
-        return True  # another user's process: not ours to judge
-    return True
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            state = fh.read().rpartition(b")")[2].split()[0]  # the field after "(comm)", which may hold ")"
+    except (OSError, IndexError):
+        return True  # no /proc: kill(pid, 0) is all there is
+    return state not in (b"Z", b"X")
 
 
 def _umask() -> int:
