@@ -12,6 +12,16 @@ import numpy as np
 from .errors import MeshError
 
 
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding box ``(lo (3,), hi (3,))`` of ``points (N, 3)`` (N >= 1), column by column: numpy's
+    ``points.min(axis=0)`` walks a (N, 3) array through its buffered strided reduction, ~20 times slower
+    (10 ms against 0.5 ms for 260k points); the values are the same, a minimum being exact."""
+    points = np.asarray(points)
+    lo = np.array([points[:, k].min() for k in range(points.shape[1])])
+    hi = np.array([points[:, k].max() for k in range(points.shape[1])])
+    return lo, hi
+
+
 def split_vertices_by_corner(mesh, corner_tangents: np.ndarray):
     """Duplicate vertices whose corners carry different tangents, so a per-vertex tangent is exact.
 

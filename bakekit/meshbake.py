@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import MeshError, OptionError
-from .geometry import face_normals, smooth_normals
+from .geometry import bounds, face_normals, smooth_normals
 from .io.meshes import MeshData
 from .parallel import map_blocks
 from .progress import ProgressFn
@@ -294,7 +294,7 @@ class MeshBakeResult:
 
 
 def default_distance(low: MeshData) -> float:
-    lo, hi = low.positions.min(axis=0), low.positions.max(axis=0)
+    lo, hi = bounds(low.positions)
     return DEFAULT_DISTANCE_FRACTION * float(np.linalg.norm(hi - lo))
 
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import MeshError
+from .geometry import bounds
 
 BACKENDS = ("auto", "packets", "embreex")
 MAX_BACKFACE_SKIPS = 4
@@ -293,7 +294,7 @@ class RayScene:
         self.faces = np.asarray(faces, dtype=np.int64)
         if len(self.faces) == 0:
             raise MeshError("mesh has no faces")
-        lo, hi = self.positions.min(axis=0), self.positions.max(axis=0)
+        lo, hi = bounds(self.positions)
         self.centre = 0.5 * (lo + hi)
         shifted = np.ascontiguousarray(self.positions - self.centre, dtype=np.float32)
         self.magnitude = float(np.abs(shifted).max(initial=0.0))

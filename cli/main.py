@@ -113,11 +113,12 @@ def __getattr__(name: str):
 
 
 def _exit_now(code: int) -> None:
-    """End the process after an all-hits re-run: stdout and stderr flushed, then ``os._exit(code)``, which
-    skips the interpreter's teardown (freeing every module and object it loaded: ~5 ms, a tenth of the
-    re-run), but only when nothing else would run at exit: this is the only thread and no exit handler is
-    registered (a coverage tool's, a sitecustomize's). Otherwise, or if a flush fails (a closed pipe), the
-    ordinary ``sys.exit``, which reports that as it always has."""
+    """End the process now: stdout and stderr flushed, the exit handlers run (:mod:`atexit`: logging's, a
+    coverage tool's, multiprocessing's), then ``os._exit(code)``, which skips the rest of the interpreter's
+    teardown (collecting and freeing every module and object it loaded: 40-60 ms after a 1024² mesh bake,
+    ~5 ms after an all-hits re-run). Only when no other non-daemon thread runs (the teardown would wait
+    for it); otherwise, or if a flush fails (a closed pipe), the ordinary ``sys.exit``, which reports that
+    as it always has."""
     import atexit
     import threading
 
@@ -126,10 +127,35 @@ def _exit_now(code: int) -> None:
         sys.stderr.flush()
     except (OSError, ValueError):
         sys.exit(code)
-    handlers = getattr(atexit, "_ncallbacks", None)  # CPython's count of registered handlers
-    if threading.active_count() == 1 and handlers is not None and handlers() == 0:
-        os._exit(code)
-    sys.exit(code)
+    others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)  # CPython's: runs and clears them, as at exit
+    if others or run_handlers is None:
+        sys.exit(code)
+    run_handlers()
+    with contextlib.suppress(OSError, ValueError):  # a handler's own output
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(code)
+
+
+def _exit_code(exc: SystemExit) -> int:
+    """The status ``sys.exit(exc.code)`` would give (a message is printed and gives 1)."""
+    if exc.code is None or isinstance(exc.code, bool):
+        return int(bool(exc.code))
+    if isinstance(exc.code, int):
+        return exc.code & 0xFF
+    print(exc.code, file=sys.stderr)
+    return 1
+
+
+def _console_process() -> bool:
+    """Whether this process is the console script's (``bakekit`` or ``python -m bakekit_cli``), which may
+    end without the teardown: not a caller (a test runner) that called :func:`main` in its own process."""
+    entry = sys.modules.get("__main__")
+    spec = getattr(entry, "__spec__", None)
+    if spec is not None and spec.name == f"{__package__}.__main__":
+        return True
+    return os.path.basename(getattr(entry, "__file__", None) or "") in ("bakekit", "bakekit.exe")
 
 
 BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
@@ -155,4 +181,9 @@ def main() -> None:  # the console script
         readahead.start(readahead.leading_words(args[1:]))
     from .group import cli
 
-    cli.main()
+    try:
+        cli.main()
+    except SystemExit as exc:
+        if _console_process():
+            _exit_now(_exit_code(exc))
+        raise

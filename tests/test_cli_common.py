@@ -1,4 +1,9 @@
 """Rules every command shares: options that cannot apply are refused, not silently ignored."""
+import json
+import os
+import subprocess
+import sys
+
 import pytest
 
 from conftest import assert_one_line_error
@@ -31,3 +36,44 @@ def test_an_option_left_at_its_default_is_not_refused_but_naming_it_is(invoke, t
     (tmp_path / "p.png").unlink()
     assert_one_line_error(invoke(*base, "--reflect", "pixel"), 2, "--reflect", "applies only")
     assert list(tmp_path.iterdir()) == []
+
+
+CONSOLE_PROBE = """import atexit, os, pathlib, sys
+end = os._exit
+os._exit = lambda code: (pathlib.Path("fast").write_text(str(code)), end(code))
+atexit.register(lambda: pathlib.Path("handled").write_text("yes"))
+from bakekit_cli.main import main
+sys.exit(main())
+"""
+
+
+@pytest.mark.parametrize("words, code", [(["preview", "torus", "--size", "8", "--light", "1,2,3", "-o", "p.png",
+                                           "--json"], 0),
+                                          (["preview", "torus", "--size", "0", "-o", "p.png"], 2)])
+def test_the_console_script_ends_without_the_teardown_after_its_handlers(tmp_path, words, code):
+    """The console script's process (its file is named ``bakekit``) ends through ``os._exit`` once its output
+    is flushed and its exit handlers have run, with the command's exit code; its --json arrives whole."""
+    script = tmp_path / "bakekit"
+    script.write_text(CONSOLE_PROBE)
+    proc = subprocess.run([sys.executable, str(script), *words], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == code, proc.stderr
+    assert (tmp_path / "fast").read_text() == str(code)
+    assert (tmp_path / "handled").read_text() == "yes"
+    if code == 0:
+        assert json.loads(proc.stdout)["command"] == "preview" and (tmp_path / "p.png").is_file()
+    else:
+        assert proc.stderr.count("\n") == 1 and "error" in proc.stderr
+
+
+def test_main_called_in_a_process_of_its_own_exits_as_always(tmp_path, monkeypatch):
+    """:func:`bakekit_cli.main.main` called by another program (here pytest) raises SystemExit, never
+    ``os._exit``: the caller goes on."""
+    from bakekit_cli import main as console
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["bakekit", "preview", "torus", "--size", "8", "--light", "1,2,3", "-o", "p.png"])
+    monkeypatch.setattr(os, "_exit", lambda code: pytest.fail("os._exit called in the caller's process"))
+    with pytest.raises(SystemExit) as info:
+        console.main()
+    assert info.value.code in (0, None) and (tmp_path / "p.png").is_file()

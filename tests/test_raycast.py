@@ -158,3 +158,13 @@ def test_refuses_an_empty_mesh_and_unknown_options():
         RayScene(UNIT, [[0, 1, 2]], backend="optix")
     with pytest.raises(ValueError):
         RayScene(UNIT, [[0, 1, 2]]).cast(UNIT[:1], [[0, 0, -1.0]], backfaces="maybe")
+
+
+def test_bounds_are_numpy_s_per_axis_minimum_and_maximum():
+    from bakekit.geometry import bounds
+
+    rng = np.random.default_rng(7)
+    for points in (rng.normal(size=(1, 3)), rng.normal(size=(1000, 3)) * 1e6, rng.integers(-5, 5, (77, 3)) * 1.0):
+        lo, hi = bounds(points)
+        assert np.array_equal(lo, points.min(axis=0)) and np.array_equal(hi, points.max(axis=0))
+        assert lo.shape == hi.shape == (3,) and lo.dtype == np.float64
