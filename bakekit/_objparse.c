@@ -595,60 +595,132 @@ static void shift(Buf *b, size_t from, int64_t base) {
     for (size_t i = from / sizeof(int64_t), n = b->len / sizeof(int64_t); i < n; i++) v[i] += base;
 }
 
-/* Join the chunks into chunks[0], in file order: line indices and face indices made the file's. Returns 0,
- * STATUS_FALLBACK (a face index outside its table: the reference names it) or -2 (out of memory). */
-static int join_chunks(Chunk *chunks, int n_chunks) {
-    Chunk *first = &chunks[0];
-    int64_t line_base = 0, seen_base[3] = {0, 0, 0};
-    for (int c = 0; c < n_chunks; c++) {
-        Chunk *chunk = &chunks[c];
-        Faces *f = &chunk->faces;
-        /* face indices: a tagged negative one counts back from this chunk's start */
-        for (int k = 0; k < 3; k++) {
-            if (!f->negative[k]) continue;
-            int64_t *index = (int64_t *)f->column[k].data;
-            for (size_t i = 0, n = f->column[k].len / sizeof(int64_t); i < n; i++) {
+#define MAX_CHUNKS 64
+
+/* The arrays of a chunk the join concatenates, one "field" each, and how a later chunk's values are made
+ * the file's: as they are, line indices shifted by the lines before the chunk, or face indices of one
+ * column whose tagged negative ones count back from the chunk's start. */
+enum { JOIN_PLAIN, JOIN_LINES, JOIN_COLUMN };
+#define JOIN_FIELDS 18
+
+static Buf *join_field_of(Chunk *c, int field, int *kind, int *k) {
+    *k = 0;
+    *kind = JOIN_PLAIN;
+    if (field < 9) { /* v, vt, vn rows: values, counts, lines */
+        Rows *r = &c->rows[field / 3];
+        if (field % 3 == 0) return &r->values;
+        if (field % 3 == 1) return &r->counts;
+        *kind = JOIN_LINES;
+        return &r->lines;
+    }
+    switch (field) {
+    case 9: *kind = JOIN_LINES; return &c->faces.lines;
+    case 10: return &c->faces.counts;
+    case 11: return &c->faces.codes;
+    case 12: case 13: case 14: *kind = JOIN_COLUMN; *k = field - 12; return &c->faces.column[field - 12];
+    case 15: *kind = JOIN_LINES; return &c->name_lines;
+    case 16: return &c->name_starts;
+    default: return &c->name_ends;
+    }
+}
+
+typedef struct {
+    Chunk *chunks;
+    int n_chunks;
+    const int64_t *line_base;   /* lines before each chunk */
+    int64_t (*seen_base)[3];    /* v, vt, vn lines before each chunk */
+    const int *order;           /* the fields, largest first */
+    int next;                   /* the next field of order to take (atomic) */
+    int status[JOIN_FIELDS];
+} Join;
+
+/* One field of every chunk into chunks[0]'s, in file order: 0, STATUS_FALLBACK (a negative face index
+ * reaching before the first line: the reference names it) or -2 (out of memory). */
+static int join_field(Join *j, int field) {
+    int kind, k;
+    Buf *dst = join_field_of(&j->chunks[0], field, &kind, &k);
+    for (int c = 0; c < j->n_chunks; c++) {
+        Buf *b = join_field_of(&j->chunks[c], field, &kind, &k);
+        if (kind == JOIN_COLUMN && j->chunks[c].faces.negative[k]) {
+            int64_t *index = (int64_t *)b->data, base = j->seen_base[c][k];
+            for (size_t i = 0, n = b->len / sizeof(int64_t); i < n; i++) {
                 if (index[i] >= 0) continue;
-                index[i] = index[i] - NEGATIVE_TAG + seen_base[k];
-                if (index[i] < 0) return STATUS_FALLBACK; /* reaching before the first line */
+                index[i] = index[i] - NEGATIVE_TAG + base;
+                if (index[i] < 0) return STATUS_FALLBACK;
             }
         }
         if (c > 0) {
-            Buf *pairs[][2] = {
-                {&first->rows[0].values, &chunk->rows[0].values}, {&first->rows[0].counts, &chunk->rows[0].counts},
-                {&first->rows[1].values, &chunk->rows[1].values}, {&first->rows[1].counts, &chunk->rows[1].counts},
-                {&first->rows[2].values, &chunk->rows[2].values}, {&first->rows[2].counts, &chunk->rows[2].counts},
-                {&first->faces.counts, &f->counts}, {&first->faces.codes, &f->codes},
-                {&first->faces.column[0], &f->column[0]}, {&first->faces.column[1], &f->column[1]},
-                {&first->faces.column[2], &f->column[2]}, {&first->name_starts, &chunk->name_starts},
-                {&first->name_ends, &chunk->name_ends}};
-            for (size_t i = 0; i < sizeof(pairs) / sizeof(pairs[0]); i++)
-                if (append(pairs[i][0], pairs[i][1]) < 0) return -2;
-            Buf *line_pairs[][2] = {{&first->rows[0].lines, &chunk->rows[0].lines},
-                                    {&first->rows[1].lines, &chunk->rows[1].lines},
-                                    {&first->rows[2].lines, &chunk->rows[2].lines},
-                                    {&first->faces.lines, &f->lines},
-                                    {&first->name_lines, &chunk->name_lines}};
-            for (size_t i = 0; i < sizeof(line_pairs) / sizeof(line_pairs[0]); i++) {
-                size_t from = line_pairs[i][0]->len;
-                if (append(line_pairs[i][0], line_pairs[i][1]) < 0) return -2;
-                shift(line_pairs[i][0], from, line_base);
-            }
-            for (int k = 0; k < 3; k++)
-                if (f->largest[k] > first->faces.largest[k]) first->faces.largest[k] = f->largest[k];
+            size_t from = dst->len;
+            if (append(dst, b) < 0) return -2;
+            if (kind == JOIN_LINES) shift(dst, from, j->line_base[c]);
         }
-        line_base += chunk->lines;
-        for (int k = 0; k < 3; k++) seen_base[k] += chunk->seen[k];
     }
-    for (int k = 0; k < 3; k++) { /* an index beyond the last line: the reference names it */
-        first->seen[k] = seen_base[k];
-        if (first->faces.largest[k] >= seen_base[k]) return STATUS_FALLBACK;
-    }
-    first->lines = line_base;
     return 0;
 }
 
-#define MAX_CHUNKS 64
+static void *join_worker(void *arg) {
+    Join *j = arg;
+    for (;;) {
+        int i = __atomic_fetch_add(&j->next, 1, __ATOMIC_RELAXED);
+        if (i >= JOIN_FIELDS) break;
+        j->status[j->order[i]] = join_field(j, j->order[i]);
+    }
+    return NULL;
+}
+
+/* Join the chunks into chunks[0], in file order: line indices and face indices made the file's. Each field
+ * is its own job, taken largest first by up to `threads` threads (the copies are most of the join: about a
+ * third of a two-chunk scan's time on one thread), so the result is the same whatever the threads. Returns
+ * 0, STATUS_FALLBACK (a face index outside its table: the reference names it) or -2 (out of memory). */
+static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
+    Chunk *first = &chunks[0];
+    int64_t line_base[MAX_CHUNKS], seen_base[MAX_CHUNKS][3];
+    int64_t lines = 0, seen[3] = {0, 0, 0};
+    for (int c = 0; c < n_chunks; c++) {
+        line_base[c] = lines;
+        for (int k = 0; k < 3; k++) seen_base[c][k] = seen[k];
+        lines += chunks[c].lines;
+        for (int k = 0; k < 3; k++) seen[k] += chunks[c].seen[k];
+        if (c > 0)
+            for (int k = 0; k < 3; k++)
+                if (chunks[c].faces.largest[k] > first->faces.largest[k]) first->faces.largest[k] = chunks[c].faces.largest[k];
+    }
+    Join j = {chunks, n_chunks, line_base, seen_base, NULL, 0, {0}};
+    int order[JOIN_FIELDS];
+    size_t bytes[JOIN_FIELDS];
+    for (int f = 0; f < JOIN_FIELDS; f++) { /* largest first: the face columns, then the values */
+        int kind, k;
+        bytes[f] = 0;
+        for (int c = 1; c < n_chunks; c++) bytes[f] += join_field_of(&chunks[c], f, &kind, &k)->len;
+        int at = f;
+        while (at > 0 && bytes[order[at - 1]] < bytes[f]) {
+            order[at] = order[at - 1];
+            at--;
+        }
+        order[at] = f;
+    }
+    j.order = order;
+    if (n_chunks > 1) {
+        int n_threads = threads < 1 ? 1 : threads > JOIN_FIELDS ? JOIN_FIELDS : threads;
+        pthread_t workers[JOIN_FIELDS];
+        int started[JOIN_FIELDS] = {0};
+        for (int t = 1; t < n_threads; t++) started[t] = pthread_create(&workers[t], NULL, join_worker, &j) == 0;
+        join_worker(&j); /* this thread takes fields too; whatever a thread failed to start leaves, it takes */
+        for (int t = 1; t < n_threads; t++)
+            if (started[t]) pthread_join(workers[t], NULL);
+    } else {
+        join_worker(&j);
+    }
+    for (int f = 0; f < JOIN_FIELDS; f++) /* the lowest field's finding: the same whatever the threads */
+        if (j.status[f]) return j.status[f];
+    for (int k = 0; k < 3; k++) { /* an index beyond the last line: the reference names it */
+        first->seen[k] = seen[k];
+        if (first->faces.largest[k] >= seen[k]) return STATUS_FALLBACK;
+    }
+    first->lines = lines;
+    return 0;
+}
+
 #define MIN_CHUNK_BYTES ((Py_ssize_t)1 << 22) /* below 4 MB a thread costs more than it saves */
 
 PyDoc_STRVAR(scan_obj_doc,
@@ -706,7 +778,7 @@ static PyObject *scan_obj(PyObject *self, PyObject *args) {
         else scan_chunk(&chunks[c]); /* no thread to be had: scan it here */
     }
     for (int c = 0; c < n_chunks && !status; c++) status = chunks[c].status; /* the first finding in file order */
-    if (!status) status = join_chunks(chunks, n_chunks);
+    if (!status) status = join_chunks(chunks, n_chunks, n_chunks);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&view);
     if (status) {
