@@ -257,9 +257,9 @@ def _mesh(p: Path, scan: _Scan) -> MeshData:
         vn_index = resolve(2, vn.lines, "vn")
         columns.append(vn_index)
     vertex_of_corner, rows = _distinct_vertices(columns, len(positions))
-    mesh_positions = positions[rows[0]]
-    uvs = None if vt_index is None else uv_table[rows[1]]
-    normals = None if vn_index is None else normal_table[rows[-1]]
+    mesh_positions = _table_rows(positions, rows[0])
+    uvs = None if vt_index is None else _table_rows(uv_table, rows[1])
+    normals = None if vn_index is None else _table_rows(normal_table, rows[-1])
     faces, face_of_triangle = fan_triangles(vertex_of_corner, corner_counts)
 
     name_lines = scan.name_lines
@@ -275,7 +275,7 @@ def _mesh(p: Path, scan: _Scan) -> MeshData:
         face_parts = lookup[group + 1][face_of_triangle]
         part_names = tuple(ids)
     return MeshData(positions=mesh_positions, faces=faces, normals=normals, uvs=uvs,
-                    colors=None if colors is None else colors[rows[0]], path=p,
+                    colors=None if colors is None else _table_rows(colors, rows[0]), path=p,
                     face_parts=face_parts, part_names=part_names)
 
 
@@ -448,6 +448,13 @@ def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fa
 
 
 EVERY_ROW = slice(None)  # a row index of _distinct_vertices: the whole table, in order
+
+
+def _table_rows(table: np.ndarray, rows) -> np.ndarray:
+    """``table[rows]`` for a ``(N, K)`` table and a row index of :func:`_distinct_vertices`: a view of the table
+    for :data:`EVERY_ROW`, else ``np.take`` along the rows (3-4 times faster than fancy indexing, which
+    walks a (N, 3) gather element by element: 0.8 ms against 3.3 ms for 260k rows)."""
+    return table[rows] if rows is EVERY_ROW else np.take(table, rows, axis=0)
 
 
 def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:
