@@ -759,17 +759,11 @@ static PyObject *raster_emit(PyObject *self, PyObject *args)
     return Py_BuildValue("LL", (long long)count, (long long)overlapped);
 }
 
-static int compare_int64(const void *a, const void *b)
-{
-    int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
-    return (x > y) - (x < y);
-}
-
 /* dilate(values f32 (H*W*C) in place, filled bool (H*W) in place, H, W, C, iterations, front int64 (K,)):
  * bakekit.raster.dilate's rings (its numpy code is the reference): each ring gives every front texel the
  * mean of its filled 8-neighbours (sum_n w_n v_n in the neighbour order, w_n 0 or 1, out-of-map neighbours
- * read texel 0 with weight 0, as there), all computed before any is written; the next front is the sorted
- * set of the ring's unfilled in-map neighbours. */
+ * read texel 0 with weight 0, as there), all computed before any is written; the next front is the set
+ * of the ring's unfilled in-map neighbours (numpy's is sorted; the order changes no value). */
 static PyObject *dilate(PyObject *self, PyObject *args)
 {
     PyObject *o_values, *o_filled, *o_front;
@@ -802,8 +796,9 @@ static PyObject *dilate(PyObject *self, PyObject *args)
     int64_t *front = malloc(sizeof(int64_t) * cap);
     float *fresh = malloc(sizeof(float) * cap * (size_t)c);
     int64_t *next = malloc(sizeof(int64_t) * cap * 8);
-    if (!front || !fresh || !next) {
-        free(front); free(fresh); free(next);
+    uint8_t *queued = calloc((size_t)(h * w), 1);
+    if (!front || !fresh || !next || !queued) {
+        free(front); free(fresh); free(next); free(queued);
         release(b, 3);
         return PyErr_NoMemory();
     }
@@ -849,16 +844,18 @@ static PyObject *dilate(PyObject *self, PyObject *args)
             memcpy(values + front[i] * c, fresh + i * c, sizeof(float) * (size_t)c);
             filled[front[i]] = 1;
         }
-        /* the next front: the unfilled neighbours, sorted, once each */
-        Py_ssize_t kept = 0;
-        for (Py_ssize_t i = 0; i < m; i++)
-            if (!filled[next[i]])
-                next[kept++] = next[i];
-        qsort(next, (size_t)kept, sizeof(int64_t), compare_int64);
+        /* the next front: the unfilled neighbours, once each, in the order found (a texel's new value
+         * depends only on the texels filled before its ring, so the order changes no bit; no sort). A texel
+         * queued here is filled by the next ring, so it is never a candidate again and `queued` needs no
+         * clearing. */
         Py_ssize_t unique = 0;
-        for (Py_ssize_t i = 0; i < kept; i++)
-            if (i == 0 || next[i] != next[i - 1])
-                next[unique++] = next[i];
+        for (Py_ssize_t i = 0; i < m; i++) {
+            int64_t t = next[i];
+            if (!filled[t] && !queued[t]) {
+                queued[t] = 1;
+                next[unique++] = t;
+            }
+        }
         if ((size_t)unique > cap) {
             int64_t *f2 = realloc(front, sizeof(int64_t) * (size_t)unique);
             if (!f2) {
@@ -871,7 +868,7 @@ static PyObject *dilate(PyObject *self, PyObject *args)
         k = unique;
     }
     Py_END_ALLOW_THREADS
-    free(front); free(fresh); free(next);
+    free(front); free(fresh); free(next); free(queued);
     release(b, 3);
     if (failed)
         return PyErr_NoMemory();
