@@ -272,6 +272,20 @@ class RayHits:
         return self.triangle >= 0
 
 
+def prepare_backend(backend: str | None = None) -> None:
+    """Load Embree and check its packet layout now (:meth:`_EmbreePackets._layout_ok`, once per process:
+    ~12 ms), not in the first :class:`RayScene`: ``bakekit mesh`` does it while HIGH is still being read
+    ahead, when the main thread would only wait. Never raises: a library that fails here fails (and falls
+    back) in the scene as before."""
+    if _backend_choice(backend) == "embreex":
+        return
+    try:
+        if _EmbreePackets._load() is not None:
+            _EmbreePackets._layout_ok()
+    except OSError:
+        _EmbreePackets._lib = False
+
+
 def _backend_choice(backend: str | None) -> str:
     if backend is None:
         backend = "embreex" if os.environ.get("BAKEKIT_EMBREE", "") == "embreex" else "auto"

@@ -126,6 +126,9 @@ def bake_mesh(high_path, low_path, output, *, size=(1024, 1024), samples: int = 
         tangent_job = None
         if space == "tangent" or low_out is not None:
             tangent_job = pool.submit(_mikktspace, low)
+        from ..raycast import prepare_backend
+
+        prepare_backend()  # Embree loaded meanwhile: a large OBJ HIGH may still be read ahead (bakekit.io.readahead)
         with summary.timer("read"):
             high = read(high_path)
         groups = None if match_names is None else match_meshes(low, high, match_names, suffixes)
