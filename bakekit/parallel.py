@@ -21,7 +21,6 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor, wait
 
 from .progress import ProgressFn, report
 
@@ -75,6 +74,8 @@ class _Cancelled(Exception):
 
 
 def _first_failure(futures) -> BaseException:
+    from concurrent.futures import wait
+
     wait(futures)  # the dropped blocks return at once
     for future in futures:
         if not future.cancelled():
@@ -110,6 +111,10 @@ def imap_blocks(fn: Callable[..., object], blocks: int | Sequence[tuple], block_
         except BaseException:
             stop.set()  # the blocks still queued are dropped as soon as a thread reaches them
             raise
+
+    # imported here, not at the top: concurrent.futures brings logging (16 ms), and the start-up path
+    # (bakekit.io.readahead) wants only this module's CPU count and signal mask
+    from concurrent.futures import ThreadPoolExecutor
 
     pool = ThreadPoolExecutor(workers, thread_name_prefix="bakekit-block", initializer=_leave_signals_to_main)
     futures = [pool.submit(run, block) for block in blocks]

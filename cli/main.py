@@ -178,7 +178,7 @@ def main() -> None:  # the console script
     if args[:1] == ["mesh"] and "--cache" not in args and not any(a.startswith("--cache=") for a in args):
         from bakekit.io import readahead  # HIGH (and LOW) read while click, numpy and the bake import
 
-        readahead.start(readahead.leading_words(args[1:]))
+        readahead.start(readahead.leading_words(args[1:]), assembler_module="bakekit.io.obj")
     from .group import cli
 
     try:

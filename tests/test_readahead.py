@@ -8,6 +8,7 @@ the same bytes as the library call, which never reads ahead.
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -224,3 +225,28 @@ def test_read_ahead_of_crlf_and_continued_lines(tmp_path, small_files_too, endin
     assert readahead._pending
     _same(read_mesh(path), plain)
     assert not readahead._pending
+
+
+PROBE_ASSEMBLER = """import sys
+from bakekit.io import readahead
+readahead.MIN_BYTES, readahead.RACY_MARGIN_NS = 0, 0
+readahead.start([sys.argv[1]], **({{"assembler_module": "bakekit.io.obj"}} if sys.argv[2] == "named" else {{}}))
+thread, holder, _ = next(iter(readahead._pending.values()))
+thread.join({wait})
+assembled = bool(holder) and holder[0][3] is not None
+print(thread.is_alive(), assembled, "bakekit.io.obj" in sys.modules)
+"""
+
+
+def test_a_read_ahead_imports_the_assembly_it_was_named_rather_than_wait(tmp_path):
+    """The console script names the assembly's module (bakekit.io.obj): a scan done before the main thread
+    imports it imports it itself and assembles the mesh at once. Unnamed, the thread waits for the import
+    (here one that never comes)."""
+    path = tmp_path / "high.obj"
+    write_mesh(path, displaced_sphere(40, 20))
+    named = subprocess.run([sys.executable, "-c", PROBE_ASSEMBLER.format(wait=60), str(path), "named"],
+                           capture_output=True, text=True, timeout=120)
+    assert named.stdout.split() == ["False", "True", "True"], named.stderr
+    unnamed = subprocess.run([sys.executable, "-c", PROBE_ASSEMBLER.format(wait=1), str(path), "unnamed"],
+                             capture_output=True, text=True, timeout=120)
+    assert unnamed.stdout.split() == ["True", "False", "False"], unnamed.stderr

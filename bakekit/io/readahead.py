@@ -26,6 +26,8 @@ import stat
 import threading
 import time
 
+from ..parallel import _leave_signals_to_main, available_cpus  # light: ~1 ms, imported on the main thread
+
 try:
     from .. import _objparse
 except ImportError:  # not built: nothing is read ahead (the reader's reference scan does everything)
@@ -72,9 +74,16 @@ def leading_words(words: list[str]) -> list[str]:
     return leading
 
 
-def start(paths: list[str]) -> None:
+def start(paths: list[str], assembler_module: str | None = None) -> None:
     """Read and scan, each on a thread of its own, those of ``paths`` that are regular ``.obj`` files of at
-    least :data:`MIN_BYTES` bytes (anything else is left to the reader)."""
+    least :data:`MIN_BYTES` bytes (anything else is left to the reader).
+
+    ``assembler_module``: the module that registers the assembly (:func:`set_assembler`; the console script
+    names ``bakekit.io.obj``). A thread whose scan is done before the main thread has imported it imports
+    it itself, so the assembly starts at once instead of when the main thread's imports reach the reader
+    (0.05-0.07 s later for a 517k-triangle OBJ, while the other core idled). Its imports (numpy, the mesh
+    arrays) form no cycle with the main thread's, so the two threads only take turns. Without it the thread
+    waits for the import."""
     if _objparse is None:
         return
     for path in paths:
@@ -88,17 +97,16 @@ def start(paths: list[str]) -> None:
         if not stat.S_ISREG(st.st_mode) or st.st_size < MIN_BYTES or key in _pending:
             continue
         holder: list = []
-        thread = threading.Thread(target=_read, args=(path, holder), name="bakekit-readahead", daemon=True)
+        thread = threading.Thread(target=_read, args=(path, holder, assembler_module), name="bakekit-readahead",
+                                  daemon=True)
         _pending[key] = (thread, holder, os.path.abspath(path))
         thread.start()
 
 
-def _read(path: str, holder: list) -> None:
+def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
     """The thread: ``holder`` gets ``(identity, normalised bytes, scan result, mesh)``, or nothing on any
     failure. ``mesh``: the :class:`MeshData` assembled from a scan that read the file (numpy's work, once
     the main thread has imported it), else None (the reader then takes over from the scan's answer)."""
-    from ..parallel import _leave_signals_to_main, available_cpus  # here: off the start-up path
-
     _leave_signals_to_main()
     cpus = available_cpus()
     try:
@@ -116,6 +124,10 @@ def _read(path: str, holder: list) -> None:
         result = _objparse.scan_obj(buf, cpus)
         mesh = None
         if not isinstance(result, int):
+            if assembler_module is not None and not _assembler_known.is_set():
+                import importlib
+
+                importlib.import_module(assembler_module)  # registers the assembly (set_assembler)
             _assembler_known.wait()  # set when bakekit.io.obj is imported, which every take() follows
             mesh = _assembler[0](path, buf, result)
         holder.append((before, buf, result, mesh))

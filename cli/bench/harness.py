@@ -34,9 +34,12 @@ def whole_process(args: list[str], summary: bool = False):
     args = [*map(str, args), *(["--json"] if summary else [])]
     with tempfile.TemporaryDirectory() as tmp:
         peak_file = os.path.join(tmp, "peak")
+        script = os.path.join(tmp, "bakekit")  # named as the console script, which it then is (its exit too)
+        with open(script, "w") as fh:
+            fh.write(CHILD_SCRIPT)
         env = child_env(BAKEKIT_BENCH_PEAK=peak_file)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-c", CHILD_SCRIPT, *args], env=env,
+        proc = subprocess.run([sys.executable, script, *args], env=env,
                               stdout=subprocess.PIPE if summary else subprocess.DEVNULL, stderr=subprocess.PIPE)
         elapsed = time.perf_counter() - t0
         if proc.returncode != 0:
