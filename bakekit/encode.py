@@ -113,7 +113,11 @@ def quantise(values: np.ndarray, depth: str) -> np.ndarray:
     depth = check_depth(depth)
     x = np.asarray(values, dtype=np.float32)
     if depth in INTEGER_MAX:
-        return quantise_into(np.nan_to_num(x, nan=0.0), depth).astype(INTEGER_DTYPE[depth])
+        x = np.array(x, dtype=np.float32)  # a copy to round in place
+        nan = np.isnan(x)
+        if nan.any():  # (infinities need nothing: the clamp takes them to 0 and max, as nan_to_num's extremes)
+            x[nan] = 0.0
+        return quantise_into(x, depth).astype(INTEGER_DTYPE[depth])
     if depth == "half":
         return x.astype(np.float16)
     return np.ascontiguousarray(x)
