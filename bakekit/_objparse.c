@@ -1015,7 +1015,16 @@ typedef struct {
     char *dst;
     size_t offset, len, got;
     int error;
+    int plain; /* no CR and no backslash before a newline inside the part (its bytes still in cache) */
 } ReadPart;
+
+/* plain_lines' test over [s, end). */
+static int plain_bytes(const char *s, const char *end) {
+    if (memchr(s, '\r', (size_t)(end - s)) != NULL) return 0;
+    for (const char *q = s; (q = memchr(q, '\\', (size_t)(end - q))) != NULL; q++)
+        if (q + 1 < end && q[1] == '\n') return 0;
+    return 1;
+}
 
 static void *read_part(void *arg) {
     ReadPart *r = arg;
@@ -1029,14 +1038,16 @@ static void *read_part(void *arg) {
         if (n == 0) break; /* the file ends early */
         r->got += (size_t)n;
     }
+    r->plain = plain_bytes(r->dst, r->dst + r->got);
     return NULL;
 }
 
 PyDoc_STRVAR(read_file_doc,
-"read_file(fd, size, threads=1) -> Block | None\n\n"
+"read_file(fd, size, threads=1) -> (Block, bool) | None\n\n"
 "The first size bytes of the open file fd (read from offset 0, without the GIL, in up to threads parts of\n"
 "at least 4 MiB read at once) as a buffer, with a newline appended when they do not end with one (an\n"
-"OBJ scan's input); None when the file holds fewer bytes (it changed). The memory is advised to use huge\n"
+"OBJ scan's input), and whether that buffer's lines are plain (plain_lines, checked by each part's thread\n"
+"as it reads); None when the file holds fewer bytes (it changed). The memory is advised to use huge\n"
 "pages, like the scan's own arrays: a 74 MB file cost 18k page faults read into a bytes object.");
 
 static PyObject *read_file(PyObject *self, PyObject *args) {
@@ -1056,7 +1067,7 @@ static PyObject *read_file(PyObject *self, PyObject *args) {
     size_t share = (size_t)size / (size_t)n_parts;
     for (int i = 0; i < n_parts; i++) {
         size_t offset = share * (size_t)i;
-        parts[i] = (ReadPart){fd, b.data + offset, offset, i + 1 < n_parts ? share : (size_t)size - offset, 0, 0};
+        parts[i] = (ReadPart){fd, b.data + offset, offset, i + 1 < n_parts ? share : (size_t)size - offset, 0, 0, 1};
     }
     int error = 0, short_read = 0;
     Py_BEGIN_ALLOW_THREADS
@@ -1079,10 +1090,21 @@ static PyObject *read_file(PyObject *self, PyObject *args) {
         errno = error;
         return PyErr_SetFromErrno(PyExc_OSError);
     }
+    int plain = 1;
+    for (int i = 0; i < n_parts; i++) {
+        plain &= parts[i].plain;
+        if (i > 0 && b.data[parts[i].offset - 1] == '\\' && parts[i].len && b.data[parts[i].offset] == '\n')
+            plain = 0; /* a continuation cut between two parts */
+    }
     size_t got = (size_t)size;
-    if (got == 0 || b.data[got - 1] != '\n') b.data[got++] = '\n';
+    if (got == 0 || b.data[got - 1] != '\n') {
+        if (got && b.data[got - 1] == '\\') plain = 0; /* the newline added ends a continuation */
+        b.data[got++] = '\n';
+    }
     b.len = got;
-    return buf_to_bytes(&b);
+    PyObject *block = buf_to_bytes(&b);
+    if (!block) return NULL;
+    return Py_BuildValue("(NO)", block, plain ? Py_True : Py_False);
 }
 
 PyDoc_STRVAR(plain_lines_doc,
@@ -1097,9 +1119,7 @@ static PyObject *plain_lines(PyObject *self, PyObject *arg) {
     const char *s = view.buf, *end = s + view.len;
     int plain;
     Py_BEGIN_ALLOW_THREADS
-    plain = memchr(s, '\r', (size_t)view.len) == NULL;
-    for (const char *q = s; plain && (q = memchr(q, '\\', (size_t)(end - q))) != NULL; q++)
-        if (q + 1 < end && q[1] == '\n') plain = 0;
+    plain = plain_bytes(s, end);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&view);
     return PyBool_FromLong(plain);

@@ -197,18 +197,32 @@ def test_read_file_adds_the_final_newline_and_notices_a_shorter_file(tmp_path):
     path = tmp_path / "a.obj"
     path.write_bytes(b"v 1 2 3")
     with open(path, "rb") as f:
-        assert bytes(_objparse.read_file(f.fileno(), 7)) == b"v 1 2 3\n"
+        block, plain = _objparse.read_file(f.fileno(), 7)
+        assert bytes(block) == b"v 1 2 3\n" and plain is True
         assert _objparse.read_file(f.fileno(), 8) is None  # the file is shorter than its size said
     path.write_bytes(b"")
     with open(path, "rb") as f:
-        assert bytes(_objparse.read_file(f.fileno(), 0)) == b"\n"
+        assert bytes(_objparse.read_file(f.fileno(), 0)[0]) == b"\n"
     big = tmp_path / "big.obj"
     data = bytes(range(256)) * (3 * (1 << 22) // 256 + 7)  # three 4 MiB parts and a little
     big.write_bytes(data)
     with open(big, "rb") as f:
         for threads in (1, 2, 3, 8):
-            assert bytes(_objparse.read_file(f.fileno(), len(data), threads)) == data + b"\n"
+            block, plain = _objparse.read_file(f.fileno(), len(data), threads)
+            assert bytes(block) == data + b"\n" and plain is False  # it holds CR bytes
         assert _objparse.read_file(f.fileno(), len(data) + 1, 3) is None
+    # the reading threads' own check agrees with plain_lines, a continuation cut between two parts included
+    part = 1 << 22
+    for name, body in (("clean", b"v 1 2 3\n" * (2 * part // 8 + 1)), ("cr", b"v 1 2 3\n" * (2 * part // 8) + b"v 1\r\n"),
+                       ("cut", b"#" * (part - 1) + b"\\\n" + b"#" * (part - 2) + b"\n"),  # two parts: \\ | \n
+                       ("end", b"v 1 2 3\n" * (2 * part // 8 + 1) + b"\\")):
+        path = tmp_path / f"{name}.obj"
+        path.write_bytes(body)
+        with open(path, "rb") as f:
+            for threads in (1, 2, 3):
+                block, plain = _objparse.read_file(f.fileno(), len(body), threads)
+                assert plain is _objparse.plain_lines(block), (name, threads)
+                assert plain is (name == "clean"), (name, threads)
     for text, plain in ((b"v 1 2 3\n", True), (b"v 1 2 3\r\n", False), (b"v 1 \\\n2 3\n", False),
                         (b"# a \\ b\nv 1 2 3\n", True), (b"v 1 2 3\n\\", True)):
         assert _objparse.plain_lines(text) is plain, text

@@ -116,10 +116,12 @@ def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
             if max(st.st_mtime_ns, st.st_ctime_ns) >= started_ns - RACY_MARGIN_NS:
                 return  # changed just now: a rewrite in the same clock tick would keep every stat number
             before = _identity(st)
-            data = _objparse.read_file(f.fileno(), st.st_size, cpus)  # a final newline added; huge pages
-            if data is None or _identity(os.fstat(f.fileno())) != before:
+            read = _objparse.read_file(f.fileno(), st.st_size, cpus)  # a final newline added; huge pages
+            if read is None or _identity(os.fstat(f.fileno())) != before:
                 return
-        buf = data if _objparse.plain_lines(data) else normalised_lines(bytes(data))
+        data, plain = read  # plain: checked by each reading thread on the bytes it just read
+        del read
+        buf = data if plain else normalised_lines(bytes(data))
         del data
         result = _objparse.scan_obj(buf, cpus)
         mesh = None
