@@ -414,7 +414,28 @@ typedef struct {
     Buf column[3]; /* int64: every corner's 0-based v, vt, vn index (zero where the corner has none) */
     int64_t largest[3];  /* the largest positive (1-based) index resolved, -1 for none */
     int negative[3];     /* some corner's index is negative (tagged: see resolve_index) */
+    int lazy[3];         /* vt and vn: LAZY_* (below); v's column is always stored */
 } Faces;
+
+/* The vt and vn columns are stored only once they say something v's does not: while every corner so far
+ * has the field with the same positive index as v (one index space, `f 7/7/7`: bakekit's own OBJs and many
+ * exporters') or has no such field at all, the column is not written (for 517k triangles, 25 MB of fresh
+ * memory and its page faults saved, and the join's largest copies). The first corner that differs writes
+ * the column out (a copy of v's so far, or zeros) and stores from then on. */
+enum { LAZY_STORED = 0, LAZY_EMPTY, LAZY_SAME, LAZY_ABSENT };
+
+/* Column k of f stored out: `corners` entries, each v's (LAZY_SAME) or zero (LAZY_ABSENT). 0 or -2. */
+static int store_column(Faces *f, int k, size_t corners) {
+    Buf *b = &f->column[k];
+    if (f->lazy[k] == LAZY_SAME || f->lazy[k] == LAZY_ABSENT) {
+        if (buf_reserve(b, corners * sizeof(int64_t)) < 0) return -2;
+        if (f->lazy[k] == LAZY_SAME) memcpy(b->data, f->column[0].data, corners * sizeof(int64_t));
+        else memset(b->data, 0, corners * sizeof(int64_t));
+        b->len = corners * sizeof(int64_t);
+    }
+    f->lazy[k] = LAZY_STORED;
+    return 0;
+}
 
 /* A negative face index counts back from the v/vt/vn lines read so far, which a chunk knows only from its
  * own start: it is stored as (chunk-local count + index) + NEGATIVE_TAG (a value below -2^61, since
@@ -466,7 +487,21 @@ static int face_line(const unsigned char *q, const unsigned char *le, const unsi
             if (index[k] < 0) faces->negative[k] = 1;
             else if (resolved[k] > faces->largest[k]) faces->largest[k] = resolved[k];
         }
-        for (int k = 0; k < 3; k++) PUSH(faces->column[k], int64_t, resolved[k]);
+        PUSH(faces->column[0], int64_t, resolved[0]);
+        for (int k = 1; k < 3; k++) {
+            int lazy = faces->lazy[k];
+            if (lazy != LAZY_STORED) {
+                int same = present[k] && index[k] > 0 && index[0] > 0 && resolved[k] == resolved[0];
+                if (lazy == LAZY_EMPTY && (same || !present[k])) {
+                    faces->lazy[k] = same ? LAZY_SAME : LAZY_ABSENT;
+                    continue;
+                }
+                if ((lazy == LAZY_SAME && same) || (lazy == LAZY_ABSENT && !present[k])) continue;
+                size_t before = faces->column[0].len / sizeof(int64_t) - 1; /* the corners before this one */
+                if (store_column(faces, k, lazy == LAZY_EMPTY ? 0 : before) < 0) goto nomemory;
+            }
+            PUSH(faces->column[k], int64_t, resolved[k]);
+        }
         count++;
     }
     if (count < 3) return -1;
@@ -516,6 +551,8 @@ static void *scan_chunk(void *arg) {
     const unsigned char *p = c->begin, *end = c->end;
     int64_t line = 0;
     c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
+    c->faces.lazy[0] = LAZY_STORED;
+    c->faces.lazy[1] = c->faces.lazy[2] = LAZY_EMPTY;
     /* The large arrays get room for a typical file at once, a quarter of the chunk's text in bytes each
      * (rounded up to a power of two: 2-5 times the text in address space in all; a value or index takes
      * 8 bytes and 4-20 of text: 517k triangles in 74 MB hold 6 MB of v values, 12 MB per face column):
@@ -525,10 +562,8 @@ static void *scan_chunk(void *arg) {
      * short, the arrays grow as usual. */
     size_t text = (size_t)(end - p);
     if (text >= HUGE_BUF_BYTES) {
-        for (int k = 0; k < 3; k++) {
-            (void)buf_reserve(&c->rows[k].values, text / 4);
-            (void)buf_reserve(&c->faces.column[k], text / 4);
-        }
+        for (int k = 0; k < 3; k++) (void)buf_reserve(&c->rows[k].values, text / 4);
+        (void)buf_reserve(&c->faces.column[0], text / 4); /* vt's and vn's when they are stored (lazy) */
     }
     while (p < end) {
         const unsigned char *le = memchr(p, '\n', (size_t)(end - p));
@@ -639,6 +674,7 @@ typedef struct {
 static int join_field(Join *j, int field) {
     int kind, k;
     Buf *dst = join_field_of(&j->chunks[0], field, &kind, &k);
+    if (kind == JOIN_COLUMN && j->chunks[0].faces.lazy[k] != LAZY_STORED) return 0; /* unwritten in every chunk */
     for (int c = 0; c < j->n_chunks; c++) {
         Buf *b = join_field_of(&j->chunks[c], field, &kind, &k);
         if (kind == JOIN_COLUMN && j->chunks[c].faces.negative[k]) {
@@ -684,6 +720,20 @@ static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
         if (c > 0)
             for (int k = 0; k < 3; k++)
                 if (chunks[c].faces.largest[k] > first->faces.largest[k]) first->faces.largest[k] = chunks[c].faces.largest[k];
+    }
+    for (int k = 1; k < 3; k++) { /* a lazy column (LAZY_*) stays unwritten only if it is so in every chunk */
+        int stored = 0, same = 0, absent = 0;
+        for (int c = 0; c < n_chunks; c++) {
+            int lazy = chunks[c].faces.lazy[k];
+            stored |= lazy == LAZY_STORED, same |= lazy == LAZY_SAME, absent |= lazy == LAZY_ABSENT;
+        }
+        if (stored || (same && absent)) { /* written out here, before the join's threads move v's columns */
+            for (int c = 0; c < n_chunks; c++)
+                if (store_column(&chunks[c].faces, k, chunks[c].faces.column[0].len / sizeof(int64_t)) < 0)
+                    return -2;
+        } else {
+            first->faces.lazy[k] = same ? LAZY_SAME : absent ? LAZY_ABSENT : LAZY_EMPTY;
+        }
     }
     Join j = {chunks, n_chunks, line_base, seen_base, NULL, 0, {0}};
     int order[JOIN_FIELDS];
@@ -732,7 +782,8 @@ PyDoc_STRVAR(scan_obj_doc,
 "parser must read the file, or a tuple of buffers (writable, each the only owner of its memory): for v, vt and vn each (values float64, numbers\n"
 "per line uint8, line indices int64); then faces (line indices int64, corners per face int64, corner\n"
 "form per face uint8, and the 0-based v, vt, vn index of every corner (int64 each, zero where absent;\n"
-"negative ones resolved, all in range)), then o/g lines (line indices, starts, ends; int64).");
+"negative ones resolved, all in range; the vt or vn entry is the v entry itself when every corner has\n"
+"that index equal to v's), then o/g lines (line indices, starts, ends; int64).");
 
 static PyObject *scan_obj(PyObject *self, PyObject *args) {
     PyObject *source;
@@ -800,8 +851,24 @@ static PyObject *scan_obj(PyObject *self, PyObject *args) {
         return NULL;
     }
     int failed = 0;
+    size_t corners = first->faces.column[0].len / sizeof(int64_t);
     for (int i = 0; i < n; i++) {
-        PyObject *item = failed ? NULL : buf_to_bytes(all[i]);
+        PyObject *item = NULL;
+        int lazy = i == 13 || i == 14 ? first->faces.lazy[i - 12] : LAZY_STORED;
+        if (!failed && (lazy == LAZY_SAME || lazy == LAZY_ABSENT)) {
+            if (lazy == LAZY_SAME) { /* the v column itself (item 12, made just before) */
+                item = PyTuple_GET_ITEM(out, 12);
+                Py_XINCREF(item);
+            } else { /* zeros: calloc's pages cost nothing until read, and nothing reads an absent field */
+                Buf zeros = {calloc(corners ? corners : 1, sizeof(int64_t)), corners * sizeof(int64_t),
+                             (corners ? corners : 1) * sizeof(int64_t)};
+                item = zeros.data ? buf_to_bytes(&zeros) : PyErr_NoMemory();
+            }
+            if (!item) failed = 1;
+            else PyTuple_SET_ITEM(out, i, item);
+            continue;
+        }
+        item = failed ? NULL : buf_to_bytes(all[i]);
         if (!item) {
             failed = 1;
             free(all[i]->data);

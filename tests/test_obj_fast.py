@@ -532,3 +532,50 @@ def test_indices_too_large_to_pack_number_vertices_in_the_packed_order(fields):
     assert np.array_equal(vertex, packed_vertex)
     assert np.array_equal(rows[0], packed_rows[0])
     assert all(np.array_equal(r - far, p) for r, p in zip(rows[1:], packed_rows[1:]))
+
+
+def _corner_pattern_obj(pattern: str, n: int = 60) -> bytes:
+    """A strip of ``n`` triangles over as many v, vt and vn lines, its corners written by ``pattern``: the
+    cases where the scan leaves vt's or vn's column unwritten (every corner so far has v's index there, or
+    no such field) and where it must write it out, early, late, or in one chunk only."""
+    out = [f"v {i!r} {i % 7 * 0.5!r} {1.0 / (i + 1)!r}\nvt {i % 5 * 0.2!r} {i % 3 * 0.3!r}\nvn 0 0 1\n"
+           for i in range(n + 2)]
+    for t in range(n):
+        a, b, c = t + 1, t + 2, t + 3
+        late = t >= n - 3
+        if pattern == "same":
+            out.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n")
+        elif pattern == "late-vt":  # one index space until the last faces, which take another uv
+            out.append(f"f {a}/{a}/{a} {b}/{b if not late else a}/{b} {c}/{c}/{c}\n")
+        elif pattern == "absent-then-same":  # v alone, then v/vt/vn faces
+            out.append(f"f {a} {b} {c}\n" if t < n // 2 else f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n")
+        elif pattern == "vn-only":
+            out.append(f"f {a}//{a} {b}//{b} {c}//{c}\n")
+        elif pattern == "negative":  # -1/-1/-1 names the same line of each table only while the counts agree
+            out.append(f"f {a}/{a}/{a} {b}/{b}/{b} -1/-1/-1\n")
+        elif pattern == "first-differs":
+            out.append(f"f {a}/{b}/{a} {b}/{b}/{b} {c}/{c}/{c}\n" if t == 0 else f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n")
+        elif pattern == "middle-differs":
+            out.append(f"f {a}/{a}/{c} {b}/{b}/{b} {c}/{c}/{c}\n" if t == n // 2 else f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n")
+    return "".join(out).encode()
+
+
+@pytest.mark.parametrize("threads", [1, 2, 5, 64])
+@pytest.mark.parametrize("pattern", ["same", "late-vt", "absent-then-same", "vn-only", "negative", "first-differs",
+                                     "middle-differs"])
+def test_vt_and_vn_columns_written_only_when_they_differ_from_v(pattern, threads):
+    """The compiled scan in any number of chunks reads every corner pattern as the reference does; a file in
+    one index space (``f 7/7/7``) gives v's column as vt's and vn's (no copy), and the mesh is the same."""
+    data = _corner_pattern_obj(pattern)
+    mesh = _read_chunked(data, threads) if threads > 1 else _read(data, True)
+    reference = _read(data, False)
+    assert not isinstance(reference, str), reference
+    assert _same_mesh(mesh, reference), pattern
+    assert_chunks_agree(data, max(threads, 2))
+    result = obj._objparse.scan_obj(obj.normalised_lines(data), threads, 1)
+    v_column, vt_column, vn_column = result[12:15]
+    # whatever the chunks: a negative index is never taken for v's (its table's count may differ)
+    assert (vt_column is v_column) == (pattern in ("same", "middle-differs"))
+    assert (vn_column is v_column) == (pattern in ("same", "late-vt", "first-differs", "vn-only"))
+    if pattern == "vn-only":
+        assert bytes(vt_column) == bytes(len(bytes(v_column)))  # absent everywhere: zeros, never read

@@ -145,9 +145,10 @@ def _as_scan(buf: bytes, result):
     for c in np.flatnonzero(np.bincount(codes, minlength=len(_FORMS))).tolist():
         fields = tuple(a and b for a, b in zip(fields, _FORMS[c]))
     starts, ends = np.frombuffer(name_starts, dtype=np.int64), np.frombuffer(name_ends, dtype=np.int64)
+    v_column = np.frombuffer(v_index, dtype=np.int64)  # vt's or vn's is v's own when every corner agrees
+    columns = [v_column] + [v_column if c is v_index else np.frombuffer(c, dtype=np.int64) for c in (vt_index, vn_index)]
     return _Scan(rows(v_values, v_counts, v_lines), rows(vt_values, vt_counts, vt_lines),
-                 rows(vn_values, vn_counts, vn_lines), np.frombuffer(f_lines, dtype=np.int64),
-                 [np.frombuffer(c, dtype=np.int64) for c in (v_index, vt_index, vn_index)], fields,
+                 rows(vn_values, vn_counts, vn_lines), np.frombuffer(f_lines, dtype=np.int64), columns, fields,
                  np.frombuffer(corner_counts, dtype=np.int64), np.frombuffer(name_lines, dtype=np.int64),
                  _name_texts(buf, starts.tolist(), ends.tolist()), resolved=True)
 
@@ -469,7 +470,7 @@ def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.
     its vertices differently from machine to machine.)
     """
     v = columns[0]
-    if len(columns) > 1 and all(np.array_equal(v, c) for c in columns[1:]):
+    if len(columns) > 1 and all(c is v or np.array_equal(v, c) for c in columns[1:]):
         # one index space (``f 7/7/7``: bakekit's own OBJs, and many exporters'): a combination per position,
         # and the packed keys rise with v, so the numbering is v alone's (tested against the general path)
         vertex_of_corner, (used,) = _distinct_vertices([v], n_positions)
