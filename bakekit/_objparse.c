@@ -35,6 +35,8 @@
 
 #define STATUS_INDENTED 1
 #define STATUS_FALLBACK 2
+#define STATUS_NOT_PLAIN 3 /* scan_obj_fd: CR or a backslash continuation (normalise, then scan_obj) */
+#define STATUS_CHANGED 4   /* scan_obj_fd: the file is shorter than its size said, or a read failed */
 
 /* ------------------------------------------------------------------------------------------------ */
 /* growable arrays */
@@ -532,9 +534,15 @@ typedef struct {
                                                         [file, limit) */
     Rows rows[3];
     Faces faces;
-    Buf name_lines, name_starts, name_ends; /* starts and ends: offsets in the file */
+    Buf name_lines, name_starts, name_ends; /* starts and ends: offsets in the file (or in names) */
+    Buf names;                              /* a file scanned as it is read: the o/g lines' bytes */
     int64_t lines, seen[3];                 /* lines, and v, vt, vn lines, in this chunk */
-    int status;                             /* 0, STATUS_INDENTED, STATUS_FALLBACK, or -2: out of memory */
+    int status;                             /* 0, STATUS_INDENTED, STATUS_FALLBACK, STATUS_NOT_PLAIN, STATUS_CHANGED,
+                                               or -2: out of memory */
+    /* a file scanned as it is read (scan_obj_fd): the chunk's lines are those starting in (first line end at
+     * or past from, ..., to] (from 0: from the start), read `piece` bytes at a time through one buffer */
+    int fd;
+    size_t from, to, size, piece;
 } Chunk;
 
 static void free_chunk(Chunk *c) {
@@ -543,13 +551,11 @@ static void free_chunk(Chunk *c) {
     free(c->name_lines.data);
     free(c->name_starts.data);
     free(c->name_ends.data);
+    free(c->names.data);
 }
 
-/* Scan one chunk (no Python API: runs without the GIL); the first finding that ends it is its status. */
-static void *scan_chunk(void *arg) {
-    Chunk *c = arg;
-    const unsigned char *p = c->begin, *end = c->end;
-    int64_t line = 0;
+/* A chunk's state before its first line; `text`: its bytes (or about), for the arrays' first room. */
+static void chunk_start(Chunk *c, size_t text) {
     c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
     c->faces.lazy[0] = LAZY_STORED;
     c->faces.lazy[1] = c->faces.lazy[2] = LAZY_EMPTY;
@@ -560,11 +566,19 @@ static void *scan_chunk(void *arg) {
      * written, in huge pages where the system allows (one fault per 2 MB, not per 4 kB: a third of the
      * scan's time went to page faults while the arrays grew). Where that room cannot be had, or falls
      * short, the arrays grow as usual. */
-    size_t text = (size_t)(end - p);
     if (text >= HUGE_BUF_BYTES) {
         for (int k = 0; k < 3; k++) (void)buf_reserve(&c->rows[k].values, text / 4);
         (void)buf_reserve(&c->faces.column[0], text / 4); /* vt's and vn's when they are stored (lazy) */
     }
+}
+
+/* Scan the whole lines [p, end) into the chunk, after its c->lines lines so far (no Python API: runs without
+ * the GIL); word reads stay before limit. An o/g line's offsets are p - name_base, or, with `copy_names`,
+ * its bytes are copied to c->names and the offsets are there. The first finding that ends the chunk is
+ * its status (returns it too). */
+static int scan_lines(Chunk *c, const unsigned char *p, const unsigned char *end, const unsigned char *limit,
+                      const unsigned char *name_base, int copy_names) {
+    int64_t line = c->lines;
     while (p < end) {
         const unsigned char *le = memchr(p, '\n', (size_t)(end - p));
         Py_ssize_t n = le - p;
@@ -587,14 +601,22 @@ static void *scan_chunk(void *arg) {
 #undef BLANK
         int result = 0;
         switch (kind) {
-        case KIND_V: result = float_line(p + 1, le, c->limit, &c->rows[0], 3, 7, line); c->seen[0]++; break;
-        case KIND_VT: result = float_line(p + 2, le, c->limit, &c->rows[1], 1, 3, line); c->seen[1]++; break;
-        case KIND_VN: result = float_line(p + 2, le, c->limit, &c->rows[2], 3, 3, line); c->seen[2]++; break;
-        case KIND_F: result = face_line(p + 1, le, c->limit, &c->faces, c->seen, line); break;
+        case KIND_V: result = float_line(p + 1, le, limit, &c->rows[0], 3, 7, line); c->seen[0]++; break;
+        case KIND_VT: result = float_line(p + 2, le, limit, &c->rows[1], 1, 3, line); c->seen[1]++; break;
+        case KIND_VN: result = float_line(p + 2, le, limit, &c->rows[2], 3, 3, line); c->seen[2]++; break;
+        case KIND_F: result = face_line(p + 1, le, limit, &c->faces, c->seen, line); break;
         case KIND_NAME:
             PUSH(c->name_lines, int64_t, line);
-            PUSH(c->name_starts, int64_t, (int64_t)(p - c->file));
-            PUSH(c->name_ends, int64_t, (int64_t)(le - c->file));
+            if (copy_names) {
+                PUSH(c->name_starts, int64_t, (int64_t)c->names.len);
+                if (buf_reserve(&c->names, (size_t)n) < 0) goto nomemory;
+                memcpy(c->names.data + c->names.len, p, (size_t)n);
+                c->names.len += (size_t)n;
+                PUSH(c->name_ends, int64_t, (int64_t)c->names.len);
+            } else {
+                PUSH(c->name_starts, int64_t, (int64_t)(p - name_base));
+                PUSH(c->name_ends, int64_t, (int64_t)(le - name_base));
+            }
             break;
         default: break;
         }
@@ -606,9 +628,107 @@ static void *scan_chunk(void *arg) {
         line++;
     }
     c->lines = line;
-    return NULL;
+    return c->status;
 nomemory:
+    c->lines = line;
     c->status = -2;
+    return -2;
+}
+
+/* Scan one chunk of a buffer (no Python API: runs without the GIL). */
+static void *scan_chunk(void *arg) {
+    Chunk *c = arg;
+    chunk_start(c, (size_t)(c->end - c->begin));
+    scan_lines(c, c->begin, c->end, c->limit, c->file, 0);
+    return NULL;
+}
+
+/* plain_lines' test over [s, end). */
+static int plain_bytes(const char *s, const char *end) {
+    if (memchr(s, '\r', (size_t)(end - s)) != NULL) return 0;
+    for (const char *q = s; (q = memchr(q, '\\', (size_t)(end - q))) != NULL; q++)
+        if (q + 1 < end && q[1] == '\n') return 0;
+    return 1;
+}
+
+/* Scan one chunk of a file as it is read (scan_obj_fd; no Python API): its bytes go through one buffer of
+ * about c->piece bytes (grown for a longer line), whole lines scanned as they arrive, so the file's text
+ * never takes memory of its own (74 MB of fresh pages for a 517k-triangle OBJ, whose first touch cost
+ * more than the copy) and is scanned while still in cache. A chunk after the first skips to its first line
+ * end at or past c->from; it takes every line that starts at or before c->to (the line crossing c->to is
+ * its last), which are exactly the lines scan_obj's cut gives it. A CR or a backslash before a line end
+ * stops it (STATUS_NOT_PLAIN: the caller normalises the text and scans that); so does a file shorter than
+ * c->size (STATUS_CHANGED) or a read error (STATUS_CHANGED: the reader reads again and reports it). */
+static void *scan_chunk_fd(void *arg) {
+    Chunk *c = arg;
+    chunk_start(c, c->to == SIZE_MAX ? c->size - c->from : c->to - c->from);
+    size_t cap = c->piece + 16, carry = 0; /* carry: a partial line kept from the previous read */
+    unsigned char *buf = malloc(cap);
+    if (!buf) {
+        c->status = -2;
+        return NULL;
+    }
+    size_t pos = c->from;    /* the file offset of the next read */
+    size_t offset = c->from; /* the file offset of buf[0] */
+    int skipping = c->from > 0;
+    for (;;) {
+        if (cap - carry < c->piece + 16) { /* a line longer than the room left: grow */
+            unsigned char *bigger = cap <= SIZE_MAX / 2 ? realloc(buf, cap * 2) : NULL;
+            if (!bigger) {
+                c->status = -2;
+                break;
+            }
+            buf = bigger, cap *= 2;
+        }
+        size_t room = cap - carry - 16, want = c->size - pos < room ? c->size - pos : room, got = 0;
+        while (got < want) {
+            ssize_t n = pread(c->fd, buf + carry + got, want - got, (off_t)(pos + got));
+            if (n < 0 && errno == EINTR) continue;
+            if (n <= 0) break;
+            got += (size_t)n;
+        }
+        if (got < want) { /* shorter than its size said (it changed), or unreadable: the reader reads again */
+            c->status = STATUS_CHANGED;
+            break;
+        }
+        pos += got;
+        size_t have = carry + got;
+        int at_end = pos == c->size;
+        if (at_end && (have == 0 || buf[have - 1] != '\n')) buf[have++] = '\n'; /* as read_file adds */
+        unsigned char *p = buf, *data_end = buf + have;
+        if (skipping) { /* to the first line end at or past c->from: the lines before are the previous chunk's */
+            unsigned char *nl = memchr(buf, '\n', have);
+            if (!nl) {
+                if (at_end) break; /* no line starts in this chunk */
+                offset += have, carry = 0;
+                continue;
+            }
+            p = nl + 1;
+            skipping = 0;
+        }
+        unsigned char *last = data_end > p ? memrchr(p, '\n', (size_t)(data_end - p)) : NULL;
+        unsigned char *lines_end = last ? last + 1 : p; /* the whole lines read so far */
+        int done = at_end;
+        if (c->to != SIZE_MAX) { /* this chunk's lines start at or before c->to */
+            if (offset + (size_t)(p - buf) > c->to) {
+                lines_end = p, done = 1;
+            } else if (c->to - offset < (size_t)(lines_end - buf)) {
+                unsigned char *cut = buf + (c->to - offset); /* a line end follows, at or before lines_end - 1 */
+                lines_end = (unsigned char *)memchr(cut, '\n', (size_t)(lines_end - cut)) + 1;
+                done = 1;
+            }
+        }
+        if (!plain_bytes((const char *)p, (const char *)lines_end)) {
+            c->status = STATUS_NOT_PLAIN;
+            break;
+        }
+        if (lines_end > p && scan_lines(c, p, lines_end, data_end, NULL, 1)) break;
+        if (done) break;
+        carry = (size_t)(data_end - lines_end);
+        memmove(buf, lines_end, carry);
+        offset += (size_t)(lines_end - buf);
+    }
+    free(buf);
     return NULL;
 }
 
@@ -635,8 +755,8 @@ static void shift(Buf *b, size_t from, int64_t base) {
 /* The arrays of a chunk the join concatenates, one "field" each, and how a later chunk's values are made
  * the file's: as they are, line indices shifted by the lines before the chunk, or face indices of one
  * column whose tagged negative ones count back from the chunk's start. */
-enum { JOIN_PLAIN, JOIN_LINES, JOIN_COLUMN };
-#define JOIN_FIELDS 18
+enum { JOIN_PLAIN, JOIN_LINES, JOIN_COLUMN, JOIN_NAMES };
+#define JOIN_FIELDS 19
 
 static Buf *join_field_of(Chunk *c, int field, int *kind, int *k) {
     *k = 0;
@@ -654,8 +774,9 @@ static Buf *join_field_of(Chunk *c, int field, int *kind, int *k) {
     case 11: return &c->faces.codes;
     case 12: case 13: case 14: *kind = JOIN_COLUMN; *k = field - 12; return &c->faces.column[field - 12];
     case 15: *kind = JOIN_LINES; return &c->name_lines;
-    case 16: return &c->name_starts;
-    default: return &c->name_ends;
+    case 16: *kind = JOIN_NAMES; return &c->name_starts;
+    case 17: *kind = JOIN_NAMES; return &c->name_ends;
+    default: return &c->names;
     }
 }
 
@@ -663,6 +784,7 @@ typedef struct {
     Chunk *chunks;
     int n_chunks;
     const int64_t *line_base;   /* lines before each chunk */
+    const int64_t *name_base;   /* bytes of copied o/g lines (Chunk.names) before each chunk */
     int64_t (*seen_base)[3];    /* v, vt, vn lines before each chunk */
     const int *order;           /* the fields, largest first */
     int next;                   /* the next field of order to take (atomic) */
@@ -689,6 +811,7 @@ static int join_field(Join *j, int field) {
             size_t from = dst->len;
             if (append(dst, b) < 0) return -2;
             if (kind == JOIN_LINES) shift(dst, from, j->line_base[c]);
+            if (kind == JOIN_NAMES) shift(dst, from, j->name_base[c]);
         }
     }
     return 0;
@@ -710,10 +833,12 @@ static void *join_worker(void *arg) {
  * 0, STATUS_FALLBACK (a face index outside its table: the reference names it) or -2 (out of memory). */
 static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
     Chunk *first = &chunks[0];
-    int64_t line_base[MAX_CHUNKS], seen_base[MAX_CHUNKS][3];
-    int64_t lines = 0, seen[3] = {0, 0, 0};
+    int64_t line_base[MAX_CHUNKS], seen_base[MAX_CHUNKS][3], name_base[MAX_CHUNKS];
+    int64_t lines = 0, seen[3] = {0, 0, 0}, names = 0;
     for (int c = 0; c < n_chunks; c++) {
         line_base[c] = lines;
+        name_base[c] = names;
+        names += (int64_t)chunks[c].names.len;
         for (int k = 0; k < 3; k++) seen_base[c][k] = seen[k];
         lines += chunks[c].lines;
         for (int k = 0; k < 3; k++) seen[k] += chunks[c].seen[k];
@@ -735,7 +860,7 @@ static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
             first->faces.lazy[k] = same ? LAZY_SAME : absent ? LAZY_ABSENT : LAZY_EMPTY;
         }
     }
-    Join j = {chunks, n_chunks, line_base, seen_base, NULL, 0, {0}};
+    Join j = {chunks, n_chunks, line_base, name_base, seen_base, NULL, 0, {0}};
     int order[JOIN_FIELDS];
     size_t bytes[JOIN_FIELDS];
     for (int f = 0; f < JOIN_FIELDS; f++) { /* largest first: the face columns, then the values */
@@ -772,6 +897,89 @@ static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
 }
 
 #define MIN_CHUNK_BYTES ((Py_ssize_t)1 << 22) /* below 4 MB a thread costs more than it saves */
+
+/* Each chunk scanned by fn on a thread of its own (the first here; one whose thread cannot be had, here
+ * after), then the first finding in file order, else the join (no Python API: call without the GIL). */
+static int run_chunks(Chunk *chunks, int n_chunks, void *(*fn)(void *)) {
+    pthread_t workers[MAX_CHUNKS];
+    int started[MAX_CHUNKS] = {0}, status = 0;
+    for (int c = 1; c < n_chunks; c++) started[c] = pthread_create(&workers[c], NULL, fn, &chunks[c]) == 0;
+    fn(&chunks[0]);
+    for (int c = 1; c < n_chunks; c++) {
+        if (started[c]) pthread_join(workers[c], NULL);
+        else fn(&chunks[c]);
+    }
+    for (int c = 0; c < n_chunks && !status; c++) status = chunks[c].status;
+    if (!status) status = join_chunks(chunks, n_chunks, n_chunks);
+    return status;
+}
+
+/* The joined chunks as scan_obj's tuple (their memory handed to Blocks), or the status as an int. With
+ * `names`, *names gets the copied o/g lines (scan_obj_fd). */
+static PyObject *scan_result(Chunk *chunks, int n_chunks, int status, PyObject **names) {
+    if (status) {
+        for (int c = 0; c < n_chunks; c++) free_chunk(&chunks[c]);
+        if (status == -2) return PyErr_NoMemory();
+        return PyLong_FromLong(status);
+    }
+    for (int c = 1; c < n_chunks; c++) free_chunk(&chunks[c]); /* emptied by the join */
+    Chunk *first = &chunks[0];
+    if (names) {
+        *names = buf_to_bytes(&first->names);
+        if (!*names) {
+            free_chunk(first);
+            return NULL;
+        }
+    } else {
+        free(first->names.data);
+        first->names.data = NULL;
+    }
+    Buf *all[] = {&first->rows[0].values, &first->rows[0].counts, &first->rows[0].lines, &first->rows[1].values,
+                  &first->rows[1].counts, &first->rows[1].lines, &first->rows[2].values, &first->rows[2].counts,
+                  &first->rows[2].lines, &first->faces.lines, &first->faces.counts, &first->faces.codes,
+                  &first->faces.column[0], &first->faces.column[1], &first->faces.column[2], &first->name_lines,
+                  &first->name_starts, &first->name_ends};
+    const int n = (int)(sizeof(all) / sizeof(all[0]));
+    PyObject *out = PyTuple_New(n);
+    if (!out) {
+        free_chunk(first);
+        if (names) Py_CLEAR(*names);
+        return NULL;
+    }
+    int failed = 0;
+    size_t corners = first->faces.column[0].len / sizeof(int64_t);
+    for (int i = 0; i < n; i++) {
+        PyObject *item = NULL;
+        int lazy = i == 13 || i == 14 ? first->faces.lazy[i - 12] : LAZY_STORED;
+        if (!failed && (lazy == LAZY_SAME || lazy == LAZY_ABSENT)) {
+            if (lazy == LAZY_SAME) { /* the v column itself (item 12, made just before) */
+                item = PyTuple_GET_ITEM(out, 12);
+                Py_XINCREF(item);
+            } else { /* zeros: calloc's pages cost nothing until read, and nothing reads an absent field */
+                Buf zeros = {calloc(corners ? corners : 1, sizeof(int64_t)), corners * sizeof(int64_t),
+                             (corners ? corners : 1) * sizeof(int64_t)};
+                item = zeros.data ? buf_to_bytes(&zeros) : PyErr_NoMemory();
+            }
+            if (!item) failed = 1;
+            else PyTuple_SET_ITEM(out, i, item);
+            continue;
+        }
+        item = failed ? NULL : buf_to_bytes(all[i]);
+        if (!item) {
+            failed = 1;
+            free(all[i]->data);
+            all[i]->data = NULL;
+            continue;
+        }
+        PyTuple_SET_ITEM(out, i, item);
+    }
+    if (failed) {
+        Py_DECREF(out);
+        if (names) Py_CLEAR(*names);
+        return NULL;
+    }
+    return out;
+}
 
 PyDoc_STRVAR(scan_obj_doc,
 "scan_obj(buffer, threads=1, min_chunk=4 MiB) -> int | tuple\n\n"
@@ -817,73 +1025,59 @@ static PyObject *scan_obj(PyObject *self, PyObject *args) {
         chunks[c].limit = end;
         begin = cut;
     }
-    int status = 0;
+    int status;
     Py_BEGIN_ALLOW_THREADS
-    pthread_t workers[MAX_CHUNKS];
-    int started[MAX_CHUNKS] = {0};
-    for (int c = 1; c < n_chunks; c++)
-        started[c] = pthread_create(&workers[c], NULL, scan_chunk, &chunks[c]) == 0;
-    scan_chunk(&chunks[0]);
-    for (int c = 1; c < n_chunks; c++) {
-        if (started[c]) pthread_join(workers[c], NULL);
-        else scan_chunk(&chunks[c]); /* no thread to be had: scan it here */
-    }
-    for (int c = 0; c < n_chunks && !status; c++) status = chunks[c].status; /* the first finding in file order */
-    if (!status) status = join_chunks(chunks, n_chunks, n_chunks);
+    status = run_chunks(chunks, n_chunks, scan_chunk);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&view);
-    if (status) {
-        for (int c = 0; c < n_chunks; c++) free_chunk(&chunks[c]);
-        if (status == -2) return PyErr_NoMemory();
-        return PyLong_FromLong(status);
-    }
-    for (int c = 1; c < n_chunks; c++) free_chunk(&chunks[c]); /* emptied by the join */
-    Chunk *first = &chunks[0];
-    Buf *all[] = {&first->rows[0].values, &first->rows[0].counts, &first->rows[0].lines, &first->rows[1].values,
-                  &first->rows[1].counts, &first->rows[1].lines, &first->rows[2].values, &first->rows[2].counts,
-                  &first->rows[2].lines, &first->faces.lines, &first->faces.counts, &first->faces.codes,
-                  &first->faces.column[0], &first->faces.column[1], &first->faces.column[2], &first->name_lines,
-                  &first->name_starts, &first->name_ends};
-    const int n = (int)(sizeof(all) / sizeof(all[0]));
-    PyObject *out = PyTuple_New(n);
-    if (!out) {
-        free_chunk(first);
-        return NULL;
-    }
-    int failed = 0;
-    size_t corners = first->faces.column[0].len / sizeof(int64_t);
-    for (int i = 0; i < n; i++) {
-        PyObject *item = NULL;
-        int lazy = i == 13 || i == 14 ? first->faces.lazy[i - 12] : LAZY_STORED;
-        if (!failed && (lazy == LAZY_SAME || lazy == LAZY_ABSENT)) {
-            if (lazy == LAZY_SAME) { /* the v column itself (item 12, made just before) */
-                item = PyTuple_GET_ITEM(out, 12);
-                Py_XINCREF(item);
-            } else { /* zeros: calloc's pages cost nothing until read, and nothing reads an absent field */
-                Buf zeros = {calloc(corners ? corners : 1, sizeof(int64_t)), corners * sizeof(int64_t),
-                             (corners ? corners : 1) * sizeof(int64_t)};
-                item = zeros.data ? buf_to_bytes(&zeros) : PyErr_NoMemory();
-            }
-            if (!item) failed = 1;
-            else PyTuple_SET_ITEM(out, i, item);
-            continue;
-        }
-        item = failed ? NULL : buf_to_bytes(all[i]);
-        if (!item) {
-            failed = 1;
-            free(all[i]->data);
-            all[i]->data = NULL;
-            continue;
-        }
-        PyTuple_SET_ITEM(out, i, item);
-    }
-    if (failed) {
-        Py_DECREF(out);
-        return NULL;
-    }
-    return out;
+    return scan_result(chunks, n_chunks, status, NULL);
 }
 
+PyDoc_STRVAR(scan_obj_fd_doc,
+"scan_obj_fd(fd, size, threads=1, min_chunk=4 MiB, piece=2 MiB) -> (tuple, Block) | None\n\n"
+"scan_obj of the first size bytes of the open file fd (from offset 0, a newline added when they do not end\n"
+"with one), read as it is scanned: each chunk's thread reads its part piece bytes at a time through one\n"
+"buffer, so the text takes no memory of its own. Returns scan_obj's tuple with a Block of the o/g lines'\n"
+"bytes (its name starts and ends are offsets there, not in the file), the same whatever threads,\n"
+"min_chunk and piece; or None when the file must be read whole and given to scan_obj: its text needs\n"
+"normalising (a CR, a backslash before a newline), scan_obj would not read it (1 or 2: indented lines, or\n"
+"the reference parser's), it holds fewer bytes than size (it changed) or a read failed.");
+
+static PyObject *scan_obj_fd(PyObject *self, PyObject *args) {
+    int fd, threads = 1;
+    Py_ssize_t size, min_chunk = MIN_CHUNK_BYTES, piece = (Py_ssize_t)2 << 20;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "in|inn:scan_obj_fd", &fd, &size, &threads, &min_chunk, &piece)) return NULL;
+    if (size < 0 || piece < 1) {
+        PyErr_SetString(PyExc_ValueError, "size must be >= 0 and piece >= 1");
+        return NULL;
+    }
+    if (min_chunk < 1) min_chunk = 1;
+    int n_chunks = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
+    if (size / min_chunk < n_chunks) n_chunks = size / min_chunk > 1 ? (int)(size / min_chunk) : 1;
+    Chunk chunks[MAX_CHUNKS];
+    memset(chunks, 0, sizeof(chunks));
+    size_t share = (size_t)size / (size_t)n_chunks;
+    for (int c = 0; c < n_chunks; c++) {
+        chunks[c].fd = fd;
+        chunks[c].size = (size_t)size;
+        chunks[c].piece = (size_t)piece;
+        chunks[c].from = share * (size_t)c;
+        chunks[c].to = c + 1 < n_chunks ? share * (size_t)(c + 1) : SIZE_MAX;
+    }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = run_chunks(chunks, n_chunks, scan_chunk_fd);
+    Py_END_ALLOW_THREADS
+    if (status && status != -2) { /* which finding came first depends on the pieces: the caller reads it whole */
+        for (int c = 0; c < n_chunks; c++) free_chunk(&chunks[c]);
+        Py_RETURN_NONE;
+    }
+    PyObject *names = NULL;
+    PyObject *result = scan_result(chunks, n_chunks, status, &names);
+    if (!result) return NULL;
+    return Py_BuildValue("(NN)", result, names);
+}
 /* ------------------------------------------------------------------------------------------------ */
 /* whitespace-separated numbers, line by line (an ASCII PLY element) */
 PyDoc_STRVAR(scan_numbers_doc,
@@ -1085,13 +1279,6 @@ typedef struct {
     int plain; /* no CR and no backslash before a newline inside the part (its bytes still in cache) */
 } ReadPart;
 
-/* plain_lines' test over [s, end). */
-static int plain_bytes(const char *s, const char *end) {
-    if (memchr(s, '\r', (size_t)(end - s)) != NULL) return 0;
-    for (const char *q = s; (q = memchr(q, '\\', (size_t)(end - q))) != NULL; q++)
-        if (q + 1 < end && q[1] == '\n') return 0;
-    return 1;
-}
 
 static void *read_part(void *arg) {
     ReadPart *r = arg;
@@ -1195,6 +1382,7 @@ static PyObject *plain_lines(PyObject *self, PyObject *arg) {
 /* ------------------------------------------------------------------------------------------------ */
 static PyMethodDef methods[] = {
     {"scan_obj", scan_obj, METH_VARARGS, scan_obj_doc},
+    {"scan_obj_fd", scan_obj_fd, METH_VARARGS, scan_obj_fd_doc},
     {"scan_numbers", scan_numbers, METH_O, scan_numbers_doc},
     {"ply_records", ply_records, METH_VARARGS, ply_records_doc},
     {"read_file", read_file, METH_VARARGS, read_file_doc},

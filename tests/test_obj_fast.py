@@ -579,3 +579,61 @@ def test_vt_and_vn_columns_written_only_when_they_differ_from_v(pattern, threads
     assert (vn_column is v_column) == (pattern in ("same", "late-vt", "first-differs", "vn-only"))
     if pattern == "vn-only":
         assert bytes(vt_column) == bytes(len(bytes(v_column)))  # absent everywhere: zeros, never read
+
+
+# ---------------------------------------------------------------------------------------------------
+# the scan as the file is read (scan_obj_fd): scan_obj's result, whatever the chunks and the pieces
+# ---------------------------------------------------------------------------------------------------
+def assert_fd_scan_agrees(tmp_path, data: bytes, threads: int, piece: int):
+    """scan_obj_fd of a file of ``data`` in ``threads`` chunks read ``piece`` bytes at a time gives
+    scan_obj's buffers bit for bit (its o/g names the same texts), and None (read it whole) wherever scan_obj
+    hands the file over or the text needs normalising (CR, backslash continuation)."""
+    path = tmp_path / "streamed.obj"
+    path.write_bytes(data)
+    buf = obj.normalised_lines(data)
+    with open(path, "rb") as f:
+        streamed = obj._objparse.scan_obj_fd(f.fileno(), len(data), threads, 1, piece)
+    plain = obj._objparse.plain_lines(data if data.endswith(b"\n") else data + b"\n")
+    whole = obj._objparse.scan_obj(buf, 1)
+    if not plain or isinstance(whole, int):  # to be read whole (normalised), as scan_obj is given it
+        assert streamed is None, data[:400]
+        return
+    assert streamed is not None, data[:400]
+    result, names = streamed
+    assert [bytes(a) for a in whole[:16]] == [bytes(b) for b in result[:16]], data[:400]
+    texts = obj._name_texts(buf, np.frombuffer(whole[16], np.int64).tolist(), np.frombuffer(whole[17], np.int64).tolist())
+    assert obj._name_texts(names, np.frombuffer(result[16], np.int64).tolist(),
+                           np.frombuffer(result[17], np.int64).tolist()) == texts, data[:400]
+
+
+FD_SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@FD_SETTINGS
+@given(obj_file(), st.integers(1, 9), st.sampled_from([1, 2, 3, 7, 64, 4096]))
+def test_streamed_scan_matches_the_buffer_scan(tmp_path_factory, data, threads, piece):
+    assert_fd_scan_agrees(tmp_path_factory.mktemp("fd"), data, threads, piece)
+
+
+@FD_SETTINGS
+@given(hostile_obj_file(), st.integers(1, 9), st.sampled_from([1, 2, 5, 4096]))
+def test_streamed_scan_matches_the_buffer_scan_on_hostile_files(tmp_path_factory, data, threads, piece):
+    assert_fd_scan_agrees(tmp_path_factory.mktemp("fd"), data, threads, piece)
+
+
+@pytest.mark.parametrize("data", [b"", b"\n", b"v 1 2 3", b"v 1 2 3\n", b"# no line end", b"v 1 2 3\r\n",
+                                  b"v 1 \\\n2 3\n", b"v 1 2 3\n\\", b"  v 1 2 3\n", b"f 1 2 3\n",
+                                  b"o a\nv 1 2 3\nv 1 2 4\nv 1 3 3\nf 1 2 3\ng b\nf -1 -2 -3\n"])
+@pytest.mark.parametrize("threads", [1, 2, 3, 8])
+@pytest.mark.parametrize("piece", [1, 2, 3, 1 << 20])
+def test_streamed_scan_edges(tmp_path, data, threads, piece):
+    assert_fd_scan_agrees(tmp_path, data, threads, piece)
+    assert_fd_scan_agrees(tmp_path, _lines_obj(60), threads, piece)  # negative indices and names across cuts
+
+
+def test_streamed_scan_of_a_file_that_shrank_says_so(tmp_path):
+    path = tmp_path / "short.obj"
+    path.write_bytes(b"v 1 2 3\n" * 1000)
+    with open(path, "rb") as f:
+        assert obj._objparse.scan_obj_fd(f.fileno(), 8001, 2, 1, 64) is None  # one byte more than it holds
+        assert obj._objparse.scan_obj_fd(f.fileno(), 8000, 2, 1, 64)[0][0] is not None

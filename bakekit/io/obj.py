@@ -27,6 +27,7 @@ GLB when the exact tangents must travel.
 """
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -60,6 +61,8 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
         if mesh is not None:
             return replace(mesh, path=p)
         scan = _as_scan(buf, result)
+    elif data is None and compiled and _objparse is not None and (streamed := _streamed_scan(p)) is not None:
+        return _mesh(p, _as_scan(*streamed))
     else:
         buf = normalised_lines(p.read_bytes() if data is None else data)
         scan = _compiled_scan(buf) if compiled and _objparse is not None else None
@@ -125,6 +128,21 @@ def _compiled_scan(buf: bytes):
     when the reference scan must read the file (a token, corner or count it does not prove it reads the
     same way; every malformed file is one)."""
     return _as_scan(buf, _objparse.scan_obj(buf, available_cpus()))
+
+
+def _streamed_scan(p: Path):
+    """``(o/g lines' bytes, result)`` of the compiled scan of the file ``p`` as it is read
+    (``_objparse.scan_obj_fd``: its text takes no memory of its own), or None when the file must be read
+    whole (text to normalise, a file the scan hands over, or one it could not read: the reader reports it)."""
+    try:
+        with open(p, "rb") as f:
+            streamed = _objparse.scan_obj_fd(f.fileno(), os.fstat(f.fileno()).st_size, available_cpus())
+    except OSError:
+        return None
+    if streamed is None:
+        return None
+    result, names = streamed
+    return names, result
 
 
 def _as_scan(buf: bytes, result):

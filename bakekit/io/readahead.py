@@ -104,9 +104,11 @@ def start(paths: list[str], assembler_module: str | None = None) -> None:
 
 
 def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
-    """The thread: ``holder`` gets ``(identity, normalised bytes, scan result, mesh)``, or nothing on any
-    failure. ``mesh``: the :class:`MeshData` assembled from a scan that read the file (numpy's work, once
-    the main thread has imported it), else None (the reader then takes over from the scan's answer)."""
+    """The thread: ``holder`` gets ``(identity, text, scan result, mesh)``, or nothing on any failure. ``text``:
+    the normalised bytes of a file read whole, or only its o/g lines' bytes for one scanned as it was read
+    (``_objparse.scan_obj_fd``, the usual case: the text takes no memory of its own). ``mesh``: the
+    :class:`MeshData` assembled from a scan that read the file (numpy's work, once the main thread has
+    imported it), else None (the reader then takes over from the scan's answer, with the whole text)."""
     _leave_signals_to_main()
     cpus = available_cpus()
     try:
@@ -116,14 +118,21 @@ def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
             if max(st.st_mtime_ns, st.st_ctime_ns) >= started_ns - RACY_MARGIN_NS:
                 return  # changed just now: a rewrite in the same clock tick would keep every stat number
             before = _identity(st)
-            read = _objparse.read_file(f.fileno(), st.st_size, cpus)  # a final newline added; huge pages
-            if read is None or _identity(os.fstat(f.fileno())) != before:
+            streamed = _objparse.scan_obj_fd(f.fileno(), st.st_size, cpus)  # scanned as it is read
+            read = None
+            if streamed is None:  # read it whole: text to normalise, or a file the scan hands over
+                read = _objparse.read_file(f.fileno(), st.st_size, cpus)  # a final newline added; huge pages
+                if read is None:
+                    return
+            if _identity(os.fstat(f.fileno())) != before:
                 return
-        data, plain = read  # plain: checked by each reading thread on the bytes it just read
-        del read
-        buf = data if plain else normalised_lines(bytes(data))
-        del data
-        result = _objparse.scan_obj(buf, cpus)
+        if streamed is not None:
+            result, buf = streamed  # buf: the o/g lines' bytes, where the result's name offsets point
+        else:
+            data, plain = read  # plain: checked by each reading thread on the bytes it just read
+            buf = data if plain else normalised_lines(bytes(data))
+            del read, data
+            result = _objparse.scan_obj(buf, cpus)
         mesh = None
         if not isinstance(result, int):
             if assembler_module is not None and not _assembler_known.is_set():
@@ -138,8 +147,8 @@ def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
 
 
 def take(path: str | os.PathLike) -> tuple[object, object, object] | None:
-    """The read-ahead of ``path``: ``(its normalised bytes (a bytes-like buffer), the result of
-    _objparse.scan_obj, the mesh or None)``, if it was read ahead and is unchanged since; otherwise None. Waits for the thread when it is
+    """The read-ahead of ``path``: ``(its text (a bytes-like buffer: see _read), the scan's result, the mesh or
+    None)``, if it was read ahead and is unchanged since; otherwise None. Waits for the thread when it is
     still reading."""
     if not _pending:
         return None
