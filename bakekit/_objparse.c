@@ -651,6 +651,32 @@ static int plain_bytes(const char *s, const char *end) {
     return 1;
 }
 
+#define MAX_CHUNKS 64
+#define MIN_CHUNK_BYTES ((Py_ssize_t)1 << 22) /* below 4 MB a thread costs more than it saves */
+
+/* pread until len bytes of fd at offset are in dst, the file ends, or a read fails: the bytes read
+ * (*error: 0, or the failing read's errno). */
+static size_t read_fully(int fd, unsigned char *dst, size_t len, size_t offset, int *error) {
+    size_t got = 0;
+    *error = 0;
+    while (got < len) {
+        ssize_t n = pread(fd, dst + got, len - got, (off_t)(offset + got));
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) *error = errno;
+        if (n <= 0) break; /* an error, or the file ends early */
+        got += (size_t)n;
+    }
+    return got;
+}
+
+/* How many chunks (threads) for `size` bytes: `threads` (1..MAX_CHUNKS), fewer when a chunk would hold
+ * less than min_chunk bytes (below 4 MB a thread costs more than it saves). */
+static int chunk_count(int threads, Py_ssize_t size, Py_ssize_t min_chunk) {
+    int n = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
+    if (size / min_chunk < n) n = size / min_chunk > 1 ? (int)(size / min_chunk) : 1;
+    return n;
+}
+
 /* Scan one chunk of a file as it is read (scan_obj_fd; no Python API): its bytes go through one buffer of
  * about c->piece bytes (grown for a longer line), whole lines scanned as they arrive, so the file's text
  * never takes memory of its own (74 MB of fresh pages for a 517k-triangle OBJ, whose first touch cost
@@ -680,13 +706,9 @@ static void *scan_chunk_fd(void *arg) {
             }
             buf = bigger, cap *= 2;
         }
-        size_t room = cap - carry - 16, want = c->size - pos < room ? c->size - pos : room, got = 0;
-        while (got < want) {
-            ssize_t n = pread(c->fd, buf + carry + got, want - got, (off_t)(pos + got));
-            if (n < 0 && errno == EINTR) continue;
-            if (n <= 0) break;
-            got += (size_t)n;
-        }
+        size_t room = cap - carry - 16, want = c->size - pos < room ? c->size - pos : room;
+        int error;
+        size_t got = read_fully(c->fd, buf + carry, want, pos, &error);
         if (got < want) { /* shorter than its size said (it changed), or unreadable: the reader reads again */
             c->status = STATUS_CHANGED;
             break;
@@ -750,7 +772,6 @@ static void shift(Buf *b, size_t from, int64_t base) {
     for (size_t i = from / sizeof(int64_t), n = b->len / sizeof(int64_t); i < n; i++) v[i] += base;
 }
 
-#define MAX_CHUNKS 64
 
 /* The arrays of a chunk the join concatenates, one "field" each, and how a later chunk's values are made
  * the file's: as they are, line indices shifted by the lines before the chunk, or face indices of one
@@ -896,7 +917,6 @@ static int join_chunks(Chunk *chunks, int n_chunks, int threads) {
     return 0;
 }
 
-#define MIN_CHUNK_BYTES ((Py_ssize_t)1 << 22) /* below 4 MB a thread costs more than it saves */
 
 /* Each chunk scanned by fn on a thread of its own (the first here; one whose thread cannot be had, here
  * after), then the first finding in file order, else the join (no Python API: call without the GIL). */
@@ -1006,8 +1026,7 @@ static PyObject *scan_obj(PyObject *self, PyObject *args) {
         PyBuffer_Release(&view);
         return PyLong_FromLong(STATUS_FALLBACK);
     }
-    int n_chunks = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
-    if (view.len / min_chunk < n_chunks) n_chunks = view.len / min_chunk > 1 ? (int)(view.len / min_chunk) : 1;
+    int n_chunks = chunk_count(threads, view.len, min_chunk);
     Chunk chunks[MAX_CHUNKS];
     memset(chunks, 0, sizeof(chunks));
     const unsigned char *begin = s;
@@ -1053,8 +1072,7 @@ static PyObject *scan_obj_fd(PyObject *self, PyObject *args) {
         return NULL;
     }
     if (min_chunk < 1) min_chunk = 1;
-    int n_chunks = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
-    if (size / min_chunk < n_chunks) n_chunks = size / min_chunk > 1 ? (int)(size / min_chunk) : 1;
+    int n_chunks = chunk_count(threads, size, min_chunk);
     Chunk chunks[MAX_CHUNKS];
     memset(chunks, 0, sizeof(chunks));
     size_t share = (size_t)size / (size_t)n_chunks;
@@ -1282,16 +1300,7 @@ typedef struct {
 
 static void *read_part(void *arg) {
     ReadPart *r = arg;
-    while (r->got < r->len) {
-        ssize_t n = pread(r->fd, r->dst + r->got, r->len - r->got, (off_t)(r->offset + r->got));
-        if (n < 0 && errno == EINTR) continue;
-        if (n < 0) {
-            r->error = errno;
-            break;
-        }
-        if (n == 0) break; /* the file ends early */
-        r->got += (size_t)n;
-    }
+    r->got = read_fully(r->fd, (unsigned char *)r->dst, r->len, r->offset, &r->error);
     r->plain = plain_bytes(r->dst, r->dst + r->got);
     return NULL;
 }
@@ -1315,8 +1324,7 @@ static PyObject *read_file(PyObject *self, PyObject *args) {
     }
     Buf b = {0};
     if (buf_reserve(&b, (size_t)size + 1) < 0) return PyErr_NoMemory();
-    int n_parts = threads < 1 ? 1 : threads > MAX_CHUNKS ? MAX_CHUNKS : threads;
-    if (size / MIN_CHUNK_BYTES < n_parts) n_parts = size / MIN_CHUNK_BYTES > 1 ? (int)(size / MIN_CHUNK_BYTES) : 1;
+    int n_parts = chunk_count(threads, size, MIN_CHUNK_BYTES);
     ReadPart parts[MAX_CHUNKS];
     size_t share = (size_t)size / (size_t)n_parts;
     for (int i = 0; i < n_parts; i++) {
