@@ -559,10 +559,10 @@ static void chunk_start(Chunk *c, size_t text) {
     c->faces.largest[0] = c->faces.largest[1] = c->faces.largest[2] = -1; /* no corner has the field yet */
     c->faces.lazy[0] = LAZY_STORED;
     c->faces.lazy[1] = c->faces.lazy[2] = LAZY_EMPTY;
-    /* The large arrays get room for a typical file at once, a quarter of the chunk's text in bytes each
-     * (rounded up to a power of two: 2-5 times the text in address space in all; a value or index takes
-     * 8 bytes and 4-20 of text: 517k triangles in 74 MB hold 6 MB of v values, 12 MB per face column):
-     * address space only, its pages come as they are
+    /* The large arrays (the v, vt and vn values and v's face column; vt's and vn's are written only if
+     * they differ from v's) get room for a typical file at once, a quarter of the chunk's text in bytes
+     * each (rounded up to a power of two; a value or index takes 8 bytes and 4-20 of text: 517k triangles
+     * in 74 MB hold 6 MB of v values, 12 MB per face column): address space only, its pages come as they are
      * written, in huge pages where the system allows (one fault per 2 MB, not per 4 kB: a third of the
      * scan's time went to page faults while the arrays grew). Where that room cannot be had, or falls
      * short, the arrays grow as usual. */

@@ -124,7 +124,8 @@ def quantise(values: np.ndarray, depth: str) -> np.ndarray:
 
 
 def quantise_into(values: np.ndarray, depth: str) -> np.ndarray:
-    """``clamp(floor(max * x + 0.5), 0, max)`` in place on a finite ``float32`` array; returns it (still float).
+    """``clamp(floor(max * x + 0.5), 0, max)`` in place on a ``float32`` array without NaN (an infinity clamps
+    to 0 or max); returns it (still float).
 
     The one rounding every integer writer uses, so a fused bake and :func:`quantise` store the same bytes.
     """

@@ -116,26 +116,35 @@ def _exit_now(code: int) -> None:
     """End the process now: stdout and stderr flushed, the exit handlers run (:mod:`atexit`: logging's, a
     coverage tool's, multiprocessing's), then ``os._exit(code)``, which skips the rest of the interpreter's
     teardown (collecting and freeing every module and object it loaded: 40-60 ms after a 1024² mesh bake,
-    ~5 ms after an all-hits re-run). Only when no other non-daemon thread runs (the teardown would wait
-    for it); otherwise, or if a flush fails (a closed pipe), the ordinary ``sys.exit``, which reports that
-    as it always has."""
+    ~5 ms after an all-hits re-run). Only in the console script's own process (:func:`_console_process`, the
+    callers' check) and when no other non-daemon thread runs (the teardown would wait for it); otherwise,
+    or if a flush fails (a closed pipe, a stream closed at start, which Python makes None), the ordinary
+    ``sys.exit``, which reports that as it always has. What C code buffered in its own stdio (none of
+    bakekit's libraries writes there) is not flushed by ``os._exit``."""
     import atexit
     import threading
 
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):
+    if not _flushed():
         sys.exit(code)
     others = [t for t in threading.enumerate() if t is not threading.current_thread() and not t.daemon]
     run_handlers = getattr(atexit, "_run_exitfuncs", None)  # CPython's: runs and clears them, as at exit
     if others or run_handlers is None:
         sys.exit(code)
     run_handlers()
-    with contextlib.suppress(OSError, ValueError):  # a handler's own output
-        sys.stdout.flush()
-        sys.stderr.flush()
+    _flushed()  # a handler's own output
     os._exit(code)
+
+
+def _flushed() -> bool:
+    """stdout and stderr flushed (True), or one could not be (None, closed, a broken pipe)."""
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is None:
+                return False
+            stream.flush()
+    except BaseException:  # noqa: BLE001 - any doubt (a signal in a blocked write too): the ordinary exit
+        return False
+    return True
 
 
 def _exit_code(exc: SystemExit) -> int:
@@ -174,7 +183,7 @@ def main() -> None:  # the console script
 
         code = all_hits(args)
         if code is not None:
-            _exit_now(code)
+            _end(code)
     if args[:1] == ["mesh"] and "--cache" not in args and not any(a.startswith("--cache=") for a in args):
         from bakekit.io import readahead  # HIGH (and LOW) read while click, numpy and the bake import
 
@@ -187,3 +196,11 @@ def main() -> None:  # the console script
         if _console_process():
             _exit_now(_exit_code(exc))
         raise
+
+
+def _end(code: int) -> None:
+    """End the command with ``code``: without the teardown in the console script's process, else as
+    ``sys.exit`` (a program that called :func:`main` in its own process goes on)."""
+    if _console_process():
+        _exit_now(code)
+    sys.exit(code)

@@ -77,3 +77,36 @@ def test_main_called_in_a_process_of_its_own_exits_as_always(tmp_path, monkeypat
     with pytest.raises(SystemExit) as info:
         console.main()
     assert info.value.code in (0, None) and (tmp_path / "p.png").is_file()
+
+
+@pytest.mark.parametrize("closed", ["stdout", "stderr"])
+def test_the_console_script_with_a_stream_closed_at_start_exits_as_always(tmp_path, closed):
+    """A stream closed before the command starts (``1>&-``: Python makes it None) is no reason for a
+    traceback: the command writes its output and exits 0 through the ordinary exit."""
+    import os as _os
+
+    script = tmp_path / "bakekit"
+    script.write_text("from bakekit_cli.main import main\nmain()\n")
+    fd = {"stdout": 1, "stderr": 2}[closed]
+
+    def close_it():
+        _os.close(fd)
+
+    proc = subprocess.run([sys.executable, str(script), "preview", "torus", "--size", "8", "--light", "1,2,3",
+                           "-o", "p.png"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          preexec_fn=close_it)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "p.png").is_file() and "Traceback" not in proc.stderr + proc.stdout
+
+
+def test_python_m_bakekit_cli_ends_like_the_console_script(tmp_path):
+    """``python -m bakekit_cli`` is the console script too: the same fast end, its handlers run first."""
+    probe = tmp_path / "sitecustomize.py"  # loaded at start: registers a handler and records the os._exit
+    probe.write_text("import atexit, os, pathlib\nend = os._exit\n"
+                     "os._exit = lambda code: (pathlib.Path('fast').write_text(str(code)), end(code))\n"
+                     "atexit.register(lambda: pathlib.Path('handled').write_text('yes'))\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    proc = subprocess.run([sys.executable, "-m", "bakekit_cli", "preview", "torus", "--size", "8", "--light",
+                           "1,2,3", "-o", "p.png"], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "fast").read_text() == "0" and (tmp_path / "handled").read_text() == "yes"

@@ -637,3 +637,14 @@ def test_streamed_scan_of_a_file_that_shrank_says_so(tmp_path):
     with open(path, "rb") as f:
         assert obj._objparse.scan_obj_fd(f.fileno(), 8001, 2, 1, 64) is None  # one byte more than it holds
         assert obj._objparse.scan_obj_fd(f.fileno(), 8000, 2, 1, 64)[0][0] is not None
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_one_index_space_with_more_uv_and_normal_lines_than_positions(compiled):
+    """``f 1/1/1 ...`` over longer vt and vn tables (a line each that no corner uses): vertex k takes row k
+    of each table, the extra rows are not vertices (read as an error before)."""
+    data = (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 5 5\nvn 0 0 1\nvn 0 0 1\nvn 0 0 1\n"
+            b"vn 1 0 0\nf 1/1/1 2/2/2 3/3/3\n")
+    mesh = obj.read_obj(PATH, data, compiled=compiled)
+    assert mesh.uvs.tolist() == [[0, 0], [1, 0], [0, 1]] and mesh.normals.tolist() == [[0, 0, 1]] * 3
+    assert mesh.faces.tolist() == [[0, 1, 2]]

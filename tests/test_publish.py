@@ -302,3 +302,25 @@ def test_roll_forward_leaves_a_target_touched_since(tmp_path):
     os.utime(t2)  # ... and kept b.png, which already held W2, refreshing its time
     _roll_forward(journal)
     assert (t1.read_bytes(), t2.read_bytes()) == (b"W1", b"W2")
+
+
+def test_an_error_after_the_first_rename_leaves_the_rest_to_the_journal(tmp_path, monkeypatch):
+    """Past the first rename the set is finished by its journal (the next bake into the folder rolls it
+    forward), so an error there (not a rename's OSError, which _publish reports itself) must not remove the
+    temporaries still to be renamed."""
+    import bakekit.io.publish as publish
+
+    def broken_after_the_first(point):
+        if point == "renamed":
+            raise RuntimeError("after the first rename")
+
+    monkeypatch.setattr(publish, "_fault", broken_after_the_first)
+    for name in ("a.png", "b.png"):
+        (tmp_path / name).write_bytes(b"old " + name.encode())
+    with pytest.raises(RuntimeError):
+        with OutputSet():
+            write_bytes_atomic(tmp_path / "a.png", b"new a")
+            write_bytes_atomic(tmp_path / "b.png", b"new b")
+    left = [n for n in names(tmp_path) if is_temporary_name(n)]
+    assert (tmp_path / "a.png").read_bytes() == b"new a" and (tmp_path / "b.png").read_bytes() == b"old b.png"
+    assert any(n.endswith(".publish") for n in left) and any(n.endswith(".png") for n in left), left

@@ -105,8 +105,9 @@ def test_an_all_hits_rerun_imports_no_bake_numpy_or_click(baked, tmp_path):
 
 
 def test_an_all_hits_rerun_ends_with_its_output_whole_and_exit_handlers_run(baked, tmp_path):
-    """The all-hits path skips the interpreter's teardown (os._exit) only after flushing, and only when no
-    exit handler is registered: its --json arrives whole through a pipe, and a registered handler still runs."""
+    """The all-hits path skips the interpreter's teardown (os._exit) only after flushing and running the exit
+    handlers, and only in the console script's process: its --json arrives whole through a pipe, and a
+    registered handler still runs."""
     proc = subprocess.run([sys.executable, "-m", "bakekit_cli", "run", "r.toml", "--cache", "c", "--json"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
@@ -211,3 +212,16 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_an_all_hits_rerun_called_by_another_program_returns_to_it(baked, tmp_path):
+    """main() called in another program's process (here a script of its own) ends an all-hits re-run with
+    SystemExit, which the program catches and goes on from: never os._exit there."""
+    host = tmp_path / "host.py"
+    host.write_text("import os, sys\nfrom bakekit_cli.main import main\n"
+                    "os._exit = lambda code: (print('os._exit', code), sys.stdout.flush(), os.abort())\n"
+                    "sys.argv = ['bakekit', 'run', 'r.toml', '--cache', 'c']\n"
+                    "try:\n    main()\nexcept SystemExit as exc:\n    print('caught', exc.code)\nprint('goes on')\n")
+    proc = subprocess.run([sys.executable, str(host)], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split("\n")[:2] == ["caught 0", "goes on"], proc.stdout

@@ -276,9 +276,10 @@ def _mesh(p: Path, scan: _Scan) -> MeshData:
         vn_index = resolve(2, vn.lines, "vn")
         columns.append(vn_index)
     vertex_of_corner, rows = _distinct_vertices(columns, len(positions))
-    mesh_positions = _table_rows(positions, rows[0])
-    uvs = None if vt_index is None else _table_rows(uv_table, rows[1])
-    normals = None if vn_index is None else _table_rows(normal_table, rows[-1])
+    n = len(positions)
+    mesh_positions = _table_rows(positions, rows[0], n)
+    uvs = None if vt_index is None else _table_rows(uv_table, rows[1], n)
+    normals = None if vn_index is None else _table_rows(normal_table, rows[-1], n)
     faces, face_of_triangle = fan_triangles(vertex_of_corner, corner_counts)
 
     name_lines = scan.name_lines
@@ -294,7 +295,7 @@ def _mesh(p: Path, scan: _Scan) -> MeshData:
         face_parts = lookup[group + 1][face_of_triangle]
         part_names = tuple(ids)
     return MeshData(positions=mesh_positions, faces=faces, normals=normals, uvs=uvs,
-                    colors=None if colors is None else _table_rows(colors, rows[0]), path=p,
+                    colors=None if colors is None else _table_rows(colors, rows[0], n), path=p,
                     face_parts=face_parts, part_names=part_names)
 
 
@@ -469,11 +470,13 @@ def _parse_form(raw: bytes, n_corners: int, form: tuple, f_lines: np.ndarray, fa
 EVERY_ROW = slice(None)  # a row index of _distinct_vertices: the whole table, in order
 
 
-def _table_rows(table: np.ndarray, rows) -> np.ndarray:
-    """``table[rows]`` for a ``(N, K)`` table and a row index of :func:`_distinct_vertices`: a view of the table
-    for :data:`EVERY_ROW`, else ``np.take`` along the rows (3-4 times faster than fancy indexing, which
-    walks a (N, 3) gather element by element: 0.8 ms against 3.3 ms for 260k rows)."""
-    return table[rows] if rows is EVERY_ROW else np.take(table, rows, axis=0)
+def _table_rows(table: np.ndarray, rows, n_positions: int) -> np.ndarray:
+    """``table[rows]`` for a ``(N, K)`` table and a row index of :func:`_distinct_vertices`: for
+    :data:`EVERY_ROW` (vertex k is row k of every table) a view of the table's first ``n_positions`` rows (a
+    vt or vn table in one index space may hold more lines than v's), else ``np.take`` along the rows (3-4
+    times faster than fancy indexing, which walks a (N, 3) gather element by element: 0.8 ms against
+    3.3 ms for 260k rows)."""
+    return table[:n_positions] if rows is EVERY_ROW else np.take(table, rows, axis=0)
 
 
 def _distinct_vertices(columns: list[np.ndarray], n_positions: int) -> tuple[np.ndarray, list[np.ndarray]]:

@@ -241,12 +241,14 @@ class OutputSet:
         real = self._real()
         if real is not self or self._state != "open":
             return
+        self._renaming = False
         try:
             self._publish()
         except BaseException:
             # a signal (or any error) before the first rename: nothing was replaced, and no temporary may
-            # stay (after a rename has begun, _publish itself says what was replaced)
-            if self._state == "open":
+            # stay. Once the renames have begun, the journals finish the set (a next bake rolls it forward)
+            # and _publish itself says what was replaced: its temporaries are left to them.
+            if self._state == "open" and not self._renaming:
                 self.discard()
             raise
 
@@ -276,6 +278,7 @@ class OutputSet:
                 first = True
                 done = []
                 journals = _write_journals(self._files, self._folders)
+                self._renaming = True
                 try:
                     for tmp, target in self._files:
                         os.replace(tmp, target)
@@ -726,8 +729,10 @@ def process_alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat", "rb") as fh:
             state = fh.read().rpartition(b")")[2].split()[0]  # the field after "(comm)", which may hold ")"
+    except FileNotFoundError:
+        return not os.path.isdir("/proc/self")  # reaped since kill(pid, 0), unless there is no /proc at all
     except (OSError, IndexError):
-        return True  # no /proc: kill(pid, 0) is all there is
+        return True  # /proc unreadable: kill(pid, 0) is all there is
     return state not in (b"Z", b"X")
 
 

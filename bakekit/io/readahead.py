@@ -42,8 +42,9 @@ _assembler_known = threading.Event()
 
 def set_assembler(assemble) -> None:
     """Called by :mod:`bakekit.io.obj` when it is imported: how a scan becomes a mesh (numpy's work, done on
-    the read-ahead thread once the main thread's imports have brought numpy in). This module imports no
-    reader, so the dependency runs one way."""
+    the read-ahead thread). This module imports no reader itself: the console script names the assembly's
+    module to :func:`start`, which a thread imports when it gets there first, so the dependency runs one
+    way."""
     _assembler[:] = [assemble]
     _assembler_known.set()
 
@@ -107,8 +108,8 @@ def _read(path: str, holder: list, assembler_module: str | None = None) -> None:
     """The thread: ``holder`` gets ``(identity, text, scan result, mesh)``, or nothing on any failure. ``text``:
     the normalised bytes of a file read whole, or only its o/g lines' bytes for one scanned as it was read
     (``_objparse.scan_obj_fd``, the usual case: the text takes no memory of its own). ``mesh``: the
-    :class:`MeshData` assembled from a scan that read the file (numpy's work, once the main thread has
-    imported it), else None (the reader then takes over from the scan's answer, with the whole text)."""
+    :class:`MeshData` assembled from a scan that read the file (numpy's work: the thread imports the
+    assembly's module if the main thread has not yet), else None (the reader then takes over from the scan's answer, with the whole text)."""
     _leave_signals_to_main()
     cpus = available_cpus()
     try:
