@@ -543,6 +543,7 @@ typedef struct {
      * or past from, ..., to] (from 0: from the start), read `piece` bytes at a time through one buffer */
     int fd;
     size_t from, to, size, piece;
+    int *stop; /* set by the first chunk with a finding: the others stop reading (the caller reads it whole) */
 } Chunk;
 
 static void free_chunk(Chunk *c) {
@@ -698,6 +699,7 @@ static void *scan_chunk_fd(void *arg) {
     size_t offset = c->from; /* the file offset of buf[0] */
     int skipping = c->from > 0;
     for (;;) {
+        if (__atomic_load_n(c->stop, __ATOMIC_RELAXED)) break; /* another chunk's finding: the file is read whole */
         if (cap - carry < c->piece + 16) { /* a line longer than the room left: grow */
             unsigned char *bigger = cap <= SIZE_MAX / 2 ? realloc(buf, cap * 2) : NULL;
             if (!bigger) {
@@ -750,6 +752,7 @@ static void *scan_chunk_fd(void *arg) {
         memmove(buf, lines_end, carry);
         offset += (size_t)(lines_end - buf);
     }
+    if (c->status) __atomic_store_n(c->stop, 1, __ATOMIC_RELAXED);
     free(buf);
     return NULL;
 }
@@ -1076,12 +1079,15 @@ static PyObject *scan_obj_fd(PyObject *self, PyObject *args) {
     Chunk chunks[MAX_CHUNKS];
     memset(chunks, 0, sizeof(chunks));
     size_t share = (size_t)size / (size_t)n_chunks;
+    int stop = 0;
     for (int c = 0; c < n_chunks; c++) {
         chunks[c].fd = fd;
         chunks[c].size = (size_t)size;
-        chunks[c].piece = (size_t)piece;
         chunks[c].from = share * (size_t)c;
         chunks[c].to = c + 1 < n_chunks ? share * (size_t)(c + 1) : SIZE_MAX;
+        size_t part = (c + 1 < n_chunks ? share : (size_t)size - chunks[c].from) + 4096; /* no bigger buffer */
+        chunks[c].piece = (size_t)piece < part ? (size_t)piece : part;
+        chunks[c].stop = &stop;
     }
     int status;
     Py_BEGIN_ALLOW_THREADS

@@ -131,7 +131,8 @@ def _exit_now(code: int) -> None:
     if others or run_handlers is None:
         sys.exit(code)
     run_handlers()
-    _flushed()  # a handler's own output
+    if not _flushed():  # a handler's own output, which the ordinary exit reports
+        sys.exit(code)
     os._exit(code)
 
 
@@ -142,7 +143,7 @@ def _flushed() -> bool:
             if stream is None:
                 return False
             stream.flush()
-    except BaseException:  # noqa: BLE001 - any doubt (a signal in a blocked write too): the ordinary exit
+    except Exception:  # noqa: BLE001 - any doubt: the ordinary exit (a Ctrl-C in a blocked write still interrupts)
         return False
     return True
 

@@ -110,3 +110,16 @@ def test_python_m_bakekit_cli_ends_like_the_console_script(tmp_path):
                            "1,2,3", "-o", "p.png"], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "fast").read_text() == "0" and (tmp_path / "handled").read_text() == "yes"
+
+
+def test_a_ctrl_c_in_the_final_flush_still_interrupts(monkeypatch):
+    """The fast end's flush lets a KeyboardInterrupt through (it is not a flush failure to hide)."""
+    from bakekit_cli import main as console
+
+    class Blocked:
+        def flush(self):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sys, "stdout", Blocked())
+    with pytest.raises(KeyboardInterrupt):
+        console._exit_now(0)

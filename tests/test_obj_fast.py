@@ -7,6 +7,7 @@ file the two readers give the same arrays (bit for bit, same dtypes) or the same
 from __future__ import annotations
 
 import math
+import os
 import struct
 from decimal import Decimal, localcontext
 from pathlib import Path
@@ -647,4 +648,20 @@ def test_one_index_space_with_more_uv_and_normal_lines_than_positions(compiled):
             b"vn 1 0 0\nf 1/1/1 2/2/2 3/3/3\n")
     mesh = obj.read_obj(PATH, data, compiled=compiled)
     assert mesh.uvs.tolist() == [[0, 0], [1, 0], [0, 1]] and mesh.normals.tolist() == [[0, 0, 1]] * 3
+    assert mesh.faces.tolist() == [[0, 1, 2]]
+
+
+def test_read_obj_of_a_fifo_reads_to_its_end(tmp_path):
+    """A FIFO (size 0 to fstat) is read to its end, not scanned as the size says (nothing)."""
+    import threading
+
+    fifo = tmp_path / "pipe.obj"
+    os.mkfifo(fifo)
+    text = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+    writer = threading.Thread(target=lambda: fifo.write_bytes(text))
+    writer.start()
+    try:
+        mesh = obj.read_obj(fifo)
+    finally:
+        writer.join(10)
     assert mesh.faces.tolist() == [[0, 1, 2]]

@@ -315,12 +315,17 @@ def test_an_error_after_the_first_rename_leaves_the_rest_to_the_journal(tmp_path
             raise RuntimeError("after the first rename")
 
     monkeypatch.setattr(publish, "_fault", broken_after_the_first)
-    for name in ("a.png", "b.png"):
-        (tmp_path / name).write_bytes(b"old " + name.encode())
-    with pytest.raises(RuntimeError):
-        with OutputSet():
-            write_bytes_atomic(tmp_path / "a.png", b"new a")
-            write_bytes_atomic(tmp_path / "b.png", b"new b")
-    left = [n for n in names(tmp_path) if is_temporary_name(n)]
-    assert (tmp_path / "a.png").read_bytes() == b"new a" and (tmp_path / "b.png").read_bytes() == b"old b.png"
-    assert any(n.endswith(".publish") for n in left) and any(n.endswith(".png") for n in left), left
+    for via in ("exit", "publish_current"):  # the second: how every command publishes, inside its block
+        folder = tmp_path / via
+        folder.mkdir()
+        for name in ("a.png", "b.png"):
+            (folder / name).write_bytes(b"old " + name.encode())
+        with pytest.raises(RuntimeError):
+            with OutputSet():
+                write_bytes_atomic(folder / "a.png", b"new a")
+                write_bytes_atomic(folder / "b.png", b"new b")
+                if via == "publish_current":
+                    publish.publish_current()
+        left = [n for n in names(folder) if is_temporary_name(n)]
+        assert (folder / "a.png").read_bytes() == b"new a" and (folder / "b.png").read_bytes() == b"old b.png"
+        assert any(n.endswith(".publish") for n in left) and any(n.endswith(".png") for n in left), (via, left)

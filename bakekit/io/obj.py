@@ -28,6 +28,7 @@ GLB when the exact tangents must travel.
 from __future__ import annotations
 
 import os
+import stat
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -136,7 +137,10 @@ def _streamed_scan(p: Path):
     whole (text to normalise, a file the scan hands over, or one it could not read: the reader reports it)."""
     try:
         with open(p, "rb") as f:
-            streamed = _objparse.scan_obj_fd(f.fileno(), os.fstat(f.fileno()).st_size, available_cpus())
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode) or st.st_size == 0:  # a FIFO, a device: read to its end, whole
+                return None
+            streamed = _objparse.scan_obj_fd(f.fileno(), st.st_size, available_cpus())
     except OSError:
         return None
     if streamed is None:

@@ -88,7 +88,7 @@ class OutputSet:
         self._folders: list[tuple[Path, Path]] = []  # (temporary folder, target folder)
         self._lock = threading.RLock()
         self._cleaned: set[str] = set()  # folders already swept for stale temporaries
-        self._state = "open"  # open -> published | discarded
+        self._state = "open"  # open -> published | discarded, or open -> publishing (renames begun) -> published
         self._owner = True
         self._parent: OutputSet | None = None
 
@@ -241,14 +241,13 @@ class OutputSet:
         real = self._real()
         if real is not self or self._state != "open":
             return
-        self._renaming = False
         try:
             self._publish()
         except BaseException:
             # a signal (or any error) before the first rename: nothing was replaced, and no temporary may
-            # stay. Once the renames have begun, the journals finish the set (a next bake rolls it forward)
-            # and _publish itself says what was replaced: its temporaries are left to them.
-            if self._state == "open" and not self._renaming:
+            # stay. Once the renames have begun the set is "publishing" (nothing discards it): its journals
+            # finish it (the next bake into a folder rolls it forward), or _publish says what was replaced.
+            if self._state == "open":
                 self.discard()
             raise
 
@@ -278,7 +277,7 @@ class OutputSet:
                 first = True
                 done = []
                 journals = _write_journals(self._files, self._folders)
-                self._renaming = True
+                self._state = "publishing"  # from here the journals, not discard(), finish the set
                 try:
                     for tmp, target in self._files:
                         os.replace(tmp, target)
@@ -294,6 +293,7 @@ class OutputSet:
                             _fault("renamed")
                 except OSError as exc:
                     _remove_all(journals)
+                    self._state = "open"  # a rename refused: the set is discarded (what was replaced, said)
                     self.discard()
                     what = done and f" ({len(done)} of {len(self._files) + len(self._folders)} outputs were " \
                                     f"already replaced)" or ""
