@@ -651,17 +651,35 @@ def test_one_index_space_with_more_uv_and_normal_lines_than_positions(compiled):
     assert mesh.faces.tolist() == [[0, 1, 2]]
 
 
-def test_read_obj_of_a_fifo_reads_to_its_end(tmp_path):
-    """A FIFO (size 0 to fstat) is read to its end, not scanned as the size says (nothing)."""
+def test_read_obj_of_a_fifo_reads_to_its_end(tmp_path, monkeypatch):
+    """A FIFO (size 0 to fstat) is read to its end through one open (opened twice, the second open would wait
+    for a writer that has gone), not scanned as the size says (nothing)."""
+    import builtins
+    import io
     import threading
 
     fifo = tmp_path / "pipe.obj"
     os.mkfifo(fifo)
+    opens = []
+    real_open = io.open
+
+    def counted(file, *args, **kwargs):
+        if os.fspath(file) == os.fspath(fifo):
+            opens.append(args[:1])
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", counted)
+    monkeypatch.setattr(io, "open", counted)
     text = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
-    writer = threading.Thread(target=lambda: fifo.write_bytes(text))
+    meshes = []
+    reader = threading.Thread(target=lambda: meshes.append(obj.read_obj(fifo)), daemon=True)
+    writer = threading.Thread(target=lambda: fifo.write_bytes(text), daemon=True)
+    reader.start()
     writer.start()
-    try:
-        mesh = obj.read_obj(fifo)
-    finally:
-        writer.join(10)
-    assert mesh.faces.tolist() == [[0, 1, 2]]
+    reader.join(30)
+    hung = reader.is_alive()
+    if hung:  # let the reader's open return (EOF), so nothing is left waiting
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+    assert not hung, "read_obj of a FIFO waits for a second writer"
+    assert meshes and meshes[0].faces.tolist() == [[0, 1, 2]]
+    assert len([o for o in opens if "w" not in str(o)]) == 1, opens  # the reader's one open (and the writer's)

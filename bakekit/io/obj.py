@@ -62,10 +62,13 @@ def read_obj(p: Path, data: bytes | None = None, compiled: bool = True) -> MeshD
         if mesh is not None:
             return replace(mesh, path=p)
         scan = _as_scan(buf, result)
-    elif data is None and compiled and _objparse is not None and (streamed := _streamed_scan(p)) is not None:
-        return _mesh(p, _as_scan(*streamed))
     else:
-        buf = normalised_lines(p.read_bytes() if data is None else data)
+        streamed = None
+        if data is None:
+            data, streamed = _read_or_stream(p, compiled and _objparse is not None)
+        if streamed is not None:
+            return _mesh(p, _as_scan(*streamed))
+        buf = normalised_lines(data)
         scan = _compiled_scan(buf) if compiled and _objparse is not None else None
     if scan is _INDENTED:
         return read_obj(p, _stripped(buf), compiled)
@@ -131,22 +134,20 @@ def _compiled_scan(buf: bytes):
     return _as_scan(buf, _objparse.scan_obj(buf, available_cpus()))
 
 
-def _streamed_scan(p: Path):
-    """``(o/g lines' bytes, result)`` of the compiled scan of the file ``p`` as it is read
-    (``_objparse.scan_obj_fd``: its text takes no memory of its own), or None when the file must be read
-    whole (text to normalise, a file the scan hands over, or one it could not read: the reader reports it)."""
-    try:
-        with open(p, "rb") as f:
-            st = os.fstat(f.fileno())
-            if not stat.S_ISREG(st.st_mode) or st.st_size == 0:  # a FIFO, a device: read to its end, whole
-                return None
+def _read_or_stream(p: Path, stream: bool) -> tuple[bytes | None, tuple | None]:
+    """The file ``p``, opened once: ``(None, (o/g lines' bytes, result))`` from the compiled scan as it is
+    read (``_objparse.scan_obj_fd``, with ``stream``: the text takes no memory of its own), or ``(its bytes,
+    None)`` when it must be read whole: text to normalise, a file the scan hands over, or one that is not a
+    regular file (a FIFO is read to its end through the same open, never opened twice)."""
+    with open(p, "rb") as f:
+        st = os.fstat(f.fileno())
+        if stream and stat.S_ISREG(st.st_mode) and st.st_size > 0:
             streamed = _objparse.scan_obj_fd(f.fileno(), st.st_size, available_cpus())
-    except OSError:
-        return None
-    if streamed is None:
-        return None
-    result, names = streamed
-    return names, result
+            if streamed is not None:
+                result, names = streamed
+                return None, (names, result)
+            f.seek(0)
+        return f.read(), None
 
 
 def _as_scan(buf: bytes, result):
